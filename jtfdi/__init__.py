@@ -1,0 +1,46 @@
+"""jtfdi: fault detection and isolation for manipulators with joint torque sensors.
+
+The method of "Fault Diagnosis in Robotic Manipulators using Joint Torque
+Sensing" (rotor model `J d/dt(T(q) qd) = tau_m - tau_J + f`, 2n-order observer,
+guaranteed thresholds, signatures), corrected as in the ERRATA, for any serial
+URDF.
+"""
+
+from .bounds import Bounds
+from .exceptions import (
+    GainError,
+    InputError,
+    JtfdiError,
+    LogError,
+    ModelWarning,
+    RobotFileError,
+    RobotModelError,
+    RotorDataError,
+    SimulationError,
+)
+from .registry import example_robot_data_dir, known_robots, load
+from .robot import JointLimits, Robot, from_urdf
+from .rotors import RotorData
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "Bounds",
+    "GainError",
+    "InputError",
+    "JointLimits",
+    "JtfdiError",
+    "LogError",
+    "ModelWarning",
+    "Robot",
+    "RobotFileError",
+    "RobotModelError",
+    "RotorData",
+    "RotorDataError",
+    "SimulationError",
+    "__version__",
+    "example_robot_data_dir",
+    "from_urdf",
+    "known_robots",
+    "load",
+]

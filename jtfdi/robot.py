@@ -1,0 +1,454 @@
+"""The rotor model of a serial arm, built from a URDF: joint axes, T(q), its derivative, rotor data."""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+
+from . import rotors as _rotors
+from .bounds import Bounds, workspace_bounds
+from .exceptions import InputError, RobotModelError
+from .urdf import UrdfTree, read_urdf
+
+SUPPORTED = ("revolute", "continuous")
+
+
+_ZEROS: dict[int, np.ndarray] = {}
+
+
+def check_vector(x: object, n: int, name: str) -> np.ndarray:
+    """Return `x` as a finite float array of shape (n,), or raise `InputError` naming it."""
+    if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (n,):
+        # Fast path for the hot loop: x . 0 is 0 for finite x and NaN for NaN or inf.
+        zeros = _ZEROS.get(n)
+        if zeros is None:
+            zeros = _ZEROS.setdefault(n, np.zeros(n))
+        if x @ zeros == 0.0:
+            return x
+    arr = np.asarray(x, dtype=float)
+    if arr.shape != (n,):
+        raise InputError(f"`{name}` must have shape ({n},), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise InputError(f"`{name}` must be finite, got {arr}")
+    return arr
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """Joint limits of the chain; continuous joints have infinite position limits.
+
+    Attributes:
+        lower: (n,) lower position limits [rad].
+        upper: (n,) upper position limits [rad].
+        velocity: (n,) velocity limits [rad/s] (inf where the URDF gives none).
+        effort: (n,) effort limits [N m] (inf where the URDF gives none).
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+
+
+class Robot:
+    """Rotor model of a serial chain: `J d/dt(T(q) qd) = tau_m - tau_J + f`, eq. (5).
+
+    Build one with `jtfdi.from_urdf` or `jtfdi.load`. The joint angles `q`
+    are always (n,) angles [rad], also for continuous joints, which Pinocchio
+    stores as (cos, sin).
+
+    Attributes:
+        name: robot name.
+        n: number of joints of the chain.
+        joint_names: (n,) chain joint names, base first.
+        model: the Pinocchio model of the chain (off-chain joints locked, fixed joints merged).
+        rotor: the rotor data and their sources.
+        limits: joint limits.
+        urdf_path: the URDF file the model came from.
+        package_dirs: folders that resolve `package://` mesh paths.
+        locked: `{joint: value}` of the joints locked off the chain [rad or m].
+        tip: the tip link of the chain.
+        base: the base link of the chain.
+    """
+
+    def __init__(
+        self,
+        *,
+        name: str,
+        model: pin.Model,
+        joint_names: Sequence[str],
+        continuous: Sequence[bool],
+        rotor: _rotors.RotorData,
+        urdf_path: Path,
+        package_dirs: tuple[str, ...],
+        locked: Mapping[str, float],
+        base: str,
+        tip: str,
+        full_model: pin.Model,
+        urdf_xml: str,
+        locked_ids: Sequence[int],
+        q_reference: np.ndarray,
+    ) -> None:
+        self.name = name
+        self.model = model
+        self.data = model.createData()
+        self.joint_names = tuple(joint_names)
+        self.n = len(self.joint_names)
+        self.rotor = rotor
+        self.urdf_path = urdf_path
+        self.package_dirs = package_dirs
+        self.locked = dict(locked)
+        self.base = base
+        self.tip = tip
+        self._full_model = full_model
+        self._urdf_xml = urdf_xml
+        self._locked_ids = list(locked_ids)
+        self._q_reference = q_reference
+        self.continuous = np.asarray(continuous, dtype=bool)
+        self._has_continuous = bool(self.continuous.any())
+        self._idx_q = np.array([model.joints[i].idx_q for i in range(1, model.njoints)])
+        n = self.n
+        # Strict lower triangle scaled by 1/N_i (ERRATA section 1): T = I + (Z^T Z) * mask.
+        self._mask = np.tril(np.ones((n, n)), -1) / rotor.gear_ratio[:, None]
+        self._eye = np.eye(n)
+        lower = np.where(self.continuous, -np.inf, model.lowerPositionLimit[self._idx_q])
+        upper = np.where(self.continuous, np.inf, model.upperPositionLimit[self._idx_q])
+        vel = np.asarray(model.velocityLimit, dtype=float).copy()
+        eff = np.asarray(model.effortLimit, dtype=float).copy()
+        vel[vel <= 0] = np.inf
+        eff[eff <= 0] = np.inf
+        self.limits = JointLimits(lower=lower, upper=upper, velocity=vel, effort=eff)
+        self._bounds_cache: dict[tuple, Bounds] = {}
+
+    # ------------------------------------------------------------------ data
+    @property
+    def rotor_inertia(self) -> np.ndarray:
+        """(n,) rotor polar inertias `Jr` [kg m^2]."""
+        return self.rotor.rotor_inertia
+
+    @property
+    def gear_ratio(self) -> np.ndarray:
+        """(n,) signed gear ratios `N` [-]."""
+        return self.rotor.gear_ratio
+
+    @property
+    def J(self) -> np.ndarray:
+        """(n,) joint-side rotor inertias `N^2 Jr` [kg m^2]: the diagonal of the paper's `J`."""
+        return self.rotor.J
+
+    def __repr__(self) -> str:
+        return f"Robot({self.name!r}, n={self.n}, joints={list(self.joint_names)})"
+
+    # ------------------------------------------------------------ configuration
+    def configuration(self, q: np.ndarray) -> np.ndarray:
+        """Pinocchio configuration of joint angles `q` (continuous joints as cos, sin).
+
+        Args:
+            q: (n,) joint angles [rad].
+
+        Returns:
+            (model.nq,) configuration vector.
+        """
+        q = check_vector(q, self.n, "q")
+        return self._config(q)
+
+    def _config(self, q: np.ndarray) -> np.ndarray:
+        if not self._has_continuous:
+            return q
+        out = np.empty(self.model.nq)
+        for k, (i, c) in enumerate(zip(self._idx_q, self.continuous, strict=True)):
+            if c:
+                out[i] = math.cos(q[k])
+                out[i + 1] = math.sin(q[k])
+            else:
+                out[i] = q[k]
+        return out
+
+    def angles(self, configuration: np.ndarray) -> np.ndarray:
+        """Joint angles `q` (n,) [rad] of a Pinocchio configuration (inverse of `configuration`)."""
+        cfg = check_vector(configuration, self.model.nq, "configuration")
+        q = cfg[self._idx_q].copy()
+        for k in np.flatnonzero(self.continuous):
+            i = self._idx_q[k]
+            q[k] = math.atan2(cfg[i + 1], cfg[i])
+        return q
+
+    def neutral(self) -> np.ndarray:
+        """(n,) joint angles at the middle of the joint range (0 for continuous joints) [rad]."""
+        lo = np.where(np.isfinite(self.limits.lower), self.limits.lower, -math.pi)
+        hi = np.where(np.isfinite(self.limits.upper), self.limits.upper, math.pi)
+        mid = 0.5 * (lo + hi)
+        inside = (lo <= 0.0) & (hi >= 0.0)
+        return np.where(inside & ~np.isfinite(self.limits.lower), 0.0, mid)
+
+    def sample_range(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper), each (n,) [rad]: joint limits with [-pi, pi] for continuous joints."""
+        lo = np.where(np.isfinite(self.limits.lower), self.limits.lower, -math.pi)
+        hi = np.where(np.isfinite(self.limits.upper), self.limits.upper, math.pi)
+        return lo, hi
+
+    def random_q(self, rng: np.random.Generator) -> np.ndarray:
+        """(n,) joint angles drawn uniformly inside `sample_range()` [rad]."""
+        lo, hi = self.sample_range()
+        return rng.uniform(lo, hi)
+
+    # --------------------------------------------------------------- kinematics
+    def axes(self, q: np.ndarray) -> np.ndarray:
+        """Joint axes `z_k` in the world frame, eq. (3).
+
+        Args:
+            q: (n,) joint angles [rad].
+
+        Returns:
+            (3, n) unit axes, column k is `z_k`.
+        """
+        q = check_vector(q, self.n, "q")
+        return pin.computeJointJacobians(self.model, self.data, self._config(q))[3:6].copy()
+
+    def T(self, q: np.ndarray) -> np.ndarray:
+        """Rotor coupling matrix `T(q)`, eq. (3) generalised to geared joints (ERRATA 1).
+
+        `T = I + tril(Z^T Z, -1)` with row i scaled by `1/N_i`.
+
+        Args:
+            q: (n,) joint angles [rad].
+
+        Returns:
+            (n, n) unit lower-triangular matrix.
+        """
+        q = check_vector(q, self.n, "q")
+        return self._T(self._config(q))
+
+    def _T(self, cfg: np.ndarray) -> np.ndarray:
+        Z = pin.computeJointJacobians(self.model, self.data, cfg)[3:6]
+        return self._eye + (Z.T @ Z) * self._mask
+
+    def Tdot(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Time derivative `Td(q, v)` of `T` along joint velocity `v`, closed form (ERRATA 1).
+
+        `Td_ij = (1/N_i) sum_{m=j+1}^{i-1} v_m z_m . (z_i x z_j)` for i > j,
+        computed as `tril(Zd^T Z + Z^T Zd, -1) / N_i` with `Zd` the angular
+        part of Pinocchio's Jacobian time variation.
+
+        Args:
+            q: (n,) joint angles [rad].
+            v: (n,) joint velocities [rad/s].
+
+        Returns:
+            (n, n) strictly lower-triangular matrix [1/s].
+        """
+        q = check_vector(q, self.n, "q")
+        v = check_vector(v, self.n, "v")
+        return self._Tdot(self._config(q), v)
+
+    def _Tdot(self, cfg: np.ndarray, v: np.ndarray) -> np.ndarray:
+        pin.computeJointJacobiansTimeVariation(self.model, self.data, cfg, v)
+        G = self.data.dJ[3:6].T @ self.data.J[3:6]
+        G += G.T
+        G *= self._mask
+        return G
+
+    def T_and_Tdot(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """`T(q)` and `Td(q, v)` from one kinematics pass (see `T`, `Tdot`)."""
+        q = check_vector(q, self.n, "q")
+        v = check_vector(v, self.n, "v")
+        return self._T_Tdot(self._config(q), v)
+
+    def _T_Tdot(self, cfg: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        pin.computeJointJacobiansTimeVariation(self.model, self.data, cfg, v)
+        Z = self.data.J[3:6]
+        Zd = self.data.dJ[3:6]
+        G = Zd.T @ Z
+        return self._eye + (Z.T @ Z) * self._mask, (G + G.T) * self._mask
+
+    # ------------------------------------------------------------------- bounds
+    def bounds(self, *, samples: int = 2048, seed: int = 0, refine: int = 4) -> Bounds:
+        """Workspace constants of ERRATA section 4 over the joint limits (cached).
+
+        Args:
+            samples: number of Sobol samples of the joints that matter (q_2..q_{n-1}).
+            seed: seed of the scrambled Sobol sequence.
+            refine: number of best samples refined locally, per quantity.
+
+        Returns:
+            `lam_lo`, `lam_hi` (eigenvalue bounds of `T^T J T` [kg m^2]), `T_max`,
+            `c_prime` [kg m^2] and how they were found.
+        """
+        key = (samples, seed, refine)
+        if key not in self._bounds_cache:
+            lo, hi = self.sample_range()
+            self._bounds_cache[key] = workspace_bounds(
+                T_Tdot=lambda q, v: self._T_Tdot(self._config(q), v),
+                J=self.J,
+                lower=lo,
+                upper=hi,
+                samples=samples,
+                seed=seed,
+                refine=refine,
+            )
+        return self._bounds_cache[key]
+
+    # ------------------------------------------------------------ visualisation
+    def visual_model(self) -> pin.GeometryModel:
+        """Visual geometry of the chain, reduced like `model` (meshes resolved by `package_dirs`)."""
+        geom = pin.buildGeomFromUrdfString(
+            self._full_model,
+            self._urdf_xml,
+            pin.GeometryType.VISUAL,
+            None,
+            list(self.package_dirs),
+        )
+        if not self._locked_ids:
+            return geom
+        _, reduced = pin.buildReducedModel(self._full_model, geom, self._locked_ids, self._q_reference)
+        return reduced
+
+
+def _pinocchio_xml(path: Path, tree: UrdfTree) -> str:
+    """The URDF text for Pinocchio, with links renamed where a joint has the same name.
+
+    Pinocchio's `buildReducedModel` fails on a link and a joint of the same
+    name ("Several frames match the filter", seen on so100's `gripper`); such
+    links get the suffix `__link` in the model's frames only.
+    """
+    text = path.read_text()
+    clash = set(tree.links) & set(tree.joints)
+    if not clash:
+        return text
+    root = ET.fromstring(text)
+    for el in root.iter():
+        if el.tag == "link" and el.attrib.get("name") in clash:
+            el.attrib["name"] += "__link"
+        elif el.tag in ("parent", "child") and el.attrib.get("link") in clash:
+            el.attrib["link"] += "__link"
+    return ET.tostring(root, encoding="unicode")
+
+
+def from_urdf(
+    path: str | Path,
+    *,
+    tip: str | None = None,
+    base: str | None = None,
+    rotor_inertia: _rotors.RotorSpec = None,
+    gear_ratio: _rotors.RotorSpec = None,
+    srdf: str | Path | None = None,
+    package_dirs: Sequence[str | Path] | str | Path | None = None,
+    lock: Mapping[str, float] | None = None,
+    name: str | None = None,
+    _argument_label: str = _rotors.ARGUMENT,
+) -> Robot:
+    """Build the rotor model of the serial chain of a URDF from `base` to `tip`.
+
+    Args:
+        path: URDF file.
+        tip: last link of the chain; needed when the movable joints branch.
+        base: first link of the chain (default: the URDF's root).
+        rotor_inertia: rotor polar inertia `Jr` [kg m^2]: scalar, length-n sequence
+            or `{joint: value}`.
+        gear_ratio: signed gear ratio `N` [-], same forms.
+        srdf: SRDF file whose `<rotor_params>` give `Jr` (`mass`) and `N`.
+        package_dirs: folders that resolve `package://` mesh paths (default: the
+            URDF's folder and its parents).
+        lock: `{joint: value}` for joints off the chain [rad or m]; the others lock at 0.
+            Naming a chain joint here removes it from the chain.
+        name: robot name (default: the URDF's `<robot name>`).
+
+    Returns:
+        The robot.
+
+    Raises:
+        RobotFileError: the URDF or SRDF does not exist.
+        RobotModelError: malformed XML, tree without `tip`, unknown link or joint,
+            prismatic or floating joint on the chain.
+        RotorDataError: rotor data missing, of wrong length, or not physical.
+    """
+    path = Path(path)
+    tree = read_urdf(path)
+    lock = dict(lock or {})
+    unknown = [j for j in lock if j not in tree.joints]
+    if unknown:
+        raise RobotModelError(
+            f"`lock` names joint(s) {', '.join(map(repr, unknown))} not in {path.name}; "
+            f"joints are {', '.join(tree.joints)}"
+        )
+    for label, link in (("base", base), ("tip", tip)):
+        if link is not None and link not in tree.links:
+            raise RobotModelError(
+                f"{label} link '{link}' not in {path.name}; links are {', '.join(tree.links)}"
+            )
+    base = base or tree.root
+    tip = tip or tree.default_tip(base)
+    chain = [j for j in tree.movable_path(base, tip) if j.name not in lock]
+    for j in chain:
+        if j.type not in SUPPORTED:
+            raise RobotModelError(
+                f"joint '{j.name}' on the chain is {j.type}; jtfdi supports revolute and "
+                f"continuous joints: lock it (`lock={{'{j.name}': value}}`) or choose another `tip`"
+            )
+    if not chain:
+        raise RobotModelError(f"no revolute joint between '{base}' and '{tip}' in {path.name}")
+    names = [j.name for j in chain]
+
+    xml = _pinocchio_xml(path, tree)
+    try:
+        full = pin.buildModelFromXML(xml)
+    except (RuntimeError, ValueError) as err:
+        raise RobotModelError(f"Pinocchio cannot read {path}: {err}") from err
+    q_ref = pin.neutral(full)
+    locked_ids = []
+    for jid in range(1, full.njoints):
+        jname = full.names[jid]
+        if jname in names:
+            continue
+        locked_ids.append(jid)
+        jm = full.joints[jid]
+        value = float(lock.get(jname, 0.0))
+        if jm.nq == 1:
+            q_ref[jm.idx_q] = value
+        elif jm.nq == 2 and jm.nv == 1:
+            q_ref[jm.idx_q : jm.idx_q + 2] = (math.cos(value), math.sin(value))
+        elif jname in lock:
+            raise RobotModelError(f"joint '{jname}' has {jm.nq} coordinates; it cannot be locked at a scalar")
+    model = pin.buildReducedModel(full, locked_ids, q_ref) if locked_ids else full
+    if [model.names[i] for i in range(1, model.njoints)] != names:
+        raise RobotModelError(f"reduced model joints {list(model.names)[1:]} do not match the chain {names}")
+    for i in range(1, model.njoints):
+        if model.parents[i] != i - 1:
+            raise RobotModelError(f"joint '{model.names[i]}' is not serial in the reduced model")
+
+    rotor = _rotors.resolve(
+        tree,
+        names,
+        rotor_inertia=rotor_inertia,
+        gear_ratio=gear_ratio,
+        srdf=srdf,
+        argument_label=_argument_label,
+    )
+    if package_dirs is None:
+        dirs = tuple(str(p) for p in (path.parent, *path.parent.parents[:3]))
+    elif isinstance(package_dirs, (str, Path)):
+        dirs = (str(package_dirs),)
+    else:
+        dirs = tuple(str(p) for p in package_dirs)
+    return Robot(
+        name=name or tree.name,
+        model=model,
+        joint_names=names,
+        continuous=[j.type == "continuous" for j in chain],
+        rotor=rotor,
+        urdf_path=path.resolve(),
+        package_dirs=dirs,
+        locked={full.names[i]: float(lock.get(full.names[i], 0.0)) for i in locked_ids},
+        base=base,
+        tip=tip,
+        full_model=full,
+        urdf_xml=xml,
+        locked_ids=locked_ids,
+        q_reference=q_ref,
+    )

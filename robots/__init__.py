@@ -1,0 +1,1 @@
+"""Robot files and rotor data shipped with jtfdi (installed as `jtfdi.robots`)."""
