@@ -19,18 +19,16 @@ from .urdf import UrdfTree, read_urdf
 SUPPORTED = ("revolute", "continuous")
 
 
-_ZEROS: dict[int, np.ndarray] = {}
+_F64 = np.dtype(np.float64)
 
 
 def check_vector(x: object, n: int, name: str) -> np.ndarray:
     """Return `x` as a finite float array of shape (n,), or raise `InputError` naming it."""
-    if type(x) is np.ndarray and x.dtype == np.float64 and x.shape == (n,):
-        # Fast path for the hot loop: x . 0 is 0 for finite x and NaN for NaN or inf.
-        zeros = _ZEROS.get(n)
-        if zeros is None:
-            zeros = _ZEROS.setdefault(n, np.zeros(n))
-        if x @ zeros == 0.0:
-            return x
+    # Fast path for the hot loop (about 0.2 us): a float64 array of the right shape whose
+    # sum is finite. A NaN or inf anywhere makes the sum non-finite; a finite sum that
+    # overflows only sends a valid vector down the slow path, which decides exactly.
+    if type(x) is np.ndarray and x.dtype == _F64 and x.shape == (n,) and math.isfinite(sum(x.tolist())):
+        return x
     arr = np.asarray(x, dtype=float)
     if arr.shape != (n,):
         raise InputError(f"`{name}` must have shape ({n},), got {arr.shape}")
@@ -54,6 +52,31 @@ class JointLimits:
     upper: np.ndarray
     velocity: np.ndarray
     effort: np.ndarray
+
+
+class _Kinematics:
+    """A Pinocchio Data for `Robot.T` and `Robot.Tdot`, with numpy views of its Jacobians.
+
+    `Z`, `Zd` are views of the angular rows of `data.J`, `data.dJ` (Pinocchio
+    updates them in place); reading them costs nothing, where `data.J` costs a
+    fresh wrapper and a slice per call. The views alias memory owned by `data`,
+    so copying or pickling rebuilds the whole object from the model
+    (`__reduce__`): a copied `Robot` never reads the buffers of the original.
+    Its own Data also keeps work done on `Robot.data` from interfering.
+    """
+
+    __slots__ = ("Z", "ZT", "Zd", "ZdT", "data", "model")
+
+    def __init__(self, model: pin.Model) -> None:
+        self.model = model
+        self.data = model.createData()
+        self.Z = self.data.J[3:6]
+        self.Zd = self.data.dJ[3:6]
+        self.ZT = self.Z.T
+        self.ZdT = self.Zd.T
+
+    def __reduce__(self) -> tuple[type[_Kinematics], tuple[pin.Model]]:
+        return (_Kinematics, (self.model,))
 
 
 class Robot:
@@ -117,6 +140,8 @@ class Robot:
         # Strict lower triangle scaled by 1/N_i (ERRATA section 1): T = I + (Z^T Z) * mask.
         self._mask = np.tril(np.ones((n, n)), -1) / rotor.gear_ratio[:, None]
         self._eye = np.eye(n)
+        # T and Tdot run their kinematics in a Data of their own, read through cached views.
+        self._kin = _Kinematics(model)
         lower = np.where(self.continuous, -np.inf, model.lowerPositionLimit[self._idx_q])
         upper = np.where(self.continuous, np.inf, model.upperPositionLimit[self._idx_q])
         vel = np.asarray(model.velocityLimit, dtype=float).copy()
@@ -209,8 +234,14 @@ class Robot:
             (3, n) unit axes, column k is `z_k`.
         """
         q = check_vector(q, self.n, "q")
-        return pin.computeJointJacobians(self.model, self.data, self._config(q))[3:6].copy()
+        cfg = self._config(q) if self._has_continuous else q
+        k = self._kin
+        pin.computeJointJacobians(k.model, k.data, cfg)
+        return k.Z.copy()
 
+    # T and Tdot are called at every sample of the observer: each numpy or Pinocchio call
+    # costs about 0.3-1 us on 3 x n arrays, so the bodies below use as few as they can
+    # (one Pinocchio pass, one product, in-place scaling). Each call returns fresh arrays.
     def T(self, q: np.ndarray) -> np.ndarray:
         """Rotor coupling matrix `T(q)`, eq. (3) generalised to geared joints (ERRATA 1).
 
@@ -223,11 +254,15 @@ class Robot:
             (n, n) unit lower-triangular matrix.
         """
         q = check_vector(q, self.n, "q")
-        return self._T(self._config(q))
+        return self._T(self._config(q) if self._has_continuous else q)
 
     def _T(self, cfg: np.ndarray) -> np.ndarray:
-        Z = pin.computeJointJacobians(self.model, self.data, cfg)[3:6]
-        return self._eye + (Z.T @ Z) * self._mask
+        k = self._kin
+        pin.computeJointJacobians(k.model, k.data, cfg)
+        G = k.ZT.dot(k.Z)
+        G *= self._mask
+        G += self._eye
+        return G
 
     def Tdot(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Time derivative `Td(q, v)` of `T` along joint velocity `v`, closed form (ERRATA 1).
@@ -243,29 +278,40 @@ class Robot:
         Returns:
             (n, n) strictly lower-triangular matrix [1/s].
         """
-        q = check_vector(q, self.n, "q")
-        v = check_vector(v, self.n, "v")
-        return self._Tdot(self._config(q), v)
+        n = self.n
+        q = check_vector(q, n, "q")
+        v = check_vector(v, n, "v")
+        return self._Tdot(self._config(q) if self._has_continuous else q, v)
 
     def _Tdot(self, cfg: np.ndarray, v: np.ndarray) -> np.ndarray:
-        pin.computeJointJacobiansTimeVariation(self.model, self.data, cfg, v)
-        G = self.data.dJ[3:6].T @ self.data.J[3:6]
-        G += G.T
+        k = self._kin
+        pin.computeJointJacobiansTimeVariation(k.model, k.data, cfg, v)
+        H = k.ZdT.dot(k.Z)
+        # H.T + H in C order: adding a transposed view directly is twice as slow.
+        G = H.T.copy()
+        G += H
         G *= self._mask
         return G
 
     def T_and_Tdot(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """`T(q)` and `Td(q, v)` from one kinematics pass (see `T`, `Tdot`)."""
-        q = check_vector(q, self.n, "q")
-        v = check_vector(v, self.n, "v")
-        return self._T_Tdot(self._config(q), v)
+        n = self.n
+        q = check_vector(q, n, "q")
+        v = check_vector(v, n, "v")
+        return self._T_Tdot(self._config(q) if self._has_continuous else q, v)
 
     def _T_Tdot(self, cfg: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        pin.computeJointJacobiansTimeVariation(self.model, self.data, cfg, v)
-        Z = self.data.J[3:6]
-        Zd = self.data.dJ[3:6]
-        G = Zd.T @ Z
-        return self._eye + (Z.T @ Z) * self._mask, (G + G.T) * self._mask
+        k = self._kin
+        mask = self._mask
+        pin.computeJointJacobiansTimeVariation(k.model, k.data, cfg, v)
+        T = k.ZT.dot(k.Z)
+        T *= mask
+        T += self._eye
+        H = k.ZdT.dot(k.Z)
+        Td = H.T.copy()
+        Td += H
+        Td *= mask
+        return T, Td
 
     # ------------------------------------------------------------------- bounds
     def bounds(self, *, samples: int = 2048, seed: int = 0, refine: int = 4) -> Bounds:
