@@ -21,6 +21,7 @@ from .exceptions import (
 from .registry import example_robot_data_dir, known_robots, load
 from .robot import JointLimits, Robot, from_urdf
 from .rotors import RotorData
+from .synthetic import random_chain, random_chain_urdf
 
 __version__ = "0.1.0"
 
@@ -43,4 +44,6 @@ __all__ = [
     "from_urdf",
     "known_robots",
     "load",
+    "random_chain",
+    "random_chain_urdf",
 ]

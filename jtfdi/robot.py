@@ -57,12 +57,13 @@ class JointLimits:
 class _Kinematics:
     """A Pinocchio Data for `Robot.T` and `Robot.Tdot`, with numpy views of its Jacobians.
 
-    `Z`, `Zd` are views of the angular rows of `data.J`, `data.dJ` (Pinocchio
-    updates them in place); reading them costs nothing, where `data.J` costs a
-    fresh wrapper and a slice per call. The views alias memory owned by `data`,
-    so copying or pickling rebuilds the whole object from the model
-    (`__reduce__`): a copied `Robot` never reads the buffers of the original.
-    Its own Data also keeps work done on `Robot.data` from interfering.
+    `Z`, `Zd` are (3, nv) views of the angular rows of `data.J`, `data.dJ`
+    (Pinocchio updates them in place); reading them costs nothing, where
+    `data.J` costs a fresh wrapper and a slice per call. The views alias
+    memory owned by `data`, so copying or pickling rebuilds the whole object
+    from the model (`__reduce__`): a copied `Robot` never reads the buffers of
+    the original. Its own Data also keeps work done on `Robot.data` from
+    interfering.
     """
 
     __slots__ = ("Z", "ZT", "Zd", "ZdT", "data", "model")
@@ -70,10 +71,18 @@ class _Kinematics:
     def __init__(self, model: pin.Model) -> None:
         self.model = model
         self.data = model.createData()
-        self.Z = self.data.J[3:6]
-        self.Zd = self.data.dJ[3:6]
+        self.Z = self._view(self.data.J, model.nv)
+        self.Zd = self._view(self.data.dJ, model.nv)
         self.ZT = self.Z.T
         self.ZdT = self.Zd.T
+
+    @staticmethod
+    def _view(J: np.ndarray, nv: int) -> np.ndarray:
+        # eigenpy hands a 6 x 1 matrix over as a (6,) vector: reshape, and make sure no copy was made.
+        Z = J[3:6].reshape(3, nv)
+        if not np.shares_memory(Z, J):
+            raise RuntimeError("cannot view the Pinocchio Jacobian without a copy")  # pragma: no cover
+        return Z
 
     def __reduce__(self) -> tuple[type[_Kinematics], tuple[pin.Model]]:
         return (_Kinematics, (self.model,))
