@@ -162,7 +162,7 @@ def machine() -> dict[str, str]:
     except Exception:
         info["jtfdi"] = "not importable"
     try:
-        git = ["git", "-C", str(HERE)]
+        git = ["git", "-C", str(HERE.parent)]
         rev = subprocess.run(
             [*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
         ).stdout.strip()
