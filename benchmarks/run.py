@@ -167,7 +167,8 @@ def machine() -> dict[str, str]:
             [*git, "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
         ).stdout.strip()
         dirty = subprocess.run(
-            [*git, "status", "--porcelain", "--", "jtfdi", "benchmarks"],
+            # The outputs of this run do not count.
+            [*git, "status", "--porcelain", "--", "jtfdi", "benchmarks", ":!*/RESULTS.md", ":!*.png"],
             capture_output=True,
             text=True,
             check=True,
