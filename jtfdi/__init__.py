@@ -7,6 +7,7 @@ URDF.
 """
 
 from .bounds import Bounds
+from .control import ComputedTorque, SineReference
 from .exceptions import (
     GainError,
     InputError,
@@ -18,32 +19,50 @@ from .exceptions import (
     RotorDataError,
     SimulationError,
 )
+from .faults import CustomFault, IntermittentFault, RampFault, SineFault, StepFault
+from .log import Log, load_log
+from .noise import Noise
+from .plant import AugmentedModel, Plant
 from .registry import example_robot_data_dir, known_robots, load
 from .robot import JointLimits, Robot, from_urdf
 from .rotors import RotorData
+from .simulate import simulate
 from .synthetic import random_chain, random_chain_urdf
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "AugmentedModel",
     "Bounds",
+    "ComputedTorque",
+    "CustomFault",
     "GainError",
     "InputError",
+    "IntermittentFault",
     "JointLimits",
     "JtfdiError",
+    "Log",
     "LogError",
     "ModelWarning",
+    "Noise",
+    "Plant",
+    "RampFault",
     "Robot",
     "RobotFileError",
     "RobotModelError",
     "RotorData",
     "RotorDataError",
     "SimulationError",
+    "SineFault",
+    "SineReference",
+    "StepFault",
     "__version__",
     "example_robot_data_dir",
     "from_urdf",
     "known_robots",
     "load",
+    "load_log",
     "random_chain",
     "random_chain_urdf",
+    "simulate",
 ]

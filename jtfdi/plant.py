@@ -1,0 +1,321 @@
+"""The ground-truth plant: link dynamics plus the exact rotor dynamics of ERRATA section 2.
+
+Two exact formulations live here, and one approximation:
+
+- `AugmentedModel`, the reference: each rotor is its own body (a revolute
+  joint on link `i-1` about `z_i`, added depth first just before joint `i`,
+  with only its polar inertia `Jr_i` and no mass), coupled to the chain by
+  `theta_i = N_i q_i`. The constraint is linear with a constant Jacobian `G`
+  (`G[rotor_i, i] = N_i`, `G[joint_i, i] = 1`), so the reduced dynamics are
+  `G^T M_aug G qdd + G^T b_aug(q, G qd) = tau` exactly. Slow (a 2n-body
+  model, a dense solve), used to check the fast one.
+- `Plant(robot, "exact")`, the fast exact plant. The kinetic energy of rotor
+  `i` is `1/2 Jr (z_i . w_{i-1} + N qd_i)^2` (`w_{i-1}` the angular velocity
+  of link `i-1`). Expanding the square, it equals the kinetic energy of a
+  polar inertia `N Jr` about `z_i` on link `i`, plus `(1 - N) Jr` about `z_i`
+  on link `i-1`, plus a joint armature `N (N - 1) Jr` on joint `i`. These
+  three are massless, so they add to the links' rotational inertias
+  wherever the axis passes. The equations of motion are linear in the
+  inertias, so the chain with those extra inertias has exactly the mass
+  matrix `M_links + T^T J T` and the rotor Coriolis terms, and Pinocchio's
+  ABA, RNEA and CRBA on it are exact: the split inertias may be negative,
+  but ABA only divides by the joint-space inertia of each subtree with its
+  parent fixed, which is physical (rotor `i` then spins at `N qd_i`).
+  `tests/test_plant.py` checks it against `AugmentedModel` on every arm.
+- `Plant(robot, "armature")`: Pinocchio's diagonal armature `J`, i.e. `T = I`;
+  it drops the rotor coupling (ERRATA section 2) and is here so users can
+  see the difference.
+"""
+
+from __future__ import annotations
+
+from typing import Literal, get_args
+
+import numpy as np
+import pinocchio as pin
+
+from .exceptions import InputError
+from .robot import Robot, check_vector
+
+RotorModel = Literal["exact", "armature"]
+ROTOR_MODELS: tuple[str, ...] = get_args(RotorModel)
+
+
+def _symmetric(M: np.ndarray) -> np.ndarray:
+    """Full matrix from Pinocchio's CRBA, which fills the upper triangle only."""
+    return np.triu(M) + np.triu(M, 1).T
+
+
+def local_axes(model: pin.Model) -> np.ndarray:
+    """Axis of each joint in its own frame (the angular part of its motion subspace).
+
+    Args:
+        model: a Pinocchio model of 1-DOF revolute joints.
+
+    Returns:
+        (njoints - 1, 3) unit axes; row i-1 is joint i's axis in frame i (and,
+        rotated by `jointPlacements[i]`, in frame i-1).
+    """
+    data = model.createData()
+    pin.computeJointJacobians(model, data, pin.neutral(model))
+    axes = np.empty((model.njoints - 1, 3))
+    for i in range(1, model.njoints):
+        J = pin.getJointJacobian(model, data, i, pin.ReferenceFrame.LOCAL)
+        axes[i - 1] = J[3:6, model.joints[i].idx_v]
+    return axes
+
+
+def _with_polar_inertia(inertia: pin.Inertia, axis: np.ndarray, value: float) -> pin.Inertia:
+    """`inertia` plus a massless polar inertia `value` about `axis` (may make it indefinite)."""
+    out = pin.Inertia(inertia)
+    # Assigning the attribute skips Pinocchio's positivity check: the split
+    # rotor inertias are indefinite on purpose (see the module docstring).
+    out.inertia = inertia.inertia + value * np.outer(axis, axis)
+    return out
+
+
+def check_rotor_model(rotor_model: object) -> RotorModel:
+    """Return `rotor_model` if it is one of `ROTOR_MODELS`, else raise `InputError`."""
+    if rotor_model not in ROTOR_MODELS:
+        raise InputError(f"`rotor_model` must be one of {', '.join(ROTOR_MODELS)}; got {rotor_model!r}")
+    return rotor_model  # type: ignore[return-value]
+
+
+class Plant:
+    """Rigid-body dynamics of the arm with its rotors, eq. (1) with the exact `M` of ERRATA 2.
+
+    `M(q) qdd + C(q, qd) qd + g(q) = tau`, `M = M_links + T^T J T` for
+    `rotor_model="exact"`, `M = M_links + diag(J)` for `"armature"`.
+    `tau` is the motor torque that reaches the joints (commanded plus
+    actuator fault), joint side: `N` times the torque of the motor.
+
+    Attributes:
+        robot: the robot.
+        rotor_model: `"exact"` or `"armature"`.
+        gravity: whether gravity acts.
+        model: the Pinocchio model whose ABA/RNEA/CRBA give these dynamics.
+    """
+
+    def __init__(self, robot: Robot, rotor_model: RotorModel = "exact", *, gravity: bool = True) -> None:
+        if not isinstance(robot, Robot):
+            raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
+        self.robot = robot
+        self.rotor_model: RotorModel = check_rotor_model(rotor_model)
+        self.gravity = bool(gravity)
+        n = robot.n
+        model = pin.Model(robot.model)
+        if not self.gravity:
+            model.gravity = pin.Motion.Zero()
+        if self.rotor_model == "armature":
+            model.armature = robot.J.copy()
+        else:
+            N = robot.gear_ratio
+            Jr = robot.rotor_inertia
+            axes = local_axes(robot.model)
+            for i in range(1, n + 1):
+                k = i - 1
+                model.inertias[i] = _with_polar_inertia(model.inertias[i], axes[k], N[k] * Jr[k])
+                if i > 1:
+                    # Joint i's axis is fixed in link i-1: rotate it into frame i-1.
+                    axis_parent = robot.model.jointPlacements[i].rotation @ axes[k]
+                    model.inertias[i - 1] = _with_polar_inertia(
+                        model.inertias[i - 1], axis_parent, (1.0 - N[k]) * Jr[k]
+                    )
+            model.armature = N * (N - 1.0) * Jr
+        self.model = model
+        self.data = model.createData()
+        self._J = robot.J.copy()
+        self._n = n
+        self._plain = not bool(robot.continuous.any())
+
+    def __repr__(self) -> str:
+        return f"Plant({self.robot.name!r}, rotor_model={self.rotor_model!r}, gravity={self.gravity})"
+
+    # ------------------------------------------------------------ internals
+    def _cfg(self, q: np.ndarray) -> np.ndarray:
+        return q if self._plain else self.robot.configuration(q)
+
+    def _fd(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Unchecked forward dynamics (hot loop); returns a fresh array."""
+        return pin.aba(self.model, self.data, self._cfg(q), v, tau).copy()
+
+    def _id(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """Unchecked inverse dynamics (hot loop); returns a fresh array."""
+        return pin.rnea(self.model, self.data, self._cfg(q), v, qdd).copy()
+
+    def _rotor_torque(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """`J (T qdd + Td qd)` = `J d/dt(T qd)`, eq. (5) (T = I for the armature model)."""
+        if self.rotor_model == "armature":
+            return self._J * qdd
+        T, Td = self.robot.T_and_Tdot(q, v)
+        return self._J * (T @ qdd + Td @ v)
+
+    # --------------------------------------------------------------- public
+    def _check(self, q: object, v: object, x: object, xname: str) -> tuple[np.ndarray, ...]:
+        n = self._n
+        return check_vector(q, n, "q"), check_vector(v, n, "v"), check_vector(x, n, xname)
+
+    def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Joint accelerations `qdd = M^-1 (tau - C qd - g)` (Pinocchio ABA).
+
+        Args:
+            q: (n,) joint angles [rad].
+            v: (n,) joint velocities [rad/s].
+            tau: (n,) motor torque reaching the joints, joint side (commanded plus fault) [N m].
+
+        Returns:
+            (n,) joint accelerations [rad/s^2].
+        """
+        q, v, tau = self._check(q, v, tau, "tau")
+        return self._fd(q, v, tau)
+
+    def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """Motor torque `tau = M qdd + C qd + g` that produces `qdd` (Pinocchio RNEA).
+
+        Args:
+            q: (n,) joint angles [rad].
+            v: (n,) joint velocities [rad/s].
+            qdd: (n,) joint accelerations [rad/s^2].
+
+        Returns:
+            (n,) joint-side motor torque [N m].
+        """
+        q, v, qdd = self._check(q, v, qdd, "qdd")
+        return self._id(q, v, qdd)
+
+    def joint_torque(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Link-side torque a joint torque sensor measures, corrected eq. (6) (ERRATA 2).
+
+        `tau_J = tau - J (T qdd + Td qd)` with `qdd` from `forward_dynamics`,
+        so that `J d/dt(T qd) = tau - tau_J`, eq. (5). For the armature
+        model `T = I`.
+
+        Args:
+            q: (n,) joint angles [rad].
+            v: (n,) joint velocities [rad/s].
+            tau: (n,) motor torque reaching the joints (commanded plus fault) [N m].
+
+        Returns:
+            (n,) sensed joint torque, without sensor faults or noise [N m].
+        """
+        q, v, tau = self._check(q, v, tau, "tau")
+        return tau - self._rotor_torque(q, v, self._fd(q, v, tau))
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """Joint-space inertia `M(q)` [kg m^2], (n, n) symmetric (Pinocchio CRBA)."""
+        q = check_vector(q, self._n, "q")
+        return _symmetric(pin.crba(self.model, self.data, self._cfg(q)))
+
+    def bias(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """Bias torque `C(q, qd) qd + g(q)` [N m], (n,)."""
+        q = check_vector(q, self._n, "q")
+        v = check_vector(v, self._n, "v")
+        return pin.nonLinearEffects(self.model, self.data, self._cfg(q), v).copy()
+
+    def kinetic_energy(self, q: np.ndarray, v: np.ndarray) -> float:
+        """Kinetic energy of links and rotors `1/2 qd^T M qd` [J]."""
+        v = check_vector(v, self._n, "v")
+        return 0.5 * float(v @ self.mass_matrix(q) @ v)
+
+    def potential_energy(self, q: np.ndarray) -> float:
+        """Gravitational potential energy of the links [J] (rotors are massless here; 0 without gravity)."""
+        q = check_vector(q, self._n, "q")
+        return float(pin.computePotentialEnergy(self.model, self.data, self._cfg(q)))
+
+
+class AugmentedModel:
+    """Reference plant: every rotor its own body, coupled by `theta_i = N_i q_i` (ERRATA 2).
+
+    Joints are added depth first (rotor `i`, then joint `i`, both children of
+    link `i-1`), which keeps each subtree contiguous as Pinocchio requires.
+    Rotor `i` has the placement of joint `i`, turns about the same axis and
+    has only its polar inertia `Jr_i` (its mass and transverse inertia belong
+    to link `i-1`). Everything is computed by Pinocchio's CRBA, RNEA and a
+    dense solve: slow, independent of `Plant`, and the basis of its tests.
+
+    Attributes:
+        robot: the robot.
+        model: the (2n)-joint Pinocchio model.
+        G: (2n, n) coupling Jacobian, `v_aug = G qd`.
+        rotor_v: (n,) velocity indices of the rotors in `model`.
+        joint_v: (n,) velocity indices of the joints in `model`.
+    """
+
+    def __init__(self, robot: Robot, *, gravity: bool = True) -> None:
+        src = robot.model
+        axes = local_axes(src)
+        model = pin.Model()
+        model.gravity = src.gravity if gravity else pin.Motion.Zero()
+        parent = 0
+        rotor_v, joint_v, rotor_q, joint_q = [], [], [], []
+        for i in range(1, src.njoints):
+            k = i - 1
+            rid = model.addJoint(
+                parent,
+                pin.JointModelRevoluteUnaligned(axes[k]),
+                src.jointPlacements[i],
+                f"rotor_{src.names[i]}",
+            )
+            rotor = pin.Inertia(0.0, np.zeros(3), robot.rotor_inertia[k] * np.outer(axes[k], axes[k]))
+            model.appendBodyToJoint(rid, rotor, pin.SE3.Identity())
+            jid = model.addJoint(parent, src.joints[i], src.jointPlacements[i], src.names[i])
+            model.appendBodyToJoint(jid, src.inertias[i], pin.SE3.Identity())
+            rotor_v.append(model.joints[rid].idx_v)
+            rotor_q.append(model.joints[rid].idx_q)
+            joint_v.append(model.joints[jid].idx_v)
+            joint_q.append(model.joints[jid].idx_q)
+            parent = jid
+        self.robot = robot
+        self.model = model
+        self.data = model.createData()
+        self.rotor_v = np.array(rotor_v)
+        self.joint_v = np.array(joint_v)
+        self._rotor_q = np.array(rotor_q)
+        self._joint_q = np.array(joint_q)
+        self._src_q = np.array([src.joints[i].idx_q for i in range(1, src.njoints)])
+        self._src_nq = np.array([src.joints[i].nq for i in range(1, src.njoints)])
+        n = robot.n
+        self.G = np.zeros((model.nv, n))
+        self.G[self.rotor_v, np.arange(n)] = robot.gear_ratio
+        self.G[self.joint_v, np.arange(n)] = 1.0
+
+    def configuration(self, q: np.ndarray) -> np.ndarray:
+        """Configuration of the augmented model: rotor angles `N_i q_i`, joints as in `robot`."""
+        q = check_vector(q, self.robot.n, "q")
+        cfg = self.robot.configuration(q)
+        out = np.empty(self.model.nq)
+        out[self._rotor_q] = self.robot.gear_ratio * q
+        for k in range(self.robot.n):
+            a, m = self._src_q[k], self._src_nq[k]
+            out[self._joint_q[k] : self._joint_q[k] + m] = cfg[a : a + m]
+        return out
+
+    def mass_matrix(self, q: np.ndarray) -> np.ndarray:
+        """`G^T M_aug G` [kg m^2], (n, n)."""
+        M = _symmetric(pin.crba(self.model, self.data, self.configuration(q)))
+        return self.G.T @ M @ self.G
+
+    def bias(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """`G^T b_aug(q, G qd)` [N m], (n,): Coriolis, centrifugal and gravity torques."""
+        v = check_vector(v, self.robot.n, "v")
+        return self.G.T @ pin.nonLinearEffects(self.model, self.data, self.configuration(q), self.G @ v)
+
+    def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """`qdd` [rad/s^2] by a dense solve of the projected dynamics (the naive way)."""
+        tau = check_vector(tau, self.robot.n, "tau")
+        return np.linalg.solve(self.mass_matrix(q), tau - self.bias(q, v))
+
+    def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """Generalised forces of every augmented joint, (2n,) [N m] (RNEA of the augmented model).
+
+        `result[joint_v]` are the link-side joint torques (what a joint torque
+        sensor measures), `result[rotor_v]` the motor torques on the rotors
+        (rotor side); `G^T result` is the joint-side motor torque.
+        """
+        v = check_vector(v, self.robot.n, "v")
+        qdd = check_vector(qdd, self.robot.n, "qdd")
+        return pin.rnea(self.model, self.data, self.configuration(q), self.G @ v, self.G @ qdd).copy()
+
+    def joint_torque(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Link-side joint torques under motor torque `tau`, (n,) [N m]."""
+        return self.inverse_dynamics(q, v, self.forward_dynamics(q, v, tau))[self.joint_v]

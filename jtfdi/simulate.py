@@ -1,0 +1,264 @@
+"""Simulated runs: the exact plant under motion control, with faults and noise, sampled into a `Log`.
+
+Sampling (what a digital controller with joint torque sensors sees):
+
+- `K = duration / dt` samples at `t_k = k dt`, `k = 0 .. K-1`; `duration` must
+  be a whole number of samples (to 1e-9 relative), else `InputError`.
+- At `t_k` the controller reads the true state and commands `tau_m_k`; the
+  torque reaching the joints, `tau_m_k + f(t_k) + motor noise_k`, is held
+  over `[t_k, t_k+1)` (zero-order hold; actuator faults are sampled with the
+  command), and the state is advanced by fixed-step RK4 (`substeps` steps).
+- The sensed joint torque at `t_k` is the corrected eq. (6) at the state of
+  `t_k` with the held torque, plus the sensor fault at `t_k` and noise;
+  `q_k` is the encoder reading of the true angle.
+
+So `J d/dt(T(q) qd) = tau_m + f + motor noise - tau_J_true` holds exactly at
+every sample (eq. (5)).
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import math
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+
+from .control import ComputedTorque, Controller, SineReference
+from .exceptions import InputError, SimulationError
+from .faults import Fault, check_faults, fault_signals
+from .log import Log
+from .noise import Noise
+from .plant import Plant, RotorModel, check_rotor_model
+from .robot import Robot, check_vector
+
+#: Relative tolerance on `duration / dt` being a whole number.
+DURATION_RTOL = 1e-9
+
+
+def sample_count(duration: float, dt: float) -> int:
+    """Number of samples `K = duration / dt` of a run.
+
+    Args:
+        duration: length of the run [s], > 0.
+        dt: sample period [s], > 0.
+
+    Returns:
+        `K >= 1`, with samples at `k dt`, `k = 0 .. K-1`.
+
+    Raises:
+        InputError: non-finite or non-positive values, or `duration` not a
+            whole number of `dt` to 1e-9 relative.
+    """
+    for name, x in (("duration", duration), ("dt", dt)):
+        if isinstance(x, bool) or not isinstance(x, (int, float, np.floating, np.integer)):
+            raise InputError(f"`{name}` must be a number, got {x!r}")
+        if not (math.isfinite(x) and x > 0):
+            raise InputError(f"`{name}` must be finite and > 0, got {x!r}")
+    ratio = float(duration) / float(dt)
+    K = round(ratio)
+    if K < 1 or abs(ratio - K) > DURATION_RTOL * ratio:
+        raise InputError(
+            f"`duration` = {duration!r} s is not a whole number of samples of `dt` = {dt!r} s "
+            f"(duration / dt = {ratio!r}); choose e.g. duration = {max(K, 1) * dt!r}"
+        )
+    return K
+
+
+def _check_int(value: object, name: str, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
+        raise InputError(f"`{name}` must be an int >= {low}, got {value!r}")
+    return int(value)
+
+
+def simulate(
+    robot: Robot,
+    duration: float,
+    dt: float = 1e-3,
+    controller: Controller | None = None,
+    faults: Iterable[Fault] = (),
+    noise: Noise | None = None,
+    q0: np.ndarray | None = None,
+    v0: np.ndarray | None = None,
+    seed: int = 0,
+    rotor_model: RotorModel = "exact",
+    *,
+    alpha: float = 0.1,
+    substeps: int = 1,
+    gravity: bool = True,
+    max_speed: float = 1e3,
+) -> Log:
+    """Simulate the arm with exact rotor dynamics under motion control, faults and noise.
+
+    Args:
+        robot: the robot.
+        duration: length of the run [s], a whole number of `dt` (see `sample_count`).
+        dt: sample period [s].
+        controller: `(t, q, v) -> tau_m` (n,) [N m], joint side, called once per
+            sample with the true state; default: `ComputedTorque` on this plant
+            tracking `SineReference.random(robot, q0=q0, alpha=alpha)` (seeded by `seed`).
+        faults: actuator and sensor faults (`StepFault`, `RampFault`, ...).
+        noise: sensor and motor noise (default: none).
+        q0: (n,) initial joint angles [rad] (default `robot.neutral()`).
+        v0: (n,) initial joint velocities [rad/s] (default zero).
+        seed: seeds the noise and the default reference.
+        rotor_model: `"exact"` (ERRATA 2) or `"armature"` (Pinocchio's diagonal approximation).
+        alpha: velocity bound of the default reference [rad/s].
+        substeps: RK4 steps per sample.
+        gravity: whether gravity acts.
+        max_speed: `||v||` above which the run is declared diverged [rad/s].
+
+    Returns:
+        The log: measured `q`, `tau_m`, `tau_J` and the truth.
+
+    Raises:
+        InputError: bad arguments, or a controller output of the wrong shape or not finite.
+        SimulationError: the state blew up (`||v|| > max_speed` or not finite).
+    """
+    if not isinstance(robot, Robot):
+        raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
+    K = sample_count(duration, dt)
+    dt = float(dt)
+    substeps = _check_int(substeps, "substeps", 1)
+    seed = _check_int(seed, "seed", 0)
+    rotor_model = check_rotor_model(rotor_model)
+    if isinstance(max_speed, bool) or not (isinstance(max_speed, (int, float)) and max_speed > 0):
+        raise InputError(f"`max_speed` must be a number > 0, got {max_speed!r}")
+    if noise is None:
+        noise = Noise()
+    elif not isinstance(noise, Noise):
+        raise InputError(f"`noise` must be a jtfdi.Noise, got {type(noise).__name__}")
+    if controller is not None and not callable(controller):
+        raise InputError(f"`controller` must be callable (t, q, v) -> tau_m, got {controller!r}")
+    n = robot.n
+    q = robot.neutral() if q0 is None else check_vector(q0, n, "q0").copy()
+    v = np.zeros(n) if v0 is None else check_vector(v0, n, "v0").copy()
+    faults = check_faults(robot, faults)
+    resolution = noise.resolution(n)
+
+    plant = Plant(robot, rotor_model, gravity=gravity)
+    t = np.arange(K) * dt
+    f, f_sensor = fault_signals(robot, faults, t)
+    noise_seed, reference_seed = np.random.SeedSequence(seed).spawn(2)
+    n_tau_J, n_tau_m = noise.sample(n, K, noise_seed)
+    default = controller is None
+    if controller is None:
+        reference = SineReference.random(robot, q0=q, alpha=alpha, rng=np.random.default_rng(reference_seed))
+        controller = ComputedTorque(plant, reference)
+
+    Q = np.empty((K, n))
+    V = np.empty((K, n))
+    TAU_M = np.empty((K, n))
+    TAU = np.empty((K, n))
+    A = np.empty((K, n))
+    disturbance = f + n_tau_m
+    h = dt / substeps
+    h2 = 0.5 * h
+    h6 = h / 6.0
+    fd = plant._fd
+    speed2 = float(max_speed) ** 2
+    table = _reference_table(controller, t) if default else None
+    for k in range(K):
+        Q[k] = q
+        V[k] = v
+        tk = float(t[k])
+        if table is not None:
+            assert isinstance(controller, ComputedTorque)
+            a_cmd = table[2][k] + controller.kd * (table[1][k] - v) + controller.kp * (table[0][k] - q)
+            tau_m = plant._id(q, v, a_cmd)
+        else:
+            tau_m = _checked_output(controller(tk, q.copy(), v.copy()), n, tk)
+        TAU_M[k] = tau_m
+        tau = tau_m + disturbance[k]
+        TAU[k] = tau
+        a1 = fd(q, v, tau)
+        A[k] = a1
+        if k == K - 1:
+            break
+        for s in range(substeps):
+            if s:
+                a1 = fd(q, v, tau)
+            q2 = q + h2 * v
+            v2 = v + h2 * a1
+            a2 = fd(q2, v2, tau)
+            q3 = q + h2 * v2
+            v3 = v + h2 * a2
+            a3 = fd(q3, v3, tau)
+            q4 = q + h * v3
+            v4 = v + h * a3
+            a4 = fd(q4, v4, tau)
+            q = q + h6 * (v + 2.0 * (v2 + v3) + v4)
+            v = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
+        vv = v @ v
+        if not vv <= speed2:
+            raise SimulationError(
+                f"simulation diverged at t = {t[k + 1]:.6g} s (sample {k + 1} of {K}): "
+                f"||v|| = {math.sqrt(vv) if math.isfinite(vv) else vv} rad/s exceeds max_speed = "
+                f"{max_speed} rad/s; the integration is unstable or the controller drives the arm "
+                f"away: reduce `dt`, raise `substeps`, or lower the controller gains"
+            )
+
+    tau_J_true = TAU - np.stack([plant._rotor_torque(Q[k], V[k], A[k]) for k in range(K)])
+    if not np.all(np.isfinite(tau_J_true)):
+        k = int(np.flatnonzero(~np.all(np.isfinite(tau_J_true), axis=1))[0])
+        raise SimulationError(
+            f"joint torque not finite at t = {t[k]:.6g} s (sample {k}): the dynamics are singular"
+        )
+    q_meas = Q.copy() if resolution is None else np.round(Q / resolution) * resolution
+    metadata: dict[str, Any] = {
+        "source": "jtfdi.simulate",
+        "jtfdi_version": _version(),
+        "duration": float(duration),
+        "rotor_model": rotor_model,
+        "gravity": bool(gravity),
+        "seed": seed,
+        "substeps": substeps,
+        "integrator": "RK4, zero-order hold of the torque over each sample",
+        "controller": "default ComputedTorque(kp=100, kd=20) on SineReference.random"
+        if default
+        else repr(controller),
+        "alpha": float(alpha) if default else None,
+        "noise": noise.to_dict(),
+        "faults": [fault.to_dict(robot) for fault in faults],
+        "gear_ratio": robot.gear_ratio.tolist(),
+        "rotor_inertia": robot.rotor_inertia.tolist(),
+    }
+    return Log(
+        t=t,
+        q=q_meas,
+        tau_m=TAU_M,
+        tau_J=tau_J_true + f_sensor + n_tau_J,
+        robot=robot.name,
+        joint_names=robot.joint_names,
+        dt=dt,
+        q_true=Q,
+        v_true=V,
+        tau_J_true=tau_J_true,
+        f=f,
+        f_sensor=f_sensor,
+        tau_m_noise=n_tau_m,
+        fault_labels=tuple(fault.describe(robot) for fault in faults),
+        metadata=metadata,
+    )
+
+
+def _reference_table(controller: Controller, t: np.ndarray) -> tuple[np.ndarray, ...] | None:
+    """Tabulate the default controller's reference at all sample times (same values, faster)."""
+    if not (isinstance(controller, ComputedTorque) and isinstance(controller.reference, SineReference)):
+        return None
+    return controller.reference.sample(t)
+
+
+def _checked_output(tau_m: object, n: int, t: float) -> np.ndarray:
+    try:
+        return check_vector(tau_m, n, "controller(t, q, v)").copy()
+    except InputError as err:
+        raise InputError(f"{err} (at t = {t} s)") from err
+
+
+def _version() -> str:
+    try:
+        return importlib.metadata.version("jtfdi")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
