@@ -21,7 +21,7 @@ from .exceptions import InputError
 
 
 def uniform_ball(rng: np.random.Generator, size: int, n: int, radius: float) -> np.ndarray:
-    """Samples uniform in the n-ball `||x|| <= radius`.
+    """Samples uniform in the n-ball `||x|| <= radius` (the bound holds in floating point).
 
     A Gaussian direction scaled by `radius U^(1/n)`, `U` uniform on [0, 1).
 
@@ -39,7 +39,8 @@ def uniform_ball(rng: np.random.Generator, size: int, n: int, radius: float) -> 
     x = rng.standard_normal((size, n))
     norm = np.linalg.norm(x, axis=1, keepdims=True)
     norm[norm == 0.0] = 1.0
-    r = radius * rng.random((size, 1)) ** (1.0 / n)
+    # The factor 1 - 1e-12 keeps ||x|| <= radius despite rounding (statistically invisible).
+    r = radius * (1.0 - 1e-12) * rng.random((size, 1)) ** (1.0 / n)
     return x / norm * r
 
 

@@ -150,6 +150,48 @@ class Plant:
         T, Td = self.robot.T_and_Tdot(q, v)
         return self._J * (T @ qdd + Td @ v)
 
+    def rotor_torques(
+        self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray, *, block: int = 4096
+    ) -> np.ndarray:
+        """`J (T qdd + Td qd)` along a trajectory, eq. (5): one kinematics pass per sample, batched algebra.
+
+        `T = I + tril(Z^T Z, -1) / N_i`, `Td = tril(Zd^T Z + Z^T Zd, -1) / N_i`
+        (ERRATA 1) with `Z`, `Zd` the angular rows of Pinocchio's Jacobian and
+        its time variation; `T = I`, `Td = 0` for the armature model.
+
+        Args:
+            q: (K, n) joint angles [rad].
+            v: (K, n) joint velocities [rad/s].
+            qdd: (K, n) joint accelerations [rad/s^2].
+            block: samples per batch (bounds the (block, n, n) temporaries).
+
+        Returns:
+            (K, n) rotor torques seen at the joints [N m]; `tau - tau_J` of eq. (6).
+        """
+        if self.rotor_model == "armature":
+            return self._J * qdd
+        K, n = qdd.shape
+        mask = np.tril(np.ones((n, n)), -1) / self.robot.gear_ratio[:, None]
+        out = np.empty((K, n))
+        Z = np.empty((min(block, K), 3, n))
+        Zd = np.empty_like(Z)
+        model, data = self.model, self.data
+        for start in range(0, K, block):
+            stop = min(start + block, K)
+            for k in range(start, stop):
+                pin.computeJointJacobiansTimeVariation(model, data, self._cfg(q[k]), v[k])
+                Z[k - start] = data.J[3:6]
+                Zd[k - start] = data.dJ[3:6]
+            z, zd = Z[: stop - start], Zd[: stop - start]
+            ZtZ = np.einsum("kai,kaj->kij", z, z) * mask
+            W = np.einsum("kai,kaj->kij", zd, z)
+            Tdot = (W + W.transpose(0, 2, 1)) * mask
+            a, w = qdd[start:stop], v[start:stop]
+            out[start:stop] = self._J * (
+                a + np.einsum("kij,kj->ki", ZtZ, a) + np.einsum("kij,kj->ki", Tdot, w)
+            )
+        return out
+
     # --------------------------------------------------------------- public
     def _check(self, q: object, v: object, x: object, xname: str) -> tuple[np.ndarray, ...]:
         n = self._n

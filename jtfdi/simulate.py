@@ -199,7 +199,7 @@ def simulate(
                 f"away: reduce `dt`, raise `substeps`, or lower the controller gains"
             )
 
-    tau_J_true = TAU - np.stack([plant._rotor_torque(Q[k], V[k], A[k]) for k in range(K)])
+    tau_J_true = TAU - plant.rotor_torques(Q, V, A)
     if not np.all(np.isfinite(tau_J_true)):
         k = int(np.flatnonzero(~np.all(np.isfinite(tau_J_true), axis=1))[0])
         raise SimulationError(
@@ -215,9 +215,7 @@ def simulate(
         "seed": seed,
         "substeps": substeps,
         "integrator": "RK4, zero-order hold of the torque over each sample",
-        "controller": "default ComputedTorque(kp=100, kd=20) on SineReference.random"
-        if default
-        else repr(controller),
+        "controller": _describe(controller, default),
         "alpha": float(alpha) if default else None,
         "noise": noise.to_dict(),
         "faults": [fault.to_dict(robot) for fault in faults],
@@ -248,6 +246,16 @@ def _reference_table(controller: Controller, t: np.ndarray) -> tuple[np.ndarray,
     if not (isinstance(controller, ComputedTorque) and isinstance(controller.reference, SineReference)):
         return None
     return controller.reference.sample(t)
+
+
+def _describe(controller: Controller, default: bool) -> str:
+    """A stable description (no memory addresses, so equal runs have equal metadata)."""
+    if default:
+        return "default: ComputedTorque(kp=100, kd=20) tracking SineReference.random"
+    if isinstance(controller, ComputedTorque):
+        return repr(controller)
+    name = getattr(controller, "__qualname__", type(controller).__qualname__)
+    return f"{getattr(controller, '__module__', type(controller).__module__)}.{name}"
 
 
 def _checked_output(tau_m: object, n: int, t: float) -> np.ndarray:

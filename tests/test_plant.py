@@ -204,6 +204,20 @@ def test_power_balance_with_torque(name: str) -> None:
     assert abs(change - work) < 1e-8 * scale
 
 
+@pytest.mark.parametrize("name", ["wrist3", "kinova", "talos_left_arm"])
+def test_batched_rotor_torques_match_robot_T_and_Tdot(name: str) -> None:
+    r = geared(name)
+    rng = np.random.default_rng(8)
+    Q = np.stack([r.random_q(rng) for _ in range(10)])
+    V, A = rng.normal(size=(10, r.n)), rng.normal(size=(10, r.n))
+    expected = np.stack([r.J * (r.T(q) @ a + r.Tdot(q, v) @ v) for q, v, a in zip(Q, V, A, strict=True)])
+    for block in (3, 4096):
+        np.testing.assert_allclose(
+            Plant(r).rotor_torques(Q, V, A, block=block), expected, rtol=1e-12, atol=1e-15
+        )
+    np.testing.assert_array_equal(Plant(r, "armature").rotor_torques(Q, V, A), r.J * A)
+
+
 def test_gravity_switch(wrist: jtfdi.Robot) -> None:
     q = np.array([0.1, 0.4, 0.2])
     assert np.abs(Plant(wrist).bias(q, np.zeros(3))).max() > 0.01

@@ -9,6 +9,7 @@ import pytest
 from conftest import ARMS, robot
 
 import jtfdi
+from jtfdi.noise import uniform_ball
 from jtfdi.plant import AugmentedModel
 from jtfdi.simulate import sample_count
 
@@ -108,6 +109,17 @@ def test_bounded_noise_stays_in_the_ball_and_fills_it() -> None:
         panda.J * (panda.T(q) @ aug.forward_dynamics(q, v, tau) + panda.Tdot(q, v) @ v),
         atol=1e-10,
     )
+
+
+@pytest.mark.parametrize("n", [1, 3, 7])
+def test_uniform_ball_statistics(n: int) -> None:
+    x = uniform_ball(np.random.default_rng(0), 20000, n, 2.0)
+    r = np.linalg.norm(x, axis=1)
+    assert r.max() <= 2.0
+    # P(||x|| <= s) = (s / 2)^n; mean direction zero; each quantile within sampling error.
+    for p in (0.1, 0.5, 0.9):
+        assert np.quantile(r, p) == pytest.approx(2.0 * p ** (1 / n), rel=0.03)
+    assert np.abs(x.mean(axis=0)).max() < 0.05
 
 
 def test_encoder_quantisation() -> None:
