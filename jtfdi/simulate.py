@@ -13,7 +13,8 @@ Sampling (what a digital controller with joint torque sensors sees):
   `q_k` is the encoder reading of the true angle.
 
 So `J d/dt(T(q) qd) = tau_m + f + motor noise - tau_J_true` holds exactly at
-every sample (eq. (5)).
+every sample (eq. (5)). The plant does not enforce joint limits (the
+controller keeps the motion inside them) and has no friction.
 """
 
 from __future__ import annotations

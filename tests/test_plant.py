@@ -129,6 +129,24 @@ def test_coriolis_from_the_lagrangian_by_finite_differences(name: str) -> None:
         np.testing.assert_allclose(Cv, expected, rtol=0, atol=1e-6 * (1 + np.abs(expected).max()))
 
 
+@pytest.mark.parametrize("name", ["wrist3", "panda"])
+def test_printed_eq6_is_wrong_corrected_eq6_is_right(name: str) -> None:
+    """Printed (6): tau_m + f + J T M^-1 (tau - C qd - g); ERRATA: tau - J (T qdd + Td qd)."""
+    r = geared(name)
+    plant, aug = Plant(r), AugmentedModel(r)
+    for q, v, tau in states(r, 9, 2):
+        truth = aug.joint_torque(q, v, tau)
+        qdd = aug.forward_dynamics(q, v, tau)
+        T, Td = r.T(q), r.Tdot(q, v)
+        printed = tau + r.J * (T @ qdd)
+        corrected = tau - r.J * (T @ qdd + Td @ v)
+        np.testing.assert_allclose(corrected, truth, rtol=0, atol=1e-10 * (1 + np.abs(tau).max()))
+        np.testing.assert_allclose(
+            plant.joint_torque(q, v, tau), truth, rtol=0, atol=1e-10 * (1 + np.abs(tau).max())
+        )
+        assert np.abs(printed - truth).max() > 1e-3 * np.abs(r.J * (T @ qdd)).max()
+
+
 def test_armature_plant_drops_the_coupling(wrist: jtfdi.Robot) -> None:
     plant = Plant(wrist, "armature")
     q = np.array([0.3, 0.7, -0.2])

@@ -83,6 +83,10 @@ def test_same_seed_same_log_other_seed_other_noise() -> None:
         np.testing.assert_array_equal(x, b.signals()[name])
     assert not np.array_equal(a.tau_J, c.tau_J)
     assert a.metadata == b.metadata
+    # A user controller is described without memory addresses: equal runs, equal metadata.
+    x = jtfdi.simulate(wrist, 0.01, controller=lambda t, q, v: np.zeros(3))
+    y = jtfdi.simulate(wrist, 0.01, controller=lambda t, q, v: np.zeros(3))
+    assert x.metadata == y.metadata and "0x" not in x.metadata["controller"]
 
 
 def test_bounded_noise_stays_in_the_ball_and_fills_it() -> None:
