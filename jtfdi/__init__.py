@@ -8,6 +8,7 @@ URDF.
 
 from .bounds import Bounds
 from .control import ComputedTorque, SineReference
+from .diagnose import Diagnosis, diagnose
 from .exceptions import (
     GainError,
     InputError,
@@ -22,12 +23,14 @@ from .exceptions import (
 from .faults import CustomFault, IntermittentFault, RampFault, SineFault, StepFault
 from .log import Log, load_log
 from .noise import Noise
+from .observer import Detector, FaultEvent, Step
 from .plant import AugmentedModel, Plant
 from .registry import example_robot_data_dir, known_robots, load
 from .robot import JointLimits, Robot, from_urdf
 from .rotors import RotorData
 from .simulate import simulate
 from .synthetic import random_chain, random_chain_urdf
+from .thresholds import ThresholdConstants
 
 __version__ = "0.1.0"
 
@@ -36,6 +39,9 @@ __all__ = [
     "Bounds",
     "ComputedTorque",
     "CustomFault",
+    "Detector",
+    "Diagnosis",
+    "FaultEvent",
     "GainError",
     "InputError",
     "IntermittentFault",
@@ -55,8 +61,11 @@ __all__ = [
     "SimulationError",
     "SineFault",
     "SineReference",
+    "Step",
     "StepFault",
+    "ThresholdConstants",
     "__version__",
+    "diagnose",
     "example_robot_data_dir",
     "from_urdf",
     "known_robots",

@@ -7,6 +7,7 @@ import sys
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from .exceptions import JtfdiError
 from .registry import known_robots, load
@@ -59,6 +60,151 @@ def robot_from_args(args: argparse.Namespace) -> Robot:
     )
 
 
+FAULT_KINDS = ("step", "ramp", "sine", "intermittent", "sensor")
+
+
+def parse_fault(text: str) -> Any:
+    """A fault from `JOINT:AMPLITUDE@TIME[:KIND]` (JOINT: name or 0-based index).
+
+    KIND is `step` (default), `ramp` (AMPLITUDE is the rate [N m/s]), `sine`
+    (1 Hz), `intermittent` (1 s period, half on) or `sensor` (a step bias of
+    the torque sensor instead of the actuator).
+    """
+    from .faults import IntermittentFault, RampFault, SineFault, StepFault
+
+    head, sep, tail = text.partition("@")
+    joint_text, sep2, amp_text = head.rpartition(":")
+    if not sep or not sep2 or not joint_text:
+        raise JtfdiError(f"--fault {text!r}: expected JOINT:AMPLITUDE@TIME[:KIND], e.g. 3:2.0@1.0")
+    time_text, _, kind = tail.partition(":")
+    kind = kind or "step"
+    if kind not in FAULT_KINDS:
+        raise JtfdiError(f"--fault {text!r}: unknown kind {kind!r}; kinds are {', '.join(FAULT_KINDS)}")
+    try:
+        amplitude, t0 = float(amp_text), float(time_text)
+    except ValueError as err:
+        raise JtfdiError(f"--fault {text!r}: AMPLITUDE and TIME must be numbers") from err
+    joint: int | str = int(joint_text) if joint_text.lstrip("-").isdigit() else joint_text
+    if kind == "ramp":
+        return RampFault(joint, amplitude, t0)
+    if kind == "sine":
+        return SineFault(joint, amplitude, 1.0, t0)
+    if kind == "intermittent":
+        return IntermittentFault(joint, amplitude, t0, 1.0, 0.5)
+    if kind == "sensor":
+        return StepFault(joint, amplitude, t0, kind="sensor")
+    return StepFault(joint, amplitude, t0)
+
+
+def add_detector_options(parser: argparse.ArgumentParser) -> None:
+    """Observer and threshold options, shared by `diagnose` and `view`."""
+    parser.add_argument("--k", type=float, default=10.0, help="observer gain k [1/s] (default 10)")
+    parser.add_argument("--L", type=float, default=10.0, help="observer gain L [1/s] (default 10)")
+    parser.add_argument("--alpha", type=float, default=0.1, help="velocity bound [rad/s] (default 0.1)")
+    parser.add_argument(
+        "--noise-bound", type=float, default=None, help="c_n [N m] (default: the --noise of the run, else 0)"
+    )
+
+
+def add_run_options(parser: argparse.ArgumentParser) -> None:
+    """Simulation options, shared by `simulate` and `view`."""
+    parser.add_argument(
+        "--fault",
+        action="append",
+        default=[],
+        metavar="JOINT:AMPLITUDE@TIME[:KIND]",
+        help=f"add a fault (repeatable); KIND: {', '.join(FAULT_KINDS)}",
+    )
+    parser.add_argument(
+        "--noise", type=float, default=0.0, help="bound c_n of the torque-sensor noise norm [N m] (default 0)"
+    )
+    parser.add_argument("--duration", type=float, default=5.0, help="run length [s] (default 5)")
+    parser.add_argument("--dt", type=float, default=1e-3, help="sample period [s] (default 1e-3)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of noise and reference (default 0)")
+
+
+def _simulate_from_args(robot: Robot, args: argparse.Namespace) -> Any:
+    from .noise import Noise
+    from .simulate import simulate
+
+    faults = [parse_fault(f) for f in args.fault]
+    with Progress(f"simulating {args.duration:g} s of {robot.name}", args.duration > 1.0):
+        return simulate(
+            robot, args.duration, args.dt, faults=faults, noise=Noise(torque_bound=args.noise), seed=args.seed
+        )
+
+
+def _diagnose_from_args(robot: Robot, log: Any, args: argparse.Namespace, noise: float) -> Any:
+    from .diagnose import diagnose
+
+    bound = noise if args.noise_bound is None else args.noise_bound
+    return diagnose(robot, log, k=args.k, L=args.L, alpha=args.alpha, noise_bound=bound)
+
+
+def _print_events(d: Any) -> None:
+    if not d.events:
+        print("no fault detected")
+    for e in d.events:
+        state = "settled" if e.settled else "not settled"
+        print(
+            f"fault on joint {e.joint} ({e.joint_name}) at t = {e.t:.4f} s, "
+            f"f ~ {e.amplitude:.4g} N m ({state}, bound +-{e.amplitude_bound:.3g})"
+        )
+
+
+class Progress:
+    """A one-line progress note on stderr for work longer than a second."""
+
+    def __init__(self, label: str, show: bool) -> None:
+        self.label, self.show = label, show and sys.stderr.isatty()
+
+    def __enter__(self) -> Progress:
+        if self.show:
+            print(f"{self.label} ...", end="", file=sys.stderr, flush=True)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self.show:
+            print(" done", file=sys.stderr, flush=True)
+
+
+def _cmd_simulate(args: argparse.Namespace) -> int:
+    robot = robot_from_args(args)
+    log = _simulate_from_args(robot, args)
+    path = log.save(args.out)
+    faults = ", ".join(log.fault_labels) or "none"
+    print(f"wrote {path} ({len(log.t)} samples of {robot.name}, faults: {faults})")
+    return 0
+
+
+def _cmd_diagnose(args: argparse.Namespace) -> int:
+    from .log import load_log
+    from .plots import close
+
+    log = load_log(args.log)
+    args.robot = args.robot or log.robot
+    robot = robot_from_args(args)
+    noise = float(log.metadata.get("noise", {}).get("torque_bound", 0.0)) if hasattr(log, "metadata") else 0.0
+    d = _diagnose_from_args(robot, log, args, noise)
+    _print_events(d)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        close(d.plot(out / "diagnosis.png"))
+        print(f"wrote {out / 'diagnosis.png'}")
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from .reproduce import reproduce, summary_table
+
+    with Progress("reproducing the paper's example", True):
+        rows = reproduce(args.out)
+    print(summary_table(rows))
+    print(f"wrote {args.out}/fig2.png, fig3.png, fig4.png, fig_fault_free.png, summary.md, summary.json")
+    return 0
+
+
 def _cmd_info(args: argparse.Namespace) -> int:
     from .report import info_text
 
@@ -88,6 +234,45 @@ def build_parser() -> argparse.ArgumentParser:
     add_robot_options(p, positional=True)
     p.add_argument("--no-bounds", action="store_true", help="skip the workspace bounds")
     p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser(
+        "simulate",
+        help="simulate a robot with exact rotor dynamics, faults and noise; save the log",
+        description="Simulate a robot under motion control with faults and noise, and save the log "
+        "(NPZ or CSV, by the suffix of --out).",
+        epilog="example: jtfdi simulate --robot panda --fault 3:2.0@1.0 --noise 0.05 --duration 3 "
+        "--out panda.npz",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_robot_options(p)
+    add_run_options(p)
+    p.add_argument("--out", default="run.npz", help="log file, .npz or .csv (default run.npz)")
+    p.set_defaults(func=_cmd_simulate)
+
+    p = sub.add_parser(
+        "diagnose",
+        help="run the detector over a saved log and print the events",
+        description="Run the observer, thresholds and signatures over a saved log (NPZ or CSV).",
+        epilog="example: jtfdi diagnose panda.npz --noise-bound 0.05 --out diagnosis/",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("log", help="log file (.npz or .csv)")
+    add_robot_options(p)
+    p.set_defaults(robot=None)
+    add_detector_options(p)
+    p.add_argument("--out", help="folder for the diagnosis figure")
+    p.set_defaults(func=_cmd_diagnose)
+
+    p = sub.add_parser(
+        "reproduce",
+        help="the paper's example: wrist, three step faults and a fault-free run",
+        description="Reproduce the paper's section 5 on robots/wrist3.urdf: figures fig2-4.png, "
+        "summary.md and summary.json in --out.",
+        epilog="example: jtfdi reproduce --out jtfdi-out",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--out", default="jtfdi-out", help="output folder (default jtfdi-out)")
+    p.set_defaults(func=_cmd_reproduce)
     return parser
 
 

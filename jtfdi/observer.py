@@ -1,0 +1,492 @@
+"""The 2n-order velocity observer of eq. (10), its residuals, thresholds and signatures (streaming).
+
+Observer, ERRATA section 3 (w form, no joint velocity used):
+
+    J T(q) wd + J Td(q, v) v + J T k w + J T k^2 q = tau_m - tau_J,   v = w + k q
+    d(q_hat)/dt = L q_tilde + v,                                       q_tilde = q - q_hat
+
+Solved for `wd` with `a = T(q)^-1 (J^-1 (tau_m - tau_J) - Td(q, v) v)`, each
+joint is a linear system driven by `e = a - k^2 q` and `q`:
+
+    wd     = -k w + e
+    q_hat' = w - L q_hat + (k + L) q
+
+Discretisation: between two samples the inputs `e` and `q` are taken linear
+(first-order hold) and the linear system is integrated exactly (matrix
+exponential of the augmented system). `a_j` is evaluated at sample j with
+the velocity estimate of the previous sample in the small `Td(q, v) v` term
+(its value at sample j is what the step computes). The time step comes from
+`t`, so irregular sampling is handled exactly.
+
+Signatures, eqs. (27)-(30) corrected: `h_i = |q_tilde_i| >= l_i(t)` (or
+`|s_i| >= ||s|| bound` with measured velocity), `r_i = h_i AND NOT h_j, j < i`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+from scipy.linalg import expm
+from scipy.linalg.blas import dtrsv as _dtrsv
+
+from .exceptions import InputError
+from .robot import Robot, check_vector
+from .thresholds import ThresholdConstants, threshold_constants
+
+VELOCITY_MODES = (None, "measured")
+
+
+@dataclass(frozen=True)
+class FaultEvent:
+    """A fault isolated to one joint: the first sample at which its signature r_i = 1.
+
+    Attributes:
+        joint: 0-based index of the faulty joint.
+        joint_name: its name.
+        t: time of the first sample with r_i = 1 [s].
+        amplitude: fault estimate f_i ~ J_i k L_i q_tilde_i over the settled samples
+            seen so far (ERRATA section 5) [N m]; from the latest sample while not settled.
+        amplitude_std: sample standard deviation of that estimate over the window [N m]
+            (NaN with fewer than two settled samples).
+        amplitude_bound: guaranteed bound of the estimate's error from the torque bound,
+            J_i k A [N m].
+        settled: whether the window after the settling time holds any sample.
+        samples: number of samples in the estimate.
+    """
+
+    joint: int
+    joint_name: str
+    t: float
+    amplitude: float
+    amplitude_std: float
+    amplitude_bound: float
+    settled: bool
+    samples: int
+
+
+@dataclass(frozen=True)
+class Step:
+    """What the detector computed at one sample.
+
+    Attributes:
+        t: sample time [s].
+        q_tilde: (n,) residual q - q_hat [rad].
+        threshold: (n,) threshold l_i(t) of the residual used (eq. 40, or eq. 39 with
+            measured velocity) [rad or rad/s].
+        h: (n,) bool, residual at or above its threshold (eq. 28/30).
+        r: (n,) bool, signature (eq. 27).
+        v: (n,) observer velocity estimate [rad/s].
+        s: (n,) composite error qd - v with measured velocity, else None [rad/s].
+        events: events first raised at this sample.
+    """
+
+    t: float
+    q_tilde: np.ndarray
+    threshold: np.ndarray
+    h: np.ndarray
+    r: np.ndarray
+    v: np.ndarray
+    s: np.ndarray | None = None
+    events: tuple[FaultEvent, ...] = ()
+
+
+def foh_matrices(k: float, L: np.ndarray, h: float) -> np.ndarray:
+    """Exact first-order-hold discretisation of each joint's observer, for a step h.
+
+    Per joint, state x = (w, q_hat), inputs p = (e, q), `x' = A x + B p` with
+    `A = [[-k, 0], [1, -L]]`, `B = [[1, 0], [0, k + L]]`, and `p` linear over
+    the step: `x1 = Phi x0 + Ga p0 + Gb (p1 - p0)`.
+
+    Args:
+        k: observer gain [1/s].
+        L: (n,) gains [1/s].
+        h: step [s] (> 0).
+
+    Returns:
+        (n, 2, 6) array `[Phi, Ga - Gb, Gb]`, so that `x1 = M @ (x0, p0, p1)`.
+    """
+    n = L.shape[0]
+    M = np.zeros((n, 6, 6))
+    M[:, 0, 0] = -k
+    M[:, 1, 0] = 1.0
+    M[:, 1, 1] = -L
+    M[:, 0, 2] = 1.0
+    M[:, 1, 3] = k + L
+    M[:, 2, 4] = 1.0 / h
+    M[:, 3, 5] = 1.0 / h
+    E = expm(M * h)
+    Phi, Ga, Gb = E[:, :2, :2], E[:, :2, 2:4], E[:, :2, 4:6]
+    return np.concatenate([Phi, Ga - Gb, Gb], axis=2)
+
+
+def sample_torque_bound(
+    robot_J: np.ndarray, T_max: float, alpha: float, k: float, L: np.ndarray, h: float
+) -> float:
+    """Equivalent rotor torque bound of the discretisation error for a sample period h [N m].
+
+    Over one sample the observer's velocity estimate moves at the rate of its
+    fastest pole, `k + max(L)`; at the velocity bound `alpha` the held and
+    interpolated inputs then differ from the true ones by at most about
+    `alpha (k + max L) h` in velocity per unit time, an equivalent torque of
+    `max(J) T_max alpha (k + max L) h`. This is an engineering bound (it
+    assumes motion slower than the observer), checked in the tests to exceed
+    the discretisation error actually seen by more than an order of magnitude.
+
+    Args:
+        robot_J: (n,) joint-side rotor inertias [kg m^2].
+        T_max: bound of ||T|| [-].
+        alpha: velocity bound [rad/s].
+        k: observer gain [1/s].
+        L: (n,) gains [1/s].
+        h: sample period [s].
+
+    Returns:
+        c_d [N m].
+    """
+    return float(np.max(robot_J) * T_max * alpha * (k + np.max(L)) * h)
+
+
+@lru_cache(maxsize=256)
+def _foh_cached(k: float, L: tuple[float, ...], h: float) -> np.ndarray:
+    """The per-joint FOH matrices as one (2n, 6n) map of (w, q_hat, e0, q0, e1, q1)."""
+    F = foh_matrices(k, np.array(L), h)
+    n = len(L)
+    big = np.zeros((2 * n, 6 * n))
+    idx = np.arange(n)
+    for row in range(2):
+        for col in range(6):
+            big[row * n + idx, col * n + idx] = F[:, row, col]
+    return big
+
+
+@dataclass
+class _EventState:
+    joint: int
+    t: float
+    window: list[float] = field(default_factory=list)
+    latest: float = math.nan
+
+
+class Detector:
+    """Streaming fault detector: observer (10), residuals, thresholds (40) and signatures (27).
+
+    Args:
+        robot: the robot model.
+        k: observer gain k > 0 [1/s].
+        L: observer gains L_i > 0, scalar or (n,) [1/s].
+        alpha: joint velocity bound of the fault-free motion, ||qd|| <= alpha [rad/s].
+        noise_bound: c_n >= 0, bound of the norm of every unmodelled rotor-side torque
+            (sensor noise, friction left after compensation) [N m].
+        velocity: None (velocity not measured: residual q_tilde, threshold eq. 40) or
+            "measured" (`update` takes `qd`; residual s = qd - v, threshold eq. 39).
+        sample_period: period used for the discretisation bound c_d [s]; default: the
+            largest step seen so far.
+        sample_torque_bound: c_d [N m], overriding the default bound from the period.
+        bounds: workspace bounds (default `robot.bounds()`).
+
+    Raises:
+        InputError: non-positive gains, negative noise bound, wrong shapes.
+        GainError: gains too low for any beta > 0 (ERRATA section 4).
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        k: float = 10.0,
+        L: float | np.ndarray = 10.0,
+        alpha: float = 0.1,
+        noise_bound: float = 0.0,
+        velocity: str | None = None,
+        *,
+        sample_period: float | None = None,
+        sample_torque_bound: float | None = None,
+        bounds: object | None = None,
+    ) -> None:
+        self.robot = robot
+        n = robot.n
+        if velocity not in VELOCITY_MODES:
+            raise InputError(f"`velocity` must be None or 'measured', got {velocity!r}")
+        self.velocity = velocity
+        self.k = float(k)
+        if not (math.isfinite(self.k) and self.k > 0):
+            raise InputError(f"`k` must be finite and > 0, got {k!r}")
+        L_arr = (
+            np.broadcast_to(np.asarray(L, dtype=float), (n,)).copy()
+            if np.ndim(L) == 0
+            else np.asarray(L, dtype=float)
+        )
+        if L_arr.shape != (n,):
+            raise InputError(f"`L` must be a scalar or have shape ({n},), got {L_arr.shape}")
+        if not np.all(np.isfinite(L_arr) & (L_arr > 0)):
+            raise InputError(f"`L` must be finite and > 0, got {L_arr}")
+        self.L = L_arr
+        nb = float(noise_bound)
+        if not (math.isfinite(nb) and nb >= 0):
+            raise InputError(f"`noise_bound` must be finite and >= 0, got {noise_bound!r}")
+        self.noise_bound = nb
+        if not (math.isfinite(float(alpha)) and float(alpha) > 0):
+            raise InputError(f"`alpha` must be finite and > 0, got {alpha!r}")
+        self.alpha = float(alpha)
+        if sample_period is not None and not (math.isfinite(sample_period) and sample_period > 0):
+            raise InputError(f"`sample_period` must be finite and > 0, got {sample_period!r}")
+        if sample_torque_bound is not None and not (
+            math.isfinite(sample_torque_bound) and sample_torque_bound >= 0
+        ):
+            raise InputError(f"`sample_torque_bound` must be finite and >= 0, got {sample_torque_bound!r}")
+        self._fixed_cd = sample_torque_bound
+        self._period = sample_period
+        self.bounds = bounds if bounds is not None else robot.bounds()
+        self._J = robot.J
+        self._Jinv = 1.0 / robot.J
+        self._k2 = self.k**2
+        self._L_key = tuple(self.L.tolist())
+        # Constants with c_d of the given period (or 0 until a step is seen).
+        self._constants = self._make_constants(self._cd_for(sample_period or 0.0))
+        self._t0: float | None = None
+        self.reset_pending = True
+        self._events: dict[int, _EventState] = {}
+
+    # ---------------------------------------------------------------- constants
+    def _cd_for(self, h: float) -> float:
+        if self._fixed_cd is not None:
+            return float(self._fixed_cd)
+        return sample_torque_bound(self._J, self.bounds.T_max, self.alpha, self.k, self.L, h)  # type: ignore[attr-defined]
+
+    def _make_constants(self, cd: float, s0: float | None = None) -> ThresholdConstants:
+        return threshold_constants(
+            self.bounds,  # type: ignore[arg-type]
+            self._J,
+            k=self.k,
+            L=self.L,
+            alpha=self.alpha,
+            noise_bound=self.noise_bound,
+            sample_torque_bound=cd,
+            s0=s0,
+        )
+
+    @property
+    def _constants(self) -> ThresholdConstants:
+        return self.__constants
+
+    @_constants.setter
+    def _constants(self, c: ThresholdConstants) -> None:
+        self.__constants = c
+        self._settle = [settling_time(c.k, float(Li)) for Li in c.L]
+        diff = c.L - c.gamma
+        if np.any(np.abs(diff) < 1e-9 * np.maximum(c.L, 1.0)):
+            self._thr: tuple = (None, None, None)
+            return
+        c1 = (c.rho * c.s0 - c.A) / diff
+        c2 = c.A / c.L
+        if np.all(c.L[0] == c.L):
+            self._thr = (float(c1[0]), float(c2[0]), float(c.L[0]))
+        else:
+            self._thr = (c1, c2, None)
+
+    @property
+    def constants(self) -> ThresholdConstants:
+        """The threshold constants in force (beta, gamma, A, settled thresholds, ...)."""
+        return self._constants
+
+    # -------------------------------------------------------------------- state
+    def reset(self, t0: float, q0: np.ndarray, v0: np.ndarray | None = None) -> None:
+        """Start the observer at time t0 with q_hat = q0 (so q_tilde(0) = 0) and v = v0.
+
+        Args:
+            t0: start time [s].
+            q0: (n,) measured joint angles at t0 [rad].
+            v0: (n,) initial velocity estimate [rad/s] (default 0). The
+                thresholds assume ||s(0)|| <= alpha + ||v0|| (2 alpha for ||v0|| <= alpha).
+        """
+        n = self.robot.n
+        t0 = float(t0)
+        if not math.isfinite(t0):
+            raise InputError(f"`t0` must be finite, got {t0!r}")
+        q0 = check_vector(q0, n, "q0").copy()
+        v0 = np.zeros(n) if v0 is None else check_vector(v0, n, "v0").copy()
+        self._t0 = t0
+        self._t = t0
+        self._q = q0
+        self._v = v0
+        self._w = v0 - self.k * q0
+        self._qh = q0.copy()
+        self._e: np.ndarray | None = None  # input e at the previous sample, once known
+        self._h_max = 0.0
+        s0 = max(2.0 * self.alpha, self.alpha + float(np.linalg.norm(v0)))
+        self._s0 = s0
+        self._constants = self._make_constants(self._cd_for(self._period or 0.0), s0)
+        self._events = {}
+        self.reset_pending = False
+
+    def _acceleration_input(self, q: np.ndarray, u: np.ndarray, v_prev: np.ndarray) -> np.ndarray:
+        """Input e = T^-1 (u - Td(q, v_prev) v_prev) - k^2 q at one sample."""
+        robot = self.robot
+        T, Td = robot._T_Tdot(robot._config(q), v_prev)
+        # T is unit lower triangular: BLAS dtrsv on T.T (Fortran order, no copy), transposed.
+        return _dtrsv(T.T, u - Td @ v_prev, lower=0, trans=1, diag=1) - self._k2 * q
+
+    def update(
+        self,
+        t: float,
+        q: np.ndarray,
+        tau_m: np.ndarray,
+        tau_J: np.ndarray,
+        qd: np.ndarray | None = None,
+    ) -> Step:
+        """Take one sample and return the residual, threshold and signature.
+
+        The first sample after construction (without `reset`) starts the
+        observer there with v = 0.
+
+        Args:
+            t: sample time [s], strictly increasing.
+            q: (n,) measured joint angles [rad].
+            tau_m: (n,) commanded motor torque at the joint side [N m].
+            tau_J: (n,) measured joint torque [N m].
+            qd: (n,) measured joint velocity [rad/s], with velocity="measured" only.
+
+        Returns:
+            The step's results.
+
+        Raises:
+            InputError: wrong shapes, non-finite values, non-increasing time.
+        """
+        n = self.robot.n
+        t = float(t)
+        q = check_vector(q, n, "q")
+        tau_m = check_vector(tau_m, n, "tau_m")
+        tau_J = check_vector(tau_J, n, "tau_J")
+        if self.velocity == "measured":
+            if qd is None:
+                raise InputError("`qd` is required with velocity='measured'")
+            qd = check_vector(qd, n, "qd")
+        elif qd is not None:
+            raise InputError("`qd` given but the detector was built with velocity=None")
+        if not math.isfinite(t):
+            raise InputError(f"`t` must be finite, got {t!r}")
+        u = (tau_m - tau_J) * self._Jinv
+        if self.reset_pending:
+            self.reset(t, q)
+        if self._e is None and t == self._t:
+            # First sample at the reset time: it only sets the inputs.
+            self._e = self._acceleration_input(q, u, self._v)
+            self._q = q.copy()
+            return self._result(t, qd)
+        if not t > self._t:
+            raise InputError(f"`t` must increase: got {t!r} after {self._t!r}")
+        h = t - self._t
+        if h > self._h_max:
+            self._h_max = h
+            if self._fixed_cd is None and self._period is None:
+                self._constants = self._make_constants(self._cd_for(h), self._s0)
+        e_new = self._acceleration_input(q, u, self._v)
+        e_old = e_new if self._e is None else self._e
+        x = _foh_cached(self.k, self._L_key, h) @ np.concatenate(
+            (self._w, self._qh, e_old, self._q, e_new, q)
+        )
+        self._w, self._qh = x[:n], x[n:]
+        self._v = self._w + self.k * q
+        self._q = q.copy()
+        self._e = e_new
+        self._t = t
+        return self._result(t, qd)
+
+    def _result(self, t: float, qd: np.ndarray | None) -> Step:
+        assert self._t0 is not None
+        c = self._constants
+        tau = t - self._t0
+        q_tilde = self._q - self._qh
+        s = None
+        if self.velocity == "measured":
+            assert qd is not None
+            s = qd - self._v
+            threshold = np.full(self.robot.n, float(c.velocity_threshold(tau)))
+            level = np.abs(s)
+        else:
+            threshold = self._threshold_fast(tau)
+            level = np.abs(q_tilde)
+        # Strict inequality: at the reset l(0) = 0 = |q_tilde(0)|, which eq. (28)'s ">=" would flag.
+        h = level > threshold
+        r = signature(h) if h.any() else h
+        new_events = self._track_events(t, r, q_tilde) if (self._events or r.any()) else ()
+        return Step(
+            t=t, q_tilde=q_tilde, threshold=threshold, h=h, r=r, v=self._v.copy(), s=s, events=new_events
+        )
+
+    # ------------------------------------------------------------------- events
+    def _threshold_fast(self, tau: float) -> np.ndarray:
+        """l_i(tau), eq. (40), from constants precomputed at the reset (see `residual_threshold`)."""
+        c1, c2, L0 = self._thr
+        if c1 is None:
+            return self._constants.residual_threshold(tau)
+        eg = math.exp(-self._constants.gamma * tau)
+        if L0 is not None:
+            eL = math.exp(-L0 * tau)
+            return np.full(self.robot.n, c1 * (eg - eL) + c2 * (1.0 - eL))
+        eLv = np.exp(-self.L * tau)
+        return c1 * (eg - eLv) + c2 * (1.0 - eLv)
+
+    def _track_events(self, t: float, r: np.ndarray, q_tilde: np.ndarray) -> tuple[FaultEvent, ...]:
+        new = []
+        for idx in np.flatnonzero(r).tolist():
+            if idx not in self._events:
+                self._events[idx] = _EventState(joint=idx, t=t)
+                new.append(idx)
+        c = self._constants
+        for i, ev in self._events.items():
+            estimate = float(self._J[i] * c.k * c.L[i] * q_tilde[i])
+            ev.latest = estimate
+            if t - ev.t >= self._settle[i]:
+                ev.window.append(estimate)
+        return tuple(self._event(self._events[i]) for i in new)
+
+    def _event(self, ev: _EventState) -> FaultEvent:
+        c = self._constants
+        i = ev.joint
+        settled = len(ev.window) > 0
+        amp = float(np.mean(ev.window)) if settled else ev.latest
+        std = float(np.std(ev.window, ddof=1)) if len(ev.window) > 1 else math.nan
+        return FaultEvent(
+            joint=i,
+            joint_name=self.robot.joint_names[i],
+            t=ev.t,
+            amplitude=amp,
+            amplitude_std=std,
+            amplitude_bound=float(c.min_detectable[i]),
+            settled=settled,
+            samples=len(ev.window) if settled else 1,
+        )
+
+    @property
+    def events(self) -> list[FaultEvent]:
+        """Events raised since the last reset, in time order, with current amplitude estimates."""
+        return sorted((self._event(ev) for ev in self._events.values()), key=lambda e: (e.t, e.joint))
+
+    @property
+    def state(self) -> Mapping[str, np.ndarray]:
+        """The observer state: `w`, `q_hat` and `v` (n,) each."""
+        return {"w": self._w.copy(), "q_hat": self._qh.copy(), "v": self._v.copy()}
+
+
+def settling_time(k: float, L: float, tol: float = 1e-3) -> float:
+    """Time after which the step response of eq. (23) is within `tol` of its final value [s].
+
+    The residual's poles are -k and -L; with `m = min(k, L)` the slowest mode
+    decays as e^{-m t}, with a factor (1 + m t) when k = L.
+    """
+    m = min(k, L)
+    t = -math.log(tol) / m
+    for _ in range(50):  # fixed point of (1 + m t) e^{-m t} = tol, conservative for k != L
+        t = (math.log(1.0 + m * t) - math.log(tol)) / m
+    return t
+
+
+def signature(h: np.ndarray) -> np.ndarray:
+    """r_i = h_i AND NOT h_j for all j < i, eq. (27); works on (n,) or (T, n) arrays."""
+    h = np.asarray(h, dtype=bool)
+    before = np.cumsum(h, axis=-1) - h
+    return h & (before == 0)

@@ -1,0 +1,204 @@
+"""Guaranteed thresholds of the residuals: eqs. (29), (32), (39), (40), corrected as in ERRATA section 4.
+
+With `P = T^T J T`, `lam_lo <= eig(P) <= lam_hi`, `||T|| <= T_max`,
+`||T^T J Td(q, y)|| <= c' ||y||`, the velocity bound `||qd|| <= alpha` and a
+bound `c` on every unmodelled rotor-side torque (sensor noise `c_n` plus the
+sampled observer's discretisation error `c_d`):
+
+- `V = 1/2 s^T P s` decays as `Vd <= -beta ||s||^2 + s^T T^T n` while
+  `||s|| <= (k lam_lo - beta)/c' - alpha` (eq. 21, corrected);
+- `||s(t)|| <= rho s0 e^{-gamma t} + A (1 - e^{-gamma t})`, eq. (39), with
+  `rho = sqrt(lam_hi/lam_lo)`, `s0 = ||s(0)|| <= 2 alpha`, `gamma = beta/lam_hi`,
+  `A = c T_max lam_hi / (beta lam_lo)`;
+- `|q_tilde_i(t)| <= l_i(t)`, eq. (40), integrating (39) through
+  `q_tilde_i' = -L_i q_tilde_i + s_i` from `q_tilde(0) = 0`.
+
+`beta` is the largest value for which the whole predicted trajectory of
+`||s||` (at most `rho s0 + A`) stays inside the region of eq. (21):
+`beta = k lam_lo - c' (alpha + rho s0 + A(beta))`, a quadratic in `beta`.
+For the paper's wrist with `c_n = 1e-4` N m it gives the settled threshold
+0.040 rad of ERRATA section 4.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .bounds import Bounds
+from .exceptions import GainError, InputError
+
+
+@dataclass(frozen=True)
+class ThresholdConstants:
+    """Constants of the thresholds of one detector (ERRATA section 4).
+
+    Attributes:
+        k: observer gain k [1/s].
+        L: (n,) observer gains L_i [1/s].
+        alpha: joint velocity bound ||qd|| <= alpha [rad/s].
+        s0: bound of ||s(0)|| [rad/s] (2 alpha with the paper's choice of v(0)).
+        noise_bound: c_n, bound of the torque-sensor noise norm [N m].
+        sample_torque_bound: c_d, equivalent torque bound of the discretisation [N m].
+        lam_lo: lower eigenvalue bound of T^T J T [kg m^2].
+        lam_hi: upper eigenvalue bound of T^T J T [kg m^2].
+        T_max: bound of ||T|| [-].
+        c_prime: c' of ERRATA section 4 [kg m^2].
+        beta: decay constant of V [N m s].
+        gamma: decay rate of ||s||, beta / lam_hi [1/s].
+        rho: sqrt(lam_hi / lam_lo) [-].
+        A: settled bound of ||s|| from the torque bound c = c_n + c_d [rad/s].
+        J: (n,) joint-side rotor inertias [kg m^2].
+    """
+
+    k: float
+    L: np.ndarray
+    alpha: float
+    s0: float
+    noise_bound: float
+    sample_torque_bound: float
+    lam_lo: float
+    lam_hi: float
+    T_max: float
+    c_prime: float
+    beta: float
+    gamma: float
+    rho: float
+    A: float
+    J: np.ndarray
+
+    @property
+    def torque_bound(self) -> float:
+        """C = c_n + c_d, the bound on every unmodelled rotor-side torque [N m]."""
+        return self.noise_bound + self.sample_torque_bound
+
+    @property
+    def settled(self) -> np.ndarray:
+        """(n,) limit of l_i(t) for t -> inf, A / L_i [rad]."""
+        return self.A / self.L
+
+    @property
+    def min_detectable(self) -> np.ndarray:
+        """(n,) smallest step fault whose settled residual f/(J_i k L_i) exceeds A/L_i [N m].
+
+        This is `J_i k A`: a step fault on the lowest-index faulty joint of
+        this amplitude or larger is eventually detected and isolated.
+        """
+        return self.J * self.k * self.A
+
+    @property
+    def region(self) -> float:
+        """Radius of the region of eq. (21) in which V decays at rate beta [rad/s]."""
+        if self.c_prime == 0.0:
+            return math.inf
+        return (self.k * self.lam_lo - self.beta) / self.c_prime - self.alpha
+
+    def residual_threshold(self, tau: np.ndarray | float) -> np.ndarray:
+        """l_i(t), eq. (40) (corrected): the bound of |q_tilde_i| a time `tau` after reset.
+
+        Args:
+            tau: time since the reset, scalar or (T,) [s] (>= 0).
+
+        Returns:
+            (n,) or (T, n) thresholds [rad].
+        """
+        t = np.asarray(tau, dtype=float)[..., None]
+        L, g = self.L, self.gamma
+        eg, eL = np.exp(-g * t), np.exp(-L * t)
+        diff = L - g
+        close = np.abs(diff) < 1e-9 * np.maximum(L, 1.0)
+        safe = np.where(close, 1.0, diff)
+        # (e^{-g t} - e^{-L t}) / (L - g), with its limit t e^{-g t} at L = g.
+        kernel = np.where(close, t * eg, (eg - eL) / safe)
+        return self.rho * self.s0 * kernel + self.A * (1.0 - eL) / L - self.A * kernel
+
+    def velocity_threshold(self, tau: np.ndarray | float) -> np.ndarray:
+        """Bound of ||s||, eqs. (29) and (39), for a detector with measured velocity.
+
+        Args:
+            tau: time since the reset, scalar or (T,) [s].
+
+        Returns:
+            Scalar or (T,) bound [rad/s], the same for every joint.
+        """
+        eg = np.exp(-self.gamma * np.asarray(tau, dtype=float))
+        return self.rho * self.s0 * eg + self.A * (1.0 - eg)
+
+
+def _positive(value: float, name: str) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and value > 0.0):
+        raise InputError(f"`{name}` must be finite and > 0, got {value!r}")
+    return value
+
+
+def threshold_constants(
+    bounds: Bounds,
+    J: np.ndarray,
+    *,
+    k: float,
+    L: np.ndarray,
+    alpha: float,
+    noise_bound: float,
+    sample_torque_bound: float,
+    s0: float | None = None,
+) -> ThresholdConstants:
+    """The constants of eqs. (29)-(40) for given gains and bounds.
+
+    Args:
+        bounds: workspace bounds (`Robot.bounds()`).
+        J: (n,) joint-side rotor inertias [kg m^2].
+        k: observer gain [1/s].
+        L: (n,) observer gains [1/s].
+        alpha: joint velocity bound [rad/s].
+        noise_bound: c_n [N m].
+        sample_torque_bound: c_d [N m].
+        s0: bound of ||s(0)|| [rad/s] (default 2 alpha).
+
+    Returns:
+        The constants.
+
+    Raises:
+        GainError: if no beta > 0 keeps the trajectory inside the region of eq. (21);
+            the message gives the smallest `k` that works.
+    """
+    k = _positive(k, "k")
+    alpha = _positive(alpha, "alpha")
+    L = np.asarray(L, dtype=float)
+    s0 = 2.0 * alpha if s0 is None else float(s0)
+    lam_lo, lam_hi, T_max, cp = bounds.lam_lo, bounds.lam_hi, bounds.T_max, bounds.c_prime
+    rho = math.sqrt(lam_hi / lam_lo)
+    c = noise_bound + sample_torque_bound
+    # beta^2 - B beta + C = 0 with B = k lam_lo - c'(alpha + rho s0), C = c' c T_max lam_hi / lam_lo.
+    drift = cp * (alpha + rho * s0)
+    B = k * lam_lo - drift
+    C = cp * c * T_max * lam_hi / lam_lo
+    disc = B * B - 4.0 * C
+    if B <= 0.0 or disc < 0.0:
+        k_min = (drift + 2.0 * math.sqrt(C)) / lam_lo
+        raise GainError(
+            f"gains too low: with k = {k:g} no beta > 0 satisfies eq. (21) for alpha = {alpha:g} rad/s "
+            f"and torque bound {c:g} N m; raise `k` above {k_min:.4g} (or lower `alpha` or `noise_bound`)"
+        )
+    beta = 0.5 * (B + math.sqrt(disc))
+    gamma = beta / lam_hi
+    A = c * T_max * lam_hi / (beta * lam_lo)
+    return ThresholdConstants(
+        k=k,
+        L=L,
+        alpha=alpha,
+        s0=s0,
+        noise_bound=float(noise_bound),
+        sample_torque_bound=float(sample_torque_bound),
+        lam_lo=lam_lo,
+        lam_hi=lam_hi,
+        T_max=T_max,
+        c_prime=cp,
+        beta=beta,
+        gamma=gamma,
+        rho=rho,
+        A=A,
+        J=np.asarray(J, dtype=float),
+    )

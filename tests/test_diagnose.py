@@ -1,0 +1,164 @@
+"""Detection and isolation on the exact plant, batch against streaming, and bad logs."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import ARMS, robot
+
+import jtfdi
+from jtfdi.observer import Detector
+
+K, L, ALPHA = 10.0, 10.0, 0.1
+
+
+def noise_for(r: jtfdi.Robot) -> float:
+    """A torque noise bound scaled to the arm's rotors (the paper's 1e-4 N m on the wrist)."""
+    return 0.1 * float(np.max(r.J))
+
+
+def fault_time(c: jtfdi.ThresholdConstants) -> float:
+    """Onset once the start-up part of l(t) is small next to its settled value."""
+    return round(max(1.0, 4.0 / c.gamma), 1)
+
+
+@pytest.mark.parametrize("joint", [0, 1, 2])
+def test_wrist_each_joint_isolated_and_settles(wrist: jtfdi.Robot, joint: int) -> None:
+    cn = 1e-4
+    v0 = np.array([0.05, -0.04, 0.03])  # qd(0) != v(0) = 0, ||qd(0)|| <= alpha
+    log = jtfdi.simulate(
+        wrist,
+        6.0,
+        1e-3,
+        faults=[jtfdi.StepFault(joint, 1e-2, 2.0)],
+        noise=jtfdi.Noise(torque_bound=cn),
+        v0=v0,
+        seed=10 + joint,
+    )
+    d = jtfdi.diagnose(wrist, log, k=K, L=L, alpha=ALPHA, noise_bound=cn)
+    before = d.t < 2.0
+    assert np.linalg.norm(log.v_true[before], axis=1).max() <= ALPHA
+    assert not d.h[before].any(), "no threshold crossed before the fault, start-up included"
+    assert not d.h[:, :joint].any(), "joints before the faulty one never cross"
+    assert [e.joint for e in d.events] == [joint]
+    settled = d.t > 3.5
+    expected = 1e-2 / (wrist.J[joint] * K * L)
+    assert np.mean(d.q_tilde[settled, joint]) == pytest.approx(expected, rel=0.01)
+    ev = d.events[0]
+    assert ev.settled and abs(ev.amplitude - 1e-2) <= ev.amplitude_bound
+
+
+@pytest.mark.parametrize("name", ARMS)
+def test_arms_isolate_twice_min_detectable_and_no_false_alarm(name: str) -> None:
+    r = robot(name)
+    cn = noise_for(r)
+    det = Detector(r, k=K, L=L, alpha=ALPHA, noise_bound=cn, sample_period=1e-3)
+    t0 = fault_time(det.constants)
+    rng = np.random.default_rng(abs(hash(name)) % 2**32)
+    v0 = rng.normal(size=r.n)
+    v0 *= 0.015 / np.linalg.norm(v0)
+    free = jtfdi.simulate(r, t0 + 1.5, 1e-3, noise=jtfdi.Noise(torque_bound=cn), v0=v0, seed=1)
+    assert np.linalg.norm(free.v_true, axis=1).max() <= ALPHA
+    d_free = jtfdi.diagnose(r, free, k=K, L=L, alpha=ALPHA, noise_bound=cn)
+    assert not d_free.events, f"false alarm on {name}: {d_free.events}"
+    for joint in range(r.n):
+        amp = 2.0 * float(det.constants.min_detectable[joint]) * (-1) ** joint
+        log = jtfdi.simulate(
+            r,
+            t0 + 1.5,
+            1e-3,
+            faults=[jtfdi.StepFault(joint, amp, t0)],
+            noise=jtfdi.Noise(torque_bound=cn),
+            v0=v0,
+            seed=2 + joint,
+        )
+        d = jtfdi.diagnose(r, log, k=K, L=L, alpha=ALPHA, noise_bound=cn)
+        assert d.events, f"{name}: no event for joint {joint}"
+        assert d.events[0].joint == joint, f"{name}: fault on {joint} isolated to {d.events[0].joint}"
+        assert d.events[0].t >= t0
+
+
+def test_streaming_and_batch_agree_sample_for_sample() -> None:
+    r = robot("panda")
+    cn = noise_for(r)
+    log = jtfdi.simulate(
+        r, 3.0, 1e-3, faults=[jtfdi.StepFault(3, 3.0, 1.0)], noise=jtfdi.Noise(torque_bound=cn), seed=3
+    )
+    batch = jtfdi.diagnose(r, log, noise_bound=cn)
+    assert batch.iterations > 0
+    det = Detector(r, noise_bound=cn)
+    steps = [det.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j]) for j in range(len(log.t))]
+    np.testing.assert_allclose(np.array([s.q_tilde for s in steps]), batch.q_tilde, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.array([s.v for s in steps]), batch.v, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(np.array([s.threshold for s in steps]), batch.threshold, rtol=1e-12)
+    np.testing.assert_array_equal(np.array([s.r for s in steps]), batch.r)
+    assert len(det.events) == len(batch.events)
+    for a, b in zip(det.events, batch.events, strict=True):
+        assert (a.joint, a.t, a.settled, a.samples) == (b.joint, b.t, b.settled, b.samples)
+        np.testing.assert_allclose(
+            [a.amplitude, a.amplitude_std, a.amplitude_bound],
+            [b.amplitude, b.amplitude_std, b.amplitude_bound],
+            rtol=1e-9,
+        )
+    assert [e.joint for e in batch.events] == [3]
+    first = [s.events for s in steps if s.events]
+    assert len(first) == 1 and first[0][0].t == batch.events[0].t
+
+
+def test_sensor_fault_is_seen_like_an_actuator_fault(wrist: jtfdi.Robot) -> None:
+    # A bias b on the measured tau_J makes tau_m - tau_J = J d/dt(T qd) - b, exactly what an
+    # actuator fault f = b gives (eq. 5): isolated to its joint, estimate +b.
+    log = jtfdi.simulate(wrist, 4.0, 1e-3, faults=[jtfdi.StepFault(2, 1e-2, 1.5, kind="sensor")], seed=6)
+    d = jtfdi.diagnose(wrist, log, noise_bound=1e-5)
+    assert [e.joint for e in d.events] == [2]
+    assert d.events[0].amplitude == pytest.approx(1e-2, rel=0.01)
+
+
+def test_diagnosis_plot(tmp_path, wrist: jtfdi.Robot) -> None:
+    log = jtfdi.simulate(wrist, 1.0, 1e-3, faults=[jtfdi.StepFault(0, 1e-2, 0.5)], seed=7)
+    d = jtfdi.diagnose(wrist, log, noise_bound=1e-5)
+    fig = d.plot(tmp_path / "d.png", fault_time=0.5)
+    assert (tmp_path / "d.png").stat().st_size > 10_000
+    assert len(fig.axes) == 2 * wrist.n
+
+
+def test_log_from_another_robot_is_refused(wrist: jtfdi.Robot) -> None:
+    log = jtfdi.simulate(robot("ur5"), 0.1, 1e-3)
+    with pytest.raises(jtfdi.LogError, match=r"log has 6 joints .* robot 'wrist3' has 3"):
+        jtfdi.diagnose(wrist, log)
+    wlog = jtfdi.simulate(wrist, 0.1, 1e-3)
+    renamed = dataclasses.replace(wlog, joint_names=("a", "b", "c"))
+    with pytest.raises(jtfdi.LogError, match="log joints a, b, c differ from robot 'wrist3' joints"):
+        jtfdi.diagnose(wrist, renamed)
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        (lambda lg: {"t": lg.t[::-1].copy()}, "must increase strictly"),
+        (lambda lg: {"q": lg.q[:-1]}, r"log `q` must have shape"),
+        (
+            lambda lg: {"tau_J": np.where(np.arange(lg.t.size)[:, None] == 5, np.nan, lg.tau_J)},
+            r"log `tau_J` has non-finite values at samples \[5\]",
+        ),
+    ],
+)
+def test_malformed_logs(wrist: jtfdi.Robot, change, match) -> None:
+    log = jtfdi.simulate(wrist, 0.1, 1e-3)
+    fields = {f.name: getattr(log, f.name) for f in dataclasses.fields(log)}
+    fields.update(change(log))
+    bad = type("FakeLog", (), fields)
+    with pytest.raises(jtfdi.LogError, match=match):
+        jtfdi.diagnose(wrist, bad)
+
+
+def test_bad_diagnose_options(wrist: jtfdi.Robot) -> None:
+    log = jtfdi.simulate(wrist, 0.1, 1e-3)
+    with pytest.raises(jtfdi.InputError, match="`noise_bound` must be finite and >= 0"):
+        jtfdi.diagnose(wrist, log, noise_bound=-1.0)
+    with pytest.raises(jtfdi.InputError, match=r"`qd` .* is required"):
+        jtfdi.diagnose(wrist, log, velocity="measured")
+    with pytest.raises(jtfdi.InputError, match="`qd` must be finite with shape"):
+        jtfdi.diagnose(wrist, log, velocity="measured", qd=np.zeros((3, 3)))
