@@ -183,6 +183,8 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
 
     log = load_log(args.log)
     args.robot = args.robot or log.robot
+    if not args.robot:
+        raise JtfdiError(f"{args.log} names no robot: pass --robot NAME or --robot URDF")
     robot = robot_from_args(args)
     noise = float(log.metadata.get("noise", {}).get("torque_bound", 0.0)) if hasattr(log, "metadata") else 0.0
     d = _diagnose_from_args(robot, log, args, noise)

@@ -33,3 +33,69 @@ def test_info_user_errors(capsys: pytest.CaptureFixture[str], argv: list[str], m
     assert main(argv) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_simulate_then_diagnose(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    log = tmp_path / "w.npz"
+    argv = [
+        "simulate",
+        "--robot",
+        "wrist3",
+        "--fault",
+        "joint2:0.01@1.0",
+        "--noise",
+        "1e-4",
+        "--duration",
+        "3",
+        "--out",
+        str(log),
+    ]
+    assert main(argv) == 0
+    assert log.is_file()
+    assert main(["diagnose", str(log), "--out", str(tmp_path / "d")]) == 0
+    out = capsys.readouterr().out
+    assert "fault on joint 1 (joint2)" in out and (tmp_path / "d" / "diagnosis.png").is_file()
+    csv = tmp_path / "w.csv"
+    assert main(["simulate", "--duration", "1", "--fault", "0:0.02@0.5:ramp", "--out", str(csv)]) == 0
+    assert main(["diagnose", str(csv), "--noise-bound", "1e-5"]) == 0
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["simulate", "--fault", "joint9:1@1", "--duration", "1"], "joint9"),
+        (["simulate", "--fault", "garbage", "--duration", "1"], "expected JOINT:AMPLITUDE@TIME"),
+        (["simulate", "--fault", "0:1@1:wobble", "--duration", "1"], "unknown kind 'wobble'"),
+        (["simulate", "--fault", "0:x@1", "--duration", "1"], "must be numbers"),
+        (["simulate", "--duration", "0.0005"], "duration"),
+        (["simulate", "--dt", "-1"], "dt"),
+        (["diagnose", "/nonexistent.npz"], "nonexistent"),
+        (["diagnose", "LOG", "--k", "0"], "`k` must be finite and > 0"),
+        (["diagnose", "LOG", "--noise-bound", "-1"], "`noise_bound` must be finite and >= 0"),
+        (["diagnose", "LOG", "--robot", "ur5"], "log has 3 joints"),
+    ],
+)
+def test_user_errors_exit_2(tmp_path, capsys: pytest.CaptureFixture[str], argv, message) -> None:
+    if "LOG" in argv:
+        log = tmp_path / "w.npz"
+        assert main(["simulate", "--duration", "0.2", "--out", str(log)]) == 0
+        capsys.readouterr()
+        argv = [str(log) if a == "LOG" else a for a in argv]
+    argv = [*argv, "--out", str(tmp_path / "o.npz")] if argv[0] == "simulate" else argv
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_verbose_shows_traceback(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--verbose", "info", "r2d2"]) == 2
+    assert "Traceback" in capsys.readouterr().err
+
+
+def test_help_has_an_example_per_subcommand(capsys: pytest.CaptureFixture[str]) -> None:
+    from jtfdi.cli import build_parser
+
+    parser = build_parser()
+    sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
+    for name, p in sub.choices.items():
+        assert p.epilog and "example: jtfdi " + name in p.epilog, name
