@@ -1,0 +1,1 @@
+"""Baseline fault detectors that users would compare jtfdi with (see the campaign)."""
