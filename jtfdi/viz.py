@@ -274,7 +274,7 @@ class _Scene:
         return out
 
     def set_camera(self, q: np.ndarray) -> None:
-        """Frame the arm's joints over the replay, seen from the front right and a little above.
+        """Frame the arm's joints over the replay, seen from its side and a little above.
 
         meshcat 0.3's camera always looks at the world origin, so the scene (robot
         and grid) is shifted to put the middle of the motion there instead.
@@ -290,7 +290,11 @@ class _Scene:
         shift[:3, 3] = -centre
         self.vis[_ROOT].set_transform(shift)
         self.vis["/Grid"].set_transform(shift)
-        eye = np.array([1.0, 0.8, 0.45])
+        # A three-quarter side view of where the arm reaches (its mean horizontal extension).
+        reach = (P - P[0])[:, :2].mean(axis=0)
+        heading = math.atan2(reach[1], reach[0]) if np.linalg.norm(reach) > 1e-3 else 0.0
+        heading -= math.radians(60)
+        eye = np.array([math.cos(heading), math.sin(heading), 0.5])
         eye *= radius / math.tan(math.radians(75 / 2)) * 1.15 / np.linalg.norm(eye)
         # The camera lives in a y-up frame under /Cameras/default/rotated: world (x, y, z) is (x, z, -y).
         self.vis["/Cameras/default/rotated/<object>"].set_property("position", [eye[0], eye[2], -eye[1]])
