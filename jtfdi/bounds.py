@@ -17,7 +17,7 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.stats import qmc
 
-TTdotFn = Callable[[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+AxesFn = Callable[[np.ndarray], np.ndarray]
 
 
 @dataclass(frozen=True)
@@ -45,23 +45,13 @@ class Bounds:
     q_extreme: dict[str, np.ndarray]
 
 
-def _derivative_blocks(T_Tdot: TTdotFn, q: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """T(q) and the stack D[m] = Td(q, e_m), shape (n, n, n)."""
-    eye = np.eye(n)
-    T = np.empty((n, n))
-    D = np.empty((n, n, n))
-    for m in range(n):
-        Tm, D[m] = T_Tdot(q, eye[m])
-        T = Tm
-    return T, D
-
-
-def _c_prime_batch(A: np.ndarray, iterations: int = 40) -> np.ndarray:
+def _c_prime_batch(A: np.ndarray, iterations: int = 40, starts: int = 3) -> np.ndarray:
     """Max over unit y of sigma_max(sum_m y_m A[s, m]) for each s, by alternating ascent.
 
     Args:
         A: (S, n, n, n) stack, A[s, m] = T^T J Td(q_s, e_m).
         iterations: maximum ascent steps per start.
+        starts: how many of the three starting directions to use.
 
     Returns:
         (S,) values [same unit as A].
@@ -70,12 +60,12 @@ def _c_prime_batch(A: np.ndarray, iterations: int = 40) -> np.ndarray:
     norms = np.linalg.norm(A, ord=2, axis=(2, 3))  # (S, n)
     best = norms.max(axis=1)
     # Several starts: the best single direction, the Cauchy-Schwarz direction, a fixed mix.
-    starts = [
+    first = [
         np.eye(n)[np.argmax(norms, axis=1)],
         norms / np.maximum(np.linalg.norm(norms, axis=1, keepdims=True), 1e-300),
         np.broadcast_to(np.linspace(1.0, 2.0, n) / np.linalg.norm(np.linspace(1.0, 2.0, n)), (S, n)),
     ]
-    for y0 in starts:
+    for y0 in first[:starts]:
         y = np.array(y0, dtype=float)
         val = np.zeros(S)
         for _ in range(iterations):
@@ -93,32 +83,56 @@ def _c_prime_batch(A: np.ndarray, iterations: int = 40) -> np.ndarray:
     return best
 
 
+def _T_and_derivatives(Z: np.ndarray, N: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """T and D[m] = Td(q, e_m) for a stack of axes, closed form (ERRATA section 1).
+
+    `Td_ij(e_m) = z_m . (z_i x z_j) / N_i` for `j < m < i`, zero elsewhere.
+
+    Args:
+        Z: (S, 3, n) joint axes.
+        N: (n,) gear ratios.
+
+    Returns:
+        T (S, n, n) and D (S, n, n, n) with D[s, m] = Td(q_s, e_m).
+    """
+    n = Z.shape[2]
+    idx = np.arange(n)
+    lower = (idx[:, None] > idx[None, :]) / N[:, None]
+    T = np.eye(n)[None] + np.einsum("sai,saj->sij", Z, Z) * lower
+    cross = np.cross(Z[:, :, :, None], Z[:, :, None, :], axis=1)  # (S, 3, n, n): z_i x z_j
+    D = np.einsum("sam,saij->smij", Z, cross)
+    between = (idx[None, :, None] > idx[:, None, None]) & (idx[:, None, None] > idx[None, None, :])
+    # between[m, i, j] = (i > m > j)
+    D *= between[None] / N[None, None, :, None]
+    return T, D
+
+
 def _evaluate(
-    T_Tdot: TTdotFn, Q: np.ndarray, J: np.ndarray, c_prime: bool = True
+    axes: AxesFn, Q: np.ndarray, J: np.ndarray, N: np.ndarray, c_prime: bool = True, starts: int = 3
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """lam_lo, lam_hi, ||T||, c' at each row of Q, shape (S,) each (c' NaN if not asked)."""
-    S, n = Q.shape
-    Ts = np.empty((S, n, n))
-    A = np.empty((S, n, n, n))
-    zero = np.zeros(n)
-    for s in range(S):
-        if c_prime:
-            T, D = _derivative_blocks(T_Tdot, Q[s], n)
-            A[s] = np.einsum("ki,k,mkj->mij", T, J, D)
-        else:
-            T = T_Tdot(Q[s], zero)[0]
-        Ts[s] = T
-    P = np.einsum("ski,k,skj->sij", Ts, J, Ts)
+    count, n = Q.shape
+    chunk = max(1, int(2**23 // max(n**3, 1)))  # keep the (chunk, n, n, n) stacks near 64 MB
+    if count > chunk:
+        parts = [_evaluate(axes, Q[i : i + chunk], J, N, c_prime, starts) for i in range(0, count, chunk)]
+        return tuple(np.concatenate([p[k] for p in parts]) for k in range(4))  # type: ignore[return-value]
+    T, D = _T_and_derivatives(axes(Q), N)
+    P = np.einsum("ski,k,skj->sij", T, J, T)
     eig = np.linalg.eigvalsh(P)
-    tnorm = np.linalg.norm(Ts, ord=2, axis=(1, 2))
-    cp = _c_prime_batch(A) if c_prime else np.full(S, np.nan)
+    tnorm = np.linalg.norm(T, ord=2, axis=(1, 2))
+    if c_prime:
+        A = np.einsum("ski,k,smkj->smij", T, J, D)
+        cp = _c_prime_batch(A, starts=starts)
+    else:
+        cp = np.full(count, np.nan)
     return eig[:, 0], eig[:, -1], tnorm, cp
 
 
 def workspace_bounds(
     *,
-    T_Tdot: TTdotFn,
+    axes: AxesFn,
     J: np.ndarray,
+    N: np.ndarray,
     lower: np.ndarray,
     upper: np.ndarray,
     samples: int = 2048,
@@ -128,8 +142,9 @@ def workspace_bounds(
     """Bounds of ERRATA section 4 over the box `lower <= q <= upper`.
 
     Args:
-        T_Tdot: `(q, v) -> (T(q), Td(q, v))` for (n,) joint angles and velocities.
+        axes: `(S, n) joint angles -> (S, 3, n)` joint axes in the world frame.
         J: (n,) joint-side rotor inertias [kg m^2].
+        N: (n,) gear ratios [-].
         lower: (n,) lower joint limits [rad] (finite).
         upper: (n,) upper joint limits [rad] (finite).
         samples: number of Sobol samples (rounded up to a power of two).
@@ -153,7 +168,7 @@ def workspace_bounds(
         Q = np.vstack([Q, q_fixed])
     else:
         Q = q_fixed[None, :]
-    lam_lo, lam_hi, tnorm, cp = _evaluate(T_Tdot, Q, J)
+    lam_lo, lam_hi, tnorm, cp = _evaluate(axes, Q, J, N)
 
     # (name, values, sign): refine towards the extreme, sign +1 maximises.
     quantities = {
@@ -175,7 +190,8 @@ def workspace_bounds(
                 def objective(x: np.ndarray, name: str = name, sign: float = sign) -> float:
                     q = q_fixed.copy()
                     q[free] = x
-                    values = _evaluate(T_Tdot, q[None, :], J, c_prime=name == "c_prime")
+                    # One start in the local search (the sample already used three).
+                    values = _evaluate(axes, q[None, :], J, N, c_prime=name == "c_prime", starts=1)
                     return -sign * float(values[index[name]][0])
 
                 res = minimize(
@@ -183,7 +199,7 @@ def workspace_bounds(
                     Q[s, free],
                     method="Powell",
                     bounds=list(zip(lower[free], upper[free], strict=True)),
-                    options={"maxfev": 60 * free.size, "xtol": 1e-5, "ftol": 1e-10},
+                    options={"maxfev": min(60 * free.size, 400), "xtol": 1e-5, "ftol": 1e-10},
                 )
                 val = -sign * float(res.fun)
                 if sign * val > sign * best_val:

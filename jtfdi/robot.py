@@ -248,6 +248,15 @@ class Robot:
         pin.computeJointJacobians(k.model, k.data, cfg)
         return k.Z.copy()
 
+    def _axes_many(self, Q: np.ndarray) -> np.ndarray:
+        """(S, 3, n) joint axes of each row of Q (S, n), one Pinocchio pass per row."""
+        k = self._kin
+        out = np.empty((Q.shape[0], 3, self.n))
+        for s, q in enumerate(Q):
+            pin.computeJointJacobians(k.model, k.data, self._config(q) if self._has_continuous else q)
+            out[s] = k.Z
+        return out
+
     # T and Tdot are called at every sample of the observer: each numpy or Pinocchio call
     # costs about 0.3-1 us on 3 x n arrays, so the bodies below use as few as they can
     # (one Pinocchio pass, one product, in-place scaling). Each call returns fresh arrays.
@@ -339,8 +348,9 @@ class Robot:
         if key not in self._bounds_cache:
             lo, hi = self.sample_range()
             self._bounds_cache[key] = workspace_bounds(
-                T_Tdot=lambda q, v: self._T_Tdot(self._config(q), v),
+                axes=self._axes_many,
                 J=self.J,
+                N=self.gear_ratio,
                 lower=lo,
                 upper=hi,
                 samples=samples,
