@@ -7,6 +7,7 @@ URDF.
 """
 
 from .bounds import Bounds
+from .campaign import CampaignConfig, run_campaign
 from .control import ComputedTorque, SineReference
 from .diagnose import Diagnosis, diagnose
 from .exceptions import (
@@ -31,12 +32,14 @@ from .rotors import RotorData
 from .simulate import simulate
 from .synthetic import random_chain, random_chain_urdf
 from .thresholds import ThresholdConstants
+from .viz import Replay, Viewer, save_html, static_html
 
 __version__ = "0.1.0"
 
 __all__ = [
     "AugmentedModel",
     "Bounds",
+    "CampaignConfig",
     "ComputedTorque",
     "CustomFault",
     "Detector",
@@ -53,6 +56,7 @@ __all__ = [
     "Noise",
     "Plant",
     "RampFault",
+    "Replay",
     "Robot",
     "RobotFileError",
     "RobotModelError",
@@ -64,6 +68,7 @@ __all__ = [
     "Step",
     "StepFault",
     "ThresholdConstants",
+    "Viewer",
     "__version__",
     "diagnose",
     "example_robot_data_dir",
@@ -73,5 +78,8 @@ __all__ = [
     "load_log",
     "random_chain",
     "random_chain_urdf",
+    "run_campaign",
+    "save_html",
     "simulate",
+    "static_html",
 ]

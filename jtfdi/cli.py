@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
@@ -197,6 +198,54 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     return 0
 
 
+def replay_of(log: Any, diagnosis: Any, title: str = "") -> Any:
+    """The MeshCat replay of a log and its diagnosis (measured q, level |residual|/l, signatures)."""
+    from .viz import Replay
+
+    return Replay(t=log.t, q=log.q, level=diagnosis.ratio, fired=diagnosis.r, title=title)
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    from .log import load_log
+    from .viz import Viewer, save_html
+
+    if args.log is not None:
+        if args.fault:
+            raise JtfdiError("--fault applies when view simulates; a saved log already has its faults")
+        log = load_log(args.log)
+        args.robot = args.robot or log.robot
+        if not args.robot:
+            raise JtfdiError(f"{args.log} names no robot: pass --robot NAME or --robot URDF")
+        robot = robot_from_args(args)
+        noise = float(log.metadata.get("noise", {}).get("torque_bound", 0.0))
+    else:
+        args.robot = args.robot or "wrist3"
+        robot = robot_from_args(args)
+        log = _simulate_from_args(robot, args)
+        noise = args.noise
+    if not args.html and not args.open:
+        raise JtfdiError("view needs --html FILE (static page) or --open (live MeshCat server)")
+    d = _diagnose_from_args(robot, log, args, noise)
+    _print_events(d)
+    replay = replay_of(log, d, title=f"{robot.name}: {', '.join(log.fault_labels) or 'no fault'}")
+    if args.html:
+        path = save_html(robot, replay, args.html, speed=args.speed)
+        print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, plays offline; #t=1.5 opens at 1.5 s)")
+    if args.open:
+        with Viewer(robot) as viewer:
+            viewer.play(replay, speed=args.speed)
+            print(f"MeshCat at {viewer.url} (Ctrl-C to stop)", flush=True)
+            try:
+                if args.hold is None:
+                    while True:
+                        time.sleep(3600)
+                else:
+                    time.sleep(args.hold)
+            except KeyboardInterrupt:
+                pass
+    return 0
+
+
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .reproduce import reproduce, summary_table
 
@@ -264,6 +313,26 @@ def build_parser() -> argparse.ArgumentParser:
     add_detector_options(p)
     p.add_argument("--out", help="folder for the diagnosis figure")
     p.set_defaults(func=_cmd_diagnose)
+
+    p = sub.add_parser(
+        "view",
+        help="show a run in MeshCat: the arm replays, the faulty link turns red",
+        description="Simulate and diagnose a robot with faults (or replay a saved log and its "
+        "diagnosis) and show it in MeshCat: a self-contained HTML file (--html) or a live server (--open).",
+        epilog="example: jtfdi view --robot panda --fault 3:2.0@1.0 --duration 2 --html out.html\n"
+        "         jtfdi view run.npz --open",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("log", nargs="?", help="saved log to replay (default: simulate)")
+    add_robot_options(p)
+    p.set_defaults(robot=None)
+    add_run_options(p)
+    add_detector_options(p)
+    p.add_argument("--html", help="write a self-contained HTML page with the animation")
+    p.add_argument("--open", action="store_true", help="start a MeshCat server and print its URL")
+    p.add_argument("--speed", type=float, default=1.0, help="replay speed, x real time (default 1)")
+    p.add_argument("--hold", type=float, default=None, help=argparse.SUPPRESS)
+    p.set_defaults(func=_cmd_view)
 
     p = sub.add_parser(
         "reproduce",

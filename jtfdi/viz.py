@@ -289,7 +289,9 @@ class _Scene:
         shift = np.eye(4)
         shift[:3, 3] = -centre
         self.vis[_ROOT].set_transform(shift)
-        self.vis["/Grid"].set_transform(shift)
+        # meshcat's grid does not follow a transform of its node in a static page (it stayed
+        # at the motion's centre height, cutting through the arm): hide it rather than mislead.
+        self.vis["/Grid"].set_property("visible", False)
         # A three-quarter side view of where the arm reaches (its mean horizontal extension).
         reach = (P - P[0])[:, :2].mean(axis=0)
         heading = math.atan2(reach[1], reach[0]) if np.linalg.norm(reach) > 1e-3 else 0.0

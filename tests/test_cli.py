@@ -99,3 +99,32 @@ def test_help_has_an_example_per_subcommand(capsys: pytest.CaptureFixture[str]) 
     sub = next(a for a in parser._actions if a.__class__.__name__ == "_SubParsersAction")
     for name, p in sub.choices.items():
         assert p.epilog and "example: jtfdi " + name in p.epilog, name
+
+
+def test_view_html_from_simulation_and_from_log(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    page = tmp_path / "w.html"
+    argv = ["view", "--robot", "wrist3", "--fault", "1:0.01@0.5", "--duration", "1.5", "--html", str(page)]
+    assert main(argv) == 0
+    assert page.stat().st_size > 100_000 and "fault on joint 1" in capsys.readouterr().out
+    log = tmp_path / "w.npz"
+    assert main(["simulate", "--fault", "0:0.01@0.5", "--duration", "1.5", "--out", str(log)]) == 0
+    assert main(["view", str(log), "--html", str(tmp_path / "l.html")]) == 0
+    assert (tmp_path / "l.html").is_file()
+
+
+def test_view_live_starts_and_stops(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["view", "--robot", "wrist3", "--duration", "0.5", "--open", "--hold", "0"]) == 0
+    assert "MeshCat at http://" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["view", "--duration", "0.5"], "view needs --html FILE"),
+        (["view", "--fault", "7:1@0.1", "--duration", "0.5", "--html", "x.html"], "joint index 7"),
+    ],
+)
+def test_view_user_errors(tmp_path, capsys: pytest.CaptureFixture[str], argv, message) -> None:
+    assert main([a if a != "x.html" else str(tmp_path / a) for a in argv]) == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1
