@@ -129,9 +129,15 @@ def _simulate_from_args(robot: Robot, args: argparse.Namespace) -> Any:
     from .simulate import simulate
 
     faults = [parse_fault(f) for f in args.fault]
-    with Progress(f"simulating {args.duration:g} s of {robot.name}", args.duration > 1.0):
+    with Progress(f"simulating {args.duration:g} s of {robot.name}", True) as bar:
         return simulate(
-            robot, args.duration, args.dt, faults=faults, noise=Noise(torque_bound=args.noise), seed=args.seed
+            robot,
+            args.duration,
+            args.dt,
+            faults=faults,
+            noise=Noise(torque_bound=args.noise),
+            seed=args.seed,
+            progress=bar,
         )
 
 
@@ -154,10 +160,23 @@ def _print_events(d: Any) -> None:
 
 
 class Progress:
-    """A one-line progress note on stderr for work longer than a second."""
+    """A progress bar on stderr (a terminal only) for work that may take more than a second.
 
-    def __init__(self, label: str, show: bool) -> None:
-        self.label, self.show = label, show and sys.stderr.isatty()
+    Call the object with the fraction done; without calls it shows the label and "done".
+    """
+
+    def __init__(self, label: str, show: bool, width: int = 30) -> None:
+        self.label, self.width = label, width
+        self.show = show and sys.stderr.isatty()
+        self.start = time.perf_counter()
+
+    def __call__(self, fraction: float) -> None:
+        """Draw the bar at `fraction` (0..1) done, once the work has lasted a second."""
+        if not self.show or time.perf_counter() - self.start < 1.0:
+            return
+        filled = round(self.width * min(max(fraction, 0.0), 1.0))
+        bar = "#" * filled + "-" * (self.width - filled)
+        print(f"\r{self.label} [{bar}] {100 * fraction:3.0f}%", end="", file=sys.stderr, flush=True)
 
     def __enter__(self) -> Progress:
         if self.show:
@@ -166,7 +185,11 @@ class Progress:
 
     def __exit__(self, *exc: object) -> None:
         if self.show:
-            print(" done", file=sys.stderr, flush=True)
+            print(
+                f"\r{self.label}: done in {time.perf_counter() - self.start:.1f} s" + " " * self.width,
+                file=sys.stderr,
+                flush=True,
+            )
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:

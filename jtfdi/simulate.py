@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import math
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from typing import Any
 
 import numpy as np
@@ -89,6 +89,7 @@ def simulate(
     substeps: int = 1,
     gravity: bool = True,
     max_speed: float = 1e3,
+    progress: Callable[[float], None] | None = None,
 ) -> Log:
     """Simulate the arm with exact rotor dynamics under motion control, faults and noise.
 
@@ -109,6 +110,7 @@ def simulate(
         substeps: RK4 steps per sample.
         gravity: whether gravity acts.
         max_speed: `||v||` above which the run is declared diverged [rad/s].
+        progress: called with the fraction done (0..1) about a hundred times per run.
 
     Returns:
         The log: measured `q`, `tau_m`, `tau_J` and the truth.
@@ -160,7 +162,10 @@ def simulate(
     fd = plant._fd
     speed2 = float(max_speed) ** 2
     table = _reference_table(controller, t) if default else None
+    every = max(1, K // 100)
     for k in range(K):
+        if progress is not None and k % every == 0:
+            progress(k / K)
         Q[k] = q
         V[k] = v
         tk = float(t[k])
@@ -200,6 +205,8 @@ def simulate(
                 f"away: reduce `dt`, raise `substeps`, or lower the controller gains"
             )
 
+    if progress is not None:
+        progress(1.0)
     tau_J_true = TAU - plant.rotor_torques(Q, V, A)
     if not np.all(np.isfinite(tau_J_true)):
         k = int(np.flatnonzero(~np.all(np.isfinite(tau_J_true), axis=1))[0])

@@ -128,3 +128,26 @@ def test_view_user_errors(tmp_path, capsys: pytest.CaptureFixture[str], argv, me
     assert main([a if a != "x.html" else str(tmp_path / a) for a in argv]) == 2
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1
+
+
+def test_progress_bar_draws_on_a_terminal(monkeypatch, capsys: pytest.CaptureFixture[str]) -> None:
+    import sys
+
+    from jtfdi.cli import Progress
+
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)
+    bar = Progress("work", True)
+    bar.start -= 2.0  # pretend a second has passed
+    with bar:
+        bar(0.5)
+        bar(1.0)
+    err = capsys.readouterr().err
+    assert "[###############---------------]  50%" in err and "work: done in" in err
+
+
+def test_simulate_reports_progress() -> None:
+    import jtfdi
+
+    seen: list[float] = []
+    jtfdi.simulate(jtfdi.load("wrist3"), 0.5, 1e-3, progress=seen.append)
+    assert seen[0] == 0.0 and seen[-1] == 1.0 and seen == sorted(seen) and len(seen) >= 50
