@@ -1,0 +1,791 @@
+"""Detection campaign: jtfdi against the baselines over robots, faults, noise and link-model errors.
+
+Every run simulates the exact plant (true links and rotors, `jtfdi.simulate`)
+and hands the same log to three detectors:
+
+- `jtfdi`: `jtfdi.diagnose` (observer (10), guaranteed thresholds (40),
+  signatures (27)); it uses the rotor model only, never the link dynamics,
+  so its result does not depend on the link-model error;
+- `momentum`: `baselines.MomentumObserver` with the link model scaled by
+  `1 + model_error` (`baselines.scaled_model`), exact rotors, velocity from
+  the log's `v_true` (an ideal tachometer: its best case);
+- `direct`: `baselines.DirectResidual` (eq. (5) with filtered encoder
+  derivatives); no link model, so independent of the model error too.
+
+The baselines' thresholds are calibrated, per robot, noise level and model
+error, on `calibration_runs` fault-free runs of their own (other seeds and
+start postures than every test run): `margin` times the largest |r_i| seen.
+jtfdi's thresholds come from its bounds (`noise_bound` = sensor + motor
+noise bounds), without calibration.
+
+Grid: robots x faulty joint x fault kind (`step`, `ramp`) x amplitude (a
+multiple of jtfdi's minimum detectable step amplitude `J_i k A` on that
+joint at that noise level) x noise level x replicate, plus
+`fault_free_runs` fault-free runs per robot and noise level; each run is
+evaluated for every model error. Every run starts at rest at a random
+posture (middle 80 % of each joint's range) and follows a random sum of
+sines with `||qd|| <= alpha`. Its seed is derived from its parameters
+(sha256 of the run id and the campaign seed), so any run can be redone
+alone and the order of execution does not matter.
+
+Execution: any `concurrent.futures.Executor` (default: a local
+`ProcessPoolExecutor` with 2 workers). For a Dask cluster::
+
+    from dask.distributed import Client
+    client = Client("tcp://scheduler:8786")
+    run_campaign(preset("full"), "campaign.csv", executor=client.get_executor())
+
+(Dask is not a dependency of jtfdi.) Progress goes to stderr. Rows are
+appended to the CSV run by run; a second call with the same CSV skips the
+runs already in it (resume after interruption), and a CSV written by another
+configuration is refused.
+
+CSV columns (one row per run x model error x method), `COLUMNS`:
+
+- `config`: fingerprint of the configuration (12 hex digits); `campaign`: its name.
+- `run_id`: `robot|noise|kind|joint|amplitude multiple|replicate`; `seed`: the simulation seed.
+- `robot`, `n` (joints), `noise`, `torque_bound`, `motor_bound` [N m],
+  `encoder_counts` (empty: exact encoders).
+- `kind`: `step`, `ramp` or `none` (fault-free); `faulty_joint` (0-based,
+  empty if none); `amplitude_x` (multiple of jtfdi's minimum detectable
+  amplitude, 0 if none); `amplitude` [N m] (the ramp's final value);
+  `t_fault` [s] (empty if none); `duration` [s].
+- `model_error`: relative error of the detector's link masses and inertias
+  (the plant keeps the true ones); `method`: `jtfdi`, `momentum`, `direct`.
+- `jtfdi_k`: jtfdi's observer gain k for this robot and noise level [1/s]
+  (`CampaignConfig.k`, raised along `K_LADDER` where the noise needs it).
+- `monitored_s`: fault-free time monitored [s] (the onset, or the whole run).
+- `false_alarms`: number of joints whose residual crossed its threshold in
+  that fault-free time.
+- `alarm_t`: first alarm at or after the onset [s] (empty if none);
+  `alarm_joint`: the joint it isolates (jtfdi: its signature; baselines:
+  the largest |r_i| / threshold_i).
+- `detected`: an alarm at or after the onset, with no false alarm before
+  it (an alarm that is already on says nothing about the fault);
+  `delay_s`: `alarm_t - t_fault` when detected; `isolated_joint`: the
+  alarm's joint when detected; `isolation_correct`: detected and isolated
+  the faulty joint.
+- `min_detectable` [N m]: the method's nominal minimum detectable step on
+  the faulty joint (jtfdi: `J_i k A`; baselines: the threshold, which a
+  settled residual `r_i = f_i` must exceed); on fault-free runs, the
+  smallest over the joints.
+- `peak_ratio`: largest |residual| / threshold of the faulty joint after
+  the onset (of any joint over the whole run if fault-free).
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import io
+import json
+import math
+import multiprocessing
+import sys
+import time
+import warnings
+from collections.abc import Callable, Iterable, Sequence
+from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .baselines import DirectResidual, MomentumObserver, scaled_model
+from .bounds import Bounds
+from .diagnose import diagnose
+from .exceptions import GainError, InputError, ModelWarning
+from .faults import RampFault, StepFault
+from .noise import Noise
+from .observer import Detector
+from .registry import load
+from .robot import Robot
+from .simulate import simulate
+
+METHODS = ("jtfdi", "momentum", "direct")
+KINDS = ("step", "ramp")
+
+COLUMNS = (
+    "config",
+    "campaign",
+    "run_id",
+    "seed",
+    "robot",
+    "n",
+    "noise",
+    "torque_bound",
+    "motor_bound",
+    "encoder_counts",
+    "kind",
+    "faulty_joint",
+    "amplitude_x",
+    "amplitude",
+    "t_fault",
+    "duration",
+    "model_error",
+    "method",
+    "jtfdi_k",
+    "monitored_s",
+    "false_alarms",
+    "alarm_t",
+    "alarm_joint",
+    "detected",
+    "delay_s",
+    "isolated_joint",
+    "isolation_correct",
+    "min_detectable",
+    "peak_ratio",
+)
+
+
+@dataclass(frozen=True)
+class NoiseLevel:
+    """One noise setting of the campaign.
+
+    Attributes:
+        name: label in the CSV.
+        torque_bound: bound of the joint-torque sensor noise norm [N m].
+        motor_bound: bound of the motor-torque noise norm [N m].
+        encoder_counts: encoder counts per joint revolution (None: exact encoders).
+    """
+
+    name: str
+    torque_bound: float
+    motor_bound: float
+    encoder_counts: int | None = None
+
+    def noise(self) -> Noise:
+        """The simulation's `Noise`."""
+        return Noise(
+            torque_bound=self.torque_bound, motor_bound=self.motor_bound, encoder_counts=self.encoder_counts
+        )
+
+    @property
+    def detector_bound(self) -> float:
+        """The `noise_bound` c_n given to jtfdi: sensor plus motor noise bounds [N m]."""
+        return self.torque_bound + self.motor_bound
+
+
+@dataclass(frozen=True)
+class CampaignConfig:
+    """A campaign's grid and the detectors' settings.
+
+    Attributes:
+        name: label in the CSV.
+        robots: robot names (`jtfdi.load`).
+        joints: faulty joints per robot, 0-based (None: all joints), same length as `robots`.
+        amplitudes: fault amplitudes as multiples of jtfdi's minimum detectable step amplitude.
+        noise_levels: noise settings.
+        model_errors: relative errors of the detectors' link masses and inertias.
+        kinds: fault kinds, among `step`, `ramp`.
+        replicates: runs per faulty combination (other seeds and postures).
+        fault_free_runs: fault-free runs per robot and noise level.
+        calibration_runs: fault-free runs per robot and noise level that calibrate the baselines.
+        duration: length of each run [s].
+        dt: sample period [s].
+        t_fault: fault onset [s].
+        ramp_time: time a ramp fault takes to reach its amplitude [s].
+        alpha: velocity bound of the motion and of jtfdi's thresholds [rad/s].
+        k: jtfdi's observer gain [1/s].
+        L: jtfdi's observer gain L_i [1/s].
+        momentum_gain: K of the momentum observer [1/s].
+        direct_bandwidth: w of the direct residual's filter [rad/s].
+        margin: calibrated baseline thresholds over the largest fault-free residual [-].
+        seed: base seed of the campaign.
+    """
+
+    name: str
+    robots: tuple[str, ...]
+    joints: tuple[tuple[int, ...] | None, ...]
+    amplitudes: tuple[float, ...]
+    noise_levels: tuple[NoiseLevel, ...]
+    model_errors: tuple[float, ...] = (0.0, 0.1, -0.1, 0.3, -0.3)
+    kinds: tuple[str, ...] = KINDS
+    replicates: int = 1
+    fault_free_runs: int = 5
+    calibration_runs: int = 3
+    duration: float = 4.0
+    dt: float = 1e-3
+    t_fault: float = 1.5
+    ramp_time: float = 1.0
+    alpha: float = 0.1
+    k: float = 10.0
+    L: float = 10.0
+    momentum_gain: float = 20.0
+    direct_bandwidth: float = 20.0
+    margin: float = 1.5
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.robots:
+            raise InputError("`robots` must name at least one robot")
+        if len(self.joints) != len(self.robots):
+            raise InputError(
+                f"`joints` must have one entry per robot ({len(self.robots)}), got {len(self.joints)}"
+            )
+        bad = [k for k in self.kinds if k not in KINDS]
+        if bad:
+            raise InputError(f"`kinds` must be among {', '.join(KINDS)}; got {bad}")
+        if not self.noise_levels:
+            raise InputError("`noise_levels` must hold at least one NoiseLevel")
+        names = [nl.name for nl in self.noise_levels]
+        if len(set(names)) != len(names):
+            raise InputError(f"noise level names must be unique, got {names}")
+        if not self.model_errors or any(not (math.isfinite(e) and e > -1) for e in self.model_errors):
+            raise InputError(f"`model_errors` must be finite numbers > -1, got {self.model_errors}")
+        if any(not (math.isfinite(a) and a > 0) for a in self.amplitudes):
+            raise InputError(f"`amplitudes` must be positive multiples, got {self.amplitudes}")
+        for name in ("replicates", "calibration_runs"):
+            if int(getattr(self, name)) < 1:
+                raise InputError(f"`{name}` must be >= 1, got {getattr(self, name)!r}")
+        if self.fault_free_runs < 0:
+            raise InputError(f"`fault_free_runs` must be >= 0, got {self.fault_free_runs!r}")
+        if not 0 < self.t_fault < self.duration:
+            raise InputError(f"`t_fault` must be inside (0, duration = {self.duration}), got {self.t_fault}")
+
+    @property
+    def fingerprint(self) -> str:
+        """12 hex digits identifying the configuration (a CSV holds one configuration only)."""
+        text = json.dumps(asdict(self), sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+LOW = NoiseLevel("low", torque_bound=1e-4, motor_bound=1e-4)
+HIGH = NoiseLevel("high", torque_bound=1e-3, motor_bound=1e-3)
+ENCODER = NoiseLevel("low+enc20", torque_bound=1e-4, motor_bound=1e-4, encoder_counts=2**20)
+
+
+def preset(name: str) -> CampaignConfig:
+    """A named campaign: `small` (tests, ~20 s on 2 cores), `medium` (benchmarks), `full`.
+
+    Raises:
+        InputError: unknown name.
+    """
+    if name == "small":
+        return CampaignConfig(
+            name="small",
+            robots=("wrist3", "ur5"),
+            joints=((0, 1, 2), (0, 4)),
+            amplitudes=(1.0, 2.0),
+            noise_levels=(LOW,),
+            model_errors=(0.0, 0.1),
+            kinds=("step", "ramp"),
+            fault_free_runs=2,
+            calibration_runs=2,
+            duration=3.0,
+            t_fault=1.0,
+        )
+    if name == "medium":
+        return CampaignConfig(
+            name="medium",
+            robots=("wrist3", "ur5", "panda"),
+            joints=(None, None, None),
+            amplitudes=(0.5, 1.0, 2.0, 4.0),
+            noise_levels=(LOW, HIGH, ENCODER),
+            model_errors=(0.0, 0.1, -0.1, 0.3, -0.3),
+            kinds=("step", "ramp"),
+            fault_free_runs=8,
+            calibration_runs=3,
+        )
+    if name == "full":
+        return CampaignConfig(
+            name="full",
+            robots=("wrist3", "ur5", "panda"),
+            joints=(None, None, None),
+            amplitudes=(0.25, 0.5, 1.0, 1.5, 2.0, 4.0, 8.0),
+            noise_levels=(LOW, HIGH, ENCODER),
+            model_errors=(0.0, 0.1, -0.1, 0.3, -0.3),
+            kinds=("step", "ramp"),
+            replicates=3,
+            fault_free_runs=40,
+            calibration_runs=5,
+            duration=6.0,
+            t_fault=2.0,
+        )
+    raise InputError(f"unknown campaign preset {name!r}; presets are small, medium, full")
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One simulated run of the campaign (evaluated for every model error and method).
+
+    Attributes:
+        robot: robot name.
+        noise: noise level name.
+        kind: `step`, `ramp` or `none`.
+        joint: faulty joint (0-based), -1 if none.
+        amplitude_x: amplitude as a multiple of jtfdi's minimum detectable amplitude (0 if none).
+        replicate: replicate index.
+    """
+
+    robot: str
+    noise: str
+    kind: str
+    joint: int
+    amplitude_x: float
+    replicate: int
+
+    @property
+    def run_id(self) -> str:
+        """Stable identifier, the key of resumption."""
+        return f"{self.robot}|{self.noise}|{self.kind}|{self.joint}|{self.amplitude_x:g}|{self.replicate}"
+
+
+def derived_seed(base: int, key: str) -> int:
+    """Seed of a run from the campaign seed and its id: the same run gets the same seed everywhere."""
+    digest = hashlib.sha256(f"{int(base)}|{key}".encode()).digest()
+    return int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
+
+
+def run_specs(config: CampaignConfig, sizes: dict[str, int]) -> list[RunSpec]:
+    """All runs of a campaign, faulty first then fault-free, in a fixed order.
+
+    Args:
+        config: the campaign.
+        sizes: number of joints per robot name.
+    """
+    out = []
+    for robot, joints in zip(config.robots, config.joints, strict=True):
+        chosen = range(sizes[robot]) if joints is None else joints
+        for nl in config.noise_levels:
+            for kind in config.kinds:
+                for j in chosen:
+                    if not 0 <= j < sizes[robot]:
+                        raise InputError(f"joint {j} not in robot '{robot}' (0..{sizes[robot] - 1})")
+                    for a in config.amplitudes:
+                        for rep in range(config.replicates):
+                            out.append(RunSpec(robot, nl.name, kind, int(j), float(a), rep))
+            for rep in range(config.fault_free_runs):
+                out.append(RunSpec(robot, nl.name, "none", -1, 0.0, rep))
+    return out
+
+
+# ----------------------------------------------------------------- workers
+_ROBOTS: dict[str, Robot] = {}
+
+
+def _robot(name: str) -> Robot:
+    """The robot, loaded once per process (curated rotor data; their warnings are known)."""
+    if name not in _ROBOTS:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ModelWarning)
+            _ROBOTS[name] = load(name)
+    return _ROBOTS[name]
+
+
+def _start_posture(robot: Robot, seed: int) -> np.ndarray:
+    lo, hi = robot.sample_range()
+    u = np.random.default_rng([seed, 1]).uniform(0.1, 0.9, robot.n)
+    return lo + (hi - lo) * u
+
+
+def _simulate(config: CampaignConfig, robot: Robot, nl: NoiseLevel, seed: int, faults: Sequence[Any]) -> Any:
+    return simulate(
+        robot,
+        config.duration,
+        config.dt,
+        faults=faults,
+        noise=nl.noise(),
+        q0=_start_posture(robot, seed),
+        seed=seed,
+        alpha=config.alpha,
+    )
+
+
+def _noise_level(config: CampaignConfig, name: str) -> NoiseLevel:
+    return next(nl for nl in config.noise_levels if nl.name == name)
+
+
+def _me_key(model_error: float) -> str:
+    return f"{model_error:+.6g}"
+
+
+#: Multiples of `CampaignConfig.k` tried, in order, when the gain is too low for a noise level.
+K_LADDER = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0)
+
+
+def prepare_robot(
+    config: CampaignConfig, robot_name: str
+) -> tuple[Bounds, dict[str, float], dict[str, list[float]]]:
+    """Workspace bounds, jtfdi's gain `k` and minimum detectable amplitudes per noise level of a robot.
+
+    The gain is `config.k`, or the first of its multiples `K_LADDER` for
+    which the thresholds exist (ERRATA section 4) when the noise is too
+    large for `config.k` (e.g. the wrist, J = 1e-3 kg m^2, at 2e-3 N m).
+
+    Raises:
+        GainError: no gain of the ladder works.
+    """
+    robot = _robot(robot_name)
+    bounds = robot.bounds()
+    gains: dict[str, float] = {}
+    md: dict[str, list[float]] = {}
+    for nl in config.noise_levels:
+        error: GainError | None = None
+        for factor in K_LADDER:
+            try:
+                det = Detector(
+                    robot,
+                    k=config.k * factor,
+                    L=config.L,
+                    alpha=config.alpha,
+                    noise_bound=nl.detector_bound,
+                    sample_period=config.dt,
+                    bounds=bounds,
+                )
+            except GainError as err:
+                error = err
+                continue
+            gains[nl.name] = config.k * factor
+            md[nl.name] = det.constants.min_detectable.tolist()
+            break
+        else:
+            assert error is not None
+            raise error
+    return bounds, gains, md
+
+
+def calibrate_baselines(config: CampaignConfig, robot_name: str, noise: str) -> dict[str, list[float]]:
+    """Thresholds of the baselines for one robot and noise level, from fault-free calibration runs.
+
+    Returns:
+        `{"direct": (n,), "momentum@<model error>": (n,)}` thresholds [N m].
+    """
+    robot = _robot(robot_name)
+    nl = _noise_level(config, noise)
+    logs = [
+        _simulate(config, robot, nl, derived_seed(config.seed, f"{robot_name}|{noise}|calibration|{c}"), ())
+        for c in range(config.calibration_runs)
+    ]
+    out = {}
+    direct = DirectResidual(robot, config.direct_bandwidth)
+    out["direct"] = np.max([direct.calibrate(log, config.margin) for log in logs], axis=0).tolist()
+    for me in config.model_errors:
+        mom = MomentumObserver(robot, config.momentum_gain, model=scaled_model(robot.model, me))
+        out[f"momentum@{_me_key(me)}"] = np.max(
+            [mom.calibrate(log, config.margin) for log in logs], axis=0
+        ).tolist()
+    return out
+
+
+@dataclass(frozen=True)
+class _Outcome:
+    """What one method saw on one run (before it becomes a CSV row)."""
+
+    false_alarms: int
+    alarm_t: float | None
+    alarm_joint: int | None
+    min_detectable: float
+    peak_ratio: float
+
+
+def _outcome(
+    t: np.ndarray,
+    h: np.ndarray,
+    alarm: tuple[float, int] | None,
+    ratio: np.ndarray,
+    t_fault: float | None,
+    joint: int,
+    nominal: np.ndarray,
+) -> _Outcome:
+    before = t < t_fault if t_fault is not None else np.ones(t.size, dtype=bool)
+    false_alarms = int(np.sum(np.any(h[before], axis=0)))
+    if t_fault is None:
+        peak = float(np.max(ratio)) if ratio.size else 0.0
+        md = float(np.min(nominal))
+    else:
+        peak = float(np.max(ratio[~before, joint]))
+        md = float(nominal[joint])
+    return _Outcome(
+        false_alarms=false_alarms,
+        alarm_t=None if alarm is None else alarm[0],
+        alarm_joint=None if alarm is None else alarm[1],
+        min_detectable=md,
+        peak_ratio=peak,
+    )
+
+
+def evaluate_run(
+    config: CampaignConfig,
+    spec: RunSpec,
+    bounds: Bounds,
+    k: float,
+    min_detectable: Sequence[float],
+    thresholds: dict[str, list[float]],
+) -> list[dict[str, Any]]:
+    """Simulate one run and evaluate every method and model error on it: the run's CSV rows."""
+    robot = _robot(spec.robot)
+    nl = _noise_level(config, spec.noise)
+    seed = derived_seed(config.seed, spec.run_id)
+    faulty = spec.kind != "none"
+    amplitude = spec.amplitude_x * float(min_detectable[spec.joint]) if faulty else 0.0
+    t_fault = config.t_fault if faulty else None
+    if spec.kind == "step":
+        faults: tuple[Any, ...] = (StepFault(spec.joint, amplitude, config.t_fault),)
+    elif spec.kind == "ramp":
+        faults = (RampFault(spec.joint, amplitude / config.ramp_time, config.t_fault, limit=amplitude),)
+    else:
+        faults = ()
+    log = _simulate(config, robot, nl, seed, faults)
+    t = np.asarray(log.t)
+    t0 = -math.inf if t_fault is None else t_fault
+    outcomes: dict[tuple[str, str], _Outcome] = {}
+
+    d = diagnose(
+        robot, log, k=k, L=config.L, alpha=config.alpha, noise_bound=nl.detector_bound, bounds=bounds
+    )
+    after = np.flatnonzero(np.any(d.r, axis=1) & (t >= t0))
+    alarm = None if not after.size else (float(t[after[0]]), int(np.argmax(d.r[after[0]])))
+    jt = _outcome(t, d.h, alarm, d.ratio, t_fault, spec.joint, d.constants.min_detectable)
+    direct = DirectResidual(robot, config.direct_bandwidth, threshold=np.array(thresholds["direct"])).run(log)
+    a = direct.alarm_after(t0)
+    dr = _outcome(
+        t,
+        direct.h,
+        None if a is None else (a.t, a.joint),
+        direct.ratio,
+        t_fault,
+        spec.joint,
+        direct.threshold,
+    )
+    for me in config.model_errors:
+        key = _me_key(me)
+        outcomes[("jtfdi", key)] = jt
+        outcomes[("direct", key)] = dr
+        mom = MomentumObserver(
+            robot,
+            config.momentum_gain,
+            model=scaled_model(robot.model, me),
+            threshold=np.array(thresholds[f"momentum@{key}"]),
+        ).run(log)
+        a = mom.alarm_after(t0)
+        outcomes[("momentum", key)] = _outcome(
+            t, mom.h, None if a is None else (a.t, a.joint), mom.ratio, t_fault, spec.joint, mom.threshold
+        )
+
+    rows = []
+    for me in config.model_errors:
+        for method in METHODS:
+            o = outcomes[(method, _me_key(me))]
+            detected = faulty and o.alarm_t is not None and o.false_alarms == 0
+            rows.append(
+                {
+                    "config": config.fingerprint,
+                    "campaign": config.name,
+                    "run_id": spec.run_id,
+                    "seed": seed,
+                    "robot": spec.robot,
+                    "n": robot.n,
+                    "noise": nl.name,
+                    "torque_bound": nl.torque_bound,
+                    "motor_bound": nl.motor_bound,
+                    "encoder_counts": nl.encoder_counts,
+                    "kind": spec.kind,
+                    "faulty_joint": spec.joint if faulty else None,
+                    "amplitude_x": spec.amplitude_x,
+                    "amplitude": amplitude,
+                    "t_fault": t_fault,
+                    "duration": config.duration,
+                    "model_error": me,
+                    "method": method,
+                    "jtfdi_k": k,
+                    "monitored_s": (config.t_fault if faulty else float(t[-1] - t[0])),
+                    "false_alarms": o.false_alarms,
+                    "alarm_t": o.alarm_t,
+                    "alarm_joint": o.alarm_joint,
+                    "detected": bool(detected),
+                    "delay_s": (o.alarm_t - config.t_fault) if detected and o.alarm_t is not None else None,
+                    "isolated_joint": o.alarm_joint if detected else None,
+                    "isolation_correct": bool(detected and o.alarm_joint == spec.joint),
+                    "min_detectable": o.min_detectable,
+                    "peak_ratio": o.peak_ratio,
+                }
+            )
+    return rows
+
+
+# ------------------------------------------------------------------- CSV
+def _format(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value) if math.isfinite(value) else ("" if math.isnan(value) else repr(value))
+    return str(value)
+
+
+def _rows_text(rows: Iterable[dict[str, Any]], header: bool) -> str:
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    if header:
+        writer.writerow(COLUMNS)
+    for row in rows:
+        writer.writerow([_format(row[c]) for c in COLUMNS])
+    return buf.getvalue()
+
+
+def read_csv(path: str | Path) -> list[dict[str, str]]:
+    """The rows of a campaign CSV as dicts of strings (complete lines only).
+
+    Raises:
+        InputError: the file's header is not `COLUMNS`.
+    """
+    text = Path(path).read_text(encoding="utf-8")
+    if not text:
+        return []
+    if not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]  # an interrupted write leaves a partial last line
+    reader = csv.reader(io.StringIO(text))
+    header = next(reader, None)
+    if header is None:
+        return []
+    if tuple(header) != COLUMNS:
+        raise InputError(f"{path} is not a campaign CSV: its header is {header}, expected {list(COLUMNS)}")
+    return [dict(zip(COLUMNS, line, strict=True)) for line in reader if len(line) == len(COLUMNS)]
+
+
+def _completed(path: Path, config: CampaignConfig) -> set[str]:
+    """Run ids already complete in the CSV; drops partial runs and a partial last line from the file."""
+    if not path.exists() or path.stat().st_size == 0:
+        return set()
+    rows = read_csv(path)
+    other = {r["config"] for r in rows} - {config.fingerprint}
+    if other:
+        raise InputError(
+            f"{path} holds runs of another campaign configuration ({', '.join(sorted(other))}, this one is "
+            f"{config.fingerprint}); write to another file"
+        )
+    expected = len(METHODS) * len(config.model_errors)
+    counts: dict[str, int] = {}
+    for r in rows:
+        counts[r["run_id"]] = counts.get(r["run_id"], 0) + 1
+    done = {k for k, c in counts.items() if c == expected}
+    kept = [r for r in rows if r["run_id"] in done]
+    if len(kept) != len(rows) or not path.read_text(encoding="utf-8").endswith("\n"):
+        path.write_text(_rows_text(kept, header=True), encoding="utf-8")
+    return done
+
+
+# ---------------------------------------------------------------- runner
+@dataclass(frozen=True)
+class CampaignResult:
+    """What `run_campaign` did.
+
+    Attributes:
+        path: the CSV.
+        runs: runs in the campaign.
+        skipped: runs already in the CSV (not redone).
+        completed: runs done by this call.
+        rows: rows appended by this call.
+        elapsed_s: wall time of this call [s].
+        failures: `(run_id, error message)` of runs that raised.
+    """
+
+    path: Path
+    runs: int
+    skipped: int
+    completed: int
+    rows: int
+    elapsed_s: float
+    failures: tuple[tuple[str, str], ...] = field(default=())
+
+
+def _stderr_progress(message: str) -> None:
+    print(f"[campaign] {message}", file=sys.stderr, flush=True)
+
+
+def run_campaign(
+    config: CampaignConfig,
+    path: str | Path,
+    executor: Executor | None = None,
+    *,
+    progress: bool | Callable[[str], None] = True,
+) -> CampaignResult:
+    """Run (or resume) a campaign and append its rows to a CSV.
+
+    Args:
+        config: the campaign (`preset("small")`, ...).
+        path: the CSV (created with its header if missing; runs already in it are skipped).
+        executor: where runs execute (default: a local `ProcessPoolExecutor` with 2 workers,
+            shut down at the end; a given executor is left running).
+        progress: print progress to stderr (True), stay silent (False), or call `progress(message)`.
+
+    Returns:
+        Counts of runs done and skipped.
+
+    Raises:
+        InputError: a CSV of another configuration or not a campaign CSV.
+    """
+    if not isinstance(config, CampaignConfig):
+        raise InputError(f"`config` must be a CampaignConfig, got {type(config).__name__}")
+    if executor is not None and not isinstance(executor, Executor):
+        raise InputError(f"`executor` must be a concurrent.futures.Executor, got {type(executor).__name__}")
+    report: Callable[[str], None] = (
+        progress if callable(progress) else (_stderr_progress if progress else (lambda _m: None))
+    )
+    start = time.perf_counter()
+    path = Path(path)
+    done = _completed(path, config)
+    sizes = {name: _robot(name).n for name in config.robots}
+    specs = run_specs(config, sizes)
+    todo = [s for s in specs if s.run_id not in done]
+    skipped = len(specs) - len(todo)
+    if not todo:
+        report(f"{config.name}: all {len(specs)} runs already in {path}")
+        return CampaignResult(path, len(specs), skipped, 0, 0, time.perf_counter() - start)
+    if not path.exists() or path.stat().st_size == 0:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(_rows_text((), header=True), encoding="utf-8")
+
+    own = executor is None
+    pool: Executor = (
+        ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn"))
+        if executor is None
+        else executor
+    )
+    failures: list[tuple[str, str]] = []
+    completed = rows_written = 0
+    try:
+        robots = sorted({s.robot for s in todo})
+        groups = sorted({(s.robot, s.noise) for s in todo})
+        report(
+            f"{config.name}: {len(todo)} runs to do ({skipped} already in {path}); "
+            f"preparing {len(robots)} robots, calibrating {len(groups)} groups"
+        )
+        prep = {r: pool.submit(prepare_robot, config, r) for r in robots}
+        cal = {g: pool.submit(calibrate_baselines, config, *g) for g in groups}
+        prepared = {r: f.result() for r, f in prep.items()}
+        thresholds = {g: f.result() for g, f in cal.items()}
+        report(f"prepared and calibrated in {time.perf_counter() - start:.1f} s")
+        futures: dict[Future, RunSpec] = {}
+        for s in todo:
+            bounds, gains, md = prepared[s.robot]
+            job = (config, s, bounds, gains[s.noise], md[s.noise], thresholds[(s.robot, s.noise)])
+            futures[pool.submit(evaluate_run, *job)] = s
+        run_start = time.perf_counter()
+        step = max(1, len(todo) // 20)
+        with path.open("a", encoding="utf-8") as fh:
+            for fut in as_completed(futures):
+                spec = futures[fut]
+                try:
+                    rows = fut.result()
+                except Exception as err:  # a failed run is reported, the others go on
+                    failures.append((spec.run_id, f"{type(err).__name__}: {err}"))
+                    report(f"run {spec.run_id} failed: {type(err).__name__}: {err}")
+                    continue
+                fh.write(_rows_text(rows, header=False))
+                fh.flush()
+                completed += 1
+                rows_written += len(rows)
+                if completed % step == 0 or completed == len(todo):
+                    el = time.perf_counter() - run_start
+                    left = el / completed * (len(todo) - completed)
+                    report(f"{completed}/{len(todo)} runs, {el:.1f} s, ~{left:.0f} s left")
+    finally:
+        if own:
+            pool.shutdown(wait=True, cancel_futures=True)
+    return CampaignResult(
+        path, len(specs), skipped, completed, rows_written, time.perf_counter() - start, tuple(failures)
+    )
