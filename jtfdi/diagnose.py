@@ -1,13 +1,16 @@
 """Batch diagnosis of a log: the same observer, thresholds and signatures as `Detector`, vectorised.
 
 For a regularly sampled log the observer's recursion is linear per joint
-except for the small `Td(q, v) v` term: the batch form precomputes the joint
-axes of every sample by vectorised forward kinematics, then solves the
-recursion as a fixed point: filter (scipy.signal.lfilter, exact FOH
-coefficients), recompute the `Td` term from the new velocity estimate,
-repeat until the estimate stops changing (to 1e-13 of its scale). The
-result is the streaming detector's, sample for sample, to rounding. An
-irregularly sampled log runs through `Detector.update` sample by sample.
+except for the small `Td(q, v) v` term. The batch form takes the log in
+blocks of `BLOCK` samples: the joint axes of every sample by vectorised
+forward kinematics, then the recursion as a fixed point: filter
+(scipy.signal.lfilter, exact FOH coefficients), recompute the `Td` term from
+the new velocity estimates, repeat until they stop changing (to 1e-13 of
+their scale); the block's last state starts the next. `Td v` and the solve
+with `T` are O(n) per sample (ERRATA section 1's closed form), and memory
+beyond the (T, n) results is per block. The result is the streaming
+detector's, sample for sample, to rounding. An irregularly sampled log runs
+through `Detector.update` sample by sample.
 """
 
 from __future__ import annotations
@@ -43,7 +46,8 @@ class Diagnosis:
         s: (T, n) composite error qd - v with measured velocity, else None [rad/s].
         events: first sample of each joint's signature, with amplitude estimates.
         constants: the threshold constants.
-        iterations: fixed-point iterations of the batch solve (0: sample by sample).
+        iterations: fixed-point iterations of the batch solve, the most any block took
+            (0: sample by sample).
     """
 
     robot: str
@@ -111,6 +115,46 @@ def _axis_data(robot: Robot) -> tuple[list[np.ndarray], np.ndarray]:
     return placements, local
 
 
+def _chain(robot: Robot) -> list[np.ndarray]:
+    """Per joint i, `C_i^T` with `C_i = [P_i, P_i [a]x, P_i [a]x^2, P_i a]` (3, 10), a its local axis.
+
+    With `B = R_{i-1} P_i` (R_{i-1} the rotation of joint i-1's frame, P_i joint i's
+    placement), `R_{i-1} C_i = [B, B [a]x, B [a]x^2, z_i]`, and Rodrigues' formula gives
+    `R_i = B Rot(a, q_i) = B + sin(q_i) B [a]x + (1 - cos(q_i)) B [a]x^2` (a = 0, a
+    prismatic joint, gives R_i = B and z_i = 0).
+    """
+    placements, local = _axis_data(robot)
+    out = []
+    for P, a in zip(placements, local.T, strict=True):
+        ax = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+        C = np.concatenate((P, P @ ax, P @ ax @ ax, (P @ a)[:, None]), axis=1)
+        out.append(np.ascontiguousarray(C.T))
+    return out
+
+
+def _axes(chain: list[np.ndarray], Q: np.ndarray) -> np.ndarray:
+    """Joint axes for many configurations, (3, n, m) from Q (n, m) [rad]: `[:, i, j]` is z_i at q_j.
+
+    Rotations are kept as (3, 3, m) arrays, samples last: a product with a constant
+    matrix is one BLAS product per row, and the products with sin q, cos q run along
+    contiguous samples.
+    """
+    n, m = Q.shape
+    Z = np.empty((3, n, m))
+    R = np.zeros((3, 3, m))
+    for a in range(3):
+        R[a, a] = 1.0
+    for i, CT in enumerate(chain):
+        Y = np.matmul(CT, R)  # (3, 10, m): row a of [B, B [a]x, B [a]x^2, z_i] per sample
+        Z[:, i] = Y[:, 9]
+        if i == n - 1:
+            break
+        R = Y[:, 3:6] * np.sin(Q[i])
+        R += Y[:, 0:3]
+        R += Y[:, 6:9] * (1.0 - np.cos(Q[i]))
+    return Z
+
+
 def axes_batch(robot: Robot, Q: np.ndarray) -> np.ndarray:
     """Joint axes z_k in the world frame for many configurations, by vectorised kinematics.
 
@@ -121,42 +165,56 @@ def axes_batch(robot: Robot, Q: np.ndarray) -> np.ndarray:
     Returns:
         (K, 3, n) axes; `[k, :, i]` equals `robot.axes(Q[k])[:, i]`.
     """
-    placements, local = _axis_data(robot)
-    K = Q.shape[0]
-    R = np.broadcast_to(np.eye(3), (K, 3, 3))
-    Z = np.empty((K, 3, robot.n))
-    for i in range(robot.n):
-        B = R @ placements[i]
-        a = local[:, i]
-        Z[:, :, i] = B @ a
-        # Rodrigues rotation about the local axis a by q_i.
-        c, s = np.cos(Q[:, i]), np.sin(Q[:, i])
-        ax = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-        rot = np.eye(3)[None] + s[:, None, None] * ax[None] + (1.0 - c)[:, None, None] * (ax @ ax)[None]
-        R = B @ rot
-    return Z
+    Q = np.asarray(Q, dtype=float)
+    return _axes(_chain(robot), np.ascontiguousarray(Q.T)).transpose(2, 0, 1).copy()
 
 
-def _Tdot_times(Z: np.ndarray, V: np.ndarray, mask: np.ndarray) -> np.ndarray:
-    """Td(q_k, v_k) v_k for every sample, closed form (ERRATA section 1).
+def _Tdot_times(Z: np.ndarray, V: np.ndarray, inv_N: np.ndarray) -> np.ndarray:
+    """Td(q_j, v_j) v_j for many samples, (n, m), from Z (3, n, m) and V (n, m) (ERRATA section 1).
 
-    `zd_m = omega_{m-1} x z_m` with `omega_{m-1} = sum_{l<m} v_l z_l` (the
-    inclusive sum gives the same cross product), then
-    `Td = tril(Zd^T Z + Z^T Zd, -1) / N_i`.
+    `Td = tril(Zd^T Z + Z^T Zd, -1) / N_i` with `zd_i = omega_{i-1} x z_i`,
+    `omega_{i-1} = sum_{l<i} v_l z_l`. Applied to v, the `Zd^T Z` part gives
+    `zd_i . omega_{i-1} = 0`, so `(Td v)_i = z_i . (sum_{j<i} v_j zd_j) / N_i`:
+    O(n) per sample instead of the (n, n) matrix. The sums may include j = i
+    (`z_i x z_i = 0`, `z_i . zd_i = 0`).
     """
-    W = np.cumsum(Z * V[:, None, :], axis=2)
-    Zd = np.cross(W, Z, axis=1)
-    G = np.einsum("kai,kaj->kij", Zd, Z)
-    Td = (G + G.transpose(0, 2, 1)) * mask
-    return np.einsum("kij,kj->ki", Td, V)
+    n = V.shape[0]
+    # Running sums over joints as in-place adds: numpy's cumsum along a middle axis is 10x slower.
+    W = Z * V
+    for i in range(1, n):
+        W[:, i] += W[:, i - 1]
+    Zd = np.empty_like(Z)
+    np.multiply(W[1], Z[2], out=Zd[0])
+    Zd[0] -= W[2] * Z[1]
+    np.multiply(W[2], Z[0], out=Zd[1])
+    Zd[1] -= W[0] * Z[2]
+    np.multiply(W[0], Z[1], out=Zd[2])
+    Zd[2] -= W[1] * Z[0]
+    Zd *= V
+    for i in range(1, n):
+        Zd[:, i] += Zd[:, i - 1]
+    Zd *= Z
+    P = Zd[0] + Zd[1]
+    P += Zd[2]
+    P *= inv_N[:, None]
+    return P
 
 
-def _unit_lower_solve(T: np.ndarray, B: np.ndarray) -> np.ndarray:
-    """Solve T x = b for unit lower-triangular T, vectorised over the first axis."""
-    n = T.shape[-1]
+def _unit_lower_solve(Z: np.ndarray, B: np.ndarray, inv_N: np.ndarray) -> np.ndarray:
+    """Solve T(q_j) x_j = b_j for many samples, T = I + tril(Z^T Z, -1) / N_i, eq. (3).
+
+    Z: (3, n, m) axes, B: (n, m). Forward substitution with the running vector
+    `S_i = sum_{j<i} x_j z_j`, since `sum_{j<i} T_ij x_j = z_i . S_i / N_i`: O(n) per row.
+    """
+    n = B.shape[0]
     X = np.empty_like(B)
-    for i in range(n):
-        X[:, i] = B[:, i] - np.einsum("kj,kj->k", T[:, i, :i], X[:, :i])
+    X[0] = B[0]
+    S = Z[:, 0] * X[0]
+    for i in range(1, n):
+        z = Z[:, i]
+        X[i] = B[i] - inv_N[i] * np.einsum("am,am->m", z, S)
+        if i < n - 1:
+            S += z * X[i]
     return X
 
 
@@ -231,7 +289,8 @@ def diagnose(
     det = Detector(robot, **detector_options)
     t = np.asarray(log.t, dtype=float)
     Q = np.asarray(log.q, dtype=float)
-    U = (np.asarray(log.tau_m, dtype=float) - np.asarray(log.tau_J, dtype=float)) / robot.J
+    # As `Detector.update` computes it (times 1/J), so that batch and streaming see the same input.
+    U = (np.asarray(log.tau_m, dtype=float) - np.asarray(log.tau_J, dtype=float)) * (1.0 / robot.J)
     K, n = Q.shape
     if det.velocity == "measured":
         if qd is None:
@@ -242,8 +301,12 @@ def diagnose(
     elif qd is not None:
         raise InputError("`qd` given but velocity is not 'measured'")
     det.reset(t[0], Q[0], v0)
+    # Regular: every step is the mean step to 1e-12 of it, plus the rounding of the times
+    # themselves (t = t0 + j dt rounded to doubles: steps jitter by an ulp of |t|).
     dts = np.diff(t)
-    regular = bool(np.all(np.abs(dts - dts[0]) <= 1e-12 * dts[0]))
+    h = float((t[-1] - t[0]) / (K - 1))
+    tol = 1e-12 * h + 4.0 * float(np.spacing(max(abs(t[0]), abs(t[-1]))))
+    regular = bool(np.all(np.abs(dts - h) <= tol))
     if batch and regular:
         result = _batch(det, t, Q, U, qd, max_iterations)
         if result is not None:
@@ -273,59 +336,102 @@ def _streaming(det: Detector, log: Any, qd: np.ndarray | None) -> Diagnosis:
     )
 
 
+#: Samples per block of the batch solve: its (3, n, block) temporaries stay in cache, and
+#: memory does not grow with the log.
+BLOCK = 4096
+
+
+def _groups(coefficients: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Joints sharing the same row of coefficients, as `(joints, row)` (one filter call each)."""
+    rows, joint = np.unique(coefficients, axis=0, return_inverse=True)
+    return [(np.flatnonzero(joint.reshape(-1) == g), rows[g]) for g in range(rows.shape[0])]
+
+
 def _batch(
     det: Detector, t: np.ndarray, Q: np.ndarray, U: np.ndarray, qd: np.ndarray | None, max_iterations: int
 ) -> Diagnosis | None:
+    """The observer over a regularly sampled log, block by block, each block a fixed point.
+
+    In a block of samples the recursion of `Detector.update` is linear once the
+    `Td(q_j, v_{j-1}) v_{j-1}` term is known: the velocity estimates are
+    iterated (term from the latest estimates, solve, FOH filter of w) until they
+    change by at most 1e-13 of their scale; q_hat is filtered once at the end.
+    The block's last state starts the next block, as the next sample would.
+
+    Returns:
+        The diagnosis, or None if a block does not converge in `max_iterations`.
+    """
     robot = det.robot
     K, n = Q.shape
     k = det.k
-    h = float(t[1] - t[0])
-    mask = robot._mask
-    Z = axes_batch(robot, Q)
-    T = np.eye(n)[None] + np.einsum("kai,kaj->kij", Z, Z) * mask
-    F = foh_matrices(k, det.L, h)
-    phi_w, g0_w, g1_w = F[:, 0, 0], F[:, 0, 2], F[:, 0, 4]
+    k2 = k * k
+    h = float((t[-1] - t[0]) / (K - 1))
+    inv_N = 1.0 / robot.gear_ratio
+    chain = _chain(robot)
+    F = foh_matrices(k, det.L, h)  # (n, 2, 6): rows w, q_hat; columns w, q_hat, e0, q0, e1, q1
+    w_filters = _groups(F[:, 0, [0, 2, 4]])
+    q_filters = _groups(F[:, 1, [1]])
+    cw, ce0, cq0, ce1, cq1 = (F[:, 1, c][:, None] for c in (0, 2, 3, 4, 5))
     state = det.state
-    w0, qh0, v_prev0 = state["w"], state["q_hat"], state["v"]
-    V = np.zeros((K, n))
-    V[0] = v_prev0
-    W = np.empty((K, n))
-    QH = np.empty((K, n))
+    w_prev, qh_prev, v_prev = state["w"], state["q_hat"], state["v"]
+    V_out = np.empty((K, n))
+    QT_out = np.empty((K, n))
+    # Sample 0, the reset: it only sets the input e.
+    q_prev = Q[0].copy()
+    Z = _axes(chain, q_prev[:, None])
+    e_prev = _unit_lower_solve(Z, U[:1].T - _Tdot_times(Z, v_prev[:, None], inv_N), inv_N)[:, 0] - k2 * q_prev
+    V_out[0] = v_prev
+    QT_out[0] = q_prev - qh_prev
     iterations = 0
-    for iterations in range(1, max_iterations + 1):  # noqa: B007
-        Vp = np.vstack([v_prev0[None], V[:-1]])
-        E = _unit_lower_solve(T, U - _Tdot_times(Z, Vp, mask)) - k * k * Q
-        W[0] = w0
-        QH[0] = qh0
-        for i in range(n):
-            x = g0_w[i] * E[:-1, i] + g1_w[i] * E[1:, i]
-            W[1:, i] = lfilter([1.0], [1.0, -phi_w[i]], x, zi=[phi_w[i] * w0[i]])[0]
-            xq = (
-                F[i, 1, 0] * W[:-1, i]
-                + F[i, 1, 2] * E[:-1, i]
-                + F[i, 1, 3] * Q[:-1, i]
-                + F[i, 1, 4] * E[1:, i]
-                + F[i, 1, 5] * Q[1:, i]
-            )
-            QH[1:, i] = lfilter([1.0], [1.0, -F[i, 1, 1]], xq, zi=[F[i, 1, 1] * qh0[i]])[0]
-        V_new = W + k * Q
-        change = float(np.max(np.abs(V_new - V)))
-        V = V_new
-        if change <= 1e-13 * max(1.0, float(np.max(np.abs(V)))):
-            break
-    else:
-        return None
-    det._constants = det._make_constants(det._cd_for(h), det._s0)
+    for start in range(1, K, BLOCK):
+        stop = min(start + BLOCK, K)
+        m = stop - start
+        Qb = np.ascontiguousarray(Q[start:stop].T)
+        Ub = np.ascontiguousarray(U[start:stop].T)
+        Z = _axes(chain, Qb)
+        V = np.zeros((n, m))  # the estimate of the first pass
+        Vp = np.empty((n, m))
+        Vp[:, 0] = v_prev
+        W = np.empty((n, m))
+        for it in range(1, max_iterations + 1):
+            # The first pass leaves out the small Td term (V = 0 but for v_prev): the same
+            # start as V = 0, without its cost.
+            if it == 1:
+                E = _unit_lower_solve(Z, Ub, inv_N)
+            else:
+                Vp[:, 1:] = V[:, :-1]
+                E = _unit_lower_solve(Z, Ub - _Tdot_times(Z, Vp, inv_N), inv_N)
+            E -= k2 * Qb
+            # w_j = phi w_{j-1} + g0 e_{j-1} + g1 e_j, one call per distinct (phi, g0, g1).
+            for rows, (phi, g0, g1) in w_filters:
+                zi = (g0 * e_prev[rows] + phi * w_prev[rows])[:, None]
+                W[rows] = lfilter([g1, g0], [1.0, -phi], E[rows], axis=1, zi=zi)[0]
+            V_new = W + k * Qb
+            change = float(np.max(np.abs(V_new - V)))
+            V = V_new
+            if change <= 1e-13 * max(1.0, float(np.max(np.abs(V)))):
+                break
+        else:
+            return None
+        iterations = max(iterations, it)
+        # q_hat_j = phi_q q_hat_{j-1} + (cw w + ce0 e + cq0 q)_{j-1} + (ce1 e + cq1 q)_j
+        x = ce1 * E + cq1 * Qb
+        x[:, 0] += cw[:, 0] * w_prev + ce0[:, 0] * e_prev + cq0[:, 0] * q_prev
+        x[:, 1:] += cw * W[:, :-1] + ce0 * E[:, :-1] + cq0 * Qb[:, :-1]
+        QH = np.empty((n, m))
+        for rows, (phi_q,) in q_filters:
+            QH[rows] = lfilter([1.0], [1.0, -phi_q], x[rows], axis=1, zi=(phi_q * qh_prev[rows])[:, None])[0]
+        V_out[start:stop] = V.T
+        QT_out[start:stop] = (Qb - QH).T
+        w_prev, e_prev, v_prev, qh_prev, q_prev = W[:, -1], E[:, -1], V[:, -1], QH[:, -1], Qb[:, -1]
+    threshold = _thresholds(det, t)
     c = det.constants
-    q_tilde = Q - QH
-    tau = t - t[0]
+    q_tilde = QT_out
     if qd is None:
-        threshold = c.residual_threshold(tau)
-        level = np.abs(q_tilde)
         s = None
+        level = np.abs(q_tilde)
     else:
-        s = qd - V
-        threshold = np.repeat(np.asarray(c.velocity_threshold(tau))[:, None], n, axis=1)
+        s = qd - V_out
         level = np.abs(s)
     hmat = level > threshold
     r = signature(hmat)
@@ -338,12 +444,33 @@ def _batch(
         threshold=threshold,
         h=hmat,
         r=r,
-        v=V,
+        v=V_out,
         s=s,
         events=events,
         constants=c,
         iterations=iterations,
     )
+
+
+def _thresholds(det: Detector, t: np.ndarray) -> np.ndarray:
+    """(T, n) thresholds with the constants `Detector.update` would use at each sample.
+
+    Without a given period or c_d, `update` takes c_d from the largest step seen
+    so far (and 0 at the reset sample): the constants change where that running
+    maximum grows, a few times in a regular log (the rounding of t).
+    """
+    tau = t - t[0]
+    if det._fixed_cd is not None or det._period is not None:
+        return det._thresholds(tau)
+    threshold = np.empty((t.size, det.robot.n))
+    threshold[:1] = det._thresholds(tau[:1])
+    h_max = np.maximum.accumulate(np.diff(t))  # h_max[j - 1]: the largest step up to sample j
+    starts = np.r_[0, np.flatnonzero(h_max[1:] > h_max[:-1]) + 1]
+    stops = np.r_[starts[1:], h_max.size]
+    for a, b in zip(starts.tolist(), stops.tolist(), strict=True):
+        det._constants = det._make_constants(det._cd_for(float(h_max[a])), det._s0)
+        threshold[a + 1 : b + 1] = det._thresholds(tau[a + 1 : b + 1])
+    return threshold
 
 
 def _events(

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
+import pinocchio as pin
 from scipy.linalg import expm
 from scipy.linalg.blas import dtrsv as _dtrsv
 
@@ -38,6 +39,7 @@ from .robot import Robot, check_vector
 from .thresholds import ThresholdConstants, threshold_constants
 
 VELOCITY_MODES = (None, "measured")
+_F64 = np.dtype(np.float64)
 
 
 @dataclass(frozen=True)
@@ -94,6 +96,22 @@ class Step:
     events: tuple[FaultEvent, ...] = ()
 
 
+def _new_step(
+    t: float,
+    q_tilde: np.ndarray,
+    threshold: np.ndarray,
+    h: np.ndarray,
+    r: np.ndarray,
+    v: np.ndarray,
+    s: np.ndarray | None,
+    events: tuple[FaultEvent, ...],
+) -> Step:
+    """`Step(...)` without the frozen dataclass's per-field `object.__setattr__` (1 us per sample)."""
+    step = object.__new__(Step)
+    step.__dict__.update(t=t, q_tilde=q_tilde, threshold=threshold, h=h, r=r, v=v, s=s, events=events)
+    return step
+
+
 def foh_matrices(k: float, L: np.ndarray, h: float) -> np.ndarray:
     """Exact first-order-hold discretisation of each joint's observer, for a step h.
 
@@ -109,18 +127,21 @@ def foh_matrices(k: float, L: np.ndarray, h: float) -> np.ndarray:
     Returns:
         (n, 2, 6) array `[Phi, Ga - Gb, Gb]`, so that `x1 = M @ (x0, p0, p1)`.
     """
-    n = L.shape[0]
+    # One matrix exponential per distinct gain (scipy's expm treats a stack one matrix at a
+    # time, so joints sharing a gain get the same bits either way).
+    L_unique, joint = np.unique(L, return_inverse=True)
+    n = L_unique.shape[0]
     M = np.zeros((n, 6, 6))
     M[:, 0, 0] = -k
     M[:, 1, 0] = 1.0
-    M[:, 1, 1] = -L
+    M[:, 1, 1] = -L_unique
     M[:, 0, 2] = 1.0
-    M[:, 1, 3] = k + L
+    M[:, 1, 3] = k + L_unique
     M[:, 2, 4] = 1.0 / h
     M[:, 3, 5] = 1.0 / h
     E = expm(M * h)
     Phi, Ga, Gb = E[:, :2, :2], E[:, :2, 2:4], E[:, :2, 4:6]
-    return np.concatenate([Phi, Ga - Gb, Gb], axis=2)
+    return np.concatenate([Phi, Ga - Gb, Gb], axis=2)[joint.reshape(-1)]
 
 
 def sample_torque_bound(
@@ -151,16 +172,35 @@ def sample_torque_bound(
 
 
 @lru_cache(maxsize=256)
-def _foh_cached(k: float, L: tuple[float, ...], h: float) -> np.ndarray:
-    """The per-joint FOH matrices as one (2n, 6n) map of (w, q_hat, e0, q0, e1, q1)."""
+def _step_map(k: float, L: tuple[float, ...], h: float) -> np.ndarray:
+    """The linear part of one observer step as a single (4n, 7n) matrix.
+
+    It maps `x = (a0, q0, a1, q1, w, q_hat, v)` (the inputs `a` and `q` at the
+    previous and the new sample, then the state at the previous sample) to
+    `(w, q_hat, v, q_tilde)` at the new sample: the FOH map of `foh_matrices`
+    with `e = a - k^2 q` folded into the input columns, then `v = w + k q` and
+    `q_tilde = q - q_hat` as extra rows (the v columns are zero: v enters the
+    step only through `a`).
+    """
     F = foh_matrices(k, np.array(L), h)
     n = len(L)
-    big = np.zeros((2 * n, 6 * n))
+    k2 = k * k
+    M = np.zeros((4 * n, 7 * n))
     idx = np.arange(n)
     for row in range(2):
-        for col in range(6):
-            big[row * n + idx, col * n + idx] = F[:, row, col]
-    return big
+        c = F[:, row]  # (n, 6): columns w, q_hat, e0, q0, e1, q1
+        r = row * n + idx
+        M[r, 4 * n + idx] = c[:, 0]
+        M[r, 5 * n + idx] = c[:, 1]
+        M[r, idx] = c[:, 2]
+        M[r, n + idx] = c[:, 3] - k2 * c[:, 2]
+        M[r, 2 * n + idx] = c[:, 4]
+        M[r, 3 * n + idx] = c[:, 5] - k2 * c[:, 4]
+    M[2 * n : 3 * n] = M[:n]
+    M[2 * n + idx, 3 * n + idx] += k
+    M[3 * n :] = -M[n : 2 * n]
+    M[3 * n + idx, 3 * n + idx] += 1.0
+    return M
 
 
 @dataclass
@@ -243,6 +283,14 @@ class Detector:
         self._J = robot.J
         self._Jinv = 1.0 / robot.J
         self._k2 = self.k**2
+        self._n = n
+        self._shape = (n,)
+        self._ones = np.ones(n)
+        self._kin = robot._kin
+        self._mask = robot._mask
+        self._config = robot._config
+        self._map_h = math.nan
+        self._map = np.zeros((4 * n, 7 * n))
         self._L_key = tuple(self.L.tolist())
         # Constants with c_d of the given period (or 0 until a step is seen).
         self._constants = self._make_constants(self._cd_for(sample_period or 0.0))
@@ -278,14 +326,14 @@ class Detector:
         self._settle = [settling_time(c.k, float(Li)) for Li in c.L]
         diff = c.L - c.gamma
         if np.any(np.abs(diff) < 1e-9 * np.maximum(c.L, 1.0)):
-            self._thr: tuple = (None, None, None)
+            self._thr: tuple = (None, None, None, None)
             return
         c1 = (c.rho * c.s0 - c.A) / diff
         c2 = c.A / c.L
         if np.all(c.L[0] == c.L):
-            self._thr = (float(c1[0]), float(c2[0]), float(c.L[0]))
+            self._thr = (float(c1[0]), float(c2[0]), float(c.L[0]), float(c.gamma))
         else:
-            self._thr = (c1, c2, None)
+            self._thr = (c1, c2, None, float(c.gamma))
 
     @property
     def constants(self) -> ThresholdConstants:
@@ -306,15 +354,19 @@ class Detector:
         t0 = float(t0)
         if not math.isfinite(t0):
             raise InputError(f"`t0` must be finite, got {t0!r}")
-        q0 = check_vector(q0, n, "q0").copy()
-        v0 = np.zeros(n) if v0 is None else check_vector(v0, n, "v0").copy()
+        q0 = check_vector(q0, n, "q0")
+        v0 = np.zeros(n) if v0 is None else check_vector(v0, n, "v0")
         self._t0 = t0
         self._t = t0
-        self._q = q0
-        self._v = v0
-        self._w = v0 - self.k * q0
-        self._qh = q0.copy()
-        self._e: np.ndarray | None = None  # input e at the previous sample, once known
+        # x = (a0, q0, a1, q1, w, q_hat, v), what `_step_map` multiplies: the inputs at the
+        # previous and the latest sample, then the state. `a` is unknown until the first sample.
+        x = np.zeros(7 * n)
+        x[3 * n : 4 * n] = q0
+        x[4 * n : 5 * n] = v0 - self.k * q0
+        x[5 * n : 6 * n] = q0
+        x[6 * n :] = v0
+        self._x = x
+        self._has_a = False
         self._h_max = 0.0
         s0 = max(2.0 * self.alpha, self.alpha + float(np.linalg.norm(v0)))
         self._s0 = s0
@@ -323,11 +375,43 @@ class Detector:
         self.reset_pending = False
 
     def _acceleration_input(self, q: np.ndarray, u: np.ndarray, v_prev: np.ndarray) -> np.ndarray:
-        """Input e = T^-1 (u - Td(q, v_prev) v_prev) - k^2 q at one sample."""
-        robot = self.robot
-        T, Td = robot._T_Tdot(robot._config(q), v_prev)
-        # T is unit lower triangular: BLAS dtrsv on T.T (Fortran order, no copy), transposed.
-        return _dtrsv(T.T, u - Td @ v_prev, lower=0, trans=1, diag=1) - self._k2 * q
+        """Input a = T^-1 (u - Td(q, v_prev) v_prev) at one sample (e = a - k^2 q).
+
+        The products of `Robot._T_Tdot`, in the same order (so the same bits), less the work
+        the solve does not need: only T's strict lower triangle is read and Td is only applied
+        to v_prev.
+        """
+        kin = self._kin
+        pin.computeJointJacobiansTimeVariation(kin.model, kin.data, self._config(q), v_prev)
+        mask = self._mask
+        T = kin.ZT.dot(kin.Z)
+        T *= mask
+        H = kin.ZdT.dot(kin.Z)
+        Td = H.T + H
+        Td *= mask
+        # T is unit lower triangular: BLAS dtrsv on T.T (Fortran order, no copy) with trans=1
+        # reads T's strict lower triangle only. Positional flags (incx, offx, lower, trans,
+        # diag): f2py's keyword parsing costs as much as the solve.
+        return _dtrsv(T.T, u - Td.dot(v_prev), 1, 0, 0, 1, 1)
+
+    def _check(
+        self, t: float, q: object, tau_m: object, tau_J: object, qd: object | None
+    ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """The checks of `update`, each input named in its error (the slow path of `update`)."""
+        n = self.robot.n
+        q = check_vector(q, n, "q")
+        tau_m = check_vector(tau_m, n, "tau_m")
+        tau_J = check_vector(tau_J, n, "tau_J")
+        if self.velocity == "measured":
+            if qd is None:
+                raise InputError("`qd` is required with velocity='measured'")
+            qd = check_vector(qd, n, "qd")
+        elif qd is not None:
+            raise InputError("`qd` given but the detector was built with velocity=None")
+        t = float(t)
+        if not math.isfinite(t):
+            raise InputError(f"`t` must be finite, got {t!r}")
+        return t, q, tau_m, tau_J, qd
 
     def update(
         self,
@@ -355,27 +439,39 @@ class Detector:
         Raises:
             InputError: wrong shapes, non-finite values, non-increasing time.
         """
-        n = self.robot.n
-        t = float(t)
-        q = check_vector(q, n, "q")
-        tau_m = check_vector(tau_m, n, "tau_m")
-        tau_J = check_vector(tau_J, n, "tau_J")
-        if self.velocity == "measured":
-            if qd is None:
-                raise InputError("`qd` is required with velocity='measured'")
-            qd = check_vector(qd, n, "qd")
-        elif qd is not None:
-            raise InputError("`qd` given but the detector was built with velocity=None")
-        if not math.isfinite(t):
-            raise InputError(f"`t` must be finite, got {t!r}")
-        u = (tau_m - tau_J) * self._Jinv
+        # Fast path of the input checks (as in `check_vector`): float64 (n,) arrays and one
+        # finiteness test over all values. A NaN or inf anywhere makes the sum non-finite; a
+        # finite sum that overflows only sends valid inputs down the slow path, which decides
+        # exactly and names the offending argument.
+        shape = self._shape
+        if (
+            isinstance(t, float)
+            and qd is None
+            and self.velocity is None
+            and type(q) is np.ndarray
+            and type(tau_m) is np.ndarray
+            and type(tau_J) is np.ndarray
+            and q.dtype == _F64
+            and tau_m.dtype == _F64
+            and tau_J.dtype == _F64
+            and q.shape == shape
+            and tau_m.shape == shape
+            and tau_J.shape == shape
+            and math.isfinite(t + sum(q.tolist()) + sum(tau_m.tolist()) + sum(tau_J.tolist()))
+        ):
+            t = float(t)
+        else:
+            t, q, tau_m, tau_J, qd = self._check(t, q, tau_m, tau_J, qd)
         if self.reset_pending:
             self.reset(t, q)
-        if self._e is None and t == self._t:
+        x = self._x
+        n = self._n
+        if not self._has_a and t == self._t:
             # First sample at the reset time: it only sets the inputs.
-            self._e = self._acceleration_input(q, u, self._v)
-            self._q = q.copy()
-            return self._result(t, qd)
+            x[2 * n : 3 * n] = self._acceleration_input(q, (tau_m - tau_J) * self._Jinv, x[6 * n :])
+            x[3 * n : 4 * n] = q
+            self._has_a = True
+            return self._result(t, q - x[5 * n : 6 * n], x[6 * n :].copy(), qd)
         if not t > self._t:
             raise InputError(f"`t` must increase: got {t!r} after {self._t!r}")
         h = t - self._t
@@ -383,53 +479,73 @@ class Detector:
             self._h_max = h
             if self._fixed_cd is None and self._period is None:
                 self._constants = self._make_constants(self._cd_for(h), self._s0)
-        e_new = self._acceleration_input(q, u, self._v)
-        e_old = e_new if self._e is None else self._e
-        x = _foh_cached(self.k, self._L_key, h) @ np.concatenate(
-            (self._w, self._qh, e_old, self._q, e_new, q)
-        )
-        self._w, self._qh = x[:n], x[n:]
-        self._v = self._w + self.k * q
-        self._q = q.copy()
-        self._e = e_new
+        if h != self._map_h:  # a regular log comes here once per rounding of its step
+            self._map = _step_map(self.k, self._L_key, h)
+            self._map_h = h
+        a = self._acceleration_input(q, (tau_m - tau_J) * self._Jinv, x[6 * n :])
+        x[: 2 * n] = x[2 * n : 4 * n]  # the latest inputs become the previous ones
+        if not self._has_a:
+            # No input at the reset sample: hold this sample's e there, a0 = a1 - k^2 (q1 - q0).
+            x[:n] = a - self._k2 * (q - x[n : 2 * n])
+            self._has_a = True
+        x[2 * n : 3 * n] = a
+        x[3 * n : 4 * n] = q
+        out = self._map.dot(x)  # (w, q_hat, v, q_tilde), fresh: the Step keeps views of it
+        x[4 * n :] = out[: 3 * n]
         self._t = t
-        return self._result(t, qd)
+        return self._result(t, out[3 * n :], out[2 * n : 3 * n], qd)
 
-    def _result(self, t: float, qd: np.ndarray | None) -> Step:
-        assert self._t0 is not None
-        c = self._constants
-        tau = t - self._t0
-        q_tilde = self._q - self._qh
+    def _result(self, t: float, q_tilde: np.ndarray, v: np.ndarray, qd: np.ndarray | None) -> Step:
+        tau = t - self._t0  # type: ignore[operator]
         s = None
+        thr: float | np.ndarray
         if self.velocity == "measured":
             assert qd is not None
-            s = qd - self._v
-            threshold = np.full(self.robot.n, float(c.velocity_threshold(tau)))
+            s = qd - v
+            thr = float(self._constants.velocity_threshold(tau))
+            threshold = self._ones * thr
             level = np.abs(s)
         else:
-            threshold = self._threshold_fast(tau)
+            # l_i(tau), eq. (40), from constants precomputed at the reset (see
+            # `ThresholdConstants.residual_threshold`); compared as a float when the same for all.
+            c1, c2, L0, gamma = self._thr
+            if c1 is None:
+                thr = threshold = self._constants.residual_threshold(tau)
+            elif L0 is not None:
+                eL = math.exp(-L0 * tau)
+                thr = c1 * (math.exp(-gamma * tau) - eL) + c2 * (1.0 - eL)
+                threshold = self._ones * thr
+            else:
+                eLv = np.exp(-self.L * tau)
+                thr = threshold = c1 * (math.exp(-gamma * tau) - eLv) + c2 * (1.0 - eLv)
             level = np.abs(q_tilde)
         # Strict inequality: at the reset l(0) = 0 = |q_tilde(0)|, which eq. (28)'s ">=" would flag.
-        h = level > threshold
-        r = signature(h) if h.any() else h
-        new_events = self._track_events(t, r, q_tilde) if (self._events or r.any()) else ()
-        return Step(
-            t=t, q_tilde=q_tilde, threshold=threshold, h=h, r=r, v=self._v.copy(), s=s, events=new_events
-        )
+        h = level > thr
+        if True in h.tolist():
+            r = signature(h)
+            new_events = self._track_events(t, r, q_tilde)
+        else:
+            r = h
+            new_events = self._track_events(t, r, q_tilde) if self._events else ()
+        return _new_step(t, q_tilde, threshold, h, r, v, s, new_events)
+
+    def _thresholds(self, tau: np.ndarray) -> np.ndarray:
+        """(T, n) thresholds a time `tau` (T,) after the reset, as `update` computes them one by one."""
+        n = self.robot.n
+        c = self._constants
+        if self.velocity == "measured":
+            return np.repeat(np.asarray(c.velocity_threshold(tau))[:, None], n, axis=1)
+        c1, c2, L0, gamma = self._thr
+        if c1 is None:
+            return c.residual_threshold(tau)
+        eg = np.exp(-gamma * tau)
+        if L0 is not None:
+            eL = np.exp(-L0 * tau)
+            return np.repeat((c1 * (eg - eL) + c2 * (1.0 - eL))[:, None], n, axis=1)
+        eLv = np.exp(-np.outer(tau, self.L))
+        return c1 * (eg[:, None] - eLv) + c2 * (1.0 - eLv)
 
     # ------------------------------------------------------------------- events
-    def _threshold_fast(self, tau: float) -> np.ndarray:
-        """l_i(tau), eq. (40), from constants precomputed at the reset (see `residual_threshold`)."""
-        c1, c2, L0 = self._thr
-        if c1 is None:
-            return self._constants.residual_threshold(tau)
-        eg = math.exp(-self._constants.gamma * tau)
-        if L0 is not None:
-            eL = math.exp(-L0 * tau)
-            return np.full(self.robot.n, c1 * (eg - eL) + c2 * (1.0 - eL))
-        eLv = np.exp(-self.L * tau)
-        return c1 * (eg - eLv) + c2 * (1.0 - eLv)
-
     def _track_events(self, t: float, r: np.ndarray, q_tilde: np.ndarray) -> tuple[FaultEvent, ...]:
         new = []
         for idx in np.flatnonzero(r).tolist():
@@ -469,7 +585,9 @@ class Detector:
     @property
     def state(self) -> Mapping[str, np.ndarray]:
         """The observer state: `w`, `q_hat` and `v` (n,) each."""
-        return {"w": self._w.copy(), "q_hat": self._qh.copy(), "v": self._v.copy()}
+        n = self.robot.n
+        x = self._x
+        return {"w": x[4 * n : 5 * n].copy(), "q_hat": x[5 * n : 6 * n].copy(), "v": x[6 * n :].copy()}
 
 
 def settling_time(k: float, L: float, tol: float = 1e-3) -> float:

@@ -162,3 +162,67 @@ def test_bad_diagnose_options(wrist: jtfdi.Robot) -> None:
         jtfdi.diagnose(wrist, log, velocity="measured")
     with pytest.raises(jtfdi.InputError, match="`qd` must be finite with shape"):
         jtfdi.diagnose(wrist, log, velocity="measured", qd=np.zeros((3, 3)))
+
+
+@pytest.mark.parametrize("name", ["wrist3", "panda", "ur5", "so100"])
+def test_axes_batch_matches_pinocchio(name: str) -> None:
+    from jtfdi.diagnose import axes_batch
+
+    r = robot(name)
+    rng = np.random.default_rng(12)
+    Q = np.array([r.random_q(rng) for _ in range(50)])
+    Z = axes_batch(r, Q)
+    assert Z.shape == (50, 3, r.n)
+    np.testing.assert_allclose(Z, np.array([r.axes(q) for q in Q]), rtol=0, atol=1e-13)
+
+
+def test_axes_batch_on_a_random_chain_with_continuous_joints() -> None:
+    from jtfdi.diagnose import axes_batch
+
+    r = jtfdi.random_chain(8, seed=3, continuous_fraction=0.5)
+    rng = np.random.default_rng(13)
+    Q = rng.uniform(-3.0, 3.0, size=(40, r.n))
+    np.testing.assert_allclose(axes_batch(r, Q), np.array([r.axes(q) for q in Q]), rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize(
+    ("name", "options", "t0"),
+    [
+        ("wrist3", {}, 1000.0),  # steps jitter by an ulp of t: still a regular log
+        ("ur5", {"L": [8.0, 9.0, 10.0, 11.0, 12.0, 10.0]}, 0.0),
+        ("wrist3", {"velocity": "measured"}, 0.0),
+        ("wrist3", {"sample_period": 2e-3}, 0.0),  # c_d from the period, not the step
+    ],
+)
+def test_batch_in_blocks_agrees_with_streaming(name: str, options: dict, t0: float) -> None:
+    """Logs longer than a block of the batch solve, per-joint gains, measured velocity, late t."""
+    from jtfdi.diagnose import BLOCK
+
+    r = robot(name)
+    cn = noise_for(r)
+    amp = 3.0 * float(Detector(r, noise_bound=cn, sample_period=1e-3).constants.min_detectable[1])
+    log = jtfdi.simulate(
+        r,
+        (BLOCK + 900) * 1e-3,
+        1e-3,
+        faults=[jtfdi.StepFault(1, amp, 3.0)],
+        noise=jtfdi.Noise(torque_bound=cn),
+        seed=14,
+    )
+    log = dataclasses.replace(log, t=log.t + t0)
+    qd = log.v_true if options.get("velocity") else None
+    batch = jtfdi.diagnose(r, log, qd=qd, noise_bound=cn, **options)
+    assert batch.iterations > 0, "the batch solve was not used"
+    det = Detector(r, noise_bound=cn, **options)
+    steps = [
+        det.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j], None if qd is None else qd[j])
+        for j in range(len(log.t))
+    ]
+    np.testing.assert_allclose(np.array([s.q_tilde for s in steps]), batch.q_tilde, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(np.array([s.v for s in steps]), batch.v, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(np.array([s.threshold for s in steps]), batch.threshold, rtol=1e-12)
+    np.testing.assert_array_equal(np.array([s.r for s in steps]), batch.r)
+    assert [(e.joint, e.t, e.samples) for e in det.events] == [
+        (e.joint, e.t, e.samples) for e in batch.events
+    ]
+    assert [e.joint for e in batch.events] == [1]

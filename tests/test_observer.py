@@ -200,3 +200,75 @@ def test_convergence_at_least_eq29(name: str) -> None:
     bound = c.rho * s_norm[0] * np.exp(-c.gamma * tau) + c.A * (1 - np.exp(-c.gamma * tau))
     assert np.all(s_norm <= bound * (1 + 1e-9) + 1e-15)
     assert not d.events
+
+
+def test_step_arrays_are_fresh(wrist: jtfdi.Robot) -> None:
+    """Writing into a returned Step changes neither the detector nor earlier or later Steps."""
+    log = jtfdi.simulate(wrist, 0.5, 1e-3, faults=[jtfdi.StepFault(0, 1e-2, 0.2)], seed=8)
+    clean, scribbled = Detector(wrist, noise_bound=1e-5), Detector(wrist, noise_bound=1e-5)
+    kept, copies = [], []
+    for j in range(len(log.t)):
+        a = clean.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j])
+        b = scribbled.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j])
+        kept.append(a)
+        copies.append({f: getattr(a, f).copy() for f in ("q_tilde", "threshold", "h", "r", "v")})
+        for f in ("q_tilde", "threshold", "v"):
+            np.testing.assert_array_equal(getattr(b, f), getattr(a, f))
+            getattr(b, f)[:] = np.nan
+        b.h[:] = True
+        b.r[:] = True
+    for step, saved in zip(kept, copies, strict=True):
+        for f, value in saved.items():
+            np.testing.assert_array_equal(getattr(step, f), value)
+    assert [e.joint for e in clean.events] == [e.joint for e in scribbled.events] == [0]
+    state = clean.state
+    state["v"][:] = np.nan
+    assert np.all(np.isfinite(clean.state["v"]))
+
+
+def test_inputs_other_than_float64_arrays_give_the_same_steps(wrist: jtfdi.Robot) -> None:
+    """Lists and float32 arrays take the checked slow path; the results are those of float64 arrays."""
+    log = jtfdi.simulate(wrist, 0.05, 1e-3, seed=9)
+    fast, slow = Detector(wrist), Detector(wrist)
+    for j in range(len(log.t)):
+        a = fast.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j])
+        b = slow.update(log.t[j], log.q[j].tolist(), log.tau_m[j].tolist(), log.tau_J[j].tolist())
+        np.testing.assert_array_equal(a.q_tilde, b.q_tilde)
+        np.testing.assert_array_equal(a.v, b.v)
+    with pytest.raises(jtfdi.InputError, match="`tau_J` must be finite"):
+        fast.update(1.0, log.q[0], log.tau_m[0], np.array([0.0, np.inf, -np.inf]))
+    with pytest.raises(jtfdi.InputError, match=r"`q` must have shape \(3,\)"):
+        fast.update(1.0, log.q[0].astype(np.float32)[:2], log.tau_m[0], log.tau_J[0])
+
+
+def test_one_step_matches_its_definition(wrist: jtfdi.Robot) -> None:
+    """A step from a known state, against eq. (10) written out: expm of the FOH system."""
+    from scipy.linalg import expm
+
+    r = wrist
+    rng = np.random.default_rng(11)
+    k, L, h = 10.0, np.array([8.0, 10.0, 13.0]), 2e-3
+    q0, q1 = r.neutral() + 0.1 * rng.normal(size=3), r.neutral() + 0.1 * rng.normal(size=3)
+    v0 = 0.05 * rng.normal(size=3)
+    u0, u1 = 1e-3 * rng.normal(size=3), 1e-3 * rng.normal(size=3)  # J^-1 (tau_m - tau_J)
+    det = Detector(r, k=k, L=L)
+    det.reset(0.0, q0, v0)
+    det.update(0.0, q0, r.J * u0, np.zeros(3))
+    step = det.update(h, q1, r.J * u1, np.zeros(3))
+
+    def e_of(q: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        T, Td = r.T_and_Tdot(q, v)
+        return np.linalg.solve(T, u - Td @ v) - k * k * q
+
+    e0 = e_of(q0, u0, v0)
+    e1 = e_of(q1, u1, v0)  # the previous sample's velocity estimate in the Td term
+    for i in range(3):
+        # Augmented state (w, q_hat, e, q, de/dt, dq/dt): inputs linear over the step.
+        M = np.zeros((6, 6))
+        M[0, 0], M[0, 2] = -k, 1.0
+        M[1, 0], M[1, 1], M[1, 3] = 1.0, -L[i], k + L[i]
+        M[2, 4] = M[3, 5] = 1.0
+        x0 = np.array([v0[i] - k * q0[i], q0[i], e0[i], q0[i], (e1[i] - e0[i]) / h, (q1[i] - q0[i]) / h])
+        w1, qh1 = (expm(M * h) @ x0)[:2]
+        assert step.v[i] == pytest.approx(w1 + k * q1[i], abs=1e-14)
+        assert step.q_tilde[i] == pytest.approx(q1[i] - qh1, abs=1e-15)
