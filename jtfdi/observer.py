@@ -366,6 +366,11 @@ class Detector:
         x[5 * n : 6 * n] = q0
         x[6 * n :] = v0
         self._x = x
+        # Views of x, each assigned through `[...]` (a third of the cost of a slice assignment).
+        self._x_prev, self._x_latest = x[: 2 * n], x[2 * n : 4 * n]
+        self._x_a0, self._x_q0 = x[:n], x[n : 2 * n]
+        self._x_a1, self._x_q1 = x[2 * n : 3 * n], x[3 * n : 4 * n]
+        self._x_state, self._x_qh, self._x_v = x[4 * n :], x[5 * n : 6 * n], x[6 * n :]
         self._has_a = False
         self._h_max = 0.0
         s0 = max(2.0 * self.alpha, self.alpha + float(np.linalg.norm(v0)))
@@ -464,14 +469,12 @@ class Detector:
             t, q, tau_m, tau_J, qd = self._check(t, q, tau_m, tau_J, qd)
         if self.reset_pending:
             self.reset(t, q)
-        x = self._x
-        n = self._n
         if not self._has_a and t == self._t:
             # First sample at the reset time: it only sets the inputs.
-            x[2 * n : 3 * n] = self._acceleration_input(q, (tau_m - tau_J) * self._Jinv, x[6 * n :])
-            x[3 * n : 4 * n] = q
+            self._x_a1[...] = self._acceleration_input(q, (tau_m - tau_J) * self._Jinv, self._x_v)
+            self._x_q1[...] = q
             self._has_a = True
-            return self._result(t, q - x[5 * n : 6 * n], x[6 * n :].copy(), qd)
+            return self._result(t, q - self._x_qh, self._x_v.copy(), qd)
         if not t > self._t:
             raise InputError(f"`t` must increase: got {t!r} after {self._t!r}")
         h = t - self._t
@@ -482,16 +485,17 @@ class Detector:
         if h != self._map_h:  # a regular log comes here once per rounding of its step
             self._map = _step_map(self.k, self._L_key, h)
             self._map_h = h
-        a = self._acceleration_input(q, (tau_m - tau_J) * self._Jinv, x[6 * n :])
-        x[: 2 * n] = x[2 * n : 4 * n]  # the latest inputs become the previous ones
+        a = self._acceleration_input(q, (tau_m - tau_J) * self._Jinv, self._x_v)
+        self._x_prev[...] = self._x_latest  # the latest inputs become the previous ones
         if not self._has_a:
             # No input at the reset sample: hold this sample's e there, a0 = a1 - k^2 (q1 - q0).
-            x[:n] = a - self._k2 * (q - x[n : 2 * n])
+            self._x_a0[...] = a - self._k2 * (q - self._x_q0)
             self._has_a = True
-        x[2 * n : 3 * n] = a
-        x[3 * n : 4 * n] = q
-        out = self._map.dot(x)  # (w, q_hat, v, q_tilde), fresh: the Step keeps views of it
-        x[4 * n :] = out[: 3 * n]
+        self._x_a1[...] = a
+        self._x_q1[...] = q
+        out = self._map.dot(self._x)  # (w, q_hat, v, q_tilde), fresh: the Step keeps views of it
+        n = self._n
+        self._x_state[...] = out[: 3 * n]
         self._t = t
         return self._result(t, out[3 * n :], out[2 * n : 3 * n], qd)
 
@@ -586,8 +590,7 @@ class Detector:
     def state(self) -> Mapping[str, np.ndarray]:
         """The observer state: `w`, `q_hat` and `v` (n,) each."""
         n = self.robot.n
-        x = self._x
-        return {"w": x[4 * n : 5 * n].copy(), "q_hat": x[5 * n : 6 * n].copy(), "v": x[6 * n :].copy()}
+        return {"w": self._x_state[:n].copy(), "q_hat": self._x_qh.copy(), "v": self._x_v.copy()}
 
 
 def settling_time(k: float, L: float, tol: float = 1e-3) -> float:
