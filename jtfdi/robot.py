@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -13,7 +14,7 @@ import pinocchio as pin
 
 from . import rotors as _rotors
 from .bounds import Bounds, workspace_bounds
-from .exceptions import InputError, RobotModelError
+from .exceptions import InputError, ModelWarning, RobotModelError
 from .urdf import UrdfTree, read_urdf
 
 SUPPORTED = ("revolute", "continuous")
@@ -153,6 +154,19 @@ class Robot:
         self._kin = _Kinematics(model)
         lower = np.where(self.continuous, -np.inf, model.lowerPositionLimit[self._idx_q])
         upper = np.where(self.continuous, np.inf, model.upperPositionLimit[self._idx_q])
+        empty = ~self.continuous & ~(upper > lower)
+        if empty.any():
+            # A revolute joint whose URDF gives no range (lower = upper, often 0 = 0) would make
+            # every sampled bound a single point and every default motion stand still.
+            names = ", ".join(self.joint_names[i] for i in np.flatnonzero(empty))
+            warnings.warn(
+                f"revolute joint(s) {names} have an empty range in the URDF (lower >= upper); "
+                f"treated as unlimited, sampled over [-pi, pi]",
+                ModelWarning,
+                stacklevel=3,
+            )
+            lower = np.where(empty, -np.inf, lower)
+            upper = np.where(empty, np.inf, upper)
         vel = np.asarray(model.velocityLimit, dtype=float).copy()
         eff = np.asarray(model.effortLimit, dtype=float).copy()
         vel[vel <= 0] = np.inf

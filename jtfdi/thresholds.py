@@ -80,13 +80,24 @@ class ThresholdConstants:
         return self.A / self.L
 
     @property
-    def min_detectable(self) -> np.ndarray:
-        """(n,) smallest step fault whose settled residual f/(J_i k L_i) exceeds A/L_i [N m].
+    def amplitude_error(self) -> np.ndarray:
+        """(n,) bound of the error of the amplitude estimate J_i k L_i q_tilde_i once settled [N m].
 
-        This is `J_i k A`: a step fault on the lowest-index faulty joint of
-        this amplitude or larger is eventually detected and isolated.
+        For the lowest-index faulty joint, row i of the error dynamics is eq. (23)
+        driven by `((J T)^-1 (f + n))_i`; `||(J T)^-1|| = ||P^-1 T^T|| <= T_max / lam_lo`
+        bounds the torque-bound part: `J_i T_max c / lam_lo`.
         """
-        return self.J * self.k * self.A
+        return self.J * self.T_max * self.torque_bound / self.lam_lo
+
+    @property
+    def min_detectable(self) -> np.ndarray:
+        """(n,) smallest step fault guaranteed to be detected and isolated once settled [N m].
+
+        The settled residual of the lowest-index faulty joint is `f/(J_i k L_i)`
+        give or take `amplitude_error / (J_i k L_i)`; it must exceed the settled
+        threshold `A/L_i`: `f > J_i k A + amplitude_error_i`.
+        """
+        return self.J * self.k * self.A + self.amplitude_error
 
     @property
     def region(self) -> float:

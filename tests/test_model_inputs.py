@@ -274,3 +274,12 @@ def test_errors_are_builtin_subclasses() -> None:
     assert issubclass(jtfdi.InputError, ValueError)
     for cls in (jtfdi.RobotModelError, jtfdi.RotorDataError, jtfdi.InputError):
         assert issubclass(cls, jtfdi.JtfdiError)
+
+
+def test_empty_revolute_range_is_unlimited_with_a_warning() -> None:
+    path = ERD / "double_pendulum_description/urdf/double_pendulum.urdf"
+    with pytest.warns(jtfdi.ModelWarning, match="joint1, joint2 have an empty range"):
+        r = jtfdi.from_urdf(path, rotor_inertia=1e-4, gear_ratio=50)
+    assert np.all(np.isinf(r.limits.lower)) and np.all(np.isinf(r.limits.upper))
+    lo, hi = r.sample_range()
+    np.testing.assert_allclose(hi - lo, 2 * np.pi)

@@ -30,7 +30,8 @@ def test_wrist_settled_threshold_matches_errata() -> None:
     assert c.settled[0] == pytest.approx(0.040, rel=0.02)
     np.testing.assert_allclose(c.residual_threshold(1e6), c.settled, rtol=1e-12)
     assert c.gamma == pytest.approx(c.beta / c.lam_hi)
-    np.testing.assert_allclose(c.min_detectable, c.J * c.k * c.A)
+    np.testing.assert_allclose(c.amplitude_error, c.J * c.T_max * 1e-4 / c.lam_lo)
+    np.testing.assert_allclose(c.min_detectable, c.J * c.k * c.A + c.amplitude_error)
 
 
 def test_beta_is_self_consistent_and_in_the_region() -> None:
@@ -97,3 +98,13 @@ def test_gains_too_low_name_the_gain() -> None:
     constants(1e-4, k=k_min * 1.001)  # just above works
     with pytest.raises(jtfdi.GainError):
         constants(1e-4, k=k_min * 0.99)
+
+
+def test_amplitude_error_bounds_the_inverse_of_JT() -> None:
+    """||(J T)^-1|| <= T_max / lam_lo on random wrist configurations (the bound behind amplitude_error)."""
+    w = robot("wrist3")
+    c = constants(1e-4)
+    rng = np.random.default_rng(9)
+    for _ in range(200):
+        T = w.T(w.random_q(rng))
+        assert np.linalg.norm(np.linalg.inv(w.J[:, None] * T), 2) <= c.T_max / c.lam_lo * (1 + 1e-9)
