@@ -15,7 +15,6 @@ at the detector's `noise_bound`, k = L = 10.
 from __future__ import annotations
 
 import math
-import time
 import tracemalloc
 import warnings
 from collections.abc import Callable
@@ -169,20 +168,28 @@ def update_speed(quick: bool) -> list[dict]:
                 "note": note,
             }
         )
-        # A first pass over a fresh log with no step map cached: one matrix exponential per
-        # distinct rounding of the step (t = j dt rounded to doubles), amortised here.
-        _step_map.cache_clear()
-        cold = Detector(robot, k=K_GAIN, L=L_GAIN, noise_bound=cn)
-        start = time.perf_counter()
-        _one_pass(cold, log)
-        elapsed = time.perf_counter() - start
+
+        # A pass over the log with no step map cached: one matrix exponential per distinct
+        # rounding of the step (t = j dt rounded to doubles), beside the same pass cached.
+        def cold(d: Detector = det, lg: jtfdi.Log = log) -> None:
+            _step_map.cache_clear()
+            _one_pass(d, lg)
+
+        passes = measure(
+            {"cold": cold, "warm": partial(_one_pass, det, log)}, quick=quick, repeats=3 if quick else 7
+        )
+        K = len(log.t)
         rows.append(
             {
                 "benchmark": "Detector.update per sample",
-                "case": f"{name} (n={robot.n}), one pass over {len(log.t)} samples, no step map cached",
-                "median_us": elapsed / len(log.t) * 1e6,
+                "case": f"{name} (n={robot.n}), whole {K}-sample passes, step maps not cached",
+                "median_us": passes["cold"].median_us / K,
+                "iqr_us": passes["cold"].iqr_us / K,
+                "baseline": "the same passes, step maps cached",
+                "baseline_median_us": passes["warm"].median_us / K,
+                "baseline_iqr_us": passes["warm"].iqr_us / K,
                 "unit": "sample",
-                "note": f"a single timing (mean); {len(np.unique(np.diff(log.t)))} distinct steps in the log",
+                "note": f"mean over a pass; {len(np.unique(np.diff(log.t)))} distinct steps in the log",
             }
         )
     return rows
