@@ -493,7 +493,7 @@ def _events(
                 t=float(t[j]),
                 amplitude=float(np.mean(window)) if settled else float(est[-1]),
                 amplitude_std=float(np.std(window, ddof=1)) if window.size > 1 else math.nan,
-                amplitude_bound=float(c.min_detectable[i]),
+                amplitude_bound=float(c.amplitude_error[i]),
                 settled=settled,
                 samples=int(window.size) if settled else 1,
             )

@@ -18,8 +18,9 @@ the velocity estimate of the previous sample in the small `Td(q, v) v` term
 (its value at sample j is what the step computes). The time step comes from
 `t`, so irregular sampling is handled exactly.
 
-Signatures, eqs. (27)-(30) corrected: `h_i = |q_tilde_i| >= l_i(t)` (or
-`|s_i| >= ||s|| bound` with measured velocity), `r_i = h_i AND NOT h_j, j < i`.
+Signatures, eqs. (27)-(30) corrected: `h_i = |q_tilde_i| > l_i(t)` (or
+`|s_i| > ||s|| bound` with measured velocity), `r_i = h_i AND NOT h_j, j < i`;
+strict, because at the reset `l(0) = 0 = |q_tilde(0)|`.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ import pinocchio as pin
 from scipy.linalg import expm
 from scipy.linalg.blas import dtrsv as _dtrsv
 
+from .bounds import Bounds
 from .exceptions import InputError
 from .robot import Robot, check_vector
 from .thresholds import ThresholdConstants, threshold_constants
@@ -54,8 +56,8 @@ class FaultEvent:
             seen so far (ERRATA section 5) [N m]; from the latest sample while not settled.
         amplitude_std: sample standard deviation of that estimate over the window [N m]
             (NaN with fewer than two settled samples).
-        amplitude_bound: guaranteed bound of the estimate's error from the torque bound,
-            J_i k A [N m].
+        amplitude_bound: bound of the estimate's error once settled, for the lowest-index
+            faulty joint, `ThresholdConstants.amplitude_error` [N m].
         settled: whether the window after the settling time holds any sample.
         samples: number of samples in the estimate.
     """
@@ -226,6 +228,8 @@ class Detector:
         sample_period: period used for the discretisation bound c_d [s]; default: the
             largest step seen so far.
         sample_torque_bound: c_d [N m], overriding the default bound from the period.
+        q_resolution: encoder resolution of the measured angles, scalar or (n,) [rad]
+            (e.g. 2 pi / counts); its effect on q_tilde is added to the thresholds.
         bounds: workspace bounds (default `robot.bounds()`).
 
     Raises:
@@ -244,7 +248,8 @@ class Detector:
         *,
         sample_period: float | None = None,
         sample_torque_bound: float | None = None,
-        bounds: object | None = None,
+        q_resolution: float | np.ndarray = 0.0,
+        bounds: Bounds | None = None,
     ) -> None:
         self.robot = robot
         n = robot.n
@@ -279,6 +284,12 @@ class Detector:
             raise InputError(f"`sample_torque_bound` must be finite and >= 0, got {sample_torque_bound!r}")
         self._fixed_cd = sample_torque_bound
         self._period = sample_period
+        q_res = np.broadcast_to(np.asarray(q_resolution, dtype=float), (n,)).copy()
+        if not np.all(np.isfinite(q_res) & (q_res >= 0)):
+            raise InputError(
+                f"`q_resolution` must be finite and >= 0, scalar or ({n},), got {q_resolution!r}"
+            )
+        self.q_resolution = q_res
         self.bounds = bounds if bounds is not None else robot.bounds()
         self._J = robot.J
         self._Jinv = 1.0 / robot.J
@@ -302,11 +313,11 @@ class Detector:
     def _cd_for(self, h: float) -> float:
         if self._fixed_cd is not None:
             return float(self._fixed_cd)
-        return sample_torque_bound(self._J, self.bounds.T_max, self.alpha, self.k, self.L, h)  # type: ignore[attr-defined]
+        return sample_torque_bound(self._J, self.bounds.T_max, self.alpha, self.k, self.L, h)
 
     def _make_constants(self, cd: float, s0: float | None = None) -> ThresholdConstants:
         return threshold_constants(
-            self.bounds,  # type: ignore[arg-type]
+            self.bounds,
             self._J,
             k=self.k,
             L=self.L,
@@ -314,6 +325,7 @@ class Detector:
             noise_bound=self.noise_bound,
             sample_torque_bound=cd,
             s0=s0,
+            q_resolution=self.q_resolution,
         )
 
     @property
@@ -330,10 +342,13 @@ class Detector:
             return
         c1 = (c.rho * c.s0 - c.A) / diff
         c2 = c.A / c.L
-        if np.all(c.L[0] == c.L):
+        qt = c.quantisation_term
+        if np.all(c.L[0] == c.L) and np.all(qt[0] == qt):
             self._thr = (float(c1[0]), float(c2[0]), float(c.L[0]), float(c.gamma))
+            self._q_add: float | np.ndarray = float(qt[0])
         else:
             self._thr = (c1, c2, None, float(c.gamma))
+            self._q_add = qt
 
     @property
     def constants(self) -> ThresholdConstants:
@@ -517,11 +532,11 @@ class Detector:
                 thr = threshold = self._constants.residual_threshold(tau)
             elif L0 is not None:
                 eL = math.exp(-L0 * tau)
-                thr = c1 * (math.exp(-gamma * tau) - eL) + c2 * (1.0 - eL)
+                thr = c1 * (math.exp(-gamma * tau) - eL) + c2 * (1.0 - eL) + self._q_add
                 threshold = self._ones * thr
             else:
                 eLv = np.exp(-self.L * tau)
-                thr = threshold = c1 * (math.exp(-gamma * tau) - eLv) + c2 * (1.0 - eLv)
+                thr = threshold = c1 * (math.exp(-gamma * tau) - eLv) + c2 * (1.0 - eLv) + self._q_add
             level = np.abs(q_tilde)
         # Strict inequality: at the reset l(0) = 0 = |q_tilde(0)|, which eq. (28)'s ">=" would flag.
         h = level > thr
@@ -545,9 +560,9 @@ class Detector:
         eg = np.exp(-gamma * tau)
         if L0 is not None:
             eL = np.exp(-L0 * tau)
-            return np.repeat((c1 * (eg - eL) + c2 * (1.0 - eL))[:, None], n, axis=1)
+            return np.repeat((c1 * (eg - eL) + c2 * (1.0 - eL) + self._q_add)[:, None], n, axis=1)
         eLv = np.exp(-np.outer(tau, self.L))
-        return c1 * (eg[:, None] - eLv) + c2 * (1.0 - eLv)
+        return c1 * (eg[:, None] - eLv) + c2 * (1.0 - eLv) + self._q_add
 
     # ------------------------------------------------------------------- events
     def _track_events(self, t: float, r: np.ndarray, q_tilde: np.ndarray) -> tuple[FaultEvent, ...]:
@@ -576,7 +591,7 @@ class Detector:
             t=ev.t,
             amplitude=amp,
             amplitude_std=std,
-            amplitude_bound=float(c.min_detectable[i]),
+            amplitude_bound=float(c.amplitude_error[i]),
             settled=settled,
             samples=len(ev.window) if settled else 1,
         )

@@ -51,6 +51,9 @@ class ThresholdConstants:
         rho: sqrt(lam_hi / lam_lo) [-].
         A: settled bound of ||s|| from the torque bound c = c_n + c_d [rad/s].
         J: (n,) joint-side rotor inertias [kg m^2].
+        q_resolution: (n,) encoder resolution of the measured angles [rad] (0: exact).
+        q_gain: (n,) peak gain from an angle error to q_tilde, the L1 norm of the impulse
+            response of s^2 / ((s + k)(s + L_i)) [-].
     """
 
     k: float
@@ -68,6 +71,33 @@ class ThresholdConstants:
     rho: float
     A: float
     J: np.ndarray
+    q_resolution: np.ndarray
+    q_gain: np.ndarray
+
+    @property
+    def quantisation_term(self) -> np.ndarray:
+        """(n,) part of the threshold from encoder quantisation, q_gain q_resolution / 2 [rad]."""
+        return 0.5 * self.q_gain * self.q_resolution
+
+    def transient(self, tau: np.ndarray | float) -> np.ndarray:
+        """Start-up part of l_i(t), rho s0 (e^{-gamma t} - e^{-L t}) / (L - gamma), eq. (40).
+
+        Args:
+            tau: time since the reset, scalar or (T,) [s].
+
+        Returns:
+            (n,) or (T, n) [rad].
+        """
+        return self.rho * self.s0 * self._kernel(np.asarray(tau, dtype=float)[..., None])
+
+    def _kernel(self, t: np.ndarray) -> np.ndarray:
+        L, g = self.L, self.gamma
+        eg, eL = np.exp(-g * t), np.exp(-L * t)
+        diff = L - g
+        close = np.abs(diff) < 1e-9 * np.maximum(L, 1.0)
+        safe = np.where(close, 1.0, diff)
+        # (e^{-g t} - e^{-L t}) / (L - g), with its limit t e^{-g t} at L = g.
+        return np.where(close, t * eg, (eg - eL) / safe)
 
     @property
     def torque_bound(self) -> float:
@@ -76,8 +106,8 @@ class ThresholdConstants:
 
     @property
     def settled(self) -> np.ndarray:
-        """(n,) limit of l_i(t) for t -> inf, A / L_i [rad]."""
-        return self.A / self.L
+        """(n,) limit of l_i(t) for t -> inf, A / L_i plus the quantisation term [rad]."""
+        return self.A / self.L + self.quantisation_term
 
     @property
     def amplitude_error(self) -> np.ndarray:
@@ -94,10 +124,11 @@ class ThresholdConstants:
         """(n,) smallest step fault guaranteed to be detected and isolated once settled [N m].
 
         The settled residual of the lowest-index faulty joint is `f/(J_i k L_i)`
-        give or take `amplitude_error / (J_i k L_i)`; it must exceed the settled
-        threshold `A/L_i`: `f > J_i k A + amplitude_error_i`.
+        give or take `amplitude_error / (J_i k L_i)` and the quantisation term; it
+        must exceed the settled threshold `A/L_i` plus that term:
+        `f > J_i k A + 2 J_i k L_i quantisation_term_i + amplitude_error_i`.
         """
-        return self.J * self.k * self.A + self.amplitude_error
+        return self.J * self.k * (self.A + 2.0 * self.L * self.quantisation_term) + self.amplitude_error
 
     @property
     def region(self) -> float:
@@ -116,14 +147,14 @@ class ThresholdConstants:
             (n,) or (T, n) thresholds [rad].
         """
         t = np.asarray(tau, dtype=float)[..., None]
-        L, g = self.L, self.gamma
-        eg, eL = np.exp(-g * t), np.exp(-L * t)
-        diff = L - g
-        close = np.abs(diff) < 1e-9 * np.maximum(L, 1.0)
-        safe = np.where(close, 1.0, diff)
-        # (e^{-g t} - e^{-L t}) / (L - g), with its limit t e^{-g t} at L = g.
-        kernel = np.where(close, t * eg, (eg - eL) / safe)
-        return self.rho * self.s0 * kernel + self.A * (1.0 - eL) / L - self.A * kernel
+        kernel = self._kernel(t)
+        eL = np.exp(-self.L * t)
+        return (
+            self.rho * self.s0 * kernel
+            + self.A * (1.0 - eL) / self.L
+            - self.A * kernel
+            + self.quantisation_term
+        )
 
     def velocity_threshold(self, tau: np.ndarray | float) -> np.ndarray:
         """Bound of ||s||, eqs. (29) and (39), for a detector with measured velocity.
@@ -155,6 +186,7 @@ def threshold_constants(
     noise_bound: float,
     sample_torque_bound: float,
     s0: float | None = None,
+    q_resolution: np.ndarray | float = 0.0,
 ) -> ThresholdConstants:
     """The constants of eqs. (29)-(40) for given gains and bounds.
 
@@ -167,6 +199,7 @@ def threshold_constants(
         noise_bound: c_n [N m].
         sample_torque_bound: c_d [N m].
         s0: bound of ||s(0)|| [rad/s] (default 2 alpha).
+        q_resolution: encoder resolution, scalar or (n,) [rad] (0: exact angles).
 
     Returns:
         The constants.
@@ -212,4 +245,32 @@ def threshold_constants(
         rho=rho,
         A=A,
         J=np.asarray(J, dtype=float),
+        q_resolution=np.broadcast_to(np.asarray(q_resolution, dtype=float), L.shape).copy(),
+        q_gain=np.array([quantisation_gain(k, float(Li)) for Li in L]),
     )
+
+
+def quantisation_gain(k: float, L: float) -> float:
+    """Peak-to-peak gain from an error of the measured angle to q_tilde [-].
+
+    The observer is linear in the measured `q` (through `k^2 q`, `(k + L) q` and
+    `q_tilde = q - q_hat`): an angle error `d` reaches `q_tilde` through
+    `s^2 / ((s + k)(s + L))`, whose impulse response is `delta(t) - h(t)` with
+    `h = (L^2 e^{-L t} - k^2 e^{-k t}) / (L - k)` (`k (2 - k t) e^{-k t}` at k = L).
+    Its L1 norm, `1 + int |h|`, bounds |q_tilde| per unit of `max |d|`.
+
+    Args:
+        k: observer gain [1/s].
+        L: observer gain of the joint [1/s].
+
+    Returns:
+        The gain (between 2 and 3).
+    """
+    m = min(k, L)
+    t = np.linspace(0.0, 60.0 / m, 200_001)
+    if abs(L - k) < 1e-9 * max(L, k):
+        h = k * (2.0 - k * t) * np.exp(-k * t)
+    else:
+        h = (L * L * np.exp(-L * t) - k * k * np.exp(-k * t)) / (L - k)
+    a = np.abs(h)
+    return float(1.0 + np.sum(0.5 * (a[1:] + a[:-1]) * np.diff(t)))

@@ -226,3 +226,33 @@ def test_batch_in_blocks_agrees_with_streaming(name: str, options: dict, t0: flo
         (e.joint, e.t, e.samples) for e in batch.events
     ]
     assert [e.joint for e in batch.events] == [1]
+
+
+def test_encoder_quantisation_enters_the_threshold() -> None:
+    """A 2^12-count encoder: without q_resolution the Panda false-alarms; with it, none, and a
+    step of twice the (larger) minimum detectable amplitude is still isolated."""
+    r = robot("panda")
+    counts = 2**12
+    res = 2 * np.pi / counts
+    log = jtfdi.simulate(r, 4.0, 1e-3, noise=jtfdi.Noise(encoder_counts=counts), seed=3)
+    assert jtfdi.diagnose(r, log).events, "the quantisation must matter for this test to mean anything"
+    d = jtfdi.diagnose(r, log, q_resolution=res)
+    assert not d.events
+    c = d.constants
+    np.testing.assert_allclose(c.quantisation_term, 0.5 * res * c.q_gain)
+    amp = 2 * float(c.min_detectable[3])
+    log = jtfdi.simulate(
+        r, 4.0, 1e-3, noise=jtfdi.Noise(encoder_counts=counts), faults=[jtfdi.StepFault(3, amp, 2.0)], seed=3
+    )
+    assert [e.joint for e in jtfdi.diagnose(r, log, q_resolution=res).events] == [3]
+
+
+def test_quantisation_gain_against_scipy_impulse() -> None:
+    from scipy import signal
+
+    from jtfdi.thresholds import quantisation_gain
+
+    for k, L in [(10.0, 10.0), (10.0, 3.0), (5.0, 40.0)]:
+        t = np.linspace(0, 60 / min(k, L), 200_001)
+        _, y = signal.impulse(signal.lti([1, 0, 0], np.polymul([1, k], [1, L])), T=t)
+        assert quantisation_gain(k, L) == pytest.approx(1 + np.trapezoid(np.abs(y), t), rel=1e-4)
