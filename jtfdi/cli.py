@@ -103,6 +103,16 @@ def add_detector_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--L", type=float, default=10.0, help="observer gain L [1/s] (default 10)")
     parser.add_argument("--alpha", type=float, default=0.1, help="velocity bound [rad/s] (default 0.1)")
     parser.add_argument(
+        "--torque-timing",
+        choices=("after", "before"),
+        default=None,
+        help="tau_J of a sample read after (jtfdi's simulations) or before (a read-then-command "
+        "loop) that sample's command; default: the log's, else after",
+    )
+    parser.add_argument(
+        "--q-resolution", type=float, default=0.0, help="encoder resolution [rad] (default 0)"
+    )
+    parser.add_argument(
         "--noise-bound", type=float, default=None, help="c_n [N m] (default: the --noise of the run, else 0)"
     )
 
@@ -145,7 +155,10 @@ def _diagnose_from_args(robot: Robot, log: Any, args: argparse.Namespace, noise:
     from .diagnose import diagnose
 
     bound = noise if args.noise_bound is None else args.noise_bound
-    return diagnose(robot, log, k=args.k, L=args.L, alpha=args.alpha, noise_bound=bound)
+    options: dict[str, Any] = {"q_resolution": args.q_resolution}
+    if args.torque_timing is not None:
+        options["torque_timing"] = args.torque_timing
+    return diagnose(robot, log, k=args.k, L=args.L, alpha=args.alpha, noise_bound=bound, **options)
 
 
 def _print_events(d: Any) -> None:

@@ -276,7 +276,9 @@ def diagnose(
         v0: (n,) initial velocity estimate [rad/s] (default 0).
         batch: use the vectorised solve for regularly sampled logs (False: sample by sample).
         max_iterations: limit of the batch fixed point before falling back to the streaming loop.
-        **detector_options: `k`, `L`, `alpha`, `noise_bound`, `velocity`, ... of `Detector`.
+        **detector_options: `k`, `L`, `alpha`, `noise_bound`, `velocity`, `q_resolution`,
+            `torque_timing`, ... of `Detector`; `torque_timing` defaults to the log's
+            `metadata["torque_timing"]` when it has one ("after" for `jtfdi.simulate`).
 
     Returns:
         The diagnosis.
@@ -286,11 +288,17 @@ def diagnose(
         InputError: bad detector options or `qd` of the wrong shape.
     """
     check_log(robot, log)
+    timing = getattr(log, "metadata", {}).get("torque_timing") if hasattr(log, "metadata") else None
+    if timing is not None and "torque_timing" not in detector_options:
+        detector_options = {**detector_options, "torque_timing": timing}
     det = Detector(robot, **detector_options)
     t = np.asarray(log.t, dtype=float)
     Q = np.asarray(log.q, dtype=float)
     # As `Detector.update` computes it (times 1/J), so that batch and streaming see the same input.
-    U = (np.asarray(log.tau_m, dtype=float) - np.asarray(log.tau_J, dtype=float)) * (1.0 / robot.J)
+    tau_m = np.asarray(log.tau_m, dtype=float)
+    if det.torque_timing == "before":  # each reading pairs with the previous command
+        tau_m = np.vstack([tau_m[:1], tau_m[:-1]])
+    U = (tau_m - np.asarray(log.tau_J, dtype=float)) * (1.0 / robot.J)
     K, n = Q.shape
     if det.velocity == "measured":
         if qd is None:

@@ -41,6 +41,8 @@ from .robot import Robot, check_vector
 from .thresholds import ThresholdConstants, threshold_constants
 
 VELOCITY_MODES = (None, "measured")
+#: When the torque sensor of a sample is read relative to that sample's command.
+TORQUE_TIMINGS = ("after", "before")
 _F64 = np.dtype(np.float64)
 
 
@@ -230,6 +232,12 @@ class Detector:
         sample_torque_bound: c_d [N m], overriding the default bound from the period.
         q_resolution: encoder resolution of the measured angles, scalar or (n,) [rad]
             (e.g. 2 pi / counts); its effect on q_tilde is added to the thresholds.
+        torque_timing: "after": `tau_J` of a sample is read with that sample's command
+            `tau_m` already applied (`jtfdi.simulate`'s logs); "before": it is read before
+            the command is applied (the usual read-compute-command loop), so it pairs with
+            the previous sample's command. The torque is held over a sample and
+            `tau_m - tau_J` jumps when it changes: pairing a reading with the command it
+            was measured under keeps the discretisation error within `c_d`.
         bounds: workspace bounds (default `robot.bounds()`).
 
     Raises:
@@ -249,6 +257,7 @@ class Detector:
         sample_period: float | None = None,
         sample_torque_bound: float | None = None,
         q_resolution: float | np.ndarray = 0.0,
+        torque_timing: str = "after",
         bounds: Bounds | None = None,
     ) -> None:
         self.robot = robot
@@ -256,6 +265,10 @@ class Detector:
         if velocity not in VELOCITY_MODES:
             raise InputError(f"`velocity` must be None or 'measured', got {velocity!r}")
         self.velocity = velocity
+        if torque_timing not in TORQUE_TIMINGS:
+            raise InputError(f"`torque_timing` must be 'after' or 'before', got {torque_timing!r}")
+        self.torque_timing = torque_timing
+        self._before = torque_timing == "before"
         self.k = float(k)
         if not (math.isfinite(self.k) and self.k > 0):
             raise InputError(f"`k` must be finite and > 0, got {k!r}")
@@ -388,6 +401,7 @@ class Detector:
         self._x_state, self._x_qh, self._x_v = x[4 * n :], x[5 * n : 6 * n], x[6 * n :]
         self._has_a = False
         self._h_max = 0.0
+        self._tau_prev: np.ndarray | None = None  # the previous command, for torque_timing="before"
         s0 = max(2.0 * self.alpha, self.alpha + float(np.linalg.norm(v0)))
         self._s0 = s0
         self._constants = self._make_constants(self._cd_for(self._period or 0.0), s0)
@@ -484,14 +498,23 @@ class Detector:
             t, q, tau_m, tau_J, qd = self._check(t, q, tau_m, tau_J, qd)
         if self.reset_pending:
             self.reset(t, q)
+        if self._before:
+            # The reading was taken under the previous command (the first one: its own); the
+            # latest command is kept once the sample is accepted.
+            latest = tau_m
+            tau_m = tau_m if self._tau_prev is None else self._tau_prev
         if not self._has_a and t == self._t:
             # First sample at the reset time: it only sets the inputs.
             self._x_a1[...] = self._acceleration_input(q, (tau_m - tau_J) * self._Jinv, self._x_v)
             self._x_q1[...] = q
             self._has_a = True
+            if self._before:
+                self._tau_prev = latest.copy()
             return self._result(t, q - self._x_qh, self._x_v.copy(), qd)
         if not t > self._t:
             raise InputError(f"`t` must increase: got {t!r} after {self._t!r}")
+        if self._before:
+            self._tau_prev = latest.copy()
         h = t - self._t
         if h > self._h_max:
             self._h_max = h

@@ -223,6 +223,7 @@ def simulate(
         "seed": seed,
         "substeps": substeps,
         "integrator": "RK4, zero-order hold of the torque over each sample",
+        "torque_timing": "after",
         "controller": _describe(controller, default),
         "alpha": float(alpha) if default else None,
         "noise": noise.to_dict(),

@@ -256,3 +256,36 @@ def test_quantisation_gain_against_scipy_impulse() -> None:
         t = np.linspace(0, 60 / min(k, L), 200_001)
         _, y = signal.impulse(signal.lti([1, 0, 0], np.polymul([1, k], [1, L])), T=t)
         assert quantisation_gain(k, L) == pytest.approx(1 + np.trapezoid(np.abs(y), t), rel=1e-4)
+
+
+def _read_before_command(r: jtfdi.Robot, log: jtfdi.Log) -> jtfdi.Log:
+    """The same run as a read-then-command loop logs it: tau_J(t_k) under the command of k - 1."""
+    plant = jtfdi.Plant(r)
+    applied = log.tau_m + log.f + log.tau_m_noise
+    tau_J = log.tau_J.copy()
+    for k in range(1, len(log.t)):
+        tau_J[k] = plant.joint_torque(log.q_true[k], log.v_true[k], applied[k - 1]) + log.f_sensor[k]
+    return dataclasses.replace(log, tau_J=tau_J, metadata={**log.metadata, "torque_timing": "before"})
+
+
+def test_torque_timing_pairs_each_reading_with_its_command() -> None:
+    """Fast motion (5-20 rad/s harmonics within alpha) on the Panda: a log read before each
+    command, paired as if read after, false-alarms; with torque_timing='before' it gives the
+    same small residual as the simulator's own log."""
+    r = robot("panda")
+    ref = jtfdi.SineReference.random(r, alpha=ALPHA, rng=1, omega_range=(5.0, 20.0))
+    log = jtfdi.simulate(r, 6.0, 1e-3, controller=jtfdi.ComputedTorque(jtfdi.Plant(r), ref), seed=1)
+    assert np.linalg.norm(log.v_true, axis=1).max() <= ALPHA
+    before = _read_before_command(r, log)
+    good = jtfdi.diagnose(r, log)  # "after", from the metadata
+    good_before = jtfdi.diagnose(r, before)  # "before", from the metadata
+    wrong = jtfdi.diagnose(r, before, torque_timing="after")
+    assert not good.events and not good_before.events
+    np.testing.assert_allclose(good_before.ratio[1:].max(), good.ratio[1:].max(), rtol=0.05)
+    assert wrong.ratio[1:].max() > 5 * good.ratio[1:].max()
+    # Streaming agrees with the batch for "before" too.
+    det = Detector(r, torque_timing="before")
+    last = [det.update(before.t[j], before.q[j], before.tau_m[j], before.tau_J[j]) for j in range(300)][-1]
+    np.testing.assert_allclose(last.q_tilde, good_before.q_tilde[299], atol=1e-12)
+    with pytest.raises(jtfdi.InputError, match="`torque_timing` must be 'after' or 'before'"):
+        Detector(r, torque_timing="during")
