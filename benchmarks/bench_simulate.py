@@ -124,5 +124,33 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def run(quick: bool) -> list[dict]:
+    """Rows of the harness protocol (benchmarks/README.md): simulate's speed on three arms."""
+    D, dt = (2.0 if quick else 10.0), 1e-3
+    repeats, naive_repeats = (2, 1) if quick else (5, 3)
+    rows = []
+    for name in ("wrist3", "ur5", "panda"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", jtfdi.ModelWarning)
+            robot = jtfdi.load(name)
+        fast_s, fast = timed(lambda robot=robot: jtfdi.simulate(robot, D, dt=dt), repeats)
+        naive_s, naive = timed(lambda robot=robot: simulate_naive(robot, D, dt), naive_repeats)
+        assert isinstance(fast, jtfdi.Log) and isinstance(naive, dict)
+        dq = float(np.abs(fast.q_true - naive["q_true"]).max())
+        rows.append(
+            {
+                "benchmark": "simulate: wall time per run (exact rotors, RK4, 1 kHz)",
+                "case": name,
+                "median_us": fast_s * 1e6,
+                "baseline": "naive exact (augmented CRBA + np.linalg.solve per RK4 stage)",
+                "baseline_median_us": naive_s * 1e6,
+                "unit": f"run of {D:g} s",
+                "note": f"real-time factor {D / fast_s:.1f}x (naive {D / naive_s:.1f}x); same "
+                f"trajectory to {dq:.1e} rad; {repeats} runs (naive {naive_repeats})",
+            }
+        )
+    return rows
+
+
 if __name__ == "__main__":
     raise SystemExit(main())
