@@ -443,7 +443,7 @@ def _batch(
         level = np.abs(s)
     hmat = level > threshold
     r = signature(hmat)
-    events = _events(robot, c, t, r, q_tilde)
+    events = _events(robot, c, t, r, hmat, q_tilde)
     return Diagnosis(
         robot=robot.name,
         joint_names=robot.joint_names,
@@ -482,7 +482,7 @@ def _thresholds(det: Detector, t: np.ndarray) -> np.ndarray:
 
 
 def _events(
-    robot: Robot, c: ThresholdConstants, t: np.ndarray, r: np.ndarray, q_tilde: np.ndarray
+    robot: Robot, c: ThresholdConstants, t: np.ndarray, r: np.ndarray, h: np.ndarray, q_tilde: np.ndarray
 ) -> tuple[FaultEvent, ...]:
     """Events from the signature array, amplitudes as `Detector.events` computes them."""
     out = []
@@ -492,14 +492,23 @@ def _events(
             continue
         j = int(hits[0])
         est = robot.J[i] * c.k * c.L[i] * q_tilde[:, i]
-        window = est[j:][t[j:] - t[j] >= settling_time(c.k, float(c.L[i]))]
+        after = t[j:] - t[j] >= settling_time(c.k, float(c.L[i]))
+        # As `Detector._track_events`: the window closes at the first settled sample whose
+        # estimate leaves the first settled one by 2 amplitude_error or where a lower joint's
+        # h fires; `latest` is the last estimate before that.
+        first = est[j + int(np.argmax(after))] if after.any() else 0.0
+        moved = np.abs(est[j:] - first) > 2.0 * c.amplitude_error[i]
+        stop_at = after & (moved | h[j:, :i].any(axis=1))
+        end = j + int(np.argmax(stop_at)) if stop_at.any() else t.size
+        window = est[j:end][after[: end - j]]
+        latest = float(est[end - 1])
         settled = window.size > 0
         out.append(
             FaultEvent(
                 joint=i,
                 joint_name=robot.joint_names[i],
                 t=float(t[j]),
-                amplitude=float(np.mean(window)) if settled else float(est[-1]),
+                amplitude=float(np.mean(window)) if settled else latest,
                 amplitude_std=float(np.std(window, ddof=1)) if window.size > 1 else math.nan,
                 amplitude_bound=float(c.amplitude_error[i]),
                 settled=settled,

@@ -213,6 +213,8 @@ class _EventState:
     t: float
     window: list[float] = field(default_factory=list)
     latest: float = math.nan
+    closed: bool = False
+    first: float | None = None
 
 
 class Detector:
@@ -565,10 +567,10 @@ class Detector:
         h = level > thr
         if True in h.tolist():
             r = signature(h)
-            new_events = self._track_events(t, r, q_tilde)
+            new_events = self._track_events(t, r, h, q_tilde)
         else:
             r = h
-            new_events = self._track_events(t, r, q_tilde) if self._events else ()
+            new_events = self._track_events(t, r, h, q_tilde) if self._events else ()
         return _new_step(t, q_tilde, threshold, h, r, v, s, new_events)
 
     def _thresholds(self, tau: np.ndarray) -> np.ndarray:
@@ -588,7 +590,16 @@ class Detector:
         return c1 * (eg[:, None] - eLv) + c2 * (1.0 - eLv) + self._q_add
 
     # ------------------------------------------------------------------- events
-    def _track_events(self, t: float, r: np.ndarray, q_tilde: np.ndarray) -> tuple[FaultEvent, ...]:
+    def _track_events(
+        self, t: float, r: np.ndarray, h: np.ndarray, q_tilde: np.ndarray
+    ) -> tuple[FaultEvent, ...]:
+        """Open events where r_i fires first; average the amplitude while the fault persists.
+
+        An event's window (ERRATA 5: f_i ~ J_i k L_i q_tilde_i) runs from the settling
+        time after its first sample until the estimate leaves the first settled one by more
+        than twice `amplitude_error` (both lie within it of a constant fault: the fault
+        changed or ended) or a lower joint's h fires (another fault took over).
+        """
         new = []
         for idx in np.flatnonzero(r).tolist():
             if idx not in self._events:
@@ -596,10 +607,17 @@ class Detector:
                 new.append(idx)
         c = self._constants
         for i, ev in self._events.items():
+            if ev.closed:
+                continue
             estimate = float(self._J[i] * c.k * c.L[i] * q_tilde[i])
-            ev.latest = estimate
             if t - ev.t >= self._settle[i]:
+                if ev.first is None:
+                    ev.first = estimate
+                if abs(estimate - ev.first) > 2.0 * c.amplitude_error[i] or h[:i].any():
+                    ev.closed = True
+                    continue
                 ev.window.append(estimate)
+            ev.latest = estimate
         return tuple(self._event(self._events[i]) for i in new)
 
     def _event(self, ev: _EventState) -> FaultEvent:

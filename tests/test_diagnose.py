@@ -289,3 +289,25 @@ def test_torque_timing_pairs_each_reading_with_its_command() -> None:
     np.testing.assert_allclose(last.q_tilde, good_before.q_tilde[299], atol=1e-12)
     with pytest.raises(jtfdi.InputError, match="`torque_timing` must be 'after' or 'before'"):
         Detector(r, torque_timing="during")
+
+
+def test_amplitude_window_closes_when_the_fault_ends(wrist: jtfdi.Robot) -> None:
+    """A step on [1, 3) s of 0.02 N m: the estimate averages the faulty interval only,
+    streaming and batch alike; a later fault on a lower joint closes the first window."""
+    log = jtfdi.simulate(wrist, 5.0, 1e-3, faults=[jtfdi.StepFault(2, 0.02, 1.0, t1=3.0)], seed=12)
+    d = jtfdi.diagnose(wrist, log, noise_bound=1e-5)
+    (ev,) = d.events
+    assert ev.joint == 2 and ev.settled
+    assert ev.amplitude == pytest.approx(0.02, rel=0.01) and ev.amplitude_std < 1e-3
+    det = Detector(wrist, noise_bound=1e-5)
+    for j in range(len(log.t)):
+        det.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j])
+    (sev,) = det.events
+    assert (sev.samples, sev.t) == (ev.samples, ev.t)
+    assert sev.amplitude == pytest.approx(ev.amplitude, rel=1e-9)
+    two = jtfdi.simulate(
+        wrist, 5.0, 1e-3, faults=[jtfdi.StepFault(2, 0.02, 1.0), jtfdi.StepFault(0, 0.02, 3.0)], seed=12
+    )
+    d2 = jtfdi.diagnose(wrist, two, noise_bound=1e-5)
+    assert [e.joint for e in d2.events] == [2, 0]
+    assert d2.events[0].amplitude == pytest.approx(0.02, rel=0.01)
