@@ -221,7 +221,7 @@ def summary(rows: list[dict[str, str]], config_name: str, elapsed: str) -> str:
             f"`python benchmarks/campaign.py`, {elapsed}; {machine()}.",
             "",
             "**Step faults**: share detected and isolated to the right joint, by amplitude "
-            "(multiples of jtfdi's guaranteed minimum detectable step `J_i k A`), all robots, joints "
+            "(multiples of jtfdi's guaranteed minimum detectable step `min_detectable`), all robots, joints "
             "and noise levels pooled.",
             "",
             detection_table(rows, "step"),

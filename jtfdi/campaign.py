@@ -19,7 +19,7 @@ jtfdi's thresholds come from its bounds (`noise_bound` = sensor + motor
 noise bounds), without calibration.
 
 Grid: robots x faulty joint x fault kind (`step`, `ramp`) x amplitude (a
-multiple of jtfdi's minimum detectable step amplitude `J_i k A` on that
+multiple of jtfdi's minimum detectable step amplitude (`min_detectable`) on that
 joint at that noise level) x noise level x replicate, plus
 `fault_free_runs` fault-free runs per robot and noise level; each run is
 evaluated for every model error. Every run starts at rest at a random
@@ -66,7 +66,7 @@ CSV columns (one row per run x model error x method), `COLUMNS`:
   alarm's joint when detected; `isolation_correct`: detected and isolated
   the faulty joint.
 - `min_detectable` [N m]: the method's nominal minimum detectable step on
-  the faulty joint (jtfdi: `J_i k A`; baselines: the threshold, which a
+  the faulty joint (jtfdi: `min_detectable`; baselines: the threshold, which a
   settled residual `r_i = f_i` must exceed); on fault-free runs, the
   smallest over the joints.
 - `peak_ratio`: largest |residual| / threshold of the faulty joint after
