@@ -36,7 +36,7 @@ from scipy.linalg import expm
 from scipy.linalg.blas import dtrsv as _dtrsv
 
 from .bounds import Bounds
-from .exceptions import InputError
+from .exceptions import GainError, InputError
 from .robot import Robot, check_vector
 from .thresholds import ThresholdConstants, threshold_constants
 
@@ -331,6 +331,33 @@ class Detector:
         return sample_torque_bound(self._J, self.bounds.T_max, self.alpha, self.k, self.L, h)
 
     def _make_constants(self, cd: float, s0: float | None = None) -> ThresholdConstants:
+        try:
+            return self._constants_for(cd, s0)
+        except GainError as err:
+            if self._fixed_cd is not None or cd == 0.0:
+                raise
+            # c_d grows with k (the observer's fastest pole): find the k that works with it.
+            h = cd / max(self._cd_for(1.0), 1e-300)
+            k_ok = None
+            for k_try in np.geomspace(self.k, 1e7 * self.k, 141)[1:]:
+                trial = Detector.__new__(Detector)
+                trial.__dict__.update(self.__dict__, k=float(k_try))
+                try:
+                    trial._constants_for(trial._cd_for(h), s0)
+                except GainError:
+                    continue
+                k_ok = float(k_try)
+                break
+            hint = (
+                f"raise `k` to about {k_ok:.4g} (c_d of the sample period grows with k)"
+                if k_ok is not None
+                else "no k up to 1e7 times the given one works: the rotor data span too wide a "
+                f"range (sqrt(lam_hi/lam_lo) = {math.sqrt(self.bounds.lam_hi / self.bounds.lam_lo):.3g}) "
+                "for the thresholds of ERRATA section 4"
+            )
+            raise GainError(f"gains too low for the sample period {h:g} s: {hint}") from err
+
+    def _constants_for(self, cd: float, s0: float | None = None) -> ThresholdConstants:
         return threshold_constants(
             self.bounds,
             self._J,
@@ -474,6 +501,8 @@ class Detector:
 
         Raises:
             InputError: wrong shapes, non-finite values, non-increasing time.
+            GainError: at the first step, when the design value of c_d for that step (no
+                `sample_period` given) leaves no beta > 0; the message gives the k that works.
         """
         # Fast path of the input checks (as in `check_vector`): float64 (n,) arrays and one
         # finiteness test over all values. A NaN or inf anywhere makes the sum non-finite; a
