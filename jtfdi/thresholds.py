@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -250,6 +251,7 @@ def threshold_constants(
     )
 
 
+@lru_cache(maxsize=256)
 def quantisation_gain(k: float, L: float) -> float:
     """Peak-to-peak gain from an error of the measured angle to q_tilde [-].
 
@@ -257,7 +259,9 @@ def quantisation_gain(k: float, L: float) -> float:
     `q_tilde = q - q_hat`): an angle error `d` reaches `q_tilde` through
     `s^2 / ((s + k)(s + L))`, whose impulse response is `delta(t) - h(t)` with
     `h = (L^2 e^{-L t} - k^2 e^{-k t}) / (L - k)` (`k (2 - k t) e^{-k t}` at k = L).
-    Its L1 norm, `1 + int |h|`, bounds |q_tilde| per unit of `max |d|`.
+    Its L1 norm, `1 + int |h|`, bounds |q_tilde| per unit of `max |d|`. `h` changes
+    sign once, at `t*`; with its antiderivative `H` (`H(0) = -1`, `H(inf) = 0`),
+    `int |h| = |H(t*) + 1| + |H(t*)|`.
 
     Args:
         k: observer gain [1/s].
@@ -266,11 +270,9 @@ def quantisation_gain(k: float, L: float) -> float:
     Returns:
         The gain (between 2 and 3).
     """
-    m = min(k, L)
-    t = np.linspace(0.0, 60.0 / m, 200_001)
     if abs(L - k) < 1e-9 * max(L, k):
-        h = k * (2.0 - k * t) * np.exp(-k * t)
+        H = math.exp(-2.0)  # t* = 2/k, H = (k t - 1) e^{-k t}
     else:
-        h = (L * L * np.exp(-L * t) - k * k * np.exp(-k * t)) / (L - k)
-    a = np.abs(h)
-    return float(1.0 + np.sum(0.5 * (a[1:] + a[:-1]) * np.diff(t)))
+        ts = 2.0 * math.log(L / k) / (L - k)
+        H = (k * math.exp(-k * ts) - L * math.exp(-L * ts)) / (L - k)
+    return 1.0 + abs(H + 1.0) + abs(H)
