@@ -203,3 +203,46 @@ def calibrated_threshold(
             f"calibration log of {t[-1] - t[0]:g} s is shorter than the blanking interval {blanking:g} s"
         )
     return np.maximum(margin * np.max(np.abs(residual[keep]), axis=0), floor)
+
+
+class ThresholdedBaseline:
+    """What the baselines share: thresholds from a fault-free log, and the run on a log.
+
+    A subclass sets `method`, `robot`, `threshold` ((n,) or None), `blanking` [s]
+    and implements `residual(log) -> (T, n)`.
+    """
+
+    method: str
+    robot: Robot
+    threshold: np.ndarray | None
+    blanking: float
+
+    def residual(self, log: Any) -> np.ndarray:  # pragma: no cover - abstract
+        """(T, n) residual of a log [N m]."""
+        raise NotImplementedError
+
+    def calibrate(self, log: Any, margin: float = DEFAULT_MARGIN) -> np.ndarray:
+        """Set the thresholds to `margin` times the largest |r_i| on a fault-free log.
+
+        Returns:
+            (n,) the thresholds [N m].
+        """
+        margin = check_positive(margin, "margin")
+        t, _ = check_regular_log(self.robot, log)
+        self.threshold = calibrated_threshold(t, self.residual(log), self.blanking, margin)
+        return self.threshold.copy()
+
+    def run(self, log: Any) -> BaselineResult:
+        """Residual, thresholds, events and the isolated joint on a log.
+
+        Raises:
+            InputError: no thresholds (give `threshold` or call `calibrate` first).
+            LogError: as `residual`.
+        """
+        if self.threshold is None:
+            raise InputError(
+                f"{type(self).__name__} has no thresholds: pass `threshold=` or call `calibrate(log)`"
+            )
+        r = self.residual(log)
+        t = np.asarray(log.t, dtype=float).copy()
+        return make_result(self.method, self.robot.joint_names, t, r, self.threshold.copy(), self.blanking)

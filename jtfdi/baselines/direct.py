@@ -42,13 +42,10 @@ from ..exceptions import InputError
 from ..plant import Plant
 from ..robot import Robot
 from ._common import (
-    DEFAULT_MARGIN,
-    BaselineResult,
-    calibrated_threshold,
+    ThresholdedBaseline,
     check_positive,
     check_regular_log,
     check_threshold,
-    make_result,
 )
 
 
@@ -101,7 +98,7 @@ def low_pass(x: np.ndarray, w: float, h: float, x_before: np.ndarray | None = No
     return lfilter(b, a, x, axis=0, zi=zi)[0]
 
 
-class DirectResidual:
+class DirectResidual(ThresholdedBaseline):
     """Eq. (5) with filtered encoder derivatives: `r = J (T qdd_f + Td qd_f) - F (tau_m - tau_J) ~ F f`.
 
     Args:
@@ -157,27 +154,3 @@ class DirectResidual:
             )
         _, qd_f, qdd_f = low_pass_derivatives(Q, w, h)
         return self._plant.rotor_torques(Q, qd_f, qdd_f) - low_pass(U, w, h)
-
-    def calibrate(self, log: Any, margin: float = DEFAULT_MARGIN) -> np.ndarray:
-        """Set the thresholds to `margin` times the largest |r_i| on a fault-free log.
-
-        Returns:
-            (n,) the thresholds [N m].
-        """
-        margin = check_positive(margin, "margin")
-        t, _ = check_regular_log(self.robot, log)
-        self.threshold = calibrated_threshold(t, self.residual(log), self.blanking, margin)
-        return self.threshold.copy()
-
-    def run(self, log: Any) -> BaselineResult:
-        """Residual, thresholds, events and the isolated joint on a log.
-
-        Raises:
-            InputError: no thresholds (give `threshold` or call `calibrate` first).
-            LogError: as `residual`.
-        """
-        if self.threshold is None:
-            raise InputError("DirectResidual has no thresholds: pass `threshold=` or call `calibrate(log)`")
-        r = self.residual(log)
-        t = np.asarray(log.t, dtype=float).copy()
-        return make_result(self.method, self.robot.joint_names, t, r, self.threshold.copy(), self.blanking)

@@ -53,13 +53,10 @@ from ..exceptions import InputError, LogError
 from ..plant import Plant, check_rotor_model
 from ..robot import Robot
 from ._common import (
-    DEFAULT_MARGIN,
-    BaselineResult,
-    calibrated_threshold,
+    ThresholdedBaseline,
     check_positive,
     check_regular_log,
     check_threshold,
-    make_result,
 )
 
 VelocitySource = Literal["true", "difference"]
@@ -142,7 +139,7 @@ def observer_model(
     return out
 
 
-class MomentumObserver:
+class MomentumObserver(ThresholdedBaseline):
     """Generalized-momentum residual `r ~ f` (De Luca and Mattone 2003) with constant thresholds.
 
     Args:
@@ -241,27 +238,3 @@ class MomentumObserver:
         r = np.zeros((K_, n))
         r[1:] = lfilter([1.0 - a], [1.0, -a], dy / h, axis=0)
         return r
-
-    def calibrate(self, log: Any, margin: float = DEFAULT_MARGIN) -> np.ndarray:
-        """Set the thresholds to `margin` times the largest |r_i| on a fault-free log.
-
-        Returns:
-            (n,) the thresholds [N m].
-        """
-        margin = check_positive(margin, "margin")
-        t, _ = check_regular_log(self.robot, log)
-        self.threshold = calibrated_threshold(t, self.residual(log), self.blanking, margin)
-        return self.threshold.copy()
-
-    def run(self, log: Any) -> BaselineResult:
-        """Residual, thresholds, events and the isolated joint on a log.
-
-        Raises:
-            InputError: no thresholds (give `threshold` or call `calibrate` first).
-            LogError: as `residual`.
-        """
-        if self.threshold is None:
-            raise InputError("MomentumObserver has no thresholds: pass `threshold=` or call `calibrate(log)`")
-        r = self.residual(log)
-        t = np.asarray(log.t, dtype=float).copy()
-        return make_result(self.method, self.robot.joint_names, t, r, self.threshold.copy(), self.blanking)
