@@ -214,16 +214,22 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_diagnose(args: argparse.Namespace) -> int:
+def _saved_run(args: argparse.Namespace) -> tuple[Any, Robot, float]:
+    """The log of `args.log`, its robot (`--robot` or the log's) and its noise bound (or 0)."""
     from .log import load_log
-    from .plots import close
 
     log = load_log(args.log)
     args.robot = args.robot or log.robot
     if not args.robot:
         raise JtfdiError(f"{args.log} names no robot: pass --robot NAME or --robot URDF")
-    robot = robot_from_args(args)
-    noise = float(log.metadata.get("noise", {}).get("torque_bound", 0.0)) if hasattr(log, "metadata") else 0.0
+    noise = float(log.metadata.get("noise", {}).get("torque_bound", 0.0))
+    return log, robot_from_args(args), noise
+
+
+def _cmd_diagnose(args: argparse.Namespace) -> int:
+    from .plots import close
+
+    log, robot, noise = _saved_run(args)
     d = _diagnose_from_args(robot, log, args, noise)
     _print_events(d)
     if args.out:
@@ -242,18 +248,12 @@ def replay_of(log: Any, diagnosis: Any, title: str = "") -> Any:
 
 
 def _cmd_view(args: argparse.Namespace) -> int:
-    from .log import load_log
     from .viz import Viewer, save_html
 
     if args.log is not None:
         if args.fault:
             raise JtfdiError("--fault applies when view simulates; a saved log already has its faults")
-        log = load_log(args.log)
-        args.robot = args.robot or log.robot
-        if not args.robot:
-            raise JtfdiError(f"{args.log} names no robot: pass --robot NAME or --robot URDF")
-        robot = robot_from_args(args)
-        noise = float(log.metadata.get("noise", {}).get("torque_bound", 0.0))
+        log, robot, noise = _saved_run(args)
     else:
         args.robot = args.robot or "wrist3"
         robot = robot_from_args(args)
