@@ -5,8 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
 from .exceptions import JtfdiError
 
 if TYPE_CHECKING:
@@ -92,8 +90,3 @@ def plot_diagnosis(
 def close(fig: Any) -> None:
     """Release a figure's memory."""
     _pyplot().close(fig)
-
-
-def residual_summary(d: Diagnosis) -> np.ndarray:
-    """(n,) largest |residual| / threshold of each joint over the whole run [-]."""
-    return np.max(d.ratio, axis=0)

@@ -80,17 +80,6 @@ class ThresholdConstants:
         """(n,) part of the threshold from encoder quantisation, q_gain q_resolution / 2 [rad]."""
         return 0.5 * self.q_gain * self.q_resolution
 
-    def transient(self, tau: np.ndarray | float) -> np.ndarray:
-        """Start-up part of l_i(t), rho s0 (e^{-gamma t} - e^{-L t}) / (L - gamma), eq. (40).
-
-        Args:
-            tau: time since the reset, scalar or (T,) [s].
-
-        Returns:
-            (n,) or (T, n) [rad].
-        """
-        return self.rho * self.s0 * self._kernel(np.asarray(tau, dtype=float)[..., None])
-
     def _kernel(self, t: np.ndarray) -> np.ndarray:
         L, g = self.L, self.gamma
         eg, eL = np.exp(-g * t), np.exp(-L * t)
