@@ -21,8 +21,10 @@ from .exceptions import InputError
 from .robot import Robot, from_urdf
 from .rotors import RotorSpec
 
-#: Gear ratios drawn for the transmissions: direct drive, harmonic drives, one reversed.
-REDUCTIONS = (1.0, 50.0, 100.0, -100.0)
+#: Gear ratios drawn for the transmissions: harmonic drives of both signs. No direct drive (N = 1)
+#: beside them: a chain mixing N = 1 and N = 100 spans J = N^2 Jr over 1e4, and no gain then
+#: meets ERRATA section 4 (`GainError`; see the README's limitations).
+REDUCTIONS = (50.0, 100.0, -100.0, -50.0)
 
 #: Density of the links' solid boxes [kg/m^3] (aluminium), so masses follow the sizes.
 _DENSITY = 2700.0

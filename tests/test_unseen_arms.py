@@ -1,0 +1,57 @@
+"""The detector on arms the rest of the suite does not use: random chains, PR2 and G1 arms."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import jtfdi
+
+
+def _arm(name: str) -> jtfdi.Robot:
+    erd = jtfdi.example_robot_data_dir()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        if name.startswith("chain"):
+            n = int(name[5:])
+            return jtfdi.random_chain(n, seed=n, rotor_inertia=3e-5)
+        if name == "pr2_right":
+            return jtfdi.from_urdf(
+                erd / "pr2_description/urdf/pr2.urdf",
+                tip="r_gripper_palm_link",
+                lock={"torso_lift_joint": 0.1},
+                rotor_inertia=3e-5,
+                gear_ratio=100,
+            )
+        return jtfdi.from_urdf(
+            erd / "g1_description/urdf/g1_29dof_rev_1_0.urdf",
+            tip="left_wrist_yaw_link",
+            rotor_inertia=3e-5,
+            gear_ratio=50,
+        )
+
+
+@pytest.mark.parametrize("name", ["chain3", "chain5", "chain8", "pr2_right", "g1_left"])
+def test_unseen_arm_isolates_and_raises_no_false_alarm(name: str) -> None:
+    r = _arm(name)
+    cn = 0.1 * float(np.max(r.J))
+    c = jtfdi.Detector(r, noise_bound=cn, sample_period=1e-3).constants
+    t0 = round(max(1.0, 4.0 / c.gamma), 1)
+    v0 = np.full(r.n, 0.01 / np.sqrt(r.n))
+    free = jtfdi.simulate(r, t0 + 1.2, 1e-3, noise=jtfdi.Noise(torque_bound=cn), v0=v0, seed=1)
+    assert not jtfdi.diagnose(r, free, noise_bound=cn).events
+    for joint in (0, r.n // 2, r.n - 1):
+        amp = 2.0 * float(c.min_detectable[joint])
+        log = jtfdi.simulate(
+            r,
+            t0 + 1.2,
+            1e-3,
+            faults=[jtfdi.StepFault(joint, amp, t0)],
+            noise=jtfdi.Noise(torque_bound=cn),
+            v0=v0,
+            seed=2 + joint,
+        )
+        events = jtfdi.diagnose(r, log, noise_bound=cn).events
+        assert events and events[0].joint == joint, (name, joint, events)
