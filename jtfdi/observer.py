@@ -339,14 +339,22 @@ class Detector:
             # c_d grows with k (the observer's fastest pole): find the k that works with it.
             h = cd / max(self._cd_for(1.0), 1e-300)
             k_ok = None
-            for k_try in np.geomspace(self.k, 1e7 * self.k, 141)[1:]:
-                trial = Detector.__new__(Detector)
-                trial.__dict__.update(self.__dict__, k=float(k_try))
+            for k_try in np.geomspace(self.k, 1e7 * self.k, 141)[1:].tolist():
+                cd_try = sample_torque_bound(self._J, self.bounds.T_max, self.alpha, k_try, self.L, h)
                 try:
-                    trial._constants_for(trial._cd_for(h), s0)
+                    threshold_constants(
+                        self.bounds,
+                        self._J,
+                        k=k_try,
+                        L=self.L,
+                        alpha=self.alpha,
+                        noise_bound=self.noise_bound,
+                        sample_torque_bound=cd_try,
+                        s0=s0,
+                    )
                 except GainError:
                     continue
-                k_ok = float(k_try)
+                k_ok = k_try
                 break
             hint = (
                 f"raise `k` to about {k_ok:.4g} (c_d of the sample period grows with k)"
