@@ -25,7 +25,7 @@ import pinocchio as pin
 from run import measure
 
 import jtfdi
-from jtfdi.observer import Detector, _step_map, signature
+from jtfdi.detection.observer import Detector, signature, step_map
 
 #: Robot and its torque noise bound c_n [N m] (the wrist's is the paper's; about 0.1 max(J) else).
 ROBOTS = (("wrist3", 1e-4), ("ur5", 0.07), ("panda", 0.05))
@@ -172,7 +172,7 @@ def update_speed(quick: bool) -> list[dict]:
         # A pass over the log with no step map cached: one matrix exponential per distinct
         # rounding of the step (t = j dt rounded to doubles), beside the same pass cached.
         def cold(d: Detector = det, lg: jtfdi.Log = log) -> None:
-            _step_map.cache_clear()
+            step_map.cache_clear()
             _one_pass(d, lg)
 
         passes = measure(

@@ -21,8 +21,8 @@ import numpy as np
 import pinocchio as pin
 
 import jtfdi
-from jtfdi.control import SineReference
-from jtfdi.plant import AugmentedModel
+from jtfdi.simulation.control import SineReference
+from jtfdi.simulation.plant import AugmentedModel
 
 
 def simulate_naive(robot: jtfdi.Robot, duration: float, dt: float, seed: int = 0) -> dict[str, np.ndarray]:

@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import jtfdi
-from jtfdi.cli import replay_of
+from jtfdi.views import replay_of
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -4,12 +4,26 @@ The method of "Fault Diagnosis in Robotic Manipulators using Joint Torque
 Sensing" (rotor model `J d/dt(T(q) qd) = tau_m - tau_J + f`, 2n-order observer,
 guaranteed thresholds, signatures), corrected as in the ERRATA, for any serial
 URDF.
+
+The package has wings, lowest first (docs/ARCHITECTURE.md): `model` (URDF,
+rotor data, Robot, kinematics, bounds), `io` (logs), `simulation` (plant,
+control, faults, noise) and `detection` (thresholds, observer, events,
+diagnose), `views` (figures, MeshCat, reports) and `evaluation` (baselines,
+campaign, the paper's example). This module re-exports what a user calls;
+the views are imported on first use, so `import jtfdi` loads neither
+matplotlib nor meshcat, and the evaluation tools are reached as
+`jtfdi.evaluation.*`.
 """
 
-from .bounds import Bounds
-from .campaign import CampaignConfig, run_campaign
-from .control import ComputedTorque, SineReference
-from .diagnose import Diagnosis, diagnose
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+from .detection.diagnose import Diagnosis, diagnose
+from .detection.events import FaultEvent
+from .detection.observer import Detector, Step
+from .detection.thresholds import ThresholdConstants
 from .exceptions import (
     GainError,
     InputError,
@@ -21,25 +35,45 @@ from .exceptions import (
     RotorDataError,
     SimulationError,
 )
-from .faults import CustomFault, IntermittentFault, RampFault, SineFault, StepFault
-from .log import Log, load_log
-from .noise import Noise
-from .observer import Detector, FaultEvent, Step
-from .plant import AugmentedModel, Plant
-from .registry import example_robot_data_dir, known_robots, load
-from .robot import JointLimits, Robot, from_urdf
-from .rotors import RotorData
-from .simulate import simulate
-from .synthetic import random_chain, random_chain_urdf
-from .thresholds import ThresholdConstants
-from .viz import Replay, Viewer, save_html, static_html
+from .io.log import Log, load_log
+from .model.bounds import Bounds
+from .model.registry import example_robot_data_dir, known_robots, load
+from .model.robot import JointLimits, Robot, from_urdf
+from .model.rotors import RotorData
+from .model.synthetic import random_chain, random_chain_urdf
+from .simulation.control import ComputedTorque, SineReference
+from .simulation.faults import CustomFault, IntermittentFault, RampFault, SineFault, StepFault
+from .simulation.noise import Noise
+from .simulation.plant import AugmentedModel, Plant
+from .simulation.simulate import simulate
 
 __version__ = "0.1.0"
+
+#: Names of the views, imported on first use (`views.viz` needs meshcat only when drawing).
+_LAZY = {
+    "Replay": "views.viz",
+    "Viewer": "views.viz",
+    "save_html": "views.viz",
+    "static_html": "views.viz",
+    "replay_of": "views.viz",
+    "plot_diagnosis": "views.plots",
+}
+_WINGS = ("model", "io", "simulation", "detection", "views", "evaluation")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    if name in _WINGS:
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'jtfdi' has no attribute {name!r}")
+
 
 __all__ = [
     "AugmentedModel",
     "Bounds",
-    "CampaignConfig",
     "ComputedTorque",
     "CustomFault",
     "Detector",
@@ -76,9 +110,10 @@ __all__ = [
     "known_robots",
     "load",
     "load_log",
+    "plot_diagnosis",
     "random_chain",
     "random_chain_urdf",
-    "run_campaign",
+    "replay_of",
     "save_html",
     "simulate",
     "static_html",

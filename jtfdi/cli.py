@@ -1,4 +1,4 @@
-"""The `jtfdi` command line: `info`, and the subcommands later issues add."""
+"""The `jtfdi` command line: `info`, `simulate`, `diagnose`, `view` and `reproduce`."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from pathlib import Path
 from typing import Any
 
 from .exceptions import JtfdiError
-from .registry import known_robots, load
-from .robot import Robot, from_urdf
+from .model.registry import known_robots, load
+from .model.robot import Robot, from_urdf
 
 
 def _float_or_list(text: str) -> float | list[float]:
@@ -71,7 +71,7 @@ def parse_fault(text: str) -> Any:
     (1 Hz), `intermittent` (1 s period, half on) or `sensor` (a step bias of
     the torque sensor instead of the actuator).
     """
-    from .faults import IntermittentFault, RampFault, SineFault, StepFault
+    from .simulation.faults import IntermittentFault, RampFault, SineFault, StepFault
 
     head, sep, tail = text.partition("@")
     joint_text, sep2, amp_text = head.rpartition(":")
@@ -135,8 +135,8 @@ def add_run_options(parser: argparse.ArgumentParser) -> None:
 
 
 def _simulate_from_args(robot: Robot, args: argparse.Namespace) -> Any:
-    from .noise import Noise
-    from .simulate import simulate
+    from .simulation.noise import Noise
+    from .simulation.simulate import simulate
 
     faults = [parse_fault(f) for f in args.fault]
     with Progress(f"simulating {args.duration:g} s of {robot.name}", True) as bar:
@@ -152,7 +152,7 @@ def _simulate_from_args(robot: Robot, args: argparse.Namespace) -> Any:
 
 
 def _diagnose_from_args(robot: Robot, log: Any, args: argparse.Namespace, noise: float) -> Any:
-    from .diagnose import diagnose
+    from .detection.diagnose import diagnose
 
     bound = noise if args.noise_bound is None else args.noise_bound
     options: dict[str, Any] = {"q_resolution": args.q_resolution}
@@ -216,7 +216,7 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
 
 def _saved_run(args: argparse.Namespace) -> tuple[Any, Robot, float]:
     """The log of `args.log`, its robot (`--robot` or the log's) and its noise bound (or 0)."""
-    from .log import load_log
+    from .io.log import load_log
 
     log = load_log(args.log)
     args.robot = args.robot or log.robot
@@ -227,7 +227,7 @@ def _saved_run(args: argparse.Namespace) -> tuple[Any, Robot, float]:
 
 
 def _cmd_diagnose(args: argparse.Namespace) -> int:
-    from .plots import close
+    from .views.plots import close
 
     log, robot, noise = _saved_run(args)
     d = _diagnose_from_args(robot, log, args, noise)
@@ -240,15 +240,8 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     return 0
 
 
-def replay_of(log: Any, diagnosis: Any, title: str = "") -> Any:
-    """The MeshCat replay of a log and its diagnosis (measured q, level |residual|/l, signatures)."""
-    from .viz import Replay
-
-    return Replay(t=log.t, q=log.q, level=diagnosis.ratio, fired=diagnosis.r, title=title)
-
-
 def _cmd_view(args: argparse.Namespace) -> int:
-    from .viz import Viewer, save_html
+    from .views.viz import Viewer, replay_of, save_html
 
     if args.log is not None:
         if args.fault:
@@ -283,7 +276,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from .reproduce import reproduce, summary_table
+    from .evaluation.reproduce import reproduce, summary_table
 
     with Progress("reproducing the paper's example", True):
         rows = reproduce(args.out)
@@ -293,7 +286,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _cmd_info(args: argparse.Namespace) -> int:
-    from .report import info_text
+    from .views.report import info_text
 
     robot = robot_from_args(args)
     print(info_text(robot, bounds=not args.no_bounds))

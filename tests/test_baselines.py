@@ -11,7 +11,7 @@ import pytest
 from conftest import robot
 
 import jtfdi
-from jtfdi.baselines import DirectResidual, MomentumObserver, observer_model, scaled_model
+from jtfdi.evaluation.baselines import DirectResidual, MomentumObserver, observer_model, scaled_model
 
 T_FAULT = 1.0
 AMPLITUDE = 0.05

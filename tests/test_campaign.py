@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 import jtfdi
-from jtfdi.campaign import COLUMNS, METHODS, CampaignConfig, preset, read_csv, run_campaign
+from jtfdi.evaluation.campaign import COLUMNS, METHODS, CampaignConfig, preset, read_csv, run_campaign
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +28,7 @@ def test_small_preset_writes_the_documented_columns(small: tuple) -> None:
         header = next(csv.reader(fh))
     assert tuple(header) == COLUMNS
     for column in COLUMNS:  # every column is documented in the module docstring
-        assert f"`{column}`" in (jtfdi.campaign.__doc__ or "")
+        assert f"`{column}`" in (jtfdi.evaluation.campaign.__doc__ or "")
     assert result.failures == ()
     assert result.completed == result.runs == len({r["run_id"] for r in rows})
     assert len(rows) == result.runs * len(METHODS) * len(config.model_errors)

@@ -9,7 +9,7 @@ import pytest
 from conftest import ARMS, robot
 
 import jtfdi
-from jtfdi.observer import Detector
+from jtfdi.detection import Detector
 
 K, L, ALPHA = 10.0, 10.0, 0.1
 
@@ -166,23 +166,21 @@ def test_bad_diagnose_options(wrist: jtfdi.Robot) -> None:
 
 @pytest.mark.parametrize("name", ["wrist3", "panda", "ur5", "so100"])
 def test_axes_batch_matches_pinocchio(name: str) -> None:
-    from jtfdi.diagnose import axes_batch
 
     r = robot(name)
     rng = np.random.default_rng(12)
     Q = np.array([r.random_q(rng) for _ in range(50)])
-    Z = axes_batch(r, Q)
+    Z = r.axes_batch(Q)
     assert Z.shape == (50, 3, r.n)
     np.testing.assert_allclose(Z, np.array([r.axes(q) for q in Q]), rtol=0, atol=1e-13)
 
 
 def test_axes_batch_on_a_random_chain_with_continuous_joints() -> None:
-    from jtfdi.diagnose import axes_batch
 
     r = jtfdi.random_chain(8, seed=3, continuous_fraction=0.5)
     rng = np.random.default_rng(13)
     Q = rng.uniform(-3.0, 3.0, size=(40, r.n))
-    np.testing.assert_allclose(axes_batch(r, Q), np.array([r.axes(q) for q in Q]), rtol=0, atol=1e-13)
+    np.testing.assert_allclose(r.axes_batch(Q), np.array([r.axes(q) for q in Q]), rtol=0, atol=1e-13)
 
 
 @pytest.mark.parametrize(
@@ -196,7 +194,7 @@ def test_axes_batch_on_a_random_chain_with_continuous_joints() -> None:
 )
 def test_batch_in_blocks_agrees_with_streaming(name: str, options: dict, t0: float) -> None:
     """Logs longer than a block of the batch solve, per-joint gains, measured velocity, late t."""
-    from jtfdi.diagnose import BLOCK
+    from jtfdi.detection.diagnose import BLOCK
 
     r = robot(name)
     cn = noise_for(r)
@@ -250,7 +248,7 @@ def test_encoder_quantisation_enters_the_threshold() -> None:
 def test_quantisation_gain_against_scipy_impulse() -> None:
     from scipy import signal
 
-    from jtfdi.thresholds import quantisation_gain
+    from jtfdi.detection.thresholds import quantisation_gain
 
     for k, L in [(10.0, 10.0), (10.0, 3.0), (5.0, 40.0)]:
         t = np.linspace(0, 60 / min(k, L), 200_001)

@@ -9,7 +9,7 @@ import pytest
 from conftest import robot
 
 import jtfdi
-from jtfdi.faults import fault_signals, resolve_joint
+from jtfdi.simulation.faults import fault_signals, resolve_joint
 
 
 def test_resolve_joint_by_index_and_name(wrist: jtfdi.Robot) -> None:

@@ -12,7 +12,7 @@ import pytest
 from conftest import robot
 
 import jtfdi
-from jtfdi.log import Log, load_log, logs_equal
+from jtfdi.io.log import Log, load_log, logs_equal
 
 
 @cache

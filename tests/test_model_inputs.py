@@ -11,14 +11,14 @@ import pytest
 from conftest import robot
 
 import jtfdi
-from jtfdi.urdf import read_srdf_rotor_params, read_urdf
+from jtfdi.model.urdf import read_srdf_rotor_params, read_urdf
 
 ERD = jtfdi.example_robot_data_dir()
 PANDA = ERD / "panda_description/urdf/panda.urdf"
 TALOS = ERD / "talos_data/robots/talos_left_arm.urdf"
 TALOS_SRDF = ERD / "talos_data/srdf/talos.srdf"
 Z1 = ERD / "z1_description/urdf/z1.urdf"
-WRIST = jtfdi.rotors.robots_dir() / "wrist3.urdf"
+WRIST = jtfdi.model.rotors.robots_dir() / "wrist3.urdf"
 
 TWO_LINK = """<?xml version="1.0"?>
 <robot name="{name}">

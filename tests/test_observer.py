@@ -8,7 +8,7 @@ from conftest import ARMS, robot
 from scipy.integrate import solve_ivp
 
 import jtfdi
-from jtfdi.observer import Detector, signature
+from jtfdi.detection import Detector, signature
 
 
 def analytic_motion(r: jtfdi.Robot, seed: int = 0, q0: np.ndarray | None = None):

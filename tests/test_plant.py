@@ -11,7 +11,7 @@ import pytest
 from conftest import ARMS, robot
 
 import jtfdi
-from jtfdi.plant import AugmentedModel, Plant
+from jtfdi.simulation.plant import AugmentedModel, Plant
 
 #: Gear ratios mixed in sign and size, N = 1 included (issue: "both signs and N = 1").
 RATIOS = (1.0, -50.0, 100.0, -1.0, 7.0, -160.0, 1.0)

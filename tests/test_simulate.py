@@ -9,9 +9,9 @@ import pytest
 from conftest import ARMS, robot
 
 import jtfdi
-from jtfdi.noise import uniform_ball
-from jtfdi.plant import AugmentedModel
-from jtfdi.simulate import sample_count
+from jtfdi.simulation.noise import uniform_ball
+from jtfdi.simulation.plant import AugmentedModel
+from jtfdi.simulation.simulate import sample_count
 
 
 def five_point(p: np.ndarray, dt: float) -> np.ndarray:

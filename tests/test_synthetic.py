@@ -16,7 +16,7 @@ import pinocchio as pin
 import pytest
 
 import jtfdi
-from jtfdi.urdf import read_urdf
+from jtfdi.model.urdf import read_urdf
 
 CHAINS = [(1, 0), (2, 0), (2, 1), (3, 0), (3, 4), (7, 0), (7, 1), (7, 2), (16, 0), (16, 3)]
 IDS = [f"n{n}-seed{s}" for n, s in CHAINS]
@@ -124,7 +124,9 @@ def test_urdf_valid(tmp_path: Path, n: int, seed: int) -> None:
     (tmp_path / "chain.urdf").write_text(text)
     tree = read_urdf(tmp_path / "chain.urdf")
     assert [t.joints for t in tree.transmissions] == [(f"joint{k}",) for k in range(1, n + 1)]
-    assert all(t.is_simple and t.reductions[0] in jtfdi.synthetic.REDUCTIONS for t in tree.transmissions)
+    assert all(
+        t.is_simple and t.reductions[0] in jtfdi.model.synthetic.REDUCTIONS for t in tree.transmissions
+    )
 
 
 @pytest.mark.parametrize(("n", "seed"), CHAINS, ids=IDS)

@@ -8,7 +8,7 @@ from conftest import robot
 from scipy.integrate import solve_ivp
 
 import jtfdi
-from jtfdi.thresholds import threshold_constants
+from jtfdi.detection.thresholds import threshold_constants
 
 
 def constants(noise: float, k: float = 10.0, L: float | np.ndarray = 10.0, cd: float = 0.0):

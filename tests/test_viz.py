@@ -18,7 +18,7 @@ import pytest
 from conftest import robot
 
 import jtfdi
-from jtfdi.viz import FAULT_RED, Replay, Viewer, save_html, static_html
+from jtfdi.views.viz import FAULT_RED, Replay, Viewer, save_html, static_html
 
 CHROMIUM = Path("/usr/bin/chromium")
 FAULT_JOINT = 3  # 0-based, as in the Python API
@@ -117,7 +117,7 @@ def test_replay_must_match_the_robot() -> None:
         jtfdi.InputError, match=r"`replay` has 3 joints but robot 'panda' has 7: panda_joint1"
     ):
         static_html(panda, Replay(**good()))
-    with pytest.raises(jtfdi.InputError, match=r"`replay` must be a jtfdi.viz.Replay, got dict"):
+    with pytest.raises(jtfdi.InputError, match=r"`replay` must be a jtfdi.Replay, got dict"):
         static_html(panda, good())  # type: ignore[arg-type]
 
 

@@ -49,12 +49,12 @@ import numpy as np
 import pinocchio as pin
 from scipy.signal import lfilter
 
-from ..exceptions import InputError, LogError
-from ..plant import Plant, check_rotor_model
-from ..robot import Robot
+from ..._checks import positive
+from ...exceptions import InputError, LogError
+from ...model.robot import Robot
+from ...simulation.plant import Plant, check_rotor_model
 from ._common import (
     ThresholdedBaseline,
-    check_positive,
     check_regular_log,
     check_threshold,
 )
@@ -172,7 +172,7 @@ class MomentumObserver(ThresholdedBaseline):
         if not isinstance(robot, Robot):
             raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
         self.robot = robot
-        self.K = check_positive(K, "K")
+        self.K = positive(K, "K")
         if velocity not in VELOCITY_SOURCES:
             raise InputError(f"`velocity` must be one of {', '.join(VELOCITY_SOURCES)}; got {velocity!r}")
         self.velocity: VelocitySource = velocity
@@ -180,7 +180,7 @@ class MomentumObserver(ThresholdedBaseline):
         self.model = observer_model(robot, model, self.rotor_model)
         self.data = self.model.createData()
         self.threshold = check_threshold(threshold, robot.n)
-        self.blanking = check_positive(blanking, "blanking", zero=True)
+        self.blanking = positive(blanking, "blanking", zero=True)
 
     def __repr__(self) -> str:
         return (

@@ -6,7 +6,7 @@ import importlib.metadata
 from functools import cache
 from pathlib import Path
 
-from .exceptions import RobotFileError, RobotModelError
+from ..exceptions import RobotFileError, RobotModelError
 from .robot import Robot, from_urdf
 from .rotors import robots_dir, shipped_rotor_table
 

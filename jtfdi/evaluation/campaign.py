@@ -92,16 +92,16 @@ from typing import Any
 
 import numpy as np
 
+from ..detection.diagnose import diagnose
+from ..detection.observer import Detector
+from ..exceptions import GainError, InputError, ModelWarning
+from ..model.bounds import Bounds
+from ..model.registry import load
+from ..model.robot import Robot
+from ..simulation.faults import RampFault, StepFault
+from ..simulation.noise import Noise
+from ..simulation.simulate import simulate
 from .baselines import DirectResidual, MomentumObserver, scaled_model
-from .bounds import Bounds
-from .diagnose import diagnose
-from .exceptions import GainError, InputError, ModelWarning
-from .faults import RampFault, StepFault
-from .noise import Noise
-from .observer import Detector
-from .registry import load
-from .robot import Robot
-from .simulate import simulate
 
 METHODS = ("jtfdi", "momentum", "direct")
 KINDS = ("step", "ramp")

@@ -12,7 +12,7 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .exceptions import RobotFileError, RobotModelError
+from ..exceptions import RobotFileError, RobotModelError
 
 MOVABLE = ("revolute", "continuous", "prismatic", "floating", "planar")
 

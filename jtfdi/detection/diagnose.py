@@ -15,18 +15,19 @@ through `Detector.update` sample by sample.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pinocchio as pin
 from scipy.signal import lfilter
 
-from .exceptions import InputError, LogError
-from .observer import Detector, FaultEvent, foh_matrices, settling_time, signature
-from .robot import Robot
+from ..exceptions import InputError
+from ..io.log import check_log
+from ..model.kinematics import AxisChain, Tdot_times, solve_T
+from ..model.robot import Robot
+from .events import FaultEvent, events_from_arrays, signature
+from .observer import Detector, foh_matrices
 from .thresholds import ThresholdConstants
 
 
@@ -98,163 +99,9 @@ class Diagnosis:
         Returns:
             The matplotlib Figure.
         """
-        from .plots import plot_diagnosis
+        from ..views.plots import plot_diagnosis
 
         return plot_diagnosis(self, path=path, title=title, fault_time=fault_time)
-
-
-def _axis_data(robot: Robot) -> tuple[list[np.ndarray], np.ndarray]:
-    """Joint placement rotations and local joint axes of the chain (for batch kinematics)."""
-    model = robot.model
-    data = model.createData()
-    q0 = np.zeros(robot.n)
-    pin.computeJointJacobians(model, data, robot.configuration(q0))
-    Z0 = data.J[3:6].copy()
-    placements = [model.jointPlacements[i].rotation.copy() for i in range(1, model.njoints)]
-    local = np.stack([data.oMi[i].rotation.T @ Z0[:, i - 1] for i in range(1, model.njoints)], axis=1)
-    return placements, local
-
-
-def _chain(robot: Robot) -> list[np.ndarray]:
-    """Per joint i, `C_i^T` with `C_i = [P_i, P_i [a]x, P_i [a]x^2, P_i a]` (3, 10), a its local axis.
-
-    With `B = R_{i-1} P_i` (R_{i-1} the rotation of joint i-1's frame, P_i joint i's
-    placement), `R_{i-1} C_i = [B, B [a]x, B [a]x^2, z_i]`, and Rodrigues' formula gives
-    `R_i = B Rot(a, q_i) = B + sin(q_i) B [a]x + (1 - cos(q_i)) B [a]x^2` (a = 0, a
-    prismatic joint, gives R_i = B and z_i = 0).
-    """
-    placements, local = _axis_data(robot)
-    out = []
-    for P, a in zip(placements, local.T, strict=True):
-        ax = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
-        C = np.concatenate((P, P @ ax, P @ ax @ ax, (P @ a)[:, None]), axis=1)
-        out.append(np.ascontiguousarray(C.T))
-    return out
-
-
-def _axes(chain: list[np.ndarray], Q: np.ndarray) -> np.ndarray:
-    """Joint axes for many configurations, (3, n, m) from Q (n, m) [rad]: `[:, i, j]` is z_i at q_j.
-
-    Rotations are kept as (3, 3, m) arrays, samples last: a product with a constant
-    matrix is one BLAS product per row, and the products with sin q, cos q run along
-    contiguous samples.
-    """
-    n, m = Q.shape
-    Z = np.empty((3, n, m))
-    R = np.zeros((3, 3, m))
-    for a in range(3):
-        R[a, a] = 1.0
-    for i, CT in enumerate(chain):
-        Y = np.matmul(CT, R)  # (3, 10, m): row a of [B, B [a]x, B [a]x^2, z_i] per sample
-        Z[:, i] = Y[:, 9]
-        if i == n - 1:
-            break
-        R = Y[:, 3:6] * np.sin(Q[i])
-        R += Y[:, 0:3]
-        R += Y[:, 6:9] * (1.0 - np.cos(Q[i]))
-    return Z
-
-
-def axes_batch(robot: Robot, Q: np.ndarray) -> np.ndarray:
-    """Joint axes z_k in the world frame for many configurations, by vectorised kinematics.
-
-    Args:
-        robot: the robot.
-        Q: (K, n) joint angles [rad].
-
-    Returns:
-        (K, 3, n) axes; `[k, :, i]` equals `robot.axes(Q[k])[:, i]`.
-    """
-    Q = np.asarray(Q, dtype=float)
-    return _axes(_chain(robot), np.ascontiguousarray(Q.T)).transpose(2, 0, 1).copy()
-
-
-def _Tdot_times(Z: np.ndarray, V: np.ndarray, inv_N: np.ndarray) -> np.ndarray:
-    """Td(q_j, v_j) v_j for many samples, (n, m), from Z (3, n, m) and V (n, m) (ERRATA section 1).
-
-    `Td = tril(Zd^T Z + Z^T Zd, -1) / N_i` with `zd_i = omega_{i-1} x z_i`,
-    `omega_{i-1} = sum_{l<i} v_l z_l`. Applied to v, the `Zd^T Z` part gives
-    `zd_i . omega_{i-1} = 0`, so `(Td v)_i = z_i . (sum_{j<i} v_j zd_j) / N_i`:
-    O(n) per sample instead of the (n, n) matrix. The sums may include j = i
-    (`z_i x z_i = 0`, `z_i . zd_i = 0`).
-    """
-    n = V.shape[0]
-    # Running sums over joints as in-place adds: numpy's cumsum along a middle axis is 10x slower.
-    W = Z * V
-    for i in range(1, n):
-        W[:, i] += W[:, i - 1]
-    Zd = np.empty_like(Z)
-    np.multiply(W[1], Z[2], out=Zd[0])
-    Zd[0] -= W[2] * Z[1]
-    np.multiply(W[2], Z[0], out=Zd[1])
-    Zd[1] -= W[0] * Z[2]
-    np.multiply(W[0], Z[1], out=Zd[2])
-    Zd[2] -= W[1] * Z[0]
-    Zd *= V
-    for i in range(1, n):
-        Zd[:, i] += Zd[:, i - 1]
-    Zd *= Z
-    P = Zd[0] + Zd[1]
-    P += Zd[2]
-    P *= inv_N[:, None]
-    return P
-
-
-def _unit_lower_solve(Z: np.ndarray, B: np.ndarray, inv_N: np.ndarray) -> np.ndarray:
-    """Solve T(q_j) x_j = b_j for many samples, T = I + tril(Z^T Z, -1) / N_i, eq. (3).
-
-    Z: (3, n, m) axes, B: (n, m). Forward substitution with the running vector
-    `S_i = sum_{j<i} x_j z_j`, since `sum_{j<i} T_ij x_j = z_i . S_i / N_i`: O(n) per row.
-    """
-    n = B.shape[0]
-    X = np.empty_like(B)
-    X[0] = B[0]
-    S = Z[:, 0] * X[0]
-    for i in range(1, n):
-        z = Z[:, i]
-        X[i] = B[i] - inv_N[i] * np.einsum("am,am->m", z, S)
-        if i < n - 1:
-            S += z * X[i]
-    return X
-
-
-def check_log(robot: Robot, log: Any) -> None:
-    """Check that a log belongs to a robot and is well formed.
-
-    Raises:
-        LogError: joint count or names differ, shapes disagree, time not increasing, non-finite data.
-    """
-    names = tuple(getattr(log, "joint_names", ()))
-    if len(names) != robot.n:
-        raise LogError(
-            f"log has {len(names)} joints ({', '.join(names)}), robot '{robot.name}' has {robot.n} "
-            f"({', '.join(robot.joint_names)})"
-        )
-    if names != robot.joint_names:
-        raise LogError(
-            f"log joints {', '.join(names)} differ from robot '{robot.name}' joints "
-            f"{', '.join(robot.joint_names)}"
-        )
-    t = np.asarray(log.t, dtype=float)
-    if t.ndim != 1 or t.size < 2:
-        raise LogError(f"log `t` must be (T,) with T >= 2, got shape {t.shape}")
-    for name in ("q", "tau_m", "tau_J"):
-        arr = np.asarray(getattr(log, name), dtype=float)
-        if arr.shape != (t.size, robot.n):
-            raise LogError(f"log `{name}` must have shape ({t.size}, {robot.n}), got {arr.shape}")
-        if not np.all(np.isfinite(arr)):
-            raise LogError(
-                f"log `{name}` has non-finite values at samples "
-                f"{np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[:5].tolist()}"
-            )
-    if not np.all(np.isfinite(t)):
-        raise LogError("log `t` has non-finite values")
-    bad = np.flatnonzero(np.diff(t) <= 0)
-    if bad.size:
-        raise LogError(
-            f"log `t` must increase strictly: t[{bad[0] + 1}] = {t[bad[0] + 1]!r} after "
-            f"t[{bad[0]}] = {t[bad[0]]!r}"
-        )
 
 
 def diagnose(
@@ -291,8 +138,11 @@ def diagnose(
     timing = getattr(log, "metadata", {}).get("torque_timing") if hasattr(log, "metadata") else None
     if timing is not None and "torque_timing" not in detector_options:
         detector_options = {**detector_options, "torque_timing": timing}
-    det = Detector(robot, **detector_options)
     t = np.asarray(log.t, dtype=float)
+    if "sample_period" not in detector_options and "sample_torque_bound" not in detector_options:
+        # The log's largest step: the constants are complete before the first sample.
+        detector_options = {**detector_options, "sample_period": float(np.max(np.diff(t)))}
+    det = Detector(robot, **detector_options)
     Q = np.asarray(log.q, dtype=float)
     # As `Detector.update` computes it (times 1/J), so that batch and streaming see the same input.
     tau_m = np.asarray(log.tau_m, dtype=float)
@@ -375,7 +225,7 @@ def _batch(
     k2 = k * k
     h = float((t[-1] - t[0]) / (K - 1))
     inv_N = 1.0 / robot.gear_ratio
-    chain = _chain(robot)
+    chain = AxisChain(robot.model)
     F = foh_matrices(k, det.L, h)  # (n, 2, 6): rows w, q_hat; columns w, q_hat, e0, q0, e1, q1
     w_filters = _groups(F[:, 0, [0, 2, 4]])
     q_filters = _groups(F[:, 1, [1]])
@@ -386,8 +236,8 @@ def _batch(
     QT_out = np.empty((K, n))
     # Sample 0, the reset: it only sets the input e.
     q_prev = Q[0].copy()
-    Z = _axes(chain, q_prev[:, None])
-    e_prev = _unit_lower_solve(Z, U[:1].T - _Tdot_times(Z, v_prev[:, None], inv_N), inv_N)[:, 0] - k2 * q_prev
+    Z = chain.axes(q_prev[:, None])
+    e_prev = solve_T(Z, U[:1].T - Tdot_times(Z, v_prev[:, None], inv_N), inv_N)[:, 0] - k2 * q_prev
     V_out[0] = v_prev
     QT_out[0] = q_prev - qh_prev
     iterations = 0
@@ -396,7 +246,7 @@ def _batch(
         m = stop - start
         Qb = np.ascontiguousarray(Q[start:stop].T)
         Ub = np.ascontiguousarray(U[start:stop].T)
-        Z = _axes(chain, Qb)
+        Z = chain.axes(Qb)
         V = np.zeros((n, m))  # the estimate of the first pass
         Vp = np.empty((n, m))
         Vp[:, 0] = v_prev
@@ -405,10 +255,10 @@ def _batch(
             # The first pass leaves out the small Td term (V = 0 but for v_prev): the same
             # start as V = 0, without its cost.
             if it == 1:
-                E = _unit_lower_solve(Z, Ub, inv_N)
+                E = solve_T(Z, Ub, inv_N)
             else:
                 Vp[:, 1:] = V[:, :-1]
-                E = _unit_lower_solve(Z, Ub - _Tdot_times(Z, Vp, inv_N), inv_N)
+                E = solve_T(Z, Ub - Tdot_times(Z, Vp, inv_N), inv_N)
             E -= k2 * Qb
             # w_j = phi w_{j-1} + g0 e_{j-1} + g1 e_j, one call per distinct (phi, g0, g1).
             for rows, (phi, g0, g1) in w_filters:
@@ -432,7 +282,7 @@ def _batch(
         V_out[start:stop] = V.T
         QT_out[start:stop] = (Qb - QH).T
         w_prev, e_prev, v_prev, qh_prev, q_prev = W[:, -1], E[:, -1], V[:, -1], QH[:, -1], Qb[:, -1]
-    threshold = _thresholds(det, t)
+    threshold = det.threshold_schedule(t)
     c = det.constants
     q_tilde = QT_out
     if qd is None:
@@ -443,7 +293,7 @@ def _batch(
         level = np.abs(s)
     hmat = level > threshold
     r = signature(hmat)
-    events = _events(robot, c, t, r, hmat, q_tilde)
+    events = events_from_arrays(robot.joint_names, c, t, r, hmat, q_tilde)
     return Diagnosis(
         robot=robot.name,
         joint_names=robot.joint_names,
@@ -458,61 +308,3 @@ def _batch(
         constants=c,
         iterations=iterations,
     )
-
-
-def _thresholds(det: Detector, t: np.ndarray) -> np.ndarray:
-    """(T, n) thresholds with the constants `Detector.update` would use at each sample.
-
-    Without a given period or c_d, `update` takes c_d from the largest step seen
-    so far (and 0 at the reset sample): the constants change where that running
-    maximum grows, a few times in a regular log (the rounding of t).
-    """
-    tau = t - t[0]
-    if det._fixed_cd is not None or det._period is not None:
-        return det._thresholds(tau)
-    threshold = np.empty((t.size, det.robot.n))
-    threshold[:1] = det._thresholds(tau[:1])
-    h_max = np.maximum.accumulate(np.diff(t))  # h_max[j - 1]: the largest step up to sample j
-    starts = np.r_[0, np.flatnonzero(h_max[1:] > h_max[:-1]) + 1]
-    stops = np.r_[starts[1:], h_max.size]
-    for a, b in zip(starts.tolist(), stops.tolist(), strict=True):
-        det._constants = det._make_constants(det._cd_for(float(h_max[a])), det._s0)
-        threshold[a + 1 : b + 1] = det._thresholds(tau[a + 1 : b + 1])
-    return threshold
-
-
-def _events(
-    robot: Robot, c: ThresholdConstants, t: np.ndarray, r: np.ndarray, h: np.ndarray, q_tilde: np.ndarray
-) -> tuple[FaultEvent, ...]:
-    """Events from the signature array, amplitudes as `Detector.events` computes them."""
-    out = []
-    for i in range(robot.n):
-        hits = np.flatnonzero(r[:, i])
-        if not hits.size:
-            continue
-        j = int(hits[0])
-        est = robot.J[i] * c.k * c.L[i] * q_tilde[:, i]
-        after = t[j:] - t[j] >= settling_time(c.k, float(c.L[i]))
-        # As `Detector._track_events`: the window closes at the first settled sample whose
-        # estimate leaves the first settled one by 2 amplitude_error or where a lower joint's
-        # h fires; `latest` is the last estimate before that.
-        first = est[j + int(np.argmax(after))] if after.any() else 0.0
-        moved = np.abs(est[j:] - first) > 2.0 * c.amplitude_error[i]
-        stop_at = after & (moved | h[j:, :i].any(axis=1))
-        end = j + int(np.argmax(stop_at)) if stop_at.any() else t.size
-        window = est[j:end][after[: end - j]]
-        latest = float(est[end - 1])
-        settled = window.size > 0
-        out.append(
-            FaultEvent(
-                joint=i,
-                joint_name=robot.joint_names[i],
-                t=float(t[j]),
-                amplitude=float(np.mean(window)) if settled else latest,
-                amplitude_std=float(np.std(window, ddof=1)) if window.size > 1 else math.nan,
-                amplitude_bound=float(c.amplitude_error[i]),
-                settled=settled,
-                samples=int(window.size) if settled else 1,
-            )
-        )
-    return tuple(sorted(out, key=lambda e: (e.t, e.joint)))

@@ -26,13 +26,14 @@ from typing import Any
 
 import numpy as np
 
+from .._checks import check_vector, integer
+from ..exceptions import InputError, SimulationError
+from ..io.log import Log
+from ..model.robot import Robot
 from .control import ComputedTorque, Controller, SineReference
-from .exceptions import InputError, SimulationError
 from .faults import Fault, check_faults, fault_signals
-from .log import Log
 from .noise import Noise
 from .plant import Plant, RotorModel, check_rotor_model
-from .robot import Robot, check_vector
 
 #: Relative tolerance on `duration / dt` being a whole number.
 DURATION_RTOL = 1e-9
@@ -65,12 +66,6 @@ def sample_count(duration: float, dt: float) -> int:
             f"(duration / dt = {ratio!r}); choose e.g. duration = {max(K, 1) * dt!r}"
         )
     return K
-
-
-def _check_int(value: object, name: str, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
-        raise InputError(f"`{name}` must be an int >= {low}, got {value!r}")
-    return int(value)
 
 
 def simulate(
@@ -123,8 +118,8 @@ def simulate(
         raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
     K = sample_count(duration, dt)
     dt = float(dt)
-    substeps = _check_int(substeps, "substeps", 1)
-    seed = _check_int(seed, "seed", 0)
+    substeps = integer(substeps, "substeps", 1)
+    seed = integer(seed, "seed", 0)
     rotor_model = check_rotor_model(rotor_model)
     if isinstance(max_speed, bool) or not (isinstance(max_speed, (int, float)) and max_speed > 0):
         raise InputError(f"`max_speed` must be a number > 0, got {max_speed!r}")
@@ -159,7 +154,7 @@ def simulate(
     h = dt / substeps
     h2 = 0.5 * h
     h6 = h / 6.0
-    fd = plant._fd
+    fd = plant.aba
     speed2 = float(max_speed) ** 2
     table = _reference_table(controller, t) if default else None
     every = max(1, K // 100)
@@ -172,7 +167,7 @@ def simulate(
         if table is not None:
             assert isinstance(controller, ComputedTorque)
             a_cmd = table[2][k] + controller.kd * (table[1][k] - v) + controller.kp * (table[0][k] - q)
-            tau_m = plant._id(q, v, a_cmd)
+            tau_m = plant.rnea(q, v, a_cmd)
         else:
             tau_m = _checked_output(controller(tk, q.copy(), v.copy()), n, tk)
         TAU_M[k] = tau_m

@@ -17,6 +17,8 @@ import numpy as np
 from scipy.optimize import minimize
 from scipy.stats import qmc
 
+from .kinematics import T_from_axes, Tdot_basis, lower_mask
+
 AxesFn = Callable[[np.ndarray], np.ndarray]
 
 
@@ -83,30 +85,6 @@ def _c_prime_batch(A: np.ndarray, iterations: int = 40, starts: int = 3) -> np.n
     return best
 
 
-def _T_and_derivatives(Z: np.ndarray, N: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """T and D[m] = Td(q, e_m) for a stack of axes, closed form (ERRATA section 1).
-
-    `Td_ij(e_m) = z_m . (z_i x z_j) / N_i` for `j < m < i`, zero elsewhere.
-
-    Args:
-        Z: (S, 3, n) joint axes.
-        N: (n,) gear ratios.
-
-    Returns:
-        T (S, n, n) and D (S, n, n, n) with D[s, m] = Td(q_s, e_m).
-    """
-    n = Z.shape[2]
-    idx = np.arange(n)
-    lower = (idx[:, None] > idx[None, :]) / N[:, None]
-    T = np.eye(n)[None] + np.einsum("sai,saj->sij", Z, Z) * lower
-    cross = np.cross(Z[:, :, :, None], Z[:, :, None, :], axis=1)  # (S, 3, n, n): z_i x z_j
-    D = np.einsum("sam,saij->smij", Z, cross)
-    between = (idx[None, :, None] > idx[:, None, None]) & (idx[:, None, None] > idx[None, None, :])
-    # between[m, i, j] = (i > m > j)
-    D *= between[None] / N[None, None, :, None]
-    return T, D
-
-
 def _evaluate(
     axes: AxesFn, Q: np.ndarray, J: np.ndarray, N: np.ndarray, c_prime: bool = True, starts: int = 3
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -116,7 +94,9 @@ def _evaluate(
     if count > chunk:
         parts = [_evaluate(axes, Q[i : i + chunk], J, N, c_prime, starts) for i in range(0, count, chunk)]
         return tuple(np.concatenate([p[k] for p in parts]) for k in range(4))  # type: ignore[return-value]
-    T, D = _T_and_derivatives(axes(Q), N)
+    Z = axes(Q)
+    T = T_from_axes(Z, lower_mask(N))
+    D = Tdot_basis(Z, 1.0 / N)
     P = np.einsum("ski,k,skj->sij", T, J, T)
     eig = np.linalg.eigvalsh(P)
     tnorm = np.linalg.norm(T, ord=2, axis=(1, 2))

@@ -38,12 +38,12 @@ from typing import Any
 import numpy as np
 from scipy.signal import cont2discrete, lfilter, lfilter_zi
 
-from ..exceptions import InputError
-from ..plant import Plant
-from ..robot import Robot
+from ..._checks import positive
+from ...exceptions import InputError
+from ...model.robot import Robot
+from ...simulation.plant import Plant
 from ._common import (
     ThresholdedBaseline,
-    check_positive,
     check_regular_log,
     check_threshold,
 )
@@ -124,9 +124,9 @@ class DirectResidual(ThresholdedBaseline):
         if not isinstance(robot, Robot):
             raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
         self.robot = robot
-        self.bandwidth = check_positive(bandwidth, "bandwidth")
+        self.bandwidth = positive(bandwidth, "bandwidth")
         self.threshold = check_threshold(threshold, robot.n)
-        self.blanking = check_positive(blanking, "blanking", zero=True)
+        self.blanking = positive(blanking, "blanking", zero=True)
         self._plant = Plant(robot, "exact")
 
     def __repr__(self) -> str:

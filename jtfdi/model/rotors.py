@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from .exceptions import ModelWarning, RobotFileError, RotorDataError
+from ..exceptions import ModelWarning, RobotFileError, RotorDataError
 from .urdf import Transmission, UrdfTree, read_srdf_rotor_params
 
 RotorSpec = float | Sequence[float] | Mapping[str, float] | np.ndarray | None

@@ -24,12 +24,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
+from typing import Any
 
 import numpy as np
 
-from .bounds import Bounds
-from .exceptions import GainError, InputError
+from .._checks import positive
+from ..exceptions import GainError
+from ..model.bounds import Bounds
 
 
 @dataclass(frozen=True)
@@ -80,15 +82,6 @@ class ThresholdConstants:
         """(n,) part of the threshold from encoder quantisation, q_gain q_resolution / 2 [rad]."""
         return 0.5 * self.q_gain * self.q_resolution
 
-    def _kernel(self, t: np.ndarray) -> np.ndarray:
-        L, g = self.L, self.gamma
-        eg, eL = np.exp(-g * t), np.exp(-L * t)
-        diff = L - g
-        close = np.abs(diff) < 1e-9 * np.maximum(L, 1.0)
-        safe = np.where(close, 1.0, diff)
-        # (e^{-g t} - e^{-L t}) / (L - g), with its limit t e^{-g t} at L = g.
-        return np.where(close, t * eg, (eg - eL) / safe)
-
     @property
     def torque_bound(self) -> float:
         """C = c_n + c_d, the bound on every unmodelled rotor-side torque [N m]."""
@@ -127,6 +120,11 @@ class ThresholdConstants:
             return math.inf
         return (self.k * self.lam_lo - self.beta) / self.c_prime - self.alpha
 
+    @cached_property
+    def schedule(self) -> ThresholdSchedule:
+        """The thresholds of these constants as a function of time, precomputed (see `ThresholdSchedule`)."""
+        return ThresholdSchedule(self)
+
     def residual_threshold(self, tau: np.ndarray | float) -> np.ndarray:
         """l_i(t), eq. (40) (corrected): the bound of |q_tilde_i| a time `tau` after reset.
 
@@ -136,15 +134,7 @@ class ThresholdConstants:
         Returns:
             (n,) or (T, n) thresholds [rad].
         """
-        t = np.asarray(tau, dtype=float)[..., None]
-        kernel = self._kernel(t)
-        eL = np.exp(-self.L * t)
-        return (
-            self.rho * self.s0 * kernel
-            + self.A * (1.0 - eL) / self.L
-            - self.A * kernel
-            + self.quantisation_term
-        )
+        return self.schedule.residual(tau)
 
     def velocity_threshold(self, tau: np.ndarray | float) -> np.ndarray:
         """Bound of ||s||, eqs. (29) and (39), for a detector with measured velocity.
@@ -155,15 +145,67 @@ class ThresholdConstants:
         Returns:
             Scalar or (T,) bound [rad/s], the same for every joint.
         """
-        eg = np.exp(-self.gamma * np.asarray(tau, dtype=float))
-        return self.rho * self.s0 * eg + self.A * (1.0 - eg)
+        return self.schedule.velocity(tau)
 
 
-def _positive(value: float, name: str) -> float:
-    value = float(value)
-    if not (math.isfinite(value) and value > 0.0):
-        raise InputError(f"`{name}` must be finite and > 0, got {value!r}")
-    return value
+class ThresholdSchedule:
+    """Eq. (40) and eq. (39) of one `ThresholdConstants` as functions of the time since the reset.
+
+    Eq. (40) is rewritten as `l_i(t) = c1_i K_i(t) + c2_i (1 - e^{-L_i t}) + q_i` with
+    `K_i(t) = (e^{-gamma t} - e^{-L_i t}) / (L_i - gamma)` (its limit `t e^{-gamma t}`
+    at `L_i = gamma`), `c1 = rho s0 - A`, `c2 = A / L` and `q` the quantisation
+    term. When every joint has the same `L_i` and `q_i` (the usual case) one
+    float serves all joints: `uniform` is True and `residual_scalar` is the
+    per-sample fast path of the streaming detector.
+
+    Args:
+        constants: the constants.
+
+    Attributes:
+        uniform: one threshold serves every joint.
+    """
+
+    def __init__(self, constants: ThresholdConstants) -> None:
+        c = constants
+        self._c = c
+        L, g = c.L, c.gamma
+        diff = L - g
+        self._close = np.abs(diff) < 1e-9 * np.maximum(L, 1.0)
+        self._inv_diff = 1.0 / np.where(self._close, 1.0, diff)
+        self._c1 = c.rho * c.s0 - c.A
+        self._c2 = c.A / L
+        self._q = c.quantisation_term
+        self.uniform = bool(np.all(L[0] == L) and np.all(self._q == self._q[0]) and not self._close[0])
+        self._L0 = float(L[0])
+        self._g = float(g)
+        self._c1_0 = float(self._c1 * self._inv_diff[0])
+        self._c2_0 = float(self._c2[0])
+        self._q0 = float(self._q[0])
+
+    def residual_scalar(self, tau: float) -> float:
+        """l(tau) of every joint when `uniform` [rad] (the streaming fast path)."""
+        eL = math.exp(-self._L0 * tau)
+        return self._c1_0 * (math.exp(-self._g * tau) - eL) + self._c2_0 * (1.0 - eL) + self._q0
+
+    def residual(self, tau: np.ndarray | float) -> np.ndarray:
+        """(n,) or (T, n) thresholds l_i(tau), eq. (40) [rad]."""
+        t = np.asarray(tau, dtype=float)[..., None]
+        eg, eL = np.exp(-self._g * t), np.exp(-self._c.L * t)
+        kernel = np.where(self._close, t * eg, (eg - eL) * self._inv_diff)
+        return self._c1 * kernel + self._c2 * (1.0 - eL) + self._q
+
+    def velocity(self, tau: np.ndarray | float) -> np.ndarray:
+        """Scalar or (T,) bound of ||s||, eqs. (29) and (39) [rad/s]."""
+        c = self._c
+        eg = np.exp(-self._g * np.asarray(tau, dtype=float))
+        return c.rho * c.s0 * eg + c.A * (1.0 - eg)
+
+    def __call__(self, tau: np.ndarray, *, measured: bool = False) -> np.ndarray:
+        """(T, n) thresholds at times `tau` (T,) after the reset, of q_tilde (eq. 40) or of s (eq. 39)."""
+        tau = np.asarray(tau, dtype=float)
+        if measured:
+            return np.repeat(np.asarray(self.velocity(tau))[:, None], self._c.L.size, axis=1)
+        return self.residual(tau)
 
 
 def threshold_constants(
@@ -198,8 +240,8 @@ def threshold_constants(
         GainError: if no beta > 0 keeps the trajectory inside the region of eq. (21);
             the message gives the smallest `k` that works.
     """
-    k = _positive(k, "k")
-    alpha = _positive(alpha, "alpha")
+    k = positive(k, "k")
+    alpha = positive(alpha, "alpha")
     L = np.asarray(L, dtype=float)
     s0 = 2.0 * alpha if s0 is None else float(s0)
     lam_lo, lam_hi, T_max, cp = bounds.lam_lo, bounds.lam_hi, bounds.T_max, bounds.c_prime
@@ -265,3 +307,98 @@ def quantisation_gain(k: float, L: float) -> float:
         ts = 2.0 * math.log(L / k) / (L - k)
         H = (k * math.exp(-k * ts) - L * math.exp(-L * ts)) / (L - k)
     return 1.0 + abs(H + 1.0) + abs(H)
+
+
+def sample_torque_bound(
+    J: np.ndarray, T_max: float, alpha: float, k: float, L: np.ndarray, dt: float
+) -> float:
+    """Equivalent rotor torque bound `c_d` of the discretisation error for a sample period `dt` [N m].
+
+    Over one sample the observer's velocity estimate moves at the rate of its
+    fastest pole, `k + max(L)`; at the velocity bound `alpha` the held and
+    interpolated inputs then differ from the true ones by at most about
+    `alpha (k + max L) dt` in velocity per unit time, an equivalent torque of
+    `max(J) T_max alpha (k + max L) dt`. This is an engineering bound (it
+    assumes motion slower than the observer), checked in the tests to exceed
+    the discretisation error actually seen by more than an order of magnitude.
+
+    Args:
+        J: (n,) joint-side rotor inertias [kg m^2].
+        T_max: bound of ||T|| [-].
+        alpha: velocity bound [rad/s].
+        k: observer gain [1/s].
+        L: (n,) gains [1/s].
+        dt: sample period [s].
+
+    Returns:
+        c_d [N m].
+    """
+    return float(np.max(J) * T_max * alpha * (k + np.max(L)) * dt)
+
+
+def constants_for_period(
+    bounds: Bounds,
+    J: np.ndarray,
+    *,
+    k: float,
+    L: np.ndarray,
+    alpha: float,
+    noise_bound: float,
+    dt: float | None,
+    c_d: float | None = None,
+    s0: float | None = None,
+    q_resolution: np.ndarray | float = 0.0,
+) -> ThresholdConstants:
+    """`threshold_constants` with `c_d` from the sample period `dt` (or given as `c_d`).
+
+    Args:
+        bounds: workspace bounds.
+        J: (n,) joint-side rotor inertias [kg m^2].
+        k: observer gain [1/s].
+        L: (n,) observer gains [1/s].
+        alpha: joint velocity bound [rad/s].
+        noise_bound: c_n [N m].
+        dt: sample period [s]; None or 0: c_d = 0 (unknown yet).
+        c_d: the discretisation bound [N m], overriding the one of `dt`.
+        s0: bound of ||s(0)|| [rad/s] (default 2 alpha).
+        q_resolution: encoder resolution, scalar or (n,) [rad].
+
+    Returns:
+        The constants.
+
+    Raises:
+        GainError: no beta > 0 exists; with a sample period, the message proposes the
+            `k` that works with the c_d it brings (c_d grows with k).
+    """
+    if c_d is not None:
+        cd = float(c_d)
+    else:
+        cd = sample_torque_bound(J, bounds.T_max, alpha, k, L, dt) if dt else 0.0
+    options: dict[str, Any] = {
+        "alpha": alpha,
+        "noise_bound": noise_bound,
+        "s0": s0,
+        "q_resolution": q_resolution,
+    }
+    try:
+        return threshold_constants(bounds, J, k=k, L=L, sample_torque_bound=cd, **options)
+    except GainError as err:
+        if c_d is not None or not dt:
+            raise
+        k_ok = None
+        for k_try in np.geomspace(k, 1e7 * k, 141)[1:].tolist():
+            cd_try = sample_torque_bound(J, bounds.T_max, alpha, k_try, L, dt)
+            try:
+                threshold_constants(bounds, J, k=k_try, L=L, sample_torque_bound=cd_try, **options)
+            except GainError:
+                continue
+            k_ok = k_try
+            break
+        hint = (
+            f"raise `k` to about {k_ok:.4g} (c_d of the sample period grows with k)"
+            if k_ok is not None
+            else "no k up to 1e7 times the given one works: the rotor data span too wide a "
+            f"range (sqrt(lam_hi/lam_lo) = {math.sqrt(bounds.lam_hi / bounds.lam_lo):.3g}) "
+            "for the thresholds of ERRATA section 4"
+        )
+        raise GainError(f"gains too low for the sample period {dt:g} s: {hint}") from err

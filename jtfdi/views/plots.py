@@ -5,10 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from .exceptions import JtfdiError
+from ..exceptions import JtfdiError
 
 if TYPE_CHECKING:
-    from .diagnose import Diagnosis
+    from ..detection.diagnose import Diagnosis
 
 
 def _pyplot() -> Any:

@@ -11,28 +11,18 @@ controller too.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
-from .exceptions import InputError
+from .._checks import check_vector, positive
+from ..exceptions import InputError
+from ..model.robot import Robot
 from .plant import Plant
-from .robot import Robot, check_vector
 
 #: A controller: `(t [s], q (n,) [rad], v (n,) [rad/s]) -> tau_m (n,)` [N m], joint side.
 Controller = Callable[[float, np.ndarray, np.ndarray], np.ndarray]
-
-
-def _positive(value: object, name: str) -> float:
-    try:
-        x = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError) as err:
-        raise InputError(f"`{name}` must be a number, got {value!r}") from err
-    if not (math.isfinite(x) and x > 0.0):
-        raise InputError(f"`{name}` must be finite and > 0, got {value!r}")
-    return x
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,12 +110,12 @@ class SineReference:
         Returns:
             The reference.
         """
-        alpha = _positive(alpha, "alpha")
+        alpha = positive(alpha, "alpha")
         if not 0 < float(margin) <= 1:
             raise InputError(f"`margin` must be in (0, 1], got {margin}")
         if not (isinstance(harmonics, int) and harmonics >= 1):
             raise InputError(f"`harmonics` must be a positive int, got {harmonics!r}")
-        lo_w, hi_w = (_positive(w, "omega_range") for w in omega_range)
+        lo_w, hi_w = (positive(w, "omega_range") for w in omega_range)
         if hi_w < lo_w:
             raise InputError(f"`omega_range` must be (low, high), got {omega_range}")
         q0 = robot.neutral() if q0 is None else check_vector(q0, robot.n, "q0")
@@ -191,4 +181,4 @@ class ComputedTorque:
         """Motor torque at time `t` [s] and state `q` [rad], `v` [rad/s]: (n,) [N m], joint side."""
         q_r, qd_r, qdd_r = self.reference(t)
         a = qdd_r + self.kd * (qd_r - v) + self.kp * (q_r - q)
-        return self.plant._id(q, v, a)
+        return self.plant.rnea(q, v, a)

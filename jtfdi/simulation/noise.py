@@ -17,7 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .exceptions import InputError
+from .._checks import nonnegative
+from ..exceptions import InputError
 
 
 def uniform_ball(rng: np.random.Generator, size: int, n: int, radius: float) -> np.ndarray:
@@ -44,16 +45,6 @@ def uniform_ball(rng: np.random.Generator, size: int, n: int, radius: float) -> 
     return x / norm * r
 
 
-def _nonnegative(value: object, name: str) -> float:
-    try:
-        x = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError) as err:
-        raise InputError(f"`{name}` must be a number, got {value!r}") from err
-    if not (math.isfinite(x) and x >= 0.0):
-        raise InputError(f"`{name}` must be finite and >= 0, got {value!r}")
-    return x
-
-
 @dataclass(frozen=True)
 class Noise:
     """Noise and sensor settings of a simulation (all zero: ideal sensors).
@@ -75,7 +66,7 @@ class Noise:
 
     def __post_init__(self) -> None:
         for name in ("torque_bound", "torque_std", "motor_bound", "motor_std"):
-            _nonnegative(getattr(self, name), name)
+            nonnegative(getattr(self, name), name)
         counts = self.encoder_counts
         if counts is not None:
             arr = np.atleast_1d(np.asarray(counts))

@@ -17,8 +17,9 @@ from typing import Any, Literal, get_args
 
 import numpy as np
 
-from .exceptions import InputError
-from .robot import Robot
+from .._checks import finite
+from ..exceptions import InputError
+from ..model.robot import Robot
 
 FaultKind = Literal["actuator", "sensor"]
 FAULT_KINDS: tuple[str, ...] = get_args(FaultKind)
@@ -47,22 +48,12 @@ def resolve_joint(robot: Robot, joint: object) -> int:
     raise InputError(f"`joint` must be a 0-based index or a joint name, got {joint!r}")
 
 
-def _finite(value: object, name: str) -> float:
-    try:
-        x = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError) as err:
-        raise InputError(f"`{name}` must be a number, got {value!r}") from err
-    if not math.isfinite(x):
-        raise InputError(f"`{name}` must be finite, got {x}")
-    return x
-
-
 def _check_common(fault: Any) -> None:
     if not isinstance(fault.joint, (str, int, np.integer)) or isinstance(fault.joint, (bool, np.bool_)):
         raise InputError(f"`joint` must be a 0-based index or a joint name, got {fault.joint!r}")
     if fault.kind not in FAULT_KINDS:
         raise InputError(f"`kind` must be one of {', '.join(FAULT_KINDS)}; got {fault.kind!r}")
-    _finite(fault.t0, "t0")
+    finite(fault.t0, "t0")
     t1 = float(fault.t1)
     if math.isnan(t1) or t1 <= fault.t0:
         raise InputError(f"`t1` must be greater than `t0` = {fault.t0}, got {fault.t1}")
@@ -138,7 +129,7 @@ class StepFault(_JointFault):
 
     def __post_init__(self) -> None:
         _check_common(self)
-        _finite(self.amplitude, "amplitude")
+        finite(self.amplitude, "amplitude")
 
     def profile(self, t: np.ndarray) -> np.ndarray:
         """(K,) `amplitude` inside `[t0, t1)`, 0 elsewhere [N m]."""
@@ -169,7 +160,7 @@ class RampFault(_JointFault):
 
     def __post_init__(self) -> None:
         _check_common(self)
-        _finite(self.rate, "rate")
+        finite(self.rate, "rate")
         if math.isnan(float(self.limit)) or self.limit <= 0:
             raise InputError(f"`limit` must be positive, got {self.limit}")
 
@@ -203,10 +194,10 @@ class IntermittentFault(_JointFault):
 
     def __post_init__(self) -> None:
         _check_common(self)
-        _finite(self.amplitude, "amplitude")
-        if not _finite(self.period, "period") > 0:
+        finite(self.amplitude, "amplitude")
+        if not finite(self.period, "period") > 0:
             raise InputError(f"`period` must be positive, got {self.period}")
-        if not 0 < _finite(self.duty, "duty") <= 1:
+        if not 0 < finite(self.duty, "duty") <= 1:
             raise InputError(f"`duty` must be in (0, 1], got {self.duty}")
 
     def profile(self, t: np.ndarray) -> np.ndarray:
@@ -241,9 +232,9 @@ class SineFault(_JointFault):
 
     def __post_init__(self) -> None:
         _check_common(self)
-        _finite(self.amplitude, "amplitude")
-        _finite(self.phase, "phase")
-        if not _finite(self.frequency, "frequency") > 0:
+        finite(self.amplitude, "amplitude")
+        finite(self.phase, "phase")
+        if not finite(self.frequency, "frequency") > 0:
             raise InputError(f"`frequency` must be positive, got {self.frequency}")
 
     def profile(self, t: np.ndarray) -> np.ndarray:

@@ -7,35 +7,20 @@ import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
+from .._checks import check_vector
+from ..exceptions import InputError, ModelWarning, RobotModelError
 from . import rotors as _rotors
 from .bounds import Bounds, workspace_bounds
-from .exceptions import InputError, ModelWarning, RobotModelError
+from .kinematics import AxisChain, Kinematics
 from .urdf import UrdfTree, read_urdf
 
 SUPPORTED = ("revolute", "continuous")
-
-
-_F64 = np.dtype(np.float64)
-
-
-def check_vector(x: object, n: int, name: str) -> np.ndarray:
-    """Return `x` as a finite float array of shape (n,), or raise `InputError` naming it."""
-    # Fast path for the hot loop (about 0.2 us): a float64 array of the right shape whose
-    # sum is finite. A NaN or inf anywhere makes the sum non-finite; a finite sum that
-    # overflows only sends a valid vector down the slow path, which decides exactly.
-    if type(x) is np.ndarray and x.dtype == _F64 and x.shape == (n,) and math.isfinite(sum(x.tolist())):
-        return x
-    arr = np.asarray(x, dtype=float)
-    if arr.shape != (n,):
-        raise InputError(f"`{name}` must have shape ({n},), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise InputError(f"`{name}` must be finite, got {arr}")
-    return arr
 
 
 @dataclass(frozen=True)
@@ -53,40 +38,6 @@ class JointLimits:
     upper: np.ndarray
     velocity: np.ndarray
     effort: np.ndarray
-
-
-class _Kinematics:
-    """A Pinocchio Data for `Robot.T` and `Robot.Tdot`, with numpy views of its Jacobians.
-
-    `Z`, `Zd` are (3, nv) views of the angular rows of `data.J`, `data.dJ`
-    (Pinocchio updates them in place); reading them costs nothing, where
-    `data.J` costs a fresh wrapper and a slice per call. The views alias
-    memory owned by `data`, so copying or pickling rebuilds the whole object
-    from the model (`__reduce__`): a copied `Robot` never reads the buffers of
-    the original. Its own Data also keeps work done on `Robot.data` from
-    interfering.
-    """
-
-    __slots__ = ("Z", "ZT", "Zd", "ZdT", "data", "model")
-
-    def __init__(self, model: pin.Model) -> None:
-        self.model = model
-        self.data = model.createData()
-        self.Z = self._view(self.data.J, model.nv)
-        self.Zd = self._view(self.data.dJ, model.nv)
-        self.ZT = self.Z.T
-        self.ZdT = self.Zd.T
-
-    @staticmethod
-    def _view(J: np.ndarray, nv: int) -> np.ndarray:
-        # eigenpy hands a 6 x 1 matrix over as a (6,) vector: reshape, and make sure no copy was made.
-        Z = J[3:6].reshape(3, nv)
-        if not np.shares_memory(Z, J):
-            raise RuntimeError("cannot view the Pinocchio Jacobian without a copy")  # pragma: no cover
-        return Z
-
-    def __reduce__(self) -> tuple[type[_Kinematics], tuple[pin.Model]]:
-        return (_Kinematics, (self.model,))
 
 
 class Robot:
@@ -144,14 +95,9 @@ class Robot:
         self._locked_ids = list(locked_ids)
         self._q_reference = q_reference
         self.continuous = np.asarray(continuous, dtype=bool)
-        self._has_continuous = bool(self.continuous.any())
         self._idx_q = np.array([model.joints[i].idx_q for i in range(1, model.njoints)])
-        n = self.n
-        # Strict lower triangle scaled by 1/N_i (ERRATA section 1): T = I + (Z^T Z) * mask.
-        self._mask = np.tril(np.ones((n, n)), -1) / rotor.gear_ratio[:, None]
-        self._eye = np.eye(n)
         # T and Tdot run their kinematics in a Data of their own, read through cached views.
-        self._kin = _Kinematics(model)
+        self.kinematics = self.new_kinematics()
         lower = np.where(self.continuous, -np.inf, model.lowerPositionLimit[self._idx_q])
         upper = np.where(self.continuous, np.inf, model.upperPositionLimit[self._idx_q])
         empty = ~self.continuous & ~(upper > lower)
@@ -194,6 +140,10 @@ class Robot:
         return f"Robot({self.name!r}, n={self.n}, joints={list(self.joint_names)})"
 
     # ------------------------------------------------------------ configuration
+    def new_kinematics(self) -> Kinematics:
+        """A `Kinematics` of this chain with a Pinocchio Data of its own (one per thread)."""
+        return Kinematics(self.model, self.rotor.gear_ratio, self.continuous)
+
     def configuration(self, q: np.ndarray) -> np.ndarray:
         """Pinocchio configuration of joint angles `q` (continuous joints as cos, sin).
 
@@ -204,19 +154,7 @@ class Robot:
             (model.nq,) configuration vector.
         """
         q = check_vector(q, self.n, "q")
-        return self._config(q)
-
-    def _config(self, q: np.ndarray) -> np.ndarray:
-        if not self._has_continuous:
-            return q
-        out = np.empty(self.model.nq)
-        for k, (i, c) in enumerate(zip(self._idx_q, self.continuous, strict=True)):
-            if c:
-                out[i] = math.cos(q[k])
-                out[i + 1] = math.sin(q[k])
-            else:
-                out[i] = q[k]
-        return out
+        return self.kinematics.configuration(q)
 
     def angles(self, configuration: np.ndarray) -> np.ndarray:
         """Joint angles `q` (n,) [rad] of a Pinocchio configuration (inverse of `configuration`)."""
@@ -247,6 +185,8 @@ class Robot:
         return rng.uniform(lo, hi)
 
     # --------------------------------------------------------------- kinematics
+    # The checked entry points of `Robot.kinematics` (model/kinematics.py holds the arithmetic).
+    # Each call returns fresh arrays.
     def axes(self, q: np.ndarray) -> np.ndarray:
         """Joint axes `z_k` in the world frame, eq. (3).
 
@@ -256,24 +196,29 @@ class Robot:
         Returns:
             (3, n) unit axes, column k is `z_k`.
         """
-        q = check_vector(q, self.n, "q")
-        cfg = self._config(q) if self._has_continuous else q
-        k = self._kin
-        pin.computeJointJacobians(k.model, k.data, cfg)
-        return k.Z.copy()
+        return self.kinematics.axes(check_vector(q, self.n, "q")).copy()
 
-    def _axes_many(self, Q: np.ndarray) -> np.ndarray:
-        """(S, 3, n) joint axes of each row of Q (S, n), one Pinocchio pass per row."""
-        k = self._kin
-        out = np.empty((Q.shape[0], 3, self.n))
-        for s, q in enumerate(Q):
-            pin.computeJointJacobians(k.model, k.data, self._config(q) if self._has_continuous else q)
-            out[s] = k.Z
-        return out
+    def axes_batch(self, Q: np.ndarray) -> np.ndarray:
+        """Joint axes `z_k` for many configurations, by vectorised forward kinematics.
 
-    # T and Tdot are called at every sample of the observer: each numpy or Pinocchio call
-    # costs about 0.3-1 us on 3 x n arrays, so the bodies below use as few as they can
-    # (one Pinocchio pass, one product, in-place scaling). Each call returns fresh arrays.
+        Args:
+            Q: (K, n) joint angles [rad].
+
+        Returns:
+            (K, 3, n) axes; `[k, :, i]` equals `axes(Q[k])[:, i]`.
+        """
+        Q = np.asarray(Q, dtype=float)
+        if Q.ndim != 2 or Q.shape[1] != self.n:
+            raise InputError(f"`Q` must have shape (K, {self.n}), got {Q.shape}")
+        if not np.all(np.isfinite(Q)):
+            raise InputError("`Q` must be finite")
+        return self.axis_chain.axes(np.ascontiguousarray(Q.T)).transpose(2, 0, 1).copy()
+
+    @cached_property
+    def axis_chain(self) -> AxisChain:
+        """Vectorised forward kinematics of the axes (`model/kinematics.py`), built once."""
+        return AxisChain(self.model)
+
     def T(self, q: np.ndarray) -> np.ndarray:
         """Rotor coupling matrix `T(q)`, eq. (3) generalised to geared joints (ERRATA 1).
 
@@ -285,16 +230,7 @@ class Robot:
         Returns:
             (n, n) unit lower-triangular matrix.
         """
-        q = check_vector(q, self.n, "q")
-        return self._T(self._config(q) if self._has_continuous else q)
-
-    def _T(self, cfg: np.ndarray) -> np.ndarray:
-        k = self._kin
-        pin.computeJointJacobians(k.model, k.data, cfg)
-        G = k.ZT.dot(k.Z)
-        G *= self._mask
-        G += self._eye
-        return G
+        return self.kinematics.T(check_vector(q, self.n, "q"))
 
     def Tdot(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Time derivative `Td(q, v)` of `T` along joint velocity `v`, closed form (ERRATA 1).
@@ -310,40 +246,11 @@ class Robot:
         Returns:
             (n, n) strictly lower-triangular matrix [1/s].
         """
-        n = self.n
-        q = check_vector(q, n, "q")
-        v = check_vector(v, n, "v")
-        return self._Tdot(self._config(q) if self._has_continuous else q, v)
-
-    def _Tdot(self, cfg: np.ndarray, v: np.ndarray) -> np.ndarray:
-        k = self._kin
-        pin.computeJointJacobiansTimeVariation(k.model, k.data, cfg, v)
-        H = k.ZdT.dot(k.Z)
-        # H.T + H in C order: adding a transposed view directly is twice as slow.
-        G = H.T.copy()
-        G += H
-        G *= self._mask
-        return G
+        return self.kinematics.Tdot(check_vector(q, self.n, "q"), check_vector(v, self.n, "v"))
 
     def T_and_Tdot(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """`T(q)` and `Td(q, v)` from one kinematics pass (see `T`, `Tdot`)."""
-        n = self.n
-        q = check_vector(q, n, "q")
-        v = check_vector(v, n, "v")
-        return self._T_Tdot(self._config(q) if self._has_continuous else q, v)
-
-    def _T_Tdot(self, cfg: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        k = self._kin
-        mask = self._mask
-        pin.computeJointJacobiansTimeVariation(k.model, k.data, cfg, v)
-        T = k.ZT.dot(k.Z)
-        T *= mask
-        T += self._eye
-        H = k.ZdT.dot(k.Z)
-        Td = H.T.copy()
-        Td += H
-        Td *= mask
-        return T, Td
+        return self.kinematics.T_and_Tdot(check_vector(q, self.n, "q"), check_vector(v, self.n, "v"))
 
     # ------------------------------------------------------------------- bounds
     def bounds(self, *, samples: int = 2048, seed: int = 0, refine: int = 4) -> Bounds:
@@ -362,7 +269,7 @@ class Robot:
         if key not in self._bounds_cache:
             lo, hi = self.sample_range()
             self._bounds_cache[key] = workspace_bounds(
-                axes=self._axes_many,
+                axes=self.axes_batch,
                 J=self.J,
                 N=self.gear_ratio,
                 lower=lo,

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .robot import Robot
+from ..model.robot import Robot
 
 
 def T_pattern(robot: Robot, *, samples: int = 16, seed: int = 0, tol: float = 1e-9) -> list[list[str]]:

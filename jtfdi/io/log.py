@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from .exceptions import LogError
+from ..exceptions import LogError
 
 FORMAT_NAME = "jtfdi-log"
 FORMAT_VERSION = 1
@@ -386,3 +386,42 @@ def logs_equal(a: Log, b: Log) -> bool:
     if sa.keys() != sb.keys() or a.t.tobytes() != b.t.tobytes():
         return False
     return all(sa[k].tobytes() == sb[k].tobytes() for k in sa)
+
+
+def check_log(robot: Any, log: Any) -> None:
+    """Check that a log belongs to a robot and is well formed.
+
+    Raises:
+        LogError: joint count or names differ, shapes disagree, time not increasing, non-finite data.
+    """
+    names = tuple(getattr(log, "joint_names", ()))
+    if len(names) != robot.n:
+        raise LogError(
+            f"log has {len(names)} joints ({', '.join(names)}), robot '{robot.name}' has {robot.n} "
+            f"({', '.join(robot.joint_names)})"
+        )
+    if names != robot.joint_names:
+        raise LogError(
+            f"log joints {', '.join(names)} differ from robot '{robot.name}' joints "
+            f"{', '.join(robot.joint_names)}"
+        )
+    t = np.asarray(log.t, dtype=float)
+    if t.ndim != 1 or t.size < 2:
+        raise LogError(f"log `t` must be (T,) with T >= 2, got shape {t.shape}")
+    for name in ("q", "tau_m", "tau_J"):
+        arr = np.asarray(getattr(log, name), dtype=float)
+        if arr.shape != (t.size, robot.n):
+            raise LogError(f"log `{name}` must have shape ({t.size}, {robot.n}), got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise LogError(
+                f"log `{name}` has non-finite values at samples "
+                f"{np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[:5].tolist()}"
+            )
+    if not np.all(np.isfinite(t)):
+        raise LogError("log `t` has non-finite values")
+    bad = np.flatnonzero(np.diff(t) <= 0)
+    if bad.size:
+        raise LogError(
+            f"log `t` must increase strictly: t[{bad[0] + 1}] = {t[bad[0] + 1]!r} after "
+            f"t[{bad[0]}] = {t[bad[0]]!r}"
+        )

@@ -9,13 +9,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .diagnose import Diagnosis, diagnose
-from .faults import StepFault
-from .noise import Noise
-from .observer import settling_time
-from .registry import load
-from .robot import Robot
-from .simulate import simulate
+from ..detection.diagnose import Diagnosis, diagnose
+from ..detection.events import settling_time
+from ..model.registry import load
+from ..model.robot import Robot
+from ..simulation.faults import StepFault
+from ..simulation.noise import Noise
+from ..simulation.simulate import simulate
 
 
 @dataclass(frozen=True)
@@ -176,7 +176,7 @@ def reproduce(out: str | Path = "jtfdi-out", settings: ExampleSettings | None = 
     Returns:
         One summary per run.
     """
-    from .plots import close
+    from ..views.plots import close
 
     s = settings or ExampleSettings()
     out = Path(out)

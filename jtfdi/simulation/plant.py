@@ -34,8 +34,10 @@ from typing import Literal, get_args
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import InputError
-from .robot import Robot, check_vector
+from .._checks import check_vector
+from ..exceptions import InputError
+from ..model.kinematics import T_from_axes, Tdot_from_axes, local_axes, lower_mask
+from ..model.robot import Robot
 
 RotorModel = Literal["exact", "armature"]
 ROTOR_MODELS: tuple[str, ...] = get_args(RotorModel)
@@ -44,25 +46,6 @@ ROTOR_MODELS: tuple[str, ...] = get_args(RotorModel)
 def _symmetric(M: np.ndarray) -> np.ndarray:
     """Full matrix from Pinocchio's CRBA, which fills the upper triangle only."""
     return np.triu(M) + np.triu(M, 1).T
-
-
-def local_axes(model: pin.Model) -> np.ndarray:
-    """Axis of each joint in its own frame (the angular part of its motion subspace).
-
-    Args:
-        model: a Pinocchio model of 1-DOF revolute joints.
-
-    Returns:
-        (njoints - 1, 3) unit axes; row i-1 is joint i's axis in frame i (and,
-        rotated by `jointPlacements[i]`, in frame i-1).
-    """
-    data = model.createData()
-    pin.computeJointJacobians(model, data, pin.neutral(model))
-    axes = np.empty((model.njoints - 1, 3))
-    for i in range(1, model.njoints):
-        J = pin.getJointJacobian(model, data, i, pin.ReferenceFrame.LOCAL)
-        axes[i - 1] = J[3:6, model.joints[i].idx_v]
-    return axes
 
 
 def _with_polar_inertia(inertia: pin.Inertia, axis: np.ndarray, value: float) -> pin.Inertia:
@@ -131,16 +114,22 @@ class Plant:
     def __repr__(self) -> str:
         return f"Plant({self.robot.name!r}, rotor_model={self.rotor_model!r}, gravity={self.gravity})"
 
-    # ------------------------------------------------------------ internals
+    # ------------------------------------------------- unchecked fast paths (hot loops)
     def _cfg(self, q: np.ndarray) -> np.ndarray:
-        return q if self._plain else self.robot.configuration(q)
+        return q if self._plain else self.robot.kinematics.configuration(q)
 
-    def _fd(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """Unchecked forward dynamics (hot loop); returns a fresh array."""
+    def aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """Forward dynamics without input checks (Pinocchio ABA); a fresh (n,) array [rad/s^2].
+
+        The fast path of `forward_dynamics` for loops that have checked their inputs.
+        """
         return pin.aba(self.model, self.data, self._cfg(q), v, tau).copy()
 
-    def _id(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-        """Unchecked inverse dynamics (hot loop); returns a fresh array."""
+    def rnea(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray) -> np.ndarray:
+        """Inverse dynamics without input checks (Pinocchio RNEA); a fresh (n,) array [N m].
+
+        The fast path of `inverse_dynamics` for loops that have checked their inputs.
+        """
         return pin.rnea(self.model, self.data, self._cfg(q), v, qdd).copy()
 
     def _rotor_torque(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray) -> np.ndarray:
@@ -171,7 +160,7 @@ class Plant:
         if self.rotor_model == "armature":
             return self._J * qdd
         K, n = qdd.shape
-        mask = np.tril(np.ones((n, n)), -1) / self.robot.gear_ratio[:, None]
+        mask = lower_mask(self.robot.gear_ratio)
         out = np.empty((K, n))
         Z = np.empty((min(block, K), 3, n))
         Zd = np.empty_like(Z)
@@ -183,13 +172,10 @@ class Plant:
                 Z[k - start] = data.J[3:6]
                 Zd[k - start] = data.dJ[3:6]
             z, zd = Z[: stop - start], Zd[: stop - start]
-            ZtZ = np.einsum("kai,kaj->kij", z, z) * mask
-            W = np.einsum("kai,kaj->kij", zd, z)
-            Tdot = (W + W.transpose(0, 2, 1)) * mask
+            T = T_from_axes(z, mask)
+            Tdot = Tdot_from_axes(z, zd, mask)
             a, w = qdd[start:stop], v[start:stop]
-            out[start:stop] = self._J * (
-                a + np.einsum("kij,kj->ki", ZtZ, a) + np.einsum("kij,kj->ki", Tdot, w)
-            )
+            out[start:stop] = self._J * (np.einsum("kij,kj->ki", T, a) + np.einsum("kij,kj->ki", Tdot, w))
         return out
 
     # --------------------------------------------------------------- public
@@ -209,7 +195,7 @@ class Plant:
             (n,) joint accelerations [rad/s^2].
         """
         q, v, tau = self._check(q, v, tau, "tau")
-        return self._fd(q, v, tau)
+        return self.aba(q, v, tau)
 
     def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Motor torque `tau = M qdd + C qd + g` that produces `qdd` (Pinocchio RNEA).
@@ -223,7 +209,7 @@ class Plant:
             (n,) joint-side motor torque [N m].
         """
         q, v, qdd = self._check(q, v, qdd, "qdd")
-        return self._id(q, v, qdd)
+        return self.rnea(q, v, qdd)
 
     def joint_torque(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Link-side torque a joint torque sensor measures, corrected eq. (6) (ERRATA 2).
@@ -241,7 +227,7 @@ class Plant:
             (n,) sensed joint torque, without sensor faults or noise [N m].
         """
         q, v, tau = self._check(q, v, tau, "tau")
-        return tau - self._rotor_torque(q, v, self._fd(q, v, tau))
+        return tau - self._rotor_torque(q, v, self.aba(q, v, tau))
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Joint-space inertia `M(q)` [kg m^2], (n, n) symmetric (Pinocchio CRBA)."""

@@ -17,10 +17,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import InputError
+from ..exceptions import InputError
+from ..model.kinematics import local_axes
 
 if TYPE_CHECKING:
-    from .robot import Robot
+    from ..model.robot import Robot
 
 #: Colour of a link whose joint's signature has fired (0xRRGGBB).
 FAULT_RED = 0xDC1414
@@ -120,7 +121,7 @@ def _float_array(x: object, name: str) -> np.ndarray:
 
 def _check(robot: Robot, replay: object, speed: float, fps: float) -> Replay:
     if not isinstance(replay, Replay):
-        raise InputError(f"`replay` must be a jtfdi.viz.Replay, got {type(replay).__name__}")
+        raise InputError(f"`replay` must be a jtfdi.Replay, got {type(replay).__name__}")
     if replay.n != robot.n:
         raise InputError(
             f"`replay` has {replay.n} joints but robot '{robot.name}' has {robot.n}: "
@@ -199,7 +200,8 @@ class _Scene:
             for i in range(robot.n)
         ]
         self.size = self._robot_size()
-        self._axis_local = self._local_axes()
+        # (3,) axis of each joint in its own frame: constant for revolute joints.
+        self._axis_local = list(local_axes(robot.model))
         self._load_markers()
         vis["/Axes"].set_property("visible", False)  # its red x line would read as a fault
 
@@ -215,17 +217,6 @@ class _Scene:
         pts = np.array([self.data.oMi[i].translation for i in range(self.robot.model.njoints)])
         reach = float(np.max(np.linalg.norm(pts - pts[0], axis=1)))
         return max(reach * 1.15, 0.2)
-
-    def _local_axes(self) -> list[np.ndarray]:
-        """(3,) axis of each joint in its own frame: constant for revolute joints."""
-        model, data = self.robot.model, self.data
-        cfg = self.robot.configuration(self.robot.neutral())
-        J = pin.computeJointJacobians(model, data, cfg)
-        out = []
-        for i in range(1, model.njoints):
-            z = J[3:6, model.joints[i].idx_v]
-            out.append(data.oMi[i].rotation.T @ (z / np.linalg.norm(z)))
-        return out
 
     # -------------------------------------------------------------- objects
     def load_red(self, joints: set[int]) -> None:
@@ -629,3 +620,14 @@ class Viewer:
     def __del__(self) -> None:
         with contextlib.suppress(Exception):
             self.close()
+
+
+def replay_of(log: Any, diagnosis: Any, title: str = "") -> Replay:
+    """The MeshCat replay of a log and its diagnosis (measured q, level |residual|/l, signatures).
+
+    Args:
+        log: the `jtfdi.Log` that was diagnosed.
+        diagnosis: its `jtfdi.Diagnosis`.
+        title: shown above the view.
+    """
+    return Replay(t=log.t, q=log.q, level=diagnosis.ratio, fired=diagnosis.r, title=title)

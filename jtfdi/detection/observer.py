@@ -27,51 +27,23 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-import pinocchio as pin
 from scipy.linalg import expm
-from scipy.linalg.blas import dtrsv as _dtrsv
 
-from .bounds import Bounds
-from .exceptions import GainError, InputError
-from .robot import Robot, check_vector
-from .thresholds import ThresholdConstants, threshold_constants
+from .._checks import check_vector, nonnegative, positive
+from ..exceptions import InputError
+from ..model.bounds import Bounds
+from ..model.robot import Robot
+from .events import EventTracker, FaultEvent, signature
+from .thresholds import ThresholdConstants, constants_for_period
 
 VELOCITY_MODES = (None, "measured")
 #: When the torque sensor of a sample is read relative to that sample's command.
 TORQUE_TIMINGS = ("after", "before")
 _F64 = np.dtype(np.float64)
-
-
-@dataclass(frozen=True)
-class FaultEvent:
-    """A fault isolated to one joint: the first sample at which its signature r_i = 1.
-
-    Attributes:
-        joint: 0-based index of the faulty joint.
-        joint_name: its name.
-        t: time of the first sample with r_i = 1 [s].
-        amplitude: fault estimate f_i ~ J_i k L_i q_tilde_i over the settled samples
-            seen so far (ERRATA section 5) [N m]; from the latest sample while not settled.
-        amplitude_std: sample standard deviation of that estimate over the window [N m]
-            (NaN with fewer than two settled samples).
-        amplitude_bound: bound of the estimate's error once settled, for the lowest-index
-            faulty joint, `ThresholdConstants.amplitude_error` [N m].
-        settled: whether the window after the settling time holds any sample.
-        samples: number of samples in the estimate.
-    """
-
-    joint: int
-    joint_name: str
-    t: float
-    amplitude: float
-    amplitude_std: float
-    amplitude_bound: float
-    settled: bool
-    samples: int
 
 
 @dataclass(frozen=True)
@@ -116,8 +88,8 @@ def _new_step(
     return step
 
 
-def foh_matrices(k: float, L: np.ndarray, h: float) -> np.ndarray:
-    """Exact first-order-hold discretisation of each joint's observer, for a step h.
+def foh_matrices(k: float, L: np.ndarray, dt: float) -> np.ndarray:
+    """Exact first-order-hold discretisation of each joint's observer, for a step dt.
 
     Per joint, state x = (w, q_hat), inputs p = (e, q), `x' = A x + B p` with
     `A = [[-k, 0], [1, -L]]`, `B = [[1, 0], [0, k + L]]`, and `p` linear over
@@ -126,7 +98,7 @@ def foh_matrices(k: float, L: np.ndarray, h: float) -> np.ndarray:
     Args:
         k: observer gain [1/s].
         L: (n,) gains [1/s].
-        h: step [s] (> 0).
+        dt: step [s] (> 0).
 
     Returns:
         (n, 2, 6) array `[Phi, Ga - Gb, Gb]`, so that `x1 = M @ (x0, p0, p1)`.
@@ -141,43 +113,16 @@ def foh_matrices(k: float, L: np.ndarray, h: float) -> np.ndarray:
     M[:, 1, 1] = -L_unique
     M[:, 0, 2] = 1.0
     M[:, 1, 3] = k + L_unique
-    M[:, 2, 4] = 1.0 / h
-    M[:, 3, 5] = 1.0 / h
-    E = expm(M * h)
+    M[:, 2, 4] = 1.0 / dt
+    M[:, 3, 5] = 1.0 / dt
+    E = expm(M * dt)
     Phi, Ga, Gb = E[:, :2, :2], E[:, :2, 2:4], E[:, :2, 4:6]
     return np.concatenate([Phi, Ga - Gb, Gb], axis=2)[joint.reshape(-1)]
 
 
-def sample_torque_bound(
-    robot_J: np.ndarray, T_max: float, alpha: float, k: float, L: np.ndarray, h: float
-) -> float:
-    """Equivalent rotor torque bound of the discretisation error for a sample period h [N m].
-
-    Over one sample the observer's velocity estimate moves at the rate of its
-    fastest pole, `k + max(L)`; at the velocity bound `alpha` the held and
-    interpolated inputs then differ from the true ones by at most about
-    `alpha (k + max L) h` in velocity per unit time, an equivalent torque of
-    `max(J) T_max alpha (k + max L) h`. This is an engineering bound (it
-    assumes motion slower than the observer), checked in the tests to exceed
-    the discretisation error actually seen by more than an order of magnitude.
-
-    Args:
-        robot_J: (n,) joint-side rotor inertias [kg m^2].
-        T_max: bound of ||T|| [-].
-        alpha: velocity bound [rad/s].
-        k: observer gain [1/s].
-        L: (n,) gains [1/s].
-        h: sample period [s].
-
-    Returns:
-        c_d [N m].
-    """
-    return float(np.max(robot_J) * T_max * alpha * (k + np.max(L)) * h)
-
-
 @lru_cache(maxsize=256)
-def _step_map(k: float, L: tuple[float, ...], h: float) -> np.ndarray:
-    """The linear part of one observer step as a single (4n, 7n) matrix.
+def step_map(k: float, L: tuple[float, ...], dt: float) -> np.ndarray:
+    """The linear part of one observer step of `dt` as a single (4n, 7n) matrix (cached).
 
     It maps `x = (a0, q0, a1, q1, w, q_hat, v)` (the inputs `a` and `q` at the
     previous and the new sample, then the state at the previous sample) to
@@ -186,7 +131,7 @@ def _step_map(k: float, L: tuple[float, ...], h: float) -> np.ndarray:
     `q_tilde = q - q_hat` as extra rows (the v columns are zero: v enters the
     step only through `a`).
     """
-    F = foh_matrices(k, np.array(L), h)
+    F = foh_matrices(k, np.array(L), dt)
     n = len(L)
     k2 = k * k
     M = np.zeros((4 * n, 7 * n))
@@ -205,16 +150,6 @@ def _step_map(k: float, L: tuple[float, ...], h: float) -> np.ndarray:
     M[3 * n :] = -M[n : 2 * n]
     M[3 * n + idx, 3 * n + idx] += 1.0
     return M
-
-
-@dataclass
-class _EventState:
-    joint: int
-    t: float
-    window: list[float] = field(default_factory=list)
-    latest: float = math.nan
-    closed: bool = False
-    first: float | None = None
 
 
 class Detector:
@@ -241,6 +176,10 @@ class Detector:
             `tau_m - tau_J` jumps when it changes: pairing a reading with the command it
             was measured under keeps the discretisation error within `c_d`.
         bounds: workspace bounds (default `robot.bounds()`).
+
+    Attributes:
+        kinematics: the detector's own `Kinematics` (a Pinocchio Data of its own, so
+            detectors of one robot may run in different threads).
 
     Raises:
         InputError: non-positive gains, negative noise bound, wrong shapes.
@@ -271,9 +210,7 @@ class Detector:
             raise InputError(f"`torque_timing` must be 'after' or 'before', got {torque_timing!r}")
         self.torque_timing = torque_timing
         self._before = torque_timing == "before"
-        self.k = float(k)
-        if not (math.isfinite(self.k) and self.k > 0):
-            raise InputError(f"`k` must be finite and > 0, got {k!r}")
+        self.k = positive(k, "k")
         L_arr = (
             np.broadcast_to(np.asarray(L, dtype=float), (n,)).copy()
             if np.ndim(L) == 0
@@ -284,21 +221,12 @@ class Detector:
         if not np.all(np.isfinite(L_arr) & (L_arr > 0)):
             raise InputError(f"`L` must be finite and > 0, got {L_arr}")
         self.L = L_arr
-        nb = float(noise_bound)
-        if not (math.isfinite(nb) and nb >= 0):
-            raise InputError(f"`noise_bound` must be finite and >= 0, got {noise_bound!r}")
-        self.noise_bound = nb
-        if not (math.isfinite(float(alpha)) and float(alpha) > 0):
-            raise InputError(f"`alpha` must be finite and > 0, got {alpha!r}")
-        self.alpha = float(alpha)
-        if sample_period is not None and not (math.isfinite(sample_period) and sample_period > 0):
-            raise InputError(f"`sample_period` must be finite and > 0, got {sample_period!r}")
-        if sample_torque_bound is not None and not (
-            math.isfinite(sample_torque_bound) and sample_torque_bound >= 0
-        ):
-            raise InputError(f"`sample_torque_bound` must be finite and >= 0, got {sample_torque_bound!r}")
-        self._fixed_cd = sample_torque_bound
-        self._period = sample_period
+        self.noise_bound = nonnegative(noise_bound, "noise_bound")
+        self.alpha = positive(alpha, "alpha")
+        self._period = None if sample_period is None else positive(sample_period, "sample_period")
+        self._fixed_cd = (
+            None if sample_torque_bound is None else nonnegative(sample_torque_bound, "sample_torque_bound")
+        )
         q_res = np.broadcast_to(np.asarray(q_resolution, dtype=float), (n,)).copy()
         if not np.all(np.isfinite(q_res) & (q_res >= 0)):
             raise InputError(
@@ -306,104 +234,85 @@ class Detector:
             )
         self.q_resolution = q_res
         self.bounds = bounds if bounds is not None else robot.bounds()
-        self._J = robot.J
+        self.kinematics = robot.new_kinematics()
         self._Jinv = 1.0 / robot.J
         self._k2 = self.k**2
         self._n = n
         self._shape = (n,)
         self._ones = np.ones(n)
-        self._kin = robot._kin
-        self._mask = robot._mask
-        self._config = robot._config
-        self._map_h = math.nan
+        self._map_dt = math.nan
         self._map = np.zeros((4 * n, 7 * n))
         self._L_key = tuple(self.L.tolist())
         # Constants with c_d of the given period (or 0 until a step is seen).
-        self._constants = self._make_constants(self._cd_for(sample_period or 0.0))
+        self._use(self.constants_for(self._period))
         self._t0: float | None = None
         self.reset_pending = True
-        self._events: dict[int, _EventState] = {}
 
     # ---------------------------------------------------------------- constants
-    def _cd_for(self, h: float) -> float:
-        if self._fixed_cd is not None:
-            return float(self._fixed_cd)
-        return sample_torque_bound(self._J, self.bounds.T_max, self.alpha, self.k, self.L, h)
+    def constants_for(self, dt: float | None, s0: float | None = None) -> ThresholdConstants:
+        """The threshold constants of this detector for a sample period `dt` [s].
 
-    def _make_constants(self, cd: float, s0: float | None = None) -> ThresholdConstants:
-        try:
-            return self._constants_for(cd, s0)
-        except GainError as err:
-            if self._fixed_cd is not None or cd == 0.0:
-                raise
-            # c_d grows with k (the observer's fastest pole): find the k that works with it.
-            h = cd / max(self._cd_for(1.0), 1e-300)
-            k_ok = None
-            for k_try in np.geomspace(self.k, 1e7 * self.k, 141)[1:].tolist():
-                cd_try = sample_torque_bound(self._J, self.bounds.T_max, self.alpha, k_try, self.L, h)
-                try:
-                    threshold_constants(
-                        self.bounds,
-                        self._J,
-                        k=k_try,
-                        L=self.L,
-                        alpha=self.alpha,
-                        noise_bound=self.noise_bound,
-                        sample_torque_bound=cd_try,
-                        s0=s0,
-                    )
-                except GainError:
-                    continue
-                k_ok = k_try
-                break
-            hint = (
-                f"raise `k` to about {k_ok:.4g} (c_d of the sample period grows with k)"
-                if k_ok is not None
-                else "no k up to 1e7 times the given one works: the rotor data span too wide a "
-                f"range (sqrt(lam_hi/lam_lo) = {math.sqrt(self.bounds.lam_hi / self.bounds.lam_lo):.3g}) "
-                "for the thresholds of ERRATA section 4"
-            )
-            raise GainError(f"gains too low for the sample period {h:g} s: {hint}") from err
+        Args:
+            dt: sample period [s] for the discretisation bound c_d (ignored when
+                `sample_torque_bound` was given; None or 0: c_d = 0).
+            s0: bound of ||s(0)|| [rad/s] (default 2 alpha).
 
-    def _constants_for(self, cd: float, s0: float | None = None) -> ThresholdConstants:
-        return threshold_constants(
+        Raises:
+            GainError: no beta > 0 exists; the message proposes a `k` that works.
+        """
+        return constants_for_period(
             self.bounds,
-            self._J,
+            self.robot.J,
             k=self.k,
             L=self.L,
             alpha=self.alpha,
             noise_bound=self.noise_bound,
-            sample_torque_bound=cd,
+            dt=dt,
+            c_d=self._fixed_cd,
             s0=s0,
             q_resolution=self.q_resolution,
         )
 
-    @property
-    def _constants(self) -> ThresholdConstants:
-        return self.__constants
-
-    @_constants.setter
-    def _constants(self, c: ThresholdConstants) -> None:
-        self.__constants = c
-        self._settle = [settling_time(c.k, float(Li)) for Li in c.L]
-        diff = c.L - c.gamma
-        if np.any(np.abs(diff) < 1e-9 * np.maximum(c.L, 1.0)):
-            self._thr: tuple = (None, None, None, None)
-            return
-        c1 = (c.rho * c.s0 - c.A) / diff
-        c2 = c.A / c.L
-        qt = c.quantisation_term
-        if np.all(c.L[0] == c.L) and np.all(qt[0] == qt):
-            self._thr = (float(c1[0]), float(c2[0]), float(c.L[0]), float(c.gamma))
-            self._q_add: float | np.ndarray = float(qt[0])
-        else:
-            self._thr = (c1, c2, None, float(c.gamma))
-            self._q_add = qt
+    def _use(self, c: ThresholdConstants) -> None:
+        """Put constants in force: the threshold schedule and the event amplitudes follow them."""
+        self._constants = c
+        self._schedule = c.schedule
+        if hasattr(self, "_events"):
+            self._events.constants = c
 
     @property
     def constants(self) -> ThresholdConstants:
         """The threshold constants in force (beta, gamma, A, settled thresholds, ...)."""
         return self._constants
+
+    def threshold_schedule(self, t: np.ndarray) -> np.ndarray:
+        """(T, n) thresholds `update` gives at sample times `t` (T,) after a reset at `t[0]`.
+
+        Without `sample_period` and `sample_torque_bound`, `update` takes c_d from
+        the largest step seen so far (and 0 at the reset sample): the constants change
+        where that running maximum grows. The detector's state is not changed.
+
+        Args:
+            t: (T,) strictly increasing sample times [s].
+
+        Returns:
+            (T, n) thresholds of q_tilde (eq. 40), or of s with measured velocity (eq. 39).
+        """
+        t = np.asarray(t, dtype=float)
+        tau = t - t[0]
+        measured = self.velocity == "measured"
+        s0 = self._s0 if self._t0 is not None else None
+        if self._fixed_cd is not None or self._period is not None:
+            return self.constants_for(self._period, s0).schedule(tau, measured=measured)
+        out = np.empty((t.size, self.robot.n))
+        out[:1] = self.constants_for(None, s0).schedule(tau[:1], measured=measured)
+        dt_max = np.maximum.accumulate(np.diff(t))  # dt_max[j - 1]: the largest step up to sample j
+        starts = np.r_[0, np.flatnonzero(dt_max[1:] > dt_max[:-1]) + 1]
+        stops = np.r_[starts[1:], dt_max.size]
+        for a, b in zip(starts.tolist(), stops.tolist(), strict=True):
+            schedule = self.constants_for(float(dt_max[a]), s0).schedule
+            out[a + 1 : b + 1] = schedule(tau[a + 1 : b + 1], measured=measured)
+        return out
 
     # -------------------------------------------------------------------- state
     def reset(self, t0: float, q0: np.ndarray, v0: np.ndarray | None = None) -> None:
@@ -423,7 +332,7 @@ class Detector:
         v0 = np.zeros(n) if v0 is None else check_vector(v0, n, "v0")
         self._t0 = t0
         self._t = t0
-        # x = (a0, q0, a1, q1, w, q_hat, v), what `_step_map` multiplies: the inputs at the
+        # x = (a0, q0, a1, q1, w, q_hat, v), what `step_map` multiplies: the inputs at the
         # previous and the latest sample, then the state. `a` is unknown until the first sample.
         x = np.zeros(7 * n)
         x[3 * n : 4 * n] = q0
@@ -437,33 +346,14 @@ class Detector:
         self._x_a1, self._x_q1 = x[2 * n : 3 * n], x[3 * n : 4 * n]
         self._x_state, self._x_qh, self._x_v = x[4 * n :], x[5 * n : 6 * n], x[6 * n :]
         self._has_a = False
-        self._h_max = 0.0
+        self._dt_max = 0.0
         self._tau_prev: np.ndarray | None = None  # the previous command, for torque_timing="before"
         s0 = max(2.0 * self.alpha, self.alpha + float(np.linalg.norm(v0)))
         self._s0 = s0
-        self._constants = self._make_constants(self._cd_for(self._period or 0.0), s0)
-        self._events = {}
+        c = self.constants_for(self._period, s0)
+        self._events = EventTracker(self.robot.joint_names, c)
+        self._use(c)
         self.reset_pending = False
-
-    def _acceleration_input(self, q: np.ndarray, u: np.ndarray, v_prev: np.ndarray) -> np.ndarray:
-        """Input a = T^-1 (u - Td(q, v_prev) v_prev) at one sample (e = a - k^2 q).
-
-        The products of `Robot._T_Tdot`, in the same order (so the same bits), less the work
-        the solve does not need: only T's strict lower triangle is read and Td is only applied
-        to v_prev.
-        """
-        kin = self._kin
-        pin.computeJointJacobiansTimeVariation(kin.model, kin.data, self._config(q), v_prev)
-        mask = self._mask
-        T = kin.ZT.dot(kin.Z)
-        T *= mask
-        H = kin.ZdT.dot(kin.Z)
-        Td = H.T + H
-        Td *= mask
-        # T is unit lower triangular: BLAS dtrsv on T.T (Fortran order, no copy) with trans=1
-        # reads T's strict lower triangle only. Positional flags (incx, offx, lower, trans,
-        # diag): f2py's keyword parsing costs as much as the solve.
-        return _dtrsv(T.T, u - Td.dot(v_prev), 1, 0, 0, 1, 1)
 
     def _check(
         self, t: float, q: object, tau_m: object, tau_J: object, qd: object | None
@@ -542,9 +432,10 @@ class Detector:
             # latest command is kept once the sample is accepted.
             latest = tau_m
             tau_m = tau_m if self._tau_prev is None else self._tau_prev
+        kin = self.kinematics
         if not self._has_a and t == self._t:
             # First sample at the reset time: it only sets the inputs.
-            self._x_a1[...] = self._acceleration_input(q, (tau_m - tau_J) * self._Jinv, self._x_v)
+            self._x_a1[...] = kin.acceleration_input(q, (tau_m - tau_J) * self._Jinv, self._x_v)
             self._x_q1[...] = q
             self._has_a = True
             if self._before:
@@ -554,15 +445,15 @@ class Detector:
             raise InputError(f"`t` must increase: got {t!r} after {self._t!r}")
         if self._before:
             self._tau_prev = latest.copy()
-        h = t - self._t
-        if h > self._h_max:
-            self._h_max = h
+        dt = t - self._t
+        if dt > self._dt_max:
+            self._dt_max = dt
             if self._fixed_cd is None and self._period is None:
-                self._constants = self._make_constants(self._cd_for(h), self._s0)
-        if h != self._map_h:  # a regular log comes here once per rounding of its step
-            self._map = _step_map(self.k, self._L_key, h)
-            self._map_h = h
-        a = self._acceleration_input(q, (tau_m - tau_J) * self._Jinv, self._x_v)
+                self._use(self.constants_for(dt, self._s0))
+        if dt != self._map_dt:  # a regular log comes here once per rounding of its step
+            self._map = step_map(self.k, self._L_key, dt)
+            self._map_dt = dt
+        a = kin.acceleration_input(q, (tau_m - tau_J) * self._Jinv, self._x_v)
         self._x_prev[...] = self._x_latest  # the latest inputs become the previous ones
         if not self._has_a:
             # No input at the reset sample: hold this sample's e there, a0 = a1 - k^2 (q1 - q0).
@@ -580,127 +471,39 @@ class Detector:
         tau = t - self._t0  # type: ignore[operator]
         s = None
         thr: float | np.ndarray
+        schedule = self._schedule
         if self.velocity == "measured":
             assert qd is not None
             s = qd - v
-            thr = float(self._constants.velocity_threshold(tau))
+            thr = float(schedule.velocity(tau))
             threshold = self._ones * thr
             level = np.abs(s)
+        elif schedule.uniform:
+            # l(tau), eq. (40), one float for every joint (see `ThresholdSchedule`).
+            thr = schedule.residual_scalar(tau)
+            threshold = self._ones * thr
+            level = np.abs(q_tilde)
         else:
-            # l_i(tau), eq. (40), from constants precomputed at the reset (see
-            # `ThresholdConstants.residual_threshold`); compared as a float when the same for all.
-            c1, c2, L0, gamma = self._thr
-            if c1 is None:
-                thr = threshold = self._constants.residual_threshold(tau)
-            elif L0 is not None:
-                eL = math.exp(-L0 * tau)
-                thr = c1 * (math.exp(-gamma * tau) - eL) + c2 * (1.0 - eL) + self._q_add
-                threshold = self._ones * thr
-            else:
-                eLv = np.exp(-self.L * tau)
-                thr = threshold = c1 * (math.exp(-gamma * tau) - eLv) + c2 * (1.0 - eLv) + self._q_add
+            thr = threshold = schedule.residual(tau)
             level = np.abs(q_tilde)
         # Strict inequality: at the reset l(0) = 0 = |q_tilde(0)|, which eq. (28)'s ">=" would flag.
         h = level > thr
         if True in h.tolist():
             r = signature(h)
-            new_events = self._track_events(t, r, h, q_tilde)
+            new_events = self._events.update(t, r, h, q_tilde)
         else:
             r = h
-            new_events = self._track_events(t, r, h, q_tilde) if self._events else ()
+            new_events = self._events.update(t, r, h, q_tilde) if self._events else ()
         return _new_step(t, q_tilde, threshold, h, r, v, s, new_events)
 
-    def _thresholds(self, tau: np.ndarray) -> np.ndarray:
-        """(T, n) thresholds a time `tau` (T,) after the reset, as `update` computes them one by one."""
-        n = self.robot.n
-        c = self._constants
-        if self.velocity == "measured":
-            return np.repeat(np.asarray(c.velocity_threshold(tau))[:, None], n, axis=1)
-        c1, c2, L0, gamma = self._thr
-        if c1 is None:
-            return c.residual_threshold(tau)
-        eg = np.exp(-gamma * tau)
-        if L0 is not None:
-            eL = np.exp(-L0 * tau)
-            return np.repeat((c1 * (eg - eL) + c2 * (1.0 - eL) + self._q_add)[:, None], n, axis=1)
-        eLv = np.exp(-np.outer(tau, self.L))
-        return c1 * (eg[:, None] - eLv) + c2 * (1.0 - eLv) + self._q_add
-
     # ------------------------------------------------------------------- events
-    def _track_events(
-        self, t: float, r: np.ndarray, h: np.ndarray, q_tilde: np.ndarray
-    ) -> tuple[FaultEvent, ...]:
-        """Open events where r_i fires first; average the amplitude while the fault persists.
-
-        An event's window (ERRATA 5: f_i ~ J_i k L_i q_tilde_i) runs from the settling
-        time after its first sample until the estimate leaves the first settled one by more
-        than twice `amplitude_error` (both lie within it of a constant fault: the fault
-        changed or ended) or a lower joint's h fires (another fault took over).
-        """
-        new = []
-        for idx in np.flatnonzero(r).tolist():
-            if idx not in self._events:
-                self._events[idx] = _EventState(joint=idx, t=t)
-                new.append(idx)
-        c = self._constants
-        for i, ev in self._events.items():
-            if ev.closed:
-                continue
-            estimate = float(self._J[i] * c.k * c.L[i] * q_tilde[i])
-            if t - ev.t >= self._settle[i]:
-                if ev.first is None:
-                    ev.first = estimate
-                if abs(estimate - ev.first) > 2.0 * c.amplitude_error[i] or h[:i].any():
-                    ev.closed = True
-                    continue
-                ev.window.append(estimate)
-            ev.latest = estimate
-        return tuple(self._event(self._events[i]) for i in new)
-
-    def _event(self, ev: _EventState) -> FaultEvent:
-        c = self._constants
-        i = ev.joint
-        settled = len(ev.window) > 0
-        amp = float(np.mean(ev.window)) if settled else ev.latest
-        std = float(np.std(ev.window, ddof=1)) if len(ev.window) > 1 else math.nan
-        return FaultEvent(
-            joint=i,
-            joint_name=self.robot.joint_names[i],
-            t=ev.t,
-            amplitude=amp,
-            amplitude_std=std,
-            amplitude_bound=float(c.amplitude_error[i]),
-            settled=settled,
-            samples=len(ev.window) if settled else 1,
-        )
-
     @property
     def events(self) -> list[FaultEvent]:
         """Events raised since the last reset, in time order, with current amplitude estimates."""
-        return sorted((self._event(ev) for ev in self._events.values()), key=lambda e: (e.t, e.joint))
+        return self._events.events if hasattr(self, "_events") else []
 
     @property
     def state(self) -> Mapping[str, np.ndarray]:
         """The observer state: `w`, `q_hat` and `v` (n,) each."""
         n = self.robot.n
         return {"w": self._x_state[:n].copy(), "q_hat": self._x_qh.copy(), "v": self._x_v.copy()}
-
-
-def settling_time(k: float, L: float, tol: float = 1e-3) -> float:
-    """Time after which the step response of eq. (23) is within `tol` of its final value [s].
-
-    The residual's poles are -k and -L; with `m = min(k, L)` the slowest mode
-    decays as e^{-m t}, with a factor (1 + m t) when k = L.
-    """
-    m = min(k, L)
-    t = -math.log(tol) / m
-    for _ in range(50):  # fixed point of (1 + m t) e^{-m t} = tol, conservative for k != L
-        t = (math.log(1.0 + m * t) - math.log(tol)) / m
-    return t
-
-
-def signature(h: np.ndarray) -> np.ndarray:
-    """r_i = h_i AND NOT h_j for all j < i, eq. (27); works on (n,) or (T, n) arrays."""
-    h = np.asarray(h, dtype=bool)
-    before = np.cumsum(h, axis=-1) - h
-    return h & (before == 0)

@@ -8,9 +8,10 @@ from typing import Any
 
 import numpy as np
 
-from ..diagnose import check_log
-from ..exceptions import InputError, LogError
-from ..robot import Robot
+from ..._checks import positive
+from ...exceptions import InputError, LogError
+from ...io.log import check_log
+from ...model.robot import Robot
 
 #: Default margin of calibrated thresholds over the largest fault-free residual.
 DEFAULT_MARGIN = 1.5
@@ -163,16 +164,6 @@ def check_threshold(threshold: object, n: int) -> np.ndarray | None:
     return arr.copy()
 
 
-def check_positive(value: object, name: str, *, zero: bool = False) -> float:
-    """`value` as a float that is finite and > 0 (>= 0 with `zero`), else `InputError`."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise InputError(f"`{name}` must be a number, got {value!r}")
-    x = float(value)
-    if not math.isfinite(x) or x < 0 or (x == 0 and not zero):
-        raise InputError(f"`{name}` must be finite and {'>=' if zero else '>'} 0, got {value!r}")
-    return x
-
-
 def check_regular_log(robot: Robot, log: Any) -> tuple[np.ndarray, float]:
     """Check the log against the robot and return `(t, h)`; the baselines need a regular sampling.
 
@@ -227,7 +218,7 @@ class ThresholdedBaseline:
         Returns:
             (n,) the thresholds [N m].
         """
-        margin = check_positive(margin, "margin")
+        margin = positive(margin, "margin")
         t, _ = check_regular_log(self.robot, log)
         self.threshold = calibrated_threshold(t, self.residual(log), self.blanking, margin)
         return self.threshold.copy()

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from .exceptions import InputError
+from ..exceptions import InputError
 from .robot import Robot, from_urdf
 from .rotors import RotorSpec
 

@@ -1,0 +1,22 @@
+"""The simulation wing: the exact plant, motion control, faults and noise, sampled into a `Log`."""
+
+from .control import ComputedTorque, SineReference
+from .faults import CustomFault, IntermittentFault, RampFault, SineFault, StepFault, fault_signals
+from .noise import Noise
+from .plant import AugmentedModel, Plant
+from .simulate import simulate
+
+__all__ = [
+    "AugmentedModel",
+    "ComputedTorque",
+    "CustomFault",
+    "IntermittentFault",
+    "Noise",
+    "Plant",
+    "RampFault",
+    "SineFault",
+    "SineReference",
+    "StepFault",
+    "fault_signals",
+    "simulate",
+]
