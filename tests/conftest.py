@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 from functools import cache
 
 import pytest
 
 import jtfdi
 
-#: The serial arms every model-level test runs on (issue "Robot model").
+#: The serial arms every model-level test runs on.
 ARMS = [
     "wrist3",
     "panda",
@@ -25,17 +26,31 @@ ARMS = [
 
 
 @cache
-def robot(name: str) -> jtfdi.Robot:
+def load_robot(name: str) -> jtfdi.Robot:
+    """`jtfdi.load(name)` once per session, its model warnings silenced."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jtfdi.ModelWarning)
         return jtfdi.load(name)
 
 
+@pytest.fixture(scope="session")
+def robot() -> Callable[[str], jtfdi.Robot]:
+    """The cached loader: `robot("panda")` in a test body."""
+    return load_robot
+
+
+@pytest.fixture(params=ARMS)
+def arm_name(request: pytest.FixtureRequest) -> str:
+    """Each name of ARMS in turn."""
+    return request.param
+
+
 @pytest.fixture(params=ARMS)
 def arm(request: pytest.FixtureRequest) -> jtfdi.Robot:
-    return robot(request.param)
+    """Each robot of ARMS in turn."""
+    return load_robot(request.param)
 
 
 @pytest.fixture
 def wrist() -> jtfdi.Robot:
-    return robot("wrist3")
+    return load_robot("wrist3")

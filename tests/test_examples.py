@@ -16,6 +16,7 @@ def test_examples_exist() -> None:
     assert {"paper_wrist", "panda_joint4_fault", "bring_your_own_urdf"} <= names
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", EXAMPLES, ids=[p.stem for p in EXAMPLES])
 def test_example_runs(path: Path, tmp_path: Path) -> None:
     args = [sys.executable, str(path), "--quick"]

@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import robot
 
 import jtfdi
 from jtfdi.model.urdf import read_srdf_rotor_params, read_urdf
@@ -49,7 +48,7 @@ def test_srdf_rotor_params_match_pinocchio() -> None:
             assert params[name] == (model.rotorInertia[iv], model.rotorGearRatio[iv])
 
 
-def test_talos_rotor_data_from_srdf() -> None:
+def test_talos_rotor_data_from_srdf(robot) -> None:
     talos = robot("talos_left_arm")
     assert set(talos.rotor.inertia_source) == {"srdf:talos.srdf"}
     np.testing.assert_allclose(talos.J, 100.0**2 * 1e-5)
@@ -66,7 +65,7 @@ def test_talos_differential_transmission(tmp_path: Path) -> None:
         jtfdi.from_urdf(TALOS, tip="arm_left_7_link", srdf=TALOS_SRDF)
 
 
-def test_transmission_reductions_read_from_xml() -> None:
+def test_transmission_reductions_read_from_xml(robot) -> None:
     tree = read_urdf(robot("kinova").urdf_path)
     simple = {t.joints[0]: t.reductions[0] for t in tree.transmissions if t.is_simple}
     assert simple["j2s6s200_joint_1"] == 160.0

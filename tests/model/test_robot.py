@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pinocchio as pin
-from conftest import robot
 
 import jtfdi
 
@@ -140,7 +139,7 @@ def test_T_dependence_structure(arm: jtfdi.Robot) -> None:
                         assert not changed[i, j], (i, j, m)
 
 
-def test_gear_ratios_scale_rows() -> None:
+def test_gear_ratios_scale_rows(robot) -> None:
     """Mixed signed gear ratios: J = N^2 Jr and row i of the strict lower part scaled by 1/N_i."""
     base = robot("panda")
     N = np.array([1.0, -50.0, 100.0, -100.0, 50.0, 1.0, -1.0])
@@ -154,7 +153,7 @@ def test_gear_ratios_scale_rows() -> None:
     assert geared.rotor.ratio_source == ("argument",) * 7
 
 
-def test_continuous_joints_round_trip() -> None:
+def test_continuous_joints_round_trip(robot) -> None:
     kinova = robot("kinova")
     assert kinova.continuous.tolist() == [True, False, False, True, False, True]
     assert kinova.model.nq == 9
@@ -165,7 +164,7 @@ def test_continuous_joints_round_trip() -> None:
     assert np.isinf(kinova.limits.lower[0]) and np.isfinite(kinova.limits.lower[1])
 
 
-def test_chain_and_locking() -> None:
+def test_chain_and_locking(robot) -> None:
     panda = robot("panda")
     assert panda.n == 7 and panda.tip == "panda_hand"
     assert set(panda.locked) == {"panda_finger_joint1", "panda_finger_joint2"}
@@ -189,7 +188,7 @@ def test_chain_and_locking() -> None:
     np.testing.assert_allclose(arm.data.oMf[fid_a].homogeneous, full.oMf[fid_f].homogeneous, atol=1e-12)
 
 
-def test_base_link_shortens_chain() -> None:
+def test_base_link_shortens_chain(robot) -> None:
     panda = robot("panda")
     sub = jtfdi.from_urdf(
         panda.urdf_path, base="panda_link2", tip="panda_hand", rotor_inertia=1e-5, gear_ratio=100
@@ -198,7 +197,7 @@ def test_base_link_shortens_chain() -> None:
     assert "panda_joint1" in sub.locked and "panda_joint2" in sub.locked
 
 
-def test_serial_default_tip_ignores_fixed_branches() -> None:
+def test_serial_default_tip_ignores_fixed_branches(robot) -> None:
     ur5 = robot("ur5")
     # UR5's URDF has fixed tool frames (ee_link, tool0, base) beside the chain: still serial.
     auto = jtfdi.from_urdf(ur5.urdf_path, rotor_inertia=1e-5, gear_ratio=101)
@@ -213,7 +212,7 @@ def test_unaligned_axis_finger_edu() -> None:
     np.testing.assert_allclose(finger.T(q), T_from_axes(finger.axes(q), finger.gear_ratio), atol=1e-14)
 
 
-def test_known_robots_all_load() -> None:
+def test_known_robots_all_load(robot) -> None:
     names = jtfdi.known_robots()
     for required in [
         "panda",

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from conftest import robot
 
 import jtfdi
 from jtfdi.simulation.faults import fault_signals, resolve_joint
@@ -83,7 +82,7 @@ def test_several_faults_sum_and_split_by_kind(wrist: jtfdi.Robot) -> None:
     np.testing.assert_array_equal(fs[:, :2], 0.0)
 
 
-def test_fault_in_simulation_starts_on_its_sample() -> None:
+def test_fault_in_simulation_starts_on_its_sample(robot) -> None:
     """Actuator step at t0 = 0.25 s: f, tau_J change at sample 250, the motion from sample 251."""
     panda = robot("panda")
     clean = jtfdi.simulate(panda, 0.4)
@@ -102,7 +101,7 @@ def test_fault_in_simulation_starts_on_its_sample() -> None:
     assert faulty.metadata["faults"][0]["joint_name"] == "panda_joint4"
 
 
-def test_sensor_fault_adds_to_measurement_only() -> None:
+def test_sensor_fault_adds_to_measurement_only(robot) -> None:
     panda = robot("panda")
     clean = jtfdi.simulate(panda, 0.3)
     faulty = jtfdi.simulate(panda, 0.3, faults=[jtfdi.RampFault(1, 2.0, 0.1, kind="sensor")])

@@ -6,7 +6,6 @@ import math
 
 import numpy as np
 import pytest
-from conftest import ARMS, robot
 
 import jtfdi
 from jtfdi.simulation.noise import uniform_ball
@@ -19,10 +18,9 @@ def five_point(p: np.ndarray, dt: float) -> np.ndarray:
     return (p[:-4] - 8 * p[1:-3] + 8 * p[3:-1] - p[4:]) / (12 * dt)
 
 
-@pytest.mark.parametrize("name", ARMS)
-def test_rotor_equation_holds_on_simulated_samples(name: str) -> None:
+def test_rotor_equation_holds_on_simulated_samples(robot, arm_name: str) -> None:
     """J (T qdd + Td qd) = tau_m + f - tau_J at every sample, qdd from the augmented reference."""
-    r = robot(name)
+    r = robot(arm_name)
     log = jtfdi.simulate(r, 0.05, faults=[jtfdi.StepFault(r.n - 1, 0.3, 0.02)])
     assert log.q_true is not None and log.v_true is not None and log.f is not None
     aug = AugmentedModel(r)
@@ -35,7 +33,7 @@ def test_rotor_equation_holds_on_simulated_samples(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", ["wrist3", "panda", "kinova", "so100", "z1"])
-def test_rotor_equation_by_finite_differences_along_trajectory(name: str) -> None:
+def test_rotor_equation_by_finite_differences_along_trajectory(robot, name: str) -> None:
     """Five-point differences of p = T(q) qd along a run with a constant torque match (tau_m - tau_J)/J."""
     r = robot(name)
     rng = np.random.default_rng(3)
@@ -50,9 +48,8 @@ def test_rotor_equation_by_finite_differences_along_trajectory(name: str) -> Non
     assert err < 1e-7, err
 
 
-@pytest.mark.parametrize("name", ARMS)
-def test_default_controller_keeps_velocity_bound(name: str) -> None:
-    r = robot(name)
+def test_default_controller_keeps_velocity_bound(robot, arm_name: str) -> None:
+    r = robot(arm_name)
     for alpha in (0.1, 0.03):
         log = jtfdi.simulate(r, 2.0, dt=2e-3, alpha=alpha, seed=4)
         assert log.v_true is not None and log.q_true is not None
@@ -63,7 +60,7 @@ def test_default_controller_keeps_velocity_bound(name: str) -> None:
         assert np.all(log.q_true >= lo) and np.all(log.q_true <= hi)
 
 
-def test_default_controller_tracks_with_noise_and_a_given_start() -> None:
+def test_default_controller_tracks_with_noise_and_a_given_start(robot) -> None:
     panda = robot("panda")
     q0 = panda.neutral() + 0.3
     noise = jtfdi.Noise(torque_bound=1e-2, motor_bound=1e-2, encoder_counts=2**16)
@@ -73,7 +70,7 @@ def test_default_controller_tracks_with_noise_and_a_given_start() -> None:
     assert np.linalg.norm(log.v_true, axis=1).max() <= 0.1
 
 
-def test_same_seed_same_log_other_seed_other_noise() -> None:
+def test_same_seed_same_log_other_seed_other_noise(robot) -> None:
     wrist = robot("wrist3")
     noise = jtfdi.Noise(torque_bound=1e-4, torque_std=1e-5, encoder_counts=4096, motor_bound=1e-4)
     a = jtfdi.simulate(wrist, 0.2, noise=noise, seed=7)
@@ -89,7 +86,7 @@ def test_same_seed_same_log_other_seed_other_noise() -> None:
     assert x.metadata == y.metadata and "0x" not in x.metadata["controller"]
 
 
-def test_bounded_noise_stays_in_the_ball_and_fills_it() -> None:
+def test_bounded_noise_stays_in_the_ball_and_fills_it(robot) -> None:
     panda = robot("panda")
     c_n = 1e-3
     noise = jtfdi.Noise(torque_bound=c_n, motor_bound=2e-3)
@@ -126,7 +123,7 @@ def test_uniform_ball_statistics(n: int) -> None:
     assert np.abs(x.mean(axis=0)).max() < 0.05
 
 
-def test_encoder_quantisation() -> None:
+def test_encoder_quantisation(robot) -> None:
     wrist = robot("wrist3")
     counts = (1000, 2000, 4096)
     log = jtfdi.simulate(wrist, 0.5, noise=jtfdi.Noise(encoder_counts=counts))
@@ -138,7 +135,7 @@ def test_encoder_quantisation() -> None:
         jtfdi.simulate(wrist, 0.01, noise=jtfdi.Noise(encoder_counts=(10, 20)))
 
 
-def test_armature_model_breaks_eq5_exact_does_not() -> None:
+def test_armature_model_breaks_eq5_exact_does_not(robot) -> None:
     """On armature-plant data the paper's eq. (5) sees a 'fault' that is modelling error.
 
     Constant torque (no zero-order-hold jumps), five-point differences of p = T(q) qd.
@@ -159,7 +156,7 @@ def test_armature_model_breaks_eq5_exact_does_not() -> None:
     assert residual["armature"] > 1e-2
 
 
-def test_sampling_and_duration_rule() -> None:
+def test_sampling_and_duration_rule(robot) -> None:
     assert sample_count(10.0, 1e-3) == 10000
     assert sample_count(0.3, 0.1) == 3
     log = jtfdi.simulate(robot("wrist3"), 0.3, dt=0.1)
@@ -168,7 +165,7 @@ def test_sampling_and_duration_rule() -> None:
     assert len(log) == 10 and log.dt == 1e-3 and log.metadata["substeps"] == 4
 
 
-def test_substeps_converge() -> None:
+def test_substeps_converge(robot) -> None:
     """RK4 at 1 ms is converged: 4 substeps change the state by less than 1e-12 rad."""
     panda = robot("panda")
     a = jtfdi.simulate(panda, 0.5)
@@ -177,7 +174,7 @@ def test_substeps_converge() -> None:
     assert np.abs(a.q_true - b.q_true).max() < 1e-12
 
 
-def test_continuous_joints_integrate_as_angles() -> None:
+def test_continuous_joints_integrate_as_angles(robot) -> None:
     kinova = robot("kinova")
     log = jtfdi.simulate(
         kinova, 0.2, controller=lambda t, q, v: np.zeros(6), v0=np.full(6, 0.5), gravity=False
@@ -186,7 +183,7 @@ def test_continuous_joints_integrate_as_angles() -> None:
     assert np.all(np.isfinite(log.q_true))
 
 
-def test_divergence_stops_with_an_error_not_nans() -> None:
+def test_divergence_stops_with_an_error_not_nans(robot) -> None:
     wrist = robot("wrist3")
     plant = jtfdi.Plant(wrist)
     ref = jtfdi.SineReference.random(wrist)
@@ -228,7 +225,7 @@ BAD = [
 
 
 @pytest.mark.parametrize(("kwargs", "match"), BAD)
-def test_simulate_rejects_bad_inputs(kwargs: dict, match: str) -> None:
+def test_simulate_rejects_bad_inputs(robot, kwargs: dict, match: str) -> None:
     args = {"duration": 0.01, **kwargs}
     with pytest.raises(jtfdi.InputError, match=match):
         jtfdi.simulate(robot("wrist3"), **args)

@@ -6,7 +6,6 @@ import dataclasses
 
 import numpy as np
 import pytest
-from conftest import ARMS, robot
 
 import jtfdi
 from jtfdi.detection import Detector
@@ -50,19 +49,19 @@ def test_wrist_each_joint_isolated_and_settles(wrist: jtfdi.Robot, joint: int) -
     assert ev.settled and abs(ev.amplitude - 1e-2) <= ev.amplitude_bound
 
 
-@pytest.mark.parametrize("name", ARMS)
-def test_arms_isolate_twice_min_detectable_and_no_false_alarm(name: str) -> None:
-    r = robot(name)
+@pytest.mark.slow
+def test_arms_isolate_twice_min_detectable_and_no_false_alarm(robot, arm_name: str) -> None:
+    r = robot(arm_name)
     cn = noise_for(r)
     det = Detector(r, k=K, L=L, alpha=ALPHA, noise_bound=cn, sample_period=1e-3)
     t0 = fault_time(det.constants)
-    rng = np.random.default_rng(abs(hash(name)) % 2**32)
+    rng = np.random.default_rng(abs(hash(arm_name)) % 2**32)
     v0 = rng.normal(size=r.n)
     v0 *= 0.015 / np.linalg.norm(v0)
     free = jtfdi.simulate(r, t0 + 1.5, 1e-3, noise=jtfdi.Noise(torque_bound=cn), v0=v0, seed=1)
     assert np.linalg.norm(free.v_true, axis=1).max() <= ALPHA
     d_free = jtfdi.diagnose(r, free, k=K, L=L, alpha=ALPHA, noise_bound=cn)
-    assert not d_free.events, f"false alarm on {name}: {d_free.events}"
+    assert not d_free.events, f"false alarm on {arm_name}: {d_free.events}"
     for joint in range(r.n):
         amp = 2.0 * float(det.constants.min_detectable[joint]) * (-1) ** joint
         log = jtfdi.simulate(
@@ -75,12 +74,12 @@ def test_arms_isolate_twice_min_detectable_and_no_false_alarm(name: str) -> None
             seed=2 + joint,
         )
         d = jtfdi.diagnose(r, log, k=K, L=L, alpha=ALPHA, noise_bound=cn)
-        assert d.events, f"{name}: no event for joint {joint}"
-        assert d.events[0].joint == joint, f"{name}: fault on {joint} isolated to {d.events[0].joint}"
+        assert d.events, f"{arm_name}: no event for joint {joint}"
+        assert d.events[0].joint == joint, f"{arm_name}: fault on {joint} isolated to {d.events[0].joint}"
         assert d.events[0].t >= t0
 
 
-def test_streaming_and_batch_agree_sample_for_sample() -> None:
+def test_streaming_and_batch_agree_sample_for_sample(robot) -> None:
     r = robot("panda")
     cn = noise_for(r)
     log = jtfdi.simulate(
@@ -124,7 +123,7 @@ def test_diagnosis_plot(tmp_path, wrist: jtfdi.Robot) -> None:
     assert len(fig.axes) == 2 * wrist.n
 
 
-def test_log_from_another_robot_is_refused(wrist: jtfdi.Robot) -> None:
+def test_log_from_another_robot_is_refused(robot, wrist: jtfdi.Robot) -> None:
     log = jtfdi.simulate(robot("ur5"), 0.1, 1e-3)
     with pytest.raises(jtfdi.LogError, match=r"log has 6 joints .* robot 'wrist3' has 3"):
         jtfdi.diagnose(wrist, log)
@@ -165,7 +164,7 @@ def test_bad_diagnose_options(wrist: jtfdi.Robot) -> None:
 
 
 @pytest.mark.parametrize("name", ["wrist3", "panda", "ur5", "so100"])
-def test_axes_batch_matches_pinocchio(name: str) -> None:
+def test_axes_batch_matches_pinocchio(robot, name: str) -> None:
 
     r = robot(name)
     rng = np.random.default_rng(12)
@@ -192,7 +191,7 @@ def test_axes_batch_on_a_random_chain_with_continuous_joints() -> None:
         ("wrist3", {"sample_period": 2e-3}, 0.0),  # c_d from the period, not the step
     ],
 )
-def test_batch_in_blocks_agrees_with_streaming(name: str, options: dict, t0: float) -> None:
+def test_batch_in_blocks_agrees_with_streaming(robot, name: str, options: dict, t0: float) -> None:
     """Logs longer than a block of the batch solve, per-joint gains, measured velocity, late t."""
     from jtfdi.detection.diagnose import BLOCK
 
@@ -226,7 +225,7 @@ def test_batch_in_blocks_agrees_with_streaming(name: str, options: dict, t0: flo
     assert [e.joint for e in batch.events] == [1]
 
 
-def test_encoder_quantisation_enters_the_threshold() -> None:
+def test_encoder_quantisation_enters_the_threshold(robot) -> None:
     """A 2^12-count encoder: without q_resolution the Panda false-alarms; with it, none, and a
     step of twice the (larger) minimum detectable amplitude is still isolated."""
     r = robot("panda")
@@ -266,7 +265,7 @@ def _read_before_command(r: jtfdi.Robot, log: jtfdi.Log) -> jtfdi.Log:
     return dataclasses.replace(log, tau_J=tau_J, metadata={**log.metadata, "torque_timing": "before"})
 
 
-def test_torque_timing_pairs_each_reading_with_its_command() -> None:
+def test_torque_timing_pairs_each_reading_with_its_command(robot) -> None:
     """Fast motion (5-20 rad/s harmonics within alpha) on the Panda: a log read before each
     command, paired as if read after, false-alarms; with torque_timing='before' it gives the
     same small residual as the simulator's own log."""

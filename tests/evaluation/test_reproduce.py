@@ -9,6 +9,7 @@ import pytest
 from jtfdi.cli import main
 
 
+@pytest.mark.slow
 def test_reproduce_writes_the_paper_example(tmp_path, capsys) -> None:
     assert main(["reproduce", "--out", str(tmp_path)]) == 0
     for name in ("fig2.png", "fig3.png", "fig4.png", "summary.md", "summary.json"):

@@ -9,17 +9,16 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import robot
 
 import jtfdi
 from jtfdi.io.log import Log, load_log, logs_equal
 
 
 @cache
-def noisy_log() -> Log:
+def noisy_log(panda: jtfdi.Robot) -> Log:
     noise = jtfdi.Noise(torque_bound=1e-3, torque_std=1e-4, encoder_counts=2**14, motor_bound=1e-3)
     faults = [jtfdi.StepFault("panda_joint2", 0.5, 0.05), jtfdi.SineFault(5, 0.1, 3.0, 0.02, kind="sensor")]
-    return jtfdi.simulate(robot("panda"), 0.1, noise=noise, faults=faults, seed=3)
+    return jtfdi.simulate(panda, 0.1, noise=noise, faults=faults, seed=3)
 
 
 def assert_bitwise_equal(a: Log, b: Log) -> None:
@@ -46,8 +45,8 @@ def assert_bitwise_equal(a: Log, b: Log) -> None:
 
 
 @pytest.mark.parametrize("suffix", [".npz", ".csv"])
-def test_round_trip_bit_for_bit(tmp_path: Path, suffix: str) -> None:
-    log = noisy_log()
+def test_round_trip_bit_for_bit(robot, tmp_path: Path, suffix: str) -> None:
+    log = noisy_log(robot("panda"))
     path = log.save(tmp_path / f"run{suffix}")
     back = load_log(path)
     assert_bitwise_equal(log, back)
@@ -66,8 +65,8 @@ def test_round_trip_bit_for_bit(tmp_path: Path, suffix: str) -> None:
     assert_bitwise_equal(special, load_log(special.save(tmp_path / f"odd{suffix}")))
 
 
-def test_csv_layout(tmp_path: Path) -> None:
-    log = noisy_log()
+def test_csv_layout(robot, tmp_path: Path) -> None:
+    log = noisy_log(robot("panda"))
     lines = log.save(tmp_path / "run.csv").read_text().splitlines()
     assert lines[0] == "# jtfdi-log 1"
     header = json.loads(lines[1][2:])

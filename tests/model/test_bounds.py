@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from conftest import robot
 
 import jtfdi
 
@@ -30,7 +29,7 @@ def test_bounds_cached_and_seeded(wrist: jtfdi.Robot) -> None:
     np.testing.assert_allclose(other.lam_lo, wrist.bounds().lam_lo, rtol=1e-6)
 
 
-def test_ur5_bounds_enclose_random_configurations() -> None:
+def test_ur5_bounds_enclose_random_configurations(robot) -> None:
     """Brute force on fresh random q (another seed, all joints moving) stays inside."""
     ur5 = robot("ur5")
     b = ur5.bounds()
@@ -48,7 +47,7 @@ def test_ur5_bounds_enclose_random_configurations() -> None:
         assert np.linalg.norm(T.T @ (J[:, None] * ur5.Tdot(q, y)), 2) <= b.c_prime * (1 + 1e-6)
 
 
-def test_c_prime_at_least_single_direction_norms() -> None:
+def test_c_prime_at_least_single_direction_norms(robot) -> None:
     panda = robot("panda")
     b = panda.bounds()
     q = b.q_extreme["c_prime"]

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import ARMS, robot
 from scipy.integrate import solve_ivp
 
 import jtfdi
@@ -185,10 +184,9 @@ def test_irregular_sampling_matches_regular(wrist: jtfdi.Robot) -> None:
     assert [e.joint for e in det_some.events] == [1]
 
 
-@pytest.mark.parametrize("name", ARMS)
-def test_convergence_at_least_eq29(name: str) -> None:
+def test_convergence_at_least_eq29(robot, arm_name: str) -> None:
     """f = 0, no noise, measured velocity: ||s(t)|| <= rho ||s(0)|| e^{-gamma t} (+ the c_d part)."""
-    r = robot(name)
+    r = robot(arm_name)
     rng = np.random.default_rng(5)
     v0 = rng.normal(size=r.n)
     v0 *= 0.02 / np.linalg.norm(v0)

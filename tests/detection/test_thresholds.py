@@ -4,15 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import robot
 from scipy.integrate import solve_ivp
 
 import jtfdi
 from jtfdi.detection.thresholds import threshold_constants
 
 
-def constants(noise: float, k: float = 10.0, L: float | np.ndarray = 10.0, cd: float = 0.0):
-    w = robot("wrist3")
+def constants(w: jtfdi.Robot, noise: float, k: float = 10.0, L: float | np.ndarray = 10.0, cd: float = 0.0):
     return threshold_constants(
         w.bounds(),
         w.J,
@@ -24,8 +22,8 @@ def constants(noise: float, k: float = 10.0, L: float | np.ndarray = 10.0, cd: f
     )
 
 
-def test_wrist_settled_threshold_matches_errata() -> None:
-    c = constants(1e-4)
+def test_wrist_settled_threshold_matches_errata(wrist: jtfdi.Robot) -> None:
+    c = constants(wrist, 1e-4)
     # ERRATA section 4: "With c_n = 1e-4 N m the threshold settles near 0.040 rad".
     assert c.settled[0] == pytest.approx(0.040, rel=0.02)
     np.testing.assert_allclose(c.residual_threshold(1e6), c.settled, rtol=1e-12)
@@ -34,8 +32,8 @@ def test_wrist_settled_threshold_matches_errata() -> None:
     np.testing.assert_allclose(c.min_detectable, c.J * c.k * c.A + c.amplitude_error)
 
 
-def test_beta_is_self_consistent_and_in_the_region() -> None:
-    c = constants(1e-4)
+def test_beta_is_self_consistent_and_in_the_region(wrist: jtfdi.Robot) -> None:
+    c = constants(wrist, 1e-4)
     # beta = k lam_lo - c' (alpha + rho s0 + A(beta)): the predicted ||s|| stays in the region (21).
     rhs = c.k * c.lam_lo - c.c_prime * (c.alpha + c.rho * c.s0 + c.A)
     assert c.beta == pytest.approx(rhs, rel=1e-10)
@@ -44,9 +42,9 @@ def test_beta_is_self_consistent_and_in_the_region() -> None:
 
 
 @pytest.mark.parametrize("L", [10.0, 3.0, np.array([2.0, 10.0, 40.0])])
-def test_eq40_equals_integrated_bound(L) -> None:
+def test_eq40_equals_integrated_bound(wrist: jtfdi.Robot, L) -> None:
     """l_i(t) is the response of q_tilde' = -L q_tilde + S(t) to S = bound of ||s|| (eq. 39)."""
-    c = constants(1e-4, L=L)
+    c = constants(wrist, 1e-4, L=L)
     t_eval = np.linspace(0.0, 8.0, 161)
 
     def rhs(t, nu):
@@ -60,8 +58,8 @@ def test_eq40_equals_integrated_bound(L) -> None:
     np.testing.assert_allclose(c.velocity_threshold(1e3), c.A)
 
 
-def test_L_equal_gamma_limit() -> None:
-    c = constants(1e-4)
+def test_L_equal_gamma_limit(robot) -> None:
+    c = constants(robot("wrist3"), 1e-4)
     near = threshold_constants(
         robot("wrist3").bounds(),
         c.J,
@@ -84,26 +82,26 @@ def test_L_equal_gamma_limit() -> None:
     np.testing.assert_allclose(near.residual_threshold(t), off.residual_threshold(t), rtol=1e-5)
 
 
-def test_noise_free_threshold_is_eq32() -> None:
-    c = constants(0.0)
+def test_noise_free_threshold_is_eq32(wrist: jtfdi.Robot) -> None:
+    c = constants(wrist, 0.0)
     t = np.linspace(0, 3, 7)
     expected = c.rho * 2 * 0.1 / (10 - c.gamma) * (np.exp(-c.gamma * t) - np.exp(-10 * t))
     np.testing.assert_allclose(c.residual_threshold(t)[:, 0], expected, rtol=1e-12)
 
 
-def test_gains_too_low_name_the_gain() -> None:
+def test_gains_too_low_name_the_gain(wrist: jtfdi.Robot) -> None:
     with pytest.raises(jtfdi.GainError, match=r"raise `k` above ([0-9.e-]+)") as info:
-        constants(1e-4, k=0.5)
+        constants(wrist, 1e-4, k=0.5)
     k_min = float(info.value.args[0].split("raise `k` above ")[1].split()[0])
-    constants(1e-4, k=k_min * 1.001)  # just above works
+    constants(wrist, 1e-4, k=k_min * 1.001)  # just above works
     with pytest.raises(jtfdi.GainError):
-        constants(1e-4, k=k_min * 0.99)
+        constants(wrist, 1e-4, k=k_min * 0.99)
 
 
-def test_amplitude_error_bounds_the_inverse_of_JT() -> None:
+def test_amplitude_error_bounds_the_inverse_of_JT(robot) -> None:
     """||(J T)^-1|| <= T_max / lam_lo on random wrist configurations (the bound behind amplitude_error)."""
     w = robot("wrist3")
-    c = constants(1e-4)
+    c = constants(w, 1e-4)
     rng = np.random.default_rng(9)
     for _ in range(200):
         T = w.T(w.random_q(rng))

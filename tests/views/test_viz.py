@@ -15,7 +15,6 @@ from urllib.parse import urlparse
 
 import numpy as np
 import pytest
-from conftest import robot
 
 import jtfdi
 from jtfdi.views.viz import FAULT_RED, Replay, Viewer, save_html, static_html
@@ -105,13 +104,13 @@ def test_fire_times() -> None:
         ({"fps": -30}, r"`fps` must be a finite number > 0"),
     ],
 )
-def test_bad_playback_arguments(kwargs: dict, match: str) -> None:
+def test_bad_playback_arguments(robot, kwargs: dict, match: str) -> None:
     wrist = robot("wrist3")
     with pytest.raises(jtfdi.InputError, match=match):
         static_html(wrist, Replay(**good()), **kwargs)
 
 
-def test_replay_must_match_the_robot() -> None:
+def test_replay_must_match_the_robot(robot) -> None:
     panda = robot("panda")
     with pytest.raises(
         jtfdi.InputError, match=r"`replay` has 3 joints but robot 'panda' has 7: panda_joint1"
@@ -142,7 +141,7 @@ def visible_at(commands: list[dict], path: str, time: float) -> bool:
     raise AssertionError(f"no animation of {path}")
 
 
-def test_red_copies_are_the_fired_joints_child_body() -> None:
+def test_red_copies_are_the_fired_joints_child_body(robot) -> None:
     wrist = robot("wrist3")
     rep = smooth_replay(wrist, duration=2.0, joint=2)
     fired = np.array(rep.fired)
@@ -264,10 +263,11 @@ def drawn_pixels(img: np.ndarray) -> int:
     return int(np.sum(np.abs(body - background).max(axis=2) > 40))
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(
     not CHROMIUM.exists(), reason="headless Chromium (Debian package `chromium`) not installed"
 )
-def test_static_page_renders_the_fault_in_red(tmp_path: Path) -> None:
+def test_static_page_renders_the_fault_in_red(robot, tmp_path: Path) -> None:
     panda = robot("panda")
     page = save_html(panda, smooth_replay(panda), tmp_path / "panda.html")
     assert page.stat().st_size < 25e6
@@ -317,7 +317,7 @@ def children() -> set[int]:
     return out
 
 
-def test_live_server_starts_and_stops_cleanly() -> None:
+def test_live_server_starts_and_stops_cleanly(robot) -> None:
     wrist = robot("wrist3")
     before = children()
     with Viewer(wrist) as viewer:

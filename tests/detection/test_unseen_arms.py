@@ -33,7 +33,16 @@ def _arm(name: str) -> jtfdi.Robot:
         )
 
 
-@pytest.mark.parametrize("name", ["chain3", "chain5", "chain8", "pr2_right", "g1_left"])
+@pytest.mark.parametrize(
+    "name",
+    [
+        "chain3",
+        "chain5",
+        pytest.param("chain8", marks=pytest.mark.slow),
+        pytest.param("pr2_right", marks=pytest.mark.slow),
+        pytest.param("g1_left", marks=pytest.mark.slow),
+    ],
+)
 def test_unseen_arm_isolates_and_raises_no_false_alarm(name: str) -> None:
     r = _arm(name)
     cn = 0.1 * float(np.max(r.J))

@@ -8,7 +8,6 @@ from functools import cache
 import numpy as np
 import pinocchio as pin
 import pytest
-from conftest import ARMS, robot
 
 import jtfdi
 from jtfdi.simulation.plant import AugmentedModel, Plant
@@ -18,9 +17,8 @@ RATIOS = (1.0, -50.0, 100.0, -1.0, 7.0, -160.0, 1.0)
 
 
 @cache
-def geared(name: str) -> jtfdi.Robot:
-    """`name`'s chain with its rotor inertias and the mixed gear ratios of RATIOS."""
-    base = robot(name)
+def geared(base: jtfdi.Robot) -> jtfdi.Robot:
+    """`base`'s chain with its rotor inertias and the mixed gear ratios of RATIOS."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jtfdi.ModelWarning)
         return jtfdi.from_urdf(
@@ -60,10 +58,9 @@ def spin_rates(aug: AugmentedModel, q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-@pytest.mark.parametrize("name", ARMS)
-def test_augmented_model_rotor_spin_is_errata_formula(name: str) -> None:
+def test_augmented_model_rotor_spin_is_errata_formula(robot, arm_name: str) -> None:
     """The reference itself: rotor i spins at N_i qd_i + sum_{j<i} (z_i . z_j) qd_j (ERRATA 1)."""
-    r = geared(name)
+    r = geared(robot(arm_name))
     aug = AugmentedModel(r)
     for q, v, _ in states(r, 1, 2):
         Z = r.axes(q)
@@ -73,10 +70,9 @@ def test_augmented_model_rotor_spin_is_errata_formula(name: str) -> None:
         np.testing.assert_allclose(spin_rates(aug, q, v), expected, atol=1e-12 * (1 + np.abs(expected).max()))
 
 
-@pytest.mark.parametrize("name", ARMS)
-def test_exact_plant_matches_augmented_model(name: str) -> None:
+def test_exact_plant_matches_augmented_model(robot, arm_name: str) -> None:
     """M, bias, qdd and tau_J of the fast plant equal the rotor-augmented reference (1e-10)."""
-    r = geared(name)
+    r = geared(robot(arm_name))
     plant, aug = Plant(r), AugmentedModel(r)
     for q, v, tau in states(r, 2):
         M = plant.mass_matrix(q)
@@ -98,9 +94,8 @@ def test_exact_plant_matches_augmented_model(name: str) -> None:
         np.testing.assert_allclose(aug.G.T @ tau_aug, tau, atol=1e-10 * (1 + np.abs(tau).max()))
 
 
-@pytest.mark.parametrize("name", ARMS)
-def test_exact_mass_matrix_is_links_plus_TtJT(name: str) -> None:
-    r = geared(name)
+def test_exact_mass_matrix_is_links_plus_TtJT(robot, arm_name: str) -> None:
+    r = geared(robot(arm_name))
     plant = Plant(r)
     for q, _, _ in states(r, 3):
         T = r.T(q)
@@ -111,9 +106,9 @@ def test_exact_mass_matrix_is_links_plus_TtJT(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", ["wrist3", "panda", "kinova"])
-def test_coriolis_from_the_lagrangian_by_finite_differences(name: str) -> None:
+def test_coriolis_from_the_lagrangian_by_finite_differences(robot, name: str) -> None:
     """C qd = Mdot qd - d/dq (1/2 qd^T M qd) with M = M_links + T^T J T, central differences."""
-    r = geared(name)
+    r = geared(robot(name))
     plant = Plant(r)
     eps = 1e-6
     for q, v, _ in states(r, 4, 2):
@@ -130,9 +125,9 @@ def test_coriolis_from_the_lagrangian_by_finite_differences(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", ["wrist3", "panda"])
-def test_printed_eq6_is_wrong_corrected_eq6_is_right(name: str) -> None:
+def test_printed_eq6_is_wrong_corrected_eq6_is_right(robot, name: str) -> None:
     """Printed (6): tau_m + f + J T M^-1 (tau - C qd - g); ERRATA: tau - J (T qdd + Td qd)."""
-    r = geared(name)
+    r = geared(robot(name))
     plant, aug = Plant(r), AugmentedModel(r)
     for q, v, tau in states(r, 9, 2):
         truth = aug.joint_torque(q, v, tau)
@@ -183,9 +178,8 @@ def link_plus_rotor_energy(r: jtfdi.Robot, q: np.ndarray, v: np.ndarray) -> floa
     return float(ke_links + 0.5 * np.sum(r.J * (r.T(q) @ v) ** 2))
 
 
-@pytest.mark.parametrize("name", ARMS)
-def test_kinetic_energy_conserved_without_gravity_and_torque(name: str) -> None:
-    r = geared(name)
+def test_kinetic_energy_conserved_without_gravity_and_torque(robot, arm_name: str) -> None:
+    r = geared(robot(arm_name))
     rng = np.random.default_rng(5)
     v0 = rng.normal(size=r.n)
     v0 *= 1.0 / np.linalg.norm(v0)
@@ -200,13 +194,13 @@ def test_kinetic_energy_conserved_without_gravity_and_torque(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", ["wrist3", "panda", "ur5", "kinova"])
-def test_power_balance_with_torque(name: str) -> None:
+def test_power_balance_with_torque(robot, name: str) -> None:
     """With gravity and the default controller: E(T) - E(0) = sum_k (tau_m + f)_k . (q_k+1 - q_k).
 
     The torque is held over each sample, so its work over a sample is exactly
     tau_k . (q_k+1 - q_k); the energy is links (Pinocchio) plus rotors (1/2 J (T v)^2).
     """
-    r = geared(name)
+    r = geared(robot(name))
     log = jtfdi.simulate(r, 0.5, faults=[jtfdi.StepFault(1, 0.5, 0.2)])
     assert log.q_true is not None and log.v_true is not None and log.f is not None
     model, data = r.model, r.model.createData()
@@ -223,8 +217,8 @@ def test_power_balance_with_torque(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", ["wrist3", "kinova", "talos_left_arm"])
-def test_batched_rotor_torques_match_robot_T_and_Tdot(name: str) -> None:
-    r = geared(name)
+def test_batched_rotor_torques_match_robot_T_and_Tdot(robot, name: str) -> None:
+    r = geared(robot(name))
     rng = np.random.default_rng(8)
     Q = np.stack([r.random_q(rng) for _ in range(10)])
     V, A = rng.normal(size=(10, r.n)), rng.normal(size=(10, r.n))
@@ -243,7 +237,7 @@ def test_gravity_switch(wrist: jtfdi.Robot) -> None:
     assert Plant(wrist, gravity=False).potential_energy(q) == 0.0
 
 
-def test_inverse_dynamics_inverts_forward(wrist: jtfdi.Robot) -> None:
+def test_inverse_dynamics_inverts_forward(robot, wrist: jtfdi.Robot) -> None:
     plant = Plant(robot("panda"))
     for q, v, tau in states(robot("panda"), 7, 2):
         np.testing.assert_allclose(

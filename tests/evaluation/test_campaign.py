@@ -11,6 +11,9 @@ import pytest
 import jtfdi
 from jtfdi.evaluation.campaign import COLUMNS, METHODS, CampaignConfig, preset, read_csv, run_campaign
 
+#: Every test here shares the module fixture `small`, a campaign of about 10 s.
+pytestmark = pytest.mark.slow
+
 
 @pytest.fixture(scope="module")
 def small(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, list[dict[str, str]], object]:
