@@ -229,7 +229,7 @@ class _Scene:
                 suffix = Path(obj.meshPath).suffix.lower() if obj.meshPath else ""
                 if suffix in (".dae", ".stl", ".obj"):
                     # Geometry only, with our material: a textured .dae object keeps its own
-                    # materials and ignores a colour (issue 5), a bare geometry cannot.
+                    # materials and ignores a colour, a bare geometry cannot.
                     reader = {
                         ".dae": mg.DaeMeshGeometry,
                         ".stl": mg.StlMeshGeometry,

@@ -15,7 +15,7 @@ def test_wrist_bounds_closed_form(wrist: jtfdi.Robot) -> None:
     np.testing.assert_allclose(b.T_max, (1 + np.sqrt(5)) / 2, rtol=1e-6)
     # ||T^T J Td(q, y)|| = J |sin q2 y2| sqrt(1 + cos^2 q2), largest at q2 = pi/2: c' = J.
     np.testing.assert_allclose(b.c_prime, 1e-3, rtol=1e-6)
-    # The issue's numbers, within 1%.
+    # The closed forms of ERRATA section 4 (wrist), within 1%.
     assert abs(b.lam_lo / 3.82e-4 - 1) < 0.01
     assert abs(b.lam_hi / 2.618e-3 - 1) < 0.01
     assert abs(b.T_max / 1.618 - 1) < 0.01

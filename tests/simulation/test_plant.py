@@ -12,7 +12,7 @@ import pytest
 import jtfdi
 from jtfdi.simulation.plant import AugmentedModel, Plant
 
-#: Gear ratios mixed in sign and size, N = 1 included (issue: "both signs and N = 1").
+#: Gear ratios mixed in sign and size, N = 1 included.
 RATIOS = (1.0, -50.0, 100.0, -1.0, 7.0, -160.0, 1.0)
 
 
