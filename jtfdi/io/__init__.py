@@ -1,5 +1,17 @@
-"""The I/O wing: the `Log` schema (NPZ, CSV) and readers of the logs robots write."""
+"""The I/O wing: the `Log` schema (NPZ, CSV), safe file writing, and readers of the logs robots write."""
 
-from .log import Log, check_log, load_log, logs_equal
+from .files import atomic_write, atomic_write_text, atomic_writer, check_output_path
+from .log import Log, check_log, load_log, log_formats, logs_equal, register_format
 
-__all__ = ["Log", "check_log", "load_log", "logs_equal"]
+__all__ = [
+    "Log",
+    "atomic_write",
+    "atomic_write_text",
+    "atomic_writer",
+    "check_log",
+    "check_output_path",
+    "load_log",
+    "log_formats",
+    "logs_equal",
+    "register_format",
+]

@@ -9,10 +9,10 @@ same double).
 from __future__ import annotations
 
 import csv
-import io
 import json
 import math
-from collections.abc import Mapping
+import zipfile
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,21 +20,31 @@ from typing import Any
 import numpy as np
 
 from ..exceptions import LogError
+from .files import atomic_write, atomic_writer
 
 FORMAT_NAME = "jtfdi-log"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+#: Versions this reader accepts (version 1 had no `qd`, no `extra` and required `tau_m`).
+READABLE_VERSIONS = (1, 2)
 
-#: Signals every log has, (T, n) each, in file order after `t`.
-MEASURED = ("q", "tau_m", "tau_J")
+#: Signals every log has, (T, n) each.
+REQUIRED = ("q", "tau_J")
+#: Measured signals a log may lack, (T, n) each: many robots expose no motor torque, some
+#: no velocity.
+OPTIONAL = ("tau_m", "qd")
+MEASURED = ("q", "tau_m", "tau_J", "qd")
 #: Truth a simulation knows and a robot does not, (T, n) each, optional.
 TRUTH = ("q_true", "v_true", "tau_J_true", "f", "f_sensor", "tau_m_noise")
 SIGNALS = MEASURED + TRUTH
+#: Prefix of the columns (CSV) and arrays (NPZ) that hold `Log.extra`.
+EXTRA = "extra."
 
 UNITS = {
     "t": "s",
     "q": "rad",
     "tau_m": "N m",
     "tau_J": "N m",
+    "qd": "rad/s",
     "q_true": "rad",
     "v_true": "rad/s",
     "tau_J_true": "N m",
@@ -57,11 +67,13 @@ class Log:
     Attributes:
         t: (T,) sample times [s], strictly increasing.
         q: (T, n) measured joint angles (encoder) [rad].
-        tau_m: (T, n) commanded motor torque, held over `[t_k, t_k+1)` [N m].
+        tau_m: (T, n) commanded motor torque, held over `[t_k, t_k+1)` [N m], or None
+            when the robot does not expose it (the rotor-side observer then cannot run).
         tau_J: (T, n) measured joint torque (with sensor faults and noise) [N m].
         robot: robot name.
         joint_names: (n,) joint names, base first.
         dt: nominal sample period [s].
+        qd: (T, n) measured joint velocity [rad/s], or None.
         q_true: (T, n) true joint angles [rad], or None.
         v_true: (T, n) true joint velocities [rad/s], or None.
         tau_J_true: (T, n) joint torque without sensor faults and noise [N m], or None.
@@ -69,12 +81,16 @@ class Log:
         f_sensor: (T, n) sensor fault, added to the measured `tau_J` [N m], or None.
         tau_m_noise: (T, n) motor-torque noise, added to `tau_m` over the sample [N m], or None.
         fault_labels: one label per fault of the run.
-        metadata: JSON-serialisable settings of the run.
+        metadata: JSON-serialisable settings of the run. Keys jtfdi reads: `noise_bound`
+            (declared bound c_n of unmodelled rotor-side torques [N m]), `q_resolution`
+            (encoder resolution [rad], scalar or (n,)), `torque_timing` ("after" or "before").
+        extra: `{name: (T,) or (T, n) array}` of further columns kept by name (labels,
+            a controller's own estimates, ...): jtfdi carries them and does not read them.
     """
 
     t: np.ndarray
     q: np.ndarray
-    tau_m: np.ndarray
+    tau_m: np.ndarray | None
     tau_J: np.ndarray
     robot: str
     joint_names: tuple[str, ...]
@@ -87,6 +103,8 @@ class Log:
     tau_m_noise: np.ndarray | None = None
     fault_labels: tuple[str, ...] = ()
     metadata: Mapping[str, Any] = field(default_factory=dict)
+    qd: np.ndarray | None = None
+    extra: Mapping[str, np.ndarray] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         setattr_ = object.__setattr__
@@ -99,10 +117,9 @@ class Log:
             raise LogError(f"`joint_names` has duplicates: {names}")
         setattr_(self, "joint_names", names)
         n = len(names)
-        try:
-            dt = float(self.dt)
-        except (TypeError, ValueError) as err:
-            raise LogError(f"`dt` must be a number, got {self.dt!r}") from err
+        if isinstance(self.dt, bool) or not isinstance(self.dt, (int, float, np.integer, np.floating)):
+            raise LogError(f"`dt` must be a number, got {self.dt!r}")
+        dt = float(self.dt)
         if not (math.isfinite(dt) and dt > 0):
             raise LogError(f"`dt` must be finite and > 0, got {self.dt!r}")
         setattr_(self, "dt", dt)
@@ -110,13 +127,13 @@ class Log:
         if t.ndim != 1 or t.size == 0:
             raise LogError(f"`t` must have shape (T,) with T >= 1, got {t.shape}")
         if t.size > 1 and not np.all(np.diff(t) > 0):
-            k = int(np.flatnonzero(np.diff(t) <= 0)[0])
+            k = int(np.flatnonzero(~(np.diff(t) > 0))[0])
             raise LogError(f"`t` must be strictly increasing; t[{k}] = {t[k]} >= t[{k + 1}] = {t[k + 1]}")
         setattr_(self, "t", t)
         for name in SIGNALS:
             value = getattr(self, name)
             if value is None:
-                if name in MEASURED:
+                if name in REQUIRED:
                     raise LogError(f"`{name}` is required")
                 continue
             arr = _frozen_array(value, name)
@@ -127,11 +144,28 @@ class Log:
         if not all(isinstance(s, str) for s in labels):
             raise LogError(f"`fault_labels` must be strings, got {self.fault_labels!r}")
         setattr_(self, "fault_labels", labels)
+        if not isinstance(self.metadata, Mapping):
+            raise LogError(f"`metadata` must be a mapping, got {type(self.metadata).__name__}")
         try:
             meta = json.loads(json.dumps(dict(self.metadata), allow_nan=False))
         except (TypeError, ValueError) as err:
             raise LogError(f"`metadata` must be JSON-serialisable (finite numbers): {err}") from err
         setattr_(self, "metadata", meta)
+        if not isinstance(self.extra, Mapping):
+            raise LogError(f"`extra` must be a mapping of name to array, got {type(self.extra).__name__}")
+        extra = {}
+        for key, value in self.extra.items():
+            if not isinstance(key, str) or not key or set(key) & (_FORBIDDEN | {"."}):
+                raise LogError(
+                    f"`extra` names must be non-empty strings without {sorted(_FORBIDDEN)}, got {key!r}"
+                )
+            arr = _frozen_array(value, f"extra[{key!r}]", finite=False)
+            if arr.shape not in ((t.size,), (t.size, n)):
+                raise LogError(
+                    f"`extra[{key!r}]` must have shape ({t.size},) or ({t.size}, {n}), got {arr.shape}"
+                )
+            extra[key] = arr
+        setattr_(self, "extra", extra)
 
     # ------------------------------------------------------------------ views
     @property
@@ -147,11 +181,16 @@ class Log:
         """Whether the log carries the simulation truth (`q_true`, `v_true`, `f`, ...)."""
         return self.q_true is not None
 
+    @property
+    def has_tau_m(self) -> bool:
+        """Whether the log has the motor torque `tau_m` (the rotor-side observer needs it)."""
+        return self.tau_m is not None
+
     def __repr__(self) -> str:
-        truth = [s for s in TRUTH if getattr(self, s) is not None]
+        present = [s for s in OPTIONAL + TRUTH if getattr(self, s) is not None]
         return (
             f"Log({self.robot!r}, T={len(self)}, n={self.n}, dt={self.dt!r}, "
-            f"truth={truth}, faults={list(self.fault_labels)})"
+            f"signals={['q', 'tau_J', *present]}, extra={list(self.extra)}, faults={list(self.fault_labels)})"
         )
 
     def signals(self) -> dict[str, np.ndarray]:
@@ -172,48 +211,66 @@ class Log:
 
     # --------------------------------------------------------------- writing
     def save(self, path: str | Path) -> Path:
-        """Write the log to `path`: NPZ if it ends in `.npz`, CSV if `.csv` (see docs/LOG_FORMAT.md).
+        """Write the log to `path` atomically: NPZ if it ends in `.npz`, CSV if `.csv`.
+
+        The file is written beside `path` and renamed onto it once complete, so
+        an interrupted save leaves the previous file (or none), never a fragment.
+        The layouts are in docs/LOG_FORMAT.md.
 
         Returns:
             The path written.
 
         Raises:
             LogError: other suffix, or a joint name that cannot be a CSV column.
+            InputError: the folder does not exist or is not writable.
         """
         path = Path(path)
         suffix = path.suffix.lower()
         if suffix == ".npz":
-            arrays = {"t": self.t, **self.signals()}
-            with path.open("wb") as fh:
-                np.savez(fh, header=np.array(json.dumps(self.header())), **arrays)  # type: ignore[arg-type]
+            arrays = {"t": self.t, **self.signals(), **{EXTRA + k: v for k, v in self.extra.items()}}
+            header = np.array(json.dumps(self.header()))
+            atomic_write(path, lambda fh: np.savez(fh, header=header, **arrays), what="log file")  # type: ignore[arg-type]
         elif suffix == ".csv":
             bad = [j for j in self.joint_names if set(j) & _FORBIDDEN]
             if bad:
                 raise LogError(f"joint names {bad} contain one of {sorted(_FORBIDDEN)}; save as .npz instead")
-            path.write_text(self._csv_text(), encoding="utf-8")
+            with atomic_writer(path, "w", what="log file") as fh:
+                self._write_csv(fh)
         else:
             raise LogError(f"log file must end in .npz or .csv, got {path.name!r}")
         return path
 
-    def _csv_text(self) -> str:
-        signals = self.signals()
-        columns = ["t"] + [f"{s}[{j}]" for s in signals for j in self.joint_names]
-        table = np.column_stack([self.t, *signals.values()])
-        buf = io.StringIO()
-        buf.write(f"# {FORMAT_NAME} {FORMAT_VERSION}\n")
-        buf.write(f"# {json.dumps(self.header())}\n")
-        buf.write(",".join(columns) + "\n")
-        for row in table.tolist():
-            buf.write(",".join(map(repr, row)) + "\n")
-        return buf.getvalue()
+    def _columns(self) -> tuple[list[str], list[np.ndarray]]:
+        columns, blocks = ["t"], [self.t[:, None]]
+        for s, arr in self.signals().items():
+            columns += [f"{s}[{j}]" for j in self.joint_names]
+            blocks.append(arr)
+        for key, arr in self.extra.items():
+            if arr.ndim == 1:
+                columns.append(EXTRA + key)
+                blocks.append(arr[:, None])
+            else:
+                columns += [f"{EXTRA}{key}[{j}]" for j in self.joint_names]
+                blocks.append(arr)
+        return columns, blocks
+
+    def _write_csv(self, fh: Any) -> None:
+        columns, blocks = self._columns()
+        fh.write(f"# {FORMAT_NAME} {FORMAT_VERSION}\n")
+        fh.write(f"# {json.dumps(self.header())}\n")
+        fh.write(",".join(columns) + "\n")
+        # Row by row in chunks: repr of each float (exact round trip), bounded memory.
+        table = np.column_stack(blocks) if len(blocks) > 1 else blocks[0]
+        for start in range(0, table.shape[0], 4096):
+            fh.write("".join(",".join(map(repr, row)) + "\n" for row in table[start : start + 4096].tolist()))
 
 
-def _frozen_array(value: object, name: str) -> np.ndarray:
+def _frozen_array(value: object, name: str, *, finite: bool = True) -> np.ndarray:
     try:
         arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as err:
         raise LogError(f"`{name}` must be numeric: {err}") from err
-    if not np.all(np.isfinite(arr)):
+    if finite and not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))[0]
         raise LogError(f"`{name}` has a non-finite value at index {tuple(int(i) for i in bad)}")
     arr.setflags(write=False)
@@ -224,17 +281,37 @@ def _check_header(header: Mapping[str, Any], source: str) -> None:
     if header.get("format") != FORMAT_NAME:
         raise LogError(f"{source}: not a {FORMAT_NAME} file (header format {header.get('format')!r})")
     version = header.get("version")
-    if version != FORMAT_VERSION:
+    if version not in READABLE_VERSIONS:
         raise LogError(
-            f"{source}: {FORMAT_NAME} version {version!r} not supported (this is {FORMAT_VERSION})"
+            f"{source}: {FORMAT_NAME} version {version!r} not supported (this reads "
+            f"{', '.join(map(str, READABLE_VERSIONS))})"
         )
     missing = [k for k in ("robot", "joint_names", "dt") if k not in header]
     if missing:
         raise LogError(f"{source}: header misses {', '.join(missing)}")
+    types = {
+        "robot": (str,),
+        "joint_names": (list, tuple),
+        "dt": (int, float),
+        "fault_labels": (list, tuple),
+        "metadata": (dict,),
+    }
+    for key, allowed in types.items():
+        if key in header and (not isinstance(header[key], allowed) or isinstance(header[key], bool)):
+            raise LogError(
+                f"{source}: header field `{key}` has the wrong type ({type(header[key]).__name__})"
+            )
 
 
-def _from_header(header: Mapping[str, Any], arrays: Mapping[str, np.ndarray], source: str) -> Log:
+def _from_header(
+    header: Mapping[str, Any],
+    arrays: Mapping[str, np.ndarray],
+    source: str,
+    extra: Mapping[str, np.ndarray] | None = None,
+) -> Log:
     _check_header(header, source)
+    if header["version"] == 1 and "tau_m" not in arrays:
+        raise LogError(f"{source}: missing arrays tau_m (required in version 1)")
     try:
         return Log(
             robot=header["robot"],
@@ -242,7 +319,9 @@ def _from_header(header: Mapping[str, Any], arrays: Mapping[str, np.ndarray], so
             dt=header["dt"],
             fault_labels=tuple(header.get("fault_labels", ())),
             metadata=header.get("metadata", {}),
-            **arrays,
+            extra=dict(extra or {}),
+            **{k: v for k, v in arrays.items() if k != "tau_m"},
+            tau_m=arrays.get("tau_m"),
         )
     except LogError as err:
         raise LogError(f"{source}: {err}") from err
@@ -252,43 +331,80 @@ def _load_npz(path: Path) -> Log:
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError, EOFError) as err:
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
         raise LogError(f"{path}: not a readable .npz file: {err}") from err
     if "header" not in arrays:
         raise LogError(f"{path}: no `header` entry; not a {FORMAT_NAME} file")
+    raw = arrays.pop("header")
+    if raw.shape != () or raw.dtype.kind != "U":
+        raise LogError(f"{path}: malformed header (expected a JSON string)")
     try:
-        header = json.loads(str(arrays.pop("header")))
+        header = json.loads(str(raw))
     except ValueError as err:
         raise LogError(f"{path}: malformed header: {err}") from err
     if not isinstance(header, dict):
         raise LogError(f"{path}: malformed header (not a JSON object)")
+    extra = {k[len(EXTRA) :]: arrays.pop(k) for k in list(arrays) if k.startswith(EXTRA)}
     unknown = sorted(set(arrays) - {"t", *SIGNALS})
     if unknown:
         raise LogError(f"{path}: unknown arrays {unknown}; known are t, {', '.join(SIGNALS)}")
-    missing = [k for k in ("t", *MEASURED) if k not in arrays]
+    missing = [k for k in ("t", *REQUIRED) if k not in arrays]
     if missing:
         raise LogError(f"{path}: missing arrays {', '.join(missing)}")
-    return _from_header(header, arrays, str(path))
+    for k, v in arrays.items():
+        if v.dtype.kind not in "fiu":
+            raise LogError(f"{path}: array `{k}` is not numeric (dtype {v.dtype})")
+    return _from_header(header, arrays, str(path), extra)
 
 
 def _parse_column(name: str) -> tuple[str, str]:
     if name == "t":
         return "t", ""
+    if name.startswith(EXTRA) and "[" not in name:
+        return name, ""
     if not name.endswith("]") or "[" not in name:
         raise ValueError(name)
     signal, joint = name[:-1].split("[", 1)
     return signal, joint
 
 
+def _read_table(path: Path, skip: int, width: int, first_line: int) -> np.ndarray:
+    """The numeric rows of a CSV after its `skip` header lines, (T, width) float64.
+
+    numpy's C reader keeps memory at the size of the table; when it refuses the
+    file, a line-by-line pass finds the line and says what is wrong with it.
+    """
+    try:
+        values = np.loadtxt(path, delimiter=",", skiprows=skip, ndmin=2, dtype=np.float64, encoding="utf-8")
+    except ValueError:
+        values = None
+    if values is not None and (values.size == 0 or values.shape[1] == width):
+        return values.reshape(-1, width)
+    with path.open(encoding="utf-8") as fh:
+        for k, line in enumerate(fh):
+            if k < skip or not line.strip():
+                continue
+            fields = line.rstrip("\r\n").split(",")
+            if len(fields) != width:
+                raise LogError(f"{path}: line {k + 1} has {len(fields)} fields, expected {width}")
+            try:
+                [float(x) for x in fields]
+            except ValueError as err:
+                raise LogError(f"{path}: line {k + 1}: {err}") from err
+    raise LogError(f"{path}: cannot read the numeric rows")  # pragma: no cover
+
+
 def _load_csv(path: Path) -> Log:
     try:
-        text = path.read_text(encoding="utf-8")
+        with path.open(encoding="utf-8") as fh:
+            comments: list[str] = []
+            line = fh.readline()
+            while line.startswith("#"):
+                comments.append(line[1:].strip())
+                line = fh.readline()
+            column_line = line
     except (OSError, UnicodeDecodeError) as err:
         raise LogError(f"{path}: cannot read: {err}") from err
-    lines = text.splitlines()
-    comments = []
-    while lines and lines[0].startswith("#"):
-        comments.append(lines.pop(0)[1:].strip())
     header: dict[str, Any] | None = None
     for c in comments:
         if c.startswith("{"):
@@ -296,10 +412,11 @@ def _load_csv(path: Path) -> Log:
                 header = json.loads(c)
             except ValueError as err:
                 raise LogError(f"{path}: malformed JSON header line: {err}") from err
-    if not lines:
+            if not isinstance(header, dict):
+                raise LogError(f"{path}: malformed JSON header line (not an object)")
+    if not column_line.strip():
         raise LogError(f"{path}: no column header row")
-    rows = list(csv.reader(lines))
-    columns = [c.strip() for c in rows[0]]
+    columns = [c.strip() for c in next(csv.reader([column_line]))]
     if columns[:1] != ["t"]:
         raise LogError(f"{path}: first column must be `t`, got {columns[:1]}")
     groups: dict[str, list[str]] = {}
@@ -309,32 +426,28 @@ def _load_csv(path: Path) -> Log:
             signal, joint = _parse_column(c)
         except ValueError:
             raise LogError(f"{path}: column {c!r} is not `signal[joint]`") from None
-        if signal not in SIGNALS:
+        if signal not in SIGNALS and not signal.startswith(EXTRA):
             raise LogError(
-                f"{path}: unknown signal {signal!r} in column {c!r}; known are {', '.join(SIGNALS)}"
+                f"{path}: unknown signal {signal!r} in column {c!r}; known are {', '.join(SIGNALS)} "
+                f"(and {EXTRA}NAME for extra columns)"
             )
         groups.setdefault(signal, []).append(joint)
         where.setdefault(signal, []).append(col)
-    missing = [s for s in MEASURED if s not in groups]
+    missing = [s for s in REQUIRED if s not in groups]
     if missing:
         raise LogError(f"{path}: missing columns for {', '.join(missing)}")
     joints = groups["q"]
     for signal, js in groups.items():
-        if js != joints:
+        if js != joints and not (signal.startswith(EXTRA) and js == [""]):
             raise LogError(f"{path}: columns of {signal} name joints {js}, those of q name {joints}")
-    body = rows[1:]
-    width = len(columns)
-    values = np.empty((len(body), width))
-    for k, row in enumerate(body):
-        if len(row) != width:
-            raise LogError(f"{path}: line {k + len(comments) + 2} has {len(row)} fields, expected {width}")
-        try:
-            values[k] = [float(x) for x in row]
-        except ValueError as err:
-            raise LogError(f"{path}: line {k + len(comments) + 2}: {err}") from err
+    values = _read_table(path, len(comments) + 1, len(columns), len(comments) + 2)
     arrays: dict[str, np.ndarray] = {"t": values[:, 0]}
+    extra: dict[str, np.ndarray] = {}
     for signal, cols in where.items():
-        arrays[signal] = values[:, cols]
+        if signal.startswith(EXTRA):
+            extra[signal[len(EXTRA) :]] = values[:, cols[0]] if groups[signal] == [""] else values[:, cols]
+        else:
+            arrays[signal] = values[:, cols]
     if header is None:
         # A recorded log: only the columns. dt is the median sample spacing.
         if values.shape[0] < 2:
@@ -352,24 +465,26 @@ def _load_csv(path: Path) -> Log:
             raise LogError(
                 f"{path}: header joint_names {header['joint_names']} differ from the columns {joints}"
             )
-    return _from_header(header, arrays, str(path))
+    return _from_header(header, arrays, str(path), extra)
 
 
-def load_log(path: str | Path) -> Log:
-    """Read a log written by `Log.save` (or a recorded CSV in the same schema).
+#: Readers of the log formats jtfdi knows, by name: `(path, **options) -> Log`.
+_READERS: dict[str, Callable[..., Log]] = {}
+_FORMAT_NOTES: dict[str, str] = {}
 
-    Args:
-        path: a `.npz` or `.csv` file.
 
-    Returns:
-        The log.
+def register_format(name: str, reader: Callable[..., Log], note: str) -> None:
+    """Make `load_log(path, format=name)` call `reader(path, **options)` (for `jtfdi.io` importers)."""
+    _READERS[name] = reader
+    _FORMAT_NOTES[name] = note
 
-    Raises:
-        LogError: missing file, other suffix, malformed content.
-    """
-    path = Path(path)
-    if not path.is_file():
-        raise LogError(f"log file not found: {path}")
+
+def log_formats() -> dict[str, str]:
+    """`{format name: what it reads}` of `load_log`."""
+    return {"jtfdi": "jtfdi's own NPZ or CSV (docs/LOG_FORMAT.md)", **_FORMAT_NOTES}
+
+
+def _load_jtfdi(path: Path) -> Log:
     suffix = path.suffix.lower()
     if suffix == ".npz":
         return _load_npz(path)
@@ -378,14 +493,45 @@ def load_log(path: str | Path) -> Log:
     raise LogError(f"log file must end in .npz or .csv, got {path.name!r}")
 
 
+def load_log(path: str | Path, format: str | None = None, **options: Any) -> Log:
+    """Read a log: jtfdi's own NPZ or CSV, or a robot's log in a known format.
+
+    Args:
+        path: the file (or bag folder).
+        format: `"jtfdi"` (default: `Log.save`'s NPZ or CSV, or a recorded CSV in the
+            same schema) or a name of `log_formats()`, e.g. `"franka"`, `"kinova"`.
+        **options: options of the format's reader.
+
+    Returns:
+        The log.
+
+    Raises:
+        LogError: missing file, unknown format, other suffix, malformed content.
+    """
+    path = Path(path)
+    if not path.exists():
+        raise LogError(f"log file not found: {path}")
+    if format is None or format == "jtfdi":
+        if options:
+            raise LogError(f"jtfdi's own logs take no reader options, got {', '.join(options)}")
+        if not path.is_file():
+            raise LogError(f"log file not found: {path} is a folder")
+        return _load_jtfdi(path)
+    if format not in _READERS:
+        raise LogError(f"unknown log format {format!r}; formats are {', '.join(log_formats())}")
+    return _READERS[format](path, **options)
+
+
 def logs_equal(a: Log, b: Log) -> bool:
     """Whether two logs are identical, arrays bit for bit (NaN-free by construction)."""
     if a.header() != b.header():
         return False
     sa, sb = a.signals(), b.signals()
-    if sa.keys() != sb.keys() or a.t.tobytes() != b.t.tobytes():
+    if sa.keys() != sb.keys() or a.t.tobytes() != b.t.tobytes() or a.extra.keys() != b.extra.keys():
         return False
-    return all(sa[k].tobytes() == sb[k].tobytes() for k in sa)
+    return all(sa[k].tobytes() == sb[k].tobytes() for k in sa) and all(
+        a.extra[k].tobytes() == b.extra[k].tobytes() for k in a.extra
+    )
 
 
 def check_log(robot: Any, log: Any) -> None:
@@ -409,7 +555,13 @@ def check_log(robot: Any, log: Any) -> None:
     if t.ndim != 1 or t.size < 2:
         raise LogError(f"log `t` must be (T,) with T >= 2, got shape {t.shape}")
     for name in ("q", "tau_m", "tau_J"):
-        arr = np.asarray(getattr(log, name), dtype=float)
+        value = getattr(log, name, None)
+        if value is None:
+            raise LogError(
+                f"log has no `{name}`"
+                + ("; the rotor-side observer needs the motor torque" if name == "tau_m" else "")
+            )
+        arr = np.asarray(value, dtype=float)
         if arr.shape != (t.size, robot.n):
             raise LogError(f"log `{name}` must have shape ({t.size}, {robot.n}), got {arr.shape}")
         if not np.all(np.isfinite(arr)):

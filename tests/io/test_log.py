@@ -68,7 +68,7 @@ def test_round_trip_bit_for_bit(robot, tmp_path: Path, suffix: str) -> None:
 def test_csv_layout(robot, tmp_path: Path) -> None:
     log = noisy_log(robot("panda"))
     lines = log.save(tmp_path / "run.csv").read_text().splitlines()
-    assert lines[0] == "# jtfdi-log 1"
+    assert lines[0] == "# jtfdi-log 2"
     header = json.loads(lines[1][2:])
     assert header["robot"] == "panda" and header["dt"] == 1e-3 and len(header["fault_labels"]) == 2
     columns = lines[2].split(",")
@@ -217,3 +217,160 @@ def test_save_rejects_bad_suffix_and_csv_unsafe_names(tmp_path: Path) -> None:
     with pytest.raises(jtfdi.LogError, match=r"must end in .npz or .csv"):
         log.save(tmp_path / "x.json")
     assert_bitwise_equal(log, load_log(log.save(tmp_path / "x.npz")))
+
+
+# ------------------------------------------------------------------ schema version 2
+def test_measured_velocity_extra_columns_and_no_motor_torque_round_trip(tmp_path: Path) -> None:
+    rng = np.random.default_rng(5)
+    t = 0.005 * np.arange(20)
+    z = rng.normal(size=(20, 2))
+    log = Log(
+        t=t,
+        q=z,
+        tau_m=None,
+        tau_J=-z,
+        qd=2 * z,
+        robot="r",
+        joint_names=("a", "b"),
+        dt=0.005,
+        extra={"label": (np.arange(20) % 3 == 0).astype(float), "tau_ext": 3 * z},
+    )
+    assert not log.has_tau_m and log.qd is not None
+    for suffix in (".npz", ".csv"):
+        back = load_log(log.save(tmp_path / f"r{suffix}"))
+        assert logs_equal(log, back), suffix
+        assert back.tau_m is None and sorted(back.extra) == ["label", "tau_ext"]
+        np.testing.assert_array_equal(back.extra["tau_ext"], 3 * z)
+        np.testing.assert_array_equal(back.qd, 2 * z)
+    lines = (tmp_path / "r.csv").read_text().splitlines()
+    assert lines[2].split(",") == [
+        "t",
+        "q[a]",
+        "q[b]",
+        "tau_J[a]",
+        "tau_J[b]",
+        "qd[a]",
+        "qd[b]",
+        "extra.label",
+        "extra.tau_ext[a]",
+        "extra.tau_ext[b]",
+    ]
+
+
+def test_version_1_files_still_read(tmp_path: Path) -> None:
+    header = {"format": "jtfdi-log", "version": 1, "robot": "r", "joint_names": ["j"], "dt": 1.0}
+    z = np.zeros((2, 1))
+    np.savez(tmp_path / "v1.npz", header=json.dumps(header), t=[0.0, 1.0], q=z, tau_m=z, tau_J=z)
+    assert load_log(tmp_path / "v1.npz").tau_m is not None
+    np.savez(tmp_path / "v1b.npz", header=json.dumps(header), t=[0.0, 1.0], q=z, tau_J=z)
+    with pytest.raises(jtfdi.LogError, match=r"missing arrays tau_m \(required in version 1\)"):
+        load_log(tmp_path / "v1b.npz")
+
+
+@pytest.mark.parametrize(
+    ("extra", "match"),
+    [
+        ({"a.b": np.zeros(3)}, r"`extra` names must be non-empty strings"),
+        ({"": np.zeros(3)}, r"`extra` names must be non-empty strings"),
+        ({"x": np.zeros(4)}, r"`extra\['x'\]` must have shape \(3,\) or \(3, 2\), got \(4,\)"),
+        ({"x": ["a", "b", "c"]}, r"`extra\['x'\]` must be numeric"),
+        ([1, 2], r"`extra` must be a mapping"),
+    ],
+)
+def test_bad_extra_columns(extra: object, match: str) -> None:
+    with pytest.raises(jtfdi.LogError, match=match):
+        Log(**_base(extra=extra))
+
+
+def test_truncated_npz_and_headers_of_wrong_types(robot, tmp_path: Path) -> None:
+    good = noisy_log(robot("panda")).save(tmp_path / "good.npz")
+    data = good.read_bytes()
+    (tmp_path / "cut.npz").write_bytes(data[: len(data) // 2])
+    with pytest.raises(jtfdi.LogError, match=r"cut.npz: not a readable .npz file"):
+        load_log(tmp_path / "cut.npz")
+    z = np.zeros((2, 1))
+    for header, match in [
+        ({"format": "jtfdi-log", "version": 2, "robot": 3, "joint_names": ["j"], "dt": 1.0}, r"`robot`"),
+        (
+            {"format": "jtfdi-log", "version": 2, "robot": "r", "joint_names": "j", "dt": 1.0},
+            r"`joint_names`",
+        ),
+        ({"format": "jtfdi-log", "version": 2, "robot": "r", "joint_names": ["j"], "dt": "1"}, r"`dt`"),
+        (
+            {
+                "format": "jtfdi-log",
+                "version": 2,
+                "robot": "r",
+                "joint_names": ["j"],
+                "dt": 1,
+                "metadata": [],
+            },
+            "`metadata`",
+        ),
+    ]:
+        np.savez(tmp_path / "h.npz", header=json.dumps(header), t=[0.0, 1.0], q=z, tau_J=z)
+        with pytest.raises(jtfdi.LogError, match=match):
+            load_log(tmp_path / "h.npz")
+    np.savez(tmp_path / "n.npz", header=np.array([1, 2]), t=[0.0, 1.0], q=z, tau_J=z)
+    with pytest.raises(jtfdi.LogError, match=r"malformed header \(expected a JSON string\)"):
+        load_log(tmp_path / "n.npz")
+    np.savez(
+        tmp_path / "s.npz",
+        header=json.dumps({**header, "metadata": {}}),
+        t=[0.0, 1.0],
+        q=np.array([["a"], ["b"]]),
+        tau_J=z,
+    )
+    with pytest.raises(jtfdi.LogError, match=r"array `q` is not numeric"):
+        load_log(tmp_path / "s.npz")
+
+
+def test_save_is_atomic(robot, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A save that dies half way leaves the previous file intact and no temporary file."""
+    log = noisy_log(robot("panda"))
+    for suffix in (".npz", ".csv"):
+        path = log.save(tmp_path / f"run{suffix}")
+        before = path.read_bytes()
+        real_repr = repr
+
+        def boom(*args: object, **kwargs: object) -> None:
+            raise KeyboardInterrupt
+
+        with monkeypatch.context() as m:
+            if suffix == ".npz":
+                m.setattr(np, "savez", boom)
+            else:
+                m.setattr(Log, "_write_csv", lambda self, fh: (fh.write("t,q[a]\n0.0"), boom()))
+            with pytest.raises(KeyboardInterrupt):
+                log.save(path)
+        assert path.read_bytes() == before
+        assert sorted(p.name for p in tmp_path.iterdir() if p.name.startswith(".")) == []
+        assert real_repr(1.0) == "1.0"
+
+
+def test_save_into_missing_or_read_only_folder(
+    robot, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import os
+
+    log = noisy_log(robot("panda"))
+    with pytest.raises(jtfdi.InputError, match=r"folder .*nodir does not exist"):
+        log.save(tmp_path / "nodir" / "x.npz")
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    # The permission test of the check itself (root ignores mode bits, so they cannot be used here).
+    real_access = os.access
+    monkeypatch.setattr(os, "access", lambda p, mode: False if Path(p) == ro else real_access(p, mode))
+    with pytest.raises(jtfdi.InputError, match=r"folder .*ro is not writable"):
+        log.save(ro / "x.csv")
+    (tmp_path / "d.npz").mkdir()
+    with pytest.raises(jtfdi.InputError, match=r"d.npz is a folder"):
+        log.save(tmp_path / "d.npz")
+
+
+def test_unknown_log_format(tmp_path: Path) -> None:
+    (tmp_path / "x.csv").write_text(GOOD_CSV)
+    with pytest.raises(jtfdi.LogError, match=r"unknown log format 'ros3'; formats are jtfdi"):
+        load_log(tmp_path / "x.csv", format="ros3")
+    with pytest.raises(jtfdi.LogError, match=r"take no reader options"):
+        load_log(tmp_path / "x.csv", topics=["/a"])
