@@ -34,7 +34,7 @@ REQUIRED = ("q", "tau_J")
 OPTIONAL = ("tau_m", "qd")
 MEASURED = ("q", "tau_m", "tau_J", "qd")
 #: Truth a simulation knows and a robot does not, (T, n) each, optional.
-TRUTH = ("q_true", "v_true", "tau_J_true", "f", "f_sensor", "tau_m_noise")
+TRUTH = ("q_true", "v_true", "tau_J_true", "f", "f_sensor", "tau_m_noise", "tau_ext_true")
 SIGNALS = MEASURED + TRUTH
 #: Prefix of the columns (CSV) and arrays (NPZ) that hold `Log.extra`.
 EXTRA = "extra."
@@ -51,6 +51,7 @@ UNITS = {
     "f": "N m",
     "f_sensor": "N m",
     "tau_m_noise": "N m",
+    "tau_ext_true": "N m",
 }
 
 _FORBIDDEN = set(',[]"\n\r#')
@@ -80,6 +81,8 @@ class Log:
         f: (T, n) actuator fault, added to `tau_m` over the sample [N m], or None.
         f_sensor: (T, n) sensor fault, added to the measured `tau_J` [N m], or None.
         tau_m_noise: (T, n) motor-torque noise, added to `tau_m` over the sample [N m], or None.
+        tau_ext_true: (T, n) joint torque of the external forces on the links, `J_c^T F` [N m],
+            or None.
         fault_labels: one label per fault of the run.
         metadata: JSON-serialisable settings of the run. Keys jtfdi reads: `noise_bound`
             (declared bound c_n of unmodelled rotor-side torques [N m]), `q_resolution`
@@ -101,6 +104,7 @@ class Log:
     f: np.ndarray | None = None
     f_sensor: np.ndarray | None = None
     tau_m_noise: np.ndarray | None = None
+    tau_ext_true: np.ndarray | None = None
     fault_labels: tuple[str, ...] = ()
     metadata: Mapping[str, Any] = field(default_factory=dict)
     qd: np.ndarray | None = None
