@@ -10,6 +10,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from .exceptions import JtfdiError
 from .model.registry import known_robots, load
 from .model.robot import Robot, from_urdf
@@ -99,9 +101,17 @@ def parse_fault(text: str) -> Any:
 
 def add_detector_options(parser: argparse.ArgumentParser) -> None:
     """Observer and threshold options, shared by `diagnose` and `view`."""
-    parser.add_argument("--k", type=float, default=10.0, help="observer gain k [1/s] (default 10)")
-    parser.add_argument("--L", type=float, default=10.0, help="observer gain L [1/s] (default 10)")
+    parser.add_argument(
+        "--k", type=float, default=None, help="observer gain k [1/s] (default: designed, see `jtfdi design`)"
+    )
+    parser.add_argument("--L", type=float, default=None, help="observer gain L [1/s] (default: k)")
     parser.add_argument("--alpha", type=float, default=0.1, help="velocity bound [rad/s] (default 0.1)")
+    parser.add_argument(
+        "--thresholds",
+        choices=("cascade", "paper"),
+        default="cascade",
+        help="guaranteed thresholds: per joint (cascade, default) or the paper's eq. (40)",
+    )
     parser.add_argument(
         "--torque-timing",
         choices=("after", "before"),
@@ -110,10 +120,25 @@ def add_detector_options(parser: argparse.ArgumentParser) -> None:
         "loop) that sample's command; default: the log's, else after",
     )
     parser.add_argument(
-        "--q-resolution", type=float, default=0.0, help="encoder resolution [rad] (default 0)"
+        "--q-resolution",
+        type=float,
+        default=None,
+        help="encoder resolution [rad] (default: the log's, else 0)",
     )
     parser.add_argument(
-        "--noise-bound", type=float, default=None, help="c_n [N m] (default: the --noise of the run, else 0)"
+        "--noise-bound", type=float, default=None, help="c_n [N m] (default: the log's declared noise bound)"
+    )
+    parser.add_argument(
+        "--sample-period",
+        type=float,
+        default=None,
+        help="nominal sample period [s] (default: the log's median step)",
+    )
+    parser.add_argument(
+        "--max-gap",
+        type=float,
+        default=None,
+        help="longer steps are gaps: the observer restarts after them [s] (default 3 sample periods)",
     )
 
 
@@ -151,25 +176,39 @@ def _simulate_from_args(robot: Robot, args: argparse.Namespace) -> Any:
         )
 
 
-def _diagnose_from_args(robot: Robot, log: Any, args: argparse.Namespace, noise: float) -> Any:
+def _diagnose_from_args(robot: Robot, log: Any, args: argparse.Namespace) -> Any:
     from .detection.diagnose import diagnose
 
-    bound = noise if args.noise_bound is None else args.noise_bound
-    options: dict[str, Any] = {"q_resolution": args.q_resolution}
-    if args.torque_timing is not None:
-        options["torque_timing"] = args.torque_timing
-    return diagnose(robot, log, k=args.k, L=args.L, alpha=args.alpha, noise_bound=bound, **options)
+    options: dict[str, Any] = {"alpha": args.alpha, "thresholds": args.thresholds}
+    for name in ("k", "L", "noise_bound", "q_resolution", "torque_timing", "sample_period", "max_gap"):
+        value = getattr(args, name)
+        if value is not None:
+            options[name] = value
+    return diagnose(robot, log, **options)
 
 
 def _print_events(d: Any) -> None:
+    c = d.constants
+    gains = f"k = {c.k:.4g} 1/s, L = {', '.join(f'{x:.4g}' for x in np.unique(c.L))} 1/s"
+    why = f"designed ({d.design.limit} limit; `jtfdi design` explains)" if d.design else "given"
+    print(f"{c.kind} thresholds, gains {gains} ({why}); noise bound {c.noise_bound:g} N m")
+    for r in d.restarts:
+        print(f"observer restarted at t = {r.t:.4f} s: {r.reason} ({r.detail})")
     if not d.events:
         print("no fault detected")
     for e in d.events:
         state = "settled" if e.settled else "not settled"
+        revised = f", revises joint {', '.join(map(str, e.supersedes))}" if e.supersedes else ""
         print(
             f"fault on joint {e.joint} ({e.joint_name}) at t = {e.t:.4f} s, "
-            f"f ~ {e.amplitude:.4g} N m ({state}, bound +-{e.amplitude_bound:.3g})"
+            f"f ~ {e.amplitude:.4g} N m ({state}, bound +-{e.amplitude_bound:.3g}){revised}"
         )
+    for ep in d.episodes:
+        if ep.revised:
+            print(
+                f"isolated to joint {ep.joint} ({ep.joint_name}): joint {ep.first_joint} crossed first, "
+                "but a fault never moves the residuals of the joints before it"
+            )
 
 
 class Progress:
@@ -214,23 +253,22 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _saved_run(args: argparse.Namespace) -> tuple[Any, Robot, float]:
-    """The log of `args.log`, its robot (`--robot` or the log's) and its noise bound (or 0)."""
+def _saved_run(args: argparse.Namespace) -> tuple[Any, Robot]:
+    """The log of `args.log` and its robot (`--robot` or the log's)."""
     from .io.log import load_log
 
     log = load_log(args.log)
     args.robot = args.robot or log.robot
     if not args.robot:
         raise JtfdiError(f"{args.log} names no robot: pass --robot NAME or --robot URDF")
-    noise = float(log.metadata.get("noise", {}).get("torque_bound", 0.0))
-    return log, robot_from_args(args), noise
+    return log, robot_from_args(args)
 
 
 def _cmd_diagnose(args: argparse.Namespace) -> int:
     from .views.plots import close
 
-    log, robot, noise = _saved_run(args)
-    d = _diagnose_from_args(robot, log, args, noise)
+    log, robot = _saved_run(args)
+    d = _diagnose_from_args(robot, log, args)
     _print_events(d)
     if args.out:
         out = Path(args.out)
@@ -246,15 +284,14 @@ def _cmd_view(args: argparse.Namespace) -> int:
     if args.log is not None:
         if args.fault:
             raise JtfdiError("--fault applies when view simulates; a saved log already has its faults")
-        log, robot, noise = _saved_run(args)
+        log, robot = _saved_run(args)
     else:
         args.robot = args.robot or "wrist3"
         robot = robot_from_args(args)
         log = _simulate_from_args(robot, args)
-        noise = args.noise
     if not args.html and not args.open:
         raise JtfdiError("view needs --html FILE (static page) or --open (live MeshCat server)")
-    d = _diagnose_from_args(robot, log, args, noise)
+    d = _diagnose_from_args(robot, log, args)
     _print_events(d)
     replay = replay_of(log, d, title=f"{robot.name}: {', '.join(log.fault_labels) or 'no fault'}")
     if args.html:
@@ -290,7 +327,41 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
     robot = robot_from_args(args)
     print(info_text(robot, bounds=not args.no_bounds))
+    if args.rate is not None:
+        print()
+        print(_design_from_args(robot, args).table(robot.joint_names))
     return 0
+
+
+def _design_from_args(robot: Robot, args: argparse.Namespace) -> Any:
+    from .detection.design import design
+
+    if args.rate is None or not args.rate > 0:
+        raise JtfdiError(f"--rate must be a positive sample rate [Hz], got {args.rate!r}")
+    return design(
+        robot,
+        1.0 / args.rate,
+        noise_bound=args.noise_bound,
+        q_resolution=args.q_resolution,
+        alpha=args.alpha,
+        thresholds=args.thresholds,
+    )
+
+
+def _cmd_design(args: argparse.Namespace) -> int:
+    robot = robot_from_args(args)
+    print(_design_from_args(robot, args).table(robot.joint_names))
+    return 0
+
+
+def _add_design_options(p: argparse.ArgumentParser, *, required: bool) -> None:
+    p.add_argument("--rate", type=float, required=required, default=None, help="sample rate [Hz]")
+    p.add_argument("--noise-bound", type=float, default=0.0, help="c_n [N m] (default 0)")
+    p.add_argument("--q-resolution", type=float, default=0.0, help="encoder resolution [rad] (default 0)")
+    p.add_argument("--alpha", type=float, default=0.1, help="velocity bound [rad/s] (default 0.1)")
+    p.add_argument(
+        "--thresholds", choices=("cascade", "paper"), default="cascade", help="guaranteed thresholds"
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -313,7 +384,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_robot_options(p, positional=True)
     p.add_argument("--no-bounds", action="store_true", help="skip the workspace bounds")
+    _add_design_options(p, required=False)
     p.set_defaults(func=_cmd_info)
+
+    p = sub.add_parser(
+        "design",
+        help="design the observer gains for a robot and a sample rate, and print the thresholds",
+        description="Design the observer gains k, L for a robot, a sample rate and a noise bound "
+        "(the rule of jtfdi.design), and print per joint the settled threshold and the minimum "
+        "detectable step fault.",
+        epilog="example: jtfdi design panda --rate 1000 --noise-bound 0.05",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    add_robot_options(p, positional=True)
+    _add_design_options(p, required=True)
+    p.set_defaults(func=_cmd_design)
 
     p = sub.add_parser(
         "simulate",

@@ -15,6 +15,10 @@ through `Detector.update` sample by sample.
 
 from __future__ import annotations
 
+import dataclasses
+import math
+import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,13 +26,13 @@ from typing import Any
 import numpy as np
 from scipy.signal import lfilter
 
-from ..exceptions import InputError
+from ..exceptions import InputError, ModelWarning
 from ..io.log import check_log
 from ..model.kinematics import AxisChain, Tdot_times, solve_T
 from ..model.robot import Robot
-from .events import FaultEvent, events_from_arrays, signature
-from .observer import Detector, foh_matrices
-from .thresholds import ThresholdConstants
+from .design import Design
+from .events import Episode, FaultEvent, episodes_from_arrays, events_from_arrays, settling_time, signature
+from .observer import Detector, Restart, foh_matrices
 
 
 @dataclass(frozen=True)
@@ -45,10 +49,16 @@ class Diagnosis:
         r: (T, n) bool, signatures (eq. 27).
         v: (T, n) observer velocity estimates [rad/s].
         s: (T, n) composite error qd - v with measured velocity, else None [rad/s].
-        events: first sample of each joint's signature, with amplitude estimates.
-        constants: the threshold constants.
+        events: first sample of each joint's signature, with amplitude estimates; an event
+            that revised the isolation of its episode names the joints it `supersedes`.
+        constants: the threshold constants (`CascadeConstants` or the paper's `ThresholdConstants`).
         iterations: fixed-point iterations of the batch solve, the most any block took
             (0: sample by sample).
+        episodes: events grouped in time, each isolated to the lowest joint that fired in it.
+        restarts: where the observer restarted (after gaps in the data or an overflow).
+        design: the gain design when the gains were designed, else None.
+        declared: the detector settings taken from the log's metadata (noise bound,
+            encoder resolution, torque timing).
     """
 
     robot: str
@@ -61,8 +71,12 @@ class Diagnosis:
     v: np.ndarray
     s: np.ndarray | None
     events: tuple[FaultEvent, ...]
-    constants: ThresholdConstants
+    constants: Any
     iterations: int
+    episodes: tuple[Episode, ...] = ()
+    restarts: tuple[Restart, ...] = ()
+    design: Design | None = None
+    declared: Mapping[str, Any] = dataclasses.field(default_factory=dict)
 
     @property
     def residual(self) -> np.ndarray:
@@ -71,8 +85,13 @@ class Diagnosis:
 
     @property
     def isolated_joint(self) -> int | None:
-        """0-based index of the first isolated joint, or None if no event."""
-        return self.events[0].joint if self.events else None
+        """0-based joint the first episode is isolated to (the lowest that fired in it), or None."""
+        return self.episodes[0].joint if self.episodes else None
+
+    @property
+    def gaps(self) -> tuple[Restart, ...]:
+        """The restarts after gaps in the data (steps longer than the detector's `max_gap`)."""
+        return tuple(r for r in self.restarts if r.reason == "gap")
 
     @property
     def ratio(self) -> np.ndarray:
@@ -104,6 +123,40 @@ class Diagnosis:
         return plot_diagnosis(self, path=path, title=title, fault_time=fault_time)
 
 
+def declared_options(log: Any) -> dict[str, Any]:
+    """Detector settings a log declares in its metadata: noise bound, encoder resolution, timing.
+
+    `jtfdi.simulate` records them (`noise_bound` = bounds of the torque-sensor and
+    motor noise, `q_resolution` = 2 pi / encoder counts, `torque_timing`); a recorded
+    log may carry the same keys. Gaussian noise has no bound: its log declares the
+    bounded part only, and this warns.
+    """
+    meta = getattr(log, "metadata", None) or {}
+    out: dict[str, Any] = {}
+    if meta.get("torque_timing") is not None:
+        out["torque_timing"] = meta["torque_timing"]
+    noise = meta.get("noise") if isinstance(meta.get("noise"), Mapping) else {}
+    if meta.get("noise_bound") is not None:
+        out["noise_bound"] = float(meta["noise_bound"])
+    elif noise:
+        out["noise_bound"] = float(noise.get("torque_bound", 0.0)) + float(noise.get("motor_bound", 0.0))
+    if noise and (float(noise.get("torque_std", 0.0)) > 0 or float(noise.get("motor_std", 0.0)) > 0):
+        warnings.warn(
+            "the log's noise is partly Gaussian, which no bound covers: the declared noise bound is "
+            f"its bounded part ({out.get('noise_bound', 0.0):g} N m); pass `noise_bound=` or calibrate",
+            ModelWarning,
+            stacklevel=3,
+        )
+    if meta.get("q_resolution") is not None:
+        out["q_resolution"] = meta["q_resolution"]
+    elif noise and noise.get("encoder_counts") is not None:
+        counts = np.asarray(noise["encoder_counts"], dtype=float)
+        out["q_resolution"] = (
+            (2.0 * math.pi / counts).tolist() if counts.ndim else 2.0 * math.pi / float(counts)
+        )
+    return out
+
+
 def diagnose(
     robot: Robot,
     log: Any,
@@ -116,81 +169,152 @@ def diagnose(
 ) -> Diagnosis:
     """Run the detector over a whole log.
 
+    The log's declared settings (`declared_options`: noise bound, encoder
+    resolution, torque timing) are used unless given here; a log that declares no
+    noise bound and no `noise_bound=` warns that zero noise is assumed. The nominal
+    sample period is the median step of the log; a step longer than the detector's
+    `max_gap` (default 3 periods) is a gap: the observer restarts after it, as the
+    streaming `Detector` does, and `Diagnosis.gaps` lists it. Without `k`, the gains
+    are designed for the log's period and noise (`jtfdi.design`).
+
     Args:
         robot: the robot model (its joints must match the log's).
         log: a `jtfdi.Log` (or any object with `t`, `q`, `tau_m`, `tau_J`, `joint_names`).
-        qd: (T, n) measured joint velocities [rad/s], for `velocity="measured"`.
+        qd: (T, n) measured joint velocities [rad/s], for `velocity="measured"` (default:
+            the log's `qd` when it has one).
         v0: (n,) initial velocity estimate [rad/s] (default 0).
-        batch: use the vectorised solve for regularly sampled logs (False: sample by sample).
+        batch: use the vectorised solve for regularly sampled stretches (False: sample by sample).
         max_iterations: limit of the batch fixed point before falling back to the streaming loop.
         **detector_options: `k`, `L`, `alpha`, `noise_bound`, `velocity`, `q_resolution`,
-            `torque_timing`, ... of `Detector`; `torque_timing` defaults to the log's
-            `metadata["torque_timing"]` when it has one ("after" for `jtfdi.simulate`).
+            `torque_timing`, `thresholds`, `max_gap`, `sample_period`, ... of `Detector`.
 
     Returns:
         The diagnosis.
 
     Raises:
-        LogError: the log does not belong to the robot or is malformed.
+        LogError: the log does not belong to the robot, is malformed, or has no `tau_m`.
         InputError: bad detector options or `qd` of the wrong shape.
     """
     check_log(robot, log)
-    timing = getattr(log, "metadata", {}).get("torque_timing") if hasattr(log, "metadata") else None
-    if timing is not None and "torque_timing" not in detector_options:
-        detector_options = {**detector_options, "torque_timing": timing}
+    declared = {key: value for key, value in declared_options(log).items() if key not in detector_options}
+    options = {**declared, **detector_options}
     t = np.asarray(log.t, dtype=float)
-    if "sample_period" not in detector_options and "sample_torque_bound" not in detector_options:
-        # The log's largest step: the constants are complete before the first sample.
-        detector_options = {**detector_options, "sample_period": float(np.max(np.diff(t)))}
-    det = Detector(robot, **detector_options)
+    steps = np.diff(t)
+    if "sample_period" not in options:
+        options["sample_period"] = float(np.median(steps))
+    det = Detector(robot, **options)
     Q = np.asarray(log.q, dtype=float)
-    # As `Detector.update` computes it (times 1/J), so that batch and streaming see the same input.
     tau_m = np.asarray(log.tau_m, dtype=float)
-    if det.torque_timing == "before":  # each reading pairs with the previous command
-        tau_m = np.vstack([tau_m[:1], tau_m[:-1]])
-    U = (tau_m - np.asarray(log.tau_J, dtype=float)) * (1.0 / robot.J)
+    tau_J = np.asarray(log.tau_J, dtype=float)
     K, n = Q.shape
     if det.velocity == "measured":
         if qd is None:
-            raise InputError("`qd` (T, n) is required with velocity='measured'")
+            qd = getattr(log, "qd", None)
+        if qd is None:
+            raise InputError("`qd` (T, n) is required with velocity='measured' (the log has no `qd`)")
         qd = np.asarray(qd, dtype=float)
         if qd.shape != (K, n) or not np.all(np.isfinite(qd)):
             raise InputError(f"`qd` must be finite with shape ({K}, {n}), got {qd.shape}")
     elif qd is not None:
         raise InputError("`qd` given but velocity is not 'measured'")
-    det.reset(t[0], Q[0], v0)
-    # Regular: every step is the mean step to 1e-12 of it, plus the rounding of the times
-    # themselves (t = t0 + j dt rounded to doubles: steps jitter by an ulp of |t|).
-    dts = np.diff(t)
+    # Segments between gaps; each starts the observer afresh (v = 0 after a gap).
+    cuts = (np.flatnonzero(steps > det.max_gap) + 1).tolist()
+    bounds = list(zip([0, *cuts], [*cuts, K], strict=True))
+    q_tilde = np.empty((K, n))
+    V = np.empty((K, n))
+    threshold = np.empty((K, n))
+    iterations = 0
+    streamed = False
+    for a, b in bounds:
+        if a == 0:
+            det.reset(t[0], Q[0], v0)
+        else:
+            det.restarts.append(
+                Restart(
+                    t=float(t[a]),
+                    reason="gap",
+                    detail=f"{steps[a - 1]:.6g} s without samples after t = {t[a - 1]!r}",
+                )
+            )
+            det.reset(t[a], Q[a])
+        seg = slice(a, b)
+        result = None
+        if batch and b - a > 1 and _regular(t[seg]):
+            # As `Detector.update` computes it (times 1/J), so that batch and streaming see the
+            # same input; with torque_timing="before" each reading pairs with the previous
+            # command (the first one of a segment with its own).
+            tm = tau_m[seg]
+            if det.torque_timing == "before":
+                tm = np.vstack([tm[:1], tm[:-1]])
+            result = _batch(det, t[seg], Q[seg], (tm - tau_J[seg]) * (1.0 / robot.J), max_iterations)
+        if result is None:
+            qt, v, thr = _streaming(
+                det, t[seg], Q[seg], tau_m[seg], tau_J[seg], None if qd is None else qd[seg]
+            )
+            streamed = True
+        else:
+            qt, v, iters = result
+            iterations = max(iterations, iters)
+            thr = det.threshold_schedule(t[seg])
+        q_tilde[seg], V[seg], threshold[seg] = qt, v, thr
+    c = det.constants
+    if qd is None:
+        s = None
+        level = np.abs(q_tilde)
+    else:
+        s = qd - V
+        level = np.abs(s)
+    hmat = level > threshold
+    r = signature(hmat)
+    hold = max(settling_time(det.k, float(Li)) for Li in det.L)
+    events, episodes = episodes_from_arrays(
+        robot.joint_names, hold, t, hmat, events_from_arrays(robot.joint_names, c, t, r, hmat, q_tilde)
+    )
+    return Diagnosis(
+        robot=robot.name,
+        joint_names=robot.joint_names,
+        t=t.copy(),
+        q_tilde=q_tilde,
+        threshold=threshold,
+        h=hmat,
+        r=r,
+        v=V,
+        s=s,
+        events=events,
+        constants=c,
+        iterations=0 if streamed and not iterations else iterations,
+        episodes=episodes,
+        restarts=tuple(det.restarts),
+        design=det.design,
+        declared=declared,
+    )
+
+
+def _regular(t: np.ndarray) -> bool:
+    """Every step is the mean step to 1e-12 of it, plus the rounding of the times themselves.
+
+    (t = t0 + j dt rounded to doubles: steps jitter by an ulp of |t|.)
+    """
+    K = t.size
     h = float((t[-1] - t[0]) / (K - 1))
     tol = 1e-12 * h + 4.0 * float(np.spacing(max(abs(t[0]), abs(t[-1]))))
-    regular = bool(np.all(np.abs(dts - h) <= tol))
-    if batch and regular:
-        result = _batch(det, t, Q, U, qd, max_iterations)
-        if result is not None:
-            return result
-    return _streaming(det, log, qd)
+    return bool(np.all(np.abs(np.diff(t) - h) <= tol))
 
 
-def _streaming(det: Detector, log: Any, qd: np.ndarray | None) -> Diagnosis:
-    K = len(log.t)
+def _streaming(
+    det: Detector, t: np.ndarray, Q: np.ndarray, tau_m: np.ndarray, tau_J: np.ndarray, qd: np.ndarray | None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(q_tilde, v, threshold), each (K, n), of `Detector.update` over the samples (reset done)."""
+    if det.torque_timing == "before":
+        raise AssertionError("diagnose pairs the torques itself")  # pragma: no cover
     steps = [
-        det.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j], None if qd is None else qd[j])
-        for j in range(K)
+        det.update(float(t[j]), Q[j], tau_m[j], tau_J[j], None if qd is None else qd[j])
+        for j in range(t.size)
     ]
-    return Diagnosis(
-        robot=det.robot.name,
-        joint_names=det.robot.joint_names,
-        t=np.asarray(log.t, dtype=float).copy(),
-        q_tilde=np.array([s.q_tilde for s in steps]),
-        threshold=np.array([s.threshold for s in steps]),
-        h=np.array([s.h for s in steps]),
-        r=np.array([s.r for s in steps]),
-        v=np.array([s.v for s in steps]),
-        s=None if qd is None else np.array([s.s for s in steps]),
-        events=tuple(det.events),
-        constants=det.constants,
-        iterations=0,
+    return (
+        np.array([s.q_tilde for s in steps]),
+        np.array([s.v for s in steps]),
+        np.array([s.threshold for s in steps]),
     )
 
 
@@ -206,8 +330,8 @@ def _groups(coefficients: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def _batch(
-    det: Detector, t: np.ndarray, Q: np.ndarray, U: np.ndarray, qd: np.ndarray | None, max_iterations: int
-) -> Diagnosis | None:
+    det: Detector, t: np.ndarray, Q: np.ndarray, U: np.ndarray, max_iterations: int
+) -> tuple[np.ndarray, np.ndarray, int] | None:
     """The observer over a regularly sampled log, block by block, each block a fixed point.
 
     In a block of samples the recursion of `Detector.update` is linear once the
@@ -217,7 +341,8 @@ def _batch(
     The block's last state starts the next block, as the next sample would.
 
     Returns:
-        The diagnosis, or None if a block does not converge in `max_iterations`.
+        (q_tilde, v, iterations), or None if a block does not converge in `max_iterations`
+        or the state becomes non-finite (the streaming loop then restarts where it must).
     """
     robot = det.robot
     K, n = Q.shape
@@ -237,7 +362,9 @@ def _batch(
     # Sample 0, the reset: it only sets the input e.
     q_prev = Q[0].copy()
     Z = chain.axes(q_prev[:, None])
-    e_prev = solve_T(Z, U[:1].T - Tdot_times(Z, v_prev[:, None], inv_N), inv_N)[:, 0] - k2 * q_prev
+    vmax = det.velocity_clip[:, None]
+    v_td = np.clip(v_prev[:, None], -vmax, vmax)
+    e_prev = solve_T(Z, U[:1].T - Tdot_times(Z, v_td, inv_N), inv_N)[:, 0] - k2 * q_prev
     V_out[0] = v_prev
     QT_out[0] = q_prev - qh_prev
     iterations = 0
@@ -258,6 +385,8 @@ def _batch(
                 E = solve_T(Z, Ub, inv_N)
             else:
                 Vp[:, 1:] = V[:, :-1]
+                # The clip of `Detector.update` (it never acts while the thresholds hold).
+                np.clip(Vp, -vmax, vmax, out=Vp)
                 E = solve_T(Z, Ub - Tdot_times(Z, Vp, inv_N), inv_N)
             E -= k2 * Qb
             # w_j = phi w_{j-1} + g0 e_{j-1} + g1 e_j, one call per distinct (phi, g0, g1).
@@ -282,29 +411,6 @@ def _batch(
         V_out[start:stop] = V.T
         QT_out[start:stop] = (Qb - QH).T
         w_prev, e_prev, v_prev, qh_prev, q_prev = W[:, -1], E[:, -1], V[:, -1], QH[:, -1], Qb[:, -1]
-    threshold = det.threshold_schedule(t)
-    c = det.constants
-    q_tilde = QT_out
-    if qd is None:
-        s = None
-        level = np.abs(q_tilde)
-    else:
-        s = qd - V_out
-        level = np.abs(s)
-    hmat = level > threshold
-    r = signature(hmat)
-    events = events_from_arrays(robot.joint_names, c, t, r, hmat, q_tilde)
-    return Diagnosis(
-        robot=robot.name,
-        joint_names=robot.joint_names,
-        t=t.copy(),
-        q_tilde=q_tilde,
-        threshold=threshold,
-        h=hmat,
-        r=r,
-        v=V_out,
-        s=s,
-        events=events,
-        constants=c,
-        iterations=iterations,
-    )
+    if not (np.all(np.isfinite(QT_out)) and np.all(np.isfinite(V_out))):
+        return None
+    return QT_out, V_out, iterations

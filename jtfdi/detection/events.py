@@ -9,11 +9,21 @@ and by the batch `diagnose` (`events_from_arrays`, whole arrays):
   after the event) and closes at the first settled sample where the estimate
   leaves the first settled one by more than twice `amplitude_error` (both lie
   within it of a constant fault: the fault changed or ended) or where a lower
-  joint's `h` fires (another fault took over): `window_breaks`.
+  joint's `h` fires (another fault took over): `window_breaks`;
+- events belong to an episode, which lasts while some `h` has fired within the
+  last `hold` seconds (the slowest settling time). Isolation is the lowest joint
+  whose signature fired in the episode. By eqs. (24)-(26) a fault on joint j
+  never moves the residuals of the joints before j (rows `i < j` of the error
+  dynamics do not contain `f_j`), so with thresholds that hold, `h_i` of an
+  `i < j` cannot fire; a residual of a later joint can cross first, as `f_j`
+  leaks into `s_i` through `T_ij` (with `N_i = 1` and parallel axes,
+  `s_i ~ -s_j`). When a lower joint fires later in the same episode, its event
+  `supersedes` the earlier one and the episode's isolated joint is revised.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -49,6 +59,33 @@ class FaultEvent:
     amplitude_bound: float
     settled: bool
     samples: int
+    supersedes: tuple[int, ...] = ()
+
+
+@dataclass(frozen=True)
+class Episode:
+    """Events close in time, isolated to the lowest joint that fired (the module's rule).
+
+    Attributes:
+        t_start: time of its first event [s].
+        t_end: last time some `h` fired while it was open [s].
+        joint: 0-based index of the isolated joint (the lowest that fired).
+        joint_name: its name.
+        first_joint: the joint of the first event; differs from `joint` when revised.
+        joints: joints of its events, in time order.
+    """
+
+    t_start: float
+    t_end: float
+    joint: int
+    joint_name: str
+    first_joint: int
+    joints: tuple[int, ...]
+
+    @property
+    def revised(self) -> bool:
+        """Whether a lower joint fired after the first event and took the isolation."""
+        return self.joint != self.first_joint
 
 
 def signature(h: np.ndarray) -> np.ndarray:
@@ -109,14 +146,22 @@ class EventTracker:
         constants: the threshold constants (gains, J, amplitude error bounds).
     """
 
-    def __init__(self, joint_names: tuple[str, ...], constants: ThresholdConstants) -> None:
+    def __init__(self, joint_names: tuple[str, ...], constants: Any) -> None:
         self.joint_names = joint_names
         self.constants = constants
         self._settle = [settling_time(constants.k, float(Li)) for Li in constants.L]
+        self.hold = max(self._settle)
         self._open: dict[int, _Window] = {}
+        self._supersedes: dict[int, tuple[int, ...]] = {}
+        self._episodes: list[list] = []  # [t_start, t_end, isolated, first, joints]
 
     def __bool__(self) -> bool:
         return bool(self._open)
+
+    def fired(self, t: float) -> None:
+        """Note that some h fired at `t` (keeps the current episode open)."""
+        if self._episodes and t - self._episodes[-1][1] <= self.hold:
+            self._episodes[-1][1] = t
 
     def update(self, t: float, r: np.ndarray, h: np.ndarray, q_tilde: np.ndarray) -> tuple[FaultEvent, ...]:
         """Open events where r_i fires first; average the amplitudes of the open windows.
@@ -129,6 +174,7 @@ class EventTracker:
             if idx not in self._open:
                 self._open[idx] = _Window(joint=idx, t=t)
                 new.append(idx)
+                self._join_episode(idx, t)
         c = self.constants
         for i, ev in self._open.items():
             if ev.closed:
@@ -143,6 +189,32 @@ class EventTracker:
                 ev.window.append(estimate)
             ev.latest = estimate
         return tuple(self._event(self._open[i]) for i in new)
+
+    def _join_episode(self, joint: int, t: float) -> None:
+        ep = self._episodes[-1] if self._episodes else None
+        if ep is not None and t - ep[1] <= self.hold:
+            if joint < ep[2]:
+                self._supersedes[joint] = (ep[2],)
+                ep[2] = joint
+            ep[4].append(joint)
+            ep[1] = t
+        else:
+            self._episodes.append([t, t, joint, joint, [joint]])
+
+    @property
+    def episodes(self) -> list[Episode]:
+        """Episodes so far, in time order."""
+        return [
+            Episode(
+                t_start=e[0],
+                t_end=e[1],
+                joint=e[2],
+                joint_name=self.joint_names[e[2]],
+                first_joint=e[3],
+                joints=tuple(e[4]),
+            )
+            for e in self._episodes
+        ]
 
     def _event(self, ev: _Window) -> FaultEvent:
         c = self.constants
@@ -159,12 +231,54 @@ class EventTracker:
             amplitude_bound=float(c.amplitude_error[i]),
             settled=settled,
             samples=len(ev.window) if settled else 1,
+            supersedes=self._supersedes.get(i, ()),
         )
 
     @property
     def events(self) -> list[FaultEvent]:
         """Events so far, in time order, with current amplitude estimates."""
         return sorted((self._event(ev) for ev in self._open.values()), key=lambda e: (e.t, e.joint))
+
+
+def episodes_from_arrays(
+    joint_names: tuple[str, ...], hold: float, t: np.ndarray, h: np.ndarray, events: tuple[FaultEvent, ...]
+) -> tuple[tuple[FaultEvent, ...], tuple[Episode, ...]]:
+    """The episodes of a run's events and the events with their `supersedes` (the module's rule).
+
+    The samples where some `h` fires form chains whose consecutive times differ by at
+    most `hold`; the events of one chain form one episode (as `EventTracker` builds them).
+    """
+    fired_t = t[h.any(axis=1)]
+    chain = np.concatenate(([0], np.cumsum(np.diff(fired_t) > hold))) if fired_t.size else np.zeros(0, int)
+    out_events = []
+    episodes: list[list] = []
+    current = -1
+    for ev in events:  # in time order
+        c = int(chain[np.searchsorted(fired_t, ev.t)])
+        if episodes and c == current:
+            ep = episodes[-1]
+            sup: tuple[int, ...] = ()
+            if ev.joint < ep[2]:
+                sup = (ep[2],)
+                ep[2] = ev.joint
+            ep[4].append(ev.joint)
+            out_events.append(dataclasses.replace(ev, supersedes=sup) if sup else ev)
+        else:
+            end = float(fired_t[chain == c][-1])
+            episodes.append([ev.t, end, ev.joint, ev.joint, [ev.joint]])
+            current = c
+            out_events.append(ev)
+    return tuple(out_events), tuple(
+        Episode(
+            t_start=e[0],
+            t_end=e[1],
+            joint=e[2],
+            joint_name=joint_names[e[2]],
+            first_joint=e[3],
+            joints=tuple(e[4]),
+        )
+        for e in episodes
+    )
 
 
 def events_from_arrays(

@@ -26,21 +26,28 @@ strict, because at the reset `l(0) = 0 = |q_tilde(0)|`.
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 from scipy.linalg import expm
 
-from .._checks import check_vector, nonnegative, positive
-from ..exceptions import InputError
+from .._checks import check_vector, finite, nonnegative, positive
+from ..exceptions import InputError, ModelWarning
 from ..model.bounds import Bounds
 from ..model.robot import Robot
-from .events import EventTracker, FaultEvent, signature
-from .thresholds import ThresholdConstants, constants_for_period
+from .design import Design, design
+from .events import Episode, EventTracker, FaultEvent, signature
+from .thresholds import constants_for_period
 
 VELOCITY_MODES = (None, "measured")
+#: Guaranteed thresholds a detector can use (`jtfdi.detection.thresholds`).
+THRESHOLD_KINDS = ("cascade", "paper")
+#: Default `max_gap`, in sample periods.
+GAP_PERIODS = 3.0
 #: When the torque sensor of a sample is read relative to that sample's command.
 TORQUE_TIMINGS = ("after", "before")
 _F64 = np.dtype(np.float64)
@@ -60,6 +67,7 @@ class Step:
         v: (n,) observer velocity estimate [rad/s].
         s: (n,) composite error qd - v with measured velocity, else None [rad/s].
         events: events first raised at this sample.
+        restarted: the observer restarted at this sample (after a gap or an overflow).
     """
 
     t: float
@@ -70,6 +78,7 @@ class Step:
     v: np.ndarray
     s: np.ndarray | None = None
     events: tuple[FaultEvent, ...] = ()
+    restarted: bool = False
 
 
 def _new_step(
@@ -81,10 +90,13 @@ def _new_step(
     v: np.ndarray,
     s: np.ndarray | None,
     events: tuple[FaultEvent, ...],
+    restarted: bool = False,
 ) -> Step:
     """`Step(...)` without the frozen dataclass's per-field `object.__setattr__` (1 us per sample)."""
     step = object.__new__(Step)
-    step.__dict__.update(t=t, q_tilde=q_tilde, threshold=threshold, h=h, r=r, v=v, s=s, events=events)
+    step.__dict__.update(
+        t=t, q_tilde=q_tilde, threshold=threshold, h=h, r=r, v=v, s=s, events=events, restarted=restarted
+    )
     return step
 
 
@@ -152,20 +164,39 @@ def step_map(k: float, L: tuple[float, ...], dt: float) -> np.ndarray:
     return M
 
 
+@dataclass(frozen=True)
+class Restart:
+    """A (re)start of the observer after the first one: why and when.
+
+    Attributes:
+        t: time of the sample the observer restarted at [s].
+        reason: `"gap"` (a step longer than `max_gap` before this sample) or
+            `"non-finite"` (the state overflowed; the sample was absurd).
+        detail: a one-line description (the gap's length, the offending values).
+    """
+
+    t: float
+    reason: str
+    detail: str
+
+
 class Detector:
-    """Streaming fault detector: observer (10), residuals, thresholds (40) and signatures (27).
+    """Streaming fault detector: observer (10), residuals, thresholds and signatures (27).
 
     Args:
         robot: the robot model.
-        k: observer gain k > 0 [1/s].
-        L: observer gains L_i > 0, scalar or (n,) [1/s].
+        k: observer gain k > 0 [1/s]; None (with `L` None): designed by `jtfdi.design`
+            for `sample_period` and `noise_bound` (the design is `Detector.design`).
+        L: observer gains L_i > 0, scalar or (n,) [1/s]; None: `L = k`.
         alpha: joint velocity bound of the fault-free motion, ||qd|| <= alpha [rad/s].
-        noise_bound: c_n >= 0, bound of the norm of every unmodelled rotor-side torque
-            (sensor noise, friction left after compensation) [N m].
-        velocity: None (velocity not measured: residual q_tilde, threshold eq. 40) or
-            "measured" (`update` takes `qd`; residual s = qd - v, threshold eq. 39).
-        sample_period: period used for the discretisation bound c_d [s]; default: the
-            largest step seen so far.
+        noise_bound: c_n >= 0, bound of every unmodelled rotor-side torque on each joint
+            (sensor noise, friction left after compensation) [N m]. None: not declared;
+            zero is assumed, with a `ModelWarning`.
+        velocity: None (velocity not measured: residual q_tilde) or "measured" (`update`
+            takes `qd`; residual s = qd - v).
+        sample_period: nominal sample period [s]: the discretisation bound c_d, the gain
+            design and `max_gap` use it. Default: the first step seen (the constants are
+            then incomplete until the second sample: `constants.complete` is False).
         sample_torque_bound: c_d [N m], overriding the default bound from the period.
         q_resolution: encoder resolution of the measured angles, scalar or (n,) [rad]
             (e.g. 2 pi / counts); its effect on q_tilde is added to the thresholds.
@@ -176,23 +207,30 @@ class Detector:
             `tau_m - tau_J` jumps when it changes: pairing a reading with the command it
             was measured under keeps the discretisation error within `c_d`.
         bounds: workspace bounds (default `robot.bounds()`).
+        thresholds: "cascade" (per-joint bounds of the triangular error dynamics, any k > 0,
+            `jtfdi.detection.thresholds`) or "paper" (eq. (40) corrected, one norm bound).
+        max_gap: a step longer than this is a gap in the data: the observer restarts at the
+            sample after it (`Detector.restarts`) and its thresholds run their start-up
+            again [s]. Default 3 sample periods.
 
     Attributes:
         kinematics: the detector's own `Kinematics` (a Pinocchio Data of its own, so
             detectors of one robot may run in different threads).
+        design: the gain design when the gains were designed, else None.
 
     Raises:
-        InputError: non-positive gains, negative noise bound, wrong shapes.
-        GainError: gains too low for any beta > 0 (ERRATA section 4).
+        InputError: non-positive gains, negative noise bound, wrong shapes; designed gains
+            without a sample period.
+        GainError: paper thresholds with gains too low for any beta > 0 (ERRATA section 4).
     """
 
     def __init__(
         self,
         robot: Robot,
-        k: float = 10.0,
-        L: float | np.ndarray = 10.0,
+        k: float | None = None,
+        L: float | np.ndarray | None = None,
         alpha: float = 0.1,
-        noise_bound: float = 0.0,
+        noise_bound: float | None = None,
         velocity: str | None = None,
         *,
         sample_period: float | None = None,
@@ -200,6 +238,8 @@ class Detector:
         q_resolution: float | np.ndarray = 0.0,
         torque_timing: str = "after",
         bounds: Bounds | None = None,
+        thresholds: str = "cascade",
+        max_gap: float | None = None,
     ) -> None:
         self.robot = robot
         n = robot.n
@@ -208,9 +248,54 @@ class Detector:
         self.velocity = velocity
         if torque_timing not in TORQUE_TIMINGS:
             raise InputError(f"`torque_timing` must be 'after' or 'before', got {torque_timing!r}")
+        if thresholds not in THRESHOLD_KINDS:
+            raise InputError(f"`thresholds` must be one of {', '.join(THRESHOLD_KINDS)}, got {thresholds!r}")
+        self.thresholds = thresholds
         self.torque_timing = torque_timing
         self._before = torque_timing == "before"
+        if noise_bound is None:
+            warnings.warn(
+                "no noise bound declared: the guaranteed thresholds assume zero unmodelled "
+                "rotor-side torque (sensor noise, friction); pass `noise_bound=` [N m]",
+                ModelWarning,
+                stacklevel=2,
+            )
+            noise_bound = 0.0
+        self.noise_bound = nonnegative(noise_bound, "noise_bound")
+        self.alpha = positive(alpha, "alpha")
+        self._period = None if sample_period is None else positive(sample_period, "sample_period")
+        self._fixed_cd = (
+            None if sample_torque_bound is None else nonnegative(sample_torque_bound, "sample_torque_bound")
+        )
+        self._max_gap = None if max_gap is None else positive(max_gap, "max_gap")
+        q_res = np.broadcast_to(np.asarray(q_resolution, dtype=float), (n,)).copy()
+        if not np.all(np.isfinite(q_res) & (q_res >= 0)):
+            raise InputError(
+                f"`q_resolution` must be finite and >= 0, scalar or ({n},), got {q_resolution!r}"
+            )
+        self.q_resolution = q_res
+        self.bounds = bounds if bounds is not None else robot.bounds()
+        self.design: Design | None = None
+        if k is None:
+            if L is not None:
+                raise InputError("`L` given without `k`: give both, `k` alone (L = k), or neither (designed)")
+            if self._period is None:
+                raise InputError(
+                    "the gains are designed for the sample period: pass `sample_period=` [s], "
+                    "or the gains `k=` and `L=`"
+                )
+            self.design = design(
+                robot,
+                self._period,
+                noise_bound=self.noise_bound,
+                q_resolution=self.q_resolution,
+                alpha=self.alpha,
+                thresholds=thresholds,
+                bounds=self.bounds,
+            )
+            k, L = self.design.k, self.design.L
         self.k = positive(k, "k")
+        L = self.k if L is None else L
         L_arr = (
             np.broadcast_to(np.asarray(L, dtype=float), (n,)).copy()
             if np.ndim(L) == 0
@@ -221,19 +306,6 @@ class Detector:
         if not np.all(np.isfinite(L_arr) & (L_arr > 0)):
             raise InputError(f"`L` must be finite and > 0, got {L_arr}")
         self.L = L_arr
-        self.noise_bound = nonnegative(noise_bound, "noise_bound")
-        self.alpha = positive(alpha, "alpha")
-        self._period = None if sample_period is None else positive(sample_period, "sample_period")
-        self._fixed_cd = (
-            None if sample_torque_bound is None else nonnegative(sample_torque_bound, "sample_torque_bound")
-        )
-        q_res = np.broadcast_to(np.asarray(q_resolution, dtype=float), (n,)).copy()
-        if not np.all(np.isfinite(q_res) & (q_res >= 0)):
-            raise InputError(
-                f"`q_resolution` must be finite and >= 0, scalar or ({n},), got {q_resolution!r}"
-            )
-        self.q_resolution = q_res
-        self.bounds = bounds if bounds is not None else robot.bounds()
         self.kinematics = robot.new_kinematics()
         self._Jinv = 1.0 / robot.J
         self._k2 = self.k**2
@@ -243,22 +315,26 @@ class Detector:
         self._map_dt = math.nan
         self._map = np.zeros((4 * n, 7 * n))
         self._L_key = tuple(self.L.tolist())
-        # Constants with c_d of the given period (or 0 until a step is seen).
+        self._vbuf = np.empty(n)
+        self.restarts: list[Restart] = []
         self._use(self.constants_for(self._period))
         self._t0: float | None = None
         self.reset_pending = True
 
     # ---------------------------------------------------------------- constants
-    def constants_for(self, dt: float | None, s0: float | None = None) -> ThresholdConstants:
+    def constants_for(self, dt: float | None, s0: float | np.ndarray | None = None) -> Any:
         """The threshold constants of this detector for a sample period `dt` [s].
 
         Args:
             dt: sample period [s] for the discretisation bound c_d (ignored when
                 `sample_torque_bound` was given; None or 0: c_d = 0).
-            s0: bound of ||s(0)|| [rad/s] (default 2 alpha).
+            s0: bound of the initial composite error (see `constants_for_period`).
+
+        Returns:
+            `CascadeConstants` or `ThresholdConstants` (paper).
 
         Raises:
-            GainError: no beta > 0 exists; the message proposes a `k` that works.
+            GainError: paper thresholds and no beta > 0 exists; the message proposes a `k`.
         """
         return constants_for_period(
             self.bounds,
@@ -271,58 +347,81 @@ class Detector:
             c_d=self._fixed_cd,
             s0=s0,
             q_resolution=self.q_resolution,
+            method=self.thresholds,
+            coupling=self.robot.coupling() if self.thresholds == "cascade" else None,
+            gear_ratio=self.robot.gear_ratio,
         )
 
-    def _use(self, c: ThresholdConstants) -> None:
-        """Put constants in force: the threshold schedule and the event amplitudes follow them."""
+    def _use(self, c: Any) -> None:
+        """Put constants in force: the threshold schedule, the velocity clip and the events follow them."""
         self._constants = c
         self._schedule = c.schedule
+        # The largest |v_i| of any fault-free run, |qd_i| + |s_i| (see `update`).
+        if c.kind == "cascade":
+            self._vmax = self.alpha + self._schedule.velocity_peak
+        else:
+            self._vmax = self._ones * (self.alpha + max(c.rho * c.s0, c.A))
         if hasattr(self, "_events"):
             self._events.constants = c
 
     @property
-    def constants(self) -> ThresholdConstants:
-        """The threshold constants in force (beta, gamma, A, settled thresholds, ...)."""
+    def constants(self) -> Any:
+        """The threshold constants in force (`CascadeConstants` or `ThresholdConstants`).
+
+        Before the sample period is known (no `sample_period`, fewer than two samples)
+        they hold c_d = 0 and `constants.complete` is False.
+        """
         return self._constants
+
+    @property
+    def velocity_clip(self) -> np.ndarray:
+        """(n,) the largest |v_i| a fault-free run can have: `alpha` plus the peak bound of |s_i| [rad/s].
+
+        `update` clips the velocity estimate to it in the `Td(q, v) v` term only.
+        """
+        return self._vmax
+
+    @property
+    def sample_period(self) -> float | None:
+        """The nominal sample period [s]: given, or the first step seen (None before it)."""
+        return self._period
+
+    @property
+    def max_gap(self) -> float:
+        """Steps longer than this restart the observer [s] (inf until the period is known)."""
+        if self._max_gap is not None:
+            return self._max_gap
+        return GAP_PERIODS * self._period if self._period else math.inf
 
     def threshold_schedule(self, t: np.ndarray) -> np.ndarray:
         """(T, n) thresholds `update` gives at sample times `t` (T,) after a reset at `t[0]`.
 
-        Without `sample_period` and `sample_torque_bound`, `update` takes c_d from
-        the largest step seen so far (and 0 at the reset sample): the constants change
-        where that running maximum grows. The detector's state is not changed.
+        Without a sample period the first step of `t` is taken as the nominal one, as
+        `update` does. The detector's state is not changed. No gap may lie inside `t`.
 
         Args:
             t: (T,) strictly increasing sample times [s].
 
         Returns:
-            (T, n) thresholds of q_tilde (eq. 40), or of s with measured velocity (eq. 39).
+            (T, n) thresholds of q_tilde, or of s with measured velocity.
         """
         t = np.asarray(t, dtype=float)
-        tau = t - t[0]
-        measured = self.velocity == "measured"
+        period = self._period if self._period else (float(t[1] - t[0]) if t.size > 1 else None)
         s0 = self._s0 if self._t0 is not None else None
-        if self._fixed_cd is not None or self._period is not None:
-            return self.constants_for(self._period, s0).schedule(tau, measured=measured)
-        out = np.empty((t.size, self.robot.n))
-        out[:1] = self.constants_for(None, s0).schedule(tau[:1], measured=measured)
-        dt_max = np.maximum.accumulate(np.diff(t))  # dt_max[j - 1]: the largest step up to sample j
-        starts = np.r_[0, np.flatnonzero(dt_max[1:] > dt_max[:-1]) + 1]
-        stops = np.r_[starts[1:], dt_max.size]
-        for a, b in zip(starts.tolist(), stops.tolist(), strict=True):
-            schedule = self.constants_for(float(dt_max[a]), s0).schedule
-            out[a + 1 : b + 1] = schedule(tau[a + 1 : b + 1], measured=measured)
-        return out
+        c = self.constants_for(period, s0)
+        return c.schedule(t - t[0], measured=self.velocity == "measured")
 
     # -------------------------------------------------------------------- state
     def reset(self, t0: float, q0: np.ndarray, v0: np.ndarray | None = None) -> None:
         """Start the observer at time t0 with q_hat = q0 (so q_tilde(0) = 0) and v = v0.
 
+        Events and restarts found so far are kept.
+
         Args:
             t0: start time [s].
             q0: (n,) measured joint angles at t0 [rad].
-            v0: (n,) initial velocity estimate [rad/s] (default 0). The
-                thresholds assume ||s(0)|| <= alpha + ||v0|| (2 alpha for ||v0|| <= alpha).
+            v0: (n,) initial velocity estimate [rad/s] (default 0). The thresholds
+                assume |qd_i(0)| <= alpha, so |s_i(0)| <= alpha + |v0_i|.
         """
         n = self.robot.n
         t0 = float(t0)
@@ -346,17 +445,20 @@ class Detector:
         self._x_a1, self._x_q1 = x[2 * n : 3 * n], x[3 * n : 4 * n]
         self._x_state, self._x_qh, self._x_v = x[4 * n :], x[5 * n : 6 * n], x[6 * n :]
         self._has_a = False
-        self._dt_max = 0.0
         self._tau_prev: np.ndarray | None = None  # the previous command, for torque_timing="before"
-        s0 = max(2.0 * self.alpha, self.alpha + float(np.linalg.norm(v0)))
+        if self.thresholds == "cascade":
+            s0: float | np.ndarray = self.alpha + np.abs(v0)
+        else:
+            s0 = max(2.0 * self.alpha, self.alpha + float(np.linalg.norm(v0)))
         self._s0 = s0
         c = self.constants_for(self._period, s0)
-        self._events = EventTracker(self.robot.joint_names, c)
+        if not hasattr(self, "_events"):
+            self._events = EventTracker(self.robot.joint_names, c)
         self._use(c)
         self.reset_pending = False
 
     def _check(
-        self, t: float, q: object, tau_m: object, tau_J: object, qd: object | None
+        self, t: object, q: object, tau_m: object, tau_J: object, qd: object | None
     ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
         """The checks of `update`, each input named in its error (the slow path of `update`)."""
         n = self.robot.n
@@ -369,10 +471,7 @@ class Detector:
             qd = check_vector(qd, n, "qd")
         elif qd is not None:
             raise InputError("`qd` given but the detector was built with velocity=None")
-        t = float(t)
-        if not math.isfinite(t):
-            raise InputError(f"`t` must be finite, got {t!r}")
-        return t, q, tau_m, tau_J, qd
+        return finite(t, "t"), q, tau_m, tau_J, qd
 
     def update(
         self,
@@ -384,8 +483,15 @@ class Detector:
     ) -> Step:
         """Take one sample and return the residual, threshold and signature.
 
-        The first sample after construction (without `reset`) starts the
-        observer there with v = 0.
+        The first sample after construction (without `reset`) starts the observer there
+        with v = 0. A refused sample (wrong shape, non-finite, time not after the previous
+        one) raises and leaves the detector as it was, so the next sample carries on.
+
+        In the `Td(q, v) v` term the velocity estimate is clipped to the largest |v_i|
+        that a fault-free run can have (`alpha` plus the peak of the bound of |s_i|): the
+        clip never acts while the thresholds hold, and keeps an absurd sample (a spike of
+        1e8 N m) from driving the quadratic term to overflow. A state that still becomes
+        non-finite restarts the observer at that sample (`restarts`).
 
         Args:
             t: sample time [s], strictly increasing.
@@ -395,12 +501,10 @@ class Detector:
             qd: (n,) measured joint velocity [rad/s], with velocity="measured" only.
 
         Returns:
-            The step's results.
+            The step's results. Its arrays are fresh or read-only; a caller may keep it.
 
         Raises:
-            InputError: wrong shapes, non-finite values, non-increasing time.
-            GainError: at the first step, when the design value of c_d for that step (no
-                `sample_period` given) leaves no beta > 0; the message gives the k that works.
+            InputError: wrong shapes or types, non-finite values, non-increasing time.
         """
         # Fast path of the input checks (as in `check_vector`): float64 (n,) arrays and one
         # finiteness test over all values. A NaN or inf anywhere makes the sum non-finite; a
@@ -408,7 +512,7 @@ class Detector:
         # exactly and names the offending argument.
         shape = self._shape
         if (
-            isinstance(t, float)
+            type(t) is float
             and qd is None
             and self.velocity is None
             and type(q) is np.ndarray
@@ -422,38 +526,47 @@ class Detector:
             and tau_J.shape == shape
             and math.isfinite(t + sum(q.tolist()) + sum(tau_m.tolist()) + sum(tau_J.tolist()))
         ):
-            t = float(t)
+            pass
         else:
             t, q, tau_m, tau_J, qd = self._check(t, q, tau_m, tau_J, qd)
         if self.reset_pending:
             self.reset(t, q)
+        restarted = False
+        if self._has_a or t != self._t:
+            if not t > self._t:
+                raise InputError(f"`t` must increase: got {t!r} after {self._t!r}")
+            dt = t - self._t
+            if self._period is None:
+                # The first step is the nominal period: c_d and max_gap follow it.
+                self._period = dt
+                self._use(self.constants_for(dt, self._s0))
+            if dt > self.max_gap:
+                self.restarts.append(
+                    Restart(t=t, reason="gap", detail=f"{dt:.6g} s without samples after t = {self._t!r}")
+                )
+                self.reset(t, q)
+                restarted = True
         if self._before:
             # The reading was taken under the previous command (the first one: its own); the
             # latest command is kept once the sample is accepted.
             latest = tau_m
             tau_m = tau_m if self._tau_prev is None else self._tau_prev
+            self._tau_prev = latest.copy()
         kin = self.kinematics
+        u = (tau_m - tau_J) * self._Jinv
+        v_td = np.minimum(self._x_v, self._vmax, out=self._vbuf)
+        np.maximum(v_td, -self._vmax, out=v_td)
         if not self._has_a and t == self._t:
             # First sample at the reset time: it only sets the inputs.
-            self._x_a1[...] = kin.acceleration_input(q, (tau_m - tau_J) * self._Jinv, self._x_v)
+            self._x_a1[...] = kin.acceleration_input(q, u, v_td)
             self._x_q1[...] = q
             self._has_a = True
-            if self._before:
-                self._tau_prev = latest.copy()
-            return self._result(t, q - self._x_qh, self._x_v.copy(), qd)
-        if not t > self._t:
-            raise InputError(f"`t` must increase: got {t!r} after {self._t!r}")
-        if self._before:
-            self._tau_prev = latest.copy()
+            return self._result(t, q - self._x_qh, self._x_v.copy(), qd, restarted)
         dt = t - self._t
-        if dt > self._dt_max:
-            self._dt_max = dt
-            if self._fixed_cd is None and self._period is None:
-                self._use(self.constants_for(dt, self._s0))
         if dt != self._map_dt:  # a regular log comes here once per rounding of its step
             self._map = step_map(self.k, self._L_key, dt)
             self._map_dt = dt
-        a = kin.acceleration_input(q, (tau_m - tau_J) * self._Jinv, self._x_v)
+        a = kin.acceleration_input(q, u, v_td)
         self._x_prev[...] = self._x_latest  # the latest inputs become the previous ones
         if not self._has_a:
             # No input at the reset sample: hold this sample's e there, a0 = a1 - k^2 (q1 - q0).
@@ -462,12 +575,29 @@ class Detector:
         self._x_a1[...] = a
         self._x_q1[...] = q
         out = self._map.dot(self._x)  # (w, q_hat, v, q_tilde), fresh: the Step keeps views of it
+        if not math.isfinite(sum(out.tolist())):
+            # An absurd sample (finite, but beyond what the arithmetic holds): restart here,
+            # without its input; the next sample holds its own input over the interval.
+            worst = float(np.max(np.abs(np.concatenate([tau_m, tau_J]))))
+            self.restarts.append(
+                Restart(
+                    t=t,
+                    reason="non-finite",
+                    detail=f"the state overflowed (largest |torque| {worst:.3g} N m)",
+                )
+            )
+            self.reset(t, q)
+            if self._before:
+                self._tau_prev = latest.copy()
+            return self._result(t, q - self._x_qh, self._x_v.copy(), qd, True)
         n = self._n
         self._x_state[...] = out[: 3 * n]
         self._t = t
-        return self._result(t, out[3 * n :], out[2 * n : 3 * n], qd)
+        return self._result(t, out[3 * n :], out[2 * n : 3 * n], qd, restarted)
 
-    def _result(self, t: float, q_tilde: np.ndarray, v: np.ndarray, qd: np.ndarray | None) -> Step:
+    def _result(
+        self, t: float, q_tilde: np.ndarray, v: np.ndarray, qd: np.ndarray | None, restarted: bool
+    ) -> Step:
         tau = t - self._t0  # type: ignore[operator]
         s = None
         thr: float | np.ndarray
@@ -475,7 +605,7 @@ class Detector:
         if self.velocity == "measured":
             assert qd is not None
             s = qd - v
-            thr = float(schedule.velocity(tau))
+            thr = schedule.velocity(tau)
             threshold = self._ones * thr
             level = np.abs(s)
         elif schedule.uniform:
@@ -488,19 +618,32 @@ class Detector:
             level = np.abs(q_tilde)
         # Strict inequality: at the reset l(0) = 0 = |q_tilde(0)|, which eq. (28)'s ">=" would flag.
         h = level > thr
+        events = self._events
         if True in h.tolist():
             r = signature(h)
-            new_events = self._events.update(t, r, h, q_tilde)
+            events.fired(t)
+            new_events = events.update(t, r, h, q_tilde)
         else:
             r = h
-            new_events = self._events.update(t, r, h, q_tilde) if self._events else ()
-        return _new_step(t, q_tilde, threshold, h, r, v, s, new_events)
+            new_events = events.update(t, r, h, q_tilde) if events else ()
+        return _new_step(t, q_tilde, threshold, h, r, v, s, new_events, restarted)
 
     # ------------------------------------------------------------------- events
     @property
     def events(self) -> list[FaultEvent]:
-        """Events raised since the last reset, in time order, with current amplitude estimates."""
+        """Events raised since construction, in time order, with current amplitude estimates."""
         return self._events.events if hasattr(self, "_events") else []
+
+    @property
+    def episodes(self) -> list[Episode]:
+        """Episodes of events, each isolated to the lowest joint that fired in it (`events.py`)."""
+        return self._events.episodes if hasattr(self, "_events") else []
+
+    @property
+    def isolated_joint(self) -> int | None:
+        """0-based joint of the first episode (revised if a lower joint fired in it), or None."""
+        eps = self.episodes
+        return eps[0].joint if eps else None
 
     @property
     def state(self) -> Mapping[str, np.ndarray]:

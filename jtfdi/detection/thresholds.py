@@ -28,9 +28,10 @@ from functools import cached_property, lru_cache
 from typing import Any
 
 import numpy as np
+from scipy.signal import lfilter
 
 from .._checks import positive
-from ..exceptions import GainError
+from ..exceptions import GainError, InputError
 from ..model.bounds import Bounds
 
 
@@ -76,6 +77,14 @@ class ThresholdConstants:
     J: np.ndarray
     q_resolution: np.ndarray
     q_gain: np.ndarray
+    sample_period: float | None = None
+
+    kind = "paper"
+
+    @property
+    def complete(self) -> bool:
+        """Whether c_d is known (the sample period was, or c_d was given)."""
+        return self.sample_period is not None or self.sample_torque_bound > 0
 
     @property
     def quantisation_term(self) -> np.ndarray:
@@ -345,11 +354,14 @@ def constants_for_period(
     alpha: float,
     noise_bound: float,
     dt: float | None,
-    c_d: float | None = None,
-    s0: float | None = None,
+    c_d: float | np.ndarray | None = None,
+    s0: float | np.ndarray | None = None,
     q_resolution: np.ndarray | float = 0.0,
-) -> ThresholdConstants:
-    """`threshold_constants` with `c_d` from the sample period `dt` (or given as `c_d`).
+    method: str = "paper",
+    coupling: Any = None,
+    gear_ratio: np.ndarray | None = None,
+) -> ThresholdConstants | CascadeConstants:
+    """The constants of the guaranteed thresholds, with `c_d` from the sample period `dt`.
 
     Args:
         bounds: workspace bounds.
@@ -360,28 +372,53 @@ def constants_for_period(
         noise_bound: c_n [N m].
         dt: sample period [s]; None or 0: c_d = 0 (unknown yet).
         c_d: the discretisation bound [N m], overriding the one of `dt`.
-        s0: bound of ||s(0)|| [rad/s] (default 2 alpha).
+        s0: bound of the initial composite error: ||s(0)|| (paper, default 2 alpha) or
+            |s_i(0)| per joint (cascade, default alpha) [rad/s].
         q_resolution: encoder resolution, scalar or (n,) [rad].
+        method: "paper" (eq. 40, `threshold_constants`) or "cascade" (`cascade_constants`).
+        coupling: `Robot.coupling()` (cascade only).
+        gear_ratio: (n,) gear ratios (cascade only).
 
     Returns:
         The constants.
 
     Raises:
-        GainError: no beta > 0 exists; with a sample period, the message proposes the
-            `k` that works with the c_d it brings (c_d grows with k).
+        GainError: paper thresholds and no beta > 0 exists; with a sample period, the
+            message proposes the `k` that works with the c_d it brings (c_d grows with k).
     """
+    if method == "cascade":
+        if coupling is None or gear_ratio is None:
+            raise InputError("cascade thresholds need `coupling` and `gear_ratio`")
+        return cascade_constants(
+            bounds,
+            coupling,
+            J,
+            gear_ratio,
+            k=k,
+            L=L,
+            alpha=alpha,
+            noise_bound=noise_bound,
+            dt=dt,
+            c_d=c_d,
+            s0=None if s0 is None else np.asarray(s0, dtype=float),
+            q_resolution=q_resolution,
+        )
+    if method != "paper":
+        raise InputError(f"`thresholds` must be 'cascade' or 'paper', got {method!r}")
     if c_d is not None:
-        cd = float(c_d)
+        cd = float(np.max(c_d))
     else:
         cd = sample_torque_bound(J, bounds.T_max, alpha, k, L, dt) if dt else 0.0
     options: dict[str, Any] = {
         "alpha": alpha,
         "noise_bound": noise_bound,
-        "s0": s0,
+        "s0": None if s0 is None else float(np.max(s0)),
         "q_resolution": q_resolution,
     }
     try:
-        return threshold_constants(bounds, J, k=k, L=L, sample_torque_bound=cd, **options)
+        c = threshold_constants(bounds, J, k=k, L=L, sample_torque_bound=cd, **options)
+        object.__setattr__(c, "sample_period", float(dt) if dt else None)
+        return c
     except GainError as err:
         if c_d is not None or not dt:
             raise
@@ -401,4 +438,332 @@ def constants_for_period(
             f"range (sqrt(lam_hi/lam_lo) = {math.sqrt(bounds.lam_hi / bounds.lam_lo):.3g}) "
             "for the thresholds of ERRATA section 4"
         )
-        raise GainError(f"gains too low for the sample period {dt:g} s: {hint}") from err
+        raise GainError(
+            f"gains too low for the sample period {dt:g} s: {hint}, or use the per-joint "
+            "thresholds (thresholds='cascade'), which need no region condition"
+        ) from err
+
+
+# ------------------------------------------------------------------------------------------------
+# The cascade bound: per-joint thresholds from the triangular structure of the error dynamics.
+# ------------------------------------------------------------------------------------------------
+#
+# With p = T(q) s (s = qd - v, v the observer's velocity estimate), the plant (5) and the
+# observer (10) give, exactly (tests/detection/test_cascade.py checks it against a simulation):
+#
+#     pd = -k p - Td(q, s) v + J^-1 (f + n)                                          (C1)
+#
+# since d/dt(T qd) = J^-1 (u + f) and d/dt(T v) = J^-1 u - Td(q, s) v + k T s for the observer's
+# input u = tau_m - tau_J, with Td linear in its second argument. Row i of Td(q, s) v is
+# (1/N_i) sum_{j<m<i} s_m v_j z_m . (z_i x z_j): it involves only the joints before i. Bounding
+# |s_m| <= S_m, |v_j| <= |qd_j| + S_j and ||qd|| <= alpha, each row obeys the comparison system
+#
+#     P_i' = -k P_i + g_i(S) + c_i / J_i,     g_i(S) = (1/|N_i|) sum_m S_m (alpha ||G_im.|| + sum_j G_imj S_j)
+#     S_i  = P_i + sum_{l<i} A_il S_l,         A_il = sup |T_il|  (s = T^-1 p, forward substitution)
+#     Q_i' = -L_i Q_i + S_i,  Q_i(0) = 0      (q_tilde' = -L q_tilde + s)
+#
+# with G_imj = sup |z_m . (z_i x z_j)| and c_i >= |n_i| (noise c_n plus discretisation c_d,i).
+# The right sides are nondecreasing in the bounds of the earlier rows and every row is a stable
+# first-order system, so |p_i| <= P_i, |s_i| <= S_i and |q_tilde_i| <= Q_i for all t (comparison
+# lemma, row by row), for any k > 0 and any spread of J: there is no region condition and no
+# GainError. For the lowest-index faulty joint i, rows before i stay fault free, so a constant
+# f_i settles q_tilde_i at f_i / (J_i k L_i) within Q_i(inf) (ERRATA section 5, per joint).
+
+
+def cascade_sample_torque_bound(
+    J: np.ndarray, T_max: float, alpha: float, k: float, L: np.ndarray, dt: float
+) -> np.ndarray:
+    """(n,) per-joint discretisation bound `c_d,i = J_i T_max alpha (k + L_i) dt` [N m].
+
+    The equivalent rotor torque of `sample_torque_bound`, joint by joint: the error of the
+    interpolated inputs is an acceleration `T_max alpha (k + L_i) dt`, which joint i's rotor
+    turns into a torque through its own `J_i`. An engineering bound, as `sample_torque_bound`.
+    """
+    return np.asarray(J, dtype=float) * T_max * alpha * (k + np.asarray(L, dtype=float)) * dt
+
+
+@dataclass(frozen=True)
+class CascadeConstants:
+    """Per-joint guaranteed thresholds of the cascade bound (the comparison system above).
+
+    Attributes:
+        k: observer gain [1/s].
+        L: (n,) observer gains [1/s].
+        alpha: joint velocity bound ||qd|| <= alpha [rad/s].
+        J: (n,) joint-side rotor inertias [kg m^2].
+        gear_ratio: (n,) gear ratios N [-].
+        noise_bound: c_n, bound of every unmodelled rotor-side torque, per joint [N m].
+        sample_torque_bound: (n,) c_d,i, discretisation bound per joint [N m].
+        T_max: bound of ||T|| (for c_d) [-].
+        q_resolution: (n,) encoder resolution [rad].
+        q_gain: (n,) peak gain from an angle error to q_tilde [-].
+        s0: (n,) bound of |s_i(0)| = |qd_i(0) - v_i(0)| [rad/s].
+        A: (n, n) bound of |T_il| below the diagonal [-].
+        G: (n, n, n) bound of |z_m . (z_i x z_j)| at [i, m, j] [-].
+        P_settled: (n,) limit of P_i, the bound of |(T s)_i| [rad/s].
+        S_settled: (n,) limit of S_i, the bound of |s_i| [rad/s].
+        Q_settled: (n,) limit of Q_i, the bound of |q_tilde_i| without quantisation [rad].
+        sample_period: the period c_d was computed for [s] (None: c_d = 0, not known yet).
+    """
+
+    k: float
+    L: np.ndarray
+    alpha: float
+    J: np.ndarray
+    gear_ratio: np.ndarray
+    noise_bound: float
+    sample_torque_bound: np.ndarray
+    T_max: float
+    q_resolution: np.ndarray
+    q_gain: np.ndarray
+    s0: np.ndarray
+    A: np.ndarray
+    G: np.ndarray
+    P_settled: np.ndarray
+    S_settled: np.ndarray
+    Q_settled: np.ndarray
+    sample_period: float | None
+
+    kind = "cascade"
+
+    @property
+    def complete(self) -> bool:
+        """Whether c_d is known (the sample period was)."""
+        return self.sample_period is not None or bool(np.any(self.sample_torque_bound > 0))
+
+    @property
+    def torque_bound(self) -> np.ndarray:
+        """(n,) c_i = c_n + c_d,i, the bound of the unmodelled rotor-side torque of each joint [N m]."""
+        return self.noise_bound + self.sample_torque_bound
+
+    @property
+    def quantisation_term(self) -> np.ndarray:
+        """(n,) part of the threshold from encoder quantisation, q_gain q_resolution / 2 [rad]."""
+        return 0.5 * self.q_gain * self.q_resolution
+
+    @property
+    def settled(self) -> np.ndarray:
+        """(n,) limit of the threshold of q_tilde_i: Q_i(inf) plus the quantisation term [rad]."""
+        return self.Q_settled + self.quantisation_term
+
+    @property
+    def velocity_settled(self) -> np.ndarray:
+        """(n,) limit of the threshold of s_i with measured velocity: S_i(inf) [rad/s]."""
+        return self.S_settled
+
+    @property
+    def amplitude_error(self) -> np.ndarray:
+        """(n,) bound of the error of the estimate J_i k L_i q_tilde_i of a settled step [N m].
+
+        For the lowest-index faulty joint the rows before it stay fault free, so
+        `q_tilde_i` settles at `f_i / (J_i k L_i)` within `Q_i(inf)` plus the quantisation term.
+        """
+        return self.J * self.k * self.L * self.settled
+
+    @property
+    def min_detectable(self) -> np.ndarray:
+        """(n,) smallest step fault guaranteed to be detected and isolated once settled [N m].
+
+        The settled residual `f_i/(J_i k L_i)` minus its error must exceed the settled
+        threshold: `|f_i| > 2 J_i k L_i (Q_i(inf) + quantisation term)`.
+        """
+        return 2.0 * self.amplitude_error
+
+    @cached_property
+    def schedule(self) -> CascadeSchedule:
+        """The thresholds as functions of the time since the reset (see `CascadeSchedule`)."""
+        return CascadeSchedule(self)
+
+    def residual_threshold(self, tau: np.ndarray | float) -> np.ndarray:
+        """(n,) or (T, n) bound Q_i(tau) of |q_tilde_i| plus the quantisation term [rad]."""
+        return self.schedule.residual(tau)
+
+    def velocity_threshold(self, tau: np.ndarray | float) -> np.ndarray:
+        """(n,) or (T, n) bound S_i(tau) of |s_i| (measured velocity) [rad/s]."""
+        return self.schedule.velocity(tau)
+
+
+def _coupling_input(c: CascadeConstants, i: int, S: np.ndarray) -> np.ndarray:
+    """g_i(S) of the comparison system for the bounds S (..., n) of the rows before i."""
+    out = np.zeros(S.shape[:-1])
+    N_i = abs(float(c.gear_ratio[i]))
+    for m in range(1, i):
+        Gm = c.G[i, m, :m]
+        if not np.any(Gm):
+            continue
+        out = out + S[..., m] * (c.alpha * float(np.linalg.norm(Gm)) + S[..., :m] @ Gm)
+    return out / N_i
+
+
+def _settle(c: CascadeConstants) -> tuple[np.ndarray, np.ndarray]:
+    """The fixed point (P, S) of the comparison system at t -> inf, row by row."""
+    n = c.J.size
+    P = np.zeros(n)
+    S = np.zeros(n)
+    for i in range(n):
+        P[i] = (float(_coupling_input(c, i, S)) + float(c.torque_bound[i]) / c.J[i]) / c.k
+        S[i] = P[i] + c.A[i, :i] @ S[:i]
+    return P, S
+
+
+def cascade_constants(
+    bounds: Bounds,
+    coupling: Any,
+    J: np.ndarray,
+    gear_ratio: np.ndarray,
+    *,
+    k: float,
+    L: np.ndarray,
+    alpha: float,
+    noise_bound: float,
+    dt: float | None,
+    c_d: float | np.ndarray | None = None,
+    s0: np.ndarray | None = None,
+    q_resolution: np.ndarray | float = 0.0,
+) -> CascadeConstants:
+    """The per-joint constants of the cascade bound.
+
+    Args:
+        bounds: workspace bounds (`Robot.bounds()`; T_max for c_d).
+        coupling: `Robot.coupling()`, the bounds of |T_il| and of the triple products.
+        J: (n,) joint-side rotor inertias [kg m^2].
+        gear_ratio: (n,) gear ratios [-].
+        k: observer gain [1/s].
+        L: (n,) observer gains [1/s].
+        alpha: joint velocity bound [rad/s].
+        noise_bound: c_n [N m].
+        dt: sample period [s] for c_d (None or 0: c_d = 0, not known yet).
+        c_d: the discretisation bound, scalar or (n,) [N m], overriding the one of `dt`.
+        s0: (n,) bound of |s_i(0)| [rad/s] (default alpha, the observer started at v = 0).
+        q_resolution: encoder resolution, scalar or (n,) [rad].
+    """
+    k = positive(k, "k")
+    alpha = positive(alpha, "alpha")
+    L = np.asarray(L, dtype=float)
+    J = np.asarray(J, dtype=float)
+    n = J.size
+    if c_d is not None:
+        cd = np.broadcast_to(np.asarray(c_d, dtype=float), (n,)).copy()
+    elif dt:
+        cd = cascade_sample_torque_bound(J, bounds.T_max, alpha, k, L, dt)
+    else:
+        cd = np.zeros(n)
+    s0_arr = np.full(n, alpha) if s0 is None else np.broadcast_to(np.asarray(s0, dtype=float), (n,)).copy()
+    c = CascadeConstants(
+        k=k,
+        L=L,
+        alpha=alpha,
+        J=J,
+        gear_ratio=np.asarray(gear_ratio, dtype=float),
+        noise_bound=float(noise_bound),
+        sample_torque_bound=cd,
+        T_max=float(bounds.T_max),
+        q_resolution=np.broadcast_to(np.asarray(q_resolution, dtype=float), (n,)).copy(),
+        q_gain=np.array([quantisation_gain(k, float(Li)) for Li in L]),
+        s0=s0_arr,
+        A=coupling.T_abs(gear_ratio),
+        G=coupling.triple,
+        P_settled=np.zeros(n),
+        S_settled=np.zeros(n),
+        Q_settled=np.zeros(n),
+        sample_period=float(dt) if dt else None,
+    )
+    P, S = _settle(c)
+    object.__setattr__(c, "P_settled", P)
+    object.__setattr__(c, "S_settled", S)
+    object.__setattr__(c, "Q_settled", S / L)
+    return c
+
+
+class CascadeSchedule:
+    """The cascade bounds Q_i(t), S_i(t) of one `CascadeConstants`, tabulated once.
+
+    The comparison system is integrated on a grid of step `h` (a divisor of the
+    sample period when it is known, so that regular samples fall on grid points, and
+    at most 1/(50 max(k, L))): each row as a stable first-order filter of its input held
+    at the larger of its two grid values over each step, rows in cascade order, until
+    `horizon` = 30 / min(k, L) (after which the bounds equal their limits to 1e-12).
+    Between grid points the threshold is the larger of the two neighbours.
+
+    Args:
+        constants: the constants.
+
+    Attributes:
+        h: grid step [s].
+        horizon: time after which the thresholds are their settled values [s].
+        uniform: always False (the thresholds differ joint by joint).
+    """
+
+    uniform = False
+
+    def __init__(self, constants: CascadeConstants) -> None:
+        c = self._c = constants
+        n = c.J.size
+        fast = max(c.k, float(np.max(c.L)))
+        h = 1.0 / (50.0 * fast)
+        if c.sample_period:
+            h = c.sample_period / math.ceil(c.sample_period / h)
+        self.h = h
+        self.horizon = 30.0 / min(c.k, float(np.min(c.L)))
+        M = math.ceil(self.horizon / h) + 1
+        P = np.empty((M, n))
+        S = np.empty((M, n))
+        Q = np.empty((M, n))
+        ek = math.exp(-c.k * h)
+        for i in range(n):
+            u = _coupling_input(c, i, S[:, :i] if i else np.zeros((M, 0))) if i > 1 else np.zeros(M)
+            u = u + float(c.torque_bound[i]) / c.J[i]
+            u_hi = np.maximum(u[:-1], u[1:])
+            p0 = float(c.s0[i] + c.A[i, :i] @ c.s0[:i])
+            # P[j+1] = ek P[j] + (1 - ek)/k u_hi[j]
+            P[0, i] = p0
+            P[1:, i] = lfilter([(1.0 - ek) / c.k], [1.0, -ek], u_hi, zi=[ek * p0])[0]
+            S[:, i] = P[:, i] + S[:, :i] @ c.A[i, :i]
+            eL = math.exp(-float(c.L[i]) * h)
+            s_hi = np.maximum(S[:-1, i], S[1:, i])
+            Q[0, i] = 0.0
+            Q[1:, i] = lfilter([(1.0 - eL) / float(c.L[i])], [1.0, -eL], s_hi, zi=[0.0])[0]
+        self._S = S
+        self._Q = Q + c.quantisation_term
+        self._S_settled = c.S_settled.copy()
+        self._Q_settled = c.settled.copy()
+        self._S_settled.setflags(write=False)
+        self._Q_settled.setflags(write=False)
+        self._last = M - 1
+
+    def _lookup(self, table: np.ndarray, settled: np.ndarray, tau: np.ndarray | float) -> np.ndarray:
+        t = np.asarray(tau, dtype=float)
+        if t.ndim == 0:
+            xs = float(t) / self.h
+            if xs >= self._last:
+                return settled
+            j = int(xs)
+            return table[j].copy() if xs == j else np.maximum(table[j], table[j + 1])
+        x = t / self.h
+        idx = np.minimum(np.floor(x).astype(int), self._last)
+        idx1 = np.minimum(idx + (x > idx), self._last)
+        out = np.maximum(table[idx], table[idx1])
+        out[x >= self._last] = settled
+        return out
+
+    def residual(self, tau: np.ndarray | float) -> np.ndarray:
+        """(n,) or (T, n) thresholds of q_tilde, Q_i(tau) plus the quantisation term [rad]."""
+        return self._lookup(self._Q, self._Q_settled, tau)
+
+    def velocity(self, tau: np.ndarray | float) -> np.ndarray:
+        """(n,) or (T, n) thresholds of s with measured velocity, S_i(tau) [rad/s]."""
+        return self._lookup(self._S, self._S_settled, tau)
+
+    def __call__(self, tau: np.ndarray, *, measured: bool = False) -> np.ndarray:
+        """(T, n) thresholds at times `tau` (T,) after the reset, of q_tilde or of s (measured)."""
+        return self.velocity(tau) if measured else self.residual(tau)
+
+    @property
+    def peak(self) -> np.ndarray:
+        """(n,) largest value of the threshold of q_tilde over all t [rad]."""
+        return np.maximum(self._Q.max(axis=0), self._Q_settled)
+
+    @property
+    def velocity_peak(self) -> np.ndarray:
+        """(n,) largest value of the bound S_i(t) over all t [rad/s]."""
+        return np.maximum(self._S.max(axis=0), self._S_settled)

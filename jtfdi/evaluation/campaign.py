@@ -433,6 +433,7 @@ def prepare_robot(
                     noise_bound=nl.detector_bound,
                     sample_period=config.dt,
                     bounds=bounds,
+                    thresholds="paper",
                 )
             except GainError as err:
                 error = err
@@ -533,7 +534,15 @@ def evaluate_run(
     outcomes: dict[tuple[str, str], _Outcome] = {}
 
     d = diagnose(
-        robot, log, k=k, L=config.L, alpha=config.alpha, noise_bound=nl.detector_bound, bounds=bounds
+        robot,
+        log,
+        k=k,
+        L=config.L,
+        alpha=config.alpha,
+        noise_bound=nl.detector_bound,
+        bounds=bounds,
+        thresholds="paper",
+        sample_period=config.dt,
     )
     after = np.flatnonzero(np.any(d.r, axis=1) & (t >= t0))
     alarm = None if not after.size else (float(t[after[0]]), int(np.argmax(d.r[after[0]])))

@@ -108,7 +108,8 @@ def run_example(
             seed=s.seed + r,
             alpha=s.alpha,
         )
-        d = diagnose(robot, log, k=s.k, L=s.L, alpha=s.alpha, noise_bound=s.noise_bound)
+        # The paper's thresholds, eq. (40) corrected (the per-joint ones are jtfdi's default).
+        d = diagnose(robot, log, k=s.k, L=s.L, alpha=s.alpha, noise_bound=s.noise_bound, thresholds="paper")
         before = d.t < s.t_fault if joint is not None else np.ones(d.t.size, dtype=bool)
         ratio = float(np.max(d.ratio[before][1:])) if before.sum() > 1 else 0.0
         first = d.events[0] if d.events else None

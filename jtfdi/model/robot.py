@@ -17,6 +17,7 @@ from .._checks import check_vector
 from ..exceptions import InputError, ModelWarning, RobotModelError
 from . import rotors as _rotors
 from .bounds import Bounds, workspace_bounds
+from .coupling import CouplingBounds, coupling_bounds
 from .kinematics import AxisChain, Kinematics
 from .urdf import UrdfTree, read_urdf
 
@@ -279,6 +280,23 @@ class Robot:
                 refine=refine,
             )
         return self._bounds_cache[key]
+
+    def coupling(self, *, samples: int = 2048, seed: int = 0) -> CouplingBounds:
+        """Joint-by-joint bounds of the entries of T and Td over the joint limits (cached).
+
+        The per-joint (cascade) thresholds use them; see `jtfdi.model.coupling`.
+
+        Args:
+            samples: number of Sobol samples of q_2..q_{n-1}.
+            seed: seed of the scrambled Sobol sequence.
+        """
+        key = ("coupling", samples, seed)
+        if key not in self._bounds_cache:
+            lo, hi = self.sample_range()
+            self._bounds_cache[key] = coupling_bounds(  # type: ignore[assignment]
+                axes=self.axes_batch, n=self.n, lower=lo, upper=hi, samples=samples, seed=seed
+            )
+        return self._bounds_cache[key]  # type: ignore[return-value]
 
     # ------------------------------------------------------------ visualisation
     def visual_model(self) -> pin.GeometryModel:

@@ -222,6 +222,10 @@ def simulate(
         "controller": _describe(controller, default),
         "alpha": float(alpha) if default else None,
         "noise": noise.to_dict(),
+        # What a detector may assume (jtfdi.diagnose reads them): the bounds of the bounded noise
+        # (sensor and motor, both rotor-side torques), and the encoder resolution.
+        "noise_bound": float(noise.torque_bound + noise.motor_bound),
+        "q_resolution": None if resolution is None else resolution.tolist(),
         "faults": [fault.to_dict(robot) for fault in faults],
         "gear_ratio": robot.gear_ratio.tolist(),
         "rotor_inertia": robot.rotor_inertia.tolist(),

@@ -11,6 +11,8 @@ import jtfdi
 from jtfdi.detection import Detector
 
 K, L, ALPHA = 10.0, 10.0, 0.1
+#: The settings these tests were written for: the paper's thresholds (eq. 40) with k = L = 10.
+PAPER = {"k": 10.0, "L": 10.0, "thresholds": "paper"}
 
 
 def noise_for(r: jtfdi.Robot) -> float:
@@ -36,7 +38,7 @@ def test_wrist_each_joint_isolated_and_settles(wrist: jtfdi.Robot, joint: int) -
         v0=v0,
         seed=10 + joint,
     )
-    d = jtfdi.diagnose(wrist, log, k=K, L=L, alpha=ALPHA, noise_bound=cn)
+    d = jtfdi.diagnose(wrist, log, k=K, L=L, alpha=ALPHA, noise_bound=cn, thresholds="paper")
     before = d.t < 2.0
     assert np.linalg.norm(log.v_true[before], axis=1).max() <= ALPHA
     assert not d.h[before].any(), "no threshold crossed before the fault, start-up included"
@@ -53,14 +55,14 @@ def test_wrist_each_joint_isolated_and_settles(wrist: jtfdi.Robot, joint: int) -
 def test_arms_isolate_twice_min_detectable_and_no_false_alarm(robot, arm_name: str) -> None:
     r = robot(arm_name)
     cn = noise_for(r)
-    det = Detector(r, k=K, L=L, alpha=ALPHA, noise_bound=cn, sample_period=1e-3)
+    det = Detector(r, k=K, L=L, alpha=ALPHA, noise_bound=cn, sample_period=1e-3, thresholds="paper")
     t0 = fault_time(det.constants)
     rng = np.random.default_rng(abs(hash(arm_name)) % 2**32)
     v0 = rng.normal(size=r.n)
     v0 *= 0.015 / np.linalg.norm(v0)
     free = jtfdi.simulate(r, t0 + 1.5, 1e-3, noise=jtfdi.Noise(torque_bound=cn), v0=v0, seed=1)
     assert np.linalg.norm(free.v_true, axis=1).max() <= ALPHA
-    d_free = jtfdi.diagnose(r, free, k=K, L=L, alpha=ALPHA, noise_bound=cn)
+    d_free = jtfdi.diagnose(r, free, k=K, L=L, alpha=ALPHA, noise_bound=cn, thresholds="paper")
     assert not d_free.events, f"false alarm on {arm_name}: {d_free.events}"
     for joint in range(r.n):
         amp = 2.0 * float(det.constants.min_detectable[joint]) * (-1) ** joint
@@ -73,7 +75,7 @@ def test_arms_isolate_twice_min_detectable_and_no_false_alarm(robot, arm_name: s
             v0=v0,
             seed=2 + joint,
         )
-        d = jtfdi.diagnose(r, log, k=K, L=L, alpha=ALPHA, noise_bound=cn)
+        d = jtfdi.diagnose(r, log, k=K, L=L, alpha=ALPHA, noise_bound=cn, thresholds="paper")
         assert d.events, f"{arm_name}: no event for joint {joint}"
         assert d.events[0].joint == joint, f"{arm_name}: fault on {joint} isolated to {d.events[0].joint}"
         assert d.events[0].t >= t0
@@ -85,9 +87,9 @@ def test_streaming_and_batch_agree_sample_for_sample(robot) -> None:
     log = jtfdi.simulate(
         r, 3.0, 1e-3, faults=[jtfdi.StepFault(3, 3.0, 1.0)], noise=jtfdi.Noise(torque_bound=cn), seed=3
     )
-    batch = jtfdi.diagnose(r, log, noise_bound=cn)
+    batch = jtfdi.diagnose(r, log, **PAPER, noise_bound=cn)
     assert batch.iterations > 0
-    det = Detector(r, noise_bound=cn)
+    det = Detector(r, **PAPER, noise_bound=cn)
     steps = [det.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j]) for j in range(len(log.t))]
     np.testing.assert_allclose(np.array([s.q_tilde for s in steps]), batch.q_tilde, rtol=0, atol=1e-12)
     np.testing.assert_allclose(np.array([s.v for s in steps]), batch.v, rtol=0, atol=1e-10)
@@ -110,14 +112,14 @@ def test_sensor_fault_is_seen_like_an_actuator_fault(wrist: jtfdi.Robot) -> None
     # A bias b on the measured tau_J makes tau_m - tau_J = J d/dt(T qd) - b, exactly what an
     # actuator fault f = b gives (eq. 5): isolated to its joint, estimate +b.
     log = jtfdi.simulate(wrist, 4.0, 1e-3, faults=[jtfdi.StepFault(2, 1e-2, 1.5, kind="sensor")], seed=6)
-    d = jtfdi.diagnose(wrist, log, noise_bound=1e-5)
+    d = jtfdi.diagnose(wrist, log, **PAPER, noise_bound=1e-5)
     assert [e.joint for e in d.events] == [2]
     assert d.events[0].amplitude == pytest.approx(1e-2, rel=0.01)
 
 
 def test_diagnosis_plot(tmp_path, wrist: jtfdi.Robot) -> None:
     log = jtfdi.simulate(wrist, 1.0, 1e-3, faults=[jtfdi.StepFault(0, 1e-2, 0.5)], seed=7)
-    d = jtfdi.diagnose(wrist, log, noise_bound=1e-5)
+    d = jtfdi.diagnose(wrist, log, **PAPER, noise_bound=1e-5)
     fig = d.plot(tmp_path / "d.png", fault_time=0.5)
     assert (tmp_path / "d.png").stat().st_size > 10_000
     assert len(fig.axes) == 2 * wrist.n
@@ -197,7 +199,7 @@ def test_batch_in_blocks_agrees_with_streaming(robot, name: str, options: dict, 
 
     r = robot(name)
     cn = noise_for(r)
-    amp = 3.0 * float(Detector(r, noise_bound=cn, sample_period=1e-3).constants.min_detectable[1])
+    amp = 3.0 * float(Detector(r, **PAPER, noise_bound=cn, sample_period=1e-3).constants.min_detectable[1])
     log = jtfdi.simulate(
         r,
         (BLOCK + 900) * 1e-3,
@@ -208,9 +210,9 @@ def test_batch_in_blocks_agrees_with_streaming(robot, name: str, options: dict, 
     )
     log = dataclasses.replace(log, t=log.t + t0)
     qd = log.v_true if options.get("velocity") else None
-    batch = jtfdi.diagnose(r, log, qd=qd, noise_bound=cn, **options)
+    batch = jtfdi.diagnose(r, log, qd=qd, noise_bound=cn, **{**PAPER, **options})
     assert batch.iterations > 0, "the batch solve was not used"
-    det = Detector(r, noise_bound=cn, **options)
+    det = Detector(r, noise_bound=cn, **{**PAPER, **options})
     steps = [
         det.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j], None if qd is None else qd[j])
         for j in range(len(log.t))
@@ -232,8 +234,11 @@ def test_encoder_quantisation_enters_the_threshold(robot) -> None:
     counts = 2**12
     res = 2 * np.pi / counts
     log = jtfdi.simulate(r, 4.0, 1e-3, noise=jtfdi.Noise(encoder_counts=counts), seed=3)
-    assert jtfdi.diagnose(r, log).events, "the quantisation must matter for this test to mean anything"
-    d = jtfdi.diagnose(r, log, q_resolution=res)
+    # The log declares its encoder resolution; q_resolution=0 ignores it.
+    assert jtfdi.diagnose(r, log, **PAPER, q_resolution=0.0).events, (
+        "the quantisation must matter for this test to mean anything"
+    )
+    d = jtfdi.diagnose(r, log, **PAPER, q_resolution=res)
     assert not d.events
     c = d.constants
     np.testing.assert_allclose(c.quantisation_term, 0.5 * res * c.q_gain)
@@ -241,7 +246,7 @@ def test_encoder_quantisation_enters_the_threshold(robot) -> None:
     log = jtfdi.simulate(
         r, 4.0, 1e-3, noise=jtfdi.Noise(encoder_counts=counts), faults=[jtfdi.StepFault(3, amp, 2.0)], seed=3
     )
-    assert [e.joint for e in jtfdi.diagnose(r, log, q_resolution=res).events] == [3]
+    assert [e.joint for e in jtfdi.diagnose(r, log, **PAPER, q_resolution=res).events] == [3]
 
 
 def test_quantisation_gain_against_scipy_impulse() -> None:
@@ -274,29 +279,29 @@ def test_torque_timing_pairs_each_reading_with_its_command(robot) -> None:
     log = jtfdi.simulate(r, 6.0, 1e-3, controller=jtfdi.ComputedTorque(jtfdi.Plant(r), ref), seed=1)
     assert np.linalg.norm(log.v_true, axis=1).max() <= ALPHA
     before = _read_before_command(r, log)
-    good = jtfdi.diagnose(r, log)  # "after", from the metadata
-    good_before = jtfdi.diagnose(r, before)  # "before", from the metadata
-    wrong = jtfdi.diagnose(r, before, torque_timing="after")
+    good = jtfdi.diagnose(r, log, **PAPER)  # "after", from the metadata
+    good_before = jtfdi.diagnose(r, before, **PAPER)  # "before", from the metadata
+    wrong = jtfdi.diagnose(r, before, **PAPER, torque_timing="after")
     assert not good.events and not good_before.events
     np.testing.assert_allclose(good_before.ratio[1:].max(), good.ratio[1:].max(), rtol=0.05)
     assert wrong.ratio[1:].max() > 5 * good.ratio[1:].max()
     # Streaming agrees with the batch for "before" too.
-    det = Detector(r, torque_timing="before")
+    det = Detector(r, **PAPER, noise_bound=0.0, torque_timing="before")
     last = [det.update(before.t[j], before.q[j], before.tau_m[j], before.tau_J[j]) for j in range(300)][-1]
     np.testing.assert_allclose(last.q_tilde, good_before.q_tilde[299], atol=1e-12)
     with pytest.raises(jtfdi.InputError, match="`torque_timing` must be 'after' or 'before'"):
-        Detector(r, torque_timing="during")
+        Detector(r, **PAPER, torque_timing="during")
 
 
 def test_amplitude_window_closes_when_the_fault_ends(wrist: jtfdi.Robot) -> None:
     """A step on [1, 3) s of 0.02 N m: the estimate averages the faulty interval only,
     streaming and batch alike; a later fault on a lower joint closes the first window."""
     log = jtfdi.simulate(wrist, 5.0, 1e-3, faults=[jtfdi.StepFault(2, 0.02, 1.0, t1=3.0)], seed=12)
-    d = jtfdi.diagnose(wrist, log, noise_bound=1e-5)
+    d = jtfdi.diagnose(wrist, log, **PAPER, noise_bound=1e-5)
     (ev,) = d.events
     assert ev.joint == 2 and ev.settled
     assert ev.amplitude == pytest.approx(0.02, rel=0.01) and ev.amplitude_std < 1e-3
-    det = Detector(wrist, noise_bound=1e-5)
+    det = Detector(wrist, **PAPER, noise_bound=1e-5)
     for j in range(len(log.t)):
         det.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j])
     (sev,) = det.events
@@ -305,6 +310,6 @@ def test_amplitude_window_closes_when_the_fault_ends(wrist: jtfdi.Robot) -> None
     two = jtfdi.simulate(
         wrist, 5.0, 1e-3, faults=[jtfdi.StepFault(2, 0.02, 1.0), jtfdi.StepFault(0, 0.02, 3.0)], seed=12
     )
-    d2 = jtfdi.diagnose(wrist, two, noise_bound=1e-5)
+    d2 = jtfdi.diagnose(wrist, two, **PAPER, noise_bound=1e-5)
     assert [e.joint for e in d2.events] == [2, 0]
     assert d2.events[0].amplitude == pytest.approx(0.02, rel=0.01)

@@ -9,6 +9,9 @@ from scipy.integrate import solve_ivp
 import jtfdi
 from jtfdi.detection import Detector, signature
 
+#: The settings these tests were written for: the paper's thresholds (eq. 40) with k = L = 10.
+PAPER = {"k": 10.0, "L": 10.0, "thresholds": "paper"}
+
 
 def analytic_motion(r: jtfdi.Robot, seed: int = 0, q0: np.ndarray | None = None):
     """q(t) = q0 + sum of sines, with (tau_m - tau_J) from eq. (5) and a fault f(t)."""
@@ -50,7 +53,7 @@ def test_discrete_observer_matches_continuous_eq10(wrist: jtfdi.Robot) -> None:
     q0 = motion(0.0)[0]
     t = np.arange(0, 2.0 + 1e-9, 1e-3)
     sol = solve_ivp(rhs, (0, 2.0), np.r_[-k * q0, q0], t_eval=t, rtol=1e-10, atol=1e-12, max_step=1e-3)
-    det = Detector(r, k=k, L=L)
+    det = Detector(r, k=k, L=L, noise_bound=0.0, thresholds="paper")
     qt = []
     for ti in t:
         q, qd, qdd = motion(ti)
@@ -133,11 +136,11 @@ BAD = [
 @pytest.mark.parametrize("case", BAD, ids=[c[0] for c in BAD])
 def test_bad_update_inputs(wrist: jtfdi.Robot, case) -> None:
     with pytest.raises(jtfdi.InputError, match=case[2]):
-        case[1](Detector(wrist))
+        case[1](Detector(wrist, **PAPER, noise_bound=0.0))
 
 
 def test_time_must_increase(wrist: jtfdi.Robot) -> None:
-    det = Detector(wrist)
+    det = Detector(wrist, **PAPER, noise_bound=0.0)
     det.update(0.0, np.zeros(3), np.zeros(3), np.zeros(3))
     det.update(0.001, np.zeros(3), np.zeros(3), np.zeros(3))
     for t in (0.001, 0.0005):
@@ -162,11 +165,11 @@ def test_time_must_increase(wrist: jtfdi.Robot) -> None:
 )
 def test_bad_detector_settings(wrist: jtfdi.Robot, kwargs, match) -> None:
     with pytest.raises(jtfdi.InputError, match=match):
-        Detector(wrist, **kwargs)
+        Detector(wrist, **{**PAPER, "noise_bound": 0.0, **kwargs})
 
 
 def test_measured_velocity_needs_qd(wrist: jtfdi.Robot) -> None:
-    det = Detector(wrist, velocity="measured")
+    det = Detector(wrist, **PAPER, noise_bound=0.0, velocity="measured")
     with pytest.raises(jtfdi.InputError, match="`qd` is required"):
         det.update(0.0, np.zeros(3), np.zeros(3), np.zeros(3))
 
@@ -175,7 +178,8 @@ def test_irregular_sampling_matches_regular(wrist: jtfdi.Robot) -> None:
     """Dropping random samples changes the step but not the observer: residuals agree."""
     log = jtfdi.simulate(wrist, 3.0, 1e-3, faults=[jtfdi.StepFault(1, 1e-2, 1.0)], seed=4)
     keep = np.sort(np.r_[0, np.random.default_rng(0).choice(np.arange(1, len(log.t)), 1500, replace=False)])
-    det_all, det_some = Detector(wrist), Detector(wrist)
+    # Steps of up to several samples here are irregular sampling, not gaps in the data.
+    det_all, det_some = (Detector(wrist, **PAPER, noise_bound=0.0, max_gap=0.1) for _ in range(2))
     full = np.array(
         [det_all.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j]).q_tilde for j in range(len(log.t))]
     )
@@ -191,7 +195,7 @@ def test_convergence_at_least_eq29(robot, arm_name: str) -> None:
     v0 = rng.normal(size=r.n)
     v0 *= 0.02 / np.linalg.norm(v0)
     log = jtfdi.simulate(r, 1.5, 1e-3, v0=v0, seed=5)
-    d = jtfdi.diagnose(r, log, velocity="measured", qd=log.v_true)
+    d = jtfdi.diagnose(r, log, **PAPER, velocity="measured", qd=log.v_true)
     c = d.constants
     s_norm = np.linalg.norm(d.s, axis=1)
     tau = d.t - d.t[0]
@@ -203,7 +207,7 @@ def test_convergence_at_least_eq29(robot, arm_name: str) -> None:
 def test_step_arrays_are_fresh(wrist: jtfdi.Robot) -> None:
     """Writing into a returned Step changes neither the detector nor earlier or later Steps."""
     log = jtfdi.simulate(wrist, 0.5, 1e-3, faults=[jtfdi.StepFault(0, 1e-2, 0.2)], seed=8)
-    clean, scribbled = Detector(wrist, noise_bound=1e-5), Detector(wrist, noise_bound=1e-5)
+    clean, scribbled = Detector(wrist, **PAPER, noise_bound=1e-5), Detector(wrist, **PAPER, noise_bound=1e-5)
     kept, copies = [], []
     for j in range(len(log.t)):
         a = clean.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j])
@@ -227,7 +231,7 @@ def test_step_arrays_are_fresh(wrist: jtfdi.Robot) -> None:
 def test_inputs_other_than_float64_arrays_give_the_same_steps(wrist: jtfdi.Robot) -> None:
     """Lists and float32 arrays take the checked slow path; the results are those of float64 arrays."""
     log = jtfdi.simulate(wrist, 0.05, 1e-3, seed=9)
-    fast, slow = Detector(wrist), Detector(wrist)
+    fast, slow = Detector(wrist, **PAPER, noise_bound=0.0), Detector(wrist, **PAPER, noise_bound=0.0)
     for j in range(len(log.t)):
         a = fast.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j])
         b = slow.update(log.t[j], log.q[j].tolist(), log.tau_m[j].tolist(), log.tau_J[j].tolist())
@@ -249,7 +253,7 @@ def test_one_step_matches_its_definition(wrist: jtfdi.Robot) -> None:
     q0, q1 = r.neutral() + 0.1 * rng.normal(size=3), r.neutral() + 0.1 * rng.normal(size=3)
     v0 = 0.05 * rng.normal(size=3)
     u0, u1 = 1e-3 * rng.normal(size=3), 1e-3 * rng.normal(size=3)  # J^-1 (tau_m - tau_J)
-    det = Detector(r, k=k, L=L)
+    det = Detector(r, k=k, L=L, noise_bound=0.0, thresholds="paper")
     det.reset(0.0, q0, v0)
     det.update(0.0, q0, r.J * u0, np.zeros(3))
     step = det.update(h, q1, r.J * u1, np.zeros(3))
@@ -275,8 +279,8 @@ def test_one_step_matches_its_definition(wrist: jtfdi.Robot) -> None:
 def test_gain_error_hint_accounts_for_the_sample_period(wrist: jtfdi.Robot) -> None:
     """c_d grows with k: the k the message proposes must work, and a little less must not."""
     with pytest.raises(jtfdi.GainError, match=r"raise `k` to about ([0-9.e+]+)") as info:
-        Detector(wrist, k=0.5, noise_bound=1e-4, sample_period=1e-3)
+        Detector(wrist, k=0.5, noise_bound=1e-4, sample_period=1e-3, thresholds="paper")
     k_ok = float(info.value.args[0].split("raise `k` to about ")[1].split()[0])
-    Detector(wrist, k=k_ok * 1.01, noise_bound=1e-4, sample_period=1e-3)
+    Detector(wrist, k=k_ok * 1.01, noise_bound=1e-4, sample_period=1e-3, thresholds="paper")
     with pytest.raises(jtfdi.GainError):
-        Detector(wrist, k=k_ok * 0.9, noise_bound=1e-4, sample_period=1e-3)
+        Detector(wrist, k=k_ok * 0.9, noise_bound=1e-4, sample_period=1e-3, thresholds="paper")

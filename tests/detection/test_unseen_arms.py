@@ -9,6 +9,9 @@ import pytest
 
 import jtfdi
 
+#: The settings these tests were written for: the paper's thresholds (eq. 40) with k = L = 10.
+PAPER = {"k": 10.0, "L": 10.0, "thresholds": "paper"}
+
 
 def _arm(name: str) -> jtfdi.Robot:
     erd = jtfdi.example_robot_data_dir()
@@ -46,11 +49,11 @@ def _arm(name: str) -> jtfdi.Robot:
 def test_unseen_arm_isolates_and_raises_no_false_alarm(name: str) -> None:
     r = _arm(name)
     cn = 0.1 * float(np.max(r.J))
-    c = jtfdi.Detector(r, noise_bound=cn, sample_period=1e-3).constants
+    c = jtfdi.Detector(r, **PAPER, noise_bound=cn, sample_period=1e-3).constants
     t0 = round(max(1.0, 4.0 / c.gamma), 1)
     v0 = np.full(r.n, 0.01 / np.sqrt(r.n))
     free = jtfdi.simulate(r, t0 + 1.2, 1e-3, noise=jtfdi.Noise(torque_bound=cn), v0=v0, seed=1)
-    assert not jtfdi.diagnose(r, free, noise_bound=cn).events
+    assert not jtfdi.diagnose(r, free, **PAPER, noise_bound=cn).events
     for joint in (0, r.n // 2, r.n - 1):
         amp = 2.0 * float(c.min_detectable[joint])
         log = jtfdi.simulate(
@@ -62,5 +65,5 @@ def test_unseen_arm_isolates_and_raises_no_false_alarm(name: str) -> None:
             v0=v0,
             seed=2 + joint,
         )
-        events = jtfdi.diagnose(r, log, noise_bound=cn).events
+        events = jtfdi.diagnose(r, log, **PAPER, noise_bound=cn).events
         assert events and events[0].joint == joint, (name, joint, events)
