@@ -20,10 +20,11 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from .detection.design import Design, design
 from .detection.diagnose import Diagnosis, diagnose
-from .detection.events import FaultEvent
-from .detection.observer import Detector, Step
-from .detection.thresholds import ThresholdConstants
+from .detection.events import Episode, FaultEvent
+from .detection.observer import Detector, Restart, Step
+from .detection.thresholds import CascadeConstants, ThresholdConstants
 from .exceptions import (
     GainError,
     InputError,
@@ -74,10 +75,13 @@ def __getattr__(name: str) -> Any:
 __all__ = [
     "AugmentedModel",
     "Bounds",
+    "CascadeConstants",
     "ComputedTorque",
     "CustomFault",
+    "Design",
     "Detector",
     "Diagnosis",
+    "Episode",
     "FaultEvent",
     "GainError",
     "InputError",
@@ -91,6 +95,7 @@ __all__ = [
     "Plant",
     "RampFault",
     "Replay",
+    "Restart",
     "Robot",
     "RobotFileError",
     "RobotModelError",
@@ -104,6 +109,7 @@ __all__ = [
     "ThresholdConstants",
     "Viewer",
     "__version__",
+    "design",
     "diagnose",
     "example_robot_data_dir",
     "from_urdf",

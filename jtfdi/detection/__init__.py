@@ -1,17 +1,33 @@
 """The detection wing: thresholds, the rotor-side observer, signatures and events, batch diagnosis."""
 
-from .diagnose import Diagnosis, diagnose
-from .events import FaultEvent, settling_time, signature
-from .observer import Detector, Step
-from .thresholds import ThresholdConstants, ThresholdSchedule, threshold_constants
+from .design import Design, design
+from .diagnose import Diagnosis, declared_options, diagnose
+from .events import Episode, FaultEvent, settling_time, signature
+from .observer import Detector, Restart, Step
+from .thresholds import (
+    CascadeConstants,
+    CascadeSchedule,
+    ThresholdConstants,
+    ThresholdSchedule,
+    cascade_constants,
+    threshold_constants,
+)
 
 __all__ = [
+    "CascadeConstants",
+    "CascadeSchedule",
+    "Design",
     "Detector",
     "Diagnosis",
+    "Episode",
     "FaultEvent",
+    "Restart",
     "Step",
     "ThresholdConstants",
     "ThresholdSchedule",
+    "cascade_constants",
+    "declared_options",
+    "design",
     "diagnose",
     "settling_time",
     "signature",

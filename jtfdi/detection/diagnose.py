@@ -233,7 +233,7 @@ def diagnose(
                 Restart(
                     t=float(t[a]),
                     reason="gap",
-                    detail=f"{steps[a - 1]:.6g} s without samples after t = {t[a - 1]!r}",
+                    detail=f"{steps[a - 1]:.6g} s without samples after t = {float(t[a - 1])!r}",
                 )
             )
             det.reset(t[a], Q[a])

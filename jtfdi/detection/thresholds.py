@@ -733,15 +733,22 @@ class CascadeSchedule:
 
     def _lookup(self, table: np.ndarray, settled: np.ndarray, tau: np.ndarray | float) -> np.ndarray:
         t = np.asarray(tau, dtype=float)
+        # A time within 1e-9 of a grid step is on it (sample times carry rounding).
         if t.ndim == 0:
             xs = float(t) / self.h
             if xs >= self._last:
                 return settled
+            j = round(xs)
+            if abs(xs - j) <= 1e-9 * max(1.0, xs):
+                return table[j].copy()
             j = int(xs)
-            return table[j].copy() if xs == j else np.maximum(table[j], table[j + 1])
+            return np.maximum(table[j], table[j + 1])
         x = t / self.h
-        idx = np.minimum(np.floor(x).astype(int), self._last)
-        idx1 = np.minimum(idx + (x > idx), self._last)
+        near = np.round(x)
+        on = np.abs(x - near) <= 1e-9 * np.maximum(1.0, x)
+        lo = np.where(on, near, np.floor(x)).astype(int)
+        idx = np.minimum(lo, self._last)
+        idx1 = np.minimum(np.where(on, lo, lo + 1), self._last)
         out = np.maximum(table[idx], table[idx1])
         out[x >= self._last] = settled
         return out

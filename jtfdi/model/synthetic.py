@@ -21,9 +21,9 @@ from ..exceptions import InputError
 from .robot import Robot, from_urdf
 from .rotors import RotorSpec
 
-#: Gear ratios drawn for the transmissions: harmonic drives of both signs. No direct drive (N = 1)
-#: beside them: a chain mixing N = 1 and N = 100 spans J = N^2 Jr over 1e4, and no gain then
-#: meets ERRATA section 4 (`GainError`; see the README's limitations).
+#: Gear ratios drawn for the transmissions: harmonic drives of both signs. (A chain mixing N = 1
+#: and N = 100 spans J = N^2 Jr over 1e4: the per-joint thresholds handle it, the paper's eq. (40)
+#: does not; pass `gear_ratio=` to `random_chain` for such chains.)
 REDUCTIONS = (50.0, 100.0, -100.0, -50.0)
 
 #: Density of the links' solid boxes [kg/m^3] (aluminium), so masses follow the sizes.
@@ -238,12 +238,13 @@ def random_chain(
     seed: int = 0,
     *,
     rotor_inertia: RotorSpec = 5e-5,
+    gear_ratio: RotorSpec = None,
     parallel_fraction: float = 0.3,
     continuous_fraction: float = 0.0,
 ) -> Robot:
     """The `Robot` of `random_chain_urdf(n, seed=seed, ...)`, through `jtfdi.from_urdf`.
 
-    Gear ratios come from the URDF's transmissions. The file is written to
+    Gear ratios come from the URDF's transmissions unless `gear_ratio` is given. The file is written to
     `<tempdir>/jtfdi-synthetic/`, named by a hash of its text, and kept, so
     that `robot.urdf_path` stays readable and repeated calls reuse it.
 
@@ -251,6 +252,7 @@ def random_chain(
         n: number of joints (>= 1).
         seed: seed of the random generator.
         rotor_inertia: rotor polar inertia `Jr` of every joint [kg m^2] (scalar, sequence or mapping).
+        gear_ratio: gear ratios `N` (scalar, sequence or mapping), instead of the transmissions'.
         parallel_fraction: see `random_chain_urdf`.
         continuous_fraction: see `random_chain_urdf`.
 
@@ -270,4 +272,4 @@ def random_chain(
         with os.fdopen(fd, "w") as fh:
             fh.write(text)
         os.replace(tmp, path)
-    return from_urdf(path, tip="tool", rotor_inertia=rotor_inertia)
+    return from_urdf(path, tip="tool", rotor_inertia=rotor_inertia, gear_ratio=gear_ratio)

@@ -1,0 +1,111 @@
+"""Gain design (jtfdi.design), declared noise, constants complete at construction."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+import jtfdi
+from jtfdi.detection.design import HALF_RISE, MAX_K_DT, MIN_K, TOLERANCE
+
+
+def test_design_rule_noise_limit(robot) -> None:
+    """With noise, k is where the discretisation bound reaches `tolerance` of it on the worst joint."""
+    r = robot("wrist3")
+    d = jtfdi.design(r, 1e-3, noise_bound=1e-4)
+    assert d.limit == "noise"
+    c = d.constants
+    np.testing.assert_allclose(c.sample_torque_bound.max(), TOLERANCE * 1e-4, rtol=1e-9)
+    np.testing.assert_array_equal(d.L, np.full(3, d.k))
+    assert d.delay == pytest.approx(HALF_RISE / d.k)
+    # HALF_RISE: 1 - (1 + x) e^-x = 1/2 (eq. 23 with a double pole reaches half its final value).
+    x = HALF_RISE
+    assert 1 - (1 + x) * math.exp(-x) == pytest.approx(0.5, abs=1e-12)
+
+
+def test_design_rule_sampling_and_slowest_limits(robot) -> None:
+    r = robot("panda")
+    assert jtfdi.design(r, 1e-3, noise_bound=0.0).k == pytest.approx(MAX_K_DT / 1e-3)
+    d250 = jtfdi.design(r, 4e-3, noise_bound=0.05)
+    assert d250.limit == "sampling" and d250.k == pytest.approx(MAX_K_DT / 4e-3)
+    tiny = jtfdi.design(r, 1e-3, noise_bound=1e-9)
+    assert tiny.limit == "slowest" and tiny.k == MIN_K
+
+
+def test_design_minimises_detectable_step_up_to_the_rule(robot) -> None:
+    """Lower gains than designed buy almost no sensitivity (the rule's premise), higher ones cost it."""
+    r = robot("ur5")
+    d = jtfdi.design(r, 1e-3, noise_bound=0.05)
+    md = d.constants.min_detectable
+    slower = jtfdi.Detector(r, k=d.k / 4, noise_bound=0.05, sample_period=1e-3).constants.min_detectable
+    faster = jtfdi.Detector(r, k=d.k * 4, noise_bound=0.05, sample_period=1e-3).constants.min_detectable
+    assert np.all(slower >= md / (1 + TOLERANCE) - 1e-12)
+    assert np.all(faster > md)
+
+
+def test_detector_uses_the_design_when_no_gains_are_given(robot) -> None:
+    r = robot("panda")
+    det = jtfdi.Detector(r, noise_bound=0.05, sample_period=1e-3)
+    assert det.design is not None and det.k == det.design.k
+    assert det.constants.complete and np.all(det.constants.min_detectable > 0)
+    explicit = jtfdi.Detector(r, k=12.0, noise_bound=0.05, sample_period=1e-3)
+    assert explicit.design is None and explicit.k == 12.0 and np.all(explicit.L == 12.0)
+    with pytest.raises(jtfdi.InputError, match=r"designed for the sample period: pass `sample_period="):
+        jtfdi.Detector(r, noise_bound=0.05)
+    with pytest.raises(jtfdi.InputError, match=r"`L` given without `k`"):
+        jtfdi.Detector(r, L=5.0, noise_bound=0.05, sample_period=1e-3)
+
+
+def test_constants_complete_at_construction_or_say_so(robot) -> None:
+    r = robot("wrist3")
+    known = jtfdi.Detector(r, k=10.0, noise_bound=1e-4, sample_period=1e-3)
+    assert known.constants.complete and known.constants.sample_period == 1e-3
+    assert np.all(known.constants.min_detectable > 0) and np.all(known.constants.settled > 0)
+    unknown = jtfdi.Detector(r, k=10.0, noise_bound=0.0)
+    assert not unknown.constants.complete and unknown.constants.sample_period is None
+    z = np.zeros(3)
+    unknown.update(0.0, z, z, z)
+    unknown.update(1e-3, z, z, z)
+    assert unknown.constants.complete and unknown.sample_period == 1e-3
+    assert unknown.max_gap == pytest.approx(3e-3)
+
+
+def test_diagnose_reads_the_declared_noise_and_warns_without_it(robot) -> None:
+    r = robot("panda")
+    log = jtfdi.simulate(r, 0.5, 1e-3, noise=jtfdi.Noise(torque_bound=0.05, encoder_counts=2**18), seed=2)
+    assert log.metadata["noise_bound"] == 0.05
+    d = jtfdi.diagnose(r, log)
+    assert d.constants.noise_bound == 0.05 and d.declared["noise_bound"] == 0.05
+    np.testing.assert_allclose(d.constants.q_resolution, 2 * np.pi / 2**18)
+    assert d.design is not None and d.design.noise_bound == 0.05
+    undeclared = dataclasses.replace(log, metadata={})
+    with pytest.warns(jtfdi.ModelWarning, match=r"no noise bound declared: .*assume zero"):
+        quiet = jtfdi.diagnose(r, undeclared)
+    assert quiet.constants.noise_bound == 0.0
+    gauss = jtfdi.simulate(r, 0.2, 1e-3, noise=jtfdi.Noise(torque_bound=0.01, torque_std=0.01), seed=2)
+    with pytest.warns(jtfdi.ModelWarning, match=r"partly Gaussian, which no bound covers"):
+        jtfdi.diagnose(r, gauss)
+
+
+def test_undeclared_noise_makes_false_alarms_declared_noise_does_not(robot) -> None:
+    """Issue: Baxter-like case; with 0.05 N m noise in the log and no bound, zero noise is assumed."""
+    r = robot("ur5")
+    log = jtfdi.simulate(r, 2.0, 1e-3, noise=jtfdi.Noise(torque_bound=0.05), seed=7)
+    assert not jtfdi.diagnose(r, log).events
+    with pytest.warns(jtfdi.ModelWarning):
+        assert jtfdi.diagnose(r, dataclasses.replace(log, metadata={})).events
+
+
+def test_cli_design_and_info_print_the_gains(capsys: pytest.CaptureFixture[str]) -> None:
+    from jtfdi.cli import main
+
+    assert main(["design", "wrist3", "--rate", "1000", "--noise-bound", "1e-4"]) == 0
+    out = capsys.readouterr().out
+    assert "designed gains: k = 77.25 1/s" in out and "(limit: noise)" in out
+    assert "   0 joint1" in out and "rule: L = k" in out
+    assert main(["info", "wrist3", "--no-bounds", "--rate", "250", "--noise-bound", "1e-4"]) == 0
+    assert "designed gains: k = 19.31 1/s, L = 19.31 1/s (limit: noise)" in capsys.readouterr().out
+    assert main(["design", "wrist3", "--rate", "-5"]) == 2

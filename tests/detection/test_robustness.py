@@ -1,0 +1,139 @@
+"""A detector never goes silently blind: gaps, absurd samples, bad inputs, threads."""
+
+from __future__ import annotations
+
+import dataclasses
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+
+import jtfdi
+
+
+def run(det: jtfdi.Detector, log: jtfdi.Log, rows: np.ndarray | None = None, **changes) -> list:
+    rows = np.arange(len(log.t)) if rows is None else rows
+    out = []
+    for j in rows:
+        tau_J = changes.get("tau_J", {}).get(int(j), log.tau_J[j])
+        out.append(det.update(float(log.t[j]), log.q[j], log.tau_m[j], tau_J))
+    return out
+
+
+@pytest.fixture
+def fault_log(wrist: jtfdi.Robot) -> jtfdi.Log:
+    return jtfdi.simulate(
+        wrist, 4.0, 1e-3, faults=[jtfdi.StepFault(1, 2e-3, 2.5)], noise=jtfdi.Noise(torque_bound=1e-4), seed=3
+    )
+
+
+def test_streaming_gap_restarts_and_stays_as_sensitive(wrist: jtfdi.Robot, fault_log: jtfdi.Log) -> None:
+    """Samples at 0, 1, 2 ms then a 0.5 s gap: no GainError, the observer restarts, the fault is found."""
+    rows = np.r_[np.arange(0, 1000), np.arange(1500, len(fault_log.t))]
+    det = jtfdi.Detector(wrist, k=10.0, noise_bound=1e-4)  # no sample_period: the first step sets it
+    steps = run(det, fault_log, rows)
+    (gap,) = det.restarts
+    assert gap.reason == "gap" and gap.t == pytest.approx(1.5) and "0.501 s without samples" in gap.detail
+    assert steps[1000].restarted and not any(s.restarted for s in steps[:1000])
+    assert [e.joint for e in det.events] == [1] and det.events[0].t > 2.5
+    # As sensitive after the gap as before: the same event time as without the gap, to the delay.
+    full = jtfdi.Detector(wrist, k=10.0, noise_bound=1e-4)
+    run(full, fault_log)
+    assert det.events[0].t == pytest.approx(full.events[0].t, abs=0.02)
+    np.testing.assert_allclose(steps[-1].threshold, full.constants.settled, rtol=1e-6)
+
+
+def test_batch_gap_reported_and_same_events(wrist: jtfdi.Robot, fault_log: jtfdi.Log) -> None:
+    keep = np.r_[np.arange(0, 1000), np.arange(1500, len(fault_log.t))]
+    fields = {
+        f.name: getattr(fault_log, f.name)
+        for f in dataclasses.fields(fault_log)
+        if f.name not in ("metadata", "extra")
+    }
+    gapped = jtfdi.Log(
+        **{
+            k: (v[keep] if isinstance(v, np.ndarray) and v.shape[:1] == fault_log.t.shape else v)
+            for k, v in fields.items()
+        },
+        metadata=fault_log.metadata,
+    )
+    d = jtfdi.diagnose(wrist, gapped, k=10.0)
+    assert [g.t for g in d.gaps] == [pytest.approx(1.5)]
+    assert d.iterations > 0, "both segments through the batch solve"
+    assert d.isolated_joint == 1 and d.events[0].t > 2.5
+    s = d.restarts[0]
+    streamed = jtfdi.Detector(wrist, k=10.0, sample_period=1e-3, noise_bound=1e-4)
+    steps = run(streamed, gapped)
+    assert streamed.restarts == [s]
+    np.testing.assert_allclose(np.array([x.q_tilde for x in steps]), d.q_tilde, atol=1e-12)
+    np.testing.assert_allclose(np.array([x.threshold for x in steps]), d.threshold, rtol=1e-12)
+
+
+@pytest.mark.parametrize("spike", [1e8, 3.4e38])
+def test_one_absurd_sample_while_moving_does_not_blind_the_detector(
+    wrist: jtfdi.Robot, fault_log, spike
+) -> None:
+    """A single tau_J spike (1e8 N m, or 3.4e38) is seen as an event there, and a fault seconds later
+    is still isolated; the state stays finite (the velocity clip in the Td term)."""
+    det = jtfdi.Detector(wrist, k=10.0, noise_bound=1e-4, sample_period=1e-3)
+    steps = run(det, fault_log, tau_J={1000: np.array([0.0, 0.0, spike])})
+    q_tilde = np.array([s.q_tilde for s in steps])
+    assert np.all(np.isfinite(q_tilde))
+    assert [e.joint for e in det.events][:1] == [2] and det.events[0].t == pytest.approx(1.0)
+    assert not steps[-400].h[0] and steps[-1].h[1], "back under its bound, then the fault on joint 1"
+    assert 1 in [e.joint for e in det.events]
+
+
+@pytest.mark.filterwarnings(
+    "ignore:overflow encountered:RuntimeWarning", "ignore:invalid value:RuntimeWarning"
+)
+def test_overflowing_sample_restarts_the_observer_and_says_so(wrist: jtfdi.Robot, fault_log) -> None:
+    det = jtfdi.Detector(wrist, k=10.0, noise_bound=1e-4, sample_period=1e-3)
+    steps = run(det, fault_log, tau_J={1000: np.array([0.0, 1e306, 0.0])})
+    (r,) = det.restarts
+    assert r.reason == "non-finite" and r.t == pytest.approx(1.0) and "1e+306" in r.detail
+    assert steps[1000].restarted
+    assert np.all(np.isfinite([s.q_tilde for s in steps]))
+    assert [e.joint for e in det.events] == [1]
+
+
+@pytest.mark.parametrize(
+    ("t", "q", "match"),
+    [
+        ("abc", np.zeros(3), r"`t` must be a number, got 'abc'"),
+        (None, np.zeros(3), r"`t` must be a number, got None"),
+        (0.0, "abc", r"`q` must be an array of 3 numbers"),
+        (0.0, np.array([1 + 2j, 0, 0]), r"`q` must be real"),
+        (0.0, [1.0, None, 2.0], r"`q` must be|`q` must be finite"),
+        (np.inf, np.zeros(3), r"`t` must be finite"),
+    ],
+)
+def test_bad_samples_are_refused_with_input_errors(wrist: jtfdi.Robot, t, q, match) -> None:
+    det = jtfdi.Detector(wrist, k=10.0, noise_bound=0.0, sample_period=1e-3)
+    with pytest.raises(jtfdi.InputError, match=match):
+        det.update(t, q, np.zeros(3), np.zeros(3))
+    # Refused samples leave the detector as it was: the next good sample carries on.
+    z = np.zeros(3)
+    det.update(0.0, z, z, z)
+    with pytest.raises(jtfdi.InputError):
+        det.update(0.001, z, np.array([np.nan, 0, 0]), z)
+    assert det.update(0.001, z, z, z).t == 0.001
+
+
+def test_threads_sharing_one_robot_equal_serial_bit_for_bit(robot) -> None:
+    r = robot("panda")
+    logs = [
+        jtfdi.simulate(
+            r, 0.5, 1e-3, faults=[jtfdi.StepFault(j, 0.5, 0.2)], noise=jtfdi.Noise(torque_bound=0.05), seed=j
+        )
+        for j in (1, 3, 5)
+    ]
+
+    def one(log: jtfdi.Log) -> np.ndarray:
+        return jtfdi.diagnose(r, log, batch=False).q_tilde
+
+    serial = [one(log) for log in logs]
+    with ThreadPoolExecutor(3) as pool:
+        threaded = list(pool.map(one, logs))
+    for a, b in zip(serial, threaded, strict=True):
+        assert a.tobytes() == b.tobytes()
