@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -128,40 +128,66 @@ def window_breaks(
     return (np.abs(np.asarray(estimate) - first) > 2.0 * bound) | np.asarray(lower_fired, dtype=bool)
 
 
-@dataclass
-class _Window:
-    joint: int
-    t: float
-    window: list[float] = field(default_factory=list)
-    latest: float = math.nan
-    closed: bool = False
-    first: float | None = None
+#: Rows of `EventTracker.state`, one column per joint.
+OPEN, T_OPEN, FIRST, MEAN, M2, COUNT, CLOSED, LATEST = range(8)
+STATE_ROWS = 8
 
 
 class EventTracker:
     """Events of a streaming detector, sample by sample (the module's rule).
 
+    The state is one (8, n) array (`state`, rows `OPEN .. LATEST`): whether joint i has
+    an event, its time, the first settled estimate (NaN until settled), the running
+    mean and sum of squared deviations of the estimates in the window (Welford's
+    update, so nothing grows with the window), their count, whether the window closed,
+    and the latest estimate. `chain_end` holds the last time some h fired in the current
+    episode. The compiled update of the streaming detector writes the same arrays.
+
     Args:
         joint_names: (n,) joint names.
         constants: the threshold constants (gains, J, amplitude error bounds).
+        state: (8, n) array to keep the state in (default: a new one).
+        chain_end: (1,) array for the episode's last firing time (default: a new one).
     """
 
-    def __init__(self, joint_names: tuple[str, ...], constants: Any) -> None:
+    def __init__(
+        self,
+        joint_names: tuple[str, ...],
+        constants: Any,
+        state: np.ndarray | None = None,
+        chain_end: np.ndarray | None = None,
+    ) -> None:
+        n = len(joint_names)
         self.joint_names = joint_names
+        self.state = np.zeros((STATE_ROWS, n)) if state is None else state
+        self.state[:] = 0.0
+        self.state[FIRST] = math.nan
+        self.chain_end = np.full(1, -math.inf) if chain_end is None else chain_end
+        self.chain_end[0] = -math.inf
         self.constants = constants
-        self._settle = [settling_time(constants.k, float(Li)) for Li in constants.L]
-        self.hold = max(self._settle)
-        self._open: dict[int, _Window] = {}
         self._supersedes: dict[int, tuple[int, ...]] = {}
         self._episodes: list[list] = []  # [t_start, t_end, isolated, first, joints]
 
+    @property
+    def constants(self) -> Any:
+        """The threshold constants the estimates and windows use."""
+        return self._constants
+
+    @constants.setter
+    def constants(self, c: Any) -> None:
+        self._constants = c
+        self.settle = np.array([settling_time(c.k, float(Li)) for Li in c.L])
+        self.hold = float(self.settle.max())
+        self.gain = c.J * c.k * c.L  # amplitude_estimate = gain * q_tilde
+        self.limit = 2.0 * np.asarray(c.amplitude_error, dtype=float)  # window_breaks' band
+
     def __bool__(self) -> bool:
-        return bool(self._open)
+        return bool(self.state[OPEN].any())
 
     def fired(self, t: float) -> None:
         """Note that some h fired at `t` (keeps the current episode open)."""
-        if self._episodes and t - self._episodes[-1][1] <= self.hold:
-            self._episodes[-1][1] = t
+        if t - self.chain_end[0] <= self.hold:
+            self.chain_end[0] = t
 
     def update(self, t: float, r: np.ndarray, h: np.ndarray, q_tilde: np.ndarray) -> tuple[FaultEvent, ...]:
         """Open events where r_i fires first; average the amplitudes of the open windows.
@@ -169,75 +195,86 @@ class EventTracker:
         Returns:
             The events opened at this sample.
         """
-        new = []
-        for idx in np.flatnonzero(r).tolist():
-            if idx not in self._open:
-                self._open[idx] = _Window(joint=idx, t=t)
-                new.append(idx)
-                self._join_episode(idx, t)
-        c = self.constants
-        for i, ev in self._open.items():
-            if ev.closed:
-                continue
-            estimate = float(amplitude_estimate(c, i, q_tilde[i]))
-            if t - ev.t >= self._settle[i]:
-                if ev.first is None:
-                    ev.first = estimate
-                if window_breaks(estimate, ev.first, float(c.amplitude_error[i]), bool(h[:i].any())):
-                    ev.closed = True
+        S = self.state
+        new = [i for i in np.flatnonzero(r).tolist() if not S[OPEN, i]]
+        for i in new:
+            self.open(i, t)
+        for i in np.flatnonzero((S[OPEN] == 1.0) & (S[CLOSED] == 0.0)).tolist():
+            estimate = float(self.gain[i] * q_tilde[i])
+            if t - S[T_OPEN, i] >= self.settle[i]:
+                if math.isnan(S[FIRST, i]):
+                    S[FIRST, i] = estimate
+                if window_breaks(estimate, S[FIRST, i], 0.5 * float(self.limit[i]), bool(h[:i].any())):
+                    S[CLOSED, i] = 1.0
                     continue
-                ev.window.append(estimate)
-            ev.latest = estimate
-        return tuple(self._event(self._open[i]) for i in new)
+                S[COUNT, i] += 1.0
+                delta = estimate - S[MEAN, i]
+                S[MEAN, i] += delta / S[COUNT, i]
+                S[M2, i] += delta * (estimate - S[MEAN, i])
+            S[LATEST, i] = estimate
+        return tuple(self.event(i) for i in new)
 
-    def _join_episode(self, joint: int, t: float) -> None:
+    def open(self, joint: int, t: float) -> None:
+        """Open the event of `joint` at `t` and place it in its episode (the module's rule)."""
+        S = self.state
+        S[OPEN, joint] = 1.0
+        S[T_OPEN, joint] = t
+        self.place(joint, t)
+
+    def place(self, joint: int, t: float) -> None:
+        """Put the event of `joint`, opened at `t`, in its episode (the state is already set)."""
         ep = self._episodes[-1] if self._episodes else None
-        if ep is not None and t - ep[1] <= self.hold:
+        if ep is not None and t - self.chain_end[0] <= self.hold:
             if joint < ep[2]:
                 self._supersedes[joint] = (ep[2],)
                 ep[2] = joint
             ep[4].append(joint)
-            ep[1] = t
         else:
+            if ep is not None:
+                ep[1] = float(self.chain_end[0])  # the previous episode ended with its chain
             self._episodes.append([t, t, joint, joint, [joint]])
+        self.chain_end[0] = t
 
     @property
     def episodes(self) -> list[Episode]:
         """Episodes so far, in time order."""
-        return [
-            Episode(
-                t_start=e[0],
-                t_end=e[1],
-                joint=e[2],
-                joint_name=self.joint_names[e[2]],
-                first_joint=e[3],
-                joints=tuple(e[4]),
+        out = []
+        for k, e in enumerate(self._episodes):
+            end = float(self.chain_end[0]) if k == len(self._episodes) - 1 else e[1]
+            out.append(
+                Episode(
+                    t_start=e[0],
+                    t_end=max(e[0], end),
+                    joint=e[2],
+                    joint_name=self.joint_names[e[2]],
+                    first_joint=e[3],
+                    joints=tuple(e[4]),
+                )
             )
-            for e in self._episodes
-        ]
+        return out
 
-    def _event(self, ev: _Window) -> FaultEvent:
-        c = self.constants
-        i = ev.joint
-        settled = len(ev.window) > 0
-        amp = float(np.mean(ev.window)) if settled else ev.latest
-        std = float(np.std(ev.window, ddof=1)) if len(ev.window) > 1 else math.nan
+    def event(self, joint: int) -> FaultEvent:
+        """The event of `joint` with its current amplitude estimate."""
+        S = self.state
+        count = int(S[COUNT, joint])
+        settled = count > 0
         return FaultEvent(
-            joint=i,
-            joint_name=self.joint_names[i],
-            t=ev.t,
-            amplitude=amp,
-            amplitude_std=std,
-            amplitude_bound=float(c.amplitude_error[i]),
+            joint=joint,
+            joint_name=self.joint_names[joint],
+            t=float(S[T_OPEN, joint]),
+            amplitude=float(S[MEAN, joint]) if settled else float(S[LATEST, joint]),
+            amplitude_std=math.sqrt(S[M2, joint] / (count - 1)) if count > 1 else math.nan,
+            amplitude_bound=float(self.constants.amplitude_error[joint]),
             settled=settled,
-            samples=len(ev.window) if settled else 1,
-            supersedes=self._supersedes.get(i, ()),
+            samples=count if settled else 1,
+            supersedes=self._supersedes.get(joint, ()),
         )
 
     @property
     def events(self) -> list[FaultEvent]:
         """Events so far, in time order, with current amplitude estimates."""
-        return sorted((self._event(ev) for ev in self._open.values()), key=lambda e: (e.t, e.joint))
+        opened = np.flatnonzero(self.state[OPEN]).tolist()
+        return sorted((self.event(i) for i in opened), key=lambda e: (e.t, e.joint))
 
 
 def episodes_from_arrays(

@@ -38,7 +38,9 @@ from scipy.linalg import expm
 from .._checks import check_vector, finite, nonnegative, positive
 from ..exceptions import InputError, ModelWarning
 from ..model.bounds import Bounds
+from ..model.kinematics import AxisChain
 from ..model.robot import Robot
+from . import _kernel
 from .design import Design, design
 from .events import Episode, EventTracker, FaultEvent, signature
 from .thresholds import constants_for_period
@@ -46,6 +48,8 @@ from .thresholds import constants_for_period
 VELOCITY_MODES = (None, "measured")
 #: Guaranteed thresholds a detector can use (`jtfdi.detection.thresholds`).
 THRESHOLD_KINDS = ("cascade", "paper")
+#: Implementations of the per-sample step (`_kernel` is the compiled one).
+KERNELS = ("auto", "numba", "python")
 #: Default `max_gap`, in sample periods.
 GAP_PERIODS = 3.0
 #: When the torque sensor of a sample is read relative to that sample's command.
@@ -133,6 +137,12 @@ def foh_matrices(k: float, L: np.ndarray, dt: float) -> np.ndarray:
 
 
 @lru_cache(maxsize=256)
+def _foh_cached(k: float, L: tuple[float, ...], dt: float) -> np.ndarray:
+    """`foh_matrices` for a step, cached (a regular log needs a few, the compiled step reads them)."""
+    return foh_matrices(k, np.array(L), dt)
+
+
+@lru_cache(maxsize=256)
 def step_map(k: float, L: tuple[float, ...], dt: float) -> np.ndarray:
     """The linear part of one observer step of `dt` as a single (4n, 7n) matrix (cached).
 
@@ -212,6 +222,10 @@ class Detector:
         max_gap: a step longer than this is a gap in the data: the observer restarts at the
             sample after it (`Detector.restarts`) and its thresholds run their start-up
             again [s]. Default 3 sample periods.
+        kernel: "auto" (the compiled step when numba is installed and the detector uses
+            the cascade thresholds without measured velocity, else the reference),
+            "numba" (that step, or an error if it cannot run) or "python" (the reference:
+            Pinocchio kinematics and numpy, which the compiled step is tested against).
 
     Attributes:
         kinematics: the detector's own `Kinematics` (a Pinocchio Data of its own, so
@@ -240,6 +254,7 @@ class Detector:
         bounds: Bounds | None = None,
         thresholds: str = "cascade",
         max_gap: float | None = None,
+        kernel: str = "auto",
     ) -> None:
         self.robot = robot
         n = robot.n
@@ -317,6 +332,26 @@ class Detector:
         self._L_key = tuple(self.L.tolist())
         self._vbuf = np.empty(n)
         self.restarts: list[Restart] = []
+        if kernel not in KERNELS:
+            raise InputError(f"`kernel` must be one of {', '.join(KERNELS)}, got {kernel!r}")
+        compiled = thresholds == "cascade" and velocity is None
+        if kernel == "numba" and not (compiled and _kernel.AVAILABLE):
+            raise InputError(
+                "kernel='numba' needs numba installed (`pip install numba`), the cascade thresholds "
+                "and velocity=None; use kernel='python' or 'auto'"
+            )
+        self.kernel = "numba" if kernel != "python" and compiled and _kernel.AVAILABLE else "python"
+        # One workspace for the compiled step; the event state lives in it for both paths.
+        self._ws = _kernel.workspace(n)
+        self._events = EventTracker(
+            robot.joint_names,
+            self.constants_for(self._period),
+            state=self._ws[5 * n : 13 * n].reshape(8, n),
+            chain_end=self._ws[13 * n + _kernel.S_CHAIN : 13 * n + _kernel.S_CHAIN + 1],
+        )
+        self._chain = AxisChain(robot.model).matrices() if self.kernel == "numba" else None
+        self._step: Any = _kernel.compiled_step() if self.kernel == "numba" else None
+        self._fm = np.zeros((n, 2, 6))
         self._use(self.constants_for(self._period))
         self._t0: float | None = None
         self.reset_pending = True
@@ -361,8 +396,26 @@ class Detector:
             self._vmax = self.alpha + self._schedule.velocity_peak
         else:
             self._vmax = self._ones * (self.alpha + max(c.rho * c.s0, c.A))
-        if hasattr(self, "_events"):
-            self._events.constants = c
+        events = self._events
+        events.constants = c
+        if self.kernel == "numba":
+            sched = self._schedule
+            self._kc = _kernel.constants(
+                n=self._n,
+                k=self.k,
+                grid=sched.h,
+                last=sched.last,
+                hold=events.hold,
+                inv_N=1.0 / self.robot.gear_ratio,
+                Jinv=self._Jinv,
+                vmax=self._vmax,
+                settled=c.settled,
+                gain=events.gain,
+                limit=events.limit,
+                settle=events.settle,
+                chain=self._chain,  # type: ignore[arg-type]
+            )
+            self._table = np.ascontiguousarray(sched.table)
 
     @property
     def constants(self) -> Any:
@@ -451,10 +504,17 @@ class Detector:
         else:
             s0 = max(2.0 * self.alpha, self.alpha + float(np.linalg.norm(v0)))
         self._s0 = s0
-        c = self.constants_for(self._period, s0)
-        if not hasattr(self, "_events"):
-            self._events = EventTracker(self.robot.joint_names, c)
-        self._use(c)
+        ws = self._ws
+        ws[0:n] = v0 - self.k * q0
+        ws[n : 2 * n] = q0
+        ws[2 * n : 3 * n] = v0
+        ws[3 * n : 4 * n] = 0.0
+        ws[4 * n : 5 * n] = q0
+        sc = _kernel.W_BLOCKS * n
+        ws[sc + _kernel.S_TPREV] = t0
+        ws[sc + _kernel.S_T0] = t0
+        ws[sc + _kernel.S_HASA] = 0.0
+        self._use(self.constants_for(self._period, s0))
         self.reset_pending = False
 
     def _check(
@@ -552,6 +612,8 @@ class Detector:
             latest = tau_m
             tau_m = tau_m if self._tau_prev is None else self._tau_prev
             self._tau_prev = latest.copy()
+        if self.kernel == "numba":
+            return self._step_compiled(t, q, tau_m, tau_J, restarted)
         kin = self.kinematics
         u = (tau_m - tau_J) * self._Jinv
         v_td = np.minimum(self._x_v, self._vmax, out=self._vbuf)
@@ -594,6 +656,34 @@ class Detector:
         self._x_state[...] = out[: 3 * n]
         self._t = t
         return self._result(t, out[3 * n :], out[2 * n : 3 * n], qd, restarted)
+
+    def _step_compiled(
+        self, t: float, q: np.ndarray, tau_m: np.ndarray, tau_J: np.ndarray, restarted: bool
+    ) -> Step:
+        """`update` through the compiled step (`_kernel.step`), after the checks and the gap logic."""
+        if self._has_a or t != self._t:
+            dt = t - self._t
+            if dt != self._map_dt:  # a regular log comes here once per rounding of its step
+                self._fm = _foh_cached(self.k, self._L_key, dt)
+                self._map_dt = dt
+        out, flags, code = self._step(self._ws, self._kc, self._fm, self._table, q, tau_m, tau_J, t)
+        n = self._n
+        if code == -2:
+            worst = float(np.max(np.abs(np.concatenate([tau_m, tau_J]))))
+            detail = f"the state overflowed (largest |torque| {worst:.3g} N m)"
+            self.restarts.append(Restart(t=t, reason="non-finite", detail=detail))
+            self.reset(t, q)
+            zeros = np.zeros(n)
+            threshold = self._schedule.residual(0.0)
+            h = zeros > threshold
+            return _new_step(t, zeros, threshold, h, h.copy(), np.zeros(n), None, (), True)
+        self._t = t
+        self._has_a = True
+        new: tuple[FaultEvent, ...] = ()
+        if code >= 0:
+            self._events.place(code, t)
+            new = (self._events.event(code),)
+        return _new_step(t, out[:n], out[2 * n :], flags[:n], flags[n:], out[n : 2 * n], None, new, restarted)
 
     def _result(
         self, t: float, q_tilde: np.ndarray, v: np.ndarray, qd: np.ndarray | None, restarted: bool
@@ -649,4 +739,7 @@ class Detector:
     def state(self) -> Mapping[str, np.ndarray]:
         """The observer state: `w`, `q_hat` and `v` (n,) each."""
         n = self.robot.n
+        if self.kernel == "numba":
+            ws = self._ws
+            return {"w": ws[:n].copy(), "q_hat": ws[n : 2 * n].copy(), "v": ws[2 * n : 3 * n].copy()}
         return {"w": self._x_state[:n].copy(), "q_hat": self._x_qh.copy(), "v": self._x_v.copy()}

@@ -766,6 +766,18 @@ class CascadeSchedule:
         return self.velocity(tau) if measured else self.residual(tau)
 
     @property
+    def table(self) -> np.ndarray:
+        """(M, n) thresholds of q_tilde on the grid `t = j h`, j < M (read-only view) [rad]."""
+        view = self._Q.view()
+        view.flags.writeable = False
+        return view
+
+    @property
+    def last(self) -> int:
+        """Last grid index of `table`: from `last * h` on the thresholds are settled."""
+        return self._last
+
+    @property
     def peak(self) -> np.ndarray:
         """(n,) largest value of the threshold of q_tilde over all t [rad]."""
         return np.maximum(self._Q.max(axis=0), self._Q_settled)

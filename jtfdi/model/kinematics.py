@@ -203,6 +203,10 @@ class AxisChain:
             C = np.concatenate((P, P @ ax, P @ ax @ ax, (P @ a)[:, None]), axis=1)
             self._C.append(np.ascontiguousarray(C.T))
 
+    def matrices(self) -> np.ndarray:
+        """(n, 3, 10) the matrices `C_i` of the recursion (for a compiled per-sample step)."""
+        return np.stack([CT.T for CT in self._C])
+
     def axes(self, Q: np.ndarray) -> np.ndarray:
         """Joint axes for many configurations, samples last.
 

@@ -1,0 +1,283 @@
+"""The compiled per-sample step of the streaming detector (numba), the same arithmetic as the reference.
+
+`Detector.update` runs this kernel when numba is installed (`kernel="numba"`,
+the default "auto"); `kernel="python"` runs the reference path (Pinocchio
+kinematics and numpy), which the tests hold this kernel to, sample for
+sample, to 1e-12. One call does all of a sample's work: the joint axes by
+forward kinematics of the chain (`model.kinematics.AxisChain`'s recursion),
+`Td(q, v) v` and the solve with `T` in O(n) (`Tdot_times`, `solve_T`), the
+exact first-order-hold step of every joint (`foh_matrices`), the threshold
+lookup (`CascadeSchedule`), the signature (eq. 27) and the amplitude windows
+of the open events (`events.EventTracker`, Welford's update): its cost does
+not depend on how many events are open.
+
+Workspace layout (`ws`, float64): `w`, `q_hat`, `v`, `e_prev`, `q_prev` (n each),
+the (8, n) event state of `EventTracker`, then the scalars `t_prev`, `t0`,
+`has_a` (0/1) and the episode's `chain_end`. Constants (`kc`, float64): `k`,
+`k^2`, the threshold grid step, its last index, the episode hold, then per joint
+`1/N`, `1/J`, the velocity clip, the settled threshold, the amplitude gain
+`J k L`, twice the amplitude error bound, the settling time, and the chain
+matrices (n x 3 x 10).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import math
+from typing import Any
+
+import numpy as np
+
+#: Whether numba can be imported (checked without importing it: `import jtfdi` stays light).
+AVAILABLE = importlib.util.find_spec("numba") is not None
+_COMPILED: list[Any] = []
+
+
+def compiled_step() -> Any:
+    """`step` compiled by numba (on first use; numba caches the machine code on disk)."""
+    if not _COMPILED:
+        from numba import njit
+
+        _COMPILED.append(njit(cache=True, nogil=True)(step))
+    return _COMPILED[0]
+
+
+#: Offsets of the scalars after the per-joint blocks of `ws` (13 n values).
+W_BLOCKS = 13
+S_TPREV, S_T0, S_HASA, S_CHAIN = range(4)
+#: Offsets of the scalars at the head of `kc`.
+K_K, K_K2, K_H, K_LAST, K_HOLD = range(5)
+K_HEAD = 5
+#: Per-joint blocks of `kc` after the head.
+K_INVN, K_JINV, K_VMAX, K_SETTLED, K_GAIN, K_LIMIT, K_SETTLE = range(7)
+K_BLOCKS = 7
+
+
+def workspace(n: int) -> np.ndarray:
+    """A zeroed workspace for n joints."""
+    return np.zeros(W_BLOCKS * n + 4)
+
+
+def constants(
+    *,
+    n: int,
+    k: float,
+    grid: float,
+    last: int,
+    hold: float,
+    inv_N: np.ndarray,
+    Jinv: np.ndarray,
+    vmax: np.ndarray,
+    settled: np.ndarray,
+    gain: np.ndarray,
+    limit: np.ndarray,
+    settle: np.ndarray,
+    chain: np.ndarray,
+) -> np.ndarray:
+    """Pack the constants of the kernel (see the module docstring); `chain` is (n, 3, 10)."""
+    head = np.array([k, k * k, grid, float(last), hold])
+    blocks = np.concatenate([inv_N, Jinv, vmax, settled, gain, limit, settle])
+    return np.concatenate([head, blocks, np.ascontiguousarray(chain, dtype=float).ravel()])
+
+
+def step(
+    ws: np.ndarray,
+    kc: np.ndarray,
+    fm: np.ndarray,
+    table: np.ndarray,
+    q: np.ndarray,
+    tau_m: np.ndarray,
+    tau_J: np.ndarray,
+    t: float,
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """One sample: returns (out (3n,) = q_tilde, v, threshold; flags (2n,) = h, r; code).
+
+    Written for numba (`compiled_step`); as plain Python it computes the same, slowly.
+
+    `code` is the joint of an event opened at this sample, -1 if none, -2 if the new
+    state is not finite (the state is then left unchanged). `fm` is (n, 2, 6), the FOH
+    matrices of the step `t - t_prev` (unused at the first sample).
+    """
+    n = q.shape[0]
+    k = kc[K_K]
+    k2 = kc[K_K2]
+    base = K_HEAD
+    inv_N = kc[base + K_INVN * n : base + (K_INVN + 1) * n]
+    Jinv = kc[base + K_JINV * n : base + (K_JINV + 1) * n]
+    vmax = kc[base + K_VMAX * n : base + (K_VMAX + 1) * n]
+    settled = kc[base + K_SETTLED * n : base + (K_SETTLED + 1) * n]
+    gain = kc[base + K_GAIN * n : base + (K_GAIN + 1) * n]
+    limit = kc[base + K_LIMIT * n : base + (K_LIMIT + 1) * n]
+    settle = kc[base + K_SETTLE * n : base + (K_SETTLE + 1) * n]
+    chain = kc[base + K_BLOCKS * n :]
+    w = ws[0:n]
+    qh = ws[n : 2 * n]
+    v = ws[2 * n : 3 * n]
+    e_prev = ws[3 * n : 4 * n]
+    q_prev = ws[4 * n : 5 * n]
+    ev = ws[5 * n : 13 * n]  # (8, n) rows of EventTracker.state, flattened
+    sc = W_BLOCKS * n
+    t_prev = ws[sc + S_TPREV]
+    has_a = ws[sc + S_HASA]
+
+    # Joint axes z_i, by the recursion of AxisChain: R_{i-1} C_i = [B, B[a]x, B[a]x^2, z_i].
+    Z = np.empty((3, n))
+    R = np.eye(3)
+    Y = np.empty((3, 10))
+    for i in range(n):
+        for a in range(3):
+            for c in range(10):
+                acc = 0.0
+                for b in range(3):
+                    acc += R[a, b] * chain[i * 30 + b * 10 + c]
+                Y[a, c] = acc
+        for a in range(3):
+            Z[a, i] = Y[a, 9]
+        if i < n - 1:
+            s_ = math.sin(q[i])
+            c_ = 1.0 - math.cos(q[i])
+            for a in range(3):
+                for b in range(3):
+                    R[a, b] = Y[a, b] + Y[a, 3 + b] * s_ + Y[a, 6 + b] * c_
+
+    # a = T^-1 (u - Td(q, v) v) with v clipped (as `Detector.update`), in O(n).
+    vt = np.empty(n)
+    for i in range(n):
+        x = v[i]
+        if x > vmax[i]:
+            x = vmax[i]
+        elif x < -vmax[i]:
+            x = -vmax[i]
+        vt[i] = x
+    W0 = W1 = W2 = 0.0
+    P0 = P1 = P2 = 0.0
+    rhs = np.empty(n)
+    for i in range(n):
+        z0, z1, z2 = Z[0, i], Z[1, i], Z[2, i]
+        W0 += z0 * vt[i]
+        W1 += z1 * vt[i]
+        W2 += z2 * vt[i]
+        # zd_i = omega_i x z_i
+        d0 = W1 * z2 - W2 * z1
+        d1 = W2 * z0 - W0 * z2
+        d2 = W0 * z1 - W1 * z0
+        P0 += d0 * vt[i]
+        P1 += d1 * vt[i]
+        P2 += d2 * vt[i]
+        rhs[i] = (tau_m[i] - tau_J[i]) * Jinv[i] - (z0 * P0 + z1 * P1 + z2 * P2) * inv_N[i]
+    e1 = np.empty(n)
+    S0 = S1 = S2 = 0.0
+    for i in range(n):
+        z0, z1, z2 = Z[0, i], Z[1, i], Z[2, i]
+        ai = rhs[i] - inv_N[i] * (z0 * S0 + z1 * S1 + z2 * S2) if i else rhs[i]
+        S0 += z0 * ai
+        S1 += z1 * ai
+        S2 += z2 * ai
+        e1[i] = ai - k2 * q[i]
+
+    out = np.empty(3 * n)
+    flags = np.zeros(2 * n, dtype=np.bool_)
+    if has_a == 0.0 and t == t_prev:
+        # First sample at the reset time: it only sets the inputs.
+        for i in range(n):
+            e_prev[i] = e1[i]
+            q_prev[i] = q[i]
+            out[i] = q[i] - qh[i]
+            out[n + i] = v[i]
+        ws[sc + S_HASA] = 1.0
+    else:
+        if has_a == 0.0:  # no input at the reset sample: hold this sample's e over the step
+            for i in range(n):
+                e_prev[i] = e1[i]
+        finite = True
+        for i in range(n):
+            w1 = (
+                fm[i, 0, 0] * w[i]
+                + fm[i, 0, 1] * qh[i]
+                + fm[i, 0, 2] * e_prev[i]
+                + fm[i, 0, 3] * q_prev[i]
+                + fm[i, 0, 4] * e1[i]
+                + fm[i, 0, 5] * q[i]
+            )
+            qh1 = (
+                fm[i, 1, 0] * w[i]
+                + fm[i, 1, 1] * qh[i]
+                + fm[i, 1, 2] * e_prev[i]
+                + fm[i, 1, 3] * q_prev[i]
+                + fm[i, 1, 4] * e1[i]
+                + fm[i, 1, 5] * q[i]
+            )
+            out[i] = q[i] - qh1
+            out[n + i] = w1 + k * q[i]
+            if not (math.isfinite(w1) and math.isfinite(qh1)):
+                finite = False
+        if not finite:
+            return out, flags, -2
+        for i in range(n):
+            w[i] = out[n + i] - k * q[i]
+            qh[i] = q[i] - out[i]
+            v[i] = out[n + i]
+            e_prev[i] = e1[i]
+            q_prev[i] = q[i]
+        ws[sc + S_HASA] = 1.0
+        ws[sc + S_TPREV] = t
+
+    # Threshold l_i(tau): the tabulated cascade bound, settled past the table (CascadeSchedule).
+    tau = t - ws[sc + S_T0]
+    xs = tau / kc[K_H]
+    last = kc[K_LAST]
+    if xs >= last:
+        for i in range(n):
+            out[2 * n + i] = settled[i]
+    else:
+        j = math.floor(xs + 0.5)
+        if abs(xs - j) <= 1e-9 * max(1.0, xs):
+            jj = int(j)
+            for i in range(n):
+                out[2 * n + i] = table[jj, i]
+        else:
+            jj = int(math.floor(xs))  # noqa: RUF046 (numba's floor of a float)
+            for i in range(n):
+                out[2 * n + i] = max(table[jj, i], table[jj + 1, i])
+
+    # h, signature r (eq. 27), events (the rule of events.py).
+    code = -1
+    any_h = False
+    lowest = -1
+    for i in range(n):
+        if abs(out[i]) > out[2 * n + i]:
+            flags[i] = True
+            if not any_h:
+                lowest = i
+                flags[n + i] = True
+            any_h = True
+    if any_h:
+        hold = kc[K_HOLD]
+        if t - ws[sc + S_CHAIN] <= hold:
+            ws[sc + S_CHAIN] = t
+        if ev[0 * n + lowest] == 0.0:
+            # Open it here; the caller places it in its episode (that bookkeeping stays in Python).
+            ev[0 * n + lowest] = 1.0
+            ev[1 * n + lowest] = t
+            code = lowest
+    for i in range(n):
+        if ev[0 * n + i] != 1.0 or ev[6 * n + i] != 0.0:
+            continue
+        est = gain[i] * out[i]
+        if t - ev[1 * n + i] >= settle[i]:
+            if math.isnan(ev[2 * n + i]):
+                ev[2 * n + i] = est
+            lower = False
+            for m in range(i):
+                if flags[m]:
+                    lower = True
+            if abs(est - ev[2 * n + i]) > limit[i] or lower:
+                ev[6 * n + i] = 1.0
+                continue
+            cnt = ev[5 * n + i] + 1.0
+            ev[5 * n + i] = cnt
+            delta = est - ev[3 * n + i]
+            ev[3 * n + i] += delta / cnt
+            ev[4 * n + i] += delta * (est - ev[3 * n + i])
+        ev[7 * n + i] = est
+    return out, flags, code

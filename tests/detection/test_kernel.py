@@ -1,0 +1,96 @@
+"""The compiled per-sample step against the reference path, sample for sample (1e-12)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import jtfdi
+from jtfdi.detection import _kernel
+
+pytestmark = pytest.mark.skipif(not _kernel.AVAILABLE, reason="numba is not installed")
+
+
+def states_log(r: jtfdi.Robot, state: str) -> jtfdi.Log:
+    cn = 0.1 * float(np.max(r.J))
+    md = jtfdi.Detector(r, k=10.0, noise_bound=cn, sample_period=1e-3).constants.min_detectable
+    if state == "fault-free":
+        faults = []
+    elif state == "one latched":
+        faults = [jtfdi.StepFault(r.n // 2, 3 * md[r.n // 2], 0.3)]
+    else:  # every joint latched: faults from the last joint down, so each opens its event
+        faults = [jtfdi.StepFault(j, 3 * md[j], 0.3 + 0.1 * (r.n - 1 - j)) for j in range(r.n)]
+    return jtfdi.simulate(
+        r, 0.3 + 0.1 * r.n + 0.5, 1e-3, faults=faults, noise=jtfdi.Noise(torque_bound=cn), seed=7
+    )
+
+
+def compare(r: jtfdi.Robot, log: jtfdi.Log, rows: np.ndarray | None = None, **options) -> tuple:
+    rows = np.arange(len(log.t)) if rows is None else rows
+    cn = 0.1 * float(np.max(r.J))
+    fast = jtfdi.Detector(r, k=10.0, noise_bound=cn, kernel="numba", **options)
+    ref = jtfdi.Detector(r, k=10.0, noise_bound=cn, kernel="python", **options)
+    assert (fast.kernel, ref.kernel) == ("numba", "python")
+    a = [fast.update(float(log.t[j]), log.q[j], log.tau_m[j], log.tau_J[j]) for j in rows]
+    b = [ref.update(float(log.t[j]), log.q[j], log.tau_m[j], log.tau_J[j]) for j in rows]
+    for f in ("q_tilde", "v", "threshold"):
+        x, y = np.array([getattr(s, f) for s in a]), np.array([getattr(s, f) for s in b])
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-12 * max(1.0, float(np.abs(y).max())), err_msg=f)
+    for f in ("h", "r", "restarted"):
+        assert [np.asarray(getattr(s, f)).tolist() for s in a] == [
+            np.asarray(getattr(s, f)).tolist() for s in b
+        ], f
+    assert [e.t for s in a for e in s.events] == [e.t for s in b for e in s.events]
+    ea, eb = fast.events, ref.events
+    assert [(e.joint, e.t, e.settled, e.samples, e.supersedes) for e in ea] == [
+        (e.joint, e.t, e.settled, e.samples, e.supersedes) for e in eb
+    ]
+    for x, y in zip(ea, eb, strict=True):
+        np.testing.assert_allclose([x.amplitude, x.amplitude_std], [y.amplitude, y.amplitude_std], rtol=1e-9)
+    assert fast.episodes == ref.episodes and fast.restarts == ref.restarts
+    return fast, ref
+
+
+@pytest.mark.parametrize("state", ["fault-free", "one latched", "every joint latched"])
+@pytest.mark.parametrize("name", ["wrist3", "panda"])
+def test_compiled_step_equals_the_reference(robot, name: str, state: str) -> None:
+    r = robot(name)
+    log = states_log(r, state)
+    fast, _ = compare(r, log, sample_period=1e-3)
+    if state == "every joint latched":
+        assert sorted(e.joint for e in fast.events) == list(range(r.n))
+
+
+def test_compiled_step_on_irregular_sampling_gaps_and_overflow(robot) -> None:
+    r = robot("ur5")
+    log = states_log(r, "one latched")
+    rng = np.random.default_rng(3)
+    keep = np.sort(np.r_[0, rng.choice(np.arange(1, len(log.t)), len(log.t) // 2, replace=False)])
+    compare(r, log, keep, max_gap=0.1)  # irregular steps, no gap
+    gap = np.r_[np.arange(0, 300), np.arange(420, len(log.t))]
+    fast, _ = compare(r, log, gap, sample_period=1e-3)
+    assert [x.reason for x in fast.restarts] == ["gap"]
+    at = np.arange(len(log.t))[:, None] == 250  # tau_m - tau_J overflows there
+    spiked = jtfdi.Log(
+        t=log.t,
+        q=log.q,
+        tau_m=np.where(at, -1.7e308, log.tau_m),
+        tau_J=np.where(at, 1.7e308, log.tau_J),
+        robot=log.robot,
+        joint_names=log.joint_names,
+        dt=log.dt,
+    )
+    with np.errstate(over="ignore", invalid="ignore"):
+        fast, _ = compare(r, spiked, sample_period=1e-3)
+    assert [x.reason for x in fast.restarts] == ["non-finite"]
+
+
+def test_auto_picks_the_compiled_step_where_it_applies(robot) -> None:
+    r = robot("wrist3")
+    assert jtfdi.Detector(r, k=10.0, noise_bound=0.0).kernel == "numba"
+    assert jtfdi.Detector(r, k=10.0, noise_bound=0.0, thresholds="paper").kernel == "python"
+    assert jtfdi.Detector(r, k=10.0, noise_bound=0.0, velocity="measured").kernel == "python"
+    with pytest.raises(jtfdi.InputError, match=r"kernel='numba' needs"):
+        jtfdi.Detector(r, k=10.0, noise_bound=0.0, thresholds="paper", kernel="numba")
+    with pytest.raises(jtfdi.InputError, match=r"`kernel` must be one of auto, numba, python"):
+        jtfdi.Detector(r, k=10.0, noise_bound=0.0, kernel="fortran")
