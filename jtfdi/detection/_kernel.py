@@ -42,9 +42,10 @@ def compiled_step() -> Any:
     return _COMPILED[0]
 
 
-#: Offsets of the scalars after the per-joint blocks of `ws` (13 n values).
-W_BLOCKS = 13
-S_TPREV, S_T0, S_HASA, S_CHAIN = range(4)
+#: Offsets of the scalars after the per-joint blocks of `ws` (21 n values: the observer's
+#: five, the event state and the event state of the episode that just ended).
+W_BLOCKS = 21
+S_TPREV, S_T0, S_HASA, S_CHAIN, S_NEWCHAIN = range(5)
 #: Offsets of the scalars at the head of `kc`.
 K_K, K_K2, K_H, K_LAST, K_HOLD = range(5)
 K_HEAD = 5
@@ -55,7 +56,7 @@ K_BLOCKS = 7
 
 def workspace(n: int) -> np.ndarray:
     """A zeroed workspace for n joints."""
-    return np.zeros(W_BLOCKS * n + 4)
+    return np.zeros(W_BLOCKS * n + 5)
 
 
 def constants(
@@ -116,6 +117,7 @@ def step(
     e_prev = ws[3 * n : 4 * n]
     q_prev = ws[4 * n : 5 * n]
     ev = ws[5 * n : 13 * n]  # (8, n) rows of EventTracker.state, flattened
+    ev_prev = ws[13 * n : 21 * n]  # the same, of the episode a new one ends
     sc = W_BLOCKS * n
     t_prev = ws[sc + S_TPREV]
     has_a = ws[sc + S_HASA]
@@ -251,10 +253,24 @@ def step(
                 lowest = i
                 flags[n + i] = True
             any_h = True
+    ws[sc + S_NEWCHAIN] = 0.0
     if any_h:
         hold = kc[K_HOLD]
         if t - ws[sc + S_CHAIN] <= hold:
             ws[sc + S_CHAIN] = t
+        else:
+            # A new episode: the events of the last one move aside, the state starts afresh.
+            opened = False
+            for i in range(n):
+                if ev[i] != 0.0:
+                    opened = True
+            if opened:
+                for i in range(8 * n):
+                    ev_prev[i] = ev[i]
+                    ev[i] = 0.0
+                for i in range(n):
+                    ev[2 * n + i] = math.nan
+                ws[sc + S_NEWCHAIN] = 1.0
         if ev[0 * n + lowest] == 0.0:
             # Open it here; the caller places it in its episode (that bookkeeping stays in Python).
             ev[0 * n + lowest] = 1.0

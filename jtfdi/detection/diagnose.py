@@ -268,7 +268,7 @@ def diagnose(
     r = signature(hmat)
     hold = max(settling_time(det.k, float(Li)) for Li in det.L)
     events, episodes = episodes_from_arrays(
-        robot.joint_names, hold, t, hmat, events_from_arrays(robot.joint_names, c, t, r, hmat, q_tilde)
+        robot.joint_names, hold, t, hmat, events_from_arrays(robot.joint_names, c, t, r, hmat, q_tilde, hold)
     )
     return Diagnosis(
         robot=robot.name,

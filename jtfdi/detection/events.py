@@ -11,7 +11,9 @@ and by the batch `diagnose` (`events_from_arrays`, whole arrays):
   within it of a constant fault: the fault changed or ended) or where a lower
   joint's `h` fires (another fault took over): `window_breaks`;
 - events belong to an episode, which lasts while some `h` has fired within the
-  last `hold` seconds (the slowest settling time). Isolation is the lowest joint
+  last `hold` seconds (the slowest settling time); an episode holds at most one
+  event per joint, and the next episode starts afresh (a joint that faults again
+  later gets a new event). Isolation is the lowest joint
   whose signature fired in the episode. By eqs. (24)-(26) a fault on joint j
   never moves the residuals of the joints before j (rows `i < j` of the error
   dynamics do not contain `f_j`), so with thresholds that hold, `h_i` of an
@@ -167,6 +169,7 @@ class EventTracker:
         self.constants = constants
         self._supersedes: dict[int, tuple[int, ...]] = {}
         self._episodes: list[list] = []  # [t_start, t_end, isolated, first, joints]
+        self._history: list[FaultEvent] = []  # events of the episodes before the current one
 
     @property
     def constants(self) -> Any:
@@ -185,9 +188,19 @@ class EventTracker:
         return bool(self.state[OPEN].any())
 
     def fired(self, t: float) -> None:
-        """Note that some h fired at `t` (keeps the current episode open)."""
+        """Note that some h fired at `t`: it extends the current episode, or ends it and starts afresh."""
         if t - self.chain_end[0] <= self.hold:
             self.chain_end[0] = t
+        elif self._episodes:
+            self.archive(self.state)
+            self.state[:] = 0.0
+            self.state[FIRST] = math.nan
+
+    def archive(self, state: np.ndarray) -> None:
+        """Keep the events of `state`, the state of the episode that just ended."""
+        self._episodes[-1][1] = float(self.chain_end[0])
+        self._history.extend(self.event(i, state) for i in np.flatnonzero(state[OPEN]).tolist())
+        self._supersedes.clear()
 
     def update(self, t: float, r: np.ndarray, h: np.ndarray, q_tilde: np.ndarray) -> tuple[FaultEvent, ...]:
         """Open events where r_i fires first; average the amplitudes of the open windows.
@@ -230,8 +243,6 @@ class EventTracker:
                 ep[2] = joint
             ep[4].append(joint)
         else:
-            if ep is not None:
-                ep[1] = float(self.chain_end[0])  # the previous episode ended with its chain
             self._episodes.append([t, t, joint, joint, [joint]])
         self.chain_end[0] = t
 
@@ -253,9 +264,9 @@ class EventTracker:
             )
         return out
 
-    def event(self, joint: int) -> FaultEvent:
-        """The event of `joint` with its current amplitude estimate."""
-        S = self.state
+    def event(self, joint: int, state: np.ndarray | None = None) -> FaultEvent:
+        """The event of `joint` with its current amplitude estimate (from `state`, default the current)."""
+        S = self.state if state is None else state
         count = int(S[COUNT, joint])
         settled = count > 0
         return FaultEvent(
@@ -274,7 +285,21 @@ class EventTracker:
     def events(self) -> list[FaultEvent]:
         """Events so far, in time order, with current amplitude estimates."""
         opened = np.flatnonzero(self.state[OPEN]).tolist()
-        return sorted((self.event(i) for i in opened), key=lambda e: (e.t, e.joint))
+        current = sorted((self.event(i) for i in opened), key=lambda e: (e.t, e.joint))
+        return self._history + current
+
+
+def chains(t: np.ndarray, h: np.ndarray, hold: float) -> np.ndarray:
+    """(C, 2) sample index ranges [start, stop) of the episodes' chains.
+
+    A chain starts at a sample where some h fires after none fired for more than
+    `hold`, and runs to the next start.
+    """
+    fired = np.flatnonzero(h.any(axis=1))
+    if not fired.size:
+        return np.zeros((0, 2), dtype=int)
+    starts = fired[np.r_[True, np.diff(t[fired]) > hold]]
+    return np.stack([starts, np.r_[starts[1:], t.size]], axis=1)
 
 
 def episodes_from_arrays(
@@ -285,76 +310,91 @@ def episodes_from_arrays(
     The samples where some `h` fires form chains whose consecutive times differ by at
     most `hold`; the events of one chain form one episode (as `EventTracker` builds them).
     """
-    fired_t = t[h.any(axis=1)]
-    chain = np.concatenate(([0], np.cumsum(np.diff(fired_t) > hold))) if fired_t.size else np.zeros(0, int)
-    out_events = []
-    episodes: list[list] = []
-    current = -1
-    for ev in events:  # in time order
-        c = int(chain[np.searchsorted(fired_t, ev.t)])
-        if episodes and c == current:
-            ep = episodes[-1]
+    fired = np.asarray(h.any(axis=1), dtype=bool)
+    out_events: list[FaultEvent] = []
+    episodes = []
+    for start, stop in chains(t, h, hold).tolist():
+        inside = [ev for ev in events if t[start] <= ev.t < (t[stop] if stop < t.size else math.inf)]
+        if not inside:
+            continue
+        isolated = inside[0].joint
+        joints: list[int] = []
+        for ev in inside:  # in time order
             sup: tuple[int, ...] = ()
-            if ev.joint < ep[2]:
-                sup = (ep[2],)
-                ep[2] = ev.joint
-            ep[4].append(ev.joint)
+            if joints and ev.joint < isolated:
+                sup = (isolated,)
+                isolated = ev.joint
+            joints.append(ev.joint)
             out_events.append(dataclasses.replace(ev, supersedes=sup) if sup else ev)
-        else:
-            end = float(fired_t[chain == c][-1])
-            episodes.append([ev.t, end, ev.joint, ev.joint, [ev.joint]])
-            current = c
-            out_events.append(ev)
-    return tuple(out_events), tuple(
-        Episode(
-            t_start=e[0],
-            t_end=e[1],
-            joint=e[2],
-            joint_name=joint_names[e[2]],
-            first_joint=e[3],
-            joints=tuple(e[4]),
+        last = start + int(np.flatnonzero(fired[start:stop])[-1])
+        episodes.append(
+            Episode(
+                t_start=inside[0].t,
+                t_end=float(t[last]),
+                joint=isolated,
+                joint_name=joint_names[isolated],
+                first_joint=inside[0].joint,
+                joints=tuple(joints),
+            )
         )
-        for e in episodes
-    )
+    return tuple(out_events), tuple(episodes)
 
 
 def events_from_arrays(
     joint_names: tuple[str, ...],
-    constants: ThresholdConstants,
+    constants: Any,
     t: np.ndarray,
     r: np.ndarray,
     h: np.ndarray,
     q_tilde: np.ndarray,
+    hold: float | None = None,
 ) -> tuple[FaultEvent, ...]:
     """Events of a whole run from its (T, n) signatures, h and residuals (the module's rule).
 
-    The same events, amplitudes and windows as `EventTracker` fed sample by sample.
+    The same events, amplitudes and windows as `EventTracker` fed sample by sample: per
+    episode (chain of firings, `chains`), the first sample of each joint's signature, and
+    its amplitude window, which ends with the episode at the latest.
+
+    Args:
+        joint_names: (n,) joint names.
+        constants: the threshold constants.
+        t: (T,) sample times [s].
+        r: (T, n) signatures.
+        h: (T, n) residuals above their thresholds.
+        q_tilde: (T, n) residuals [rad].
+        hold: episode hold [s] (default: the slowest settling time, as `EventTracker`).
     """
     c = constants
+    n = len(joint_names)
+    settle = [settling_time(c.k, float(Li)) for Li in c.L]
+    hold = max(settle) if hold is None else hold
     out = []
-    for i in range(len(joint_names)):
-        hits = np.flatnonzero(r[:, i])
-        if not hits.size:
-            continue
-        j = int(hits[0])
-        est = amplitude_estimate(c, i, q_tilde[:, i])
-        after = t[j:] - t[j] >= settling_time(c.k, float(c.L[i]))
-        first = est[j + int(np.argmax(after))] if after.any() else 0.0
-        stop_at = after & window_breaks(est[j:], first, float(c.amplitude_error[i]), h[j:, :i].any(axis=1))
-        end = j + int(np.argmax(stop_at)) if stop_at.any() else t.size
-        window = est[j:end][after[: end - j]]
-        latest = float(est[end - 1])
-        settled = window.size > 0
-        out.append(
-            FaultEvent(
-                joint=i,
-                joint_name=joint_names[i],
-                t=float(t[j]),
-                amplitude=float(np.mean(window)) if settled else latest,
-                amplitude_std=float(np.std(window, ddof=1)) if window.size > 1 else math.nan,
-                amplitude_bound=float(c.amplitude_error[i]),
-                settled=settled,
-                samples=int(window.size) if settled else 1,
+    for start, stop in chains(t, h, hold).tolist():
+        for i in range(n):
+            hits = np.flatnonzero(r[start:stop, i])
+            if not hits.size:
+                continue
+            j = start + int(hits[0])
+            est = amplitude_estimate(c, i, q_tilde[j:stop, i])
+            after = t[j:stop] - t[j] >= settle[i]
+            first = est[int(np.argmax(after))] if after.any() else 0.0
+            stop_at = after & window_breaks(
+                est, first, float(c.amplitude_error[i]), h[j:stop, :i].any(axis=1)
             )
-        )
+            end = int(np.argmax(stop_at)) if stop_at.any() else stop - j
+            window = est[:end][after[:end]]
+            latest = float(est[end - 1])
+            settled = window.size > 0
+            out.append(
+                FaultEvent(
+                    joint=i,
+                    joint_name=joint_names[i],
+                    t=float(t[j]),
+                    amplitude=float(np.mean(window)) if settled else latest,
+                    amplitude_std=float(np.std(window, ddof=1)) if window.size > 1 else math.nan,
+                    amplitude_bound=float(c.amplitude_error[i]),
+                    settled=settled,
+                    samples=int(window.size) if settled else 1,
+                )
+            )
     return tuple(sorted(out, key=lambda e: (e.t, e.joint)))

@@ -343,11 +343,12 @@ class Detector:
         self.kernel = "numba" if kernel != "python" and compiled and _kernel.AVAILABLE else "python"
         # One workspace for the compiled step; the event state lives in it for both paths.
         self._ws = _kernel.workspace(n)
+        self._sc = _kernel.W_BLOCKS * n  # offset of its scalars
         self._events = EventTracker(
             robot.joint_names,
             self.constants_for(self._period),
             state=self._ws[5 * n : 13 * n].reshape(8, n),
-            chain_end=self._ws[13 * n + _kernel.S_CHAIN : 13 * n + _kernel.S_CHAIN + 1],
+            chain_end=self._ws[self._sc + _kernel.S_CHAIN : self._sc + _kernel.S_CHAIN + 1],
         )
         self._chain = AxisChain(robot.model).matrices() if self.kernel == "numba" else None
         self._step: Any = _kernel.compiled_step() if self.kernel == "numba" else None
@@ -510,7 +511,7 @@ class Detector:
         ws[2 * n : 3 * n] = v0
         ws[3 * n : 4 * n] = 0.0
         ws[4 * n : 5 * n] = q0
-        sc = _kernel.W_BLOCKS * n
+        sc = self._sc
         ws[sc + _kernel.S_TPREV] = t0
         ws[sc + _kernel.S_T0] = t0
         ws[sc + _kernel.S_HASA] = 0.0
@@ -681,8 +682,12 @@ class Detector:
         self._has_a = True
         new: tuple[FaultEvent, ...] = ()
         if code >= 0:
-            self._events.place(code, t)
-            new = (self._events.event(code),)
+            events = self._events
+            if self._ws[self._sc + _kernel.S_NEWCHAIN]:
+                n8 = 8 * n
+                events.archive(self._ws[13 * n : 13 * n + n8].reshape(8, n))
+            events.place(code, t)
+            new = (events.event(code),)
         return _new_step(t, out[:n], out[2 * n :], flags[:n], flags[n:], out[n : 2 * n], None, new, restarted)
 
     def _result(

@@ -80,3 +80,25 @@ def test_no_wrong_isolation_on_the_double_pendulum_and_a_direct_drive_chain(mult
                 assert d.isolated_joint in (None, j), (r.name, opts, j, d.events)
                 if mult > 1.0:
                     assert d.isolated_joint == j, (r.name, opts, j, d.events)
+
+
+def test_a_joint_that_faults_again_gets_a_new_event(robot) -> None:
+    """Two separate steps on the same joint: two episodes, two events, batch = streaming = compiled."""
+    r = robot("wrist3")
+    faults = [jtfdi.StepFault(1, 0.01, 0.5, t1=1.0), jtfdi.StepFault(1, 0.02, 3.0)]
+    log = jtfdi.simulate(r, 4.5, 1e-3, faults=faults, noise=jtfdi.Noise(torque_bound=1e-4), seed=6)
+    d = jtfdi.diagnose(r, log, k=10.0)
+    assert [(e.joint, round(e.t, 1)) for e in d.events] == [(1, 0.5), (1, 3.0)]
+    assert [ep.joint for ep in d.episodes] == [1, 1]
+    assert d.events[1].amplitude == pytest.approx(0.02, rel=0.02) and d.events[1].settled
+    for kernel in ("python", "numba"):
+        det = jtfdi.Detector(r, k=10.0, noise_bound=1e-4, sample_period=1e-3, kernel=kernel)
+        for j in range(len(log.t)):
+            det.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j])
+        assert [(e.joint, e.t, e.samples) for e in det.events] == [
+            (e.joint, e.t, e.samples) for e in d.events
+        ]
+        np.testing.assert_allclose(
+            [e.amplitude for e in det.events], [e.amplitude for e in d.events], rtol=1e-9
+        )
+        assert det.episodes == list(d.episodes)
