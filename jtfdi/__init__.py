@@ -20,6 +20,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from .detection.calibration import Calibration, CalibrationError, calibrate
 from .detection.design import Design, design
 from .detection.diagnose import Diagnosis, diagnose
 from .detection.events import Episode, FaultEvent
@@ -75,6 +76,8 @@ def __getattr__(name: str) -> Any:
 __all__ = [
     "AugmentedModel",
     "Bounds",
+    "Calibration",
+    "CalibrationError",
     "CascadeConstants",
     "ComputedTorque",
     "CustomFault",
@@ -109,6 +112,7 @@ __all__ = [
     "ThresholdConstants",
     "Viewer",
     "__version__",
+    "calibrate",
     "design",
     "diagnose",
     "example_robot_data_dir",

@@ -140,6 +140,9 @@ def add_detector_options(parser: argparse.ArgumentParser) -> None:
         default=None,
         help="longer steps are gaps: the observer restarts after them [s] (default 3 sample periods)",
     )
+    parser.add_argument(
+        "--calibration", default=None, help="thresholds learned by `jtfdi calibrate` (a JSON file)"
+    )
 
 
 def add_run_options(parser: argparse.ArgumentParser) -> None:
@@ -184,6 +187,11 @@ def _diagnose_from_args(robot: Robot, log: Any, args: argparse.Namespace) -> Any
         value = getattr(args, name)
         if value is not None:
             options[name] = value
+    if getattr(args, "calibration", None):
+        from .detection.calibration import Calibration
+
+        options["calibration"] = Calibration.load(args.calibration)
+        options.pop("alpha")  # the calibration's
     return diagnose(robot, log, **options)
 
 
@@ -191,7 +199,12 @@ def _print_events(d: Any) -> None:
     c = d.constants
     gains = f"k = {c.k:.4g} 1/s, L = {', '.join(f'{x:.4g}' for x in np.unique(c.L))} 1/s"
     why = f"designed ({d.design.limit} limit; `jtfdi design` explains)" if d.design else "given"
-    print(f"{c.kind} thresholds, gains {gains} ({why}); noise bound {c.noise_bound:g} N m")
+    if d.calibration is not None:
+        cal = d.calibration
+        why = f"of the calibration, {cal.false_alarms_per_hour:g} false alarms/h"
+        print(f"calibrated thresholds beside the {c.kind} ones, gains {gains} ({why})")
+    else:
+        print(f"{c.kind} thresholds, gains {gains} ({why}); noise bound {c.noise_bound:g} N m")
     for r in d.restarts:
         print(f"observer restarted at t = {r.t:.4f} s: {r.reason} ({r.detail})")
     if not d.events:
@@ -199,9 +212,10 @@ def _print_events(d: Any) -> None:
     for e in d.events:
         state = "settled" if e.settled else "not settled"
         revised = f", revises joint {', '.join(map(str, e.supersedes))}" if e.supersedes else ""
+        certified = "" if d.calibration is None or e.certified else ", below the guaranteed threshold"
         print(
             f"fault on joint {e.joint} ({e.joint_name}) at t = {e.t:.4f} s, "
-            f"f ~ {e.amplitude:.4g} N m ({state}, bound +-{e.amplitude_bound:.3g}){revised}"
+            f"f ~ {e.amplitude:.4g} N m ({state}, bound +-{e.amplitude_bound:.3g}){revised}{certified}"
         )
     for ep in d.episodes:
         if ep.revised:
@@ -348,6 +362,36 @@ def _design_from_args(robot: Robot, args: argparse.Namespace) -> Any:
     )
 
 
+def _cmd_calibrate(args: argparse.Namespace) -> int:
+    from .detection.calibration import calibrate
+    from .io.files import check_output_path
+    from .io.log import load_log
+
+    check_output_path(args.out, what="calibration file")
+    logs = [load_log(path) for path in args.logs]
+    args.robot = args.robot or logs[0].robot
+    if not args.robot:
+        raise JtfdiError(f"{args.logs[0]} names no robot: pass --robot NAME or --robot URDF")
+    robot = robot_from_args(args)
+    options: dict[str, Any] = {"false_alarms_per_hour": args.false_alarms_per_hour}
+    for name in ("k", "L", "noise_bound", "torque_timing"):
+        value = getattr(args, name)
+        if value is not None:
+            options[name] = value
+    with Progress(f"calibrating {robot.name} on {len(logs)} log(s)", True):
+        cal = calibrate(robot, logs, **options)
+    path = cal.save(args.out)
+    lo, hi = cal.rate_interval
+    print(
+        f"wrote {path}: {cal.false_alarms_per_hour:g} false alarms/h asked, 90 % interval "
+        f"[{lo:.3g}, {hi:.3g}]/h; learned from {cal.seen:.0f} s ({cal.blocks} blocks of {cal.block:g} s), "
+        f"k = {cal.k:.4g} 1/s"
+    )
+    for i, name in enumerate(robot.joint_names):
+        print(f"  {i:>2} {name:<22} level {cal.level[i]:.3g} sigma")
+    return 0
+
+
 def _cmd_design(args: argparse.Namespace) -> int:
     robot = robot_from_args(args)
     print(_design_from_args(robot, args).table(robot.joint_names))
@@ -427,6 +471,27 @@ def build_parser() -> argparse.ArgumentParser:
     add_detector_options(p)
     p.add_argument("--out", help="folder for the diagnosis figure")
     p.set_defaults(func=_cmd_diagnose)
+
+    p = sub.add_parser(
+        "calibrate",
+        help="learn thresholds from fault-free logs for a false-alarm rate; save them as JSON",
+        description="Learn per-joint thresholds from fault-free logs of the robot (NPZ or CSV) "
+        "for a requested rate of false alarms, and save them for `diagnose --calibration`.",
+        epilog="example: jtfdi calibrate free1.npz free2.npz --robot panda --out cal.json",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("logs", nargs="+", help="fault-free logs (.npz or .csv)")
+    add_robot_options(p)
+    p.set_defaults(robot=None)
+    p.add_argument("--out", required=True, help="calibration file to write (.json)")
+    p.add_argument(
+        "--false-alarms-per-hour", type=float, default=1.0, help="requested rate [1/h] (default 1)"
+    )
+    p.add_argument("--k", type=float, default=None, help="observer gain k [1/s] (default: designed)")
+    p.add_argument("--L", type=float, default=None, help="observer gain L [1/s] (default: k)")
+    p.add_argument("--noise-bound", type=float, default=None, help="c_n [N m] (default: the logs')")
+    p.add_argument("--torque-timing", choices=("after", "before"), default=None, help="see diagnose")
+    p.set_defaults(func=_cmd_calibrate)
 
     p = sub.add_parser(
         "view",

@@ -1,5 +1,6 @@
 """The detection wing: thresholds, the rotor-side observer, signatures and events, batch diagnosis."""
 
+from .calibration import Calibration, CalibrationError, calibrate
 from .design import Design, design
 from .diagnose import Diagnosis, declared_options, diagnose
 from .events import Episode, FaultEvent, settling_time, signature
@@ -14,6 +15,8 @@ from .thresholds import (
 )
 
 __all__ = [
+    "Calibration",
+    "CalibrationError",
     "CascadeConstants",
     "CascadeSchedule",
     "Design",
@@ -25,6 +28,7 @@ __all__ = [
     "Step",
     "ThresholdConstants",
     "ThresholdSchedule",
+    "calibrate",
     "cascade_constants",
     "declared_options",
     "design",

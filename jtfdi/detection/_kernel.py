@@ -11,13 +11,15 @@ lookup (`CascadeSchedule`), the signature (eq. 27) and the amplitude windows
 of the open events (`events.EventTracker`, Welford's update): its cost does
 not depend on how many events are open.
 
-Workspace layout (`ws`, float64): `w`, `q_hat`, `v`, `e_prev`, `q_prev` (n each),
-the (8, n) event state of `EventTracker`, then the scalars `t_prev`, `t0`,
-`has_a` (0/1) and the episode's `chain_end`. Constants (`kc`, float64): `k`,
-`k^2`, the threshold grid step, its last index, the episode hold, then per joint
-`1/N`, `1/J`, the velocity clip, the settled threshold, the amplitude gain
-`J k L`, twice the amplitude error bound, the settling time, and the chain
-matrices (n x 3 x 10).
+Workspace layout (`ws`, float64): `w`, `q_hat`, `v`, `e_prev`, `q_prev`, `u_prev`
+(n each), the (9, n) event state of `EventTracker` and that of the episode that
+just ended, then the scalars `t_prev`, `t0`, `has_a` (0/1), the episode's
+`chain_end`, a new-episode flag and `has_u`. Constants (`kc`, float64): `k`,
+`k^2`, the threshold grid step, its last index, the episode hold, whether a
+calibration is in force, then per joint `1/N`, `1/J`, the velocity clip, the
+settled guaranteed threshold, the amplitude gain `J k L`, twice the amplitude
+error bound, the settling time, the calibrated level and the three coefficients
+of its scale, and the chain matrices (n x 3 x 10).
 """
 
 from __future__ import annotations
@@ -42,21 +44,25 @@ def compiled_step() -> Any:
     return _COMPILED[0]
 
 
-#: Offsets of the scalars after the per-joint blocks of `ws` (21 n values: the observer's
-#: five, the event state and the event state of the episode that just ended).
-W_BLOCKS = 21
-S_TPREV, S_T0, S_HASA, S_CHAIN, S_NEWCHAIN = range(5)
+#: Per-joint blocks of `ws`: the observer's six, the event state (9 rows) and that of the
+#: episode that just ended (9 rows); the scalars follow.
+W_OBSERVER = 6
+EV_ROWS = 9
+W_EVENTS = W_OBSERVER
+W_PREV = W_OBSERVER + EV_ROWS
+W_BLOCKS = W_OBSERVER + 2 * EV_ROWS
+S_TPREV, S_T0, S_HASA, S_CHAIN, S_NEWCHAIN, S_HASU = range(6)
 #: Offsets of the scalars at the head of `kc`.
-K_K, K_K2, K_H, K_LAST, K_HOLD = range(5)
-K_HEAD = 5
+K_K, K_K2, K_H, K_LAST, K_HOLD, K_CAL = range(6)
+K_HEAD = 6
 #: Per-joint blocks of `kc` after the head.
-K_INVN, K_JINV, K_VMAX, K_SETTLED, K_GAIN, K_LIMIT, K_SETTLE = range(7)
-K_BLOCKS = 7
+K_INVN, K_JINV, K_VMAX, K_SETTLED, K_GAIN, K_LIMIT, K_SETTLE, K_LEVEL, K_SA, K_SB, K_SC = range(11)
+K_BLOCKS = 11
 
 
 def workspace(n: int) -> np.ndarray:
     """A zeroed workspace for n joints."""
-    return np.zeros(W_BLOCKS * n + 5)
+    return np.zeros(W_BLOCKS * n + 6)
 
 
 def constants(
@@ -74,10 +80,20 @@ def constants(
     limit: np.ndarray,
     settle: np.ndarray,
     chain: np.ndarray,
+    level: np.ndarray | None = None,
+    scale: np.ndarray | None = None,
 ) -> np.ndarray:
-    """Pack the constants of the kernel (see the module docstring); `chain` is (n, 3, 10)."""
-    head = np.array([k, k * k, grid, float(last), hold])
-    blocks = np.concatenate([inv_N, Jinv, vmax, settled, gain, limit, settle])
+    """Pack the constants of the kernel (see the module docstring); `chain` is (n, 3, 10).
+
+    `level` (n,) and `scale` (n, 3) are a calibration's (`Calibration.level`, `.scale`).
+    """
+    cal = level is not None and scale is not None
+    head = np.array([k, k * k, grid, float(last), hold, 1.0 if cal else 0.0])
+    lv = np.zeros(n) if level is None else np.asarray(level, dtype=float)
+    sc = np.zeros((n, 3)) if scale is None else np.asarray(scale, dtype=float)
+    blocks = np.concatenate(
+        [inv_N, Jinv, vmax, settled, gain, limit, settle, lv, sc[:, 0], sc[:, 1], sc[:, 2]]
+    )
     return np.concatenate([head, blocks, np.ascontiguousarray(chain, dtype=float).ravel()])
 
 
@@ -91,7 +107,10 @@ def step(
     tau_J: np.ndarray,
     t: float,
 ) -> tuple[np.ndarray, np.ndarray, int]:
-    """One sample: returns (out (3n,) = q_tilde, v, threshold; flags (2n,) = h, r; code).
+    """One sample: (out, flags, code) with out (4n,) and flags (3n,).
+
+    `out` holds q_tilde, v, the threshold in force and the guaranteed threshold;
+    `flags` holds h, the signature r and h of the guaranteed threshold.
 
     Written for numba (`compiled_step`); as plain Python it computes the same, slowly.
 
@@ -110,14 +129,19 @@ def step(
     gain = kc[base + K_GAIN * n : base + (K_GAIN + 1) * n]
     limit = kc[base + K_LIMIT * n : base + (K_LIMIT + 1) * n]
     settle = kc[base + K_SETTLE * n : base + (K_SETTLE + 1) * n]
+    level = kc[base + K_LEVEL * n : base + (K_LEVEL + 1) * n]
+    sa = kc[base + K_SA * n : base + (K_SA + 1) * n]
+    sb = kc[base + K_SB * n : base + (K_SB + 1) * n]
+    scc = kc[base + K_SC * n : base + (K_SC + 1) * n]
     chain = kc[base + K_BLOCKS * n :]
     w = ws[0:n]
     qh = ws[n : 2 * n]
     v = ws[2 * n : 3 * n]
     e_prev = ws[3 * n : 4 * n]
     q_prev = ws[4 * n : 5 * n]
-    ev = ws[5 * n : 13 * n]  # (8, n) rows of EventTracker.state, flattened
-    ev_prev = ws[13 * n : 21 * n]  # the same, of the episode a new one ends
+    u_prev = ws[5 * n : 6 * n]
+    ev = ws[W_EVENTS * n : W_PREV * n]  # (9, n) rows of EventTracker.state, flattened
+    ev_prev = ws[W_PREV * n : W_BLOCKS * n]  # the same, of the episode a new one ends
     sc = W_BLOCKS * n
     t_prev = ws[sc + S_TPREV]
     has_a = ws[sc + S_HASA]
@@ -154,6 +178,7 @@ def step(
     W0 = W1 = W2 = 0.0
     P0 = P1 = P2 = 0.0
     rhs = np.empty(n)
+    ui = np.empty(n)
     for i in range(n):
         z0, z1, z2 = Z[0, i], Z[1, i], Z[2, i]
         W0 += z0 * vt[i]
@@ -166,7 +191,8 @@ def step(
         P0 += d0 * vt[i]
         P1 += d1 * vt[i]
         P2 += d2 * vt[i]
-        rhs[i] = (tau_m[i] - tau_J[i]) * Jinv[i] - (z0 * P0 + z1 * P1 + z2 * P2) * inv_N[i]
+        ui[i] = (tau_m[i] - tau_J[i]) * Jinv[i]
+        rhs[i] = ui[i] - (z0 * P0 + z1 * P1 + z2 * P2) * inv_N[i]
     e1 = np.empty(n)
     S0 = S1 = S2 = 0.0
     for i in range(n):
@@ -177,8 +203,9 @@ def step(
         S2 += z2 * ai
         e1[i] = ai - k2 * q[i]
 
-    out = np.empty(3 * n)
-    flags = np.zeros(2 * n, dtype=np.bool_)
+    out = np.empty(4 * n)
+    flags = np.zeros(3 * n, dtype=np.bool_)
+    dt_u = 0.0
     if has_a == 0.0 and t == t_prev:
         # First sample at the reset time: it only sets the inputs.
         for i in range(n):
@@ -222,25 +249,53 @@ def step(
             e_prev[i] = e1[i]
             q_prev[i] = q[i]
         ws[sc + S_HASA] = 1.0
+        dt_u = t - t_prev
         ws[sc + S_TPREV] = t
 
     # Threshold l_i(tau): the tabulated cascade bound, settled past the table (CascadeSchedule).
     tau = t - ws[sc + S_T0]
     xs = tau / kc[K_H]
     last = kc[K_LAST]
+    g = 3 * n  # the guaranteed threshold
     if xs >= last:
         for i in range(n):
-            out[2 * n + i] = settled[i]
+            out[g + i] = settled[i]
     else:
         j = math.floor(xs + 0.5)
         if abs(xs - j) <= 1e-9 * max(1.0, xs):
             jj = int(j)
             for i in range(n):
-                out[2 * n + i] = table[jj, i]
+                out[g + i] = table[jj, i]
         else:
             jj = int(math.floor(xs))  # noqa: RUF046 (numba's floor of a float)
             for i in range(n):
-                out[2 * n + i] = max(table[jj, i], table[jj + 1, i])
+                out[g + i] = max(table[jj, i], table[jj + 1, i])
+    if kc[K_CAL] != 0.0:
+        # Calibrated: x_i sigma_i(||v||^2, ||du/dt||^2) plus the start-up part of the guaranteed bound.
+        speed2 = 0.0
+        rate2 = 0.0
+        for i in range(n):
+            speed2 += out[n + i] * out[n + i]
+            if dt_u > 0.0 and ws[sc + S_HASU] != 0.0:
+                du = (ui[i] - u_prev[i]) / dt_u
+                rate2 += du * du
+        for i in range(n):
+            # The start-up part of the guaranteed bound: columns n..2n-1 of the table, 0 past it.
+            start = 0.0
+            if xs < last:
+                j = math.floor(xs + 0.5)
+                if abs(xs - j) <= 1e-9 * max(1.0, xs):
+                    start = table[int(j), n + i]
+                else:
+                    jj = int(math.floor(xs))  # noqa: RUF046 (numba's floor of a float)
+                    start = max(table[jj, n + i], table[jj + 1, n + i])
+            out[2 * n + i] = level[i] * math.sqrt(sa[i] + sb[i] * speed2 + scc[i] * rate2) + start
+    else:
+        for i in range(n):
+            out[2 * n + i] = out[g + i]
+    for i in range(n):
+        u_prev[i] = ui[i]
+    ws[sc + S_HASU] = 1.0
 
     # h, signature r (eq. 27), events (the rule of events.py).
     code = -1
@@ -253,6 +308,8 @@ def step(
                 lowest = i
                 flags[n + i] = True
             any_h = True
+        if abs(out[i]) > out[g + i]:
+            flags[2 * n + i] = True
     ws[sc + S_NEWCHAIN] = 0.0
     if any_h:
         hold = kc[K_HOLD]
@@ -265,7 +322,7 @@ def step(
                 if ev[i] != 0.0:
                     opened = True
             if opened:
-                for i in range(8 * n):
+                for i in range(EV_ROWS * n):
                     ev_prev[i] = ev[i]
                     ev[i] = 0.0
                 for i in range(n):
@@ -277,6 +334,8 @@ def step(
             ev[1 * n + lowest] = t
             code = lowest
     for i in range(n):
+        if ev[0 * n + i] == 1.0 and flags[2 * n + i]:
+            ev[8 * n + i] = 1.0  # certified: the guaranteed threshold was crossed too
         if ev[0 * n + i] != 1.0 or ev[6 * n + i] != 0.0:
             continue
         est = gain[i] * out[i]

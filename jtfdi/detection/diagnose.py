@@ -30,6 +30,7 @@ from ..exceptions import InputError, ModelWarning
 from ..io.log import check_log
 from ..model.kinematics import AxisChain, Tdot_times, solve_T
 from ..model.robot import Robot
+from .calibration import Calibration
 from .design import Design
 from .events import Episode, FaultEvent, episodes_from_arrays, events_from_arrays, settling_time, signature
 from .observer import Detector, Restart, foh_matrices
@@ -59,7 +60,16 @@ class Diagnosis:
         design: the gain design when the gains were designed, else None.
         declared: the detector settings taken from the log's metadata (noise bound,
             encoder resolution, torque timing).
+        calibration: the calibration in force, or None (the thresholds are the guaranteed ones).
+        guaranteed: (T, n) the guaranteed thresholds beside the calibrated ones (without a
+            calibration, `threshold` itself).
+        h_guaranteed: (T, n) bool, residual above the guaranteed threshold.
     """
+
+    @property
+    def threshold_kind(self) -> str:
+        """Which thresholds drive the events: `"calibrated"` (a calibration's) or `"guaranteed"`."""
+        return "guaranteed" if self.calibration is None else "calibrated"
 
     robot: str
     joint_names: tuple[str, ...]
@@ -77,6 +87,9 @@ class Diagnosis:
     restarts: tuple[Restart, ...] = ()
     design: Design | None = None
     declared: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    calibration: Calibration | None = None
+    guaranteed: np.ndarray | None = None
+    h_guaranteed: np.ndarray | None = None
 
     @property
     def residual(self) -> np.ndarray:
@@ -223,6 +236,7 @@ def diagnose(
     q_tilde = np.empty((K, n))
     V = np.empty((K, n))
     threshold = np.empty((K, n))
+    guaranteed = np.empty((K, n))
     iterations = 0
     streamed = False
     for a, b in bounds:
@@ -239,24 +253,31 @@ def diagnose(
             det.reset(t[a], Q[a])
         seg = slice(a, b)
         result = None
+        # As `Detector.update` computes it (times 1/J), so that batch and streaming see the same
+        # input; with torque_timing="before" each reading pairs with the previous command (the
+        # first one of a segment with its own).
+        tm = tau_m[seg]
+        if det.torque_timing == "before":
+            tm = np.vstack([tm[:1], tm[:-1]])
+        U = (tm - tau_J[seg]) * (1.0 / robot.J)
         if batch and b - a > 1 and _regular(t[seg]):
-            # As `Detector.update` computes it (times 1/J), so that batch and streaming see the
-            # same input; with torque_timing="before" each reading pairs with the previous
-            # command (the first one of a segment with its own).
-            tm = tau_m[seg]
-            if det.torque_timing == "before":
-                tm = np.vstack([tm[:1], tm[:-1]])
-            result = _batch(det, t[seg], Q[seg], (tm - tau_J[seg]) * (1.0 / robot.J), max_iterations)
+            result = _batch(det, t[seg], Q[seg], U, max_iterations)
         if result is None:
-            qt, v, thr = _streaming(
-                det, t[seg], Q[seg], tau_m[seg], tau_J[seg], None if qd is None else qd[seg]
-            )
+            qd_seg = None if qd is None else qd[seg]
+            qt, v, thr, gthr = _streaming(det, t[seg], Q[seg], tau_m[seg], tau_J[seg], qd_seg)
             streamed = True
         else:
             qt, v, iters = result
             iterations = max(iterations, iters)
-            thr = det.threshold_schedule(t[seg])
-        q_tilde[seg], V[seg], threshold[seg] = qt, v, thr
+            gthr = det.threshold_schedule(t[seg])
+            thr = gthr
+            cal = det.calibration
+            if cal is not None:
+                # As `Detector.update`: x_i sigma_i(||v||^2, ||du/dt||^2) + the start-up part.
+                rate2 = np.zeros(b - a)
+                rate2[1:] = np.sum((np.diff(U, axis=0) / np.diff(t[seg])[:, None]) ** 2, axis=1)
+                thr = cal.threshold(np.sum(v**2, axis=1), rate2) + det.startup_part(t[seg] - t[a])
+        q_tilde[seg], V[seg], threshold[seg], guaranteed[seg] = qt, v, thr, gthr
     c = det.constants
     if qd is None:
         s = None
@@ -265,11 +286,11 @@ def diagnose(
         s = qd - V
         level = np.abs(s)
     hmat = level > threshold
+    h_g = hmat if det.calibration is None else level > guaranteed
     r = signature(hmat)
     hold = max(settling_time(det.k, float(Li)) for Li in det.L)
-    events, episodes = episodes_from_arrays(
-        robot.joint_names, hold, t, hmat, events_from_arrays(robot.joint_names, c, t, r, hmat, q_tilde, hold)
-    )
+    found = events_from_arrays(robot.joint_names, c, t, r, hmat, q_tilde, hold, h_g)
+    events, episodes = episodes_from_arrays(robot.joint_names, hold, t, hmat, found)
     return Diagnosis(
         robot=robot.name,
         joint_names=robot.joint_names,
@@ -286,6 +307,9 @@ def diagnose(
         episodes=episodes,
         restarts=tuple(det.restarts),
         design=det.design,
+        calibration=det.calibration,
+        guaranteed=guaranteed if det.calibration is not None else threshold,
+        h_guaranteed=h_g,
         declared=declared,
     )
 
@@ -303,10 +327,8 @@ def _regular(t: np.ndarray) -> bool:
 
 def _streaming(
     det: Detector, t: np.ndarray, Q: np.ndarray, tau_m: np.ndarray, tau_J: np.ndarray, qd: np.ndarray | None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(q_tilde, v, threshold), each (K, n), of `Detector.update` over the samples (reset done)."""
-    if det.torque_timing == "before":
-        raise AssertionError("diagnose pairs the torques itself")  # pragma: no cover
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(q_tilde, v, threshold, guaranteed), each (K, n), of `Detector.update` (reset done)."""
     steps = [
         det.update(float(t[j]), Q[j], tau_m[j], tau_J[j], None if qd is None else qd[j])
         for j in range(t.size)
@@ -315,6 +337,7 @@ def _streaming(
         np.array([s.q_tilde for s in steps]),
         np.array([s.v for s in steps]),
         np.array([s.threshold for s in steps]),
+        np.array([s.guaranteed for s in steps]),
     )
 
 

@@ -51,6 +51,9 @@ class FaultEvent:
             faulty joint, `ThresholdConstants.amplitude_error` [N m].
         settled: whether the window after the settling time holds any sample.
         samples: number of samples in the estimate.
+        supersedes: joints of earlier events of the same episode whose isolation this revises.
+        certified: the joint's guaranteed threshold was crossed too while the event was open
+            (always True without a calibration, where the thresholds are the guaranteed ones).
     """
 
     joint: int
@@ -62,6 +65,7 @@ class FaultEvent:
     settled: bool
     samples: int
     supersedes: tuple[int, ...] = ()
+    certified: bool = True
 
 
 @dataclass(frozen=True)
@@ -131,24 +135,25 @@ def window_breaks(
 
 
 #: Rows of `EventTracker.state`, one column per joint.
-OPEN, T_OPEN, FIRST, MEAN, M2, COUNT, CLOSED, LATEST = range(8)
-STATE_ROWS = 8
+OPEN, T_OPEN, FIRST, MEAN, M2, COUNT, CLOSED, LATEST, CERTIFIED = range(9)
+STATE_ROWS = 9
 
 
 class EventTracker:
     """Events of a streaming detector, sample by sample (the module's rule).
 
-    The state is one (8, n) array (`state`, rows `OPEN .. LATEST`): whether joint i has
+    The state is one (9, n) array (`state`, rows `OPEN .. CERTIFIED`): whether joint i has
     an event, its time, the first settled estimate (NaN until settled), the running
     mean and sum of squared deviations of the estimates in the window (Welford's
     update, so nothing grows with the window), their count, whether the window closed,
-    and the latest estimate. `chain_end` holds the last time some h fired in the current
-    episode. The compiled update of the streaming detector writes the same arrays.
+    the latest estimate, and whether the guaranteed threshold was crossed. `chain_end`
+    holds the last time some h fired in the current episode. The compiled update of the
+    streaming detector writes the same arrays.
 
     Args:
         joint_names: (n,) joint names.
         constants: the threshold constants (gains, J, amplitude error bounds).
-        state: (8, n) array to keep the state in (default: a new one).
+        state: (9, n) array to keep the state in (default: a new one).
         chain_end: (1,) array for the episode's last firing time (default: a new one).
     """
 
@@ -202,8 +207,22 @@ class EventTracker:
         self._history.extend(self.event(i, state) for i in np.flatnonzero(state[OPEN]).tolist())
         self._supersedes.clear()
 
-    def update(self, t: float, r: np.ndarray, h: np.ndarray, q_tilde: np.ndarray) -> tuple[FaultEvent, ...]:
+    def update(
+        self,
+        t: float,
+        r: np.ndarray,
+        h: np.ndarray,
+        q_tilde: np.ndarray,
+        h_guaranteed: np.ndarray | None = None,
+    ) -> tuple[FaultEvent, ...]:
         """Open events where r_i fires first; average the amplitudes of the open windows.
+
+        Args:
+            t: sample time [s].
+            r: (n,) signature.
+            h: (n,) residuals above the thresholds in force.
+            q_tilde: (n,) residuals [rad].
+            h_guaranteed: (n,) residuals above the guaranteed thresholds (default `h`).
 
         Returns:
             The events opened at this sample.
@@ -212,6 +231,9 @@ class EventTracker:
         new = [i for i in np.flatnonzero(r).tolist() if not S[OPEN, i]]
         for i in new:
             self.open(i, t)
+        hg = h if h_guaranteed is None else h_guaranteed
+        if True in hg.tolist():
+            S[CERTIFIED] = np.where((S[OPEN] == 1.0) & hg, 1.0, S[CERTIFIED])
         for i in np.flatnonzero((S[OPEN] == 1.0) & (S[CLOSED] == 0.0)).tolist():
             estimate = float(self.gain[i] * q_tilde[i])
             if t - S[T_OPEN, i] >= self.settle[i]:
@@ -279,6 +301,7 @@ class EventTracker:
             settled=settled,
             samples=count if settled else 1,
             supersedes=self._supersedes.get(joint, ()),
+            certified=bool(S[CERTIFIED, joint]),
         )
 
     @property
@@ -348,6 +371,7 @@ def events_from_arrays(
     h: np.ndarray,
     q_tilde: np.ndarray,
     hold: float | None = None,
+    h_guaranteed: np.ndarray | None = None,
 ) -> tuple[FaultEvent, ...]:
     """Events of a whole run from its (T, n) signatures, h and residuals (the module's rule).
 
@@ -363,8 +387,10 @@ def events_from_arrays(
         h: (T, n) residuals above their thresholds.
         q_tilde: (T, n) residuals [rad].
         hold: episode hold [s] (default: the slowest settling time, as `EventTracker`).
+        h_guaranteed: (T, n) residuals above the guaranteed thresholds (default `h`).
     """
     c = constants
+    hg = h if h_guaranteed is None else h_guaranteed
     n = len(joint_names)
     settle = [settling_time(c.k, float(Li)) for Li in c.L]
     hold = max(settle) if hold is None else hold
@@ -395,6 +421,7 @@ def events_from_arrays(
                     amplitude_bound=float(c.amplitude_error[i]),
                     settled=settled,
                     samples=int(window.size) if settled else 1,
+                    certified=bool(hg[j:stop, i].any()),
                 )
             )
     return tuple(sorted(out, key=lambda e: (e.t, e.joint)))

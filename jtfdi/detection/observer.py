@@ -41,6 +41,7 @@ from ..model.bounds import Bounds
 from ..model.kinematics import AxisChain
 from ..model.robot import Robot
 from . import _kernel
+from .calibration import Calibration, CalibrationError
 from .design import Design, design
 from .events import Episode, EventTracker, FaultEvent, signature
 from .thresholds import constants_for_period
@@ -72,6 +73,10 @@ class Step:
         s: (n,) composite error qd - v with measured velocity, else None [rad/s].
         events: events first raised at this sample.
         restarted: the observer restarted at this sample (after a gap or an overflow).
+        guaranteed: (n,) the guaranteed threshold; with a calibration `threshold` is the
+            calibrated one and this runs beside it (without, the same array).
+        h_guaranteed: (n,) bool, residual above the guaranteed threshold (without a
+            calibration, the same array as `h`).
     """
 
     t: float
@@ -83,6 +88,8 @@ class Step:
     s: np.ndarray | None = None
     events: tuple[FaultEvent, ...] = ()
     restarted: bool = False
+    guaranteed: np.ndarray | None = None
+    h_guaranteed: np.ndarray | None = None
 
 
 def _new_step(
@@ -95,11 +102,23 @@ def _new_step(
     s: np.ndarray | None,
     events: tuple[FaultEvent, ...],
     restarted: bool = False,
+    guaranteed: np.ndarray | None = None,
+    h_guaranteed: np.ndarray | None = None,
 ) -> Step:
     """`Step(...)` without the frozen dataclass's per-field `object.__setattr__` (1 us per sample)."""
     step = object.__new__(Step)
     step.__dict__.update(
-        t=t, q_tilde=q_tilde, threshold=threshold, h=h, r=r, v=v, s=s, events=events, restarted=restarted
+        t=t,
+        q_tilde=q_tilde,
+        threshold=threshold,
+        h=h,
+        r=r,
+        v=v,
+        s=s,
+        events=events,
+        restarted=restarted,
+        guaranteed=threshold if guaranteed is None else guaranteed,
+        h_guaranteed=h if h_guaranteed is None else h_guaranteed,
     )
     return step
 
@@ -134,6 +153,17 @@ def foh_matrices(k: float, L: np.ndarray, dt: float) -> np.ndarray:
     E = expm(M * dt)
     Phi, Ga, Gb = E[:, :2, :2], E[:, :2, 2:4], E[:, :2, 4:6]
     return np.concatenate([Phi, Ga - Gb, Gb], axis=2)[joint.reshape(-1)]
+
+
+class _StartupPart:
+    """`with_s0(tau) - without_s0(tau)` of two cascade schedules on one grid, clipped at 0."""
+
+    def __init__(self, with_s0: Any, without_s0: Any) -> None:
+        self._a, self._b = with_s0, without_s0
+        self.table = np.maximum(with_s0.table - without_s0.table, 0.0)
+
+    def __call__(self, tau: np.ndarray | float) -> np.ndarray:
+        return np.maximum(self._a.residual(tau) - self._b.residual(tau), 0.0)
 
 
 @lru_cache(maxsize=256)
@@ -222,6 +252,10 @@ class Detector:
         max_gap: a step longer than this is a gap in the data: the observer restarts at the
             sample after it (`Detector.restarts`) and its thresholds run their start-up
             again [s]. Default 3 sample periods.
+        calibration: thresholds learned from fault-free logs (`jtfdi.calibrate`): the events
+            follow them, and the guaranteed thresholds run beside them (`Step.guaranteed`,
+            `FaultEvent.certified`). It brings its gains, sample period, velocity bound and
+            noise bound; given ones must agree.
         kernel: "auto" (the compiled step when numba is installed and the detector uses
             the cascade thresholds without measured velocity, else the reference),
             "numba" (that step, or an error if it cannot run) or "python" (the reference:
@@ -255,9 +289,31 @@ class Detector:
         thresholds: str = "cascade",
         max_gap: float | None = None,
         kernel: str = "auto",
+        calibration: Calibration | None = None,
     ) -> None:
         self.robot = robot
         n = robot.n
+        self.calibration = calibration
+        if calibration is not None:
+            if not isinstance(calibration, Calibration):
+                raise InputError(
+                    f"`calibration` must be a jtfdi.Calibration, got {type(calibration).__name__}"
+                )
+            calibration.check(robot, sample_period)
+            if velocity is not None or thresholds != "cascade":
+                raise InputError("a calibration works with the cascade thresholds and velocity=None")
+            if k is not None and (
+                k != calibration.k or (L is not None and np.any(np.asarray(L) != calibration.L))
+            ):
+                raise CalibrationError(
+                    f"the calibration was learned with k = {calibration.k:g} and L = "
+                    f"{calibration.L.tolist()}: give no gains, or those"
+                )
+            k, L = calibration.k, calibration.L
+            sample_period = calibration.sample_period
+            alpha = calibration.alpha
+            noise_bound = calibration.noise_bound if noise_bound is None else noise_bound
+            torque_timing = calibration.torque_timing if torque_timing == "after" else torque_timing
         if velocity not in VELOCITY_MODES:
             raise InputError(f"`velocity` must be None or 'measured', got {velocity!r}")
         self.velocity = velocity
@@ -347,7 +403,7 @@ class Detector:
         self._events = EventTracker(
             robot.joint_names,
             self.constants_for(self._period),
-            state=self._ws[5 * n : 13 * n].reshape(8, n),
+            state=self._ws[_kernel.W_EVENTS * n : _kernel.W_PREV * n].reshape(_kernel.EV_ROWS, n),
             chain_end=self._ws[self._sc + _kernel.S_CHAIN : self._sc + _kernel.S_CHAIN + 1],
         )
         self._chain = AxisChain(robot.model).matrices() if self.kernel == "numba" else None
@@ -399,6 +455,8 @@ class Detector:
             self._vmax = self._ones * (self.alpha + max(c.rho * c.s0, c.A))
         events = self._events
         events.constants = c
+        if self.calibration is not None:
+            self._startup = _StartupPart(self._schedule, self.constants_for(self._period, 0.0).schedule)
         if self.kernel == "numba":
             sched = self._schedule
             self._kc = _kernel.constants(
@@ -415,8 +473,13 @@ class Detector:
                 limit=events.limit,
                 settle=events.settle,
                 chain=self._chain,  # type: ignore[arg-type]
+                level=None if self.calibration is None else self.calibration.level,
+                scale=None if self.calibration is None else self.calibration.scale,
             )
-            self._table = np.ascontiguousarray(sched.table)
+            table = sched.table
+            if self.calibration is not None:
+                table = np.hstack([table, self._startup.table])
+            self._table = np.ascontiguousarray(table)
 
     @property
     def constants(self) -> Any:
@@ -426,6 +489,17 @@ class Detector:
         they hold c_d = 0 and `constants.complete` is False.
         """
         return self._constants
+
+    def startup_part(self, tau: np.ndarray | float) -> np.ndarray:
+        """(n,) or (T, n) start-up part of the guaranteed bound a time `tau` after the reset [rad].
+
+        The bound with the initial error `s0` minus the bound without it: what the observer's
+        initial error can add to the residual (it vanishes after the start-up). A calibrated
+        threshold adds it to its level (`calibration.py`); zero without a calibration.
+        """
+        if self.calibration is None:
+            return np.zeros((*np.shape(tau), self._n))
+        return self._startup(tau)
 
     @property
     def velocity_clip(self) -> np.ndarray:
@@ -500,6 +574,7 @@ class Detector:
         self._x_state, self._x_qh, self._x_v = x[4 * n :], x[5 * n : 6 * n], x[6 * n :]
         self._has_a = False
         self._tau_prev: np.ndarray | None = None  # the previous command, for torque_timing="before"
+        self._u_prev: np.ndarray | None = None  # the previous input, for the calibrated torque rate
         if self.thresholds == "cascade":
             s0: float | np.ndarray = self.alpha + np.abs(v0)
         else:
@@ -511,10 +586,12 @@ class Detector:
         ws[2 * n : 3 * n] = v0
         ws[3 * n : 4 * n] = 0.0
         ws[4 * n : 5 * n] = q0
+        ws[5 * n : 6 * n] = 0.0
         sc = self._sc
         ws[sc + _kernel.S_TPREV] = t0
         ws[sc + _kernel.S_T0] = t0
         ws[sc + _kernel.S_HASA] = 0.0
+        ws[sc + _kernel.S_HASU] = 0.0
         self._use(self.constants_for(self._period, s0))
         self.reset_pending = False
 
@@ -624,7 +701,7 @@ class Detector:
             self._x_a1[...] = kin.acceleration_input(q, u, v_td)
             self._x_q1[...] = q
             self._has_a = True
-            return self._result(t, q - self._x_qh, self._x_v.copy(), qd, restarted)
+            return self._result(t, q - self._x_qh, self._x_v.copy(), qd, restarted, u)
         dt = t - self._t
         if dt != self._map_dt:  # a regular log comes here once per rounding of its step
             self._map = step_map(self.k, self._L_key, dt)
@@ -652,11 +729,11 @@ class Detector:
             self.reset(t, q)
             if self._before:
                 self._tau_prev = latest.copy()
-            return self._result(t, q - self._x_qh, self._x_v.copy(), qd, True)
+            return self._result(t, q - self._x_qh, self._x_v.copy(), qd, True, None)
         n = self._n
         self._x_state[...] = out[: 3 * n]
         self._t = t
-        return self._result(t, out[3 * n :], out[2 * n : 3 * n], qd, restarted)
+        return self._result(t, out[3 * n :], out[2 * n : 3 * n], qd, restarted, u, dt)
 
     def _step_compiled(
         self, t: float, q: np.ndarray, tau_m: np.ndarray, tau_J: np.ndarray, restarted: bool
@@ -684,19 +761,60 @@ class Detector:
         if code >= 0:
             events = self._events
             if self._ws[self._sc + _kernel.S_NEWCHAIN]:
-                n8 = 8 * n
-                events.archive(self._ws[13 * n : 13 * n + n8].reshape(8, n))
+                prev = self._ws[_kernel.W_PREV * n : _kernel.W_BLOCKS * n]
+                events.archive(prev.reshape(_kernel.EV_ROWS, n))
             events.place(code, t)
             new = (events.event(code),)
-        return _new_step(t, out[:n], out[2 * n :], flags[:n], flags[n:], out[n : 2 * n], None, new, restarted)
+        return _new_step(
+            t,
+            out[:n],
+            out[2 * n : 3 * n],
+            flags[:n],
+            flags[n : 2 * n],
+            out[n : 2 * n],
+            None,
+            new,
+            restarted,
+            out[3 * n :],
+            flags[2 * n :],
+        )
 
     def _result(
-        self, t: float, q_tilde: np.ndarray, v: np.ndarray, qd: np.ndarray | None, restarted: bool
+        self,
+        t: float,
+        q_tilde: np.ndarray,
+        v: np.ndarray,
+        qd: np.ndarray | None,
+        restarted: bool,
+        u: np.ndarray | None = None,
+        dt: float = 0.0,
     ) -> Step:
         tau = t - self._t0  # type: ignore[operator]
         s = None
         thr: float | np.ndarray
         schedule = self._schedule
+        cal = self.calibration
+        if cal is not None:
+            # Calibrated threshold (calibration.py): x_i sigma_i(||v||^2, ||du/dt||^2) plus the
+            # start-up part of the guaranteed bound; the guaranteed one runs beside it.
+            rate2 = (
+                0.0 if dt == 0.0 or self._u_prev is None else float(np.sum(((u - self._u_prev) / dt) ** 2))
+            )
+            self._u_prev = u
+            guaranteed = schedule.residual(tau)
+            threshold = cal.threshold(float(v @ v), rate2) + self._startup(tau)
+            level = np.abs(q_tilde)
+            h = level > threshold
+            h_g = level > guaranteed
+            events = self._events
+            if True in h.tolist():
+                r = signature(h)
+                events.fired(t)
+                new_events = events.update(t, r, h, q_tilde, h_g)
+            else:
+                r = h
+                new_events = events.update(t, r, h, q_tilde, h_g) if events else ()
+            return _new_step(t, q_tilde, threshold, h, r, v, None, new_events, restarted, guaranteed, h_g)
         if self.velocity == "measured":
             assert qd is not None
             s = qd - v

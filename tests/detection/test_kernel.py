@@ -94,3 +94,27 @@ def test_auto_picks_the_compiled_step_where_it_applies(robot) -> None:
         jtfdi.Detector(r, k=10.0, noise_bound=0.0, thresholds="paper", kernel="numba")
     with pytest.raises(jtfdi.InputError, match=r"`kernel` must be one of auto, numba, python"):
         jtfdi.Detector(r, k=10.0, noise_bound=0.0, kernel="fortran")
+
+
+def test_compiled_step_with_a_calibration_equals_the_reference(robot) -> None:
+    r = robot("ur5")
+    noise = jtfdi.Noise(torque_bound=0.05)
+    train = [jtfdi.simulate(r, 20.0, 1e-3, noise=noise, seed=s) for s in range(2)]
+    cal = jtfdi.calibrate(r, train, false_alarms_per_hour=3600.0)
+    log = jtfdi.simulate(r, 2.0, 1e-3, noise=noise, faults=[jtfdi.StepFault(2, 0.05, 1.0)], seed=9)
+    fast = jtfdi.Detector(r, calibration=cal, kernel="numba")
+    ref = jtfdi.Detector(r, calibration=cal, kernel="python")
+    a = [fast.update(float(log.t[j]), log.q[j], log.tau_m[j], log.tau_J[j]) for j in range(len(log.t))]
+    b = [ref.update(float(log.t[j]), log.q[j], log.tau_m[j], log.tau_J[j]) for j in range(len(log.t))]
+    for f in ("q_tilde", "threshold", "guaranteed"):
+        np.testing.assert_allclose(
+            np.array([getattr(s, f) for s in a]), np.array([getattr(s, f) for s in b]), rtol=1e-9, atol=1e-15
+        )
+    assert [s.h.tolist() for s in a] == [s.h.tolist() for s in b]
+    assert [s.h_guaranteed.tolist() for s in a] == [s.h_guaranteed.tolist() for s in b]
+    assert [(e.joint, e.t, e.certified) for e in fast.events] == [
+        (e.joint, e.t, e.certified) for e in ref.events
+    ]
+    d = jtfdi.diagnose(r, log, calibration=cal)
+    np.testing.assert_allclose(np.array([s.threshold for s in a]), d.threshold, rtol=1e-9, atol=1e-15)
+    assert [(e.joint, e.t) for e in d.events] == [(e.joint, e.t) for e in fast.events]

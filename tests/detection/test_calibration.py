@@ -1,0 +1,170 @@
+"""Calibrated thresholds: the false-alarm rate they promise, their sensitivity, files and bad inputs."""
+
+from __future__ import annotations
+
+import json
+from functools import cache
+
+import numpy as np
+import pytest
+from scipy import stats
+
+import jtfdi
+from jtfdi.detection.calibration import gev_pwm
+
+NOISE = jtfdi.Noise(torque_bound=0.05)
+
+
+@cache
+def training(name: str) -> tuple[jtfdi.Robot, tuple[jtfdi.Log, ...]]:
+    r = jtfdi.load(name)
+    # Other seeds and start postures than every run scored below: other reference motions too.
+    logs = tuple(
+        jtfdi.simulate(r, 40.0, 1e-3, noise=NOISE, seed=s, q0=r.neutral() + 0.05 * (s - 1)) for s in range(3)
+    )
+    return r, logs
+
+
+def test_gev_by_probability_weighted_moments_against_known_laws() -> None:
+    rng = np.random.default_rng(0)
+    for c in (-0.2, 0.0, 0.15):
+        x = stats.genextreme.rvs(c, loc=2.0, scale=0.5, size=20000, random_state=rng)
+        cc, loc, scale = gev_pwm(x)
+        assert cc == pytest.approx(c, abs=0.03) and loc == pytest.approx(2.0, abs=0.02)
+        assert scale == pytest.approx(0.5, rel=0.03)
+
+
+@pytest.mark.slow
+def test_measured_false_alarm_rate_is_consistent_with_the_requested_one() -> None:
+    """Calibrate on 3 runs (120 s) asking for 120 false alarms per hour; score 8 other runs
+    (240 s, other seeds and motions): the count of alarm episodes is a Poisson count of mean at
+    most 8; we check it lies in the two-sided 99.9 % interval of Poisson(8), and is not zero (the
+    levels are extrapolated, not inflated)."""
+    r, train = training("ur5")
+    lam = 120.0
+    cal = jtfdi.calibrate(r, train, false_alarms_per_hour=lam)
+    assert cal.seen >= 100 and cal.blocks >= 100
+    lo, hi = cal.rate_interval
+    assert lo < lam < hi * 2
+    count, seconds = 0, 0.0
+    for s in range(8):
+        log = jtfdi.simulate(r, 30.0, 1e-3, noise=NOISE, seed=1000 + s, q0=r.neutral() - 0.03 * s)
+        d = jtfdi.diagnose(r, log, calibration=cal)
+        count += len(d.episodes)
+        seconds += 30.0
+    mean = lam * seconds / 3600.0
+    low, high = stats.poisson.ppf([0.0005, 0.9995], mean)
+    assert low <= count <= high, (count, mean)
+
+
+def test_small_faults_are_isolated_with_calibrated_thresholds(robot) -> None:
+    """Steps of 0.1 times the guaranteed minimum detectable amplitude on the first, a middle and
+    the last joint of the Panda: isolated with calibrated thresholds, invisible to the guaranteed."""
+    r = robot("panda")
+    train = [jtfdi.simulate(r, 25.0, 1e-3, noise=NOISE, seed=s) for s in range(2)]
+    cal = jtfdi.calibrate(r, train, false_alarms_per_hour=10.0)
+    md = jtfdi.Detector(r, noise_bound=0.05, sample_period=1e-3).constants.min_detectable
+    for j in (0, 3, 6):
+        log = jtfdi.simulate(
+            r, 2.0, 1e-3, noise=NOISE, faults=[jtfdi.StepFault(j, 0.1 * md[j], 1.0)], seed=50 + j
+        )
+        d = jtfdi.diagnose(r, log, calibration=cal)
+        assert d.isolated_joint == j and d.events[0].t >= 1.0, (j, d.events)
+        assert not d.events[0].certified  # below what the guaranteed thresholds can promise
+        assert not jtfdi.diagnose(r, log).events
+
+
+def test_calibration_round_trips_and_refuses_another_robot_or_rate(robot, tmp_path) -> None:
+    r, train = training("ur5")
+    cal = jtfdi.calibrate(r, train[:1], false_alarms_per_hour=3600.0)
+    path = cal.save(tmp_path / "cal.json")
+    back = jtfdi.Calibration.load(path)
+    assert back.to_dict() == cal.to_dict()
+    data = json.loads(path.read_text())
+    assert {"robot", "joint_names", "k", "L", "sample_period", "method", "version"} <= set(data)
+    with pytest.raises(jtfdi.CalibrationError, match=r"calibration is for robot 'ur5'"):
+        jtfdi.Detector(robot("panda"), calibration=back)
+    with pytest.raises(jtfdi.CalibrationError, match=r"sample period of 0.001 s, the data have 0.002 s"):
+        jtfdi.Detector(r, calibration=back, sample_period=2e-3)
+    slow = jtfdi.simulate(r, 1.0, 2e-3, noise=NOISE, seed=3)
+    with pytest.raises(jtfdi.CalibrationError, match=r"sample period of 0.001 s"):
+        jtfdi.diagnose(r, slow, calibration=back)
+    with pytest.raises(jtfdi.CalibrationError, match=r"the calibration was learned with k = "):
+        jtfdi.Detector(r, calibration=back, k=3.0)
+
+
+@pytest.mark.parametrize(
+    ("text", "match"),
+    [
+        ("not json", r"not a readable JSON calibration"),
+        ('{"format": "other"}', r"not a jtfdi-calibration file"),
+        ('{"format": "jtfdi-calibration", "format_version": 9}', r"version 9 not supported"),
+        (
+            '{"format": "jtfdi-calibration", "format_version": 1, "robot": "r"}',
+            r"malformed calibration field",
+        ),
+    ],
+)
+def test_bad_calibration_files(tmp_path, text: str, match: str) -> None:
+    (tmp_path / "c.json").write_text(text)
+    with pytest.raises(jtfdi.CalibrationError, match=match):
+        jtfdi.Calibration.load(tmp_path / "c.json")
+    with pytest.raises(jtfdi.CalibrationError, match=r"calibration file not found"):
+        jtfdi.Calibration.load(tmp_path / "missing.json")
+
+
+def test_too_little_data_says_how_much_more(robot) -> None:
+    r = robot("wrist3")
+    log = jtfdi.simulate(r, 5.0, 1e-3, noise=jtfdi.Noise(torque_bound=1e-4), seed=1)
+    with pytest.raises(
+        jtfdi.CalibrationError,
+        match=r"too little fault-free data for 1 false alarms per hour: .* record (\d+) s more",
+    ):
+        jtfdi.calibrate(r, [log])
+    with pytest.raises(jtfdi.CalibrationError, match=r"`logs` must hold at least one"):
+        jtfdi.calibrate(r, [])
+    with pytest.raises(jtfdi.CalibrationError, match=r"`exclude` must have one entry per log"):
+        jtfdi.calibrate(r, [log], exclude=[None, None])
+    with pytest.raises(jtfdi.CalibrationError, match=r"`exclude\[0\]` must have shape"):
+        jtfdi.calibrate(r, [log], exclude=[np.zeros(3, bool)], false_alarms_per_hour=1e4)
+    with pytest.raises(jtfdi.InputError, match=r"`false_alarms_per_hour` must be finite and > 0"):
+        jtfdi.calibrate(r, [log], false_alarms_per_hour=0.0)
+
+
+def test_excluded_samples_are_not_learned_from(robot) -> None:
+    """A fault inside the calibration data, excluded by its mask, does not inflate the levels."""
+    r = robot("wrist3")
+    noise = jtfdi.Noise(torque_bound=1e-4)
+    clean = jtfdi.simulate(r, 30.0, 1e-3, noise=noise, seed=2)
+    faulty = jtfdi.simulate(
+        r, 30.0, 1e-3, noise=noise, seed=2, faults=[jtfdi.StepFault(1, 5e-3, 10.0, t1=12.0)]
+    )
+    mask = (faulty.t >= 10.0) & (faulty.t < 12.0)
+    a = jtfdi.calibrate(r, [clean], false_alarms_per_hour=3600.0)
+    b = jtfdi.calibrate(r, [faulty], exclude=[mask], false_alarms_per_hour=3600.0)
+    c = jtfdi.calibrate(r, [faulty], false_alarms_per_hour=3600.0)
+    # The thresholds at the fastest fault-free speed (the scale model may put the fault anywhere).
+    level = {name: cal.threshold(0.1**2, 0.0)[1] for name, cal in (("a", a), ("b", b), ("c", c))}
+    assert level["b"] < 2 * level["a"]
+    assert level["c"] > 10 * level["a"]
+
+
+def test_cli_calibrate_then_diagnose(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    from jtfdi.cli import main
+
+    r = jtfdi.load("wrist3")
+    noise = jtfdi.Noise(torque_bound=1e-4)
+    for s in range(2):
+        jtfdi.simulate(r, 15.0, 1e-3, noise=noise, seed=s).save(tmp_path / f"free{s}.npz")
+    jtfdi.simulate(r, 2.0, 1e-3, noise=noise, faults=[jtfdi.StepFault(2, 1e-4, 1.0)], seed=9).save(
+        tmp_path / "f.npz"
+    )
+    out = tmp_path / "cal.json"
+    args = ["calibrate", str(tmp_path / "free0.npz"), str(tmp_path / "free1.npz"), "--out", str(out)]
+    assert main([*args, "--false-alarms-per-hour", "3600"]) == 0
+    assert "wrote" in capsys.readouterr().out and out.is_file()
+    assert main(["diagnose", str(tmp_path / "f.npz"), "--calibration", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "calibrated thresholds beside the cascade ones" in text and "fault on joint 2" in text
+    assert main(["calibrate", str(tmp_path / "free0.npz"), "--out", str(out)]) == 2
+    assert "too little fault-free data" in capsys.readouterr().err
