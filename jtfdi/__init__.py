@@ -41,6 +41,7 @@ from .model.registry import example_robot_data_dir, known_robots, load
 from .model.robot import JointLimits, Robot, from_urdf
 from .model.rotors import RotorData
 from .model.synthetic import random_chain, random_chain_urdf
+from .simulation.contacts import ExternalForce
 from .simulation.control import ComputedTorque, SineReference
 from .simulation.faults import CustomFault, IntermittentFault, RampFault, SineFault, StepFault
 from .simulation.noise import Noise
@@ -78,6 +79,7 @@ __all__ = [
     "CustomFault",
     "Detector",
     "Diagnosis",
+    "ExternalForce",
     "FaultEvent",
     "GainError",
     "InputError",

@@ -1,5 +1,6 @@
-"""The simulation wing: the exact plant, motion control, faults and noise, sampled into a `Log`."""
+"""The simulation wing: the exact plant, motion control, faults, contacts and noise, sampled into a `Log`."""
 
+from .contacts import ExternalForce
 from .control import ComputedTorque, SineReference
 from .faults import CustomFault, IntermittentFault, RampFault, SineFault, StepFault, fault_signals
 from .noise import Noise
@@ -10,6 +11,7 @@ __all__ = [
     "AugmentedModel",
     "ComputedTorque",
     "CustomFault",
+    "ExternalForce",
     "IntermittentFault",
     "Noise",
     "Plant",

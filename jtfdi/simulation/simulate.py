@@ -13,7 +13,10 @@ Sampling (what a digital controller with joint torque sensors sees):
   `q_k` is the encoder reading of the true angle.
 
 So `J d/dt(T(q) qd) = tau_m + f + motor noise - tau_J_true` holds exactly at
-every sample (eq. (5)). The plant does not enforce joint limits (the
+every sample (eq. (5)). External forces on the links (`contacts`, see
+`simulation/contacts.py`) are held over the sample too; they enter the link
+dynamics (`M qdd + C qd + g = tau_m + f + tau_ext`) and so the sensed
+`tau_J`, not eq. (5). The plant does not enforce joint limits (the
 controller keeps the motion inside them) and has no friction.
 """
 
@@ -30,6 +33,7 @@ from .._checks import check_vector, integer
 from ..exceptions import InputError, SimulationError
 from ..io.log import Log
 from ..model.robot import Robot
+from .contacts import ContactForces, ExternalForce, check_contacts
 from .control import ComputedTorque, Controller, SineReference
 from .faults import Fault, check_faults, fault_signals
 from .noise import Noise
@@ -85,6 +89,7 @@ def simulate(
     gravity: bool = True,
     max_speed: float = 1e3,
     progress: Callable[[float], None] | None = None,
+    contacts: Iterable[ExternalForce] = (),
 ) -> Log:
     """Simulate the arm with exact rotor dynamics under motion control, faults and noise.
 
@@ -106,6 +111,12 @@ def simulate(
         gravity: whether gravity acts.
         max_speed: `||v||` above which the run is declared diverged [rad/s].
         progress: called with the fraction done (0..1) about a hundred times per run.
+        contacts: external wrenches on the links (`ExternalForce`), held over each
+            sample like the torque; the forward dynamics take them as Pinocchio's `fext`,
+            so `M qdd + C qd + g = tau_m + f + tau_ext`, and the sensed joint torque is
+            corrected eq. (6) with that `qdd`. The log then records `tau_ext_true = J_c^T F`
+            and `metadata["contacts"]`; without contacts the run is the same as before,
+            bit for bit.
 
     Returns:
         The log: measured `q`, `tau_m`, `tau_J` and the truth.
@@ -133,10 +144,12 @@ def simulate(
     q = robot.neutral() if q0 is None else check_vector(q0, n, "q0").copy()
     v = np.zeros(n) if v0 is None else check_vector(v0, n, "v0").copy()
     faults = check_faults(robot, faults)
+    contacts = check_contacts(robot, contacts)
     resolution = noise.resolution(n)
 
     plant = Plant(robot, rotor_model, gravity=gravity)
     t = np.arange(K) * dt
+    forces = ContactForces(robot, plant.model, contacts, t) if contacts else None
     f, f_sensor = fault_signals(robot, faults, t)
     noise_seed, reference_seed = np.random.SeedSequence(seed).spawn(2)
     n_tau_J, n_tau_m = noise.sample(n, K, noise_seed)
@@ -154,7 +167,7 @@ def simulate(
     h = dt / substeps
     h2 = 0.5 * h
     h6 = h / 6.0
-    fd = plant.aba
+    fd = plant.aba if forces is None else forces.aba
     speed2 = float(max_speed) ** 2
     table = _reference_table(controller, t) if default else None
     every = max(1, K // 100)
@@ -173,6 +186,8 @@ def simulate(
         TAU_M[k] = tau_m
         tau = tau_m + disturbance[k]
         TAU[k] = tau
+        if forces is not None:
+            forces.hold(k)
         a1 = fd(q, v, tau)
         A[k] = a1
         if k == K - 1:
@@ -209,6 +224,7 @@ def simulate(
             f"joint torque not finite at t = {t[k]:.6g} s (sample {k}): the dynamics are singular"
         )
     q_meas = Q.copy() if resolution is None else np.round(Q / resolution) * resolution
+    tau_ext_true = None if forces is None else forces.joint_torques(Q)
     metadata: dict[str, Any] = {
         "source": "jtfdi.simulate",
         "jtfdi_version": _version(),
@@ -226,6 +242,8 @@ def simulate(
         "gear_ratio": robot.gear_ratio.tolist(),
         "rotor_inertia": robot.rotor_inertia.tolist(),
     }
+    if contacts:
+        metadata["contacts"] = [contact.to_dict() for contact in contacts]
     return Log(
         t=t,
         q=q_meas,
@@ -240,6 +258,7 @@ def simulate(
         f=f,
         f_sensor=f_sensor,
         tau_m_noise=n_tau_m,
+        tau_ext_true=tau_ext_true,
         fault_labels=tuple(fault.describe(robot) for fault in faults),
         metadata=metadata,
     )
