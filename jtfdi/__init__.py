@@ -8,7 +8,7 @@ URDF.
 The package has wings, lowest first (docs/ARCHITECTURE.md): `model` (URDF,
 rotor data, Robot, kinematics, bounds), `io` (logs), `simulation` (plant,
 control, faults, noise) and `detection` (thresholds, observer, events,
-diagnose), `views` (figures, MeshCat, reports) and `evaluation` (baselines,
+diagnose, the link-side residual), `views` (figures, MeshCat, reports) and `evaluation` (baselines,
 campaign, the paper's example). This module re-exports what a user calls;
 the views are imported on first use, so `import jtfdi` loads neither
 matplotlib nor meshcat, and the evaluation tools are reached as
@@ -22,6 +22,7 @@ from typing import Any
 
 from .detection.diagnose import Diagnosis, diagnose
 from .detection.events import FaultEvent
+from .detection.link import Contact, LinkCalibration, LinkObserver, LinkResidual, SlowBias, calibrate_link
 from .detection.observer import Detector, Step
 from .detection.thresholds import ThresholdConstants
 from .exceptions import (
@@ -76,6 +77,7 @@ __all__ = [
     "AugmentedModel",
     "Bounds",
     "ComputedTorque",
+    "Contact",
     "CustomFault",
     "Detector",
     "Diagnosis",
@@ -86,6 +88,9 @@ __all__ = [
     "IntermittentFault",
     "JointLimits",
     "JtfdiError",
+    "LinkCalibration",
+    "LinkObserver",
+    "LinkResidual",
     "Log",
     "LogError",
     "ModelWarning",
@@ -101,11 +106,13 @@ __all__ = [
     "SimulationError",
     "SineFault",
     "SineReference",
+    "SlowBias",
     "Step",
     "StepFault",
     "ThresholdConstants",
     "Viewer",
     "__version__",
+    "calibrate_link",
     "diagnose",
     "example_robot_data_dir",
     "from_urdf",

@@ -1,0 +1,1203 @@
+"""Link-side residual: a generalized-momentum observer on the measured joint torque `tau_J` (issue 12).
+
+The physics (checked numerically in `tests/detection/test_link.py`). With the
+exact rotors (ERRATA 2) the arm obeys
+
+    M(q) qdd + C(q, qd) qd + g(q) = tau_m + f + tau_ext          (links and rotors)
+    J d/dt(T(q) qd)               = tau_m + f - tau_J             (rotors, eq. (5))
+
+`M = M_links + T^T J T` and `Md = C + C^T` (Pinocchio's Coriolis matrix).
+Subtracting the rotor equation from `d/dt(M qd) = tau_m + f + tau_ext + C^T qd - g`:
+
+    d/dt[(M(q) - J T(q)) qd] = tau_J + tau_ext + C^T(q, qd) qd - g(q)            (L)
+
+The motor torque and the actuator fault `f` cancel: (L) holds on the link
+side of the torque sensors. With `p = (M - J T) qd` (not symmetric: `J T`
+is lower triangular) the residual
+
+    r(t) = K (p(t) - p(0) - integral_0^t (tau_J + C^T qd - g + r) ds)
+
+obeys `rd = K (tau_ext - r)`: each `r_i` is `tau_ext_i` through a first-order
+low-pass filter of time constant `1/K_i`. It needs `q`, a velocity and the
+measured `tau_J`; no `tau_m` and no acceleration. So, side by side with the
+rotor-side observer (`jtfdi.Detector`, driven by `tau_m - tau_J`):
+
+| cause                       | rotor side     | link side (this) |
+|-----------------------------|----------------|------------------|
+| actuator fault `f`          | sees `f`       | blind            |
+| contact `tau_ext`           | blind          | sees `tau_ext`   |
+| bias `b` on measured `tau_J`| sees `+b`      | sees `-b` (same joint) |
+
+Discretisation (`t` irregular; `h_k = t_k - t_{k-1}`): let
+`y = p - p(0) - integral(tau_J + C^T qd - g)`. `C^T qd - g` is integrated by
+the trapezoidal rule; `tau_J` too when it samples a continuous signal (a
+real sensor, `sampling="continuous"`), or by its value at the start of the
+sample when it follows a torque held over the sample (`sampling="held"`,
+`jtfdi.simulate`: there `tau_J` jumps at each sample time with the command,
+as `tau_m` does in `evaluation.baselines.momentum`). Then `rd = K (yd - r)`
+is integrated exactly with `yd` constant over the sample:
+
+    r_k = e^{-K h_k} r_{k-1} + (1 - e^{-K h_k}) (y_k - y_{k-1}) / h_k.
+
+This is stable for any `K h` and needs no regular sampling. A log that
+repeats a stale sample (Franka logs do) just holds `p` and `tau_J` there.
+
+`M`, `C` and `g` come from Pinocchio's `crba`, `computeCoriolisMatrix` and
+`computeGeneralizedGravity` on the exact model (`jtfdi.Plant(robot).model`:
+the links with the rotor inertias folded in, ERRATA 2), `T` from the joint
+axes (`model/kinematics.py`).
+
+Bias (a torque sensor's offset, a model error of `g`): `SlowBias`, a slow
+per-joint integrator frozen while any joint's residual is significant; see
+`BiasTracker`. Thresholds: guaranteed from a stated model error
+(`LinkObserver(model_error=...)`, the bound in `LinkObserver`) or calibrated
+on data without contacts (`calibrate_link`). Contact episodes and the
+touched link: `LinkResidual.contacts`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+import pinocchio as pin
+
+from .._checks import check_vector, finite, positive
+from ..exceptions import InputError, LogError
+from ..model.robot import Robot
+
+VelocitySource = Literal["measured", "true", "difference"]
+VELOCITY_SOURCES: tuple[str, ...] = ("measured", "true", "difference")
+Initial = Literal["zero", "rest"]
+Sampling = Literal["continuous", "held"]
+Statistic = Literal["joint", "mahalanobis"]
+
+
+def _joint_vector(value: object, n: int, name: str, *, low: float = 0.0, strict: bool = True) -> np.ndarray:
+    """A scalar or (n,) array of finite numbers > low (>= low if not strict), as (n,)."""
+    if isinstance(value, bool):
+        raise InputError(f"`{name}` must be a number or {n} numbers, got {value!r}")
+    arr = np.asarray(value, dtype=float) if not isinstance(value, str) else None
+    if arr is None or arr.ndim > 1 or (arr.ndim == 1 and arr.shape != (n,)):
+        raise InputError(f"`{name}` must be a number or an array of shape ({n},), got {value!r}")
+    arr = np.broadcast_to(arr, (n,)).astype(float)
+    if not np.all(np.isfinite(arr)) or np.any(arr < low) or (strict and np.any(arr == low)):
+        raise InputError(f"`{name}` must be finite and {'>' if strict else '>='} {low}, got {value!r}")
+    return arr
+
+
+def _threshold_vector(value: object, n: int) -> np.ndarray:
+    """Per-joint thresholds: a scalar or (n,) of numbers >= 0, `inf` allowed (that joint never alarms)."""
+    arr = np.asarray(value, dtype=float) if not isinstance(value, (str, bool)) else np.array(np.nan)
+    if arr.ndim > 1 or (arr.ndim == 1 and arr.shape != (n,)):
+        raise InputError(f"`threshold` must be a number or an array of shape ({n},), got {value!r}")
+    arr = np.broadcast_to(arr, (n,)).astype(float)
+    if np.any(np.isnan(arr)) or np.any(arr < 0):
+        raise InputError(f"`threshold` must be >= 0 (inf allowed), got {value!r}")
+    return arr
+
+
+# ----------------------------------------------------------------------------- bias
+@dataclass(frozen=True)
+class SlowBias:
+    """Settings of the per-joint bias estimate `b` subtracted from the residual (`BiasTracker`).
+
+    `bd = (r - b) / time_constant`, integrated exactly per sample, frozen on all
+    joints while any joint has `|r_i - b_i| > threshold_i` and for `hold`
+    seconds after the last such sample (a contact must not leak into `b`;
+    touches come back to back, so the freeze covers the gaps between them).
+    Before that, `b` is the mean of `r` over the first `init_time` seconds
+    (after the observer's start-up, `LinkObserver.settle_time`), during which
+    nothing is tested.
+
+    Unfreeze rule. The freeze ends only when every joint has stayed below its
+    threshold for `hold` seconds. No timeout: releasing after a fixed time
+    lets `b` learn the middle of the next touch (seen on the Franka data:
+    recall 0.6-0.9). The one exception is a *steady* residual: if the freeze
+    has lasted `steady_time` seconds and over the last `steady_time` seconds
+    every joint's residual stayed within a band of peak-to-peak
+    `steady_band * threshold_i`, the offset is taken to be a new bias (the
+    Franka torque sensors step by up to 0.6 N m after a touch and stay there)
+    and `b` jumps to the mean over that window. Without this rule such a step
+    above the threshold would freeze `b`, and alarm, for good. Its price: a
+    contact that holds constant (to within the band) for `steady_time`
+    seconds is absorbed into the bias; a touch, which rises and falls, is not.
+
+    Attributes:
+        time_constant: `T_b` of the integrator [s].
+        hold: freeze time after the last sample above threshold [s].
+        init_time: length of the initial averaging window [s].
+        steady_time: how long a frozen residual must stay steady to be re-anchored [s];
+            None: never (pure freeze).
+        steady_band: peak-to-peak band of a steady residual, a fraction of the threshold.
+    """
+
+    time_constant: float = 3.0
+    hold: float = 0.3
+    init_time: float = 0.2
+    steady_time: float | None = 2.0
+    steady_band: float = 1.0
+
+    def __post_init__(self) -> None:
+        positive(self.time_constant, "time_constant")
+        positive(self.hold, "hold", zero=True)
+        positive(self.init_time, "init_time")
+        if self.steady_time is not None:
+            positive(self.steady_time, "steady_time")
+        positive(self.steady_band, "steady_band")
+
+
+class _Window:
+    """The samples of the last `length` seconds, in a growing array (cheap max, min and mean)."""
+
+    def __init__(self, n: int, length: float) -> None:
+        self.length = length
+        self.t = np.empty(256)
+        self.x = np.empty((256, n))
+        self.head = self.tail = 0
+
+    def clear(self) -> None:
+        self.head = self.tail = 0
+
+    def append(self, t: float, x: np.ndarray) -> None:
+        if self.tail == self.t.size:
+            count = self.tail - self.head
+            if count > self.t.size // 2:  # full of live samples: grow
+                self.t = np.concatenate([self.t, np.empty(self.t.size)])
+                self.x = np.concatenate([self.x, np.empty(self.x.shape)])
+            self.t[:count] = self.t[self.head : self.tail].copy()
+            self.x[:count] = self.x[self.head : self.tail].copy()
+            self.head, self.tail = 0, count
+        self.t[self.tail] = t
+        self.x[self.tail] = x
+        self.tail += 1
+        while self.t[self.head] < t - self.length:
+            self.head += 1
+
+    def values(self) -> np.ndarray:
+        return self.x[self.head : self.tail]
+
+
+class BiasTracker:
+    """Streaming per-joint bias estimate of `SlowBias` (see there for the rule).
+
+    Args:
+        n: number of joints.
+        settings: the `SlowBias` settings.
+
+    Attributes:
+        bias: (n,) current estimate [N m].
+        frozen: whether the estimate is frozen at the latest sample.
+        ready: whether the initial window is over (samples may be tested).
+        releases: how many times a steady residual re-anchored the bias.
+    """
+
+    def __init__(self, n: int, settings: SlowBias) -> None:
+        if not isinstance(settings, SlowBias):
+            raise InputError(f"`settings` must be a SlowBias, got {type(settings).__name__}")
+        self.n = n
+        self.settings = settings
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (the next sample starts the initial window)."""
+        self.bias = np.zeros(self.n)
+        self.frozen = False
+        self.ready = False
+        self.releases = 0
+        self._t0: float | None = None
+        self._t_prev = -math.inf
+        self._count = 0
+        self._last_alarm = -math.inf
+        self._frozen_since: float | None = None
+        self._window = _Window(self.n, self.settings.steady_time or 0.0)
+
+    def update(self, t: float, r: np.ndarray, threshold: np.ndarray) -> np.ndarray:
+        """Take sample `r` (n,) at time `t` [s] and return the bias (n,) [N m] for it.
+
+        Args:
+            t: sample time [s], increasing.
+            r: (n,) residual [N m].
+            threshold: (n,) freeze thresholds [N m] (0: always frozen once ready).
+
+        Returns:
+            (n,) the bias to subtract from `r` (a fresh array).
+        """
+        s = self.settings
+        if self._t0 is None:
+            self._t0 = t
+        if t - self._t0 < s.init_time or self._count == 0:
+            # Initial window: the running mean, nothing tested.
+            self._count += 1
+            self.bias = self.bias + (r - self.bias) / self._count
+            self._t_prev = t
+            self.ready = False
+            return self.bias.copy()
+        self.ready = True
+        h = t - self._t_prev
+        self._t_prev = t
+        if np.any(np.abs(r - self.bias) > threshold):
+            self._last_alarm = t
+        self.frozen = t - self._last_alarm < s.hold
+        if not self.frozen:
+            self._frozen_since = None
+            self._window.clear()
+            self.bias = self.bias + (-math.expm1(-h / s.time_constant)) * (r - self.bias)
+            return self.bias.copy()
+        if self._frozen_since is None:
+            self._frozen_since = t
+        # Zero thresholds (uncalibrated: frozen for good) make a zero band: nothing to test.
+        if s.steady_time is not None and np.any(threshold > 0):
+            window = self._window
+            window.append(t, r)
+            if t - self._frozen_since >= s.steady_time:
+                values = window.values()
+                if np.all(values.max(axis=0) - values.min(axis=0) <= s.steady_band * threshold):
+                    self.bias = values.mean(axis=0)
+                    self.releases += 1
+                    self._last_alarm = -math.inf
+                    self._frozen_since = None
+                    self.frozen = False
+                    window.clear()
+        return self.bias.copy()
+
+
+@dataclass(frozen=True, eq=False)
+class BiasTrack:
+    """The bias along a residual (`track_bias`).
+
+    Attributes:
+        bias: (T, n) bias estimate [N m].
+        frozen: (T,) whether it was frozen at each sample.
+        ready: (T,) whether the initial window was over.
+        releases: re-anchorings by the steady-residual rule.
+    """
+
+    bias: np.ndarray
+    frozen: np.ndarray
+    ready: np.ndarray
+    releases: int
+
+
+def track_bias(t: np.ndarray, r: np.ndarray, threshold: np.ndarray, settings: SlowBias) -> BiasTrack:
+    """Run a `BiasTracker` along a residual (the batch form; the same arithmetic).
+
+    Args:
+        t: (T,) sample times [s], increasing.
+        r: (T, n) residual [N m].
+        threshold: (n,) or (T, n) freeze thresholds [N m].
+        settings: the bias settings.
+
+    Returns:
+        The bias, the freeze flags and the ready flags.
+    """
+    t = np.asarray(t, dtype=float)
+    r = np.asarray(r, dtype=float)
+    if r.ndim != 2 or r.shape[0] != t.shape[0]:
+        raise InputError(f"`r` must have shape ({t.shape[0]}, n), got {r.shape}")
+    thr = np.broadcast_to(np.asarray(threshold, dtype=float), r.shape)
+    tracker = BiasTracker(r.shape[1], settings)
+    bias = np.empty_like(r)
+    frozen = np.zeros(t.size, bool)
+    ready = np.zeros(t.size, bool)
+    for k in range(t.size):
+        bias[k] = tracker.update(float(t[k]), r[k], thr[k])
+        frozen[k], ready[k] = tracker.frozen, tracker.ready
+    return BiasTrack(bias=bias, frozen=frozen, ready=ready, releases=tracker.releases)
+
+
+# ----------------------------------------------------------------------- calibration
+@dataclass(frozen=True, eq=False)
+class LinkCalibration:
+    """Thresholds of the link-side residual from data without contacts (`calibrate_link`).
+
+    Attributes:
+        threshold: (n,) per-joint thresholds on `|r - b|`, `margin` times the largest value
+            seen [N m].
+        freeze_threshold: (n,) thresholds the bias freezes on: the same rule with the bias
+            held at its initial value (so the two do not depend on each other) [N m].
+        margin: the factor over the largest value.
+        samples: number of samples the maxima were taken over.
+        mahalanobis_joints: joints of the Mahalanobis statistic, or None.
+        covariance: (m, m) covariance of `r - b` on those joints [N^2 m^2], or None.
+        mahalanobis_threshold: `margin` times the largest Mahalanobis distance seen [-], or None.
+    """
+
+    threshold: np.ndarray
+    freeze_threshold: np.ndarray
+    margin: float
+    samples: int
+    mahalanobis_joints: tuple[int, ...] | None = None
+    covariance: np.ndarray | None = None
+    mahalanobis_threshold: float | None = None
+
+    def mahalanobis(self, x: np.ndarray) -> np.ndarray:
+        """Mahalanobis distance `sqrt(x_J^T S^-1 x_J)` over the joints J, of (n,) or rows of (T, n) [-].
+
+        Raises:
+            InputError: the calibration has no Mahalanobis statistic.
+        """
+        if self.covariance is None or self.mahalanobis_joints is None:
+            raise InputError("this calibration has no Mahalanobis statistic; pass `mahalanobis_joints`")
+        x = np.asarray(x, dtype=float)
+        X = np.atleast_2d(x)[:, list(self.mahalanobis_joints)]
+        d2 = np.sum(X.T * np.linalg.solve(self.covariance, X.T), axis=0)
+        d = np.sqrt(np.maximum(d2, 0.0))
+        return d if x.ndim > 1 else d[0]
+
+
+def exclusion_mask(t: np.ndarray, exclude: object) -> np.ndarray:
+    """(T,) True on the samples to leave out of a calibration.
+
+    Args:
+        t: (T,) sample times [s].
+        exclude: None (none), a (T,) boolean mask, or a sequence of `(start, end)`
+            intervals [s] (both ends included).
+
+    Raises:
+        InputError: anything else.
+    """
+    t = np.asarray(t, dtype=float)
+    if exclude is None:
+        return np.zeros(t.size, bool)
+    arr = np.asarray(exclude)
+    if arr.dtype == bool:
+        if arr.shape != t.shape:
+            raise InputError(f"an `exclude` mask must have shape {t.shape}, got {arr.shape}")
+        return arr.copy()
+    if arr.size == 0:
+        return np.zeros(t.size, bool)
+    if arr.ndim != 2 or arr.shape[1] != 2 or not np.all(np.isfinite(arr.astype(float))):
+        raise InputError(f"`exclude` must be a boolean mask or (start, end) intervals [s], got {exclude!r}")
+    out = np.zeros(t.size, bool)
+    for a, b in arr.astype(float):
+        out |= (t >= a) & (t <= b)
+    return out
+
+
+def calibrate_residuals(
+    residuals: Sequence[LinkResidual],
+    exclude: Sequence[object] | None = None,
+    *,
+    margin: float = 1.2,
+    bias: SlowBias | None = None,
+    mahalanobis_joints: Sequence[int] | None = None,
+) -> LinkCalibration:
+    """Thresholds from residuals of runs without contacts, `margin` times the largest value seen.
+
+    Two passes, so that the bias and the thresholds do not depend on each other:
+    (1) the bias held at its initial value gives `freeze_threshold`; (2) the
+    slow bias frozen on those gives `threshold` (and the Mahalanobis statistic).
+    Without `bias` both passes use the residuals' own bias.
+
+    Args:
+        residuals: residuals of runs without contacts (or with them excluded).
+        exclude: per residual, the samples to leave out (see `exclusion_mask`).
+        margin: factor over the largest value seen (>= 1 is sensible).
+        bias: the bias settings to re-track the residuals with, or None.
+        mahalanobis_joints: joints of a Mahalanobis statistic (covariance of the
+            samples kept), or None.
+
+    Returns:
+        The calibration.
+
+    Raises:
+        InputError: no residuals, mismatched `exclude`, or no sample left.
+    """
+    residuals = list(residuals)
+    if not residuals:
+        raise InputError("`residuals` is empty: calibrate on at least one run")
+    margin = positive(margin, "margin")
+    excl = [None] * len(residuals) if exclude is None else list(exclude)
+    if len(excl) != len(residuals):
+        raise InputError(f"`exclude` must have one entry per run ({len(residuals)}), got {len(excl)}")
+    n = residuals[0].r.shape[1]
+    keep = [res.ready & ~exclusion_mask(res.t, e) for res, e in zip(residuals, excl, strict=True)]
+    if not any(k.any() for k in keep):
+        raise InputError("no sample left to calibrate on (all excluded or in the initial window)")
+
+    def largest(corrected: list[np.ndarray]) -> np.ndarray:
+        return np.max([np.abs(c[k]).max(axis=0) for c, k in zip(corrected, keep, strict=True) if k.any()], 0)
+
+    if bias is None:
+        corrected = [res.corrected for res in residuals]
+        freeze = margin * largest(corrected)
+    else:
+        fixed = [res.r - _track(res.t, res.r, bias, np.zeros(n), res.settle_time)[0] for res in residuals]
+        freeze = margin * largest(fixed)
+        corrected = [res.r - _track(res.t, res.r, bias, freeze, res.settle_time)[0] for res in residuals]
+    threshold = margin * largest(corrected)
+    samples = int(sum(k.sum() for k in keep))
+    if mahalanobis_joints is None:
+        return LinkCalibration(threshold=threshold, freeze_threshold=freeze, margin=margin, samples=samples)
+    joints = tuple(int(j) for j in mahalanobis_joints)
+    if not joints or len(set(joints)) != len(joints) or not all(0 <= j < n for j in joints):
+        raise InputError(f"`mahalanobis_joints` must be distinct joint indices in 0..{n - 1}, got {joints}")
+    X = np.vstack([c[k] for c, k in zip(corrected, keep, strict=True)])
+    cov = np.atleast_2d(np.cov(X[:, list(joints)].T))
+    if X.shape[0] <= len(joints) or not np.all(np.linalg.eigvalsh(cov) > 0):
+        raise InputError("the calibration samples do not span the Mahalanobis joints (singular covariance)")
+    unit = LinkCalibration(threshold, freeze, margin, samples, joints, cov, 1.0)
+    return LinkCalibration(
+        threshold, freeze, margin, samples, joints, cov, float(margin * unit.mahalanobis(X).max())
+    )
+
+
+# --------------------------------------------------------------------------- contacts
+@dataclass(frozen=True, eq=False)
+class Contact:
+    """One contact episode of the link-side residual, and the link it bounds.
+
+    Localisation: `tau_ext = J_c^T F`, and the Jacobian of a point of link `k`
+    (the link joint `k` moves) has zero columns for the joints after `k`. So
+    the last joint whose external torque is significant, `joint`, bounds the
+    touched link from below: it is the link `joint` moves or one after it,
+    never one before. (It can be after `joint`: a force through a joint's axis
+    has no torque on that joint.) It is decided at the episode's peak (largest
+    per-joint ratio), where the small components are most likely above their
+    thresholds; on the ramps they flip.
+
+    Attributes:
+        start: first alarm sample [s].
+        end: last alarm sample [s].
+        closed: whether the residual then stayed below threshold for the hold time
+            (False: the log ended first).
+        peak_time: time of the largest per-joint ratio `|r_i - b_i| / threshold_i` [s].
+        strength: that ratio [-] (> 1 if a joint is significant at the peak).
+        peak: (n,) `r - b` at the peak [N m].
+        significant: joints above their thresholds at the peak.
+        joint: the last of them (0-based), or None if none is.
+        joint_name: its name, or None.
+    """
+
+    start: float
+    end: float
+    closed: bool
+    peak_time: float
+    strength: float
+    peak: np.ndarray
+    significant: tuple[int, ...]
+    joint: int | None
+    joint_name: str | None
+
+
+def episodes(t: np.ndarray, alarm: np.ndarray, hold: float) -> list[tuple[int, int, bool]]:
+    """Hysteresis: `(first, last, closed)` sample indices of runs of `alarm` merged over gaps < `hold`.
+
+    An episode opens at a sample with `alarm` and closes once `alarm` has been
+    off for `hold` seconds; `last` is its last alarm sample. `closed` is False
+    when the log ends before the hold has passed.
+    """
+    t = np.asarray(t, dtype=float)
+    idx = np.flatnonzero(np.asarray(alarm, dtype=bool))
+    if idx.size == 0:
+        return []
+    out = []
+    first = last = int(idx[0])
+    for k in idx[1:]:
+        k = int(k)
+        if t[k] - t[last] < hold:  # the episode had not closed yet: the next alarm extends it
+            last = k
+            continue
+        out.append((first, last, True))
+        first = last = k
+    out.append((first, last, bool(t[-1] - t[last] >= hold)))
+    return out
+
+
+def find_contacts(
+    t: np.ndarray,
+    corrected: np.ndarray,
+    threshold: np.ndarray,
+    *,
+    alarm: np.ndarray | None = None,
+    ready: np.ndarray | None = None,
+    hold: float = 0.1,
+    joint_names: Sequence[str] | None = None,
+) -> list[Contact]:
+    """Contact episodes of a bias-corrected residual: hysteresis, peak, localisation.
+
+    Args:
+        t: (T,) sample times [s].
+        corrected: (T, n) `r - b` [N m].
+        threshold: (n,) or (T, n) per-joint thresholds [N m] (localisation, and the
+            alarm unless `alarm` is given).
+        alarm: (T,) the alarm of another statistic (e.g. Mahalanobis); default: any
+            joint above its threshold.
+        ready: (T,) samples that may alarm (default all).
+        hold: an episode closes after `hold` seconds without alarm [s].
+        joint_names: (n,) names for `Contact.joint_name`.
+
+    Returns:
+        The episodes, in time order.
+    """
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(corrected, dtype=float)
+    thr = np.broadcast_to(np.asarray(threshold, dtype=float), x.shape)
+    hold = positive(hold, "hold", zero=True)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(thr > 0, np.abs(x) / thr, np.where(x != 0, np.inf, 0.0))
+    on = ratio.max(axis=1) > 1 if alarm is None else np.asarray(alarm, dtype=bool).copy()
+    if ready is not None:
+        on &= np.asarray(ready, dtype=bool)
+        ratio = np.where(np.asarray(ready, dtype=bool)[:, None], ratio, 0.0)
+    names = tuple(joint_names) if joint_names is not None else None
+    out = []
+    for first, last, closed in episodes(t, on, hold):
+        seg = ratio[first : last + 1].max(axis=1)
+        k = first + int(np.argmax(seg))
+        sig = tuple(int(j) for j in np.flatnonzero(ratio[k] > 1))
+        joint = sig[-1] if sig else None
+        out.append(
+            Contact(
+                start=float(t[first]),
+                end=float(t[last]),
+                closed=closed,
+                peak_time=float(t[k]),
+                strength=float(ratio[k].max()),
+                peak=x[k].copy(),
+                significant=sig,
+                joint=joint,
+                joint_name=names[joint] if names is not None and joint is not None else None,
+            )
+        )
+    return out
+
+
+# --------------------------------------------------------------------------- residual
+@dataclass(frozen=True, eq=False)
+class LinkResidual:
+    """The link-side residual along a log (`LinkObserver.residual`).
+
+    Attributes:
+        t: (T,) sample times [s].
+        r: (T, n) residual, the estimate of `tau_ext` through `K / (s + K)`, bias included [N m].
+        bias: (T, n) bias estimate [N m] (zeros without a bias model).
+        velocity: (T, n) joint velocity the observer used [rad/s], or None (a residual
+            made from another signal, `residual_from_signal`).
+        frozen: (T,) whether the bias was frozen.
+        ready: (T,) whether the sample may be tested (after the start-up and initial windows).
+        joint_names: (n,) joint names.
+        K: (n,) observer gains [1/s].
+        threshold: (n,) or (T, n) per-joint detection thresholds [N m], or None.
+        calibration: the calibration the thresholds came from, or None.
+        bound: (T, n) guaranteed bound of `|r - F[tau_ext]|` (`LinkObserver`), or None.
+        settle_time: start-up time during which nothing is tested and the bias is not fed [s].
+        releases: re-anchorings of the bias by the steady-residual rule (`SlowBias`).
+    """
+
+    t: np.ndarray
+    r: np.ndarray
+    bias: np.ndarray
+    velocity: np.ndarray | None
+    frozen: np.ndarray
+    ready: np.ndarray
+    joint_names: tuple[str, ...]
+    K: np.ndarray
+    threshold: np.ndarray | None = None
+    calibration: LinkCalibration | None = None
+    bound: np.ndarray | None = None
+    settle_time: float = 0.0
+    releases: int = 0
+
+    @property
+    def corrected(self) -> np.ndarray:
+        """(T, n) `r - bias` [N m]."""
+        return self.r - self.bias
+
+    def statistic(self, statistic: Statistic = "joint") -> np.ndarray:
+        """(T,) alarm statistic over its threshold: > 1 means alarm [-].
+
+        `"joint"`: `max_i |r_i - b_i| / threshold_i`; `"mahalanobis"`: the Mahalanobis
+        distance over the calibration's joints divided by its threshold.
+        """
+        x = self.corrected
+        if statistic == "mahalanobis":
+            cal = self.calibration
+            if cal is None or cal.mahalanobis_threshold is None:
+                raise InputError("`statistic='mahalanobis'` needs a calibration with `mahalanobis_joints`")
+            return cal.mahalanobis(x) / cal.mahalanobis_threshold
+        if statistic != "joint":
+            raise InputError(f"`statistic` must be 'joint' or 'mahalanobis', got {statistic!r}")
+        thr = self._threshold()
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(thr > 0, np.abs(x) / thr, np.where(x != 0, np.inf, 0.0))
+        return ratio.max(axis=1)
+
+    def _threshold(self) -> np.ndarray:
+        if self.threshold is not None:
+            return np.broadcast_to(self.threshold, self.r.shape)
+        if self.bound is not None:
+            return self.bound
+        raise InputError(
+            "no thresholds: build the observer with `threshold=` (e.g. from calibrate_link) or `model_error=`"
+        )
+
+    def alarm(self, statistic: Statistic = "joint") -> np.ndarray:
+        """(T,) samples where the statistic exceeds its threshold (only on `ready` samples)."""
+        return (self.statistic(statistic) > 1) & self.ready
+
+    def with_thresholds(
+        self, threshold: np.ndarray | LinkCalibration | None, bias: SlowBias | np.ndarray | None
+    ) -> LinkResidual:
+        """The same `r` with another bias model and thresholds (e.g. a new calibration).
+
+        The bias is re-tracked on the new freeze thresholds (`SlowBias`); `r`, the
+        velocity and the bound are kept. Cheap: no dynamics are evaluated.
+        """
+        if threshold is not None and not isinstance(threshold, LinkCalibration):
+            threshold = _threshold_vector(threshold, self.r.shape[1])
+        if bias is not None and not isinstance(bias, SlowBias):
+            bias = _joint_vector(bias, self.r.shape[1], "bias", low=-math.inf)
+        return _finish(
+            self.t,
+            self.r,
+            self.velocity,
+            self.joint_names,
+            self.K,
+            bias,
+            threshold,
+            self.bound,
+            self.settle_time,
+        )
+
+    def contacts(self, *, statistic: Statistic = "joint", hold: float = 0.1) -> list[Contact]:
+        """Contact episodes (`find_contacts`) with this residual's thresholds.
+
+        Args:
+            statistic: the alarm statistic (`"joint"` or `"mahalanobis"`); localisation
+                always uses the per-joint thresholds.
+            hold: an episode closes after `hold` seconds without alarm [s].
+        """
+        return find_contacts(
+            self.t,
+            self.corrected,
+            self._threshold(),
+            alarm=self.alarm(statistic),
+            ready=self.ready,
+            hold=hold,
+            joint_names=self.joint_names,
+        )
+
+
+def residual_from_signal(
+    t: np.ndarray,
+    signal: np.ndarray,
+    joint_names: Sequence[str],
+    *,
+    bias: SlowBias | np.ndarray | None = None,
+    threshold: np.ndarray | LinkCalibration | None = None,
+) -> LinkResidual:
+    """Treat another estimate of `tau_ext` (e.g. libfranka's) as a residual: same bias, same thresholds.
+
+    Args:
+        t: (T,) sample times [s].
+        signal: (T, n) estimate of the external torque [N m].
+        joint_names: (n,) joint names.
+        bias: as in `LinkObserver`.
+        threshold: as in `LinkObserver`.
+
+    Returns:
+        A `LinkResidual` with `velocity = None` and `K = inf`.
+    """
+    t = np.asarray(t, dtype=float)
+    r = np.asarray(signal, dtype=float)
+    n = len(joint_names)
+    if t.ndim != 1 or t.size < 2 or not np.all(np.diff(t) > 0):
+        raise InputError("`t` must be (T,) with T >= 2, strictly increasing")
+    if r.shape != (t.size, n) or not np.all(np.isfinite(r)):
+        raise InputError(f"`signal` must be finite with shape ({t.size}, {n}), got {r.shape}")
+    if threshold is not None and not isinstance(threshold, LinkCalibration):
+        threshold = _threshold_vector(threshold, n)
+    if bias is not None and not isinstance(bias, SlowBias):
+        bias = _joint_vector(bias, n, "bias", low=-math.inf)
+    return _finish(t, r, None, tuple(joint_names), np.full(n, np.inf), bias, threshold, None, 0.0)
+
+
+def _track(
+    t: np.ndarray, r: np.ndarray, bias: SlowBias, freeze: np.ndarray, settle: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """`(bias, frozen, ready, releases)` of a `SlowBias` fed from the first settled sample on.
+
+    Before `settle` seconds the bias follows `r` (nothing is tested), as `LinkObserver.update` does.
+    """
+    b = r.copy()
+    frozen = np.zeros(t.size, bool)
+    ready = np.zeros(t.size, bool)
+    settled = t - t[0] >= settle
+    if not settled.any():
+        return b, frozen, ready, 0
+    start = int(np.argmax(settled))
+    track = track_bias(t[start:], r[start:], np.broadcast_to(freeze, r.shape)[start:], bias)
+    b[start:], frozen[start:], ready[start:] = track.bias, track.frozen, track.ready
+    return b, frozen, ready, track.releases
+
+
+def _finish(
+    t: np.ndarray,
+    r: np.ndarray,
+    velocity: np.ndarray | None,
+    joint_names: tuple[str, ...],
+    K: np.ndarray,
+    bias: SlowBias | np.ndarray | None,
+    threshold: np.ndarray | LinkCalibration | None,
+    bound: np.ndarray | None,
+    settle: float,
+) -> LinkResidual:
+    """The residual with its bias, freeze flags and thresholds (the batch path of `update`)."""
+    cal = threshold if isinstance(threshold, LinkCalibration) else None
+    detect = cal.threshold if cal is not None else threshold
+    if cal is not None:
+        freeze: np.ndarray = cal.freeze_threshold
+    elif threshold is not None:
+        freeze = np.asarray(threshold, dtype=float)
+    elif bound is not None:
+        freeze = bound
+    else:
+        freeze = np.zeros(r.shape[1])  # uncalibrated: the bias stays at its initial mean
+    releases = 0
+    if isinstance(bias, SlowBias):
+        b, frozen, ready, releases = _track(t, r, bias, freeze, settle)
+    else:
+        b = (
+            np.zeros_like(r)
+            if bias is None
+            else np.broadcast_to(np.asarray(bias, dtype=float), r.shape).copy()
+        )
+        frozen = np.zeros(t.size, bool)
+        ready = t - t[0] >= settle
+    return LinkResidual(
+        t=t,
+        r=r,
+        bias=b,
+        velocity=velocity,
+        frozen=frozen,
+        ready=ready,
+        joint_names=joint_names,
+        K=K,
+        threshold=None if detect is None else np.asarray(detect, dtype=float),
+        calibration=cal,
+        bound=bound,
+        settle_time=settle,
+        releases=releases,
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class LinkStep:
+    """One sample of the streaming link-side observer (`LinkObserver.update`).
+
+    Attributes:
+        t: sample time [s].
+        r: (n,) residual, estimate of `tau_ext` [N m].
+        bias: (n,) bias [N m].
+        frozen: whether the bias is frozen.
+        ready: whether the sample may be tested.
+        alarm: (n,) joints with `|r - b|` above their thresholds (all False if not ready
+            or without thresholds).
+        bound: (n,) guaranteed bound of the class docstring [N m], or None.
+    """
+
+    t: float
+    r: np.ndarray
+    bias: np.ndarray
+    frozen: bool
+    ready: bool
+    alarm: np.ndarray
+    bound: np.ndarray | None = None
+
+
+class LinkObserver:
+    """Generalized-momentum observer on the link side, driven by the measured `tau_J` (module docstring).
+
+    Guaranteed bound (threshold (a)). Suppose the observer's model is off by
+    at most a relative error `eps = model_error` in the spectral norm, at every
+    state: `||P - P^|| <= eps ||P^||` with `P = M - J T`, `||C - C^|| <= eps ||C^||`,
+    `||g - g^|| <= eps ||g^||` (hats: the observer's model), the velocity is
+    exact and the measured `tau_J` is within `tau_J_noise` of the true one on
+    each joint (error `n`). By (L) the observer's `yd = d/dt p^ - (tau_J + n +
+    C^^T qd - g^)` is `tau_ext + wd + s`, with `w = (P^ - P) qd` and
+    `s = (C - C^)^T qd + (g^ - g) - n`. With `F[x](t) = int_0^t K e^{-K (t - u)}
+    x(u) du` (DC gain 1, positive kernel, so `|F[x]| <= F[|x|]`) and `r_ext` the
+    filtered external torque (`r_ext = F[tau_ext]`, plus `e^{-K t} tau_ext(0)`
+    when started at rest, which assumes `qd(0) = qdd(0) = 0`):
+
+        r - r_ext = F[wd] + F[s] + e^{-K t} (r(0) - r_ext(0)),
+        F[wd] = K (w(t) - e^{-K t} w(0) - F[w](t))          (integration by parts),
+
+    and with `m = ||P^|| ||qd||` (so `|w_i| <= eps m`), `c = ||C^|| ||qd||`:
+
+        |r_i - r_ext,i| <= eps (K (m(t) + e^{-K t} m(0) + F[m](t)) + F[c + ||g^||](t)
+                                + e^{-K t} ||g^(0)||  [started at rest: r(0) - r_ext(0) = g^ - g - n])
+                           + tau_J_noise.
+
+    The same on every joint (norms do not split by joint). `LinkResidual.bound`
+    and `LinkStep.bound` evaluate it along the samples, the filters taking the
+    larger end of each sample interval. It bounds the continuous-time
+    residual: the sums over samples add an error that vanishes with the
+    sample period and is not covered, and it assumes the velocity exact (a
+    noisy velocity is what calibrated thresholds are for). It grows with the
+    speed (`K m`): on a fast motion it is loose, at rest it is `eps ||g||`.
+
+    Args:
+        robot: the robot.
+        K: observer gain, scalar or (n,) [1/s].
+        velocity: `"measured"` (the log's `qd`), `"true"` (`v_true`, a simulation),
+            `"difference"` (differences of `q` between fresh samples, held on samples
+            that repeat the previous `q` and `tau_J`), or a (T, n) array [rad/s]
+            (e.g. the rotor-side observer's velocity estimate).
+        bias: None (no bias), (n,) a known bias [N m], or `SlowBias` settings.
+        threshold: (n,) per-joint thresholds [N m] or a `LinkCalibration`; the bias
+            freezes on them. Without them a `SlowBias` stays at its initial mean
+            (or freezes on the guaranteed bound, if `model_error` is given).
+        model_error: `eps` of the guaranteed bound, or None (no bound).
+        tau_J_noise: bound of the torque-sensor error per joint [N m] (in the bound).
+        initial: `"zero"` (`r(0) = 0`) or `"rest"` (`r(0) = g - tau_J - C^T qd`: no
+            start-up transient on a log that starts at rest).
+        sampling: how `tau_J` is integrated over a sample: `"continuous"` (trapezoidal:
+            samples of a continuous signal, a real sensor) or `"held"` (the value at the
+            start of the sample: `jtfdi.simulate`, whose torque is held over the sample and
+            read just after it changes, so `tau_J` jumps at the sample times).
+        settle_time: samples before this time after the start are not tested, and the
+            bias is not fed [s]; default `5 / min(K)` for `"zero"`, 0 for `"rest"`.
+        model: the observer's Pinocchio model (default: the exact one,
+            `jtfdi.Plant(robot).model`); e.g. `evaluation.baselines.momentum.observer_model`
+            with a link model with errors.
+
+    Raises:
+        InputError: bad gains, velocity source, bias, thresholds or model.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        K: float | np.ndarray = 50.0,
+        *,
+        velocity: VelocitySource | np.ndarray = "measured",
+        bias: SlowBias | np.ndarray | None = None,
+        threshold: np.ndarray | LinkCalibration | None = None,
+        model_error: float | None = None,
+        tau_J_noise: float = 0.0,
+        initial: Initial = "zero",
+        sampling: Sampling = "continuous",
+        settle_time: float | None = None,
+        model: pin.Model | None = None,
+    ) -> None:
+        if not isinstance(robot, Robot):
+            raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
+        n = robot.n
+        self.robot = robot
+        self.K = _joint_vector(K, n, "K")
+        if isinstance(velocity, str):
+            if velocity not in VELOCITY_SOURCES:
+                raise InputError(
+                    f"`velocity` must be one of {', '.join(VELOCITY_SOURCES)} or an array; got {velocity!r}"
+                )
+            self.velocity: str | np.ndarray = velocity
+        else:
+            v = np.asarray(velocity, dtype=float)
+            if v.ndim != 2 or v.shape[1] != n or not np.all(np.isfinite(v)):
+                raise InputError(f"`velocity` as an array must be finite with shape (T, {n}), got {v.shape}")
+            self.velocity = v
+        if bias is not None and not isinstance(bias, SlowBias):
+            bias = _joint_vector(bias, n, "bias", low=-math.inf)
+        self.bias = bias
+        if threshold is not None and not isinstance(threshold, LinkCalibration):
+            threshold = _threshold_vector(threshold, n)
+        if isinstance(threshold, LinkCalibration) and threshold.threshold.shape != (n,):
+            raise InputError(f"`threshold` calibration has {threshold.threshold.shape[0]} joints, robot {n}")
+        self.threshold = threshold
+        self.model_error = None if model_error is None else positive(model_error, "model_error", zero=True)
+        self.tau_J_noise = positive(tau_J_noise, "tau_J_noise", zero=True)
+        if initial not in ("zero", "rest"):
+            raise InputError(f"`initial` must be 'zero' or 'rest', got {initial!r}")
+        self.initial: Initial = initial
+        if sampling not in ("continuous", "held"):
+            raise InputError(f"`sampling` must be 'continuous' or 'held', got {sampling!r}")
+        self.sampling: Sampling = sampling
+        if settle_time is None:
+            settle_time = 5.0 / float(self.K.min()) if initial == "zero" else 0.0
+        self.settle_time = positive(settle_time, "settle_time", zero=True)
+        if model is None:
+            # The exact rotor model is built by the plant (ERRATA 2); a function-level import
+            # keeps detection from importing its sibling wing at module level.
+            from ..simulation.plant import Plant
+
+            model = Plant(robot).model
+        elif not isinstance(model, pin.Model) or model.nv != n or model.njoints != robot.model.njoints:
+            raise InputError(f"`model` must be a pinocchio.Model of the robot's {n} joints, got {model!r}")
+        self.model = model
+        self.data = model.createData()
+        self._kin = robot.new_kinematics()
+        self._lower = np.tril_indices(n, -1)
+        self._J = robot.J.copy()
+        self.reset()
+
+    def __repr__(self) -> str:
+        v = self.velocity if isinstance(self.velocity, str) else "array"
+        K = self.K.tolist()
+        return f"LinkObserver({self.robot.name!r}, K={K}, velocity={v!r}, initial={self.initial!r})"
+
+    # ------------------------------------------------------------------ per sample
+    def terms(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float, float]:
+        """`p = (M - J T) qd`, `beta = C^T qd - g` and the norms of the bound; unchecked.
+
+        Args:
+            q: (n,) joint angles [rad].
+            v: (n,) joint velocities [rad/s].
+
+        Returns:
+            `(p, beta, m, c, g)`: (n,) momentum [N m s], (n,) torque [N m], and the scalars
+            `||P|| ||qd||` [N m s], `||C|| ||qd||` [N m], `||g||` [N m] (zeros without
+            `model_error`).
+        """
+        cfg = self._kin.configuration(q)
+        M = pin.crba(self.model, self.data, cfg).copy()
+        M[self._lower] = M.T[self._lower]  # CRBA fills the upper triangle only
+        P = M - self._J[:, None] * self._kin.T(q)
+        C = pin.computeCoriolisMatrix(self.model, self.data, cfg, v)
+        g = pin.computeGeneralizedGravity(self.model, self.data, cfg)
+        p = P @ v
+        beta = C.T @ v - g
+        if self.model_error is None:
+            return p, beta, 0.0, 0.0, 0.0
+        speed = float(np.linalg.norm(v))
+        return (
+            p,
+            beta,
+            float(np.linalg.norm(P, 2)) * speed,
+            float(np.linalg.norm(C, 2)) * speed,
+            float(np.linalg.norm(g)),
+        )
+
+    def reset(self) -> None:
+        """Forget the stream (the next `update` is the first sample)."""
+        n = self.robot.n
+        self._prev: tuple[float, np.ndarray, np.ndarray, np.ndarray, float, float] | None = None
+        self._t0 = 0.0
+        self._r = np.zeros(n)
+        self._Fm = np.zeros(n)
+        self._Fs = np.zeros(n)
+        self._start = np.zeros(n)
+        self._tracker = BiasTracker(n, self.bias) if isinstance(self.bias, SlowBias) else None
+
+    def _advance(
+        self, t: float, p: np.ndarray, tau_J: np.ndarray, beta: np.ndarray, m: float, s: float
+    ) -> np.ndarray | None:
+        """One step of the residual recursion (and of the bound's filters); returns the bound or None.
+
+        `p`, `tau_J`, `beta = C^T qd - g`, `m = ||P|| ||qd||`, `s = ||C|| ||qd|| + ||g||` of this sample.
+        """
+        K = self.K
+        if self._prev is None:
+            self._t0 = t
+            self._r = -(tau_J + beta) if self.initial == "rest" else np.zeros(self.robot.n)
+            self._Fm = np.zeros(self.robot.n)
+            self._Fs = np.zeros(self.robot.n)
+            # Initial terms of the bound: K m(0), plus ||g(0)|| when started at rest (s(0) = ||g(0)||).
+            self._start = K * m + (s if self.initial == "rest" else 0.0)
+        else:
+            t_prev, p_prev, tau_prev, beta_prev, m_prev, s_prev = self._prev
+            h = t - t_prev
+            if not h > 0:
+                raise InputError(f"`t` must increase: got {t!r} after {t_prev!r}")
+            a = np.exp(-K * h)
+            torque = tau_prev if self.sampling == "held" else 0.5 * (tau_J + tau_prev)
+            self._r = a * self._r + (1.0 - a) * ((p - p_prev) / h - torque - 0.5 * (beta + beta_prev))
+            if self.model_error is not None:
+                # The larger end of the interval: the filters bound F[m], F[s] from above.
+                self._Fm = a * self._Fm + (1.0 - a) * max(m, m_prev)
+                self._Fs = a * self._Fs + (1.0 - a) * max(s, s_prev)
+        self._prev = (t, p, tau_J, beta, m, s)
+        if self.model_error is None:
+            return None
+        decay = np.exp(-K * (t - self._t0))
+        return self.model_error * (K * (m + self._Fm) + self._Fs + decay * self._start) + self.tau_J_noise
+
+    def update(self, t: float, q: np.ndarray, qd: np.ndarray, tau_J: np.ndarray) -> LinkStep:
+        """Take one sample and return the residual (the arithmetic of `residual`, sample by sample).
+
+        Args:
+            t: sample time [s], increasing.
+            q: (n,) joint angles [rad].
+            qd: (n,) joint velocities [rad/s] (measured or estimated).
+            tau_J: (n,) measured joint torques [N m].
+
+        Returns:
+            The step.
+
+        Raises:
+            InputError: bad shapes, non-finite values, or `t` not after the previous sample.
+        """
+        n = self.robot.n
+        t = finite(t, "t")
+        q = check_vector(q, n, "q")
+        qd = check_vector(qd, n, "qd")
+        tau_J = check_vector(tau_J, n, "tau_J")
+        p, beta, m, c, g = self.terms(q, qd)
+        bound = self._advance(t, p, tau_J, beta, m, c + g)
+        r = self._r.copy()
+        settled = t - self._t0 >= self.settle_time
+        if isinstance(self.bias, SlowBias):
+            assert self._tracker is not None
+            if settled:
+                b = self._tracker.update(t, r, self._freeze_threshold(bound))
+                frozen, ready = self._tracker.frozen, self._tracker.ready
+            else:
+                b, frozen, ready = r.copy(), False, False
+        else:
+            b = np.zeros(n) if self.bias is None else np.array(self.bias, dtype=float)
+            frozen, ready = False, settled
+        detect = self._detect_threshold(bound)
+        alarm = (np.abs(r - b) > detect) if (ready and detect is not None) else np.zeros(n, bool)
+        return LinkStep(t=t, r=r, bias=b, frozen=frozen, ready=ready, alarm=alarm, bound=bound)
+
+    def _freeze_threshold(self, bound: np.ndarray | None) -> np.ndarray:
+        if isinstance(self.threshold, LinkCalibration):
+            return self.threshold.freeze_threshold
+        if self.threshold is not None:
+            return self.threshold
+        return bound if bound is not None else np.zeros(self.robot.n)
+
+    def _detect_threshold(self, bound: np.ndarray | None) -> np.ndarray | None:
+        if isinstance(self.threshold, LinkCalibration):
+            return self.threshold.threshold
+        return self.threshold if self.threshold is not None else bound
+
+    # ------------------------------------------------------------------ batch
+    def _velocity(self, log: Any, velocity: str | np.ndarray, t: np.ndarray) -> np.ndarray:
+        n = self.robot.n
+        if not isinstance(velocity, str):
+            v = np.asarray(velocity, dtype=float)
+            if v.shape != (t.size, n) or not np.all(np.isfinite(v)):
+                raise InputError(f"`velocity` must be finite with shape ({t.size}, {n}), got {v.shape}")
+            return v
+        if velocity == "difference":
+            return difference_velocity(t, np.asarray(log.q, dtype=float), np.asarray(log.tau_J, dtype=float))
+        name = "qd" if velocity == "measured" else "v_true"
+        given = getattr(log, name, None)
+        if given is None:
+            hint = (
+                "'difference', 'true' or an array" if velocity == "measured" else "'difference' or 'measured'"
+            )
+            raise LogError(f"velocity={velocity!r} needs the log's `{name}`, which it lacks; use {hint}")
+        v = np.asarray(given, dtype=float)
+        if v.shape != (t.size, n) or not np.all(np.isfinite(v)):
+            raise LogError(f"log `{name}` must be finite with shape ({t.size}, {n})")
+        return v
+
+    def residual(self, log: Any, velocity: VelocitySource | np.ndarray | None = None) -> LinkResidual:
+        """The residual along a log: `r`, the bias, the thresholds and the guaranteed bound.
+
+        The same arithmetic as `update` sample by sample (the stream is not touched).
+
+        Args:
+            log: a `jtfdi.Log` of this robot (`q`, `tau_J`; `tau_m` is not needed).
+            velocity: overrides the observer's velocity source for this log.
+
+        Returns:
+            The residual.
+
+        Raises:
+            LogError: another robot's log, non-increasing time, or a missing velocity.
+        """
+        robot, n = self.robot, self.robot.n
+        names = tuple(getattr(log, "joint_names", ()))
+        if names != robot.joint_names:
+            raise LogError(
+                f"log joints {', '.join(names)} differ from robot '{robot.name}' joints "
+                f"{', '.join(robot.joint_names)}"
+            )
+        t = np.asarray(log.t, dtype=float)
+        if t.ndim != 1 or t.size < 2 or not np.all(np.diff(t) > 0):
+            raise LogError("log `t` must be (T,) with T >= 2, strictly increasing")
+        Q = np.asarray(log.q, dtype=float)
+        TJ = np.asarray(log.tau_J, dtype=float)
+        V = self._velocity(log, self.velocity if velocity is None else velocity, t)
+        saved = (self._prev, self._t0, self._r, self._Fm, self._Fs, self._start)
+        self._prev = None
+        r = np.empty((t.size, n))
+        bound = None if self.model_error is None else np.empty((t.size, n))
+        try:
+            for k in range(t.size):
+                p, beta, m, c, g = self.terms(Q[k], V[k])
+                b = self._advance(float(t[k]), p, TJ[k], beta, m, c + g)
+                r[k] = self._r
+                if bound is not None:
+                    bound[k] = b
+        finally:
+            self._prev, self._t0, self._r, self._Fm, self._Fs, self._start = saved
+        return _finish(t, r, V, robot.joint_names, self.K, self.bias, self.threshold, bound, self.settle_time)
+
+
+def difference_velocity(t: np.ndarray, q: np.ndarray, tau_J: np.ndarray) -> np.ndarray:
+    """Joint velocity from differences of `q` between fresh samples, held on stale ones [rad/s].
+
+    A sample is stale when it repeats the previous sample's `q` and `tau_J`
+    exactly (a logger that writes faster than the robot refreshes its state).
+    At fresh sample `b` after fresh sample `a`, `v_b = (q_b - q_a) / (t_b - t_a)`;
+    stale samples hold the latest value; the first sample gets the first difference.
+
+    Args:
+        t: (T,) sample times [s].
+        q: (T, n) joint angles [rad].
+        tau_J: (T, n) joint torques [N m].
+
+    Returns:
+        (T, n) velocities [rad/s].
+    """
+    fresh = np.concatenate(
+        [[True], np.any(np.diff(q, axis=0) != 0, axis=1) | np.any(np.diff(tau_J, axis=0) != 0, axis=1)]
+    )
+    idx = np.flatnonzero(fresh)
+    v = np.zeros_like(q)
+    if idx.size < 2:
+        return v
+    vf = np.diff(q[idx], axis=0) / np.diff(t[idx])[:, None]
+    seg = np.searchsorted(idx, np.arange(t.size), side="right") - 1  # latest fresh sample at or before k
+    out = np.where(seg[:, None] >= 1, vf[np.maximum(seg - 1, 0)], vf[0])
+    return np.asarray(out)
+
+
+def calibrate_link(
+    robot: Robot,
+    logs: Sequence[Any],
+    exclude: Sequence[object] | None = None,
+    *,
+    observer: LinkObserver | None = None,
+    margin: float = 1.2,
+    mahalanobis_joints: Sequence[int] | None = None,
+) -> LinkCalibration:
+    """Per-joint thresholds of the link-side residual from runs without contacts (threshold (b)).
+
+    `threshold_i = margin * max |r_i - b_i|` over the samples kept (after the
+    start-up and initial windows, outside `exclude`), with the bias of
+    `observer` (re-tracked in two passes, see `calibrate_residuals`); with
+    `mahalanobis_joints` also the covariance of `r - b` on those joints and
+    `margin` times the largest Mahalanobis distance. A simple rule, with no
+    stated false-alarm rate.
+
+    Args:
+        robot: the robot.
+        logs: runs without contacts, or with their contacts in `exclude`.
+        exclude: per log, samples to leave out: a (T,) mask or `(start, end)` intervals [s].
+        observer: the observer (its gains, velocity, bias settings and start); its
+            thresholds are ignored. Default: `LinkObserver(robot, bias=SlowBias())`.
+        margin: factor over the largest value seen.
+        mahalanobis_joints: joints of a Mahalanobis statistic, or None.
+
+    Returns:
+        The calibration; pass it as `LinkObserver(..., threshold=calibration)`.
+    """
+    if observer is None:
+        observer = LinkObserver(robot, bias=SlowBias())
+    elif not isinstance(observer, LinkObserver) or observer.robot is not robot:
+        raise InputError("`observer` must be a LinkObserver of this robot")
+    residuals = [observer.residual(log) for log in logs]
+    bias = observer.bias if isinstance(observer.bias, SlowBias) else None
+    return calibrate_residuals(
+        residuals, exclude, margin=margin, bias=bias, mahalanobis_joints=mahalanobis_joints
+    )
