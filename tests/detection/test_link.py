@@ -568,3 +568,22 @@ def test_bad_logs(robot) -> None:
         BiasTracker(2, "slow")  # type: ignore[arg-type]
     with pytest.raises(jtfdi.InputError, match="`time_constant` must be"):
         SlowBias(time_constant=0.0)
+
+
+def test_real_data_benchmark_runs_on_the_excerpts() -> None:
+    """benchmarks/real_data_franka.py end to end on the two excerpts (a smoke test: 2 files, 4 touches)."""
+    import importlib.util
+    import sys
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "real_data_franka.py"
+    spec = importlib.util.spec_from_file_location("real_data_franka", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # its dataclasses look their module up
+    try:
+        spec.loader.exec_module(module)
+        text = module.section(DATA, quick=True)
+    finally:
+        del sys.modules[spec.name]
+    assert "2 recordings, 4 labelled touches" in text
+    assert "| link-side residual, per-joint thresholds |" in text
