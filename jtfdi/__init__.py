@@ -8,7 +8,7 @@ URDF.
 The package has wings, lowest first (docs/ARCHITECTURE.md): `model` (URDF,
 rotor data, Robot, kinematics, bounds), `io` (logs), `simulation` (plant,
 control, faults, noise) and `detection` (thresholds, observer, events,
-diagnose), `views` (figures, MeshCat, reports) and `evaluation` (baselines,
+diagnose, the link-side residual), `views` (figures, MeshCat, reports) and `evaluation` (baselines,
 campaign, the paper's example). This module re-exports what a user calls;
 the views are imported on first use, so `import jtfdi` loads neither
 matplotlib nor meshcat, and the evaluation tools are reached as
@@ -24,6 +24,7 @@ from .detection.calibration import Calibration, CalibrationError, calibrate
 from .detection.design import Design, design
 from .detection.diagnose import Diagnosis, diagnose
 from .detection.events import Episode, FaultEvent
+from .detection.link import Contact, LinkCalibration, LinkObserver, LinkResidual, SlowBias, calibrate_link
 from .detection.observer import Detector, Restart, Step
 from .detection.thresholds import CascadeConstants, ThresholdConstants
 from .exceptions import (
@@ -43,6 +44,7 @@ from .model.registry import example_robot_data_dir, known_robots, load
 from .model.robot import JointLimits, Robot, from_urdf
 from .model.rotors import RotorData
 from .model.synthetic import random_chain, random_chain_urdf
+from .simulation.contacts import ExternalForce
 from .simulation.control import ComputedTorque, SineReference
 from .simulation.faults import CustomFault, IntermittentFault, RampFault, SineFault, StepFault
 from .simulation.noise import Noise
@@ -80,17 +82,22 @@ __all__ = [
     "CalibrationError",
     "CascadeConstants",
     "ComputedTorque",
+    "Contact",
     "CustomFault",
     "Design",
     "Detector",
     "Diagnosis",
     "Episode",
+    "ExternalForce",
     "FaultEvent",
     "GainError",
     "InputError",
     "IntermittentFault",
     "JointLimits",
     "JtfdiError",
+    "LinkCalibration",
+    "LinkObserver",
+    "LinkResidual",
     "Log",
     "LogError",
     "ModelWarning",
@@ -107,12 +114,14 @@ __all__ = [
     "SimulationError",
     "SineFault",
     "SineReference",
+    "SlowBias",
     "Step",
     "StepFault",
     "ThresholdConstants",
     "Viewer",
     "__version__",
     "calibrate",
+    "calibrate_link",
     "design",
     "diagnose",
     "example_robot_data_dir",

@@ -1,9 +1,20 @@
-"""The detection wing: thresholds, the rotor-side observer, signatures and events, batch diagnosis."""
+"""The detection wing: thresholds, rotor- and link-side observers, signatures and events, batch diagnosis."""
 
 from .calibration import Calibration, CalibrationError, calibrate
 from .design import Design, design
 from .diagnose import Diagnosis, declared_options, diagnose
 from .events import Episode, FaultEvent, settling_time, signature
+from .link import (
+    Contact,
+    LinkCalibration,
+    LinkObserver,
+    LinkResidual,
+    LinkStep,
+    SlowBias,
+    calibrate_link,
+    find_contacts,
+    residual_from_signal,
+)
 from .observer import Detector, Restart, Step
 from .thresholds import (
     CascadeConstants,
@@ -19,20 +30,29 @@ __all__ = [
     "CalibrationError",
     "CascadeConstants",
     "CascadeSchedule",
+    "Contact",
     "Design",
     "Detector",
     "Diagnosis",
     "Episode",
     "FaultEvent",
+    "LinkCalibration",
+    "LinkObserver",
+    "LinkResidual",
+    "LinkStep",
     "Restart",
+    "SlowBias",
     "Step",
     "ThresholdConstants",
     "ThresholdSchedule",
     "calibrate",
+    "calibrate_link",
     "cascade_constants",
     "declared_options",
     "design",
     "diagnose",
+    "find_contacts",
+    "residual_from_signal",
     "settling_time",
     "signature",
     "threshold_constants",
