@@ -1,5 +1,6 @@
 """The I/O wing: the `Log` schema (NPZ, CSV), safe file writing, and readers of the logs robots write."""
 
+from . import kinova  # registers load_log(path, format="kinova")
 from .files import atomic_write, atomic_write_text, atomic_writer, check_output_path
 from .log import Log, check_log, load_log, log_formats, logs_equal, register_format
 
@@ -10,6 +11,7 @@ __all__ = [
     "atomic_writer",
     "check_log",
     "check_output_path",
+    "kinova",
     "load_log",
     "log_formats",
     "logs_equal",
