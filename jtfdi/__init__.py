@@ -8,7 +8,7 @@ URDF.
 The package has wings, lowest first (docs/ARCHITECTURE.md): `model` (URDF,
 rotor data, Robot, kinematics, bounds), `io` (logs), `simulation` (plant,
 control, faults, noise) and `detection` (thresholds, observer, events,
-diagnose), `views` (figures, MeshCat, reports) and `evaluation` (baselines,
+diagnose, friction identification), `views` (figures, MeshCat, reports) and `evaluation` (baselines,
 campaign, the paper's example). This module re-exports what a user calls;
 the views are imported on first use, so `import jtfdi` loads neither
 matplotlib nor meshcat, and the evaluation tools are reached as
@@ -22,6 +22,7 @@ from typing import Any
 
 from .detection.diagnose import Diagnosis, diagnose
 from .detection.events import FaultEvent
+from .detection.friction import FrictionModel, Identification, identify
 from .detection.observer import Detector, Step
 from .detection.thresholds import ThresholdConstants
 from .exceptions import (
@@ -79,7 +80,9 @@ __all__ = [
     "Detector",
     "Diagnosis",
     "FaultEvent",
+    "FrictionModel",
     "GainError",
+    "Identification",
     "InputError",
     "IntermittentFault",
     "JointLimits",
@@ -107,6 +110,7 @@ __all__ = [
     "diagnose",
     "example_robot_data_dir",
     "from_urdf",
+    "identify",
     "known_robots",
     "load",
     "load_log",

@@ -1,0 +1,845 @@
+"""Friction of geared drives on the rotor side, and its identification from logs.
+
+Real drives add friction to the rotor equation (eq. (5), ERRATA 1):
+
+    J d/dt(T(q) qd) = tau_m - tau_J - f_fric(qd) + f
+
+with, per joint and with a smooth sign `t(v) = tanh(v / v_eps)` so that an observer
+that feeds its own velocity estimate into `f_fric` stays well posed (Lipschitz),
+
+    f_fric(v) = b + C+ s+(v) - C- s-(v) + Fv v + Fs t(v) exp(-(v / v_s)^2),
+    s+(v) = (1 + t(v)) / 2,   s-(v) = (1 - t(v)) / 2:
+
+an offset `b`, a Coulomb level per direction (`C+` while `v > 0`, `C-` while `v < 0`,
+both >= 0 for a dissipative drive), viscous friction `Fv` and a Stribeck term of
+amplitude `Fs` and velocity `v_s`. For fixed `v_s`, `v_eps` the model is linear in
+its parameters; since `s+ + s- = 1`, a moving joint only shows the two levels
+`L+ = b + C+` and `L- = b - C-` (the torque approached as `v -> 0+` and `0-`), so
+`FrictionModel.regressor` uses the parameters `(L+, L-, Fv, Fs)` and a model built
+from them (`FrictionModel.from_parameters`) splits the levels by the convention
+`b = (L+ + L-)/2`, `C+ = C- = (L+ - L-)/2` (symmetric Coulomb, offset = mean level).
+
+`identify` fits these parameters (and, optionally, the joint-side rotor inertia `J`)
+by linear least squares, joint by joint, on logs that have a measured `tau_J`:
+
+    tau_m - tau_J = J_i (d/dt(T qd))_i + f_fric,i(qd_i) + e.
+
+Choices (each is a keyword of `identify`):
+
+- velocity: the log's measured `qd` when it has one, else a centred Savitzky-Golay
+  derivative of `q` (window `window`, order `polyorder`);
+- `d/dt(T(q) qd)`: a centred Savitzky-Golay derivative of `p = T(q) qd` (same window and
+  order; zero phase, so the inertia column is aligned with the torques; the first and
+  last `window // 2` samples of each log, where the filter is one-sided, are left out);
+- samples left out: the `exclude` masks, rows flagged in `log.extra["stale"]` (the
+  Kinova reader's glitch mask), joints listed in `log.metadata["missing_channels"]`,
+  and optionally slow samples (`min_speed`, where static friction is not a function
+  of `v`);
+- uncertainty: `sigma^2 (X^T X)^-1` assumes white residuals; they are not (filtering,
+  unmodelled dynamics), so the covariance is multiplied by the integrated
+  autocorrelation time `tau = 1 + 2 sum_k rho_k` of the residual (lags up to the
+  first negative `rho_k`, at most `MAX_LAG`), i.e. the effective sample size is `N / tau`.
+  This is exact for residuals of that autocorrelation when the regressors vary slowly
+  (`rho_x ~ 1` over the correlation time) and conservative otherwise.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from scipy.signal import savgol_filter
+
+from .._checks import check_vector, integer, nonnegative, positive
+from ..exceptions import InputError, LogError
+from ..io.log import Log, check_log
+from ..model.kinematics import T_from_axes, lower_mask
+from ..model.robot import Robot
+
+#: Default width of the smooth sign `tanh(v / v_eps)` [rad/s] (notes on the Gen3 logs: 0.01).
+SMOOTHING_VELOCITY = 0.01
+#: Names of the per-joint parameters of `Identification.estimate`, in column order.
+PARAMETERS = ("level_pos", "level_neg", "viscous", "stribeck", "J")
+#: Longest lag of the residual autocorrelation summed for the effective sample size [samples].
+MAX_LAG = 2000
+#: Name of the `Log.extra` column whose non-zero rows `identify` leaves out.
+STALE_COLUMN = "stale"
+#: Model equation, written into `FrictionModel.to_dict`.
+EQUATION = (
+    "f(v) = offset + coulomb_pos (1 + t)/2 - coulomb_neg (1 - t)/2 + viscous v "
+    "+ stribeck t exp(-(v / stribeck_velocity)^2), t = tanh(v / smoothing_velocity)"
+)
+_FIELDS = (
+    "offset",
+    "coulomb_pos",
+    "coulomb_neg",
+    "viscous",
+    "stribeck",
+    "stribeck_velocity",
+    "smoothing_velocity",
+)
+
+Velocity = Literal["auto", "measured", "estimated"]
+VELOCITIES: tuple[str, ...] = ("auto", "measured", "estimated")
+
+
+@dataclass(frozen=True, eq=False)
+class FrictionModel:
+    """Rotor-side friction torque of each joint, a function of its own velocity (module docstring).
+
+    Every field is (n,) (a scalar broadcasts to the joint count of the other fields).
+    Arrays are stored as read-only float64 copies.
+
+    Attributes:
+        offset: `b`, torque at `v = 0` beyond the Coulomb levels [N m].
+        coulomb_pos: `C+`, Coulomb level while `v > 0` [N m].
+        coulomb_neg: `C-`, Coulomb level while `v < 0` (friction is `b - C-` there) [N m].
+        viscous: `Fv` [N m s/rad].
+        stribeck: `Fs`, amplitude of the Stribeck term [N m].
+        stribeck_velocity: `v_s` > 0 [rad/s].
+        smoothing_velocity: `v_eps` > 0, width of the smooth sign [rad/s].
+        joint_names: (n,) joint names, or () when not given.
+    """
+
+    offset: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    coulomb_pos: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    coulomb_neg: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    viscous: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    stribeck: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    stribeck_velocity: np.ndarray = field(default_factory=lambda: np.full(1, 0.1))
+    smoothing_velocity: np.ndarray = field(default_factory=lambda: np.full(1, SMOOTHING_VELOCITY))
+    joint_names: tuple[str, ...] = ()
+    _base: np.ndarray = field(init=False, repr=False)
+    _slope: np.ndarray = field(init=False, repr=False)
+    _has_stribeck: bool = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        values = {}
+        for name in _FIELDS:
+            try:
+                arr = np.array(getattr(self, name), dtype=np.float64)
+            except (TypeError, ValueError) as err:
+                raise InputError(f"`{name}` must be numeric: {err}") from err
+            if arr.ndim > 1:
+                raise InputError(f"`{name}` must be a scalar or have shape (n,), got {arr.shape}")
+            if not np.all(np.isfinite(arr)):
+                raise InputError(f"`{name}` must be finite, got {arr}")
+            values[name] = arr
+        names = (self.joint_names,) if isinstance(self.joint_names, str) else tuple(self.joint_names)
+        sizes = {a.size for a in values.values() if a.ndim == 1} | ({len(names)} if names else set())
+        sizes.discard(1)
+        if len(sizes) > 1:
+            shapes = {k: v.shape for k, v in values.items()}
+            raise InputError(
+                f"friction parameters must share one joint count, got shapes {shapes}"
+                + (f" and {len(names)} joint names" if names else "")
+            )
+        n = sizes.pop() if sizes else 1
+        if names and len(names) != n:
+            raise InputError(f"`joint_names` must name {n} joints, got {len(names)}")
+        if not all(isinstance(j, str) and j for j in names):
+            raise InputError(f"`joint_names` must be non-empty strings, got {self.joint_names!r}")
+        for name, arr in values.items():
+            out = np.broadcast_to(arr, (n,)).copy()
+            if name in ("stribeck_velocity", "smoothing_velocity") and np.any(out <= 0):
+                raise InputError(f"`{name}` must be > 0 [rad/s], got {out}")
+            out.setflags(write=False)
+            object.__setattr__(self, name, out)
+        object.__setattr__(self, "joint_names", names)
+        # `torque` as `base + slope t + Fv v (+ Stribeck)`: the same function in fewer
+        # operations, since the plant calls it at every integration stage.
+        object.__setattr__(self, "_base", self.offset + 0.5 * (self.coulomb_pos - self.coulomb_neg))
+        object.__setattr__(self, "_slope", 0.5 * (self.coulomb_pos + self.coulomb_neg))
+        object.__setattr__(self, "_has_stribeck", bool(np.any(self.stribeck != 0)))
+
+    # ----------------------------------------------------------------- parameters
+    @property
+    def n(self) -> int:
+        """Number of joints."""
+        return int(self.offset.size)
+
+    @property
+    def level_pos(self) -> np.ndarray:
+        """(n,) `L+ = b + C+`, the friction approached as `v -> 0+` [N m]."""
+        return self.offset + self.coulomb_pos
+
+    @property
+    def level_neg(self) -> np.ndarray:
+        """(n,) `L- = b - C-`, the friction approached as `v -> 0-` [N m]."""
+        return self.offset - self.coulomb_neg
+
+    @property
+    def parameters(self) -> np.ndarray:
+        """(n, 4) linear parameters `(L+, L-, Fv, Fs)` of `regressor`."""
+        return np.column_stack((self.level_pos, self.level_neg, self.viscous, self.stribeck))
+
+    @classmethod
+    def from_parameters(
+        cls,
+        parameters: np.ndarray,
+        *,
+        stribeck_velocity: float | np.ndarray = 0.1,
+        smoothing_velocity: float | np.ndarray = SMOOTHING_VELOCITY,
+        joint_names: Sequence[str] = (),
+    ) -> FrictionModel:
+        """The model of the linear parameters `(L+, L-, Fv, Fs)`, (n, 4) (or (n, 3): no Stribeck).
+
+        The levels are split by the convention of the module docstring:
+        `offset = (L+ + L-)/2`, `coulomb_pos = coulomb_neg = (L+ - L-)/2`.
+        """
+        theta = np.asarray(parameters, dtype=float)
+        if theta.ndim != 2 or theta.shape[1] not in (3, 4):
+            raise InputError(f"`parameters` must have shape (n, 4) or (n, 3), got {theta.shape}")
+        stribeck = theta[:, 3] if theta.shape[1] == 4 else np.zeros(theta.shape[0])
+        coulomb = 0.5 * (theta[:, 0] - theta[:, 1])
+        return cls(
+            offset=0.5 * (theta[:, 0] + theta[:, 1]),
+            coulomb_pos=coulomb,
+            coulomb_neg=coulomb,
+            viscous=theta[:, 2],
+            stribeck=stribeck,
+            stribeck_velocity=np.asarray(stribeck_velocity, dtype=float),
+            smoothing_velocity=np.asarray(smoothing_velocity, dtype=float),
+            joint_names=tuple(joint_names),
+        )
+
+    @classmethod
+    def zeros(cls, n: int, joint_names: Sequence[str] = ()) -> FrictionModel:
+        """No friction on `n` joints."""
+        n = integer(n, "n", 1)
+        return cls(offset=np.zeros(n), joint_names=tuple(joint_names))
+
+    # ----------------------------------------------------------------- evaluation
+    def _velocity(self, qd: object) -> np.ndarray:
+        if isinstance(qd, np.ndarray) and qd.ndim == 1:
+            return check_vector(qd, self.n, "qd")
+        try:
+            v = np.asarray(qd, dtype=float)
+        except (TypeError, ValueError) as err:
+            raise InputError(f"`qd` must be numeric: {err}") from err
+        if v.ndim not in (1, 2) or v.shape[-1] != self.n:
+            raise InputError(f"`qd` must have shape ({self.n},) or (T, {self.n}), got {v.shape}")
+        if not np.all(np.isfinite(v)):
+            raise InputError("`qd` must be finite")
+        return v
+
+    def regressor(self, qd: np.ndarray) -> np.ndarray:
+        """Regressor of the linear parameters: `torque(qd) = sum_c regressor[..., c] * parameters[:, c]`.
+
+        Args:
+            qd: (n,) or (T, n) joint velocities [rad/s].
+
+        Returns:
+            (n, 4) or (T, n, 4): columns `s+(v)`, `s-(v)`, `v` [rad/s] and
+            `t(v) exp(-(v/v_s)^2)` for the parameters `(L+, L-, Fv, Fs)`.
+        """
+        v = self._velocity(qd)
+        t = np.tanh(v / self.smoothing_velocity)
+        return np.stack(
+            (0.5 * (1.0 + t), 0.5 * (1.0 - t), v, t * np.exp(-((v / self.stribeck_velocity) ** 2))), axis=-1
+        )
+
+    def torque(self, qd: np.ndarray) -> np.ndarray:
+        """Friction torque `f_fric(qd)` of each joint [N m], (n,) or (T, n) like `qd` [rad/s]."""
+        v = self._velocity(qd)
+        t = np.tanh(v / self.smoothing_velocity)
+        out = self._base + self._slope * t + self.viscous * v
+        if self._has_stribeck:
+            out += self.stribeck * t * np.exp(-((v / self.stribeck_velocity) ** 2))
+        return out
+
+    @property
+    def lipschitz(self) -> np.ndarray:
+        """(n,) bound of `|df/dv|` [N m s/rad]: `|f(v) - f(w)| <= lipschitz * |v - w|` per joint.
+
+        From `|d tanh(v/e)/dv| <= 1/e` and `max_x |2 x exp(-x^2)| = sqrt(2/e)`:
+        `|C+ + C-| / (2 v_eps) + |Fv| + |Fs| (1 / v_eps + sqrt(2/e) / v_s)`. An observer
+        that evaluates `f` at its own velocity estimate `v` instead of `qd` adds an
+        error bounded by this times `|v - qd|`.
+        """
+        eps, vs = self.smoothing_velocity, self.stribeck_velocity
+        return (
+            np.abs(self.coulomb_pos + self.coulomb_neg) / (2.0 * eps)
+            + np.abs(self.viscous)
+            + np.abs(self.stribeck) * (1.0 / eps + math.sqrt(2.0 / math.e) / vs)
+        )
+
+    # ----------------------------------------------------------------- files
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-serialisable form (`from_dict` reads it back)."""
+        out: dict[str, Any] = {"type": "FrictionModel", "equation": EQUATION}
+        out.update({name: getattr(self, name).tolist() for name in _FIELDS})
+        out["joint_names"] = list(self.joint_names)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> FrictionModel:
+        """The model of `to_dict`'s output.
+
+        Raises:
+            InputError: not a mapping, another type, unknown or missing fields.
+        """
+        if not isinstance(data, Mapping):
+            raise InputError(f"`data` must be a mapping, got {type(data).__name__}")
+        if data.get("type", "FrictionModel") != "FrictionModel":
+            raise InputError(f"`data` is a {data.get('type')!r}, not a FrictionModel")
+        unknown = sorted(set(data) - {"type", "equation", "joint_names", *_FIELDS})
+        if unknown:
+            raise InputError(f"unknown FrictionModel fields {unknown}; fields are {', '.join(_FIELDS)}")
+        missing = [k for k in ("coulomb_pos", "coulomb_neg", "viscous") if k not in data]
+        if missing:
+            raise InputError(f"FrictionModel fields {', '.join(missing)} are missing")
+        kwargs = {k: data[k] for k in _FIELDS if k in data}
+        return cls(**kwargs, joint_names=tuple(data.get("joint_names", ())))
+
+    def __repr__(self) -> str:
+        return (
+            f"FrictionModel(n={self.n}, level_pos={np.round(self.level_pos, 4).tolist()}, "
+            f"level_neg={np.round(self.level_neg, 4).tolist()}, viscous={np.round(self.viscous, 4).tolist()})"
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class ResidualStats:
+    """Per-joint statistics of `tau_m - tau_J` before and after the rotor model with friction.
+
+    "Before" is `tau_m - tau_J` itself; "after" is
+    `tau_m - tau_J - J d/dt(T qd) - f_fric(qd)`; both over the samples used.
+
+    Attributes:
+        joint_names: (n,) joint names.
+        samples: (n,) samples used per joint (0 where a joint has no `tau_J`).
+        rms_before: (n,) RMS before [N m] (NaN without samples).
+        rms_after: (n,) RMS after [N m].
+        p999_before: (n,) 99.9th percentile of the absolute value before [N m].
+        p999_after: (n,) the same after [N m].
+    """
+
+    joint_names: tuple[str, ...]
+    samples: np.ndarray
+    rms_before: np.ndarray
+    rms_after: np.ndarray
+    p999_before: np.ndarray
+    p999_after: np.ndarray
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly form (NaN as None)."""
+        return {
+            "joint_names": list(self.joint_names),
+            **{
+                k: _json_list(getattr(self, k))
+                for k in ("samples", "rms_before", "rms_after", "p999_before", "p999_after")
+            },
+        }
+
+
+@dataclass(frozen=True, eq=False)
+class Identification:
+    """Result of `identify`: the friction model, `J`, their uncertainty and the fit statistics.
+
+    Attributes:
+        friction: the identified `FrictionModel` (zeros on joints not fitted).
+        J: (n,) joint-side rotor inertia of the model [kg m^2]: fitted where
+            `inertia=True`, else the robot's `N^2 Jr`.
+        estimate: (n, 5) parameters `PARAMETERS` = (L+ [N m], L- [N m], Fv [N m s/rad],
+            Fs [N m], J [kg m^2]); fixed ones hold the value used.
+        std: (n, 5) standard errors, autocorrelation corrected (NaN where not fitted).
+        fitted: (n, 5) which parameters were fitted.
+        joints_fitted: (n,) joints with a fit (False: no usable `tau_J`).
+        effective_samples: (n,) `N / tau` of the residual (module docstring).
+        fit: residual statistics on the samples of the fit.
+        settings: the keywords of the fit and the velocity source of each log.
+        notes: what was fixed or left out, and why (no silent choices).
+    """
+
+    friction: FrictionModel
+    J: np.ndarray
+    estimate: np.ndarray
+    std: np.ndarray
+    fitted: np.ndarray
+    joints_fitted: np.ndarray
+    effective_samples: np.ndarray
+    fit: ResidualStats
+    settings: Mapping[str, Any]
+    notes: tuple[str, ...] = ()
+
+    @property
+    def joint_names(self) -> tuple[str, ...]:
+        """(n,) joint names."""
+        return self.fit.joint_names
+
+    @property
+    def missing(self) -> tuple[str, ...]:
+        """Joints not fitted (no usable `tau_J` in any log)."""
+        return tuple(j for j, ok in zip(self.joint_names, self.joints_fitted, strict=True) if not ok)
+
+    def residual(self, robot: Robot, log: Log, *, velocity: Velocity | None = None) -> np.ndarray:
+        """`tau_m - tau_J - J d/dt(T qd) - f_fric(qd)` of a log under this model, (T, n) [N m].
+
+        Uses the fit's filter settings (and velocity source, unless `velocity` is given).
+        Samples within `window // 2` of the ends use the one-sided filter.
+        """
+        signals = _signals(robot, log, self._filter(velocity), "log")
+        return signals.y - self.J * signals.pdot - self.friction.torque(signals.v)
+
+    def score(
+        self,
+        robot: Robot,
+        logs: Log | Sequence[Log],
+        *,
+        exclude: object = None,
+        min_speed: float | None = None,
+        velocity: Velocity | None = None,
+    ) -> ResidualStats:
+        """Residual statistics of other logs under this model (same selection rules as the fit).
+
+        Args:
+            robot: the robot.
+            logs: a log or a sequence of logs (with `tau_m` and `tau_J`).
+            exclude: masks of samples to leave out, as in `identify`.
+            min_speed: leave out samples with `|qd_i|` below it [rad/s] (default: the fit's).
+            velocity: velocity source (default: the fit's).
+
+        Returns:
+            The statistics before and after the model ("after" is NaN on joints not fitted).
+        """
+        logs_ = _as_logs(logs)
+        masks = _as_masks(exclude, logs_)
+        speed = self.settings["min_speed"] if min_speed is None else nonnegative(min_speed, "min_speed")
+        settings = self._filter(velocity)
+        before: list[list[np.ndarray]] = [[] for _ in range(robot.n)]
+        after: list[list[np.ndarray]] = [[] for _ in range(robot.n)]
+        for k, (log, mask) in enumerate(zip(logs_, masks, strict=True)):
+            s = _signals(robot, log, settings, f"logs[{k}]")
+            rows = _rows(s, mask, speed)
+            r = s.y - self.J * s.pdot - self.friction.torque(s.v)
+            for i in range(robot.n):
+                before[i].append(s.y[rows[:, i], i])
+                after[i].append(r[rows[:, i], i])
+        stats = _stats(robot.joint_names, before, after)
+        # A joint without a fit has no model to score.
+        for name in ("rms_after", "p999_after"):
+            getattr(stats, name)[~self.joints_fitted] = np.nan
+        return stats
+
+    def _filter(self, velocity: Velocity | None) -> dict[str, Any]:
+        out = dict(self.settings)
+        if velocity is not None:
+            out["velocity"] = _check_velocity(velocity)
+        return out
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-friendly summary (NaN as None)."""
+        return {
+            "friction": self.friction.to_dict(),
+            "J": self.J.tolist(),
+            "parameters": list(PARAMETERS),
+            "estimate": [_json_list(row) for row in self.estimate],
+            "std": [_json_list(row) for row in self.std],
+            "fitted": self.fitted.tolist(),
+            "joints_fitted": self.joints_fitted.tolist(),
+            "effective_samples": _json_list(self.effective_samples),
+            "fit": self.fit.to_dict(),
+            "settings": dict(self.settings),
+            "notes": list(self.notes),
+        }
+
+
+# --------------------------------------------------------------------------- identification
+@dataclass(frozen=True)
+class _Signals:
+    y: np.ndarray  # (T, n) tau_m - tau_J
+    v: np.ndarray  # (T, n) velocity
+    pdot: np.ndarray  # (T, n) d/dt(T(q) qd)
+    edge: np.ndarray  # (T,) bool: within window // 2 of an end
+    stale: np.ndarray  # (T, n) bool: flagged in extra["stale"]
+    missing: np.ndarray  # (n,) bool: tau_J or tau_m missing for the joint
+    source: str  # velocity source
+
+
+def _check_velocity(velocity: object) -> Velocity:
+    if velocity not in VELOCITIES:
+        raise InputError(f"`velocity` must be one of {', '.join(VELOCITIES)}; got {velocity!r}")
+    return velocity  # type: ignore[return-value]
+
+
+def _as_logs(logs: object) -> list[Log]:
+    items = [logs] if isinstance(logs, Log) else list(logs) if isinstance(logs, Sequence) else None
+    if not items or not all(isinstance(x, Log) for x in items):
+        raise InputError(
+            f"`logs` must be a jtfdi.Log or a non-empty sequence of them, got {type(logs).__name__}"
+        )
+    return items
+
+
+def _as_masks(exclude: object, logs: list[Log]) -> list[np.ndarray | None]:
+    if exclude is None:
+        return [None] * len(logs)
+    items = [exclude] if isinstance(exclude, np.ndarray) and len(logs) == 1 else exclude
+    if not isinstance(items, Sequence) or len(items) != len(logs):
+        raise InputError(
+            f"`exclude` must be None or one mask per log ({len(logs)}), each (T,) or (T, n) bool or None"
+        )
+    out: list[np.ndarray | None] = []
+    for k, (m, log) in enumerate(zip(items, logs, strict=True)):
+        if m is None:
+            out.append(None)
+            continue
+        arr = np.asarray(m)
+        if arr.dtype != bool:
+            raise InputError(f"`exclude[{k}]` must be a bool array (True = leave out), got dtype {arr.dtype}")
+        if arr.shape == (len(log),):
+            arr = np.repeat(arr[:, None], log.n, axis=1)
+        if arr.shape != (len(log), log.n):
+            raise InputError(
+                f"`exclude[{k}]` must have shape ({len(log)},) or ({len(log)}, {log.n}), got {arr.shape}"
+            )
+        out.append(arr)
+    return out
+
+
+def _signals(robot: Robot, log: Log, settings: Mapping[str, Any], what: str) -> _Signals:
+    """`tau_m - tau_J`, the velocity and `d/dt(T qd)` of one log, and which samples are usable."""
+    try:
+        check_log(robot, log)
+    except LogError as err:
+        raise LogError(f"`{what}`: {err}") from err
+    assert log.tau_m is not None
+    window, order = settings["window"], settings["polyorder"]
+    T, n = len(log), robot.n
+    if window > T:
+        raise InputError(f"`{what}` has {T} samples, fewer than `window` = {window}")
+    steps = np.diff(log.t)
+    if np.max(np.abs(steps - log.dt)) > 1e-6 * log.dt + 1e-12:
+        raise InputError(
+            f"`{what}` is not uniformly sampled at dt = {log.dt!r} s (steps {steps.min()!r}.."
+            f"{steps.max()!r}); the Savitzky-Golay derivatives need a uniform grid"
+        )
+    velocity = settings["velocity"]
+    if velocity == "measured" and log.qd is None:
+        raise InputError(f"`{what}` has no measured `qd`; use velocity='estimated' or 'auto'")
+    if log.qd is not None and velocity in ("auto", "measured"):
+        v, source = log.qd, "measured qd"
+    else:
+        v = savgol_filter(log.q, window, order, deriv=1, delta=log.dt, axis=0)
+        source = f"Savitzky-Golay derivative of q (window {window}, order {order})"
+    Z = robot.axes_batch(log.q)
+    p = np.einsum("kij,kj->ki", T_from_axes(Z, lower_mask(robot.gear_ratio)), v)
+    pdot = savgol_filter(p, window, order, deriv=1, delta=log.dt, axis=0)
+    edge = np.zeros(T, dtype=bool)
+    edge[: window // 2] = True
+    edge[T - window // 2 :] = True
+    stale = np.zeros((T, n), dtype=bool)
+    flags = log.extra.get(STALE_COLUMN)
+    if flags is not None:
+        bad = np.nan_to_num(np.asarray(flags), nan=1.0) != 0
+        stale |= bad[:, None] if bad.ndim == 1 else bad
+    missing = np.zeros(n, dtype=bool)
+    channels = log.metadata.get("missing_channels", {})
+    for signal in ("tau_J", "tau_m"):
+        for name in channels.get(signal, []) if isinstance(channels, Mapping) else []:
+            if name in robot.joint_names:
+                missing[robot.joint_names.index(name)] = True
+    return _Signals(
+        y=log.tau_m - log.tau_J,
+        v=np.asarray(v),
+        pdot=pdot,
+        edge=edge,
+        stale=stale,
+        missing=missing,
+        source=source,
+    )
+
+
+def _rows(
+    s: _Signals, mask: np.ndarray | None, min_speed: float, counts: np.ndarray | None = None
+) -> np.ndarray:
+    """(T, n) samples to use; `counts` (n, 5) adds those left out by missing, edge, stale, exclude, slow."""
+    T, n = s.y.shape
+    reasons = [
+        np.broadcast_to(s.missing, (T, n)),
+        np.broadcast_to(s.edge[:, None], (T, n)),
+        s.stale,
+        np.zeros((T, n), dtype=bool) if mask is None else mask,
+        np.abs(s.v) < min_speed,
+    ]
+    rows = np.ones((T, n), dtype=bool)
+    for k, reason in enumerate(reasons):
+        if counts is not None:
+            counts[:, k] += np.sum(rows & reason, axis=0)
+        rows &= ~reason
+    return rows
+
+
+def _stats(
+    names: tuple[str, ...], before: list[list[np.ndarray]], after: list[list[np.ndarray]]
+) -> ResidualStats:
+    n = len(names)
+    out = {k: np.full(n, np.nan) for k in ("rms_before", "rms_after", "p999_before", "p999_after")}
+    samples = np.zeros(n, dtype=int)
+    for i in range(n):
+        b = np.concatenate(before[i]) if before[i] else np.zeros(0)
+        a = np.concatenate(after[i]) if after[i] else np.zeros(0)
+        samples[i] = b.size
+        if b.size:
+            out["rms_before"][i] = math.sqrt(float(np.mean(b**2)))
+            out["rms_after"][i] = math.sqrt(float(np.mean(a**2)))
+            out["p999_before"][i] = float(np.percentile(np.abs(b), 99.9))
+            out["p999_after"][i] = float(np.percentile(np.abs(a), 99.9))
+    return ResidualStats(joint_names=names, samples=samples, **out)
+
+
+def _autocorrelation_time(series: list[tuple[np.ndarray, np.ndarray]]) -> float:
+    """`1 + 2 sum_k rho_k` of residuals on their time grids (masked samples are gaps)."""
+    num: np.ndarray | None = None
+    cnt: np.ndarray | None = None
+    for e, m in series:
+        T = e.size
+        if T < 2 or not m.any():
+            continue
+        lags = min(MAX_LAG, T - 1) + 1
+        size = 1 << math.ceil(math.log2(2 * T))
+        x = np.where(m, e, 0.0)
+        fx = np.fft.rfft(x, size)
+        fm = np.fft.rfft(m.astype(float), size)
+        a = np.fft.irfft(fx * np.conj(fx), size)[:lags]
+        c = np.fft.irfft(fm * np.conj(fm), size)[:lags]
+        if num is None or cnt is None:
+            num, cnt = np.zeros(MAX_LAG + 1), np.zeros(MAX_LAG + 1)
+        num[:lags] += a
+        cnt[:lags] += np.rint(c)
+    if num is None or cnt is None or cnt[0] == 0 or num[0] <= 0:
+        return 1.0
+    valid = cnt > 0
+    gamma = np.where(valid, num / np.where(valid, cnt, 1.0), 0.0)
+    rho = gamma / gamma[0]
+    tau = 1.0
+    for k in range(1, MAX_LAG + 1):
+        if not valid[k] or rho[k] <= 0:
+            break
+        tau += 2.0 * rho[k]
+    return tau
+
+
+def identify(
+    robot: Robot,
+    logs: Log | Sequence[Log],
+    *,
+    exclude: object = None,
+    inertia: bool = False,
+    stribeck_velocity: float | Sequence[float] | None = None,
+    velocity: Velocity = "auto",
+    smoothing_velocity: float = SMOOTHING_VELOCITY,
+    window: int = 31,
+    polyorder: int = 2,
+    min_speed: float | None = None,
+    min_direction_samples: int = 50,
+) -> Identification:
+    """Identify the rotor-side friction (and optionally `J`) of each joint by linear least squares.
+
+    Per joint `i`, over the usable samples of all logs (module docstring),
+
+        tau_m - tau_J - J_i p'_i = L+ s+(v) + L- s-(v) + Fv v [+ Fs t(v) e^{-(v/v_s)^2}]
+
+    with `p' = d/dt(T(q) qd)` (eq. (5) with friction); with `inertia=True`, `J_i` is a
+    parameter too (regressor column `p'_i`). A direction of motion with fewer than
+    `min_direction_samples` samples beyond `3 v_eps` cannot show its level: that
+    level is then fixed by symmetry (`L- = -L+`, no offset) and reported in `notes`;
+    a joint that does not move at all gets only an offset. Joints whose `tau_J` (or
+    `tau_m`) is missing in every log are not fitted.
+
+    Args:
+        robot: the robot (its `T(q)`, and its `J` unless `inertia`).
+        logs: a log or a sequence of logs with `tau_m` and `tau_J`, uniformly sampled.
+        exclude: None, or one mask per log (a single array for a single log): (T,) or
+            (T, n) bool, True = leave the sample out.
+        inertia: also fit `J_i` per joint.
+        stribeck_velocity: `v_s` [rad/s], scalar or (n,); None: no Stribeck term.
+        velocity: `"auto"` (measured `qd` where a log has it, else estimated),
+            `"measured"` (error if a log lacks `qd`) or `"estimated"` (from `q`).
+        smoothing_velocity: `v_eps` of the smooth sign [rad/s].
+        window: Savitzky-Golay window [samples], odd, > `polyorder` + 1.
+        polyorder: Savitzky-Golay polynomial order.
+        min_speed: leave out samples with `|qd_i| < min_speed` [rad/s]; default
+            `5 v_eps`. At rest friction is static (anywhere within the Coulomb band, not a
+            function of `v`), and while a joint reverses the smooth sign switches within a
+            few samples, faster than the derivative filter resolves (in simulation this
+            biases `J` by about +2 sigma); 0 keeps every sample.
+        min_direction_samples: samples needed beyond `3 v_eps` to fit a direction's level.
+
+    Returns:
+        The identification (model, `J`, standard errors, residual statistics, notes).
+
+    Raises:
+        InputError: bad arguments, a log too short or not uniformly sampled.
+        LogError: a log that does not fit the robot or has no `tau_m`.
+    """
+    if not isinstance(robot, Robot):
+        raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
+    logs_ = _as_logs(logs)
+    masks = _as_masks(exclude, logs_)
+    if not isinstance(inertia, bool):
+        raise InputError(f"`inertia` must be True or False, got {inertia!r}")
+    velocity = _check_velocity(velocity)
+    eps = positive(smoothing_velocity, "smoothing_velocity")
+    order = integer(polyorder, "polyorder", 1)
+    window = integer(window, "window", order + 2)
+    if window % 2 == 0:
+        raise InputError(f"`window` must be odd, got {window}")
+    min_speed = 5.0 * eps if min_speed is None else nonnegative(min_speed, "min_speed")
+    min_dir = integer(min_direction_samples, "min_direction_samples", 1)
+    n = robot.n
+    if stribeck_velocity is None:
+        vs = np.full(n, 0.1)
+    else:
+        vs = np.broadcast_to(np.asarray(stribeck_velocity, dtype=float), (n,)).copy()
+        if not np.all(np.isfinite(vs)) or np.any(vs <= 0):
+            raise InputError(
+                f"`stribeck_velocity` must be > 0 [rad/s], scalar or ({n},), got {stribeck_velocity!r}"
+            )
+    settings: dict[str, Any] = {
+        "window": window,
+        "polyorder": order,
+        "velocity": velocity,
+        "smoothing_velocity": eps,
+        "stribeck_velocity": None if stribeck_velocity is None else vs.tolist(),
+        "inertia": inertia,
+        "min_speed": min_speed,
+        "min_direction_samples": min_dir,
+        "derivative": f"centred Savitzky-Golay, window {window} samples, order {order}",
+        "uncertainty": "sigma^2 (X^T X)^-1 times the residual's integrated autocorrelation time",
+    }
+    signals = [_signals(robot, log, settings, f"logs[{k}]") for k, log in enumerate(logs_)]
+    settings["velocity_source"] = [s.source for s in signals]
+    left_out = np.zeros((n, 5), dtype=int)
+    rows = [_rows(s, m, min_speed, left_out) for s, m in zip(signals, masks, strict=True)]
+    settings["left_out"] = {
+        name: dict(
+            zip(("missing_channel", "filter_edge", "stale", "exclude", "slow"), map(int, c), strict=True)
+        )
+        for name, c in zip(robot.joint_names, left_out, strict=True)
+    }
+
+    estimate = np.zeros((n, len(PARAMETERS)))
+    estimate[:, 4] = robot.J
+    std = np.full((n, len(PARAMETERS)), np.nan)
+    fitted = np.zeros((n, len(PARAMETERS)), dtype=bool)
+    joints_fitted = np.zeros(n, dtype=bool)
+    n_eff = np.zeros(n)
+    notes: list[str] = []
+    before: list[list[np.ndarray]] = [[] for _ in range(n)]
+    after: list[list[np.ndarray]] = [[] for _ in range(n)]
+    for i, name in enumerate(robot.joint_names):
+        v = np.concatenate([s.v[r[:, i], i] for s, r in zip(signals, rows, strict=True)])
+        if v.size == 0:
+            notes.append(f"{name}: not fitted: no usable samples (tau_J or tau_m missing, or all left out)")
+            continue
+        y = np.concatenate([s.y[r[:, i], i] for s, r in zip(signals, rows, strict=True)])
+        pd = np.concatenate([s.pdot[r[:, i], i] for s, r in zip(signals, rows, strict=True)])
+        one = FrictionModel(stribeck_velocity=vs[i : i + 1], smoothing_velocity=np.array([eps]))
+        phi = one.regressor(v[:, None])[:, 0, :]  # (K, 4): s+, s-, v, Stribeck shape
+        pos = int(np.sum(v > 3 * eps))
+        neg = int(np.sum(v < -3 * eps))
+        # Columns of the design matrix, by the parameter their coefficient gives.
+        columns: list[tuple[str, np.ndarray]] = []
+        if pos >= min_dir and neg >= min_dir:
+            columns += [("level_pos", phi[:, 0]), ("level_neg", phi[:, 1])]
+        elif pos >= min_dir:
+            columns.append(("level_pos_sym", phi[:, 0] - phi[:, 1]))
+            notes.append(
+                f"{name}: only {neg} samples with v < -{3 * eps:g} rad/s: level_neg fixed at -level_pos "
+                f"(symmetric Coulomb, no offset), not identified"
+            )
+        elif neg >= min_dir:
+            columns.append(("level_neg_sym", phi[:, 1] - phi[:, 0]))
+            notes.append(
+                f"{name}: only {pos} samples with v > {3 * eps:g} rad/s: level_pos fixed at -level_neg "
+                f"(symmetric Coulomb, no offset), not identified"
+            )
+        else:
+            columns.append(("offset", np.ones_like(v)))
+            notes.append(f"{name}: does not move ({pos} + {neg} moving samples): only an offset is fitted")
+        moving = pos >= min_dir or neg >= min_dir
+        if moving:
+            columns.append(("viscous", phi[:, 2]))
+            if stribeck_velocity is not None:
+                columns.append(("stribeck", phi[:, 3]))
+        if inertia:
+            if moving:
+                columns.append(("J", pd))
+            else:
+                notes.append(f"{name}: J not fitted (the joint does not move); the robot's J is used")
+        target = y if any(c == "J" for c, _ in columns) else y - robot.J[i] * pd
+        X = np.column_stack([c for _, c in columns])
+        scale = np.sqrt(np.mean(X**2, axis=0))
+        scale[scale == 0] = 1.0
+        theta_s, _, rank, _ = np.linalg.lstsq(X / scale, target, rcond=None)
+        theta = theta_s / scale
+        resid = target - X @ theta
+        dof = max(v.size - X.shape[1], 1)
+        sigma2 = float(resid @ resid) / dof
+        if rank < X.shape[1]:
+            notes.append(
+                f"{name}: regressor rank {rank} < {X.shape[1]} (columns {[c for c, _ in columns]}); "
+                f"standard errors are not finite"
+            )
+            cov = np.full((X.shape[1], X.shape[1]), np.inf)
+        else:
+            Xs = X / scale
+            cov = np.linalg.inv(Xs.T @ Xs) / np.outer(scale, scale) * sigma2
+        # Residual on each log's own time grid, for its autocorrelation.
+        series = []
+        offset = 0
+        for r in rows:
+            m = r[:, i]
+            e = np.zeros(m.size)
+            e[m] = resid[offset : offset + int(m.sum())]
+            offset += int(m.sum())
+            series.append((e, m))
+        tau = _autocorrelation_time(series)
+        n_eff[i] = v.size / tau
+        se = np.sqrt(np.diag(cov) * tau)
+        joints_fitted[i] = True
+        idx = {name_: k for k, name_ in enumerate(PARAMETERS)}
+        for k, (cname, _) in enumerate(columns):
+            if cname == "level_pos_sym":
+                estimate[i, 0], estimate[i, 1] = theta[k], -theta[k]
+                std[i, 0], fitted[i, 0] = se[k], True
+            elif cname == "level_neg_sym":
+                estimate[i, 1], estimate[i, 0] = theta[k], -theta[k]
+                std[i, 1], fitted[i, 1] = se[k], True
+            elif cname == "offset":
+                estimate[i, 0] = estimate[i, 1] = theta[k]
+                std[i, 0] = std[i, 1] = se[k]
+                fitted[i, 0] = fitted[i, 1] = True
+            else:
+                estimate[i, idx[cname]] = theta[k]
+                std[i, idx[cname]] = se[k]
+                fitted[i, idx[cname]] = True
+        before[i].append(y)
+        after[i].append(resid)
+    friction = FrictionModel.from_parameters(
+        estimate[:, :4],
+        stribeck_velocity=vs,
+        smoothing_velocity=np.full(n, eps),
+        joint_names=robot.joint_names,
+    )
+    return Identification(
+        friction=friction,
+        J=estimate[:, 4].copy(),
+        estimate=estimate,
+        std=std,
+        fitted=fitted,
+        joints_fitted=joints_fitted,
+        effective_samples=n_eff,
+        fit=_stats(robot.joint_names, before, after),
+        settings=settings,
+        notes=tuple(notes),
+    )
+
+
+def _json_list(x: np.ndarray) -> list[Any]:
+    return [None if isinstance(v, float) and not math.isfinite(v) else v for v in np.asarray(x).tolist()]
