@@ -25,11 +25,18 @@ Two exact formulations live here, and one approximation:
 - `Plant(robot, "armature")`: Pinocchio's diagonal armature `J`, i.e. `T = I`;
   it drops the rotor coupling (ERRATA section 2) and is here so users can
   see the difference.
+
+Friction (`Plant(robot, friction=model)`, any `FrictionLaw` such as
+`jtfdi.FrictionModel`) acts on the rotor side, between the motor and the gear:
+the torque that drives the joints is `tau - f_fric(qd)`, so
+`J d/dt(T qd) = tau - f_fric(qd) - tau_J` (eq. (5) with friction) and the
+sensed `tau_J` follows corrected eq. (6) with that torque. Without friction
+every method computes exactly what it did before friction existed.
 """
 
 from __future__ import annotations
 
-from typing import Literal, get_args
+from typing import Any, Literal, Protocol, get_args, runtime_checkable
 
 import numpy as np
 import pinocchio as pin
@@ -57,6 +64,39 @@ def _with_polar_inertia(inertia: pin.Inertia, axis: np.ndarray, value: float) ->
     return out
 
 
+@runtime_checkable
+class FrictionLaw(Protocol):
+    """What the plant needs of a friction model (`jtfdi.FrictionModel` is one)."""
+
+    def torque(self, qd: np.ndarray) -> np.ndarray:
+        """Rotor-side friction torque [N m] of joint velocities `qd` [rad/s], (n,) or (T, n) like `qd`."""
+        ...
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-serialisable description (recorded in the log's metadata)."""
+        ...
+
+
+def check_friction(friction: object, n: int) -> FrictionLaw | None:
+    """Return `friction` if it is None or a `FrictionLaw` for `n` joints, else raise `InputError`."""
+    if friction is None:
+        return None
+    if not isinstance(friction, FrictionLaw):
+        raise InputError(
+            f"`friction` must have `torque(qd)` and `to_dict()` (e.g. a jtfdi.FrictionModel), "
+            f"got {type(friction).__name__}"
+        )
+    try:
+        probe = np.asarray(friction.torque(np.zeros(n)), dtype=float)
+    except (ValueError, TypeError) as err:
+        raise InputError(f"`friction.torque` must map ({n},) velocities to ({n},) torques: {err}") from err
+    if probe.shape != (n,) or not np.all(np.isfinite(probe)):
+        raise InputError(
+            f"`friction.torque` must map (n,) = ({n},) velocities to ({n},) finite torques, got {probe}"
+        )
+    return friction
+
+
 def check_rotor_model(rotor_model: object) -> RotorModel:
     """Return `rotor_model` if it is one of `ROTOR_MODELS`, else raise `InputError`."""
     if rotor_model not in ROTOR_MODELS:
@@ -72,17 +112,31 @@ class Plant:
     `tau` is the motor torque that reaches the joints (commanded plus
     actuator fault), joint side: `N` times the torque of the motor.
 
+    With `friction`, the motor torque `tau` is reduced by the rotor-side friction
+    `f_fric(qd)` before it drives the joints: `M qdd + C qd + g = tau - f_fric(qd)`.
+    `aba`, `rnea`, `forward_dynamics`, `inverse_dynamics` and `joint_torque`
+    include it; `bias` and `mass_matrix` are those of the rigid bodies.
+
     Attributes:
         robot: the robot.
         rotor_model: `"exact"` or `"armature"`.
         gravity: whether gravity acts.
+        friction: the rotor-side friction model, or None.
         model: the Pinocchio model whose ABA/RNEA/CRBA give these dynamics.
     """
 
-    def __init__(self, robot: Robot, rotor_model: RotorModel = "exact", *, gravity: bool = True) -> None:
+    def __init__(
+        self,
+        robot: Robot,
+        rotor_model: RotorModel = "exact",
+        *,
+        gravity: bool = True,
+        friction: FrictionLaw | None = None,
+    ) -> None:
         if not isinstance(robot, Robot):
             raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
         self.robot = robot
+        self.friction = check_friction(friction, robot.n)
         self.rotor_model: RotorModel = check_rotor_model(rotor_model)
         self.gravity = bool(gravity)
         n = robot.n
@@ -112,7 +166,8 @@ class Plant:
         self._plain = not bool(robot.continuous.any())
 
     def __repr__(self) -> str:
-        return f"Plant({self.robot.name!r}, rotor_model={self.rotor_model!r}, gravity={self.gravity})"
+        extra = "" if self.friction is None else ", friction=..."
+        return f"Plant({self.robot.name!r}, rotor_model={self.rotor_model!r}, gravity={self.gravity}{extra})"
 
     # ------------------------------------------------- unchecked fast paths (hot loops)
     def _cfg(self, q: np.ndarray) -> np.ndarray:
@@ -121,16 +176,32 @@ class Plant:
     def aba(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Forward dynamics without input checks (Pinocchio ABA); a fresh (n,) array [rad/s^2].
 
-        The fast path of `forward_dynamics` for loops that have checked their inputs.
+        The fast path of `forward_dynamics` for loops that have checked their inputs
+        (`tau - f_fric(v)` drives the joints when the plant has friction).
         """
+        if self.friction is not None:
+            tau = tau - self.friction.torque(v)
         return pin.aba(self.model, self.data, self._cfg(q), v, tau).copy()
 
     def rnea(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """Inverse dynamics without input checks (Pinocchio RNEA); a fresh (n,) array [N m].
 
-        The fast path of `inverse_dynamics` for loops that have checked their inputs.
+        The fast path of `inverse_dynamics` for loops that have checked their inputs
+        (plus `f_fric(v)` when the plant has friction: the motor torque that gives `qdd`).
         """
-        return pin.rnea(self.model, self.data, self._cfg(q), v, qdd).copy()
+        tau = pin.rnea(self.model, self.data, self._cfg(q), v, qdd).copy()
+        if self.friction is not None:
+            tau += self.friction.torque(v)
+        return tau
+
+    def friction_torque(self, v: np.ndarray) -> np.ndarray:
+        """Rotor-side friction `f_fric(v)` [N m], (n,) or (K, n) like `v` [rad/s]; zeros without friction."""
+        v = np.asarray(v, dtype=float)
+        if v.ndim not in (1, 2) or v.shape[-1] != self._n:
+            raise InputError(f"`v` must have shape ({self._n},) or (K, {self._n}), got {v.shape}")
+        if self.friction is None:
+            return np.zeros(v.shape)
+        return np.asarray(self.friction.torque(v), dtype=float)
 
     def _rotor_torque(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray) -> np.ndarray:
         """`J (T qdd + Td qd)` = `J d/dt(T qd)`, eq. (5) (T = I for the armature model)."""
@@ -184,7 +255,7 @@ class Plant:
         return check_vector(q, n, "q"), check_vector(v, n, "v"), check_vector(x, n, xname)
 
     def forward_dynamics(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """Joint accelerations `qdd = M^-1 (tau - C qd - g)` (Pinocchio ABA).
+        """Joint accelerations `qdd = M^-1 (tau - f_fric(qd) - C qd - g)` (Pinocchio ABA).
 
         Args:
             q: (n,) joint angles [rad].
@@ -198,7 +269,7 @@ class Plant:
         return self.aba(q, v, tau)
 
     def inverse_dynamics(self, q: np.ndarray, v: np.ndarray, qdd: np.ndarray) -> np.ndarray:
-        """Motor torque `tau = M qdd + C qd + g` that produces `qdd` (Pinocchio RNEA).
+        """Motor torque `tau = M qdd + C qd + g + f_fric(qd)` that produces `qdd` (Pinocchio RNEA).
 
         Args:
             q: (n,) joint angles [rad].
@@ -214,9 +285,9 @@ class Plant:
     def joint_torque(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
         """Link-side torque a joint torque sensor measures, corrected eq. (6) (ERRATA 2).
 
-        `tau_J = tau - J (T qdd + Td qd)` with `qdd` from `forward_dynamics`,
-        so that `J d/dt(T qd) = tau - tau_J`, eq. (5). For the armature
-        model `T = I`.
+        `tau_J = tau - f_fric(qd) - J (T qdd + Td qd)` with `qdd` from
+        `forward_dynamics`, so that `J d/dt(T qd) = tau - f_fric(qd) - tau_J`,
+        eq. (5) with friction (`f_fric = 0` without). For the armature model `T = I`.
 
         Args:
             q: (n,) joint angles [rad].
@@ -227,7 +298,10 @@ class Plant:
             (n,) sensed joint torque, without sensor faults or noise [N m].
         """
         q, v, tau = self._check(q, v, tau, "tau")
-        return tau - self._rotor_torque(q, v, self.aba(q, v, tau))
+        qdd = self.aba(q, v, tau)
+        if self.friction is not None:
+            tau = tau - self.friction.torque(v)
+        return tau - self._rotor_torque(q, v, qdd)
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Joint-space inertia `M(q)` [kg m^2], (n, n) symmetric (Pinocchio CRBA)."""

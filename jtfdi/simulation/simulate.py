@@ -14,7 +14,18 @@ Sampling (what a digital controller with joint torque sensors sees):
 
 So `J d/dt(T(q) qd) = tau_m + f + motor noise - tau_J_true` holds exactly at
 every sample (eq. (5)). The plant does not enforce joint limits (the
-controller keeps the motion inside them) and has no friction.
+controller keeps the motion inside them).
+
+Friction (`friction=`, e.g. a `jtfdi.FrictionModel`) acts on the rotor side at
+the true velocity: the torque reaching the joints is
+`tau_m + f + motor noise - f_fric(qd)`, evaluated at every RK4 stage (friction
+is a force of the state, not part of the held command), and `tau_J` follows
+corrected eq. (6) with that torque, so
+`J d/dt(T qd) = tau_m + f + motor noise - f_fric(qd) - tau_J_true` at every
+sample. The log keeps `f_fric` at the samples as `extra["friction_true"]` and
+the model in `metadata["friction"]`. The default controller is computed torque
+on the plant's own model, friction included. Without friction the run is
+bit for bit what it was before friction existed.
 """
 
 from __future__ import annotations
@@ -33,7 +44,7 @@ from ..model.robot import Robot
 from .control import ComputedTorque, Controller, SineReference
 from .faults import Fault, check_faults, fault_signals
 from .noise import Noise
-from .plant import Plant, RotorModel, check_rotor_model
+from .plant import FrictionLaw, Plant, RotorModel, check_rotor_model
 
 #: Relative tolerance on `duration / dt` being a whole number.
 DURATION_RTOL = 1e-9
@@ -85,6 +96,7 @@ def simulate(
     gravity: bool = True,
     max_speed: float = 1e3,
     progress: Callable[[float], None] | None = None,
+    friction: FrictionLaw | None = None,
 ) -> Log:
     """Simulate the arm with exact rotor dynamics under motion control, faults and noise.
 
@@ -106,6 +118,8 @@ def simulate(
         gravity: whether gravity acts.
         max_speed: `||v||` above which the run is declared diverged [rad/s].
         progress: called with the fraction done (0..1) about a hundred times per run.
+        friction: rotor-side friction `f_fric(qd)` of the drives (a `jtfdi.FrictionModel`
+            or any object with `torque(qd)` and `to_dict()`); None: none.
 
     Returns:
         The log: measured `q`, `tau_m`, `tau_J` and the truth.
@@ -135,7 +149,7 @@ def simulate(
     faults = check_faults(robot, faults)
     resolution = noise.resolution(n)
 
-    plant = Plant(robot, rotor_model, gravity=gravity)
+    plant = Plant(robot, rotor_model, gravity=gravity, friction=friction)
     t = np.arange(K) * dt
     f, f_sensor = fault_signals(robot, faults, t)
     noise_seed, reference_seed = np.random.SeedSequence(seed).spawn(2)
@@ -202,7 +216,11 @@ def simulate(
 
     if progress is not None:
         progress(1.0)
-    tau_J_true = TAU - plant.rotor_torques(Q, V, A)
+    if friction is None:
+        tau_J_true = TAU - plant.rotor_torques(Q, V, A)
+    else:
+        F = plant.friction_torque(V)
+        tau_J_true = TAU - F - plant.rotor_torques(Q, V, A)
     if not np.all(np.isfinite(tau_J_true)):
         k = int(np.flatnonzero(~np.all(np.isfinite(tau_J_true), axis=1))[0])
         raise SimulationError(
@@ -226,6 +244,10 @@ def simulate(
         "gear_ratio": robot.gear_ratio.tolist(),
         "rotor_inertia": robot.rotor_inertia.tolist(),
     }
+    extra: dict[str, np.ndarray] = {}
+    if friction is not None:
+        metadata["friction"] = friction.to_dict()
+        extra["friction_true"] = F
     return Log(
         t=t,
         q=q_meas,
@@ -242,6 +264,7 @@ def simulate(
         tau_m_noise=n_tau_m,
         fault_labels=tuple(fault.describe(robot) for fault in faults),
         metadata=metadata,
+        extra=extra,
     )
 
 
