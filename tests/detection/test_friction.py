@@ -360,3 +360,43 @@ def test_bad_logs(robot) -> None:
 
 def test_parameter_names() -> None:
     assert PARAMETERS == ("level_pos", "level_neg", "viscous", "stribeck", "J")
+
+
+def real_data_benchmark():
+    """benchmarks/real_data_kinova.py as a module (benchmarks/ is not a package)."""
+    import importlib.util
+    import sys
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "real_data_kinova.py"
+    spec = importlib.util.spec_from_file_location("real_data_kinova", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses resolve their module
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_real_data_benchmark_runs_on_the_excerpts(robot) -> None:
+    bench = real_data_benchmark()
+    text = bench.section(DATA)
+    assert text.startswith("## Real data: Kinova Gen3") and "| joint_7 |" in text
+    (fold, _) = bench.rotations(DATA, robot("gen3"))
+    assert fold.train == "opti_traj_testing1" and fold.test == "RunTrajectory1"
+    # Semi-synthetic fault: +A on the logged tau_m is f = -A in the rotor equation.
+    log = fold.test_log
+    t0 = float(log.t[100])
+    faulty = bench.inject_step(log, "joint_4", 3.0, t0)
+    assert faulty.f is not None and faulty.tau_m is not None and log.tau_m is not None
+    np.testing.assert_array_equal(faulty.tau_m[:100], log.tau_m[:100])
+    np.testing.assert_allclose(faulty.tau_m[100:, 3] - log.tau_m[100:, 3], 3.0, rtol=0, atol=1e-13)
+    assert np.all(faulty.f[100:, 3] == -3.0) and np.all(faulty.f[:100] == 0) and np.all(faulty.f[:, :3] == 0)
+    delta = fold.fixed.residual(robot("gen3"), faulty) - fold.fixed.residual(robot("gen3"), log)
+    np.testing.assert_allclose(delta[100:, 3], 3.0, atol=1e-12)
+    np.testing.assert_allclose(delta[:100], 0.0, atol=1e-12)
+    assert faulty.metadata["injected_fault"]["joint_name"] == "joint_4" and len(faulty.fault_labels) == 1
+    cases = list(bench.injection_cases(log, [2.0, -2.0], t0))
+    assert len(cases) == 2 * 6  # joint_1 has no tau_J in RunTrajectory1
+    with pytest.raises(jtfdi.InputError, match="not in the log"):
+        bench.inject_step(log, "joint_9", 1.0, t0)
+    with pytest.raises(jtfdi.InputError, match="after the log's end"):
+        bench.inject_step(log, 0, 1.0, 1e3)
