@@ -7,9 +7,10 @@ URDF.
 
 The package has wings, lowest first (docs/ARCHITECTURE.md): `model` (URDF,
 rotor data, Robot, kinematics, bounds), `io` (logs), `simulation` (plant,
-control, faults, noise) and `detection` (thresholds, observer, events,
-diagnose, the link-side residual), `views` (figures, MeshCat, reports) and `evaluation` (baselines,
-campaign, the paper's example). This module re-exports what a user calls;
+control, faults, noise, contacts) and `detection` (thresholds, calibration,
+the rotor- and link-side observers, friction, events, diagnose), `views`
+(figures, MeshCat, reports) and `evaluation` (baselines, campaign, the
+paper's example). This module re-exports what a user calls;
 the views are imported on first use, so `import jtfdi` loads neither
 matplotlib nor meshcat, and the evaluation tools are reached as
 `jtfdi.evaluation.*`.
@@ -24,6 +25,7 @@ from .detection.calibration import Calibration, CalibrationError, calibrate
 from .detection.design import Design, design
 from .detection.diagnose import Diagnosis, diagnose
 from .detection.events import Episode, FaultEvent
+from .detection.friction import FrictionModel, Identification, identify
 from .detection.link import Contact, LinkCalibration, LinkObserver, LinkResidual, SlowBias, calibrate_link
 from .detection.observer import Detector, Restart, Step
 from .detection.thresholds import CascadeConstants, ThresholdConstants
@@ -90,7 +92,9 @@ __all__ = [
     "Episode",
     "ExternalForce",
     "FaultEvent",
+    "FrictionModel",
     "GainError",
+    "Identification",
     "InputError",
     "IntermittentFault",
     "JointLimits",
@@ -126,6 +130,7 @@ __all__ = [
     "diagnose",
     "example_robot_data_dir",
     "from_urdf",
+    "identify",
     "known_robots",
     "load",
     "load_log",

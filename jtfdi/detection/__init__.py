@@ -1,9 +1,10 @@
-"""The detection wing: thresholds, rotor- and link-side observers, signatures and events, batch diagnosis."""
+"""The detection wing: thresholds, rotor- and link-side observers, friction, events, batch diagnosis."""
 
 from .calibration import Calibration, CalibrationError, calibrate
 from .design import Design, design
 from .diagnose import Diagnosis, declared_options, diagnose
 from .events import Episode, FaultEvent, settling_time, signature
+from .friction import FrictionModel, Identification, ResidualStats, identify
 from .link import (
     Contact,
     LinkCalibration,
@@ -36,10 +37,13 @@ __all__ = [
     "Diagnosis",
     "Episode",
     "FaultEvent",
+    "FrictionModel",
+    "Identification",
     "LinkCalibration",
     "LinkObserver",
     "LinkResidual",
     "LinkStep",
+    "ResidualStats",
     "Restart",
     "SlowBias",
     "Step",
@@ -52,6 +56,7 @@ __all__ = [
     "design",
     "diagnose",
     "find_contacts",
+    "identify",
     "residual_from_signal",
     "settling_time",
     "signature",

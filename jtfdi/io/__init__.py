@@ -1,6 +1,7 @@
 """The I/O wing: the `Log` schema (NPZ, CSV), safe file writing, and readers of the logs robots write."""
 
 from . import franka as franka  # registers load_log(path, format="franka")
+from . import kinova  # registers load_log(path, format="kinova")
 from .files import atomic_write, atomic_write_text, atomic_writer, check_output_path
 from .log import Log, check_log, load_log, log_formats, logs_equal, register_format
 
@@ -11,6 +12,7 @@ __all__ = [
     "atomic_writer",
     "check_log",
     "check_output_path",
+    "kinova",
     "load_log",
     "log_formats",
     "logs_equal",

@@ -17,7 +17,18 @@ every sample (eq. (5)). External forces on the links (`contacts`, see
 `simulation/contacts.py`) are held over the sample too; they enter the link
 dynamics (`M qdd + C qd + g = tau_m + f + tau_ext`) and so the sensed
 `tau_J`, not eq. (5). The plant does not enforce joint limits (the
-controller keeps the motion inside them) and has no friction.
+controller keeps the motion inside them).
+
+Friction (`friction=`, e.g. a `jtfdi.FrictionModel`) acts on the rotor side at
+the true velocity: the torque reaching the joints is
+`tau_m + f + motor noise - f_fric(qd)`, evaluated at every RK4 stage (friction
+is a force of the state, not part of the held command), and `tau_J` follows
+corrected eq. (6) with that torque, so
+`J d/dt(T qd) = tau_m + f + motor noise - f_fric(qd) - tau_J_true` at every
+sample. The log keeps `f_fric` at the samples as `extra["friction_true"]` and
+the model in `metadata["friction"]`. The default controller is computed torque
+on the plant's own model, friction included. Without friction the run is
+bit for bit what it was before friction existed.
 """
 
 from __future__ import annotations
@@ -37,7 +48,7 @@ from .contacts import ContactForces, ExternalForce, check_contacts
 from .control import ComputedTorque, Controller, SineReference
 from .faults import Fault, check_faults, fault_signals
 from .noise import Noise
-from .plant import Plant, RotorModel, check_rotor_model
+from .plant import FrictionLaw, Plant, RotorModel, check_rotor_model
 
 #: Relative tolerance on `duration / dt` being a whole number.
 DURATION_RTOL = 1e-9
@@ -90,6 +101,7 @@ def simulate(
     max_speed: float = 1e3,
     progress: Callable[[float], None] | None = None,
     contacts: Iterable[ExternalForce] = (),
+    friction: FrictionLaw | None = None,
 ) -> Log:
     """Simulate the arm with exact rotor dynamics under motion control, faults and noise.
 
@@ -117,6 +129,8 @@ def simulate(
             corrected eq. (6) with that `qdd`. The log then records `tau_ext_true = J_c^T F`
             and `metadata["contacts"]`; without contacts the run is the same as before,
             bit for bit.
+        friction: rotor-side friction `f_fric(qd)` of the drives (a `jtfdi.FrictionModel`
+            or any object with `torque(qd)` and `to_dict()`); None: none.
 
     Returns:
         The log: measured `q`, `tau_m`, `tau_J` and the truth.
@@ -147,7 +161,7 @@ def simulate(
     contacts = check_contacts(robot, contacts)
     resolution = noise.resolution(n)
 
-    plant = Plant(robot, rotor_model, gravity=gravity)
+    plant = Plant(robot, rotor_model, gravity=gravity, friction=friction)
     t = np.arange(K) * dt
     forces = ContactForces(robot, plant.model, contacts, t) if contacts else None
     f, f_sensor = fault_signals(robot, faults, t)
@@ -167,7 +181,16 @@ def simulate(
     h = dt / substeps
     h2 = 0.5 * h
     h6 = h / 6.0
-    fd = plant.aba if forces is None else forces.aba
+    if forces is None:
+        fd = plant.aba
+    elif plant.friction is None:
+        fd = forces.aba
+    else:  # contacts and friction: the wrenches' ABA driven by tau - f_fric(v), as Plant.aba
+        fric = plant.friction
+
+        def fd(q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+            return forces.aba(q, v, tau - fric.torque(v))
+
     speed2 = float(max_speed) ** 2
     table = _reference_table(controller, t) if default else None
     every = max(1, K // 100)
@@ -217,7 +240,11 @@ def simulate(
 
     if progress is not None:
         progress(1.0)
-    tau_J_true = TAU - plant.rotor_torques(Q, V, A)
+    if friction is None:
+        tau_J_true = TAU - plant.rotor_torques(Q, V, A)
+    else:
+        F = plant.friction_torque(V)
+        tau_J_true = TAU - F - plant.rotor_torques(Q, V, A)
     if not np.all(np.isfinite(tau_J_true)):
         k = int(np.flatnonzero(~np.all(np.isfinite(tau_J_true), axis=1))[0])
         raise SimulationError(
@@ -248,6 +275,10 @@ def simulate(
     }
     if contacts:
         metadata["contacts"] = [contact.to_dict() for contact in contacts]
+    extra: dict[str, np.ndarray] = {}
+    if friction is not None:
+        metadata["friction"] = friction.to_dict()
+        extra["friction_true"] = F
     return Log(
         t=t,
         q=q_meas,
@@ -265,6 +296,7 @@ def simulate(
         tau_ext_true=tau_ext_true,
         fault_labels=tuple(fault.describe(robot) for fault in faults),
         metadata=metadata,
+        extra=extra,
     )
 
 
