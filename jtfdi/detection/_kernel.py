@@ -53,11 +53,29 @@ W_PREV = W_OBSERVER + EV_ROWS
 W_BLOCKS = W_OBSERVER + 2 * EV_ROWS
 S_TPREV, S_T0, S_HASA, S_CHAIN, S_NEWCHAIN, S_HASU = range(6)
 #: Offsets of the scalars at the head of `kc`.
-K_K, K_K2, K_H, K_LAST, K_HOLD, K_CAL = range(6)
-K_HEAD = 6
+K_K, K_K2, K_H, K_LAST, K_HOLD, K_CAL, K_FRIC = range(7)
+K_HEAD = 7
 #: Per-joint blocks of `kc` after the head.
-K_INVN, K_JINV, K_VMAX, K_SETTLED, K_GAIN, K_LIMIT, K_SETTLE, K_LEVEL, K_SA, K_SB, K_SC = range(11)
-K_BLOCKS = 11
+(
+    K_INVN,
+    K_JINV,
+    K_VMAX,
+    K_SETTLED,
+    K_GAIN,
+    K_LIMIT,
+    K_SETTLE,
+    K_LEVEL,
+    K_SA,
+    K_SB,
+    K_SC,
+    K_FBASE,
+    K_FSLOPE,
+    K_FVISC,
+    K_FSTRIB,
+    K_FVS,
+    K_FEPS,
+) = range(17)
+K_BLOCKS = 17
 
 
 def workspace(n: int) -> np.ndarray:
@@ -82,18 +100,34 @@ def constants(
     chain: np.ndarray,
     level: np.ndarray | None = None,
     scale: np.ndarray | None = None,
+    friction: Any = None,
+    friction_measured: bool = False,
 ) -> np.ndarray:
     """Pack the constants of the kernel (see the module docstring); `chain` is (n, 3, 10).
 
-    `level` (n,) and `scale` (n, 3) are a calibration's (`Calibration.level`, `.scale`).
+    `level` (n,) and `scale` (n, 3) are a calibration's (`Calibration.level`, `.scale`);
+    `friction` a `FrictionModel`, evaluated at the measured velocity (the kernel's `qf`)
+    or at the clipped estimate.
     """
     cal = level is not None and scale is not None
-    head = np.array([k, k * k, grid, float(last), hold, 1.0 if cal else 0.0])
+    fric = 0.0 if friction is None else (2.0 if friction_measured else 1.0)
+    head = np.array([k, k * k, grid, float(last), hold, 1.0 if cal else 0.0, fric])
     lv = np.zeros(n) if level is None else np.asarray(level, dtype=float)
     sc = np.zeros((n, 3)) if scale is None else np.asarray(scale, dtype=float)
-    blocks = np.concatenate(
-        [inv_N, Jinv, vmax, settled, gain, limit, settle, lv, sc[:, 0], sc[:, 1], sc[:, 2]]
-    )
+    zero, one = np.zeros(n), np.ones(n)
+    if friction is None:
+        fr = [zero, zero, zero, zero, one, one]
+    else:
+        fr = [
+            friction.offset + 0.5 * (friction.coulomb_pos - friction.coulomb_neg),
+            0.5 * (friction.coulomb_pos + friction.coulomb_neg),
+            friction.viscous,
+            friction.stribeck,
+            friction.stribeck_velocity,
+            friction.smoothing_velocity,
+        ]
+    per_joint = [inv_N, Jinv, vmax, settled, gain, limit, settle, lv, sc[:, 0], sc[:, 1], sc[:, 2], *fr]
+    blocks = np.concatenate(per_joint)
     return np.concatenate([head, blocks, np.ascontiguousarray(chain, dtype=float).ravel()])
 
 
@@ -105,6 +139,7 @@ def step(
     q: np.ndarray,
     tau_m: np.ndarray,
     tau_J: np.ndarray,
+    qf: np.ndarray,
     t: float,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """One sample: (out, flags, code) with out (4n,) and flags (3n,).
@@ -133,6 +168,13 @@ def step(
     sa = kc[base + K_SA * n : base + (K_SA + 1) * n]
     sb = kc[base + K_SB * n : base + (K_SB + 1) * n]
     scc = kc[base + K_SC * n : base + (K_SC + 1) * n]
+    fbase = kc[base + K_FBASE * n : base + (K_FBASE + 1) * n]
+    fslope = kc[base + K_FSLOPE * n : base + (K_FSLOPE + 1) * n]
+    fvisc = kc[base + K_FVISC * n : base + (K_FVISC + 1) * n]
+    fstrib = kc[base + K_FSTRIB * n : base + (K_FSTRIB + 1) * n]
+    fvs = kc[base + K_FVS * n : base + (K_FVS + 1) * n]
+    feps = kc[base + K_FEPS * n : base + (K_FEPS + 1) * n]
+    fric = kc[K_FRIC]
     chain = kc[base + K_BLOCKS * n :]
     w = ws[0:n]
     qh = ws[n : 2 * n]
@@ -192,7 +234,17 @@ def step(
         P1 += d1 * vt[i]
         P2 += d2 * vt[i]
         ui[i] = (tau_m[i] - tau_J[i]) * Jinv[i]
-        rhs[i] = ui[i] - (z0 * P0 + z1 * P1 + z2 * P2) * inv_N[i]
+        uo = ui[i]
+        if fric != 0.0:
+            # f_fric (friction.FrictionModel.torque) at the measured or the clipped estimated velocity.
+            vf = qf[i] if fric == 2.0 else vt[i]
+            th = math.tanh(vf / feps[i])
+            ff = fbase[i] + fslope[i] * th + fvisc[i] * vf
+            if fstrib[i] != 0.0:
+                x = vf / fvs[i]
+                ff += fstrib[i] * th * math.exp(-(x * x))
+            uo -= ff * Jinv[i]
+        rhs[i] = uo - (z0 * P0 + z1 * P1 + z2 * P2) * inv_N[i]
     e1 = np.empty(n)
     S0 = S1 = S2 = 0.0
     for i in range(n):

@@ -86,7 +86,8 @@ class Calibration:
         rate_interval: 90 % bootstrap interval of the total false-alarm rate at these levels [1/h].
         method: the method, in words.
         version: the jtfdi version that learned it.
-        friction: the identified friction model, as a dict, or None.
+        friction: the identified friction model, as a dict (`FrictionModel.to_dict`), or None.
+        friction_velocity: where the detector evaluates it ("estimated" or "measured").
     """
 
     robot: str
@@ -108,6 +109,7 @@ class Calibration:
     method: str
     version: str
     friction: dict | None = field(default=None)
+    friction_velocity: str = "estimated"
 
     kind = "calibrated"
 
@@ -160,6 +162,7 @@ class Calibration:
             "method": self.method,
             "version": self.version,
             "friction": self.friction,
+            "friction_velocity": self.friction_velocity,
         }
 
     def save(self, path: str | Path) -> Path:
@@ -206,6 +209,7 @@ class Calibration:
                 method=str(data["method"]),
                 version=str(data["version"]),
                 friction=data.get("friction"),
+                friction_velocity=str(data.get("friction_velocity", "estimated")),
             )
         except (KeyError, TypeError, ValueError, IndexError) as err:
             raise CalibrationError(f"{path}: malformed calibration field: {err!r}") from err

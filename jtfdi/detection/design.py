@@ -52,7 +52,8 @@ class Design:
         sample_period: the sample period designed for [s].
         noise_bound: c_n [N m].
         limit: which rule set k: "noise" (c_d <= tolerance c_n), "sampling" (k dt <= 0.1),
-            "slowest" (k >= 1 1/s) or "region" (the paper's eq. (21) needed more).
+            "slowest" (k >= 1 1/s), "friction" (twice the feedback of a friction model at the
+            estimated velocity) or "region" (the paper's eq. (21) needed more).
         delay: time for a step of twice `min_detectable` to be detected once settled,
             1.68 / k for L = k [s].
         rule: the rule, in words.
@@ -96,6 +97,7 @@ def design(
     thresholds: str = "cascade",
     tolerance: float = TOLERANCE,
     bounds: Any = None,
+    friction_lipschitz: np.ndarray | None = None,
 ) -> Design:
     """Design the observer gains of a robot for a sample period and a noise bound (module rule).
 
@@ -108,6 +110,9 @@ def design(
         thresholds: "cascade" (per-joint, the default) or "paper" (eq. 40).
         tolerance: share of c_n the discretisation bound may take (> 0).
         bounds: workspace bounds (default `robot.bounds()`).
+        friction_lipschitz: (n,) Lipschitz constants of a friction model evaluated at the
+            estimated velocity [N m s/rad]: k is then at least twice the largest feedback
+            `Lip_i / J_i` (`CascadeConstants.friction_gain`), so each row keeps half its rate.
 
     Returns:
         The design.
@@ -131,12 +136,23 @@ def design(
     k, limit = (k_sampling, "sampling") if k_sampling <= k_noise else (k_noise, "noise")
     if k < MIN_K:
         k, limit = MIN_K, "slowest"
+    if friction_lipschitz is not None:
+        k_friction = 2.0 * float(np.max(np.asarray(friction_lipschitz, dtype=float) / robot.J))
+        if k < k_friction:
+            if k_friction > k_sampling:
+                raise GainError(
+                    f"friction at the estimated velocity needs k >= {k_friction:.4g} 1/s (twice its feedback "
+                    f"Lip/J), beyond the sampling limit {k_sampling:.4g} 1/s: evaluate it at the measured "
+                    "velocity (friction_velocity='measured') or widen its smoothing"
+                )
+            k, limit = k_friction, "friction"
     rule = (
         f"L = k; k the largest value with c_d,i <= {tol:g} c_n on every joint (k = {k_noise:.4g}), "
         f"k dt <= {MAX_K_DT:g} (k = {k_sampling:.4g}) and k >= {MIN_K:g} 1/s"
     )
 
     def constants(k_: float) -> CascadeConstants | ThresholdConstants:
+        lip = friction_lipschitz if thresholds == "cascade" else None
         return constants_for_period(
             bounds,
             robot.J,
@@ -149,6 +165,7 @@ def design(
             method=thresholds,
             coupling=robot.coupling() if thresholds == "cascade" else None,
             gear_ratio=robot.gear_ratio,
+            friction_lipschitz=lip,
         )
 
     try:

@@ -230,6 +230,12 @@ def diagnose(
             raise InputError(f"`qd` must be finite with shape ({K}, {n}), got {qd.shape}")
     elif qd is not None:
         raise InputError("`qd` given but velocity is not 'measured'")
+    fric_qd = None  # the measured velocity friction is evaluated at, if it is
+    if det.friction is not None and det.friction_velocity == "measured":
+        fric_qd = getattr(log, "qd", None) if qd is None else qd
+        if fric_qd is None:
+            raise InputError("friction_velocity='measured' needs the log's `qd` (measured velocity)")
+        fric_qd = np.asarray(fric_qd, dtype=float)
     # Segments between gaps; each starts the observer afresh (v = 0 after a gap).
     cuts = (np.flatnonzero(steps > det.max_gap) + 1).tolist()
     bounds = list(zip([0, *cuts], [*cuts, K], strict=True))
@@ -260,10 +266,15 @@ def diagnose(
         if det.torque_timing == "before":
             tm = np.vstack([tm[:1], tm[:-1]])
         U = (tm - tau_J[seg]) * (1.0 / robot.J)
+        U_obs = U
+        if fric_qd is not None and det.friction is not None:
+            U_obs = U - det.friction.torque(fric_qd[seg]) * (1.0 / robot.J)
         if batch and b - a > 1 and _regular(t[seg]):
-            result = _batch(det, t[seg], Q[seg], U, max_iterations)
+            result = _batch(det, t[seg], Q[seg], U_obs, max_iterations)
         if result is None:
             qd_seg = None if qd is None else qd[seg]
+            if fric_qd is not None:
+                qd_seg = fric_qd[seg]
             qt, v, thr, gthr = _streaming(det, t[seg], Q[seg], tau_m[seg], tau_J[seg], qd_seg)
             streamed = True
         else:
@@ -387,7 +398,11 @@ def _batch(
     Z = chain.axes(q_prev[:, None])
     vmax = det.velocity_clip[:, None]
     v_td = np.clip(v_prev[:, None], -vmax, vmax)
-    e_prev = solve_T(Z, U[:1].T - Tdot_times(Z, v_td, inv_N), inv_N)[:, 0] - k2 * q_prev
+    # Friction at the estimated velocity is part of the fixed point (at the measured one, U has it).
+    fric = det.friction if det.friction is not None and det.friction_velocity == "estimated" else None
+    Jinv = (1.0 / robot.J)[:, None]
+    u0 = U[:1].T if fric is None else U[:1].T - fric.torque(v_td.T).T * Jinv
+    e_prev = solve_T(Z, u0 - Tdot_times(Z, v_td, inv_N), inv_N)[:, 0] - k2 * q_prev
     V_out[0] = v_prev
     QT_out[0] = q_prev - qh_prev
     iterations = 0
@@ -404,13 +419,14 @@ def _batch(
         for it in range(1, max_iterations + 1):
             # The first pass leaves out the small Td term (V = 0 but for v_prev): the same
             # start as V = 0, without its cost.
-            if it == 1:
+            if it == 1 and fric is None:
                 E = solve_T(Z, Ub, inv_N)
             else:
                 Vp[:, 1:] = V[:, :-1]
                 # The clip of `Detector.update` (it never acts while the thresholds hold).
                 np.clip(Vp, -vmax, vmax, out=Vp)
-                E = solve_T(Z, Ub - Tdot_times(Z, Vp, inv_N), inv_N)
+                Ue = Ub if fric is None else Ub - fric.torque(Vp.T).T * Jinv
+                E = solve_T(Z, Ue - Tdot_times(Z, Vp, inv_N), inv_N)
             E -= k2 * Qb
             # w_j = phi w_{j-1} + g0 e_{j-1} + g1 e_j, one call per distinct (phi, g0, g1).
             for rows, (phi, g0, g1) in w_filters:

@@ -44,6 +44,7 @@ from . import _kernel
 from .calibration import Calibration, CalibrationError
 from .design import Design, design
 from .events import Episode, EventTracker, FaultEvent, signature
+from .friction import FrictionModel
 from .thresholds import constants_for_period
 
 VELOCITY_MODES = (None, "measured")
@@ -256,6 +257,13 @@ class Detector:
             follow them, and the guaranteed thresholds run beside them (`Step.guaranteed`,
             `FaultEvent.certified`). It brings its gains, sample period, velocity bound and
             noise bound; given ones must agree.
+        friction: a rotor-side friction model (`jtfdi.identify`): `f_fric` enters eq. (5)
+            as a known input, `u = J^-1 (tau_m - tau_J - f_fric)`. Default: the
+            calibration's, else none.
+        friction_velocity: where `f_fric` is evaluated: "estimated" (the observer's own
+            velocity estimate, clipped as in the Td term: no velocity is needed, and the
+            cascade bound adds the feedback `Lip_i / J_i` this brings, see
+            `CascadeConstants.friction_gain`) or "measured" (`update` takes `qd`).
         kernel: "auto" (the compiled step when numba is installed and the detector uses
             the cascade thresholds without measured velocity, else the reference),
             "numba" (that step, or an error if it cannot run) or "python" (the reference:
@@ -290,6 +298,8 @@ class Detector:
         max_gap: float | None = None,
         kernel: str = "auto",
         calibration: Calibration | None = None,
+        friction: FrictionModel | None = None,
+        friction_velocity: str = "estimated",
     ) -> None:
         self.robot = robot
         n = robot.n
@@ -314,8 +324,22 @@ class Detector:
             alpha = calibration.alpha
             noise_bound = calibration.noise_bound if noise_bound is None else noise_bound
             torque_timing = calibration.torque_timing if torque_timing == "after" else torque_timing
+            if friction is None and calibration.friction is not None:
+                friction = FrictionModel.from_dict(calibration.friction)
+                friction_velocity = calibration.friction_velocity
         if velocity not in VELOCITY_MODES:
             raise InputError(f"`velocity` must be None or 'measured', got {velocity!r}")
+        if friction is not None and not isinstance(friction, FrictionModel):
+            raise InputError(f"`friction` must be a jtfdi.FrictionModel, got {type(friction).__name__}")
+        if friction is not None and friction.n != n:
+            raise InputError(f"`friction` has {friction.n} joints, the robot {n}")
+        if friction_velocity not in ("estimated", "measured"):
+            raise InputError(
+                f"`friction_velocity` must be 'estimated' or 'measured', got {friction_velocity!r}"
+            )
+        self.friction = friction
+        self.friction_velocity = friction_velocity
+        self._fric_measured = friction is not None and friction_velocity == "measured"
         self.velocity = velocity
         if torque_timing not in TORQUE_TIMINGS:
             raise InputError(f"`torque_timing` must be 'after' or 'before', got {torque_timing!r}")
@@ -363,6 +387,9 @@ class Detector:
                 alpha=self.alpha,
                 thresholds=thresholds,
                 bounds=self.bounds,
+                friction_lipschitz=(
+                    friction.lipschitz if friction is not None and friction_velocity == "estimated" else None
+                ),
             )
             k, L = self.design.k, self.design.L
         self.k = positive(k, "k")
@@ -387,6 +414,7 @@ class Detector:
         self._map = np.zeros((4 * n, 7 * n))
         self._L_key = tuple(self.L.tolist())
         self._vbuf = np.empty(n)
+        self._zeros = np.zeros(n)
         self.restarts: list[Restart] = []
         if kernel not in KERNELS:
             raise InputError(f"`kernel` must be one of {', '.join(KERNELS)}, got {kernel!r}")
@@ -442,6 +470,11 @@ class Detector:
             method=self.thresholds,
             coupling=self.robot.coupling() if self.thresholds == "cascade" else None,
             gear_ratio=self.robot.gear_ratio,
+            friction_lipschitz=(
+                self.friction.lipschitz
+                if self.friction is not None and self.friction_velocity == "estimated"
+                else None
+            ),
         )
 
     def _use(self, c: Any) -> None:
@@ -475,6 +508,8 @@ class Detector:
                 chain=self._chain,  # type: ignore[arg-type]
                 level=None if self.calibration is None else self.calibration.level,
                 scale=None if self.calibration is None else self.calibration.scale,
+                friction=self.friction,
+                friction_measured=self._fric_measured,
             )
             table = sched.table
             if self.calibration is not None:
@@ -603,12 +638,13 @@ class Detector:
         q = check_vector(q, n, "q")
         tau_m = check_vector(tau_m, n, "tau_m")
         tau_J = check_vector(tau_J, n, "tau_J")
-        if self.velocity == "measured":
+        if self.velocity == "measured" or self._fric_measured:
             if qd is None:
-                raise InputError("`qd` is required with velocity='measured'")
+                why = "velocity='measured'" if self.velocity == "measured" else "friction_velocity='measured'"
+                raise InputError(f"`qd` is required with {why}")
             qd = check_vector(qd, n, "qd")
         elif qd is not None:
-            raise InputError("`qd` given but the detector was built with velocity=None")
+            raise InputError("`qd` given but the detector uses no measured velocity")
         return finite(t, "t"), q, tau_m, tau_J, qd
 
     def update(
@@ -653,6 +689,7 @@ class Detector:
             type(t) is float
             and qd is None
             and self.velocity is None
+            and not self._fric_measured
             and type(q) is np.ndarray
             and type(tau_m) is np.ndarray
             and type(tau_J) is np.ndarray
@@ -691,14 +728,19 @@ class Detector:
             tau_m = tau_m if self._tau_prev is None else self._tau_prev
             self._tau_prev = latest.copy()
         if self.kernel == "numba":
-            return self._step_compiled(t, q, tau_m, tau_J, restarted)
+            return self._step_compiled(t, q, tau_m, tau_J, restarted, qd)
         kin = self.kinematics
         u = (tau_m - tau_J) * self._Jinv
         v_td = np.minimum(self._x_v, self._vmax, out=self._vbuf)
         np.maximum(v_td, -self._vmax, out=v_td)
+        u_obs = u
+        if self.friction is not None:
+            # f_fric enters eq. (5) as a known input, at the measured or the (clipped) estimated velocity.
+            v_f = qd if self._fric_measured and qd is not None else v_td
+            u_obs = u - self.friction.torque(v_f) * self._Jinv
         if not self._has_a and t == self._t:
             # First sample at the reset time: it only sets the inputs.
-            self._x_a1[...] = kin.acceleration_input(q, u, v_td)
+            self._x_a1[...] = kin.acceleration_input(q, u_obs, v_td)
             self._x_q1[...] = q
             self._has_a = True
             return self._result(t, q - self._x_qh, self._x_v.copy(), qd, restarted, u)
@@ -706,7 +748,7 @@ class Detector:
         if dt != self._map_dt:  # a regular log comes here once per rounding of its step
             self._map = step_map(self.k, self._L_key, dt)
             self._map_dt = dt
-        a = kin.acceleration_input(q, u, v_td)
+        a = kin.acceleration_input(q, u_obs, v_td)
         self._x_prev[...] = self._x_latest  # the latest inputs become the previous ones
         if not self._has_a:
             # No input at the reset sample: hold this sample's e there, a0 = a1 - k^2 (q1 - q0).
@@ -736,7 +778,13 @@ class Detector:
         return self._result(t, out[3 * n :], out[2 * n : 3 * n], qd, restarted, u, dt)
 
     def _step_compiled(
-        self, t: float, q: np.ndarray, tau_m: np.ndarray, tau_J: np.ndarray, restarted: bool
+        self,
+        t: float,
+        q: np.ndarray,
+        tau_m: np.ndarray,
+        tau_J: np.ndarray,
+        restarted: bool,
+        qd: np.ndarray | None,
     ) -> Step:
         """`update` through the compiled step (`_kernel.step`), after the checks and the gap logic."""
         if self._has_a or t != self._t:
@@ -744,7 +792,8 @@ class Detector:
             if dt != self._map_dt:  # a regular log comes here once per rounding of its step
                 self._fm = _foh_cached(self.k, self._L_key, dt)
                 self._map_dt = dt
-        out, flags, code = self._step(self._ws, self._kc, self._fm, self._table, q, tau_m, tau_J, t)
+        qf = qd if self._fric_measured else self._zeros
+        out, flags, code = self._step(self._ws, self._kc, self._fm, self._table, q, tau_m, tau_J, qf, t)
         n = self._n
         if code == -2:
             worst = float(np.max(np.abs(np.concatenate([tau_m, tau_J]))))

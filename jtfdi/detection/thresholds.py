@@ -360,6 +360,7 @@ def constants_for_period(
     method: str = "paper",
     coupling: Any = None,
     gear_ratio: np.ndarray | None = None,
+    friction_lipschitz: np.ndarray | None = None,
 ) -> ThresholdConstants | CascadeConstants:
     """The constants of the guaranteed thresholds, with `c_d` from the sample period `dt`.
 
@@ -378,6 +379,8 @@ def constants_for_period(
         method: "paper" (eq. 40, `threshold_constants`) or "cascade" (`cascade_constants`).
         coupling: `Robot.coupling()` (cascade only).
         gear_ratio: (n,) gear ratios (cascade only).
+        friction_lipschitz: (n,) Lipschitz constants of a friction model evaluated at the
+            estimated velocity (cascade only; the paper's bound has no such term).
 
     Returns:
         The constants.
@@ -402,6 +405,7 @@ def constants_for_period(
             c_d=c_d,
             s0=None if s0 is None else np.asarray(s0, dtype=float),
             q_resolution=q_resolution,
+            friction_lipschitz=friction_lipschitz,
         )
     if method != "paper":
         raise InputError(f"`thresholds` must be 'cascade' or 'paper', got {method!r}")
@@ -504,6 +508,8 @@ class CascadeConstants:
         S_settled: (n,) limit of S_i, the bound of |s_i| [rad/s].
         Q_settled: (n,) limit of Q_i, the bound of |q_tilde_i| without quantisation [rad].
         sample_period: the period c_d was computed for [s] (None: c_d = 0, not known yet).
+        friction_lipschitz: (n,) Lipschitz constant of a friction model the observer
+            evaluates at its own velocity estimate [N m s/rad], or None.
     """
 
     k: float
@@ -523,8 +529,20 @@ class CascadeConstants:
     S_settled: np.ndarray
     Q_settled: np.ndarray
     sample_period: float | None
+    friction_lipschitz: np.ndarray | None = None
 
     kind = "cascade"
+
+    @property
+    def friction_gain(self) -> np.ndarray:
+        """(n,) `Lip_i / J_i`: the feedback of a friction model evaluated at the estimated velocity [1/s].
+
+        `|f(v) - f(qd)| <= Lip |s|` enters row i of (C1) as `Lip_i |s_i| / J_i`: the
+        row's decay rate drops from k to `k - Lip_i / J_i` (zero without friction).
+        """
+        if self.friction_lipschitz is None:
+            return np.zeros_like(self.J)
+        return self.friction_lipschitz / self.J
 
     @property
     def complete(self) -> bool:
@@ -600,9 +618,12 @@ def _settle(c: CascadeConstants) -> tuple[np.ndarray, np.ndarray]:
     n = c.J.size
     P = np.zeros(n)
     S = np.zeros(n)
+    fg = c.friction_gain
     for i in range(n):
-        P[i] = (float(_coupling_input(c, i, S)) + float(c.torque_bound[i]) / c.J[i]) / c.k
-        S[i] = P[i] + c.A[i, :i] @ S[:i]
+        leak = float(c.A[i, :i] @ S[:i])
+        u = float(_coupling_input(c, i, S)) + float(c.torque_bound[i]) / c.J[i] + fg[i] * leak
+        P[i] = u / (c.k - fg[i])
+        S[i] = P[i] + leak
     return P, S
 
 
@@ -620,6 +641,7 @@ def cascade_constants(
     c_d: float | np.ndarray | None = None,
     s0: np.ndarray | None = None,
     q_resolution: np.ndarray | float = 0.0,
+    friction_lipschitz: np.ndarray | None = None,
 ) -> CascadeConstants:
     """The per-joint constants of the cascade bound.
 
@@ -636,6 +658,11 @@ def cascade_constants(
         c_d: the discretisation bound, scalar or (n,) [N m], overriding the one of `dt`.
         s0: (n,) bound of |s_i(0)| [rad/s] (default alpha, the observer started at v = 0).
         q_resolution: encoder resolution, scalar or (n,) [rad].
+        friction_lipschitz: (n,) Lipschitz constants of a friction model evaluated at the
+            observer's velocity estimate [N m s/rad] (see `CascadeConstants.friction_gain`).
+
+    Raises:
+        GainError: with friction at the estimated velocity, `k <= Lip_i / J_i` on a joint.
     """
     k = positive(k, "k")
     alpha = positive(alpha, "alpha")
@@ -667,7 +694,18 @@ def cascade_constants(
         S_settled=np.zeros(n),
         Q_settled=np.zeros(n),
         sample_period=float(dt) if dt else None,
+        friction_lipschitz=None
+        if friction_lipschitz is None
+        else np.asarray(friction_lipschitz, dtype=float),
     )
+    fg = c.friction_gain
+    if np.any(fg >= k):
+        bad = int(np.argmax(fg))
+        raise GainError(
+            f"friction evaluated at the estimated velocity feeds back Lip/J = {fg[bad]:.4g} 1/s on joint "
+            f"{bad}, more than k = {k:g} 1/s: evaluate it at the measured velocity "
+            "(friction_velocity='measured'), widen its smoothing, or raise k"
+        )
     P, S = _settle(c)
     object.__setattr__(c, "P_settled", P)
     object.__setattr__(c, "S_settled", S)
@@ -704,21 +742,24 @@ class CascadeSchedule:
         if c.sample_period:
             h = c.sample_period / math.ceil(c.sample_period / h)
         self.h = h
-        self.horizon = 30.0 / min(c.k, float(np.min(c.L)))
+        self.horizon = 30.0 / min(c.k - float(np.max(c.friction_gain)), float(np.min(c.L)))
         M = math.ceil(self.horizon / h) + 1
         P = np.empty((M, n))
         S = np.empty((M, n))
         Q = np.empty((M, n))
-        ek = math.exp(-c.k * h)
+        fg = c.friction_gain
         for i in range(n):
             u = _coupling_input(c, i, S[:, :i] if i else np.zeros((M, 0))) if i > 1 else np.zeros(M)
-            u = u + float(c.torque_bound[i]) / c.J[i]
+            leak = S[:, :i] @ c.A[i, :i]
+            u = u + float(c.torque_bound[i]) / c.J[i] + fg[i] * leak
             u_hi = np.maximum(u[:-1], u[1:])
             p0 = float(c.s0[i] + c.A[i, :i] @ c.s0[:i])
-            # P[j+1] = ek P[j] + (1 - ek)/k u_hi[j]
+            # P[j+1] = ek P[j] + (1 - ek)/k_i u_hi[j], with the row's rate k_i = k - Lip_i/J_i.
+            ki = c.k - float(fg[i])
+            ek = math.exp(-ki * h)
             P[0, i] = p0
-            P[1:, i] = lfilter([(1.0 - ek) / c.k], [1.0, -ek], u_hi, zi=[ek * p0])[0]
-            S[:, i] = P[:, i] + S[:, :i] @ c.A[i, :i]
+            P[1:, i] = lfilter([(1.0 - ek) / ki], [1.0, -ek], u_hi, zi=[ek * p0])[0]
+            S[:, i] = P[:, i] + leak
             eL = math.exp(-float(c.L[i]) * h)
             s_hi = np.maximum(S[:-1, i], S[1:, i])
             Q[0, i] = 0.0
