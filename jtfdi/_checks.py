@@ -69,3 +69,34 @@ def integer(value: object, name: str, low: int) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < low:
         raise InputError(f"`{name}` must be an int >= {low}, got {value!r}")
     return int(value)
+
+
+def per_joint(value: object, n: int, name: str) -> float | np.ndarray:
+    """A bound given for all joints or joint by joint: a float >= 0, or a (n,) array of them.
+
+    A scalar stays a float (one bound serves every joint); a sequence must have n
+    finite values >= 0. Anything else is an `InputError` naming the argument.
+    """
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        value = value.item()
+    if not isinstance(value, (list, tuple, np.ndarray)):
+        return nonnegative(value, name)
+    try:
+        arr = np.array(value, dtype=float)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"`{name}` must be a number or {n} numbers, got {value!r}") from err
+    if arr.shape != (n,):
+        raise InputError(f"`{name}` must be a number or have shape ({n},), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr) & (arr >= 0)):
+        raise InputError(f"`{name}` must be finite and >= 0 on every joint, got {arr.tolist()}")
+    return arr
+
+
+def describe_bound(value: float | np.ndarray, unit: str) -> str:
+    """`0.02 N m`, or `0.5 to 2 N m per joint` for a per-joint bound (messages and tables)."""
+    if np.ndim(value) == 0:
+        return f"{float(value):g} {unit}"
+    arr = np.asarray(value, dtype=float)
+    if np.all(arr == arr[0]):
+        return f"{float(arr[0]):g} {unit}"
+    return f"{float(arr.min()):g} to {float(arr.max()):g} {unit} per joint"

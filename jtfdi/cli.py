@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from ._checks import describe_bound
 from .exceptions import JtfdiError
 from .model.registry import known_robots, load
 from .model.robot import Robot, from_urdf
@@ -126,7 +127,10 @@ def add_detector_options(parser: argparse.ArgumentParser) -> None:
         help="encoder resolution [rad] (default: the log's, else 0)",
     )
     parser.add_argument(
-        "--noise-bound", type=float, default=None, help="c_n [N m] (default: the log's declared noise bound)"
+        "--noise-bound",
+        type=_float_or_list,
+        default=None,
+        help="c_n [N m], one value or one per joint (comma-separated; default: the log's declared bound)",
     )
     parser.add_argument(
         "--sample-period",
@@ -204,7 +208,11 @@ def _print_events(d: Any) -> None:
         why = f"of the calibration, {cal.false_alarms_per_hour:g} false alarms/h"
         print(f"calibrated thresholds beside the {c.kind} ones, gains {gains} ({why})")
     else:
-        print(f"{c.kind} thresholds, gains {gains} ({why}); noise bound {c.noise_bound:g} N m")
+        bound = describe_bound(c.noise_bound, "N m")
+        print(f"{c.kind} thresholds, gains {gains} ({why}); noise bound {bound}")
+    if d.monitored is not None:
+        off = [name for name, on in zip(d.joint_names, d.monitored, strict=True) if not on]
+        print(f"not monitored (a torque channel is missing): {', '.join(off)}")
     for r in d.restarts:
         print(f"observer restarted at t = {r.t:.4f} s: {r.reason} ({r.detail})")
     if not d.events:
@@ -400,7 +408,9 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
 def _add_design_options(p: argparse.ArgumentParser, *, required: bool) -> None:
     p.add_argument("--rate", type=float, required=required, default=None, help="sample rate [Hz]")
-    p.add_argument("--noise-bound", type=float, default=0.0, help="c_n [N m] (default 0)")
+    p.add_argument(
+        "--noise-bound", type=_float_or_list, default=0.0, help="c_n [N m], one or per joint (default 0)"
+    )
     p.add_argument("--q-resolution", type=float, default=0.0, help="encoder resolution [rad] (default 0)")
     p.add_argument("--alpha", type=float, default=0.1, help="velocity bound [rad/s] (default 0.1)")
     p.add_argument(
@@ -489,7 +499,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--k", type=float, default=None, help="observer gain k [1/s] (default: designed)")
     p.add_argument("--L", type=float, default=None, help="observer gain L [1/s] (default: k)")
-    p.add_argument("--noise-bound", type=float, default=None, help="c_n [N m] (default: the logs')")
+    p.add_argument(
+        "--noise-bound", type=_float_or_list, default=None, help="c_n [N m], one or per joint (default: logs)"
+    )
     p.add_argument("--torque-timing", choices=("after", "before"), default=None, help="see diagnose")
     p.set_defaults(func=_cmd_calibrate)
 

@@ -33,9 +33,10 @@ thresholds keep running beside it: an event says whether they were crossed too.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -73,7 +74,7 @@ class Calibration:
         L: (n,) observer gains [1/s].
         sample_period: sample period of the data [s].
         alpha: velocity bound of the guaranteed start-up part [rad/s].
-        noise_bound: c_n of the guaranteed thresholds beside it [N m].
+        noise_bound: c_n of the guaranteed thresholds beside it [N m] (float, or (n,) per joint).
         torque_timing: pairing of the torque readings ("after" or "before").
         false_alarms_per_hour: the requested rate [1/h].
         block: block length of the extreme-value fit [s].
@@ -96,7 +97,7 @@ class Calibration:
     L: np.ndarray
     sample_period: float
     alpha: float
-    noise_bound: float
+    noise_bound: float | np.ndarray
     torque_timing: str
     false_alarms_per_hour: float
     block: float
@@ -149,7 +150,7 @@ class Calibration:
             "L": self.L.tolist(),
             "sample_period": self.sample_period,
             "alpha": self.alpha,
-            "noise_bound": self.noise_bound,
+            "noise_bound": np.asarray(self.noise_bound, dtype=float).tolist(),
             "torque_timing": self.torque_timing,
             "false_alarms_per_hour": self.false_alarms_per_hour,
             "block": self.block,
@@ -196,7 +197,7 @@ class Calibration:
                 L=_array(data["L"], (n,)),
                 sample_period=float(data["sample_period"]),
                 alpha=float(data["alpha"]),
-                noise_bound=float(data["noise_bound"]),
+                noise_bound=_bound(data["noise_bound"], n),
                 torque_timing=str(data["torque_timing"]),
                 false_alarms_per_hour=float(data["false_alarms_per_hour"]),
                 block=float(data["block"]),
@@ -214,6 +215,12 @@ class Calibration:
         except (KeyError, TypeError, ValueError, IndexError) as err:
             raise CalibrationError(f"{path}: malformed calibration field: {err!r}") from err
         return out
+
+
+def _bound(value: Any, n: int) -> float | np.ndarray:
+    if isinstance(value, list):
+        return _array(value, (n,))
+    return float(value)
 
 
 def _array(value: Any, shape: tuple[int, ...]) -> np.ndarray:
@@ -279,6 +286,9 @@ def calibrate(
     false_alarms_per_hour: float = 1.0,
     block: float | None = None,
     seed: int = 0,
+    friction: Any = True,
+    friction_velocity: str | None = None,
+    identify_options: Mapping[str, Any] | None = None,
     **detector_options: Any,
 ) -> Calibration:
     """Learn per-joint thresholds from fault-free logs for a requested false-alarm rate.
@@ -293,6 +303,17 @@ def calibrate(
         block: block length of the extreme-value fit [s] (default: 10 observer time
             constants, at least 0.5 s).
         seed: seed of the bootstrap.
+        friction: True (default): identify the rotor-side friction from the same logs
+            (`jtfdi.identify`, with `exclude`) and learn the thresholds on the
+            friction-compensated residual; the model is saved with the calibration.
+            False: no friction model. A `FrictionModel`: use that one.
+        friction_velocity: where the detector evaluates the friction: "measured" (the
+            logs' `qd`; the default when every log has it) or "estimated" (the observer's
+            own velocity; the default otherwise). At the estimated velocity the model's
+            smoothing is widened, doubling it until its feedback `Lip_i / J_i` leaves the
+            designed gain stable (`jtfdi.design`); the method text says so.
+        identify_options: keywords of `jtfdi.identify` (`inertia`, `stribeck_velocity`,
+            `smoothing_velocity`, `min_speed`, ...).
         **detector_options: options of `jtfdi.diagnose` / `Detector` (gains, noise bound,
             torque timing, ...); without gains they are designed for the logs' period.
 
@@ -301,7 +322,7 @@ def calibrate(
 
     Raises:
         CalibrationError: too little fault-free data (the message says how much more), logs
-            of other periods.
+            of other periods, a friction model whose feedback no gain can take.
         LogError: a log that does not fit the robot.
     """
     from .. import __version__
@@ -314,8 +335,12 @@ def calibrate(
     if exclude is not None and len(exclude) != len(logs):
         raise CalibrationError(f"`exclude` must have one entry per log ({len(logs)}), got {len(exclude)}")
     periods = []
-    for log in logs:
+    for idx, log in enumerate(logs):
         check_log(robot, log)
+        if exclude is not None and exclude[idx] is not None:
+            shape = np.asarray(exclude[idx]).shape
+            if shape != (len(log.t),):
+                raise CalibrationError(f"`exclude[{idx}]` must have shape ({len(log.t)},), got {shape}")
         periods.append(float(np.median(np.diff(np.asarray(log.t, dtype=float)))))
     period = periods[0]
     if any(abs(p - period) > 1e-6 * period for p in periods):
@@ -325,10 +350,19 @@ def calibrate(
     options = {"sample_period": period, **detector_options}
     timing = str(options.get("torque_timing") or logs[0].metadata.get("torque_timing") or "after")
     n = robot.n
+    notes: list[str] = []
+    model, where = _friction(
+        robot, logs, exclude, friction, friction_velocity, identify_options, period, notes
+    )
+    if model is not None:
+        options.update(friction=model, friction_velocity=where)
+    unmonitored = np.zeros(n, dtype=bool)
     qt, sp, rt, masks, times = [], [], [], [], []
     first = None
     for idx, log in enumerate(logs):
         d = diagnose(robot, log, **options)
+        if d.monitored is not None:
+            unmonitored |= ~d.monitored
         if first is None:
             first = d
             options.update(k=d.constants.k, L=d.constants.L)
@@ -392,13 +426,16 @@ def calibrate(
     gev = np.array([gev_pwm(M[:, i]) for i in range(n)])
     level = np.array([float(genextreme.isf(p, *gev[i])) for i in range(n)])
     level = np.maximum(level, M.max(axis=0))  # never below what the data already showed
+    # A joint some log could not monitor (a missing torque channel) learned from rows that
+    # bound nothing: it is never tested with this calibration.
+    level[unmonitored] = math.inf
     # 3. Bootstrap interval of the total rate at these levels.
     rng = np.random.default_rng(seed)
     rates = np.empty(BOOTSTRAP)
     for b_ in range(BOOTSTRAP):
         pick = rng.integers(0, m_blocks, m_blocks)
         tot = 0.0
-        for i in range(n):
+        for i in np.flatnonzero(~unmonitored).tolist():
             g = gev_pwm(M[pick, i])
             tot += float(genextreme.sf(level[i], *g))
         rates[b_] = tot * 3600.0 / block
@@ -408,6 +445,13 @@ def calibrate(
         f"|q_tilde_i|/sigma_i, GEV by probability-weighted moments; level at exceedance "
         f"{p:.3g} per block and joint ({lam:g}/h over {n} joints); {BOOTSTRAP}-resample bootstrap"
     )
+    if unmonitored.any():
+        notes.append(
+            "not monitored (a torque channel missing in some log): "
+            + ", ".join(robot.joint_names[i] for i in np.flatnonzero(unmonitored))
+        )
+    if notes:
+        method += "; " + "; ".join(notes)
     return Calibration(
         robot=robot.name,
         joint_names=tuple(robot.joint_names),
@@ -415,7 +459,7 @@ def calibrate(
         L=np.asarray(c.L, dtype=float).copy(),
         sample_period=period,
         alpha=float(c.alpha),
-        noise_bound=float(c.noise_bound),
+        noise_bound=c.noise_bound if np.ndim(c.noise_bound) else float(c.noise_bound),
         torque_timing=timing,
         false_alarms_per_hour=lam,
         block=block,
@@ -427,6 +471,8 @@ def calibrate(
         rate_interval=(float(lo), float(hi)),
         method=method,
         version=__version__,
+        friction=None if model is None else model.to_dict(),
+        friction_velocity="estimated" if where is None else where,
     )
 
 
@@ -459,3 +505,73 @@ def _rate2(robot: Any, log: Any, d: Any, timing: str) -> np.ndarray:
     for r in d.restarts:
         out[np.searchsorted(t, r.t)] = 0.0
     return out
+
+
+def _friction(
+    robot: Any,
+    logs: list[Any],
+    exclude: Sequence[np.ndarray | None] | None,
+    friction: Any,
+    where: str | None,
+    identify_options: Mapping[str, Any] | None,
+    period: float,
+    notes: list[str],
+) -> tuple[Any, str | None]:
+    """The friction model `calibrate` compensates, and where the detector evaluates it."""
+    from .design import MAX_K_DT
+    from .friction import SMOOTHING_VELOCITY, FrictionModel, identify
+
+    if friction is False or friction is None:
+        return None, None
+    if where is None:
+        where = "measured" if all(getattr(log, "qd", None) is not None for log in logs) else "estimated"
+    if where not in ("measured", "estimated"):
+        raise InputError(f"`friction_velocity` must be 'measured' or 'estimated', got {where!r}")
+    if where == "measured" and any(getattr(log, "qd", None) is None for log in logs):
+        raise CalibrationError("friction_velocity='measured' needs every log's `qd` (measured velocity)")
+    opts = dict(identify_options or {})
+    masks = None if exclude is None else list(exclude)
+
+    def fit(eps: float) -> Any:
+        ident = identify(robot, logs, exclude=masks, **{**opts, "smoothing_velocity": eps})
+        return ident.friction, ident.joints_fitted
+
+    if isinstance(friction, FrictionModel):
+        if friction.n != robot.n:
+            raise InputError(f"`friction` has {friction.n} joints, the robot {robot.n}")
+        model = friction
+        notes.append("friction model given")
+    elif friction is True:
+        model, fitted = fit(float(opts.get("smoothing_velocity", SMOOTHING_VELOCITY)))
+        names = [robot.joint_names[i] for i in np.flatnonzero(fitted)]
+        notes.append(f"friction identified on {', '.join(names) or 'no joint'} (jtfdi.identify)")
+    else:
+        raise InputError(
+            f"`friction` must be True, False or a jtfdi.FrictionModel, got {type(friction).__name__}"
+        )
+    if where == "estimated":
+        # At the estimated velocity the model's slope feeds back Lip/J (CascadeConstants.friction_gain);
+        # design needs k >= 2 max Lip/J within its sampling limit.
+        k_max = MAX_K_DT / period
+        start = float(np.max(model.smoothing_velocity))
+        for _ in range(16):
+            bad = 2.0 * model.lipschitz / robot.J >= k_max
+            if not bad.any():
+                break
+            if friction is True:
+                model = fit(2.0 * float(np.max(model.smoothing_velocity)))[0]
+            else:
+                eps = np.where(bad, 2.0, 1.0) * model.smoothing_velocity
+                model = dataclasses.replace(model, smoothing_velocity=eps)
+        else:
+            raise CalibrationError(
+                "the friction model's slope feeds back more than any gain can take at the estimated "
+                "velocity: calibrate with friction_velocity='measured' (logs with `qd`)"
+            )
+        if float(np.max(model.smoothing_velocity)) != start:
+            notes.append(
+                f"friction smoothing widened from v_eps = {start:g} to "
+                f"{float(np.max(model.smoothing_velocity)):g} rad/s "
+                "for the estimated velocity"
+            )
+    return model, where

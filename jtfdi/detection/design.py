@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import nonnegative, positive
+from .._checks import describe_bound, per_joint, positive
 from ..exceptions import GainError, InputError
 from ..model.robot import Robot
 from .thresholds import CascadeConstants, ThresholdConstants, constants_for_period
@@ -50,7 +50,7 @@ class Design:
         L: (n,) observer gains L_i [1/s].
         constants: the thresholds' constants with these gains.
         sample_period: the sample period designed for [s].
-        noise_bound: c_n [N m].
+        noise_bound: c_n [N m], one for all joints or (n,) per joint.
         limit: which rule set k: "noise" (c_d <= tolerance c_n), "sampling" (k dt <= 0.1),
             "slowest" (k >= 1 1/s), "friction" (twice the feedback of a friction model at the
             estimated velocity) or "region" (the paper's eq. (21) needed more).
@@ -63,7 +63,7 @@ class Design:
     L: np.ndarray
     constants: CascadeConstants | ThresholdConstants
     sample_period: float
-    noise_bound: float
+    noise_bound: float | np.ndarray
     limit: str
     delay: float
     rule: str
@@ -73,7 +73,7 @@ class Design:
         c = self.constants
         lines = [
             f"designed gains: k = {self.k:.4g} 1/s, L = {self.L[0]:.4g} 1/s (limit: {self.limit}); "
-            f"sample period {self.sample_period:g} s, noise bound {self.noise_bound:g} N m, "
+            f"sample period {self.sample_period:g} s, noise bound {describe_bound(self.noise_bound, 'N m')}, "
             f"delay at 2x min_detectable {self.delay:.3g} s",
             f"  {'#':>2} {'joint':<22} {'L [1/s]':>8} {'J [kg m^2]':>11} {'threshold [rad]':>16} "
             f"{'min_detectable [N m]':>21}",
@@ -91,7 +91,7 @@ def design(
     robot: Robot,
     sample_period: float,
     *,
-    noise_bound: float,
+    noise_bound: float | np.ndarray,
     q_resolution: float | np.ndarray = 0.0,
     alpha: float = 0.1,
     thresholds: str = "cascade",
@@ -104,7 +104,8 @@ def design(
     Args:
         robot: the robot.
         sample_period: the sample period of the data [s].
-        noise_bound: c_n, bound of every unmodelled rotor-side torque [N m].
+        noise_bound: c_n, bound of every unmodelled rotor-side torque [N m]: one for all
+            joints, or (n,) per joint (cascade thresholds).
         q_resolution: encoder resolution, scalar or (n,) [rad].
         alpha: joint velocity bound of the fault-free motion [rad/s].
         thresholds: "cascade" (per-joint, the default) or "paper" (eq. 40).
@@ -122,7 +123,7 @@ def design(
         GainError: paper thresholds and no k up to the sampling limit meets eq. (21).
     """
     dt = positive(sample_period, "sample_period")
-    cn = nonnegative(noise_bound, "noise_bound")
+    cn = per_joint(noise_bound, robot.n, "noise_bound")
     alpha = positive(alpha, "alpha")
     tol = positive(tolerance, "tolerance")
     if thresholds not in ("cascade", "paper"):
@@ -130,9 +131,10 @@ def design(
     bounds = robot.bounds() if bounds is None else bounds
     n = robot.n
     k_sampling = MAX_K_DT / dt
-    # c_d,i = J_i T_max alpha (k + L_i) dt with L_i = k.
-    per_k = 2.0 * float(np.max(robot.J)) * bounds.T_max * alpha * dt
-    k_noise = tol * cn / per_k if cn > 0 else math.inf
+    # c_d,i = J_i T_max alpha (k + L_i) dt with L_i = k, at most tol c_n,i on every joint.
+    per_k = 2.0 * np.asarray(robot.J, dtype=float) * bounds.T_max * alpha * dt
+    cn_i = np.broadcast_to(np.asarray(cn, dtype=float), (n,))
+    k_noise = float(np.min(np.where(cn_i > 0, tol * cn_i / per_k, math.inf)))
     k, limit = (k_sampling, "sampling") if k_sampling <= k_noise else (k_noise, "noise")
     if k < MIN_K:
         k, limit = MIN_K, "slowest"

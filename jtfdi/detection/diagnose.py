@@ -26,8 +26,9 @@ from typing import Any
 import numpy as np
 from scipy.signal import lfilter
 
-from ..exceptions import InputError, ModelWarning
-from ..io.log import check_log
+from .._checks import describe_bound
+from ..exceptions import InputError, LogError, ModelWarning
+from ..io.log import check_log, missing_channels
 from ..model.kinematics import AxisChain, Tdot_times, solve_T
 from ..model.robot import Robot
 from .calibration import Calibration
@@ -64,6 +65,9 @@ class Diagnosis:
         guaranteed: (T, n) the guaranteed thresholds beside the calibrated ones (without a
             calibration, `threshold` itself).
         h_guaranteed: (T, n) bool, residual above the guaranteed threshold.
+        monitored: (n,) True on the joints that were tested (None: all). A missing torque
+            channel on joint m leaves joints 0..m-1 monitored (`Detector`'s `monitored`);
+            the others have infinite thresholds and no events.
     """
 
     @property
@@ -90,6 +94,7 @@ class Diagnosis:
     calibration: Calibration | None = None
     guaranteed: np.ndarray | None = None
     h_guaranteed: np.ndarray | None = None
+    monitored: np.ndarray | None = None
 
     @property
     def residual(self) -> np.ndarray:
@@ -150,13 +155,15 @@ def declared_options(log: Any) -> dict[str, Any]:
         out["torque_timing"] = meta["torque_timing"]
     noise = meta.get("noise") if isinstance(meta.get("noise"), Mapping) else {}
     if meta.get("noise_bound") is not None:
-        out["noise_bound"] = float(meta["noise_bound"])
+        nb = meta["noise_bound"]
+        out["noise_bound"] = np.asarray(nb, dtype=float) if isinstance(nb, (list, tuple)) else float(nb)
     elif noise:
         out["noise_bound"] = float(noise.get("torque_bound", 0.0)) + float(noise.get("motor_bound", 0.0))
     if noise and (float(noise.get("torque_std", 0.0)) > 0 or float(noise.get("motor_std", 0.0)) > 0):
         warnings.warn(
             "the log's noise is partly Gaussian, which no bound covers: the declared noise bound is "
-            f"its bounded part ({out.get('noise_bound', 0.0):g} N m); pass `noise_bound=` or calibrate",
+            f"its bounded part ({describe_bound(out.get('noise_bound', 0.0), 'N m')}); "
+            "pass `noise_bound=` or calibrate",
             ModelWarning,
             stacklevel=3,
         )
@@ -211,6 +218,24 @@ def diagnose(
     check_log(robot, log)
     declared = {key: value for key, value in declared_options(log).items() if key not in detector_options}
     options = {**declared, **detector_options}
+    if "monitored" not in options:
+        missing = missing_channels(robot, log)
+        if missing.any():
+            m = int(np.argmax(missing))
+            names = ", ".join(robot.joint_names[i] for i in np.flatnonzero(missing))
+            if m == 0:
+                raise LogError(
+                    f"no joint can be monitored: the torque channels of {names} are missing, among them "
+                    f"the first joint's ({robot.joint_names[0]}), and every row of the observer needs it"
+                )
+            warnings.warn(
+                f"missing torque channels on {names}: joints 0-{m - 1} "
+                f"({', '.join(robot.joint_names[:m])}) are monitored, the others are not (their rows "
+                "of the observer need the first missing channel)",
+                ModelWarning,
+                stacklevel=2,
+            )
+            options["monitored"] = m
     t = np.asarray(log.t, dtype=float)
     steps = np.diff(t)
     if "sample_period" not in options:
@@ -290,6 +315,9 @@ def diagnose(
                 thr = cal.threshold(np.sum(v**2, axis=1), rate2) + det.startup_part(t[seg] - t[a])
         q_tilde[seg], V[seg], threshold[seg], guaranteed[seg] = qt, v, thr, gthr
     c = det.constants
+    if not det.monitored.all():
+        threshold[:, ~det.monitored] = np.inf
+        guaranteed[:, ~det.monitored] = np.inf
     if qd is None:
         s = None
         level = np.abs(q_tilde)
@@ -322,6 +350,7 @@ def diagnose(
         guaranteed=guaranteed if det.calibration is not None else threshold,
         h_guaranteed=h_g,
         declared=declared,
+        monitored=None if det.monitored.all() else det.monitored.copy(),
     )
 
 

@@ -35,7 +35,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
-from .._checks import check_vector, finite, nonnegative, positive
+from .._checks import check_vector, finite, integer, nonnegative, per_joint, positive
 from ..exceptions import InputError, ModelWarning
 from ..model.bounds import Bounds
 from ..model.kinematics import AxisChain
@@ -45,7 +45,7 @@ from .calibration import Calibration, CalibrationError
 from .design import Design, design
 from .events import Episode, EventTracker, FaultEvent, signature
 from .friction import FrictionModel
-from .thresholds import constants_for_period
+from .thresholds import MonitoredSchedule, constants_for_period
 
 VELOCITY_MODES = (None, "measured")
 #: Guaranteed thresholds a detector can use (`jtfdi.detection.thresholds`).
@@ -231,8 +231,9 @@ class Detector:
         L: observer gains L_i > 0, scalar or (n,) [1/s]; None: `L = k`.
         alpha: joint velocity bound of the fault-free motion, ||qd|| <= alpha [rad/s].
         noise_bound: c_n >= 0, bound of every unmodelled rotor-side torque on each joint
-            (sensor noise, friction left after compensation) [N m]. None: not declared;
-            zero is assumed, with a `ModelWarning`.
+            (sensor noise, friction left after compensation) [N m]: one number for all
+            joints, or (n,) per joint (cascade thresholds). None: not declared; zero is
+            assumed, with a `ModelWarning`.
         velocity: None (velocity not measured: residual q_tilde) or "measured" (`update`
             takes `qd`; residual s = qd - v).
         sample_period: nominal sample period [s]: the discretisation bound c_d, the gain
@@ -264,6 +265,11 @@ class Detector:
             velocity estimate, clipped as in the Td term: no velocity is needed, and the
             cascade bound adds the feedback `Lip_i / J_i` this brings, see
             `CascadeConstants.friction_gain`) or "measured" (`update` takes `qd`).
+        monitored: how many leading joints are tested (default all): with a missing
+            torque channel on joint m (a sensor reading zero), rows 0..m-1 keep their
+            guaranteed bounds (the lower-triangular `T` keeps joint m out of them) and
+            the rows from m on run but are never flagged (thresholds inf). Needs the
+            cascade thresholds. `jtfdi.diagnose` sets it from the log's missing channels.
         kernel: "auto" (the compiled step when numba is installed and the detector uses
             the cascade thresholds without measured velocity, else the reference),
             "numba" (that step, or an error if it cannot run) or "python" (the reference:
@@ -273,6 +279,7 @@ class Detector:
         kinematics: the detector's own `Kinematics` (a Pinocchio Data of its own, so
             detectors of one robot may run in different threads).
         design: the gain design when the gains were designed, else None.
+        monitored: (n,) True on the joints that are tested.
 
     Raises:
         InputError: non-positive gains, negative noise bound, wrong shapes; designed gains
@@ -286,7 +293,7 @@ class Detector:
         k: float | None = None,
         L: float | np.ndarray | None = None,
         alpha: float = 0.1,
-        noise_bound: float | None = None,
+        noise_bound: float | np.ndarray | None = None,
         velocity: str | None = None,
         *,
         sample_period: float | None = None,
@@ -300,6 +307,7 @@ class Detector:
         calibration: Calibration | None = None,
         friction: FrictionModel | None = None,
         friction_velocity: str = "estimated",
+        monitored: int | None = None,
     ) -> None:
         self.robot = robot
         n = robot.n
@@ -346,6 +354,20 @@ class Detector:
         if thresholds not in THRESHOLD_KINDS:
             raise InputError(f"`thresholds` must be one of {', '.join(THRESHOLD_KINDS)}, got {thresholds!r}")
         self.thresholds = thresholds
+        if monitored is None:
+            self.monitored = np.ones(n, dtype=bool)
+        else:
+            m = integer(monitored, "monitored", 1)
+            if m > n:
+                raise InputError(f"`monitored` must be at most the {n} joints, got {m}")
+            if m < n and thresholds != "cascade":
+                raise InputError(
+                    "monitoring the leading joints only needs the cascade thresholds (the paper's "
+                    "norm bound covers every joint at once)"
+                )
+            self.monitored = np.arange(n) < m
+        self._all_monitored = bool(self.monitored.all())
+        self._unmonitored = np.where(self.monitored, 0.0, math.inf)
         self.torque_timing = torque_timing
         self._before = torque_timing == "before"
         if noise_bound is None:
@@ -356,7 +378,7 @@ class Detector:
                 stacklevel=2,
             )
             noise_bound = 0.0
-        self.noise_bound = nonnegative(noise_bound, "noise_bound")
+        self.noise_bound = per_joint(noise_bound, n, "noise_bound")
         self.alpha = positive(alpha, "alpha")
         self._period = None if sample_period is None else positive(sample_period, "sample_period")
         self._fixed_cd = (
@@ -480,16 +502,19 @@ class Detector:
     def _use(self, c: Any) -> None:
         """Put constants in force: the threshold schedule, the velocity clip and the events follow them."""
         self._constants = c
-        self._schedule = c.schedule
-        # The largest |v_i| of any fault-free run, |qd_i| + |s_i| (see `update`).
+        self._schedule: Any = (
+            c.schedule if self._all_monitored else MonitoredSchedule(c.schedule, self.monitored)
+        )
+        # The largest |v_i| of any fault-free run, |qd_i| + |s_i| (see `update`); an
+        # unmonitored row is clipped as if it were fault-free too.
         if c.kind == "cascade":
-            self._vmax = self.alpha + self._schedule.velocity_peak
+            self._vmax = self.alpha + c.schedule.velocity_peak
         else:
             self._vmax = self._ones * (self.alpha + max(c.rho * c.s0, c.A))
         events = self._events
         events.constants = c
         if self.calibration is not None:
-            self._startup = _StartupPart(self._schedule, self.constants_for(self._period, 0.0).schedule)
+            self._startup = _StartupPart(c.schedule, self.constants_for(self._period, 0.0).schedule)
         if self.kernel == "numba":
             sched = self._schedule
             self._kc = _kernel.constants(
@@ -501,12 +526,12 @@ class Detector:
                 inv_N=1.0 / self.robot.gear_ratio,
                 Jinv=self._Jinv,
                 vmax=self._vmax,
-                settled=c.settled,
+                settled=c.settled + self._unmonitored,
                 gain=events.gain,
                 limit=events.limit,
                 settle=events.settle,
                 chain=self._chain,  # type: ignore[arg-type]
-                level=None if self.calibration is None else self.calibration.level,
+                level=None if self.calibration is None else self.calibration.level + self._unmonitored,
                 scale=None if self.calibration is None else self.calibration.scale,
                 friction=self.friction,
                 friction_measured=self._fric_measured,
@@ -572,7 +597,7 @@ class Detector:
         period = self._period if self._period else (float(t[1] - t[0]) if t.size > 1 else None)
         s0 = self._s0 if self._t0 is not None else None
         c = self.constants_for(period, s0)
-        return c.schedule(t - t[0], measured=self.velocity == "measured")
+        return c.schedule(t - t[0], measured=self.velocity == "measured") + self._unmonitored
 
     # -------------------------------------------------------------------- state
     def reset(self, t0: float, q0: np.ndarray, v0: np.ndarray | None = None) -> None:
@@ -851,7 +876,7 @@ class Detector:
             )
             self._u_prev = u
             guaranteed = schedule.residual(tau)
-            threshold = cal.threshold(float(v @ v), rate2) + self._startup(tau)
+            threshold = cal.threshold(float(v @ v), rate2) + self._startup(tau) + self._unmonitored
             level = np.abs(q_tilde)
             h = level > threshold
             h_g = level > guaranteed

@@ -352,7 +352,7 @@ def constants_for_period(
     k: float,
     L: np.ndarray,
     alpha: float,
-    noise_bound: float,
+    noise_bound: float | np.ndarray,
     dt: float | None,
     c_d: float | np.ndarray | None = None,
     s0: float | np.ndarray | None = None,
@@ -370,7 +370,7 @@ def constants_for_period(
         k: observer gain [1/s].
         L: (n,) observer gains [1/s].
         alpha: joint velocity bound [rad/s].
-        noise_bound: c_n [N m].
+        noise_bound: c_n [N m]; (n,) per joint with the cascade thresholds.
         dt: sample period [s]; None or 0: c_d = 0 (unknown yet).
         c_d: the discretisation bound [N m], overriding the one of `dt`.
         s0: bound of the initial composite error: ||s(0)|| (paper, default 2 alpha) or
@@ -409,6 +409,11 @@ def constants_for_period(
         )
     if method != "paper":
         raise InputError(f"`thresholds` must be 'cascade' or 'paper', got {method!r}")
+    if np.ndim(noise_bound) != 0:
+        raise InputError(
+            "the paper's thresholds (eq. 40) take one noise bound for all joints: give a number, "
+            "or use thresholds='cascade' for per-joint bounds"
+        )
     if c_d is not None:
         cd = float(np.max(c_d))
     else:
@@ -496,7 +501,8 @@ class CascadeConstants:
         alpha: joint velocity bound ||qd|| <= alpha [rad/s].
         J: (n,) joint-side rotor inertias [kg m^2].
         gear_ratio: (n,) gear ratios N [-].
-        noise_bound: c_n, bound of every unmodelled rotor-side torque, per joint [N m].
+        noise_bound: c_n, bound of every unmodelled rotor-side torque [N m]: one for all
+            joints (float) or (n,) per joint.
         sample_torque_bound: (n,) c_d,i, discretisation bound per joint [N m].
         T_max: bound of ||T|| (for c_d) [-].
         q_resolution: (n,) encoder resolution [rad].
@@ -517,7 +523,7 @@ class CascadeConstants:
     alpha: float
     J: np.ndarray
     gear_ratio: np.ndarray
-    noise_bound: float
+    noise_bound: float | np.ndarray
     sample_torque_bound: np.ndarray
     T_max: float
     q_resolution: np.ndarray
@@ -636,7 +642,7 @@ def cascade_constants(
     k: float,
     L: np.ndarray,
     alpha: float,
-    noise_bound: float,
+    noise_bound: float | np.ndarray,
     dt: float | None,
     c_d: float | np.ndarray | None = None,
     s0: np.ndarray | None = None,
@@ -653,7 +659,7 @@ def cascade_constants(
         k: observer gain [1/s].
         L: (n,) observer gains [1/s].
         alpha: joint velocity bound [rad/s].
-        noise_bound: c_n [N m].
+        noise_bound: c_n [N m], one for all joints or (n,) per joint.
         dt: sample period [s] for c_d (None or 0: c_d = 0, not known yet).
         c_d: the discretisation bound, scalar or (n,) [N m], overriding the one of `dt`.
         s0: (n,) bound of |s_i(0)| [rad/s] (default alpha, the observer started at v = 0).
@@ -682,7 +688,9 @@ def cascade_constants(
         alpha=alpha,
         J=J,
         gear_ratio=np.asarray(gear_ratio, dtype=float),
-        noise_bound=float(noise_bound),
+        noise_bound=float(noise_bound)
+        if np.ndim(noise_bound) == 0
+        else np.asarray(noise_bound, dtype=float).copy(),
         sample_torque_bound=cd,
         T_max=float(bounds.T_max),
         q_resolution=np.broadcast_to(np.asarray(q_resolution, dtype=float), (n,)).copy(),
@@ -827,3 +835,53 @@ class CascadeSchedule:
     def velocity_peak(self) -> np.ndarray:
         """(n,) largest value of the bound S_i(t) over all t [rad/s]."""
         return np.maximum(self._S.max(axis=0), self._S_settled)
+
+
+class MonitoredSchedule:
+    """A `CascadeSchedule` whose unmonitored joints have infinite thresholds (never flagged).
+
+    Thanks to the lower-triangular `T`, row i of the error dynamics involves the
+    inputs of joints `<= i` only: when a joint's torque channel is missing, the
+    rows before it keep their bounds, and the rows from it on bound nothing. Those
+    rows keep running (their numbers are returned) but are not tested.
+
+    Args:
+        schedule: the schedule of every joint.
+        monitored: (n,) True where the joint is tested.
+    """
+
+    uniform = False
+
+    def __init__(self, schedule: CascadeSchedule, monitored: np.ndarray) -> None:
+        self._s = schedule
+        self._inf = np.where(np.asarray(monitored, dtype=bool), 0.0, math.inf)
+        self.h = schedule.h
+        self.horizon = schedule.horizon
+        self.last = schedule.last
+
+    def residual(self, tau: np.ndarray | float) -> np.ndarray:
+        """(n,) or (T, n) thresholds of q_tilde, inf on unmonitored joints [rad]."""
+        return self._s.residual(tau) + self._inf
+
+    def velocity(self, tau: np.ndarray | float) -> np.ndarray:
+        """(n,) or (T, n) thresholds of s with measured velocity, inf on unmonitored joints [rad/s]."""
+        return self._s.velocity(tau) + self._inf
+
+    def __call__(self, tau: np.ndarray, *, measured: bool = False) -> np.ndarray:
+        """(T, n) thresholds at times `tau` (T,) after the reset, of q_tilde or of s (measured)."""
+        return self.velocity(tau) if measured else self.residual(tau)
+
+    @property
+    def table(self) -> np.ndarray:
+        """(M, n) thresholds of q_tilde on the grid, inf on unmonitored joints [rad]."""
+        return self._s.table + self._inf
+
+    @property
+    def peak(self) -> np.ndarray:
+        """(n,) largest threshold of q_tilde, inf on unmonitored joints [rad]."""
+        return self._s.peak + self._inf
+
+    @property
+    def velocity_peak(self) -> np.ndarray:
+        """(n,) largest bound of |s_i|, inf on unmonitored joints [rad/s]."""
+        return self._s.velocity_peak + self._inf

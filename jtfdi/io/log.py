@@ -581,3 +581,43 @@ def check_log(robot: Any, log: Any) -> None:
             f"log `t` must increase strictly: t[{bad[0] + 1}] = {t[bad[0] + 1]!r} after "
             f"t[{bad[0]}] = {t[bad[0]]!r}"
         )
+
+
+def missing_channels(robot: Any, log: Any) -> np.ndarray:
+    """(n,) True on the joints whose torque channels carry no data.
+
+    A joint's channel is missing when the log's `metadata["missing_channels"]` names
+    it under "tau_J" or "tau_m" (readers such as the Kinova one record all-zero
+    columns there), or when its `tau_J` reads exactly 0 on every sample while its
+    `tau_m` does not (a loaded joint whose torque sensor gives nothing: a real sensor
+    always reads some noise).
+
+    Raises:
+        LogError: `missing_channels` that is not a mapping of lists of joint names, or
+            names a joint the robot does not have.
+    """
+    n = robot.n
+    out = np.zeros(n, dtype=bool)
+    meta = getattr(log, "metadata", None) or {}
+    channels = meta.get("missing_channels", {}) or {}
+    if not isinstance(channels, Mapping):
+        raise LogError(f"log metadata `missing_channels` must map channels to joint names, got {channels!r}")
+    for signal in ("tau_J", "tau_m"):
+        names = channels.get(signal, []) or []
+        if isinstance(names, str) or not isinstance(names, (list, tuple)):
+            raise LogError(f"log metadata `missing_channels[{signal!r}]` must be a list of joint names")
+        for name in names:
+            if name not in robot.joint_names:
+                raise LogError(
+                    f"log metadata `missing_channels[{signal!r}]` names joint {name!r}, which robot "
+                    f"'{robot.name}' does not have ({', '.join(robot.joint_names)})"
+                )
+            out[robot.joint_names.index(name)] = True
+    tau_J = getattr(log, "tau_J", None)
+    tau_m = getattr(log, "tau_m", None)
+    if tau_J is not None and tau_m is not None:
+        tJ = np.asarray(tau_J, dtype=float)
+        tm = np.asarray(tau_m, dtype=float)
+        if tJ.ndim == 2 and tJ.shape == tm.shape and tJ.shape[1] == n:
+            out |= np.all(tJ == 0.0, axis=0) & np.any(tm != 0.0, axis=0)
+    return out

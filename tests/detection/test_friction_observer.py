@@ -109,3 +109,86 @@ def test_friction_feedback_too_strong_for_the_gain_is_a_clear_error(robot) -> No
         det.update(0.0, np.zeros(r.n), np.zeros(r.n), np.zeros(r.n))
     with pytest.raises(jtfdi.InputError, match=r"`friction` has 3 joints, the robot 7"):
         jtfdi.Detector(r, k=10.0, noise_bound=0.0, friction=jtfdi.FrictionModel.zeros(3))
+
+
+ALPHA = 0.8  # fast enough for every joint to pass the identification's 0.05 rad/s
+
+
+@pytest.fixture(scope="module")
+def friction_training():
+    r = jtfdi.load("panda")
+    f = friction(r)
+    noise = jtfdi.Noise(torque_bound=0.02)
+    logs = [
+        jtfdi.simulate(
+            r, 20.0, 1e-3, noise=noise, friction=f, seed=20 + s, q0=r.neutral() + 0.05 * s, alpha=ALPHA
+        )
+        for s in range(2)
+    ]
+    return r, f, [jtfdi.Log(**{**_fields(log), "qd": log.v_true}) for log in logs]
+
+
+def test_calibrate_identifies_friction_and_learns_on_the_compensated_residual(
+    friction_training, tmp_path
+) -> None:
+    """By default `calibrate` identifies the friction (measured velocity: the logs have `qd`), saves
+    it, and its thresholds are far below those learned on the uncompensated residual."""
+    r, f, logs = friction_training
+    cal = jtfdi.calibrate(r, logs, false_alarms_per_hour=10.0, alpha=ALPHA, block=0.5)
+    bare = jtfdi.calibrate(r, logs, false_alarms_per_hour=10.0, friction=False, alpha=ALPHA, block=0.5)
+    assert bare.friction is None and cal.friction is not None
+    assert cal.friction_velocity == "measured" and "friction identified on" in cal.method
+    model = jtfdi.FrictionModel.from_dict(cal.friction)
+    moving = np.abs(np.concatenate([log.qd for log in logs])) > 0.05
+    v = np.concatenate([log.qd for log in logs])
+    err = np.abs(model.torque(v) - f.torque(v))[moving]
+    assert float(np.percentile(err, 99)) < 0.1, "identified friction within 0.1 N m of the plant's"
+    held = jtfdi.simulate(
+        r, 3.0, 1e-3, noise=jtfdi.Noise(torque_bound=0.02), friction=f, seed=98, alpha=ALPHA
+    )
+    held = jtfdi.Log(**{**_fields(held), "qd": held.v_true})
+    with_f = jtfdi.diagnose(r, held, calibration=cal)
+    without = jtfdi.diagnose(r, held, calibration=bare)
+    assert not with_f.events and not without.events
+    typical = np.median(with_f.threshold[500:], axis=0)
+    assert np.all(typical < 0.5 * np.median(without.threshold[500:], axis=0)), typical
+    settled = cal.threshold(0.0, 0.0)
+    back = jtfdi.Calibration.load(cal.save(tmp_path / "cal.json"))
+    assert back.friction == cal.friction and back.friction_velocity == "measured"
+    # Held-out run with a fault of 3x the settled calibrated level: isolated; no alarm before it.
+    j = 2
+    amp = 3.0 * float(settled[j] * r.J[j] * cal.k * cal.L[j])  # f ~ J k L q_tilde (ERRATA 5)
+    log = jtfdi.simulate(
+        r,
+        3.0,
+        1e-3,
+        noise=jtfdi.Noise(torque_bound=0.02),
+        friction=f,
+        faults=[jtfdi.StepFault(j, max(amp, 0.3), 1.5)],
+        seed=99,
+        alpha=ALPHA,
+    )
+    log = jtfdi.Log(**{**_fields(log), "qd": log.v_true})
+    d = jtfdi.diagnose(r, log, calibration=back)
+    assert d.events and d.events[0].t >= 1.5 and d.isolated_joint == j, d.events
+
+
+def test_calibrate_at_the_estimated_velocity_widens_a_steep_model(friction_training) -> None:
+    r, _, logs = friction_training
+    no_qd = [jtfdi.Log(**{**_fields(log), "qd": None}) for log in logs]
+    cal = jtfdi.calibrate(
+        r,
+        no_qd,
+        false_alarms_per_hour=10.0,
+        alpha=ALPHA,
+        block=0.5,
+        identify_options={"smoothing_velocity": 0.001},  # Lip/J in the thousands
+    )
+    assert cal.friction_velocity == "estimated"
+    model = jtfdi.FrictionModel.from_dict(cal.friction)
+    assert np.all(2.0 * model.lipschitz / r.J < 0.1 / 1e-3)
+    assert "friction smoothing widened from v_eps = 0.001 to" in cal.method
+    with pytest.raises(jtfdi.CalibrationError, match=r"friction_velocity='measured' needs every log's `qd`"):
+        jtfdi.calibrate(r, no_qd, friction_velocity="measured")
+    with pytest.raises(jtfdi.InputError, match=r"`friction` must be True, False or a jtfdi.FrictionModel"):
+        jtfdi.calibrate(r, logs, friction="yes")
