@@ -22,6 +22,7 @@ ARMS = [
     "z1",
     "so100",
     "talos_left_arm",
+    "gen3",
 ]
 
 

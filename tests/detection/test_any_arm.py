@@ -9,7 +9,7 @@ import pytest
 
 import jtfdi
 
-KNOWN = ["wrist3", "panda", "ur3", "ur5", "ur10", "kinova", "xarm7", "z1", "so100", "talos_left_arm"]
+KNOWN = ["wrist3", "panda", "ur3", "ur5", "ur10", "kinova", "xarm7", "z1", "so100", "talos_left_arm", "gen3"]
 OTHERS = ["double_pendulum", "baxter", "baxter_mixed", "chain3_N1", "chain5_N1", "chain8_N1"]
 
 
