@@ -14,7 +14,9 @@ of false alarms:
    is the normalised residual.
 2. **Tail.** The fault-free time is cut into blocks of `block` seconds; the
    block maxima of `z_i` follow a generalised extreme-value law (Fisher-Tippett),
-   fitted by probability-weighted moments (Hosking, Wallis and Wood 1985). With
+   fitted by probability-weighted moments (Hosking, Wallis and Wood 1985); a
+   fitted bounded tail (xi < 0) is replaced by the Gumbel law (xi = 0), since
+   data of this size cannot show a light tail (`tail_fit`). With
    the requested rate `lambda` shared equally by the n joints, joint i's level
    `x_i` is the GEV quantile exceeded by a block maximum with probability
    `lambda block / (3600 n)`: at most one false alarm per block, so the expected
@@ -259,6 +261,30 @@ def gev_pwm(x: np.ndarray) -> tuple[float, float, float]:
     return float(kh), float(loc), float(scale)
 
 
+def tail_fit(x: np.ndarray) -> tuple[float, float, float]:
+    """The GEV of block maxima used for the levels: `gev_pwm`, with no bounded tail.
+
+    A fitted shape xi < 0 (scipy's c > 0) says the maxima have an upper end point. Finite
+    samples of Gaussian-like maxima show that often (their convergence to the Gumbel law
+    is slow), and a level extrapolated far beyond the data under such a fit is too low
+    (on the Panda at k = 40, a held-out run crossed a 1/h level within 30 s). A light
+    tail cannot be told from data of this size, so it is not assumed: such a sample gets
+    the Gumbel law (xi = 0) of the same L-moments instead.
+
+    Returns:
+        (c, loc, scale) in scipy's convention, c <= 0.
+    """
+    c, loc, scale = gev_pwm(x)
+    if c <= 0.0:
+        return c, loc, scale
+    x = np.sort(np.asarray(x, dtype=float))
+    m = x.size
+    b0 = x.mean()
+    b1 = float(np.sum(np.arange(m) / (m - 1) * x)) / m
+    scale = (2 * b1 - b0) / math.log(2.0)
+    return 0.0, float(b0 - 0.5772156649015329 * scale), float(scale)
+
+
 def _blocks(mask: np.ndarray, t: np.ndarray, block: float) -> list[np.ndarray]:
     """Index arrays of whole blocks of `block` seconds inside the True stretches of `mask`."""
     out: list[np.ndarray] = []
@@ -423,7 +449,7 @@ def calibrate(
             f"or ask for more false alarms per hour"
         )
     M = np.array(maxima)  # (blocks, n)
-    gev = np.array([gev_pwm(M[:, i]) for i in range(n)])
+    gev = np.array([tail_fit(M[:, i]) for i in range(n)])
     level = np.array([float(genextreme.isf(p, *gev[i])) for i in range(n)])
     level = np.maximum(level, M.max(axis=0))  # never below what the data already showed
     # A joint some log could not monitor (a missing torque channel) learned from rows that
@@ -436,13 +462,13 @@ def calibrate(
         pick = rng.integers(0, m_blocks, m_blocks)
         tot = 0.0
         for i in np.flatnonzero(~unmonitored).tolist():
-            g = gev_pwm(M[pick, i])
+            g = tail_fit(M[pick, i])
             tot += float(genextreme.sf(level[i], *g))
         rates[b_] = tot * 3600.0 / block
     lo, hi = np.percentile(rates, [5.0, 95.0])
     method = (
         f"scale sigma_i^2 = a + b ||v||^2 + c ||du/dt||^2 (NNLS); block maxima ({block:g} s) of "
-        f"|q_tilde_i|/sigma_i, GEV by probability-weighted moments; level at exceedance "
+        f"|q_tilde_i|/sigma_i, GEV by probability-weighted moments (xi >= 0); level at exceedance "
         f"{p:.3g} per block and joint ({lam:g}/h over {n} joints); {BOOTSTRAP}-resample bootstrap"
     )
     if unmonitored.any():

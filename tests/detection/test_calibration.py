@@ -10,7 +10,7 @@ import pytest
 from scipy import stats
 
 import jtfdi
-from jtfdi.detection.calibration import gev_pwm
+from jtfdi.detection.calibration import gev_pwm, tail_fit
 
 NOISE = jtfdi.Noise(torque_bound=0.05)
 
@@ -32,6 +32,25 @@ def test_gev_by_probability_weighted_moments_against_known_laws() -> None:
         cc, loc, scale = gev_pwm(x)
         assert cc == pytest.approx(c, abs=0.03) and loc == pytest.approx(2.0, abs=0.02)
         assert scale == pytest.approx(0.5, rel=0.03)
+
+
+def test_tail_fit_never_assumes_a_bounded_tail() -> None:
+    """Heavy or Gumbel tails keep their GEV fit; a bounded one (Weibull maxima, scipy's c > 0)
+    becomes the Gumbel law of the same first two L-moments: the same mean, and l2 = scale ln 2."""
+    rng = np.random.default_rng(1)
+    heavy = stats.genextreme.rvs(-0.2, loc=2.0, scale=0.5, size=5000, random_state=rng)
+    assert tail_fit(heavy) == gev_pwm(heavy)
+    bounded = stats.genextreme.rvs(0.3, loc=2.0, scale=0.5, size=5000, random_state=rng)
+    assert gev_pwm(bounded)[0] > 0.2
+    c, loc, scale = tail_fit(bounded)
+    assert c == 0.0
+    assert stats.genextreme.mean(c, loc, scale) == pytest.approx(bounded.mean(), rel=1e-9)
+    x = np.sort(bounded)
+    l2 = 2 * float(np.sum(np.arange(x.size) / (x.size - 1) * x)) / x.size - x.mean()
+    assert scale * np.log(2.0) == pytest.approx(l2, rel=1e-9)
+    # The level it gives is higher than the bounded fit's: never less conservative.
+    p = 1e-5
+    assert stats.genextreme.isf(p, c, loc, scale) > stats.genextreme.isf(p, *gev_pwm(bounded))
 
 
 @pytest.mark.slow
