@@ -9,18 +9,9 @@ Two exact formulations live here, and one approximation:
   (`G[rotor_i, i] = N_i`, `G[joint_i, i] = 1`), so the reduced dynamics are
   `G^T M_aug G qdd + G^T b_aug(q, G qd) = tau` exactly. Slow (a 2n-body
   model, a dense solve), used to check the fast one.
-- `Plant(robot, "exact")`, the fast exact plant. The kinetic energy of rotor
-  `i` is `1/2 Jr (z_i . w_{i-1} + N qd_i)^2` (`w_{i-1}` the angular velocity
-  of link `i-1`). Expanding the square, it equals the kinetic energy of a
-  polar inertia `N Jr` about `z_i` on link `i`, plus `(1 - N) Jr` about `z_i`
-  on link `i-1`, plus a joint armature `N (N - 1) Jr` on joint `i`. These
-  three are massless, so they add to the links' rotational inertias
-  wherever the axis passes. The equations of motion are linear in the
-  inertias, so the chain with those extra inertias has exactly the mass
-  matrix `M_links + T^T J T` and the rotor Coriolis terms, and Pinocchio's
-  ABA, RNEA and CRBA on it are exact: the split inertias may be negative,
-  but ABA only divides by the joint-space inertia of each subtree with its
-  parent fixed, which is physical (rotor `i` then spins at `N qd_i`).
+- `Plant(robot, "exact")`, the fast exact plant: the rotors folded into the
+  links as massless split inertias plus an armature (`jtfdi.model.dynamics`,
+  where the derivation is), so Pinocchio's ABA, RNEA and CRBA are exact.
   `tests/test_plant.py` checks it against `AugmentedModel` on every arm.
 - `Plant(robot, "armature")`: Pinocchio's diagonal armature `J`, i.e. `T = I`;
   it drops the rotor coupling (ERRATA section 2) and is here so users can
@@ -36,32 +27,22 @@ every method computes exactly what it did before friction existed.
 
 from __future__ import annotations
 
-from typing import Any, Literal, Protocol, get_args, runtime_checkable
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 import pinocchio as pin
 
 from .._checks import check_vector
 from ..exceptions import InputError
+from ..model.dynamics import RotorModel, check_rotor_model
+from ..model.dynamics import rotor_model as folded_model
 from ..model.kinematics import T_from_axes, Tdot_from_axes, local_axes, lower_mask
 from ..model.robot import Robot
-
-RotorModel = Literal["exact", "armature"]
-ROTOR_MODELS: tuple[str, ...] = get_args(RotorModel)
 
 
 def _symmetric(M: np.ndarray) -> np.ndarray:
     """Full matrix from Pinocchio's CRBA, which fills the upper triangle only."""
     return np.triu(M) + np.triu(M, 1).T
-
-
-def _with_polar_inertia(inertia: pin.Inertia, axis: np.ndarray, value: float) -> pin.Inertia:
-    """`inertia` plus a massless polar inertia `value` about `axis` (may make it indefinite)."""
-    out = pin.Inertia(inertia)
-    # Assigning the attribute skips Pinocchio's positivity check: the split
-    # rotor inertias are indefinite on purpose (see the module docstring).
-    out.inertia = inertia.inertia + value * np.outer(axis, axis)
-    return out
 
 
 @runtime_checkable
@@ -95,13 +76,6 @@ def check_friction(friction: object, n: int) -> FrictionLaw | None:
             f"`friction.torque` must map (n,) = ({n},) velocities to ({n},) finite torques, got {probe}"
         )
     return friction
-
-
-def check_rotor_model(rotor_model: object) -> RotorModel:
-    """Return `rotor_model` if it is one of `ROTOR_MODELS`, else raise `InputError`."""
-    if rotor_model not in ROTOR_MODELS:
-        raise InputError(f"`rotor_model` must be one of {', '.join(ROTOR_MODELS)}; got {rotor_model!r}")
-    return rotor_model  # type: ignore[return-value]
 
 
 class Plant:
@@ -140,25 +114,7 @@ class Plant:
         self.rotor_model: RotorModel = check_rotor_model(rotor_model)
         self.gravity = bool(gravity)
         n = robot.n
-        model = pin.Model(robot.model)
-        if not self.gravity:
-            model.gravity = pin.Motion.Zero()
-        if self.rotor_model == "armature":
-            model.armature = robot.J.copy()
-        else:
-            N = robot.gear_ratio
-            Jr = robot.rotor_inertia
-            axes = local_axes(robot.model)
-            for i in range(1, n + 1):
-                k = i - 1
-                model.inertias[i] = _with_polar_inertia(model.inertias[i], axes[k], N[k] * Jr[k])
-                if i > 1:
-                    # Joint i's axis is fixed in link i-1: rotate it into frame i-1.
-                    axis_parent = robot.model.jointPlacements[i].rotation @ axes[k]
-                    model.inertias[i - 1] = _with_polar_inertia(
-                        model.inertias[i - 1], axis_parent, (1.0 - N[k]) * Jr[k]
-                    )
-            model.armature = N * (N - 1.0) * Jr
+        model = folded_model(robot, self.rotor_model, gravity=self.gravity)
         self.model = model
         self.data = model.createData()
         self._J = robot.J.copy()
