@@ -93,6 +93,8 @@ def measure(
     quick: bool = False,
     repeats: int | None = None,
     target_s: float | None = None,
+    setup: Mapping[str, Callable[[], object]] | None = None,
+    max_number: int | None = None,
 ) -> dict[str, Timing]:
     """Time several functions with interleaved repeats; per-call times in us.
 
@@ -106,25 +108,40 @@ def measure(
         quick: fewer, shorter repeats (5 x 5 ms instead of 21 x 20 ms).
         repeats: number of repeats (overrides `quick`).
         target_s: duration of one repeat [s] (overrides `quick`).
+        setup: `{name: zero-argument callable}` run before every timed loop of that
+            function (the warm-up, the loops that choose `number`, each repeat), outside
+            the timing: e.g. to put a stateful object back in the state a loop starts from.
+        max_number: the most calls in one loop (e.g. the length of a replayed window);
+            1 times single calls.
 
     Returns:
         `{name: Timing}`; `Timing.median_us`, `Timing.iqr_us` per call.
     """
     repeats = repeats or (5 if quick else 21)
     target_s = target_s or (0.005 if quick else 0.02)
+    cap = max_number or 1 << 24
+    setup = setup or {}
+
+    def noop() -> None:
+        return None
+
     numbers = {}
     for name, fn in fns.items():
+        before = setup.get(name, noop)
+        before()
         fn()  # warm-up: caches, lazy imports, first allocations
         number = 1
         while True:
+            before()
             t = _loop_time(fn, number)
-            if t >= target_s / 5 or number >= 1 << 24:
+            if t >= target_s / 5 or number >= cap:
                 break
-            number *= 4
-        numbers[name] = max(1, round(number * target_s / max(t, 1e-9)))
+            number = min(4 * number, cap)
+        numbers[name] = min(cap, max(1, round(number * target_s / max(t, 1e-9))))
     samples: dict[str, list[float]] = {name: [] for name in fns}
     for _ in range(repeats):
         for name, fn in fns.items():
+            setup.get(name, noop)()
             samples[name].append(_loop_time(fn, numbers[name]) / numbers[name] * 1e6)
     return {name: Timing(tuple(samples[name]), numbers[name]) for name in fns}
 
@@ -200,6 +217,7 @@ def import_module(path: Path) -> ModuleType:
     if spec is None or spec.loader is None:
         raise ImportError(f"cannot import {path}")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # as `import` does: dataclasses and pickle look modules up there
     spec.loader.exec_module(module)
     return module
 
@@ -298,7 +316,14 @@ def render(
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0] if __doc__ else None)
     parser.add_argument("--quick", action="store_true", help="fewer, shorter repeats (a smoke run)")
-    parser.add_argument("--only", nargs="+", default=(), metavar="SUBSTRING", help="run these modules only")
+    parser.add_argument(
+        "--only",
+        nargs="+",
+        action="extend",
+        default=[],
+        metavar="SUBSTRING",
+        help="run these modules only (repeatable: --only a --only b)",
+    )
     parser.add_argument("--output", type=Path, default=HERE / "RESULTS.md", help="the markdown file to write")
     args = parser.parse_args(argv)
     given = sys.argv[1:] if argv is None else argv
