@@ -1,35 +1,132 @@
-"""Detector speed: `Detector.update` per sample and `diagnose` throughput, beside a plain per-sample observer.
+"""Detector speed: `Detector.update` per sample by state, beside the plainest correct observer; `diagnose`.
 
-The plain reference is what one writes first from ERRATA section 3: per
-sample, numpy input checks, fresh Jacobians and their time variation from
-Pinocchio, `T` and `Td` as dense matrices, `np.linalg.solve`, an explicit
-Euler step of eq. (10) in its w form, then the threshold (eq. 40) and the
-signature (eq. 27). It is checked against `Detector` (same residuals up to
-Euler's O(k h) error, same signatures) before timing, and timed in the same
-run, interleaved.
+States (ERRATA's observer, the cascade thresholds, gains designed for the rate):
 
-Logs are fault-free `jtfdi.simulate` runs at 1 kHz with bounded torque noise
-at the detector's `noise_bound`, k = L = 10.
+- fault-free: past the thresholds' start-up, no event;
+- one joint latched: a step fault on joint 0, its event open (its residual above its
+  threshold at every sample);
+- every joint latched: step faults on every joint, from the last down to the first,
+  staggered by two settling times, so that each opens its event (a fault on a lower joint
+  first would mask the signatures of the later ones); all n events open in one episode;
+- after a gap (every joint latched): a stretch of samples missing (longer than `max_gap`),
+  so the observer restarts; timed are the restart sample itself (single calls) and the
+  samples right after it (the start-up of the thresholds, the faults still on).
+
+How a state is timed: the state's log is fed to a detector up to the window's first sample;
+the detector is then snapshotted (`snapshot`: every array of its state copied, lists and
+dicts deep-copied, the event tracker likewise); each timed loop of `measure` first puts the
+snapshot back (outside the timing) and then replays the window's recorded samples, so
+every timed call is the real per-sample work in that state. Replaying a window twice from
+the snapshot is checked to give the same residuals and events bit for bit, and the state
+(events open, restarts) is checked at both ends of the window. Inputs are fed as a float
+`t` and float64 (n,) arrays (the fast path of the input checks).
+
+The baseline, `PlainEulerObserver`, is the plainest correct observer (issue 16): per sample
+one `pin.computeJointJacobiansTimeVariation` (it fills `data.J` and `data.dJ`), T and Td as
+dense matrices from the axes, one `np.linalg.solve`, an explicit Euler step of eq. (10) in
+w form, the residual `q_tilde` against a constant threshold and the signature. It is
+checked against `Detector` (residual within O(k dt), same isolation on a step fault)
+before timing, and timed in the same `measure` call as the detectors (interleaved). The
+heavier plain observer of the earlier benchmark (input checks, two Pinocchio calls, the
+threshold schedule) is kept as a second, labelled baseline in the fault-free state.
 """
 
 from __future__ import annotations
 
+import copy
 import math
-import tracemalloc
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from functools import partial
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
-from run import measure
+from run import Timing, measure
 
 import jtfdi
-from jtfdi.detection.observer import Detector, signature, step_map
+from jtfdi.detection.events import EventTracker, settling_time, signature
+from jtfdi.detection.observer import Detector
 
 #: Robot and its torque noise bound c_n [N m] (the wrist's is the paper's; about 0.1 max(J) else).
-ROBOTS = (("wrist3", 1e-4), ("ur5", 0.07), ("panda", 0.05))
-K_GAIN, L_GAIN, DT = 10.0, 10.0, 1e-3
+ROBOTS = (("panda", 0.05), ("ur5", 0.07), ("wrist3", 1e-4))
+#: Sample periods: 1 kHz and 250 Hz.
+RATES = (1e-3, 4e-3)
+KERNELS = ("numba", "python")
+STATES = ("fault-free", "one joint latched", "every joint latched", "after a gap, every joint latched")
+#: Step faults of this many times each joint's guaranteed minimum detectable amplitude.
+FAULT_SIZE = 5.0
+#: Samples missing in the gap (the default `max_gap` is 3 periods).
+GAP_SAMPLES = 10
+
+
+def _quiet_load(name: str) -> jtfdi.Robot:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        return jtfdi.load(name)
+
+
+def _rate(dt: float) -> str:
+    return f"{1.0 / dt / 1000:g} kHz" if dt <= 1e-3 else f"{1.0 / dt:g} Hz"
+
+
+# ------------------------------------------------------------------------------------------ baselines
+class PlainEulerObserver:
+    """The plainest correct observer: eq. (10) in w form, one explicit Euler step per sample.
+
+    Per sample: `pin.computeJointJacobiansTimeVariation(model, data, q, v)`, which computes
+    the Jacobians and their time variation in one pass (`data.J` and `data.dJ`; a separate
+    `computeJointJacobians` first would compute J twice); the axes `Z = J[3:6]`,
+    `Zd = dJ[3:6]`; `T = I + tril(Z^T Z, -1) / N` and `Td = tril(Zd^T Z + Z^T Zd, -1) / N`
+    dense; one `np.linalg.solve`; the Euler step; `q_tilde = q - q_hat` against a constant
+    per-joint threshold (the detector's settled guaranteed one) and the signature (eq. 27).
+    No input checks. A step longer than `max_gap` restarts it (q_hat = q, v = 0): an Euler
+    step over a gap would be meaningless.
+    """
+
+    def __init__(
+        self, robot: jtfdi.Robot, k: float, L: np.ndarray, threshold: np.ndarray, max_gap: float
+    ) -> None:
+        self.model = robot.model
+        self.data = robot.model.createData()
+        self.configuration = robot.kinematics.configuration  # the identity without continuous joints
+        self.n = robot.n
+        self.eye = np.eye(robot.n)
+        self.inv_N = (1.0 / robot.gear_ratio)[:, None]
+        self.Jinv = 1.0 / robot.J
+        self.k, self.L = float(k), np.asarray(L, dtype=float)
+        self.threshold = np.asarray(threshold, dtype=float)
+        self.max_gap = max_gap
+        self.t: float | None = None
+
+    def update(
+        self, t: float, q: np.ndarray, tau_m: np.ndarray, tau_J: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(q_tilde, h, r) of one sample."""
+        k = self.k
+        if self.t is None or t - self.t > self.max_gap:
+            self.w = -k * q  # v = w + k q = 0
+            self.qh = q.copy()
+            self.v = np.zeros(self.n)
+        else:
+            h = t - self.t  # derivatives of the previous sample over the step
+            self.w = self.w + h * self.wd
+            self.qh = self.qh + h * self.qhd
+            self.v = self.w + k * q
+        self.t = t
+        data = self.data
+        pin.computeJointJacobiansTimeVariation(self.model, data, self.configuration(q), self.v)
+        Z = data.J[3:6]
+        Zd = data.dJ[3:6]
+        T = self.eye + np.tril(Z.T @ Z, -1) * self.inv_N
+        Td = np.tril(Zd.T @ Z + Z.T @ Zd, -1) * self.inv_N
+        a = np.linalg.solve(T, (tau_m - tau_J) * self.Jinv - Td @ self.v)
+        self.wd = a - k * k * q - k * self.w  # wd = -k w + e, e = a - k^2 q
+        q_tilde = q - self.qh
+        self.qhd = self.L * q_tilde + self.v  # q_hat' = L q_tilde + v
+        h_ = np.abs(q_tilde) > self.threshold
+        return q_tilde, h_, signature(h_)
 
 
 def _check(x: object, n: int) -> np.ndarray:
@@ -40,11 +137,16 @@ def _check(x: object, n: int) -> np.ndarray:
     return arr
 
 
-class PlainObserver:
-    """Eq. (10) in w form, one explicit Euler step per sample, dense linear algebra throughout."""
+class HeavyPlainObserver:
+    """The earlier benchmark's plain observer, heavier: input checks, two Pinocchio calls, the schedule.
 
-    def __init__(self, robot: jtfdi.Robot, constants: jtfdi.ThresholdConstants, k: float, L: float) -> None:
-        self.robot, self.c, self.k, self.L = robot, constants, k, L
+    Eq. (10) in w form, explicit Euler, dense algebra as `PlainEulerObserver`, plus numpy
+    input checks, `computeJointJacobians` then `computeJointJacobiansTimeVariation`, the
+    time-varying threshold `constants.residual_threshold(t - t0)` and a copy of v.
+    """
+
+    def __init__(self, robot: jtfdi.Robot, constants: Any, k: float, L: np.ndarray) -> None:
+        self.robot, self.c, self.k, self.L = robot, constants, float(k), np.asarray(L, dtype=float)
         self.model = robot.model
         self.data = robot.model.createData()
         self.n, self.N, self.J = robot.n, robot.gear_ratio.copy(), robot.J.copy()
@@ -57,7 +159,6 @@ class PlainObserver:
             self.t0, self.t, self.v = t, t, np.zeros(n)
             self.w, self.qh = self.v - k * q, q.copy()
         else:
-            # Explicit Euler over the step, derivatives at the previous sample.
             h = t - self.t
             self.w = self.w + h * self.wd
             self.qh = self.qh + h * (self.L * (self.q - self.qh) + self.v)
@@ -77,147 +178,527 @@ class PlainObserver:
         return q_tilde, threshold, h_, signature(h_), self.v.copy()
 
 
-def _log(robot: jtfdi.Robot, cn: float, duration: float, seed: int) -> jtfdi.Log:
-    return jtfdi.simulate(robot, duration, DT, noise=jtfdi.Noise(torque_bound=cn), seed=seed)
+# ----------------------------------------------------------------------------------- snapshot, replay
+def snapshot(obj: object) -> Callable[[], None]:
+    """A call that puts `obj` back, in place, into the state it has now.
+
+    Every attribute is rebound to the object it holds now; arrays get their current values
+    written back into them (so views into a detector's workspace stay views), lists, dicts
+    and sets are deep-copied, and an `EventTracker` is snapshotted likewise. Attributes
+    added later are removed. Read-only arrays (cached, shared) are left alone.
+    """
+    saved = _save(obj)
+    return partial(_restore, obj, saved)
 
 
-def _feeder(update: Callable, reset: Callable, log: jtfdi.Log) -> Callable[[], object]:
-    """A zero-argument call that feeds the log's next sample, starting over at its end."""
-    t, q, tau_m, tau_J = log.t, log.q, log.tau_m, log.tau_J
-    K = len(t)
-    j = [K]  # starts with a reset
-
-    def step() -> object:
-        i = j[0]
-        if i == K:
-            reset()
-            i = 0
-        j[0] = i + 1
-        return update(t[i], q[i], tau_m[i], tau_J[i])
-
-    return step
+def _save(obj: object) -> dict[str, tuple[Any, Any]]:
+    out: dict[str, tuple[Any, Any]] = {}
+    for name, value in vars(obj).items():
+        if isinstance(value, np.ndarray):
+            out[name] = (value, value.copy())
+        elif isinstance(value, (list, dict, set)):
+            out[name] = (value, copy.deepcopy(value))
+        elif isinstance(value, EventTracker):
+            out[name] = (value, _save(value))
+        else:
+            out[name] = (value, None)
+    return out
 
 
-def _verify(robot: jtfdi.Robot, cn: float) -> float:
-    """Detector, diagnose and the plain observer on one faulty log; returns their largest residual gap.
+def _restore(obj: object, saved: dict[str, tuple[Any, Any]]) -> None:
+    attrs = vars(obj)
+    for name in [name for name in attrs if name not in saved]:
+        del attrs[name]
+    for name, (ref, kept) in saved.items():
+        if isinstance(ref, np.ndarray):
+            if ref.flags.writeable:
+                ref[...] = kept
+        elif isinstance(ref, (list, dict, set)):
+            ref = copy.deepcopy(kept)
+        elif isinstance(ref, EventTracker):
+            _restore(ref, kept)
+        attrs[name] = ref
+
+
+@dataclass
+class Samples:
+    """A log's inputs as `update` takes them: float times, float64 (n,) rows."""
+
+    t: list[float]
+    q: list[np.ndarray]
+    tau_m: list[np.ndarray]
+    tau_J: list[np.ndarray]
+
+    @classmethod
+    def of(cls, t: np.ndarray, q: np.ndarray, tau_m: np.ndarray, tau_J: np.ndarray) -> Samples:
+        # Writable C-ordered copies (a log's arrays are read-only: numba compiles the step per layout).
+        rows = [list(np.array(a, dtype=float, order="C")) for a in (q, tau_m, tau_J)]
+        return cls(np.asarray(t, dtype=float).tolist(), *rows)
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def feed(self, update: Callable, start: int, stop: int) -> list:
+        return [update(self.t[j], self.q[j], self.tau_m[j], self.tau_J[j]) for j in range(start, stop)]
+
+
+@dataclass
+class Replay:
+    """A window `[start, stop)` of samples replayed through a stateful object from its snapshot.
+
+    `rewind()` (the `setup` of `measure`) restores the snapshot; `step()` (the timed call)
+    feeds the next sample of the window. More calls than the window holds raise IndexError.
+    """
+
+    obj: Any
+    samples: Samples
+    start: int
+    stop: int
+    restore: Callable[[], None] = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.restore = snapshot(self.obj)
+        s, a, b = self.samples, self.start, self.stop
+        t, q, tm, tJ = s.t[a:b], s.q[a:b], s.tau_m[a:b], s.tau_J[a:b]
+        update = self.obj.update
+        at = [0]
+
+        def step() -> object:
+            j = at[0]
+            at[0] = j + 1
+            return update(t[j], q[j], tm[j], tJ[j])
+
+        def rewind() -> None:
+            self.restore()
+            at[0] = 0
+
+        self.step, self.rewind = step, rewind
+
+    @property
+    def size(self) -> int:
+        return self.stop - self.start
+
+    def outputs(self) -> list:
+        """The window's outputs from the snapshot (the object is left at the window's end)."""
+        self.rewind()
+        return [self.step() for _ in range(self.size)]
+
+
+# ---------------------------------------------------------------------------------------- scenarios
+@dataclass
+class Scenario:
+    """The logs of one robot at one rate and where each state's window lies in them."""
+
+    robot: jtfdi.Robot
+    cn: float
+    dt: float
+    logs: dict[str, Samples]  # "fault-free", "one", "all", "gap"
+    start: int  # first sample of the state windows (fault-free, one, all)
+    restart: int  # index of the restart sample in the gap log
+    window: int
+    faults_all: list[jtfdi.StepFault]
+
+
+def _scenario(robot: jtfdi.Robot, cn: float, dt: float, window: int, seed: int = 1) -> Scenario:
+    det = Detector(robot, noise_bound=cn, sample_period=dt)
+    n = robot.n
+    c = det.constants
+    settle = settling_time(det.k, float(np.min(det.L)))
+    t_fault = c.schedule.horizon + 2.0 * settle  # after the thresholds' start-up
+    stagger = 2.0 * settle
+    amp = FAULT_SIZE * c.min_detectable
+    # Last joint first: a fault on a lower joint would mask the signatures of the later ones.
+    faults_all = [jtfdi.StepFault(j, float(amp[j]), t_fault + (n - 1 - j) * stagger) for j in range(n)]
+    t_start = t_fault + (n - 1) * stagger + 2.0 * settle  # every event open and settled
+    start = math.ceil(t_start / dt)
+    K = start + GAP_SAMPLES + 2 * window + 2
+    noise = jtfdi.Noise(torque_bound=cn)
+    logs = {}
+    for key, faults in (
+        ("fault-free", []),
+        ("one", [jtfdi.StepFault(0, float(amp[0]), t_fault)]),
+        ("all", faults_all),
+    ):
+        lg = jtfdi.simulate(robot, K * dt, dt, faults=faults, noise=noise, seed=seed)
+        logs[key] = Samples.of(lg.t, lg.q, lg.tau_m, lg.tau_J)
+        if key == "all":
+            # The gap: samples start+1 .. start+GAP_SAMPLES missing; sample `start + 1` of the
+            # gap log is the restart.
+            keep = np.r_[0 : start + 1, start + 1 + GAP_SAMPLES : K]
+            logs["gap"] = Samples.of(lg.t[keep], lg.q[keep], lg.tau_m[keep], lg.tau_J[keep])
+    return Scenario(robot, cn, dt, logs, start, start + 1, window, faults_all)
+
+
+def _latched(det: Any) -> int:
+    """Joints with an event in the latest episode (0 if none)."""
+    eps = det.episodes
+    return len(set(eps[-1].joints)) if eps else 0
+
+
+def _expect(det: Any, state: str, n: int, where: str) -> None:
+    """The guaranteed detector is in `state`: its events (`det.events`) are its faults', in one episode."""
+    joints = sorted(e.joint for e in det.events)
+    want = {"fault-free": [], "one": [0], "all": list(range(n))}[state]
+    if joints != want or len(det.episodes) > 1:
+        raise AssertionError(
+            f"{where}: expected events on {want} in one episode, found {joints} in {len(det.episodes)}"
+        )
+
+
+def _detector(sc: Scenario, kernel: str, calibration: Any = None) -> Detector:
+    if calibration is not None:
+        return Detector(sc.robot, kernel=kernel, calibration=calibration)
+    return Detector(sc.robot, noise_bound=sc.cn, sample_period=sc.dt, kernel=kernel)
+
+
+def _plain(robot: jtfdi.Robot, det: Detector) -> PlainEulerObserver:
+    """The plain Euler observer with the detector's gains, settled thresholds and `max_gap`."""
+    return PlainEulerObserver(robot, det.k, det.L, det.constants.settled, det.max_gap)
+
+
+def _replays(sc: Scenario, make: Callable[[], Any], check: bool) -> dict[str, Replay]:
+    """Replays of the four state windows (and the restart sample) for fresh objects from `make`."""
+    out = {}
+    n = sc.robot.n
+    W = sc.window
+    for state, key, start in (
+        ("fault-free", "fault-free", sc.start),
+        ("one", "one", sc.start),
+        ("all", "all", sc.start),
+        ("restart", "gap", sc.restart),
+        ("after gap", "gap", sc.restart + 1),
+        ("single", "fault-free", sc.start),
+    ):
+        obj = make()
+        samples = sc.logs[key]
+        samples.feed(obj.update, 0, start)
+        stop = start + (1 if state in ("restart", "single") else W)
+        if check and state in ("fault-free", "one", "all"):
+            _expect(obj, state, n, f"{sc.robot.name} {_rate(sc.dt)} {state}, window start")
+        rp = Replay(obj, samples, start, stop)
+        first = rp.outputs()
+        if check and state in ("fault-free", "one", "all", "after gap"):
+            # After the gap the events stay open: the residuals cross again within the episode's hold.
+            want = "all" if state == "after gap" else state
+            _expect(obj, want, n, f"{sc.robot.name} {_rate(sc.dt)} {state}, window end")
+        if state == "after gap" and isinstance(obj, Detector):
+            gaps = [r for r in obj.restarts if r.reason == "gap"]
+            if len(gaps) != 1:
+                raise AssertionError(f"{sc.robot.name}: expected one restart at the gap, got {obj.restarts}")
+        again = rp.outputs()
+        if not _same(first, again) or (isinstance(obj, Detector) and not _same_events(rp, obj)):
+            raise AssertionError(f"{sc.robot.name} {state}: replaying the window from its snapshot differs")
+        out[state] = rp
+    return out
+
+
+def _residuals(outputs: list) -> np.ndarray:
+    return np.array([o.q_tilde if hasattr(o, "q_tilde") else o[0] for o in outputs])
+
+
+def _same(a: list, b: list) -> bool:
+    return bool(np.array_equal(_residuals(a), _residuals(b)))
+
+
+def _same_events(rp: Replay, det: Detector) -> bool:
+    end = repr(det.events), repr(det.restarts)
+    rp.outputs()
+    return (repr(det.events), repr(det.restarts)) == end
+
+
+# ------------------------------------------------------------------------------------ verification
+def _verify(robot: jtfdi.Robot, cn: float, dt: float) -> dict[str, float]:
+    """Detector (both kernels) and the plain Euler observer on one faulty noise-free log.
 
     No noise here: on noise the two discretisations differ at O(1) of the noise's residual
-    (Euler holds each sample, the FOH interpolates), on smooth inputs at O(k h).
+    (Euler holds each sample, the FOH interpolates), on smooth inputs at O(k dt).
+    Returns the largest residual gap (relative), the kernels' gap and the detection delays.
     """
-    det = Detector(robot, k=K_GAIN, L=L_GAIN, noise_bound=cn, sample_period=DT)
-    amp = 3.0 * float(det.constants.min_detectable[1])
-    log = jtfdi.simulate(robot, 2.0, DT, faults=[jtfdi.StepFault(1, amp, 1.0)], seed=2)
-    plain = PlainObserver(robot, det.constants, K_GAIN, L_GAIN)
-    ours = [det.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j]) for j in range(len(log.t))]
-    ref = [plain.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j]) for j in range(len(log.t))]
-    qt = np.array([s.q_tilde for s in ours])
-    gap = float(np.abs(qt - np.array([r[0] for r in ref])).max() / np.abs(qt).max())
-    # Timing functions that disagree would be meaningless: Euler is O(k h) off the exact FOH.
-    first = [
-        np.flatnonzero(np.array([s.r for s in ours])[:, 1]),
-        np.flatnonzero(np.array([r[3] for r in ref])[:, 1]),
-    ]
-    if gap > 0.05 or not (first[0].size and first[1].size) or abs(int(first[0][0]) - int(first[1][0])) > 2:
-        raise AssertionError(f"{robot.name}: the plain observer disagrees (residual gap {gap:.3g})")
-    batch = jtfdi.diagnose(robot, log, k=K_GAIN, L=L_GAIN, noise_bound=cn, sample_period=DT)
-    if batch.iterations == 0 or np.abs(batch.q_tilde - qt).max() > 1e-12:
-        raise AssertionError(f"{robot.name}: diagnose does not agree with Detector.update")
-    return gap
+    det = Detector(robot, noise_bound=cn, sample_period=dt)
+    py = Detector(robot, noise_bound=cn, sample_period=dt, kernel="python")
+    c = det.constants
+    t_f = c.schedule.horizon + 0.2
+    amp = 3.0 * float(c.min_detectable[1])
+    K = math.ceil((t_f + 1.0) / dt)
+    log = jtfdi.simulate(robot, K * dt, dt, faults=[jtfdi.StepFault(1, amp, t_f)], seed=2)
+    s = Samples.of(log.t, log.q, log.tau_m, log.tau_J)
+    plain = _plain(robot, det)
+    ours = s.feed(det.update, 0, len(s))
+    ref = s.feed(plain.update, 0, len(s))
+    other = s.feed(py.update, 0, len(s))
+    qt = _residuals(ours)
+    scale = float(np.abs(qt).max())
+    gap = float(np.abs(qt - _residuals(ref)).max() / scale)
+    kernels = float(np.abs(qt - _residuals(other)).max() / scale)
+    # Pinocchio: the J that computeJointJacobiansTimeVariation leaves is computeJointJacobians'.
+    data = robot.model.createData()
+    cfg = robot.kinematics.configuration(s.q[K // 2])
+    J = pin.computeJointJacobians(robot.model, data, cfg).copy()
+    pin.computeJointJacobiansTimeVariation(robot.model, plain.data, cfg, np.ones(robot.n))
+    if not np.allclose(plain.data.J, J, rtol=0, atol=1e-12):
+        raise AssertionError(f"{robot.name}: computeJointJacobiansTimeVariation leaves another J")
+    r_ours = np.array([o.r for o in ours])
+    r_ref = np.array([o[2] for o in ref])
+    first = []
+    for r in (r_ours, r_ref):
+        rows, cols = np.nonzero(r)
+        if not rows.size or int(cols[np.argmin(rows)]) != 1:
+            raise AssertionError(f"{robot.name}: a signature other than joint 1's fires first")
+        first.append(float(s.t[int(rows.min())]) - t_f)
+    # Timing functions that disagree would be meaningless: Euler is O(k dt) off the exact FOH.
+    if gap > max(0.05, 2.0 * det.k * dt) or kernels > 1e-9:
+        raise AssertionError(
+            f"{robot.name} {_rate(dt)}: the observers disagree (plain {gap:.3g}, kernels {kernels:.3g})"
+        )
+    return {"gap": gap, "kdt": det.k * dt, "kernels": kernels, "delay": first[0], "delay_plain": first[1]}
 
 
-def update_speed(quick: bool) -> list[dict]:
-    rows = []
+# ---------------------------------------------------------------------------------------- update rows
+#: Repeats of the per-state `measure` in a full run (the default is 21 x 20 ms).
+_FULL = {"repeats": 41, "target_s": 0.01}
+
+
+def update_speed(quick: bool) -> tuple[list[dict], list[dict]]:
+    """Rows of the per-state tables and the goals."""
+    window = 300 if quick else 2000
+    rows: list[dict] = []
+    goals: list[dict] = []
+    cal = _calibration(quick)
     for name, cn in ROBOTS:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", jtfdi.ModelWarning)
-            robot = jtfdi.load(name)
-        log = _log(robot, cn, 2.0 if quick else 20.0, seed=1)
-        gap = _verify(robot, cn)
-        det = Detector(robot, k=K_GAIN, L=L_GAIN, noise_bound=cn)
-        # One pass first: the step maps of every rounding of the step are then cached (below:
-        # the cost of that first pass).
-        _one_pass(det, log)
-        plain = PlainObserver(robot, det.constants, K_GAIN, L_GAIN)
+        robot = _quiet_load(name)
+        for dt in RATES:
+            if quick and name != "panda":
+                continue  # the quick run: the Panda only
+            with_cal = cal if name == "panda" and dt == 1e-3 else None
+            rows_, goals_ = _one_case(robot, cn, dt, window, quick, with_cal)
+            rows += rows_
+            goals += goals_
+    return rows, goals
 
-        def reset_plain(p: PlainObserver = plain) -> None:
-            p.t0 = None
 
-        def reset_det(d: Detector = det) -> None:
-            d.reset_pending = True
+def _calibration(quick: bool) -> Any:
+    """A calibration of the Panda at 1 kHz from fault-free runs (other seeds than the timed logs)."""
+    robot = _quiet_load("panda")
+    noise = jtfdi.Noise(torque_bound=0.05)
+    seconds, count, lam = (20.0, 1, 100.0) if quick else (30.0, 2, 10.0)
+    logs = [jtfdi.simulate(robot, seconds, 1e-3, noise=noise, seed=100 + s) for s in range(count)]
+    return jtfdi.calibrate(robot, logs, false_alarms_per_hour=lam, noise_bound=0.05)
 
-        t = measure(
-            {
-                "ours": _feeder(det.update, reset_det, log),
-                "plain": _feeder(plain.update, reset_plain, log),
-            },
-            quick=quick,
-        )
-        note = f"plain Euler residual within {gap:.1%} of ours on a step fault, same isolation"
-        if name == "panda":
-            note = "goal < 15 us (issue 4); " + note
+
+def _one_case(
+    robot: jtfdi.Robot, cn: float, dt: float, window: int, quick: bool, cal: Any
+) -> tuple[list[dict], list[dict]]:
+    sc = _scenario(robot, cn, dt, window)
+    check = _verify(robot, cn, dt)
+    label = f"{robot.name} (n={robot.n}) {_rate(dt)}"
+    impls: dict[str, Callable[[], Any]] = {k: partial(_detector, sc, k) for k in KERNELS}
+    ref = _detector(sc, "numba")
+    impls["plain"] = partial(_plain, robot, ref)
+    if cal is not None:
+        for k in KERNELS:
+            impls[f"calibrated {k}"] = partial(_detector, sc, k, cal)
+    replays = {
+        impl: _replays(sc, make, check=not impl.startswith("calibrated") and impl != "plain")
+        for impl, make in impls.items()
+    }
+    heavy = HeavyPlainObserver(robot, ref.constants, ref.k, ref.L)
+    sc.logs["fault-free"].feed(heavy.update, 0, sc.start)
+    heavy_rp = Replay(heavy, sc.logs["fault-free"], sc.start, sc.start + window)
+    # The harness alone: the same replay around an update that does nothing.
+    noop_rp = Replay(_Noop(), sc.logs["fault-free"], sc.start, sc.start + window)
+
+    states = ("fault-free", "one", "all", "after gap")
+    fns, setup = {}, {}
+    for impl, by_state in replays.items():
+        for state in states:
+            key = f"{impl}|{state}"
+            fns[key], setup[key] = by_state[state].step, by_state[state].rewind
+    fns["heavy|fault-free"], setup["heavy|fault-free"] = heavy_rp.step, heavy_rp.rewind
+    fns["noop|fault-free"], setup["noop|fault-free"] = noop_rp.step, noop_rp.rewind
+    # Many short repeats: on a loaded machine more of them run uncontended (`min_us`).
+    t = measure(fns, quick=quick, setup=setup, max_number=window, **({} if quick else _FULL))
+    # The restart sample, and the first sample of the fault-free window beside it: single calls
+    # (each right after a restore, as a restart comes after a normal sample), many repeats.
+    single = {f"{impl}|{s}": by_state[s] for impl, by_state in replays.items() for s in ("restart", "single")}
+    r1 = measure(
+        {key: rp.step for key, rp in single.items()},
+        setup={key: rp.rewind for key, rp in single.items()},
+        max_number=1,
+        repeats=11 if quick else 101,
+    )
+
+    rows: list[dict] = []
+    goals: list[dict] = []
+    names = {"fault-free": STATES[0], "one": STATES[1], "all": STATES[2], "after gap": STATES[3]}
+    bench = f"Detector.update per sample by state: {robot.name}"
+    for impl in replays:
+        for state in states:
+            key = f"{impl}|{state}"
+            if impl == "plain":
+                continue
+            base = t[f"plain|{state}"]
+            rp = replays[impl][state]
+            rp.outputs()  # leaves the detector at the window's end: its events there
+            ff = t[f"{impl}|fault-free"].median_us
+            note = ""
+            if state == "after gap":
+                note = f"the {window} samples after the restart sample ({GAP_SAMPLES} samples missing)"
+            rows.append(
+                {
+                    "benchmark": bench,
+                    "case": f"{label}, {names[state]}, {_kernel_label(impl)}",
+                    "median_us": t[key].median_us,
+                    "iqr_us": t[key].iqr_us,
+                    "baseline": "plain Euler observer, same samples",
+                    "baseline_median_us": base.median_us,
+                    "baseline_iqr_us": base.iqr_us,
+                    "unit": "sample",
+                    "x_fault_free": t[key].median_us / ff,
+                    "min_us": min(t[key].samples_us),
+                    "latched": _latched(rp.obj),
+                    "note": note,
+                }
+            )
+        if impl == "plain":
+            continue
+        # The restart sample, against a single fault-free call timed the same way.
+        one = r1[f"{impl}|single"].median_us
+        rs = r1[f"{impl}|restart"]
         rows.append(
             {
-                "benchmark": "Detector.update per sample",
-                "case": f"{name} (n={robot.n})",
-                "median_us": t["ours"].median_us,
-                "iqr_us": t["ours"].iqr_us,
-                "baseline": "plain per-sample observer",
-                "baseline_median_us": t["plain"].median_us,
-                "baseline_iqr_us": t["plain"].iqr_us,
+                "benchmark": bench,
+                "case": f"{label}, the restart sample after a gap, all latched, {_kernel_label(impl)}",
+                "median_us": rs.median_us,
+                "iqr_us": rs.iqr_us,
+                "baseline": "plain Euler observer, its restart sample",
+                "baseline_median_us": r1["plain|restart"].median_us,
+                "baseline_iqr_us": r1["plain|restart"].iqr_us,
                 "unit": "sample",
-                "note": note,
+                "x_fault_free": rs.median_us / one,
+                "min_us": min(rs.samples_us),
+                "note": (
+                    f"single calls, {len(rs.samples_us)} repeats; x_fault_free against one fault-free "
+                    f"call timed alike ({one:.1f} us; plain {r1['plain|single'].median_us:.1f} us)"
+                ),
             }
         )
+    hv = t["heavy|fault-free"]
+    rows.append(
+        {
+            "benchmark": bench,
+            "case": f"{label}, fault-free: the heavier plain observer",
+            "median_us": hv.median_us,
+            "iqr_us": hv.iqr_us,
+            "baseline": "plain Euler observer, same samples",
+            "baseline_median_us": t["plain|fault-free"].median_us,
+            "baseline_iqr_us": t["plain|fault-free"].iqr_us,
+            "unit": "sample",
+            "note": "input checks, computeJointJacobians + ...TimeVariation, the threshold schedule",
+        }
+    )
+    rows.append(
+        {
+            "benchmark": bench,
+            "case": f"{label}: the replay harness alone (an update that does nothing)",
+            "median_us": t["noop|fault-free"].median_us,
+            "iqr_us": t["noop|fault-free"].iqr_us,
+            "unit": "sample",
+            "note": "included in every time above",
+        }
+    )
+    rows.append(
+        {
+            "benchmark": "agreement before timing",
+            "case": label,
+            "value": round(check["gap"], 4),
+            "note": (
+                f"plain Euler residual within {check['gap']:.1%} of Detector's on a step fault "
+                f"(k dt = {check['kdt']:.3g}); numba vs python kernel {check['kernels']:.1e}; "
+                f"joint 1 isolated by both, {1e3 * check['delay']:.0f} ms / "
+                f"{1e3 * check['delay_plain']:.0f} ms after the onset"
+            ),
+        }
+    )
+    if robot.name == "panda":
+        goals += _goals(label, t, r1, cal is not None)
+    return rows, goals
 
-        # A pass over the log with no step map cached: one matrix exponential per distinct
-        # rounding of the step (t = j dt rounded to doubles), beside the same pass cached.
-        def cold(d: Detector = det, lg: jtfdi.Log = log) -> None:
-            step_map.cache_clear()
-            _one_pass(d, lg)
 
-        passes = measure(
-            {"cold": cold, "warm": partial(_one_pass, det, log)}, quick=quick, repeats=3 if quick else 7
+def _kernel_label(impl: str) -> str:
+    """`numba` -> `numba`, `calibrated python` -> `python, calibrated`."""
+    return f"{impl.split()[-1]}, calibrated" if impl.startswith("calibrated") else impl
+
+
+class _Noop:
+    def update(self, t: float, q: np.ndarray, tau_m: np.ndarray, tau_J: np.ndarray) -> None:
+        return None
+
+
+def _goal(case: str, value: float, ok: bool, goal: str) -> dict:
+    return {
+        "benchmark": "goals (Panda, default kernel numba)",
+        "case": case,
+        "value": round(value, 3),
+        "note": f"{'met' if ok else 'NOT met'}: {goal}",
+    }
+
+
+def _goals(label: str, t: dict[str, Timing], r1: dict[str, Timing], calibrated: bool) -> list[dict]:
+    out = []
+    ff = t["numba|fault-free"].median_us
+    for state, name in (
+        ("fault-free", "fault-free"),
+        ("one", "one joint latched"),
+        ("all", "every joint latched"),
+    ):
+        ratio = t["plain|" + state].median_us / t["numba|" + state].median_us
+        case = f"{label}, {name}: plain Euler / Detector.update"
+        out.append(_goal(case, ratio, ratio >= 3.0, ">= 3 (issue 16)"))
+    out.append(_goal(f"{label}, fault-free [us]", ff, ff <= 6.0, "<= 6 us (issue 16 goal)"))
+    for state, name in (
+        ("one", "one joint latched"),
+        ("all", "every joint latched"),
+        ("after gap", "samples after a gap, every joint latched"),
+    ):
+        x = t["numba|" + state].median_us / ff
+        out.append(_goal(f"{label}, {name} / fault-free", x, x <= 1.3, "<= 1.3 (issues 14, 16)"))
+    x = r1["numba|restart"].median_us / r1["numba|single"].median_us
+    out.append(
+        _goal(
+            f"{label}, the restart sample after a gap / fault-free",
+            x,
+            x <= 1.3,
+            "<= 1.3 (the house rule: a real-time path is judged by its worst case)",
         )
-        K = len(log.t)
-        rows.append(
-            {
-                "benchmark": "Detector.update per sample",
-                "case": f"{name} (n={robot.n}), whole {K}-sample passes, step maps not cached",
-                "median_us": passes["cold"].median_us / K,
-                "iqr_us": passes["cold"].iqr_us / K,
-                "baseline": "the same passes, step maps cached",
-                "baseline_median_us": passes["warm"].median_us / K,
-                "baseline_iqr_us": passes["warm"].iqr_us / K,
-                "unit": "sample",
-                "note": f"mean over a pass; {len(np.unique(np.diff(log.t)))} distinct steps in the log",
-            }
-        )
-    return rows
+    )
+    if calibrated:
+        for state, name in (("fault-free", "fault-free"), ("all", "every joint latched")):
+            us = t[f"calibrated numba|{state}"].median_us
+            out.append(_goal(f"{label}, calibrated, {name} [us]", us, us <= 15.0, "<= 15 us (issue 11)"))
+    return out
 
 
-def _one_pass(det: Detector, log: jtfdi.Log) -> None:
-    det.reset_pending = True
-    for j in range(len(log.t)):
-        det.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j])
-
-
+# -------------------------------------------------------------------------------------- diagnose rows
 def diagnose_speed(quick: bool) -> list[dict]:
     rows = []
     long_s, short_s = (5.0, 1.0) if quick else (120.0, 10.0)
-    for name, cn in ROBOTS:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", jtfdi.ModelWarning)
-            robot = jtfdi.load(name)
-        long_log, short_log = _log(robot, cn, long_s, seed=3), _log(robot, cn, short_s, seed=4)
-        opts = {"k": K_GAIN, "L": L_GAIN, "noise_bound": cn}
+    dt = 1e-3
+    for name, cn in ROBOTS[:1] if quick else ROBOTS:
+        robot = _quiet_load(name)
+        noise = jtfdi.Noise(torque_bound=cn)
+        long_log = jtfdi.simulate(robot, long_s, dt, noise=noise, seed=3)
+        short_log = jtfdi.simulate(robot, short_s, dt, noise=noise, seed=4)
+        opts = {"noise_bound": cn, "sample_period": dt}
         d = jtfdi.diagnose(robot, long_log, **opts)
         det = Detector(robot, **opts)
-        plain = PlainObserver(robot, det.constants, K_GAIN, L_GAIN)
+        streamed = [det.update(float(t), q, tm, tJ) for t, q, tm, tJ in _rows(long_log)]
+        if d.iterations == 0 or np.abs(d.q_tilde - _residuals(streamed)).max() > 1e-12:
+            raise AssertionError(f"{name}: diagnose does not agree with Detector.update")
+        short = Samples.of(short_log.t, short_log.q, short_log.tau_m, short_log.tau_J)
 
-        def plain_run(p: PlainObserver = plain, lg: jtfdi.Log = short_log) -> None:
-            p.t0 = None
-            for j in range(len(lg.t)):
-                p.update(lg.t[j], lg.q[j], lg.tau_m[j], lg.tau_J[j])
+        def plain_run(r: jtfdi.Robot = robot, d_: Detector = det, s: Samples = short) -> None:
+            p = PlainEulerObserver(r, d_.k, d_.L, d_.constants.settled, d_.max_gap)
+            s.feed(p.update, 0, len(s))
 
         t = measure(
             {
@@ -228,11 +709,7 @@ def diagnose_speed(quick: bool) -> list[dict]:
             quick=quick,
             repeats=3 if quick else 7,
         )
-        per = {
-            "batch": len(long_log.t),
-            "streaming": len(short_log.t),
-            "plain": len(short_log.t),
-        }
+        per = {"batch": len(long_log.t), "streaming": len(short_log.t), "plain": len(short_log.t)}
         us = {key: t[key].median_us / per[key] for key in per}
         iqr = {key: t[key].iqr_us / per[key] for key in per}
         hour = 3.6e6 * us["batch"] * 1e-6
@@ -256,36 +733,21 @@ def diagnose_speed(quick: bool) -> list[dict]:
                     "case": f"{name} (n={robot.n}) {label}",
                     "median_us": us[key],
                     "iqr_us": iqr[key],
-                    "baseline": f"plain per-sample observer, {short_s:g} s log",
+                    "baseline": f"plain Euler observer, {short_s:g} s log",
                     "baseline_median_us": us["plain"],
                     "baseline_iqr_us": iqr["plain"],
                     "unit": "sample",
                     "note": note,
                 }
             )
-    rows.append(_memory(quick))
     return rows
 
 
-def _memory(quick: bool) -> dict:
-    """Peak memory of `diagnose` on the Panda against the size of its results."""
-    robot = jtfdi.load("panda")
-    log = _log(robot, 0.05, 5.0 if quick else 60.0, seed=5)
-    jtfdi.diagnose(robot, log, noise_bound=0.05)
-    tracemalloc.start()
-    d = jtfdi.diagnose(robot, log, noise_bound=0.05)
-    peak = tracemalloc.get_traced_memory()[1]
-    tracemalloc.stop()
-    results = sum(a.nbytes for a in (d.t, d.q_tilde, d.threshold, d.h, d.r, d.v))
-    K = len(log.t)
-    return {
-        "benchmark": "diagnose memory",
-        "case": f"panda, {K} samples: peak traced bytes per sample",
-        "value": round(peak / K, 1),
-        "note": f"results alone {results / K:.0f} bytes per sample; {math.ceil(peak / 2**20)} MiB peak",
-    }
+def _rows(log: jtfdi.Log) -> Sequence[tuple]:
+    return list(zip(log.t, log.q, log.tau_m, log.tau_J, strict=True))
 
 
 def run(quick: bool) -> list[dict]:
     """Rows of the harness protocol (benchmarks/README.md)."""
-    return update_speed(quick) + diagnose_speed(quick)
+    rows, goals = update_speed(quick)
+    return rows + goals + diagnose_speed(quick)
