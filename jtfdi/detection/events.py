@@ -184,10 +184,16 @@ class EventTracker:
     @constants.setter
     def constants(self, c: Any) -> None:
         self._constants = c
+        known = getattr(self, "_derived", None)
+        if known is not None and known[0] is c:
+            self.settle, self.hold, self.gain, self.limit = known[1:]
+            return
         self.settle = np.array([settling_time(c.k, float(Li)) for Li in c.L])
         self.hold = float(self.settle.max())
         self.gain = c.J * c.k * c.L  # amplitude_estimate = gain * q_tilde
         self.limit = 2.0 * np.asarray(c.amplitude_error, dtype=float)  # window_breaks' band
+        # A restart after a gap puts the same constants back: remember what they gave.
+        self._derived = (c, self.settle, self.hold, self.gain, self.limit)
 
     def __bool__(self) -> bool:
         return bool(self.state[OPEN].any())

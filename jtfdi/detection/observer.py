@@ -459,6 +459,9 @@ class Detector:
         self._chain = AxisChain(robot.model).matrices() if self.kernel == "numba" else None
         self._step: Any = _kernel.compiled_step() if self.kernel == "numba" else None
         self._fm = np.zeros((n, 2, 6))
+        self._cache: dict[tuple, Any] = {}
+        self._schedule: Any = None
+        self._in_force: Any = None
         self._use(self.constants_for(self._period))
         self._t0: float | None = None
         self.reset_pending = True
@@ -499,12 +502,42 @@ class Detector:
             ),
         )
 
+    def _constants_cached(self, dt: float | None, s0: float | np.ndarray | None) -> Any:
+        """Put `constants_for(dt, s0)` in force, remembered per (period, initial error).
+
+        A restart after a gap starts from v = 0 (the same s0 every time): its constants,
+        schedule and kernel tables are those of the previous restart, so the sample that
+        restarts costs about what any other costs (the real-time worst case).
+        """
+        key = (dt, None if s0 is None else tuple(np.atleast_1d(np.asarray(s0, dtype=float)).tolist()))
+        hit = self._cache.get(key)
+        if hit is not None:
+            c, derived = hit
+            if self._in_force is not c:
+                self._in_force = c
+                self._constants = c
+                self._events.constants = c
+                self._schedule, self._vmax, self._startup, self._kc, self._table = derived
+            return
+        c = self.constants_for(dt, s0)
+        self._use(c)
+        if len(self._cache) < 8:
+            self._cache[key] = (
+                c,
+                (
+                    self._schedule,
+                    self._vmax,
+                    getattr(self, "_startup", None),
+                    getattr(self, "_kc", None),
+                    getattr(self, "_table", None),
+                ),
+            )
+
     def _use(self, c: Any) -> None:
         """Put constants in force: the threshold schedule, the velocity clip and the events follow them."""
+        self._in_force = c
         self._constants = c
-        self._schedule: Any = (
-            c.schedule if self._all_monitored else MonitoredSchedule(c.schedule, self.monitored)
-        )
+        self._schedule = c.schedule if self._all_monitored else MonitoredSchedule(c.schedule, self.monitored)
         # The largest |v_i| of any fault-free run, |qd_i| + |s_i| (see `update`); an
         # unmonitored row is clipped as if it were fault-free too.
         if c.kind == "cascade":
@@ -652,7 +685,7 @@ class Detector:
         ws[sc + _kernel.S_T0] = t0
         ws[sc + _kernel.S_HASA] = 0.0
         ws[sc + _kernel.S_HASU] = 0.0
-        self._use(self.constants_for(self._period, s0))
+        self._constants_cached(self._period, s0)
         self.reset_pending = False
 
     def _check(
@@ -739,7 +772,7 @@ class Detector:
             if self._period is None:
                 # The first step is the nominal period: c_d and max_gap follow it.
                 self._period = dt
-                self._use(self.constants_for(dt, self._s0))
+                self._constants_cached(dt, self._s0)
             if dt > self.max_gap:
                 self.restarts.append(
                     Restart(t=t, reason="gap", detail=f"{dt:.6g} s without samples after t = {self._t!r}")
