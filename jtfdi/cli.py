@@ -152,7 +152,7 @@ def add_run_options(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="JOINT:AMPLITUDE@TIME[:KIND]",
-        help=f"add a fault (repeatable); KIND: {', '.join(FAULT_KINDS)}",
+        help=f"add a fault (repeatable); JOINT: a name or a 0-based index; KIND: {', '.join(FAULT_KINDS)}",
     )
     parser.add_argument(
         "--noise", type=float, default=0.0, help="bound c_n of the torque-sensor noise norm [N m] (default 0)"
@@ -196,6 +196,8 @@ def _diagnose_from_args(robot: Robot, log: Any, args: argparse.Namespace) -> Any
 
 
 def _print_events(d: Any) -> None:
+    from .views.labels import joint_label, joint_labels
+
     c = d.constants
     gains = f"k = {c.k:.4g} 1/s, L = {', '.join(f'{x:.4g}' for x in np.unique(c.L))} 1/s"
     why = f"designed ({d.design.limit} limit; `jtfdi design` explains)" if d.design else "given"
@@ -211,16 +213,17 @@ def _print_events(d: Any) -> None:
         print("no fault detected")
     for e in d.events:
         state = "settled" if e.settled else "not settled"
-        revised = f", revises joint {', '.join(map(str, e.supersedes))}" if e.supersedes else ""
+        revised = f", revises {joint_labels(e.supersedes, d.joint_names)}" if e.supersedes else ""
         certified = "" if d.calibration is None or e.certified else ", below the guaranteed threshold"
         print(
-            f"fault on joint {e.joint} ({e.joint_name}) at t = {e.t:.4f} s, "
+            f"fault on {joint_label(e.joint, e.joint_name)} at t = {e.t:.4f} s, "
             f"f ~ {e.amplitude:.4g} N m ({state}, bound +-{e.amplitude_bound:.3g}){revised}{certified}"
         )
     for ep in d.episodes:
         if ep.revised:
+            first = joint_label(ep.first_joint, d.joint_names[ep.first_joint])
             print(
-                f"isolated to joint {ep.joint} ({ep.joint_name}): joint {ep.first_joint} crossed first, "
+                f"isolated to {joint_label(ep.joint, ep.joint_name)}: {first} crossed first, "
                 "but a fault never moves the residuals of the joints before it"
             )
 
@@ -258,12 +261,25 @@ class Progress:
             )
 
 
+def _fault_summary(robot: Robot, texts: Sequence[str]) -> str:
+    """The faults of `--fault` options, each joint named as `joint k (name)`."""
+    from .simulation.faults import resolve_joint
+    from .views.labels import joint_label
+
+    out = []
+    for text in texts:
+        fault = parse_fault(text)
+        i = resolve_joint(robot, fault.joint)
+        params = ", ".join(f"{k}={v:g}" for k, v in fault.parameters().items())
+        out.append(f"{fault.kind} {type(fault).__name__} on {joint_label(i, robot.joint_names[i])}: {params}")
+    return "; ".join(out) or "none"
+
+
 def _cmd_simulate(args: argparse.Namespace) -> int:
     robot = robot_from_args(args)
     log = _simulate_from_args(robot, args)
     path = log.save(args.out)
-    faults = ", ".join(log.fault_labels) or "none"
-    print(f"wrote {path} ({len(log.t)} samples of {robot.name}, faults: {faults})")
+    print(f"wrote {path} ({len(log.t)} samples of {robot.name}, faults: {_fault_summary(robot, args.fault)})")
     return 0
 
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 
 from jtfdi.cli import main
@@ -10,7 +12,8 @@ from jtfdi.cli import main
 def test_info_wrist(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["info", "wrist3"]) == 0
     out = capsys.readouterr().out
-    assert "joint2" in out and "f(q2)" in out and "lam_lo" in out and "0.000382" in out
+    # 0-based: T's entry (2, 0) depends on the middle joint, index 1 (the paper's q_2).
+    assert "joint2" in out and "f(q1)" in out and "lam_lo" in out and "0.000382" in out
 
 
 def test_info_urdf_with_rotor_options(capsys: pytest.CaptureFixture[str]) -> None:
@@ -151,3 +154,41 @@ def test_simulate_reports_progress() -> None:
     seen: list[float] = []
     jtfdi.simulate(jtfdi.load("wrist3"), 0.5, 1e-3, progress=seen.append)
     assert seen[0] == 0.0 and seen[-1] == 1.0 and seen == sorted(seen) and len(seen) >= 50
+
+
+def test_info_states_the_0_based_convention(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["info", "panda", "--no-bounds"]) == 0
+    out = capsys.readouterr().out
+    assert "joints by 0-based index" in out
+    # The Panda's joints are panda_joint1 .. panda_joint7: row k names panda_joint{k + 1}.
+    for k in range(7):
+        assert re.search(rf"^\s+{k} panda_joint{k + 1}\s", out, flags=re.M)
+    assert "f(q1,q2,q3,q4,q5)" in out and "q7" not in out
+
+
+def test_diagnose_names_every_joint_by_index_and_name(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A revised isolation (the double pendulum of tests/detection/test_isolation.py: joint 1
+    crosses first, joint 0 takes the episode): each joint the output names is `joint k (name)`."""
+    import jtfdi
+
+    urdf = jtfdi.example_robot_data_dir() / "double_pendulum_description/urdf/double_pendulum.urdf"
+    rotor = ["--rotor-inertia", "1e-3", "--gear-ratio", "1"]
+    opts = ["--k", "10", "--L", "10", "--thresholds", "paper"]
+    with pytest.warns(jtfdi.ModelWarning):
+        robot = jtfdi.from_urdf(urdf, rotor_inertia=1e-3, gear_ratio=1)
+    md = jtfdi.Detector(
+        robot, k=10.0, L=10.0, thresholds="paper", noise_bound=1e-4, sample_period=1e-3
+    ).constants.min_detectable
+    log = tmp_path / "dp.npz"
+    fault = f"0:{float(md[0])!r}@2.0"
+    argv = ["simulate", "--robot", str(urdf), *rotor, "--fault", fault, "--noise", "1e-4", "--duration", "4"]
+    with pytest.warns(jtfdi.ModelWarning):
+        assert main([*argv, "--seed", "3", "--out", str(log)]) == 0
+        assert main(["diagnose", str(log), "--robot", str(urdf), *rotor, *opts]) == 0
+    out = capsys.readouterr().out
+    names = {0: "joint1", 1: "joint2"}
+    assert "fault on joint 1 (joint2)" in out and "fault on joint 0 (joint1)" in out
+    assert "revises joint 1 (joint2)" in out
+    assert "isolated to joint 0 (joint1): joint 1 (joint2) crossed first" in out
+    mentions = re.findall(r"\bjoint (\d+)( \((\w+)\))?", out)
+    assert mentions and all(name == names[int(k)] for k, _, name in mentions)

@@ -177,6 +177,7 @@ def reproduce(out: str | Path = "jtfdi-out", settings: ExampleSettings | None = 
     Returns:
         One summary per run.
     """
+    from ..views.labels import joint_label
     from ..views.plots import close
 
     s = settings or ExampleSettings()
@@ -187,8 +188,8 @@ def reproduce(out: str | Path = "jtfdi-out", settings: ExampleSettings | None = 
     for summary, d in results:
         j = summary.faulty_joint
         title = (
-            f"Detection and isolation of f{j + 1} ({robot.joint_names[j]}), step {s.amplitude:g} N m "
-            f"at t = {s.t_fault:g} s"
+            f"Detection and isolation of a fault on {joint_label(j, robot.joint_names[j])}: "
+            f"step f_{j} = {s.amplitude:g} N m at t = {s.t_fault:g} s"
             if j is not None
             else "Fault-free run"
         )

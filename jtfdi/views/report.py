@@ -20,7 +20,9 @@ def T_pattern(robot: Robot, *, samples: int = 16, seed: int = 0, tol: float = 1e
         tol: change below which an entry counts as unchanged.
 
     Returns:
-        (n, n) table of strings: `"0"`, `"1"`, a constant value, or `"f(q2,q3)"`.
+        (n, n) table of strings: `"0"`, `"1"`, a constant value, or `"f(q1,q2)"`, which
+        lists the joints the entry depends on by their 0-based index (`q1` is joint 1, the
+        second joint, as in `robot.joint_names[1]`).
     """
     n = robot.n
     rng = np.random.default_rng(seed)
@@ -39,7 +41,7 @@ def T_pattern(robot: Robot, *, samples: int = 16, seed: int = 0, tol: float = 1e
         for j in range(n):
             ms = np.flatnonzero(deps[i, j])
             if ms.size:
-                row.append("f(" + ",".join(f"q{m + 1}" for m in ms) + ")")
+                row.append("f(" + ",".join(f"q{m}" for m in ms) + ")")
             else:
                 val = T0[i, j]
                 row.append("0" if abs(val) < tol else "1" if abs(val - 1) < tol else f"{val:.4g}")
@@ -72,11 +74,17 @@ def info_text(robot: Robot, *, bounds: bool = True) -> str:
             f"  {k:>2} {name:<22} {kind:<10} {axis:<24} {lim:<18} "
             f"{robot.rotor_inertia[k]:>11.3g} {robot.gear_ratio[k]:>7.4g} {robot.J[k]:>10.4g}  {src}"
         )
-    lines += ["", "  T(q) pattern (row i, column j; f(...) lists the joints an entry depends on):"]
+    lines += [
+        "",
+        "  T(q) pattern (row i, column j; joints by 0-based index, as in # above; "
+        "f(q1,q2) depends on joints 1 and 2):",
+    ]
     table = T_pattern(robot)
     width = max(len(c) for row in table for c in row)
-    for row in table:
-        lines.append("    [" + "  ".join(c.rjust(width) for c in row) + "]")
+    index = len(str(robot.n - 1))
+    lines.append("    " + " " * (index + 2) + "  ".join(str(j).rjust(width) for j in range(robot.n)))
+    for i, row in enumerate(table):
+        lines.append(f"    {i:>{index}} [" + "  ".join(c.rjust(width) for c in row) + "]")
     const = all(c in ("0", "1") or not c.startswith("f(") for row in table for c in row)
     lines.append(f"  T is {'constant (the rotor model is LTI)' if const else 'configuration dependent'}")
     if bounds:
