@@ -50,11 +50,13 @@ W_OBSERVER = 6
 EV_ROWS = 9
 W_EVENTS = W_OBSERVER
 W_PREV = W_OBSERVER + EV_ROWS
-W_BLOCKS = W_OBSERVER + 2 * EV_ROWS
+#: The state of the input-jump bound (thresholds.JumpBound): P, S and Q.
+W_JUMP = W_OBSERVER + 2 * EV_ROWS
+W_BLOCKS = W_JUMP + 3
 S_TPREV, S_T0, S_HASA, S_CHAIN, S_NEWCHAIN, S_HASU = range(6)
 #: Offsets of the scalars at the head of `kc`.
-K_K, K_K2, K_H, K_LAST, K_HOLD, K_CAL, K_FRIC = range(7)
-K_HEAD = 7
+K_K, K_K2, K_H, K_LAST, K_HOLD, K_CAL, K_FRIC, K_JMP = range(8)
+K_HEAD = 8
 #: Per-joint blocks of `kc` after the head.
 (
     K_INVN,
@@ -74,8 +76,12 @@ K_HEAD = 7
     K_FSTRIB,
     K_FVS,
     K_FEPS,
-) = range(17)
-K_BLOCKS = 17
+    K_KROW,
+    K_LROW,
+    K_JENV,
+    K_JCAP,
+) = range(21)
+K_BLOCKS = 21  # then the (n, n) coupling bound A of the jump bound, then the axis chain
 
 
 def workspace(n: int) -> np.ndarray:
@@ -102,16 +108,19 @@ def constants(
     scale: np.ndarray | None = None,
     friction: Any = None,
     friction_measured: bool = False,
+    jump: Any = None,
 ) -> np.ndarray:
     """Pack the constants of the kernel (see the module docstring); `chain` is (n, 3, 10).
 
     `level` (n,) and `scale` (n, 3) are a calibration's (`Calibration.level`, `.scale`);
     `friction` a `FrictionModel`, evaluated at the measured velocity (the kernel's `qf`)
-    or at the clipped estimate.
+    or at the clipped estimate; `jump` a `thresholds.JumpBound` (its `A`, `k_row`, `L`),
+    None for none.
     """
     cal = level is not None and scale is not None
     fric = 0.0 if friction is None else (2.0 if friction_measured else 1.0)
-    head = np.array([k, k * k, grid, float(last), hold, 1.0 if cal else 0.0, fric])
+    jmp = 0.0 if jump is None else 1.0
+    head = np.array([k, k * k, grid, float(last), hold, 1.0 if cal else 0.0, fric, jmp])
     lv = np.zeros(n) if level is None else np.asarray(level, dtype=float)
     sc = np.zeros((n, 3)) if scale is None else np.asarray(scale, dtype=float)
     zero, one = np.zeros(n), np.ones(n)
@@ -126,9 +135,15 @@ def constants(
             friction.stribeck_velocity,
             friction.smoothing_velocity,
         ]
-    per_joint = [inv_N, Jinv, vmax, settled, gain, limit, settle, lv, sc[:, 0], sc[:, 1], sc[:, 2], *fr]
+    if jump is None:
+        jr, jl, je, jc, jA = one, one, zero, zero, np.zeros((n, n))
+    else:
+        jr, jl, je, jc = jump.k_row, jump.L, jump.envelope, np.minimum(jump.cap, 1e300)
+        jA = np.asarray(jump.A, dtype=float)
+    per_joint = [inv_N, Jinv, vmax, settled, gain, limit, settle, lv, sc[:, 0], sc[:, 1], sc[:, 2]]
+    per_joint += [*fr, jr, jl, je, jc]
     blocks = np.concatenate(per_joint)
-    return np.concatenate([head, blocks, np.ascontiguousarray(chain, dtype=float).ravel()])
+    return np.concatenate([head, blocks, jA.ravel(), np.ascontiguousarray(chain, dtype=float).ravel()])
 
 
 def step(
@@ -175,7 +190,12 @@ def step(
     fvs = kc[base + K_FVS * n : base + (K_FVS + 1) * n]
     feps = kc[base + K_FEPS * n : base + (K_FEPS + 1) * n]
     fric = kc[K_FRIC]
-    chain = kc[base + K_BLOCKS * n :]
+    krow = kc[base + K_KROW * n : base + (K_KROW + 1) * n]
+    lrow = kc[base + K_LROW * n : base + (K_LROW + 1) * n]
+    jenv = kc[base + K_JENV * n : base + (K_JENV + 1) * n]
+    jcap = kc[base + K_JCAP * n : base + (K_JCAP + 1) * n]
+    jA = kc[base + K_BLOCKS * n : base + K_BLOCKS * n + n * n]
+    chain = kc[base + K_BLOCKS * n + n * n :]
     w = ws[0:n]
     qh = ws[n : 2 * n]
     v = ws[2 * n : 3 * n]
@@ -183,7 +203,10 @@ def step(
     q_prev = ws[4 * n : 5 * n]
     u_prev = ws[5 * n : 6 * n]
     ev = ws[W_EVENTS * n : W_PREV * n]  # (9, n) rows of EventTracker.state, flattened
-    ev_prev = ws[W_PREV * n : W_BLOCKS * n]  # the same, of the episode a new one ends
+    ev_prev = ws[W_PREV * n : W_JUMP * n]  # the same, of the episode a new one ends
+    jP = ws[W_JUMP * n : (W_JUMP + 1) * n]
+    jS = ws[(W_JUMP + 1) * n : (W_JUMP + 2) * n]
+    jQ = ws[(W_JUMP + 2) * n : (W_JUMP + 3) * n]
     sc = W_BLOCKS * n
     t_prev = ws[sc + S_TPREV]
     has_a = ws[sc + S_HASA]
@@ -304,6 +327,21 @@ def step(
         dt_u = t - t_prev
         ws[sc + S_TPREV] = t
 
+    # Input jumps inside the sample: their first-order-hold error (thresholds.JumpBound).
+    if kc[K_JMP] != 0.0 and dt_u > 0.0 and ws[sc + S_HASU] != 0.0:
+        for i in range(n):
+            excess = min(max(abs(ui[i] - u_prev[i]) - jenv[i], 0.0), jcap[i])
+            jP[i] = math.exp(-krow[i] * dt_u) * jP[i] + 0.5 * dt_u * excess
+        for i in range(n):
+            si = jP[i]
+            for m in range(i):
+                si += jA[i * n + m] * out[3 * n + m]  # out[3n..] holds the new S until the thresholds
+            out[3 * n + i] = si
+        for i in range(n):
+            eL = math.exp(-lrow[i] * dt_u)
+            jQ[i] = eL * jQ[i] + (1.0 - eL) / lrow[i] * max(out[3 * n + i], jS[i])
+            jS[i] = out[3 * n + i]
+
     # Threshold l_i(tau): the tabulated cascade bound, settled past the table (CascadeSchedule).
     tau = t - ws[sc + S_T0]
     xs = tau / kc[K_H]
@@ -322,6 +360,9 @@ def step(
             jj = int(math.floor(xs))  # noqa: RUF046 (numba's floor of a float)
             for i in range(n):
                 out[g + i] = max(table[jj, i], table[jj + 1, i])
+    if kc[K_JMP] != 0.0:
+        for i in range(n):
+            out[g + i] += jQ[i]
     if kc[K_CAL] != 0.0:
         # Calibrated: x_i sigma_i(||v||^2, ||du/dt||^2) plus the start-up part of the guaranteed bound.
         speed2 = 0.0
@@ -342,6 +383,8 @@ def step(
                     jj = int(math.floor(xs))  # noqa: RUF046 (numba's floor of a float)
                     start = max(table[jj, n + i], table[jj + 1, n + i])
             out[2 * n + i] = level[i] * math.sqrt(sa[i] + sb[i] * speed2 + scc[i] * rate2) + start
+            if kc[K_JMP] != 0.0:
+                out[2 * n + i] += jQ[i]
     else:
         for i in range(n):
             out[2 * n + i] = out[g + i]

@@ -378,7 +378,7 @@ def calibrate(
     n = robot.n
     notes: list[str] = []
     model, where = _friction(
-        robot, logs, exclude, friction, friction_velocity, identify_options, period, notes
+        robot, logs, exclude, friction, friction_velocity, identify_options, period, notes, options.get("k")
     )
     if model is not None:
         options.update(friction=model, friction_velocity=where)
@@ -542,6 +542,7 @@ def _friction(
     identify_options: Mapping[str, Any] | None,
     period: float,
     notes: list[str],
+    k: float | None = None,
 ) -> tuple[Any, str | None]:
     """The friction model `calibrate` compensates, and where the detector evaluates it."""
     from .design import MAX_K_DT
@@ -577,8 +578,8 @@ def _friction(
         )
     if where == "estimated":
         # At the estimated velocity the model's slope feeds back Lip/J (CascadeConstants.friction_gain);
-        # design needs k >= 2 max Lip/J within its sampling limit.
-        k_max = MAX_K_DT / period
+        # design needs k >= 2 max Lip/J within its sampling limit (or below the given k).
+        k_max = MAX_K_DT / period if k is None else float(k)
         start = float(np.max(model.smoothing_velocity))
         for _ in range(16):
             bad = 2.0 * model.lipschitz / robot.J >= k_max

@@ -305,14 +305,15 @@ def diagnose(
         else:
             qt, v, iters = result
             iterations = max(iterations, iters)
-            gthr = det.threshold_schedule(t[seg])
+            jump = det.jump_part(t[seg], U)  # input jumps inside a sample (`JumpBound`)
+            gthr = det.threshold_schedule(t[seg]) + jump
             thr = gthr
             cal = det.calibration
             if cal is not None:
                 # As `Detector.update`: x_i sigma_i(||v||^2, ||du/dt||^2) + the start-up part.
                 rate2 = np.zeros(b - a)
                 rate2[1:] = np.sum((np.diff(U, axis=0) / np.diff(t[seg])[:, None]) ** 2, axis=1)
-                thr = cal.threshold(np.sum(v**2, axis=1), rate2) + det.startup_part(t[seg] - t[a])
+                thr = cal.threshold(np.sum(v**2, axis=1), rate2) + det.startup_part(t[seg] - t[a]) + jump
         q_tilde[seg], V[seg], threshold[seg], guaranteed[seg] = qt, v, thr, gthr
     c = det.constants
     if not det.monitored.all():

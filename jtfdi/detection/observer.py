@@ -45,7 +45,7 @@ from .calibration import Calibration, CalibrationError
 from .design import Design, design
 from .events import Episode, EventTracker, FaultEvent, signature
 from .friction import FrictionModel
-from .thresholds import MonitoredSchedule, constants_for_period
+from .thresholds import JumpBound, MonitoredSchedule, constants_for_period
 
 VELOCITY_MODES = (None, "measured")
 #: Guaranteed thresholds a detector can use (`jtfdi.detection.thresholds`).
@@ -460,9 +460,12 @@ class Detector:
         self._step: Any = _kernel.compiled_step() if self.kernel == "numba" else None
         self._fm = np.zeros((n, 2, 6))
         self._cache: dict[tuple, Any] = {}
+        first = self.constants_for(self._period)
+        limit = np.asarray(robot.model.effortLimit, dtype=float)[:n] if robot.model.nv == n else None
+        self._jump = JumpBound(first, limit) if first.kind == "cascade" else None
         self._schedule: Any = None
         self._in_force: Any = None
-        self._use(self.constants_for(self._period))
+        self._use(first)
         self._t0: float | None = None
         self.reset_pending = True
 
@@ -568,6 +571,7 @@ class Detector:
                 scale=None if self.calibration is None else self.calibration.scale,
                 friction=self.friction,
                 friction_measured=self._fric_measured,
+                jump=self._jump,
             )
             table = sched.table
             if self.calibration is not None:
@@ -615,10 +619,12 @@ class Detector:
         return GAP_PERIODS * self._period if self._period else math.inf
 
     def threshold_schedule(self, t: np.ndarray) -> np.ndarray:
-        """(T, n) thresholds `update` gives at sample times `t` (T,) after a reset at `t[0]`.
+        """(T, n) time part of the thresholds `update` gives at sample times `t` (T,) after a reset at `t[0]`.
 
-        Without a sample period the first step of `t` is taken as the nominal one, as
-        `update` does. The detector's state is not changed. No gap may lie inside `t`.
+        `update` adds the bound of the input jumps it sees (`JumpBound`, from the data;
+        cascade thresholds only). Without a sample period the first step of `t` is taken
+        as the nominal one, as `update` does. The detector's state is not changed. No gap
+        may lie inside `t`.
 
         Args:
             t: (T,) strictly increasing sample times [s].
@@ -631,6 +637,21 @@ class Detector:
         s0 = self._s0 if self._t0 is not None else None
         c = self.constants_for(period, s0)
         return c.schedule(t - t[0], measured=self.velocity == "measured") + self._unmonitored
+
+    def jump_part(self, t: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """(T, n) the part of the thresholds `update` adds for input jumps (`JumpBound`).
+
+        For a regularly sampled segment from a reset at `t[0]` with inputs
+        `U = J^-1 (tau_m - tau_J)` (T, n) paired as `update` pairs them; zero with the
+        paper's thresholds. Of `s` with measured velocity, else of `q_tilde`. The
+        detector's state is not changed.
+        """
+        t = np.asarray(t, dtype=float)
+        U = np.asarray(U, dtype=float)
+        if self._jump is None or t.size < 2:
+            return np.zeros(U.shape)
+        S, Q = JumpBound(self.constants, self._jump.cap_limit).batch(U, float((t[-1] - t[0]) / (t.size - 1)))
+        return S if self.velocity == "measured" else Q
 
     # -------------------------------------------------------------------- state
     def reset(self, t0: float, q0: np.ndarray, v0: np.ndarray | None = None) -> None:
@@ -668,6 +689,8 @@ class Detector:
         self._has_a = False
         self._tau_prev: np.ndarray | None = None  # the previous command, for torque_timing="before"
         self._u_prev: np.ndarray | None = None  # the previous input, for the calibrated torque rate
+        if self._jump is not None:
+            self._jump.reset()
         if self.thresholds == "cascade":
             s0: float | np.ndarray = self.alpha + np.abs(v0)
         else:
@@ -680,6 +703,7 @@ class Detector:
         ws[3 * n : 4 * n] = 0.0
         ws[4 * n : 5 * n] = q0
         ws[5 * n : 6 * n] = 0.0
+        ws[_kernel.W_JUMP * n : _kernel.W_BLOCKS * n] = 0.0
         sc = self._sc
         ws[sc + _kernel.S_TPREV] = t0
         ws[sc + _kernel.S_T0] = t0
@@ -868,7 +892,7 @@ class Detector:
         if code >= 0:
             events = self._events
             if self._ws[self._sc + _kernel.S_NEWCHAIN]:
-                prev = self._ws[_kernel.W_PREV * n : _kernel.W_BLOCKS * n]
+                prev = self._ws[_kernel.W_PREV * n : _kernel.W_JUMP * n]
                 events.archive(prev.reshape(_kernel.EV_ROWS, n))
             events.place(code, t)
             new = (events.event(code),)
@@ -901,6 +925,12 @@ class Detector:
         thr: float | np.ndarray
         schedule = self._schedule
         cal = self.calibration
+        jump = self._jump
+        if jump is not None and u is not None:
+            # Input jumps inside a sample (`JumpBound`): their first-order-hold error, bounded from the data.
+            j_S, j_Q = jump.step(u, dt)
+        else:
+            j_S = j_Q = self._zeros
         if cal is not None:
             # Calibrated threshold (calibration.py): x_i sigma_i(||v||^2, ||du/dt||^2) plus the
             # start-up part of the guaranteed bound; the guaranteed one runs beside it.
@@ -908,8 +938,8 @@ class Detector:
                 0.0 if dt == 0.0 or self._u_prev is None else float(np.sum(((u - self._u_prev) / dt) ** 2))
             )
             self._u_prev = u
-            guaranteed = schedule.residual(tau)
-            threshold = cal.threshold(float(v @ v), rate2) + self._startup(tau) + self._unmonitored
+            guaranteed = schedule.residual(tau) + j_Q
+            threshold = cal.threshold(float(v @ v), rate2) + self._startup(tau) + self._unmonitored + j_Q
             level = np.abs(q_tilde)
             h = level > threshold
             h_g = level > guaranteed
@@ -925,7 +955,7 @@ class Detector:
         if self.velocity == "measured":
             assert qd is not None
             s = qd - v
-            thr = schedule.velocity(tau)
+            thr = schedule.velocity(tau) + j_S
             threshold = self._ones * thr
             level = np.abs(s)
         elif schedule.uniform:
@@ -934,7 +964,7 @@ class Detector:
             threshold = self._ones * thr
             level = np.abs(q_tilde)
         else:
-            thr = threshold = schedule.residual(tau)
+            thr = threshold = schedule.residual(tau) + j_Q
             level = np.abs(q_tilde)
         # Strict inequality: at the reset l(0) = 0 = |q_tilde(0)|, which eq. (28)'s ">=" would flag.
         h = level > thr

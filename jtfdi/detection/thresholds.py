@@ -885,3 +885,94 @@ class MonitoredSchedule:
     def velocity_peak(self) -> np.ndarray:
         """(n,) largest bound of |s_i|, inf on unmonitored joints [rad/s]."""
         return self._s.velocity_peak + self._inf
+
+
+class JumpBound:
+    """The observer error that a jump of its input inside a sample brings, bounded from the data.
+
+    The observer integrates its input `u = J^-1 (tau_m - tau_J)` as linear between
+    samples (first-order hold). Where the input jumps inside a sample (a fault that
+    starts, a contact, a command step) the hold errs: the integrated error over that
+    sample is at most `|u_i[k] - u_i[k-1]| dt / 2` in row i of `d/dt(T s)`; of that
+    jump, `2 c_n,i / J_i` may be the measurement noise, which `c_n` already bounds (its
+    hold stays within the bound), so only the excess counts. The
+    continuous theory and `c_d` (which assumes smooth motion) do not cover it: on the
+    wrist, a step on joint 2 makes joint 0's `tau_J` jump by 0.4 times the fault and,
+    with measured velocity, `|s_0|` cross its threshold for three samples, which
+    isolated the wrong joint. This bound follows the cascade of the error dynamics
+    from the measured jumps: per row `P_i` decays at the row's rate `k - Lip_i/J_i`
+    and takes each jump's `|du_i| dt / 2`, `S_i = P_i + sum_{l<i} |T_il| S_l`, and
+    `Q_i` filters `S_i` at rate `L_i` (the larger of its two sample values over each
+    step, as `CascadeSchedule`). It is added to the thresholds; for smooth motion it
+    is zero unless the input jumps beyond its noise.
+
+    A jump beyond what any torque within the joints' limits can make (`2 tau_max,i / J_i`,
+    e.g. a sensor glitch of 1e8 N m) counts only up to that: it cannot be a real input,
+    and the residual it drives stays visible.
+
+    Args:
+        constants: the cascade constants (their `A`, `k`, `friction_gain` and `L`).
+        torque_limit: (n,) largest joint torque [N m] (the URDF's effort limits); None,
+            0 or inf on a joint: no cap there.
+    """
+
+    def __init__(self, constants: CascadeConstants, torque_limit: np.ndarray | None = None) -> None:
+        self.A = np.tril(np.asarray(constants.A, dtype=float), -1)
+        self.k_row = constants.k - np.asarray(constants.friction_gain, dtype=float)
+        self.L = np.asarray(constants.L, dtype=float)
+        n = self.L.size
+        c_n = np.broadcast_to(np.asarray(constants.noise_bound, dtype=float), (n,))
+        self.envelope = 2.0 * c_n / constants.J
+        lim = np.full(n, math.inf) if torque_limit is None else np.asarray(torque_limit, dtype=float)
+        lim = np.where(np.isfinite(lim) & (lim > 0), lim, math.inf)
+        self.cap_limit = lim
+        self.cap = np.maximum(2.0 * lim / constants.J - self.envelope, 0.0)
+        self.P = np.zeros(n)
+        self.S = np.zeros(n)
+        self.Q = np.zeros(n)
+        self.u_prev: np.ndarray | None = None
+
+    def reset(self) -> None:
+        """Forget the input and the bound (the observer restarted)."""
+        self.P[...] = 0.0
+        self.S[...] = 0.0
+        self.Q[...] = 0.0
+        self.u_prev = None
+
+    def step(self, u: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Take the input `u` (n,) of a sample `dt` after the previous one; return (S, Q) [rad/s, rad]."""
+        if self.u_prev is not None and dt > 0.0:
+            n = self.L.size
+            self.P *= np.exp(-self.k_row * dt)
+            excess = np.minimum(np.maximum(np.abs(u - self.u_prev) - self.envelope, 0.0), self.cap)
+            self.P += 0.5 * dt * excess
+            S = self.P.copy()
+            for i in range(1, n):
+                S[i] += self.A[i, :i] @ S[:i]
+            eL = np.exp(-self.L * dt)
+            self.Q *= eL
+            self.Q += (1.0 - eL) / self.L * np.maximum(S, self.S)
+            self.S = S
+        self.u_prev = np.array(u, dtype=float)
+        return self.S, self.Q
+
+    def batch(self, U: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """(S, Q), each (T, n), of a regularly sampled input `U` (T, n) from a reset, as `step` gives."""
+        from scipy.signal import lfilter
+
+        T, n = U.shape
+        d = np.zeros((T, n))
+        d[1:] = 0.5 * dt * np.minimum(np.maximum(np.abs(np.diff(U, axis=0)) - self.envelope, 0.0), self.cap)
+        P = np.empty((T, n))
+        for i in range(n):
+            P[:, i] = lfilter([1.0], [1.0, -math.exp(-float(self.k_row[i]) * dt)], d[:, i])
+        S = P.copy()
+        for i in range(1, n):
+            S[:, i] += S[:, :i] @ self.A[i, :i]
+        hi = np.vstack([S[:1], np.maximum(S[1:], S[:-1])])
+        hi[0] = 0.0
+        Q = np.empty((T, n))
+        for i in range(n):
+            eL = math.exp(-float(self.L[i]) * dt)
+            Q[:, i] = lfilter([(1.0 - eL) / float(self.L[i])], [1.0, -eL], hi[:, i])
+        return S, Q

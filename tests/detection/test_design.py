@@ -90,13 +90,22 @@ def test_diagnose_reads_the_declared_noise_and_warns_without_it(robot) -> None:
         jtfdi.diagnose(r, gauss)
 
 
-def test_undeclared_noise_makes_false_alarms_declared_noise_does_not(robot) -> None:
-    """Issue: Baxter-like case; with 0.05 N m noise in the log and no bound, zero noise is assumed."""
+def test_undeclared_noise_is_warned_about_and_shows_as_input_jumps(robot) -> None:
+    """Issue: Baxter-like case; with 0.05 N m noise in the log and no bound, zero noise is assumed.
+
+    Before the input-jump bound (`JumpBound`) this false-alarmed. With it, every change of the
+    input beyond the declared noise envelope (none here) counts as a possible jump inside a
+    sample, so the undeclared noise raises the thresholds it would have crossed (1.7x to 4.2x
+    their time part on this run), and no false alarm. The warning stays: the thresholds are then set by the
+    data's noise, not by a bound the user stated."""
     r = robot("ur5")
     log = jtfdi.simulate(r, 2.0, 1e-3, noise=jtfdi.Noise(torque_bound=0.05), seed=7)
     assert not jtfdi.diagnose(r, log).events
-    with pytest.warns(jtfdi.ModelWarning):
-        assert jtfdi.diagnose(r, dataclasses.replace(log, metadata={})).events
+    with pytest.warns(jtfdi.ModelWarning, match=r"no noise bound declared"):
+        quiet = jtfdi.diagnose(r, dataclasses.replace(log, metadata={}))
+    assert not quiet.events
+    time_part = jtfdi.Detector(r, noise_bound=0.0, sample_period=1e-3).threshold_schedule(log.t)
+    assert np.all(np.median(quiet.threshold[500:] / time_part[500:], axis=0) > 1.5)
 
 
 def test_cli_design_and_info_print_the_gains(capsys: pytest.CaptureFixture[str]) -> None:
