@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
+import signal
 import warnings
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from functools import cache
 
 import pytest
@@ -54,3 +56,31 @@ def arm(request: pytest.FixtureRequest) -> jtfdi.Robot:
 @pytest.fixture
 def wrist() -> jtfdi.Robot:
     return load_robot("wrist3")
+
+
+class DeadlineError(Exception):
+    """A call ran past the deadline of `within`."""
+
+
+@pytest.fixture(scope="session")
+def within() -> Callable[[float], contextlib.AbstractContextManager[None]]:
+    """`with within(seconds): call()` fails the test if `call` runs longer (SIGALRM, main thread).
+
+    The alarm interrupts a Python loop between bytecodes, so a call that would hang
+    (a loop in a URDF walked forever) is stopped and reported instead of stalling the suite.
+    """
+
+    @contextlib.contextmanager
+    def deadline(seconds: float) -> Iterator[None]:
+        def expire(signum: int, frame: object) -> None:
+            raise DeadlineError(f"still running after {seconds} s")
+
+        previous = signal.signal(signal.SIGALRM, expire)
+        signal.setitimer(signal.ITIMER_REAL, seconds)
+        try:
+            yield
+        finally:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous)
+
+    return deadline
