@@ -18,6 +18,7 @@ from ..exceptions import InputError, ModelWarning, RobotModelError
 from . import rotors as _rotors
 from .bounds import Bounds, workspace_bounds
 from .kinematics import AxisChain, Kinematics
+from .plausibility import check_chain_axes, check_inertials
 from .urdf import UrdfTree, read_urdf
 
 SUPPORTED = ("revolute", "continuous")
@@ -350,8 +351,11 @@ def from_urdf(
 
     Raises:
         RobotFileError: the URDF or SRDF does not exist.
-        RobotModelError: malformed XML, tree without `tip`, unknown link or joint,
-            prismatic or floating joint on the chain.
+        RobotModelError: malformed XML, not one tree (loops, two parents, duplicated
+            names), tree without `tip`, unknown link or joint, prismatic or floating joint
+            on the chain, a zero axis on the chain, a moving link's mass or inertia no
+            body has (negative, above `plausibility.MAX_LINK_MASS`, not positive
+            semi-definite; see `jtfdi.model.plausibility`).
         RotorDataError: rotor data missing, of wrong length, or not physical.
     """
     path = Path(path)
@@ -380,6 +384,8 @@ def from_urdf(
     if not chain:
         raise RobotModelError(f"no revolute joint between '{base}' and '{tip}' in {path.name}")
     names = [j.name for j in chain]
+    check_chain_axes(tree, names)
+    check_inertials(tree, tree.subtree(chain[0].child))
 
     xml = _pinocchio_xml(path, tree)
     try:

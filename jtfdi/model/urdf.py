@@ -137,6 +137,19 @@ class UrdfTree:
         """Joints whose parent is `link`, in file order."""
         return [j for j in self.joints.values() if j.parent == link]
 
+    def subtree(self, link: str) -> list[str]:
+        """`link` and every link below it, parents before children."""
+        below: dict[str, list[str]] = {}
+        for j in self.joints.values():
+            below.setdefault(j.parent, []).append(j.child)
+        out, seen = [link], {link}
+        for current in out:  # grows while it is walked: breadth first
+            for child in below.get(current, ()):
+                if child not in seen:
+                    seen.add(child)
+                    out.append(child)
+        return out
+
     def leaves(self) -> list[str]:
         """Links without children, in file order."""
         parents = {j.parent for j in self.joints.values()}
