@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import threading
 import warnings
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
@@ -48,11 +49,28 @@ class Robot:
     are always (n,) angles [rad], also for continuous joints, which Pinocchio
     stores as (cos, sin).
 
+    Threads: a `Robot` may be shared by threads (a `ThreadPoolExecutor`, Dask's
+    threaded workers). `T`, `Tdot`, `T_and_Tdot`, `axes` and `configuration` run
+    in `kinematics`, which is per thread (each thread gets its own Pinocchio
+    Data on first use); `axes_batch` and `bounds` share only read-only data, and
+    `bounds()` computes a cached value once, whichever thread asks first. What
+    may not be shared: `data` (one Pinocchio Data for the caller's own Pinocchio
+    calls), a `Kinematics` from `new_kinematics()`, and the objects built on a
+    robot that keep state (a `Detector`, a `Plant`'s Data, a `Viewer`): give
+    each thread its own. A Robot pickles (for process pools) without its Data.
+
+    Memory: a Pinocchio Data holds four (n, n, n) tensors (second-order
+    derivatives), about 270 MB at n = 200, so the Data are made on first use
+    only: a Robot that is not asked for kinematics holds none.
+
     Attributes:
         name: robot name.
         n: number of joints of the chain.
         joint_names: (n,) chain joint names, base first.
         model: the Pinocchio model of the chain (off-chain joints locked, fixed joints merged).
+        data: a Pinocchio Data of `model` for the caller's own calls, made on first use
+            (one for every thread: not safe to share).
+        kinematics: this thread's `Kinematics` of the chain (made on first use in each thread).
         rotor: the rotor data and their sources.
         limits: joint limits.
         urdf_path: the URDF file the model came from.
@@ -82,7 +100,6 @@ class Robot:
     ) -> None:
         self.name = name
         self.model = model
-        self.data = model.createData()
         self.joint_names = tuple(joint_names)
         self.n = len(self.joint_names)
         self.rotor = rotor
@@ -97,8 +114,7 @@ class Robot:
         self._q_reference = q_reference
         self.continuous = np.asarray(continuous, dtype=bool)
         self._idx_q = np.array([model.joints[i].idx_q for i in range(1, model.njoints)])
-        # T and Tdot run their kinematics in a Data of their own, read through cached views.
-        self.kinematics = self.new_kinematics()
+        self._threads_init()
         lower = np.where(self.continuous, -np.inf, model.lowerPositionLimit[self._idx_q])
         upper = np.where(self.continuous, np.inf, model.upperPositionLimit[self._idx_q])
         empty = ~self.continuous & ~(upper > lower)
@@ -121,6 +137,36 @@ class Robot:
         self.limits = JointLimits(lower=lower, upper=upper, velocity=vel, effort=eff)
         self._bounds_cache: dict[tuple, Bounds] = {}
 
+    def _threads_init(self) -> None:
+        # T and Tdot run their kinematics in a Data of each thread's own, read through cached views.
+        self._local = threading.local()
+        self._bounds_lock = threading.Lock()
+
+    def __getstate__(self) -> dict:
+        # Pickled without the per-thread state and the lazily made Data (rebuilt on first use).
+        state = self.__dict__.copy()
+        for key in ("_local", "_bounds_lock", "data"):
+            state.pop(key, None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._threads_init()
+
+    @property
+    def kinematics(self) -> Kinematics:
+        """This thread's `Kinematics` (its own Pinocchio Data), made on its first use in the thread."""
+        try:
+            return self._local.kinematics
+        except AttributeError:
+            kin = self._local.kinematics = self.new_kinematics()
+            return kin
+
+    @cached_property
+    def data(self) -> pin.Data:
+        """A Pinocchio Data of `model` for the caller's own Pinocchio calls (one, shared by threads)."""
+        return self.model.createData()
+
     # ------------------------------------------------------------------ data
     @property
     def rotor_inertia(self) -> np.ndarray:
@@ -142,7 +188,7 @@ class Robot:
 
     # ------------------------------------------------------------ configuration
     def new_kinematics(self) -> Kinematics:
-        """A `Kinematics` of this chain with a Pinocchio Data of its own (one per thread)."""
+        """A `Kinematics` of this chain with a Pinocchio Data of its own (for one thread)."""
         return Kinematics(self.model, self.rotor.gear_ratio, self.continuous)
 
     def configuration(self, q: np.ndarray) -> np.ndarray:
@@ -155,7 +201,11 @@ class Robot:
             (model.nq,) configuration vector.
         """
         q = check_vector(q, self.n, "q")
-        return self.kinematics.configuration(q)
+        try:  # the hot path: this thread's Kinematics without the property's call
+            kin = self._local.kinematics
+        except AttributeError:
+            kin = self.kinematics
+        return kin.configuration(q)
 
     def angles(self, configuration: np.ndarray) -> np.ndarray:
         """Joint angles `q` (n,) [rad] of a Pinocchio configuration (inverse of `configuration`)."""
@@ -197,7 +247,11 @@ class Robot:
         Returns:
             (3, n) unit axes, column k is `z_k`.
         """
-        return self.kinematics.axes(check_vector(q, self.n, "q")).copy()
+        try:  # the hot path: this thread's Kinematics without the property's call
+            kin = self._local.kinematics
+        except AttributeError:
+            kin = self.kinematics
+        return kin.axes(check_vector(q, self.n, "q")).copy()
 
     def axes_batch(self, Q: np.ndarray) -> np.ndarray:
         """Joint axes `z_k` for many configurations, by vectorised forward kinematics.
@@ -231,7 +285,11 @@ class Robot:
         Returns:
             (n, n) unit lower-triangular matrix.
         """
-        return self.kinematics.T(check_vector(q, self.n, "q"))
+        try:  # the hot path: this thread's Kinematics without the property's call
+            kin = self._local.kinematics
+        except AttributeError:
+            kin = self.kinematics
+        return kin.T(check_vector(q, self.n, "q"))
 
     def Tdot(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
         """Time derivative `Td(q, v)` of `T` along joint velocity `v`, closed form (ERRATA 1).
@@ -247,15 +305,31 @@ class Robot:
         Returns:
             (n, n) strictly lower-triangular matrix [1/s].
         """
-        return self.kinematics.Tdot(check_vector(q, self.n, "q"), check_vector(v, self.n, "v"))
+        try:  # the hot path: this thread's Kinematics without the property's call
+            kin = self._local.kinematics
+        except AttributeError:
+            kin = self.kinematics
+        return kin.Tdot(check_vector(q, self.n, "q"), check_vector(v, self.n, "v"))
 
     def T_and_Tdot(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """`T(q)` and `Td(q, v)` from one kinematics pass (see `T`, `Tdot`)."""
-        return self.kinematics.T_and_Tdot(check_vector(q, self.n, "q"), check_vector(v, self.n, "v"))
+        try:  # the hot path: this thread's Kinematics without the property's call
+            kin = self._local.kinematics
+        except AttributeError:
+            kin = self.kinematics
+        return kin.T_and_Tdot(check_vector(q, self.n, "q"), check_vector(v, self.n, "v"))
 
     # ------------------------------------------------------------------- bounds
-    def bounds(self, *, samples: int = 2048, seed: int = 0, refine: int = 4) -> Bounds:
+    def bounds(
+        self,
+        *,
+        samples: int = 2048,
+        seed: int = 0,
+        refine: int = 4,
+    ) -> Bounds:
         """Workspace constants of ERRATA section 4 over the joint limits (cached).
+
+        Safe to call from several threads: the first computes, the others wait for its value.
 
         Args:
             samples: number of Sobol samples of the joints that matter (q_2..q_{n-1}).
@@ -267,19 +341,23 @@ class Robot:
             `c_prime` [kg m^2] and how they were found.
         """
         key = (samples, seed, refine)
-        if key not in self._bounds_cache:
-            lo, hi = self.sample_range()
-            self._bounds_cache[key] = workspace_bounds(
-                axes=self.axes_batch,
-                J=self.J,
-                N=self.gear_ratio,
-                lower=lo,
-                upper=hi,
-                samples=samples,
-                seed=seed,
-                refine=refine,
-            )
-        return self._bounds_cache[key]
+        cached = self._bounds_cache.get(key)
+        if cached is not None:
+            return cached
+        with self._bounds_lock:
+            if key not in self._bounds_cache:
+                lo, hi = self.sample_range()
+                self._bounds_cache[key] = workspace_bounds(
+                    axes=self.axes_batch,
+                    J=self.J,
+                    N=self.gear_ratio,
+                    lower=lo,
+                    upper=hi,
+                    samples=samples,
+                    seed=seed,
+                    refine=refine,
+                )
+            return self._bounds_cache[key]
 
     # ------------------------------------------------------------ visualisation
     def visual_model(self) -> pin.GeometryModel:
