@@ -1,14 +1,22 @@
-"""Robot model speed: `Robot.T`, `Robot.Tdot` against a plain reference, and their scaling with n.
+"""Robot model speed: `Robot.T`, `Robot.Tdot` against a plain reference, their scaling with n, and bounds().
 
 The reference is what one writes first from ERRATA section 1: validate the
 inputs with numpy, call Pinocchio for a fresh Jacobian (or its time
 variation), and build the matrix with per-call numpy work
 (`np.eye(n) + np.tril(Z.T @ Z, -1) / N[:, None]`). Both are timed in the
 same run, interleaved, and checked equal before timing.
+
+`Robot.bounds()` on `random_chain(n, seed=0)` for n = 10, 20, 30, 50 (one run
+each: a run takes seconds), its fitted cost exponent, beside the direct
+(S, n, n, n) form of c' (`DIRECT_MAX_N` raised, what every n used before
+issue 14) where it is affordable; and the memory a 200-joint Robot holds.
 """
 
 from __future__ import annotations
 
+import gc
+import os
+import time
 import warnings
 from collections.abc import Callable
 from functools import partial
@@ -24,6 +32,8 @@ HERE = Path(__file__).resolve().parent
 ROBOTS = ("wrist3", "ur5", "panda")
 SIZES = (2, 4, 8, 16, 32)
 FIGURE = "scaling_model.png"
+BOUNDS_SIZES = (10, 20, 30, 50)
+BOUNDS_DIRECT = (20,)  # above DIRECT_MAX_N (below, both are the same code); at n = 50 it takes minutes
 
 
 def _check(x: object, n: int) -> np.ndarray:
@@ -218,6 +228,88 @@ def _plot(
     plt.close(fig)
 
 
+def _bounds_time(n: int, samples: int, direct: bool, refine: int = 4) -> tuple[float, float]:
+    """Seconds of one `bounds()` on a fresh `random_chain(n, seed=0)`, and its c'."""
+    import jtfdi.model.bounds as bounds_module
+
+    robot = jtfdi.random_chain(n, seed=0)
+    saved = bounds_module.DIRECT_MAX_N
+    bounds_module.DIRECT_MAX_N = 10**6 if direct else saved
+    try:
+        t0 = time.perf_counter()
+        b = robot.bounds(samples=samples, refine=refine)
+        return time.perf_counter() - t0, b.c_prime
+    finally:
+        bounds_module.DIRECT_MAX_N = saved
+
+
+def bounds_scaling(quick: bool) -> list[dict]:
+    # Quick: the sample alone (no local refinement), small.
+    sizes = BOUNDS_SIZES[:2] if quick else BOUNDS_SIZES
+    samples, refine = (128, 0) if quick else (2048, 4)
+    rows, times = [], []
+    for n in sizes:
+        seconds, c_prime = _bounds_time(n, samples, direct=False, refine=refine)
+        times.append(seconds)
+        row: dict = {
+            "benchmark": f"bounds(): Robot.bounds(samples={samples}, refine={refine}) on "
+            f"random_chain(n, seed=0), one run",
+            "case": f"n={n}",
+            "median_us": seconds * 1e6,
+            "unit": "bounds() call",
+            "note": f"c' = {c_prime:.6g}" + ("; goal n = 30 under 10 s (issue 14)" if n == 30 else ""),
+        }
+        if n in BOUNDS_DIRECT:
+            base, base_c = _bounds_time(n, samples, direct=True, refine=refine)
+            row.update(baseline="direct (S, n, n, n) form of c'", baseline_median_us=base * 1e6)
+            row["note"] += f"; direct form's c' = {base_c:.6g}"
+        rows.append(row)
+    ns = np.array(sizes, dtype=float)
+    p, c = fit_exponent(ns, np.array(times) * 1e6)
+    rows.append(
+        {
+            "benchmark": "bounds(): fitted exponent p of cost ~ c n^p",
+            "case": "Robot.bounds(), n = " + ", ".join(map(str, sizes)),
+            "value": round(p, 3),
+            "note": f"c = {c:.3g} us; goal p <= 3 (issue 14); local p between the last two sizes: "
+            f"{np.log(times[-1] / times[-2]) / np.log(ns[-1] / ns[-2]):.2f}",
+        }
+    )
+    return rows
+
+
+def _rss_mb() -> float:
+    with open("/proc/self/statm") as fh:
+        return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
+def robot_memory(quick: bool) -> list[dict]:
+    n = 50 if quick else 200
+    jtfdi.random_chain_urdf(n, seed=0)  # imports and first allocations outside the measure
+    gc.collect()
+    base = _rss_mb()
+    robot = jtfdi.random_chain(n, seed=0)
+    held = _rss_mb() - base
+    robot.T(np.zeros(n))
+    with_data = _rss_mb() - base
+    return [
+        {
+            "benchmark": "memory of a Robot (RSS growth)",
+            "case": f"random_chain({n}) built",
+            "value": round(held, 1),
+            "unit": "MB",
+            "note": "before issue 14: 555 MB at n = 200 (two Pinocchio Data made eagerly)",
+        },
+        {
+            "benchmark": "memory of a Robot (RSS growth)",
+            "case": f"random_chain({n}) after its first T(q)",
+            "value": round(with_data, 1),
+            "unit": "MB",
+            "note": "one Pinocchio Data: four (n, n, n) tensors of second derivatives",
+        },
+    ]
+
+
 def run(quick: bool) -> list[dict]:
     """Rows of the harness protocol (benchmarks/README.md)."""
-    return speed(quick) + scaling(quick)
+    return speed(quick) + scaling(quick) + bounds_scaling(quick) + robot_memory(quick)

@@ -289,6 +289,10 @@ def _cmd_info(args: argparse.Namespace) -> int:
     from .views.report import info_text
 
     robot = robot_from_args(args)
+    if not args.no_bounds:
+        # Seconds on a 7-joint arm, tens on a 50-joint chain: a bar once it lasts a second.
+        with Progress(f"workspace bounds of {robot.name}", True) as bar:
+            robot.bounds(progress=bar)
     print(info_text(robot, bounds=not args.no_bounds))
     return 0
 

@@ -6,7 +6,7 @@ import math
 import threading
 import warnings
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -326,6 +326,7 @@ class Robot:
         samples: int = 2048,
         seed: int = 0,
         refine: int = 4,
+        progress: Callable[[float], None] | None = None,
     ) -> Bounds:
         """Workspace constants of ERRATA section 4 over the joint limits (cached).
 
@@ -335,6 +336,8 @@ class Robot:
             samples: number of Sobol samples of the joints that matter (q_2..q_{n-1}).
             seed: seed of the scrambled Sobol sequence.
             refine: number of best samples refined locally, per quantity.
+            progress: called with the fraction done (0 to 1) while the bounds are computed
+                (not when they come from the cache), e.g. a `jtfdi.cli.Progress` bar.
 
         Returns:
             `lam_lo`, `lam_hi` (eigenvalue bounds of `T^T J T` [kg m^2]), `T_max`,
@@ -356,6 +359,8 @@ class Robot:
                     samples=samples,
                     seed=seed,
                     refine=refine,
+                    progress=progress,
+                    axes_one=self.kinematics.axes,
                 )
             return self._bounds_cache[key]
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import jtfdi
 
@@ -56,3 +57,85 @@ def test_c_prime_at_least_single_direction_norms(robot) -> None:
     for m in range(panda.n):
         e = np.eye(panda.n)[m]
         assert np.linalg.norm(T.T @ (J[:, None] * panda.Tdot(q, e)), 2) <= b.c_prime * (1 + 1e-9)
+
+
+# ------------------------------------------------------------------ the O(n^3) forms
+def stack_of(robot: jtfdi.Robot, count: int, seed: int) -> tuple[np.ndarray, ...]:
+    """Axes, T, and the (S, n, n, n) stack A[s, m] = T^T J Td(q_s, e_m) at random configurations."""
+    from jtfdi.model.kinematics import T_from_axes, Tdot_basis, lower_mask
+
+    rng = np.random.default_rng(seed)
+    Q = np.array([robot.random_q(rng) for _ in range(count)])
+    Z = robot.axes_batch(Q)
+    T = T_from_axes(Z, lower_mask(robot.gear_ratio))
+    A = np.einsum("ski,k,smkj->smij", T, robot.J, Tdot_basis(Z, 1.0 / robot.gear_ratio))
+    return Z, T, A
+
+
+def test_direction_norms_equal_the_svd_of_the_stack() -> None:
+    from jtfdi.model.bounds import _direction_norms
+
+    for n in (3, 9, 14):
+        arm = jtfdi.random_chain(n, seed=2)
+        Z, T, A = stack_of(arm, 40, n)
+        exact = np.linalg.norm(A, ord=2, axis=(2, 3))
+        fast = _direction_norms(Z, T, arm.J / arm.gear_ratio)
+        # Gram matrices square the small norms' rounding: absolute, relative to the largest.
+        np.testing.assert_allclose(fast, exact, rtol=0, atol=1e-7 * exact.max())
+
+
+def test_top_pair_by_subspace_iteration_is_the_svd_pair() -> None:
+    from jtfdi.model.bounds import _top_pair
+
+    rng = np.random.default_rng(3)
+    M = rng.normal(size=(64, 20, 20))
+    near = M + 1e-3 * rng.normal(size=M.shape)  # the previous ascent step's matrix
+    _, _, Vt = np.linalg.svd(near)
+    u, w, V = _top_pair(M, Vt[:, :2, :].transpose(0, 2, 1).copy())
+    U, _, Vt = np.linalg.svd(M)
+    sign = np.sign(np.sum(w * Vt[:, 0, :], axis=1))[:, None]  # a pair is defined up to a joint sign
+    np.testing.assert_allclose(w * sign, Vt[:, 0, :], atol=1e-10)
+    np.testing.assert_allclose(u * sign, U[:, :, 0], atol=1e-10)
+    assert V.shape == (64, 20, 2)
+
+
+def test_c_prime_forms_agree() -> None:
+    """The direct (S, n, n, n) ascent and the O(n^3) one give the same values, to rounding."""
+    from jtfdi.model.bounds import _c_prime_batch, _c_prime_direct
+
+    for n, seed in ((5, 0), (10, 1), (13, 2), (17, 3)):
+        arm = jtfdi.random_chain(n, seed=seed)
+        Z, T, A = stack_of(arm, 48, seed)
+        direct = _c_prime_direct(A)
+        fast, y = _c_prime_batch(Z, T, arm.J, arm.gear_ratio, direct=False)
+        np.testing.assert_allclose(fast, direct, rtol=1e-9)
+        # Each direction reached gives its value: sigma_max(sum_m y_m A[m]) >= the value.
+        M = np.einsum("sm,smij->sij", y, A)
+        assert np.all(np.linalg.norm(M, ord=2, axis=(1, 2)) >= fast * (1 - 1e-12))
+
+
+def test_bounds_report_progress_once() -> None:
+    arm = jtfdi.random_chain(5, seed=4)
+    seen: list[float] = []
+    arm.bounds(samples=256, progress=seen.append)
+    assert seen[0] == 0.0 and seen[-1] == 1.0 and seen == sorted(seen) and len(seen) > 10
+    arm.bounds(samples=256, progress=seen.append)  # cached: no work, no progress
+    assert seen.count(0.0) == 1
+
+
+@pytest.mark.slow
+def test_large_chain_bounds_enclose_random_configurations() -> None:
+    """Above DIRECT_MAX_N (the O(n^3) path, warm-started local searches): brute force stays inside."""
+    from jtfdi.model.bounds import DIRECT_MAX_N, WARM_REFINE_N
+
+    arm = jtfdi.random_chain(max(DIRECT_MAX_N, WARM_REFINE_N) + 1, seed=5)
+    b = arm.bounds(samples=512)
+    rng = np.random.default_rng(12)
+    for _ in range(150):
+        q = arm.random_q(rng)
+        T = arm.T(q)
+        y = rng.normal(size=arm.n)
+        y /= np.linalg.norm(y)
+        assert np.linalg.norm(T.T @ (arm.J[:, None] * arm.Tdot(q, y)), 2) <= b.c_prime * (1 + 1e-9)
+        eig = np.linalg.eigvalsh(T.T @ (arm.J[:, None] * T))
+        assert b.lam_lo * (1 - 1e-9) <= eig[0] and eig[-1] <= b.lam_hi * (1 + 1e-9)
