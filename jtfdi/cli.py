@@ -8,11 +8,49 @@ import time
 import traceback
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
-from .exceptions import JtfdiError
+from .exceptions import InputError, JtfdiError, LogError
 from .model.registry import known_robots, load
 from .model.robot import Robot, from_urdf
+
+
+class _UsageError(SystemExit):
+    """A command line argparse refuses, already printed: exit status 2 (`main` returns it)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (the README's promise), not usage plus error."""
+
+    def error(self, message: str) -> NoReturn:
+        """Print `jtfdi: error: MESSAGE (see ... --help)` on stderr and exit with 2."""
+        print(f"jtfdi: error: {message} (see `{self.prog} --help`)", file=sys.stderr)
+        raise _UsageError(2)
+
+
+def _output_file(path: str, what: str) -> Path:
+    """`path` as a file jtfdi can write, checked before the work that fills it."""
+    from .io.files import check_output_path
+
+    return check_output_path(path, what=what)
+
+
+def _output_folder(path: str) -> Path:
+    """`path` as a folder to write into (made if missing), checked before the work that fills it."""
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise InputError(f"--out {out} is a file, not a folder; give a folder name")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise InputError(f"cannot make the folder --out {out}: {err.strerror or err}") from err
+    probe = out / ".jtfdi-write-test"
+    try:
+        probe.touch()
+        probe.unlink()
+    except OSError as err:
+        raise InputError(f"cannot write into the folder --out {out}: {err.strerror or err}") from err
+    return out
 
 
 def _float_or_list(text: str) -> float | list[float]:
@@ -206,6 +244,9 @@ class Progress:
 
 
 def _cmd_simulate(args: argparse.Namespace) -> int:
+    out = _output_file(args.out, "log file")  # before simulating: a bad path fails at once
+    if out.suffix.lower() not in (".npz", ".csv"):
+        raise LogError(f"log file must end in .npz or .csv, got {out.name!r}")
     robot = robot_from_args(args)
     log = _simulate_from_args(robot, args)
     path = log.save(args.out)
@@ -229,12 +270,11 @@ def _saved_run(args: argparse.Namespace) -> tuple[Any, Robot, float]:
 def _cmd_diagnose(args: argparse.Namespace) -> int:
     from .views.plots import close
 
+    out = _output_folder(args.out) if args.out else None
     log, robot, noise = _saved_run(args)
     d = _diagnose_from_args(robot, log, args, noise)
     _print_events(d)
-    if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
+    if out is not None:
         close(d.plot(out / "diagnosis.png"))
         print(f"wrote {out / 'diagnosis.png'}")
     return 0
@@ -243,6 +283,8 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
 def _cmd_view(args: argparse.Namespace) -> int:
     from .views.viz import Viewer, replay_of, save_html
 
+    if args.html:
+        _output_file(args.html, "HTML page")
     if args.log is not None:
         if args.fault:
             raise JtfdiError("--fault applies when view simulates; a saved log already has its faults")
@@ -278,6 +320,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
 def _cmd_reproduce(args: argparse.Namespace) -> int:
     from .evaluation.reproduce import reproduce, summary_table
 
+    _output_folder(args.out)
     with Progress("reproducing the paper's example", True):
         rows = reproduce(args.out)
     print(summary_table(rows))
@@ -299,7 +342,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of `jtfdi`."""
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="jtfdi",
         description="Fault detection and isolation for manipulators with joint torque sensors.",
     )
@@ -390,7 +433,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         Exit code: 0 on success, 2 on a user error (one line on stderr).
     """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except _UsageError:
+        return 2
     try:
         return int(args.func(args))
     except JtfdiError as err:

@@ -151,3 +151,173 @@ def test_simulate_reports_progress() -> None:
     seen: list[float] = []
     jtfdi.simulate(jtfdi.load("wrist3"), 0.5, 1e-3, progress=seen.append)
     assert seen[0] == 0.0 and seen[-1] == 1.0 and seen == sorted(seen) and len(seen) >= 50
+
+
+# ---------------------------------------------------------------- issue 14: one line, exit 2
+def one_line_error(capsys: pytest.CaptureFixture[str]) -> str:
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err and err.startswith("jtfdi: error: "), err
+    return err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["simulate", "--duration", "x"], "argument --duration: invalid float value: 'x'"),
+        ([], "the following arguments are required: command"),
+        (["bogus"], "invalid choice: 'bogus'"),
+        (["info"], "the following arguments are required: URDF|NAME"),
+        (["view", "--speed", "fast"], "argument --speed: invalid float value"),
+        (["diagnose"], "the following arguments are required: log"),
+        (["--nope", "info", "wrist3"], "unrecognized arguments: --nope"),
+        (["simulate", "--fault"], "argument --fault: expected one argument"),
+    ],
+)
+def test_argparse_errors_are_one_line(capsys: pytest.CaptureFixture[str], argv, message) -> None:
+    assert main(argv) == 2
+    err = one_line_error(capsys)
+    assert message in err and "--help" in err
+
+
+def test_help_still_exits_0(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(["simulate", "--help"])
+    assert exc.value.code == 0 and "usage: jtfdi simulate" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(
+    ("out", "message"),
+    [
+        ("nodir/x.npz", "folder .*nodir does not exist"),
+        ("x.txt", "log file must end in .npz or .csv, got 'x.txt'"),
+        (".", "is a folder; give a file name"),
+    ],
+)
+def test_simulate_checks_out_before_simulating(
+    tmp_path, capsys: pytest.CaptureFixture[str], within, out: str, message: str
+) -> None:
+    import re
+
+    # 1e4 s of simulation would take hours: the error must come first.
+    with within(60.0):
+        assert main(["simulate", "--duration", "10000", "--out", str(tmp_path / out)]) == 2
+    assert re.search(message, one_line_error(capsys))
+
+
+def test_simulate_into_a_read_only_folder(tmp_path, capsys: pytest.CaptureFixture[str], within) -> None:
+    import os
+
+    folder = tmp_path / "ro"
+    folder.mkdir()
+    folder.chmod(0o500)
+    try:
+        if os.access(folder, os.W_OK):
+            pytest.skip("running as root: a read-only folder is still writable")
+        with within(60.0):
+            assert main(["simulate", "--duration", "10000", "--out", str(folder / "x.npz")]) == 2
+        assert "is not writable" in one_line_error(capsys)
+    finally:
+        folder.chmod(0o700)
+
+
+def saved_log(tmp_path, capsys: pytest.CaptureFixture[str]):
+    log = tmp_path / "w.npz"
+    assert main(["simulate", "--duration", "0.2", "--out", str(log)]) == 0
+    capsys.readouterr()
+    return log
+
+
+def test_diagnose_out_that_is_a_file(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    log = saved_log(tmp_path, capsys)
+    existing = tmp_path / "taken"
+    existing.write_text("not a folder")
+    assert main(["diagnose", str(log), "--out", str(existing)]) == 2
+    assert "is a file, not a folder" in one_line_error(capsys)
+    assert existing.read_text() == "not a folder"
+
+
+def test_reproduce_out_that_is_a_file(tmp_path, capsys: pytest.CaptureFixture[str], within) -> None:
+    existing = tmp_path / "taken"
+    existing.write_text("x")
+    with within(30.0):  # before the runs
+        assert main(["reproduce", "--out", str(existing)]) == 2
+    assert "is a file, not a folder" in one_line_error(capsys)
+
+
+def test_truncated_and_mistyped_npz_logs(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    import json
+
+    import numpy as np
+
+    log = saved_log(tmp_path, capsys)
+    cut = tmp_path / "cut.npz"
+    cut.write_bytes(log.read_bytes()[: log.stat().st_size // 2])
+    assert main(["diagnose", str(cut)]) == 2
+    assert "not a readable .npz file" in one_line_error(capsys)
+    with np.load(log) as data:
+        arrays = {k: data[k] for k in data.files}
+    header = json.loads(str(arrays.pop("header")))
+    for field, value in (("dt", "fast"), ("joint_names", 3), ("metadata", [1])):
+        bad = tmp_path / f"bad_{field}.npz"
+        np.savez(bad, header=np.array(json.dumps({**header, field: value})), **arrays)
+        assert main(["diagnose", str(bad)]) == 2
+        assert f"header field `{field}` has the wrong type" in one_line_error(capsys)
+
+
+def test_view_with_a_missing_mesh_names_the_file(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    limit = '<limit lower="-3" upper="3" effort="10" velocity="2"/>'
+    inertial = '<inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01"/></inertial>'
+    (tmp_path / "arm.urdf").write_text(
+        f"""<robot name="meshy">
+  <link name="base"><visual><geometry><mesh filename="meshes/missing_base.stl"/></geometry></visual></link>
+  <link name="l1">{inertial}</link><link name="l2">{inertial}</link>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>{limit}</joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><axis xyz="0 1 0"/>{limit}</joint>
+</robot>"""
+    )
+    argv = ["view", "--robot", str(tmp_path / "arm.urdf"), "--rotor-inertia", "1e-5", "--gear-ratio", "50"]
+    assert main([*argv, "--duration", "0.2", "--html", str(tmp_path / "o.html")]) == 2
+    assert "missing_base.stl" in one_line_error(capsys)
+    assert not (tmp_path / "o.html").exists()
+
+
+def test_view_html_checked_before_simulating(tmp_path, capsys: pytest.CaptureFixture[str], within) -> None:
+    with within(60.0):
+        assert main(["view", "--duration", "10000", "--html", str(tmp_path / "nodir" / "o.html")]) == 2
+    assert "does not exist" in one_line_error(capsys)
+
+
+@pytest.mark.parametrize(
+    ("axis", "joints", "message"),
+    [
+        ("0 0 0", "", "joint 'j2' on the chain has axis"),
+        (
+            "0 1 0",
+            '<joint name="j3" type="revolute"><parent link="l2"/><child link="l1"/></joint>',
+            "child of two joints",
+        ),
+    ],
+)
+def test_info_on_implausible_urdfs(
+    tmp_path, capsys: pytest.CaptureFixture[str], within, axis, joints, message
+):
+    limit = '<limit lower="-3" upper="3" effort="10" velocity="2"/>'
+    (tmp_path / "arm.urdf").write_text(
+        f"""<robot name="bad"><link name="base"/><link name="l1"/><link name="l2"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><axis xyz="0 0 1"/>{limit}</joint>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><axis xyz="{axis}"/>{limit}</joint>
+  {joints}</robot>"""
+    )
+    argv = [
+        "info",
+        str(tmp_path / "arm.urdf"),
+        "--rotor-inertia",
+        "1e-5",
+        "--gear-ratio",
+        "50",
+        "--tip",
+        "l2",
+    ]
+    with within(30.0):
+        assert main(argv) == 2
+    assert message in one_line_error(capsys)

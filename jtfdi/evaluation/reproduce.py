@@ -11,6 +11,7 @@ import numpy as np
 
 from ..detection.diagnose import Diagnosis, diagnose
 from ..detection.events import settling_time
+from ..io.files import atomic_write_text
 from ..model.registry import load
 from ..model.robot import Robot
 from ..simulation.faults import StepFault
@@ -195,7 +196,7 @@ def reproduce(out: str | Path = "jtfdi-out", settings: ExampleSettings | None = 
         close(fig)
     rows = [r for r, _ in results]
     c = results[0][1].constants
-    (out / "summary.json").write_text(json.dumps([asdict(r) for r in rows], indent=2) + "\n")
+    atomic_write_text(out / "summary.json", json.dumps([asdict(r) for r in rows], indent=2) + "\n")
     md = [
         "# The paper's example (section 5), reproduced by jtfdi",
         "",
@@ -212,5 +213,5 @@ def reproduce(out: str | Path = "jtfdi-out", settings: ExampleSettings | None = 
         summary_table(rows),
         "",
     ]
-    (out / "summary.md").write_text("\n".join(md))
+    atomic_write_text(out / "summary.md", "\n".join(md))
     return rows

@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._checks import check_vector
-from ..exceptions import InputError, ModelWarning, RobotModelError
+from ..exceptions import InputError, ModelWarning, RobotFileError, RobotModelError
 from . import rotors as _rotors
 from .bounds import Bounds, workspace_bounds
 from .kinematics import AxisChain, Kinematics
@@ -366,14 +366,30 @@ class Robot:
 
     # ------------------------------------------------------------ visualisation
     def visual_model(self) -> pin.GeometryModel:
-        """Visual geometry of the chain, reduced like `model` (meshes resolved by `package_dirs`)."""
-        geom = pin.buildGeomFromUrdfString(
-            self._full_model,
-            self._urdf_xml,
-            pin.GeometryType.VISUAL,
-            None,
-            list(self.package_dirs),
-        )
+        """Visual geometry of the chain, reduced like `model` (meshes resolved by `package_dirs`).
+
+        Raises:
+            RobotFileError: a visual mesh file of the URDF is missing; the message names it.
+        """
+        try:
+            geom = pin.buildGeomFromUrdfString(
+                self._full_model,
+                self._urdf_xml,
+                pin.GeometryType.VISUAL,
+                None,
+                list(self.package_dirs),
+            )
+        except (ValueError, RuntimeError) as err:  # Pinocchio: "Mesh <file> could not be found."
+            raise RobotFileError(
+                f"visual mesh of {self.urdf_path.name}: {err} (package_dirs: {', '.join(self.package_dirs)})"
+            ) from err
+        for obj in geom.geometryObjects:
+            # Primitives have a type name here (BOX, CYLINDER); a mesh, its resolved file.
+            mesh = Path(obj.meshPath)
+            if mesh.suffix and not mesh.is_file():
+                raise RobotFileError(
+                    f"visual mesh of {self.urdf_path.name}, link geometry '{obj.name}': file {mesh} not found"
+                )
         if not self._locked_ids:
             return geom
         _, reduced = pin.buildReducedModel(self._full_model, geom, self._locked_ids, self._q_reference)

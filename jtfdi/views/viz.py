@@ -18,6 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import InputError
+from ..io.files import atomic_write_text, check_output_path
 from ..model.kinematics import local_axes
 
 if TYPE_CHECKING:
@@ -440,9 +441,15 @@ def save_html(
     fps: float = 30,
     markers: bool = True,
 ) -> Path:
-    """Write `static_html(robot, replay, ...)` to `path` and return the path."""
-    out = Path(path)
-    out.write_text(static_html(robot, replay, speed=speed, fps=fps, markers=markers), encoding="utf-8")
+    """Write `static_html(robot, replay, ...)` to `path` atomically and return the path.
+
+    Raises:
+        InputError: the folder of `path` does not exist or is not writable (checked first).
+    """
+    out = check_output_path(path, what="HTML page")
+    atomic_write_text(
+        out, static_html(robot, replay, speed=speed, fps=fps, markers=markers), what="HTML page"
+    )
     return out
 
 
