@@ -35,6 +35,10 @@ class SimulationError(JtfdiError, RuntimeError):
     """A simulation diverged or could not proceed."""
 
 
+class LockError(JtfdiError, RuntimeError):
+    """Another process holds the lock of a file jtfdi writes (a campaign CSV)."""
+
+
 class LogError(JtfdiError, ValueError):
     """A log file or `Log` object is malformed or belongs to another robot."""
 

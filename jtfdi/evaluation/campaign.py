@@ -36,9 +36,16 @@ Execution: any `concurrent.futures.Executor` (default: a local
     run_campaign(preset("full"), "campaign.csv", executor=client.get_executor())
 
 (Dask is not a dependency of jtfdi.) Progress goes to stderr. Rows are
-appended to the CSV run by run; a second call with the same CSV skips the
-runs already in it (resume after interruption), and a CSV written by another
-configuration is refused.
+appended to the CSV run by run, each run's rows in one write, flushed and
+fsynced; a second call with the same CSV skips the runs already in it
+(resume after interruption), and a CSV written by another configuration is
+refused. One writer at a time: `run_campaign` holds `CSV.lock`
+(`jtfdi.io.exclusive_lock`), and a second writer of the same CSV gets a
+`LockError` naming the process that holds it. On resume a run is complete
+when all its rows (one per model error and method) are in the file;
+duplicated rows of a complete run are dropped (the first kept), the rows of
+partial runs and a cut last line are removed, by rewriting the file
+atomically; complete runs are never removed.
 
 CSV columns (one row per run x model error x method), `COLUMNS`:
 
@@ -81,6 +88,7 @@ import io
 import json
 import math
 import multiprocessing
+import os
 import sys
 import time
 import warnings
@@ -95,6 +103,7 @@ import numpy as np
 from ..detection.diagnose import diagnose
 from ..detection.observer import Detector
 from ..exceptions import GainError, InputError, ModelWarning
+from ..io.files import atomic_write_text, exclusive_lock
 from ..model.bounds import Bounds
 from ..model.registry import load
 from ..model.robot import Robot
@@ -647,7 +656,13 @@ def read_csv(path: str | Path) -> list[dict[str, str]]:
 
 
 def _completed(path: Path, config: CampaignConfig) -> set[str]:
-    """Run ids already complete in the CSV; drops partial runs and a partial last line from the file."""
+    """Run ids complete in the CSV; the file is rewritten (atomically) if it holds anything else.
+
+    A run is complete when every (model error, method) row of it is there.
+    Duplicated rows (two writers, or a run appended twice) keep their first
+    copy; rows of partial runs and a cut last line are removed. Complete runs'
+    rows are never removed.
+    """
     if not path.exists() or path.stat().st_size == 0:
         return set()
     rows = read_csv(path)
@@ -657,14 +672,18 @@ def _completed(path: Path, config: CampaignConfig) -> set[str]:
             f"{path} holds runs of another campaign configuration ({', '.join(sorted(other))}, this one is "
             f"{config.fingerprint}); write to another file"
         )
-    expected = len(METHODS) * len(config.model_errors)
-    counts: dict[str, int] = {}
+    expected = {(_format(me), method) for me in config.model_errors for method in METHODS}
+    seen: dict[str, set[tuple[str, str]]] = {}
+    first = []  # (row, whether it is the first of its key)
     for r in rows:
-        counts[r["run_id"]] = counts.get(r["run_id"], 0) + 1
-    done = {k for k, c in counts.items() if c == expected}
-    kept = [r for r in rows if r["run_id"] in done]
+        key = (r["model_error"], r["method"])
+        keys = seen.setdefault(r["run_id"], set())
+        first.append(key in expected and key not in keys)
+        keys.add(key)
+    done = {run for run, keys in seen.items() if expected <= keys}
+    kept = [r for r, new in zip(rows, first, strict=True) if new and r["run_id"] in done]
     if len(kept) != len(rows) or not path.read_text(encoding="utf-8").endswith("\n"):
-        path.write_text(_rows_text(kept, header=True), encoding="utf-8")
+        atomic_write_text(path, _rows_text(kept, header=True), what="campaign CSV")
     return done
 
 
@@ -717,6 +736,7 @@ def run_campaign(
 
     Raises:
         InputError: a CSV of another configuration or not a campaign CSV.
+        LockError: another writer (process or thread) is running a campaign on the same CSV.
     """
     if not isinstance(config, CampaignConfig):
         raise InputError(f"`config` must be a CampaignConfig, got {type(config).__name__}")
@@ -727,6 +747,19 @@ def run_campaign(
     )
     start = time.perf_counter()
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with exclusive_lock(path, what="campaign CSV"):
+        return _run_locked(config, path, executor, report, start)
+
+
+def _run_locked(
+    config: CampaignConfig,
+    path: Path,
+    executor: Executor | None,
+    report: Callable[[str], None],
+    start: float,
+) -> CampaignResult:
+    """`run_campaign` while it holds the CSV's lock."""
     done = _completed(path, config)
     sizes = {name: _robot(name).n for name in config.robots}
     specs = run_specs(config, sizes)
@@ -736,8 +769,7 @@ def run_campaign(
         report(f"{config.name}: all {len(specs)} runs already in {path}")
         return CampaignResult(path, len(specs), skipped, 0, 0, time.perf_counter() - start)
     if not path.exists() or path.stat().st_size == 0:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(_rows_text((), header=True), encoding="utf-8")
+        atomic_write_text(path, _rows_text((), header=True), what="campaign CSV")
 
     own = executor is None
     pool: Executor = (
@@ -775,8 +807,11 @@ def run_campaign(
                     failures.append((spec.run_id, f"{type(err).__name__}: {err}"))
                     report(f"run {spec.run_id} failed: {type(err).__name__}: {err}")
                     continue
+                # One write per run, on disk before the next: a crash leaves whole runs
+                # and at most one cut run (removed on resume), never a half-flushed buffer.
                 fh.write(_rows_text(rows, header=False))
                 fh.flush()
+                os.fsync(fh.fileno())
                 completed += 1
                 rows_written += len(rows)
                 if completed % step == 0 or completed == len(todo):

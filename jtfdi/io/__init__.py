@@ -1,6 +1,13 @@
 """The I/O wing: the `Log` schema (NPZ, CSV), safe file writing, and readers of the logs robots write."""
 
-from .files import atomic_write, atomic_write_text, atomic_writer, check_output_path
+from .files import (
+    atomic_write,
+    atomic_write_text,
+    atomic_writer,
+    check_output_path,
+    exclusive_lock,
+    lock_path,
+)
 from .log import Log, check_log, load_log, log_formats, logs_equal, register_format
 
 __all__ = [
@@ -10,7 +17,9 @@ __all__ = [
     "atomic_writer",
     "check_log",
     "check_output_path",
+    "exclusive_lock",
     "load_log",
+    "lock_path",
     "log_formats",
     "logs_equal",
     "register_format",

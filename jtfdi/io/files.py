@@ -1,15 +1,18 @@
-"""Safe file writing: atomic replacement and output paths checked before the work that fills them."""
+"""Safe file writing: atomic replacement, output paths checked before the work, one writer per file."""
 
 from __future__ import annotations
 
 import contextlib
+import datetime as dt
+import fcntl
 import os
+import socket
 import tempfile
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO
 
-from ..exceptions import InputError
+from ..exceptions import InputError, LockError
 
 
 def check_output_path(path: str | Path, *, what: str = "output file") -> Path:
@@ -68,3 +71,55 @@ def atomic_write(path: str | Path, write: Callable[[IO], object], *, what: str =
     with atomic_writer(path, "wb", what=what) as fh:
         write(fh)
     return Path(path)
+
+
+def lock_path(path: str | Path) -> Path:
+    """The lock file of `path`: `path` + `.lock`, beside it."""
+    path = Path(path)
+    return path.with_name(path.name + ".lock")
+
+
+@contextlib.contextmanager
+def exclusive_lock(path: str | Path, *, what: str = "file") -> Iterator[Path]:
+    """Hold the lock of `path` (an exclusive `fcntl.flock` of `lock_path(path)`) for the block.
+
+    Non-blocking: a second writer fails at once, told which process holds the
+    lock (its pid, host and start time are written into the lock file). The
+    lock file stays after the block: removing it would let a third writer lock
+    a new file while a second still holds the old one. The lock is advisory,
+    per open file, so two writers in one process exclude each other too; it
+    ends when the holder exits, however it exits.
+
+    Args:
+        path: the file to be written.
+        what: what the file is, for the message.
+
+    Yields:
+        The lock file.
+
+    Raises:
+        LockError: another writer holds the lock, or the file system cannot lock.
+        InputError: the folder of `path` does not exist or is not writable.
+    """
+    lock = lock_path(path)
+    try:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as err:
+        raise InputError(f"cannot make the lock file {lock} of {what} {path}: {err.strerror or err}") from err
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 512, 0).decode("utf-8", "replace").strip() or "a process starting up"
+            raise LockError(
+                f"{what} {path} is being written by another writer ({holder}); lock file {lock}. "
+                f"Wait for it to finish, or write to another file"
+            ) from None
+        except OSError as err:
+            raise LockError(f"cannot lock {lock} for {what} {path}: {err.strerror or err}") from err
+        stamp = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since {stamp}\n".encode(), 0)
+        yield lock
+    finally:
+        os.close(fd)  # releases the lock

@@ -3,13 +3,17 @@
 from __future__ import annotations
 
 import csv
+import multiprocessing
+import os
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 import jtfdi
-from jtfdi.evaluation.campaign import COLUMNS, METHODS, CampaignConfig, preset, read_csv, run_campaign
+from jtfdi.evaluation.campaign import COLUMNS, LOW, METHODS, CampaignConfig, preset, read_csv, run_campaign
+from jtfdi.io import exclusive_lock
 
 #: Every test here shares the module fixture `small`, a campaign of about 10 s.
 pytestmark = pytest.mark.slow
@@ -115,3 +119,105 @@ def test_bad_campaigns_are_refused(small: tuple, tmp_path: Path) -> None:
             CampaignConfig(**{**base, **change})
     with pytest.raises(jtfdi.InputError, match="Executor"):
         run_campaign(preset("small"), tmp_path / "x.csv", executor="pool", progress=False)  # type: ignore[arg-type]
+
+
+# ---------------------------------------------------------------- issue 14: one writer, no lost rows
+def test_every_run_written_twice_resumes_without_redoing_or_deleting(small: tuple, tmp_path: Path) -> None:
+    path, rows, result = small
+    lines = path.read_text().splitlines(keepends=True)
+    twice = tmp_path / "twice.csv"
+    twice.write_text(lines[0] + "".join(lines[1:]) + "".join(lines[1:]))  # two writers' worth
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        again = run_campaign(preset("small"), twice, executor=pool, progress=False)
+    assert again.completed == 0 and again.skipped == again.runs == result.runs
+    assert read_csv(twice) == rows  # deduplicated, first copies kept, nothing deleted
+
+
+def test_duplicates_and_a_cut_run_redo_only_the_cut_run(small: tuple, tmp_path: Path) -> None:
+    path, rows, _ = small
+    lines = path.read_text().splitlines(keepends=True)
+    lost = rows[-1]["run_id"]
+    mixed = tmp_path / "mixed.csv"
+    mixed.write_text(lines[0] + "".join(lines[1:-2]) + "".join(lines[1:3]) + lines[-2][:15])
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        redo = run_campaign(preset("small"), mixed, executor=pool, progress=False)
+    assert redo.completed == 1 and redo.skipped == redo.runs - 1
+    assert sorted(read_csv(mixed), key=str) == sorted(rows, key=str)
+    assert [r for r in read_csv(mixed) if r["run_id"] != lost] == [r for r in rows if r["run_id"] != lost]
+
+
+#: Two runs of the wrist (a step and a fault-free run), seconds in all.
+TINY = CampaignConfig(
+    name="tiny",
+    robots=("wrist3",),
+    joints=((1,),),
+    amplitudes=(2.0,),
+    noise_levels=(LOW,),
+    model_errors=(0.0,),
+    kinds=("step",),
+    fault_free_runs=1,
+    calibration_runs=1,
+    duration=1.0,
+    t_fault=0.5,
+)
+
+
+def test_a_second_writer_is_refused_naming_the_lock_holder(tmp_path: Path) -> None:
+    path = tmp_path / "held.csv"
+    with exclusive_lock(path, what="campaign CSV") as lock:
+        assert f"pid {os.getpid()}" in lock.read_text()
+        with pytest.raises(
+            jtfdi.LockError, match=rf"held.csv is being written by .*pid {os.getpid()}.*held.csv.lock"
+        ):
+            run_campaign(TINY, path, progress=False)
+    assert not path.exists()  # refused before anything was written
+
+
+def test_runs_are_fsynced_one_by_one(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import jtfdi.evaluation.campaign as campaign
+
+    synced: list[int] = []
+    real = campaign.os.fsync
+    monkeypatch.setattr(campaign.os, "fsync", lambda fd: (synced.append(fd), real(fd))[1])
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        result = run_campaign(TINY, tmp_path / "tiny.csv", executor=pool, progress=False)
+    assert result.completed == 2 and len(synced) >= 2
+
+
+def _writer(path: str, start: Any, release: Any, results: Any) -> None:
+    """One campaign writer (in a child process); the one that gets the lock waits for `release`."""
+    start.wait()
+
+    def progress(_message: str) -> None:
+        release.wait(120)  # hold the lock until the parent has heard from the other writer
+
+    try:
+        with ThreadPoolExecutor(max_workers=1) as pool:
+            r = run_campaign(TINY, path, executor=pool, progress=progress)
+        results.put(("ok", os.getpid(), r.completed))
+    except jtfdi.JtfdiError as err:
+        results.put((type(err).__name__, os.getpid(), str(err)))
+
+
+def test_two_concurrent_writers_one_fails_clearly_and_the_csv_stays_whole(tmp_path: Path) -> None:
+    ctx = multiprocessing.get_context("fork")
+    path = tmp_path / "shared.csv"
+    start, release, results = ctx.Barrier(2), ctx.Event(), ctx.Queue()
+    procs = [ctx.Process(target=_writer, args=(str(path), start, release, results)) for _ in range(2)]
+    for p in procs:
+        p.start()
+    try:
+        kind, loser, message = results.get(timeout=120)  # the winner waits for `release`
+        winner = next(p.pid for p in procs if p.pid != loser)
+        assert kind == "LockError", message
+        assert f"pid {winner}" in message and "shared.csv.lock" in message
+        release.set()
+        kind, pid, completed = results.get(timeout=300)
+        assert (kind, pid, completed) == ("ok", winner, 2)
+    finally:
+        release.set()
+        for p in procs:
+            p.join(timeout=60)
+    rows = read_csv(path)
+    keys = [(r["run_id"], r["model_error"], r["method"]) for r in rows]
+    assert len(keys) == len(set(keys)) == 2 * len(METHODS)
