@@ -337,6 +337,10 @@ def _load_npz(path: Path) -> Log:
             arrays = {k: data[k] for k in data.files}
     except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
         raise LogError(f"{path}: not a readable .npz file: {err}") from err
+    # numpy hands a zip member that is not an .npy file over as bytes (found by tests/test_fuzz.py).
+    raw_members = sorted(k for k, v in arrays.items() if not isinstance(v, np.ndarray))
+    if raw_members:
+        raise LogError(f"{path}: entries {raw_members} are not .npy arrays; not a {FORMAT_NAME} file")
     if "header" not in arrays:
         raise LogError(f"{path}: no `header` entry; not a {FORMAT_NAME} file")
     raw = arrays.pop("header")
@@ -384,17 +388,20 @@ def _read_table(path: Path, skip: int, width: int, first_line: int) -> np.ndarra
         values = None
     if values is not None and (values.size == 0 or values.shape[1] == width):
         return values.reshape(-1, width)
-    with path.open(encoding="utf-8") as fh:
-        for k, line in enumerate(fh):
-            if k < skip or not line.strip():
-                continue
-            fields = line.rstrip("\r\n").split(",")
-            if len(fields) != width:
-                raise LogError(f"{path}: line {k + 1} has {len(fields)} fields, expected {width}")
-            try:
-                [float(x) for x in fields]
-            except ValueError as err:
-                raise LogError(f"{path}: line {k + 1}: {err}") from err
+    try:
+        with path.open(encoding="utf-8") as fh:
+            for k, line in enumerate(fh):
+                if k < skip or not line.strip():
+                    continue
+                fields = line.rstrip("\r\n").split(",")
+                if len(fields) != width:
+                    raise LogError(f"{path}: line {k + 1} has {len(fields)} fields, expected {width}")
+                try:
+                    [float(x) for x in fields]
+                except ValueError as err:
+                    raise LogError(f"{path}: line {k + 1}: {err}") from err
+    except UnicodeDecodeError as err:  # found by tests/test_fuzz.py: bytes that are not UTF-8
+        raise LogError(f"{path}: not UTF-8 text: {err}") from err
     raise LogError(f"{path}: cannot read the numeric rows")  # pragma: no cover
 
 

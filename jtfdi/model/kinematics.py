@@ -176,7 +176,8 @@ def local_axes(model: pin.Model) -> np.ndarray:
     pin.computeJointJacobians(model, data, pin.neutral(model))
     axes = np.empty((model.njoints - 1, 3))
     for i in range(1, model.njoints):
-        J = pin.getJointJacobian(model, data, i, pin.ReferenceFrame.LOCAL)
+        # eigenpy hands a 6 x 1 Jacobian (a 1-joint model) over as a (6,) vector: reshape.
+        J = np.asarray(pin.getJointJacobian(model, data, i, pin.ReferenceFrame.LOCAL)).reshape(6, -1)
         axes[i - 1] = J[3:6, model.joints[i].idx_v]
     return axes
 

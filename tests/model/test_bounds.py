@@ -139,3 +139,11 @@ def test_large_chain_bounds_enclose_random_configurations() -> None:
         assert np.linalg.norm(T.T @ (arm.J[:, None] * arm.Tdot(q, y)), 2) <= b.c_prime * (1 + 1e-9)
         eig = np.linalg.eigvalsh(T.T @ (arm.J[:, None] * T))
         assert b.lam_lo * (1 - 1e-9) <= eig[0] and eig[-1] <= b.lam_hi * (1 + 1e-9)
+
+
+def test_one_joint_chain_bounds_closed_form() -> None:
+    """T = [[1]]: lam_lo = lam_hi = J, T_max = 1, c' = 0 (its axes once failed: a (6,) Jacobian)."""
+    arm = jtfdi.random_chain(1, seed=0)
+    b = arm.bounds()
+    assert (b.lam_lo, b.lam_hi, b.T_max, b.c_prime) == (arm.J[0], arm.J[0], 1.0, 0.0)
+    np.testing.assert_allclose(arm.axes_batch(np.zeros((2, 1)))[:, :, 0], [arm.axes(np.zeros(1))[:, 0]] * 2)
