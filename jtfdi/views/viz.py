@@ -405,7 +405,9 @@ def static_html(
     and is green below 0.5, amber below 1 and magenta at or above the threshold.
     The meshes are inlined; the animation plays once on load (controls: "Open
     Controls", Animations). Open `page.html#t=1.5` to show the replay paused at
-    t = 1.5 s.
+    t = 1.5 s. Once the scene is built and drawn, the page sets
+    `<body data-jtfdi-ready="1">` and prefixes its title with `[ready]`, for
+    tools that screenshot it.
 
     Args:
         robot: the robot (its `visual_model()` meshes are used).
@@ -531,6 +533,13 @@ jtfdiSeek();
 window.addEventListener("hashchange", jtfdiSeek);
 setInterval(jtfdiHud, 50);
 jtfdiHud();
+// Readiness for automation (screenshots, tests): the scene is built and two frames are drawn.
+requestAnimationFrame(function () {{
+  requestAnimationFrame(function () {{
+    document.body.setAttribute("data-jtfdi-ready", "1");
+    document.title = "[ready] " + document.title;
+  }});
+}});
 </script>
 </body>
 </html>

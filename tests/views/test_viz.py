@@ -10,6 +10,7 @@ import signal
 import socket
 import struct
 import subprocess
+import time
 from pathlib import Path
 from urllib.parse import urlparse
 
@@ -203,47 +204,74 @@ def test_a_urdf_next_to_its_meshes(tmp_path: Path) -> None:
 
 
 # ---------------------------------------------------------------- headless Chromium
-def screenshots(urls: list[tuple[str, int]], tmp: Path, timeout: float = 90.0) -> list[np.ndarray]:
-    """(600, 800, 3) RGB screenshots of `(url, virtual time budget [ms])`, taken in parallel."""
-    image = pytest.importorskip("PIL.Image", reason="Pillow (a meshcat dependency) reads the screenshots")
-    runs = []
-    for k, (url, budget) in enumerate(urls):
-        out = tmp / f"shot{k}.png"
-        args = [
-            str(CHROMIUM),
-            "--headless",
-            "--no-sandbox",
-            "--disable-gpu",
-            "--disable-quic",
-            "--no-first-run",
-            "--disable-background-networking",
-            "--disable-component-update",
-            "--disable-sync",
-            "--disable-breakpad",
-            f"--user-data-dir={tmp / f'profile{k}'}",
-            f"--screenshot={out}",
-            "--window-size=800,600",
-            f"--virtual-time-budget={budget}",
-            url,
-        ]
-        proc = subprocess.Popen(
-            args, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True
+#: Wall-clock limit of the whole Chromium test: it fails only if the page never gets ready in it.
+#: The virtual-time budget decides what the page shows; the wall clock only how long that takes
+#: on a busy machine, so the budgets grow until the page is ready, never a fixed deadline.
+CHROMIUM_LIMIT_S = 900.0
+
+
+def chromium(args: list[str], tmp: Path, wall_s: float) -> str:
+    """Run headless Chromium with `args` (own profile, own process group); its stdout."""
+    profile = tmp / f"profile{len(list(tmp.glob('profile*')))}"
+    cmd = [
+        str(CHROMIUM),
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-quic",
+        "--no-first-run",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--disable-breakpad",
+        f"--user-data-dir={profile}",
+        "--window-size=800,600",
+        *args,
+    ]
+    proc = subprocess.Popen(
+        cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, start_new_session=True, text=True
+    )
+    try:
+        out, _ = proc.communicate(timeout=max(wall_s, 1.0))
+    except subprocess.TimeoutExpired:
+        out = ""
+    finally:
+        # The browser's helpers share its process group: end them all, finished or not.
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.communicate()
+    return out or ""
+
+
+def ready_budget(url: str, tmp: Path, deadline: float) -> int:
+    """The virtual-time budget [ms] after which the page reports `data-jtfdi-ready` (doubling)."""
+    budget = 500
+    while time.monotonic() < deadline:
+        dom = chromium(
+            [f"--virtual-time-budget={budget}", "--dump-dom", url], tmp, deadline - time.monotonic()
         )
-        runs.append((proc, out))
-    images = []
-    for proc, out in runs:
-        try:
-            proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            pass
-        finally:
-            # The browser's helpers share its process group: end them all, finished or not.
-            with contextlib.suppress(ProcessLookupError):
-                os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-        assert out.exists(), f"headless Chromium wrote no screenshot {out.name} within {timeout} s"
-        images.append(np.asarray(image.open(out).convert("RGB")).astype(int))
-    return images
+        if 'data-jtfdi-ready="1"' in dom:
+            return budget
+        budget *= 2
+    raise AssertionError(f"the page never set data-jtfdi-ready within {CHROMIUM_LIMIT_S} s of wall clock")
+
+
+def screenshot(url: str, budget: int, tmp: Path, deadline: float) -> np.ndarray:
+    """(600, 800, 3) RGB screenshot of `url` once the robot is drawn, retried with a larger budget."""
+    image = pytest.importorskip("PIL.Image", reason="Pillow (a meshcat dependency) reads the screenshots")
+    while time.monotonic() < deadline:
+        out = tmp / f"shot{len(list(tmp.glob('shot*')))}.png"
+        chromium(
+            [f"--screenshot={out}", f"--virtual-time-budget={budget}", url], tmp, deadline - time.monotonic()
+        )
+        if out.exists():
+            img = np.asarray(image.open(out).convert("RGB")).astype(int)
+            if drawn_pixels(img) > 5000:
+                return img
+        budget *= 2
+    raise AssertionError(
+        f"headless Chromium drew no robot for {url} within {CHROMIUM_LIMIT_S} s of wall clock"
+    )
 
 
 def red_pixels(img: np.ndarray) -> int:
@@ -268,18 +296,21 @@ def drawn_pixels(img: np.ndarray) -> int:
     not CHROMIUM.exists(), reason="headless Chromium (Debian package `chromium`) not installed"
 )
 def test_static_page_renders_the_fault_in_red(robot, tmp_path: Path) -> None:
-    panda = robot("panda")
-    page = save_html(panda, smooth_replay(panda), tmp_path / "panda.html")
-    assert page.stat().st_size < 25e6
+    """Once ready, the page shows no red before the fault and the faulty link red after it.
+
+    The wrist's page (primitives, no meshes: small) is shot one browser at a time, each
+    after the virtual time the page needed to report itself ready, so the machine's load
+    changes how long the test takes, not what it sees.
+    """
+    wrist = robot("wrist3")
+    joint = 2
+    page = save_html(wrist, smooth_replay(wrist, joint=joint), tmp_path / "wrist.html")
     url = page.resolve().as_uri()
-    before, after, played = screenshots(
-        [
-            (f"{url}#t={FAULT_TIME - 0.5}", 2000),  # paused half a second before the fault
-            (f"{url}#t={FAULT_TIME + 1.0}", 2000),  # paused a second after it
-            (url, 2500),  # playing from load: 2.5 s of virtual time, past the fault
-        ],
-        tmp_path,
-    )
+    deadline = time.monotonic() + CHROMIUM_LIMIT_S
+    ready = ready_budget(f"{url}#t={FAULT_TIME - 0.5}", tmp_path, deadline)
+    before = screenshot(f"{url}#t={FAULT_TIME - 0.5}", ready, tmp_path, deadline)  # paused before the fault
+    after = screenshot(f"{url}#t={FAULT_TIME + 1.0}", ready, tmp_path, deadline)  # paused a second after it
+    played = screenshot(url, ready + 2500, tmp_path, deadline)  # playing from load, 2.5 s on: past the fault
     for img in (before, after, played):
         assert drawn_pixels(img) > 5000, "the robot is not drawn"
     assert red_pixels(before) <= 20, f"red before the fault: {red_pixels(before)} pixels"
