@@ -8,6 +8,7 @@ import fcntl
 import os
 import socket
 import tempfile
+import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import IO
@@ -79,14 +80,24 @@ def lock_path(path: str | Path) -> Path:
     return path.with_name(path.name + ".lock")
 
 
+def _holder(fd: int) -> str:
+    """Who holds the lock, from its file: the holder writes it just after locking, so wait a little."""
+    deadline = time.monotonic() + 2.0
+    while True:
+        text = os.pread(fd, 512, 0).decode("utf-8", "replace").strip()
+        if text or time.monotonic() > deadline:
+            return text or "a process that has not said who it is"
+        time.sleep(0.01)
+
+
 @contextlib.contextmanager
 def exclusive_lock(path: str | Path, *, what: str = "file") -> Iterator[Path]:
     """Hold the lock of `path` (an exclusive `fcntl.flock` of `lock_path(path)`) for the block.
 
     Non-blocking: a second writer fails at once, told which process holds the
-    lock (its pid, host and start time are written into the lock file). The
-    lock file stays after the block: removing it would let a third writer lock
-    a new file while a second still holds the old one. The lock is advisory,
+    lock (its pid, host and start time are written into the lock file, and
+    emptied when it lets go). The lock file stays after the block: removing it
+    would let a third writer lock a new file while a second still holds the old one. The lock is advisory,
     per open file, so two writers in one process exclude each other too; it
     ends when the holder exits, however it exits.
 
@@ -110,7 +121,7 @@ def exclusive_lock(path: str | Path, *, what: str = "file") -> Iterator[Path]:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            holder = os.pread(fd, 512, 0).decode("utf-8", "replace").strip() or "a process starting up"
+            holder = _holder(fd)
             raise LockError(
                 f"{what} {path} is being written by another writer ({holder}); lock file {lock}. "
                 f"Wait for it to finish, or write to another file"
@@ -120,6 +131,9 @@ def exclusive_lock(path: str | Path, *, what: str = "file") -> Iterator[Path]:
         stamp = dt.datetime.now(dt.UTC).isoformat(timespec="seconds")
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"pid {os.getpid()} on {socket.gethostname()} since {stamp}\n".encode(), 0)
-        yield lock
+        try:
+            yield lock
+        finally:
+            os.ftruncate(fd, 0)  # an empty lock file names no holder: none is left
     finally:
         os.close(fd)  # releases the lock

@@ -221,3 +221,23 @@ def test_two_concurrent_writers_one_fails_clearly_and_the_csv_stays_whole(tmp_pa
     rows = read_csv(path)
     keys = [(r["run_id"], r["model_error"], r["method"]) for r in rows]
     assert len(keys) == len(set(keys)) == 2 * len(METHODS)
+
+
+def test_an_interrupted_resume_rewrite_leaves_the_csv_as_it_was(
+    small: tuple, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import jtfdi.io.files as files
+
+    path, _, _ = small
+    lines = path.read_text().splitlines(keepends=True)
+    cut = tmp_path / "cut.csv"
+    cut.write_text("".join(lines[:-1]))  # the last run lost a row: resume rewrites the file
+
+    def power_cut(src: object, dst: object) -> None:
+        raise OSError("power cut before the rename")
+
+    monkeypatch.setattr(files.os, "replace", power_cut)
+    with pytest.raises(OSError, match="power cut"):
+        run_campaign(preset("small"), cut, progress=False)
+    assert cut.read_text() == "".join(lines[:-1])  # temporary file, flush, rename: old content kept
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.csv", "cut.csv.lock"]
