@@ -2,7 +2,14 @@
 
 from . import franka as franka  # registers load_log(path, format="franka")
 from . import kinova  # registers load_log(path, format="kinova")
-from .files import atomic_write, atomic_write_text, atomic_writer, check_output_path
+from .files import (
+    atomic_write,
+    atomic_write_text,
+    atomic_writer,
+    check_output_path,
+    exclusive_lock,
+    lock_path,
+)
 from .log import Log, check_log, load_log, log_formats, logs_equal, register_format
 
 __all__ = [
@@ -12,8 +19,10 @@ __all__ = [
     "atomic_writer",
     "check_log",
     "check_output_path",
+    "exclusive_lock",
     "kinova",
     "load_log",
+    "lock_path",
     "log_formats",
     "logs_equal",
     "register_format",

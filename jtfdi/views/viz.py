@@ -18,6 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..exceptions import InputError
+from ..io.files import atomic_write_text, check_output_path
 from ..model.kinematics import local_axes
 
 if TYPE_CHECKING:
@@ -404,7 +405,9 @@ def static_html(
     and is green below 0.5, amber below 1 and magenta at or above the threshold.
     The meshes are inlined; the animation plays once on load (controls: "Open
     Controls", Animations). Open `page.html#t=1.5` to show the replay paused at
-    t = 1.5 s.
+    t = 1.5 s. Once the scene is built and drawn, the page sets
+    `<body data-jtfdi-ready="1">` and prefixes its title with `[ready]`, for
+    tools that screenshot it.
 
     Args:
         robot: the robot (its `visual_model()` meshes are used).
@@ -440,9 +443,15 @@ def save_html(
     fps: float = 30,
     markers: bool = True,
 ) -> Path:
-    """Write `static_html(robot, replay, ...)` to `path` and return the path."""
-    out = Path(path)
-    out.write_text(static_html(robot, replay, speed=speed, fps=fps, markers=markers), encoding="utf-8")
+    """Write `static_html(robot, replay, ...)` to `path` atomically and return the path.
+
+    Raises:
+        InputError: the folder of `path` does not exist or is not writable (checked first).
+    """
+    out = check_output_path(path, what="HTML page")
+    atomic_write_text(
+        out, static_html(robot, replay, speed=speed, fps=fps, markers=markers), what="HTML page"
+    )
     return out
 
 
@@ -524,6 +533,13 @@ jtfdiSeek();
 window.addEventListener("hashchange", jtfdiSeek);
 setInterval(jtfdiHud, 50);
 jtfdiHud();
+// Readiness for automation (screenshots, tests): the scene is built and two frames are drawn.
+requestAnimationFrame(function () {{
+  requestAnimationFrame(function () {{
+    document.body.setAttribute("data-jtfdi-ready", "1");
+    document.title = "[ready] " + document.title;
+  }});
+}});
 </script>
 </body>
 </html>

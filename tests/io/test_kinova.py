@@ -230,9 +230,16 @@ def test_bad_options_and_paths(tmp_path: Path) -> None:
 def test_logs_fit_the_shipped_gen3(capsys: pytest.CaptureFixture[str]) -> None:
     from jtfdi.cli import main
 
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # no spurious warning: joints 1, 3, 5, 7 are continuous
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
         gen3 = jtfdi.load("gen3")
+    # No spurious warning (joints 1, 3, 5, 7 are continuous, not unlimited revolute). The one
+    # kept is true: Kinova's URDF gives the shoulder and first wrist links principal moments
+    # that no rigid body has (I1 + I2 < I3); they are used as given (the rotor side never uses
+    # them, the link side and simulation do).
+    messages = [str(w.message) for w in seen]
+    assert all("triangle inequality" in m for m in messages), messages
+    assert {m.split("'")[1] for m in messages} <= {"shoulder_link", "spherical_wrist_1_link"}
     assert gen3.joint_names == tuple(JOINTS) and gen3.continuous.tolist() == [True, False] * 3 + [True]
     assert gen3.limits.effort.tolist() == [39.0] * 4 + [9.0] * 3
     assert all(s == "robots/rotors.toml[gen3]" for s in gen3.rotor.inertia_source)
