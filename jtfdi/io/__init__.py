@@ -1,5 +1,6 @@
 """The I/O wing: the `Log` schema (NPZ, CSV), safe file writing, and readers of the logs robots write."""
 
+from . import rosbag as rosbag  # registers load_log(path, format="rosbag")
 from .files import atomic_write, atomic_write_text, atomic_writer, check_output_path
 from .log import Log, check_log, load_log, log_formats, logs_equal, register_format
 
