@@ -1,4 +1,4 @@
-"""The `jtfdi` command line: `info`, `simulate`, `diagnose`, `view` and `reproduce`."""
+"""The `jtfdi` command line: `info`, `simulate`, `diagnose`, `view`, `convert` and `reproduce`."""
 
 from __future__ import annotations
 
@@ -214,16 +214,143 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
     return 0
 
 
-def _saved_run(args: argparse.Namespace) -> tuple[Any, Robot, float]:
-    """The log of `args.log`, its robot (`--robot` or the log's) and its noise bound (or 0)."""
+#: The log format of a file by its suffix when `--format` is not given (a folder is a ROS 2 bag).
+FORMAT_BY_SUFFIX = {".npz": "jtfdi", ".csv": "jtfdi", ".mcap": "rosbag", ".db3": "rosbag", ".bag": "rosbag"}
+
+
+def add_log_options(parser: argparse.ArgumentParser) -> None:
+    """Options that choose how a log is read, shared by `diagnose`, `view` and `convert`."""
+    from .io.log import log_formats
+
+    parser.add_argument(
+        "--format",
+        metavar="NAME",
+        help=f"log format, one of {', '.join(log_formats())} (default by suffix: .npz and .csv "
+        f"jtfdi, .mcap, .db3, .bag or a bag folder rosbag)",
+    )
+    parser.add_argument(
+        "--mapping",
+        metavar="FILE|NAME",
+        help="mapping of a bag's topics to signals: a TOML file or a shipped name (franka_ros2, ros2_kortex)",
+    )
+    parser.add_argument(
+        "--topic",
+        action="append",
+        default=[],
+        metavar="SIGNAL=TOPIC[:FIELD]",
+        help="read SIGNAL (q, tau_J, tau_m, qd, extra.NAME) from a topic's field (repeatable; "
+        "overrides the mapping), e.g. tau_m=/motor_torques:data",
+    )
+
+
+def log_format(path: str | Path, given: str | None) -> str:
+    """The format of a log: `given`, else by the file's suffix (`FORMAT_BY_SUFFIX`), a folder is a bag."""
+    if given:
+        return given
+    path = Path(path)
+    if path.is_dir():
+        return "rosbag"
+    fmt = FORMAT_BY_SUFFIX.get(path.suffix.lower())
+    if fmt is None:
+        from .io.log import log_formats
+
+        raise JtfdiError(
+            f"cannot tell the format of {path} from its suffix: pass --format NAME "
+            f"({', '.join(log_formats())})"
+        )
+    return fmt
+
+
+def parse_topics(texts: Sequence[str]) -> dict[str, str]:
+    """`{signal: 'TOPIC[:FIELD]'}` from `--topic SIGNAL=TOPIC[:FIELD]` options."""
+    out = {}
+    for text in texts:
+        signal, sep, source = text.partition("=")
+        if not sep or not signal or not source:
+            raise JtfdiError(f"--topic {text!r}: expected SIGNAL=TOPIC[:FIELD], e.g. tau_m=/motor:effort")
+        out[signal.strip()] = source.strip()
+    return out
+
+
+def read_log(args: argparse.Namespace, robot: Robot | None) -> Any:
+    """The log of `args.log` in `--format`, with `--mapping` and `--topic` for its reader.
+
+    A reader of another format gets `robot=` (to match joints by name) when it takes it.
+    """
     from .io.log import load_log
 
-    log = load_log(args.log)
-    args.robot = args.robot or log.robot
-    if not args.robot:
-        raise JtfdiError(f"{args.log} names no robot: pass --robot NAME or --robot URDF")
+    fmt = log_format(args.log, args.format)
+    options: dict[str, Any] = {}
+    if args.mapping:
+        options["mapping"] = args.mapping
+    if args.topic:
+        options["topics"] = parse_topics(args.topic)
+    if fmt == "jtfdi":
+        if options:
+            raise JtfdiError(
+                f"--mapping and --topic apply to ROS bags and other formats, not to jtfdi's log {args.log}"
+            )
+        return load_log(args.log)
+    if robot is None:
+        return load_log(args.log, format=fmt, **options)
+    try:
+        return load_log(args.log, format=fmt, robot=robot, **options)
+    except TypeError as err:
+        # A reader that matches no joints by name takes no `robot`: read without it.
+        if "unexpected keyword argument 'robot'" not in str(err):
+            raise
+        return load_log(args.log, format=fmt, **options)
+
+
+def _import_notes(log: Any) -> list[str]:
+    """The notes of a log's import report (a bag's), empty for jtfdi's own logs."""
+    report = log.metadata.get("import")
+    return [str(n) for n in report.get("notes", ())] if isinstance(report, dict) else []
+
+
+def _saved_run(args: argparse.Namespace) -> tuple[Any, Robot, float]:
+    """The log of `args.log`, its robot (`--robot` or the log's) and its noise bound (or 0).
+
+    Raises:
+        JtfdiError: no robot known, or a log without motor torque (the observer needs it).
+    """
+    robot = robot_from_args(args) if args.robot else None
+    log = read_log(args, robot)
+    if not log.has_tau_m:
+        raise JtfdiError(
+            f"{args.log} has no motor torque (tau_m), which the rotor-side observer needs: map one with "
+            f"--topic tau_m=TOPIC:FIELD or --mapping (jtfdi convert still saves the log)"
+        )
+    if robot is None:
+        args.robot = log.robot
+        if not args.robot:
+            raise JtfdiError(f"{args.log} names no robot: pass --robot NAME or --robot URDF")
+        robot = robot_from_args(args)
+    for note in _import_notes(log):  # what the import dropped, cut or sorted
+        print(f"jtfdi: note: {note}", file=sys.stderr)
     noise = float(log.metadata.get("noise", {}).get("torque_bound", 0.0))
-    return log, robot_from_args(args), noise
+    return log, robot, noise
+
+
+def _cmd_convert(args: argparse.Namespace) -> int:
+    from .io.files import check_output_path
+
+    out = Path(args.to)
+    if out.suffix.lower() not in (".npz", ".csv"):
+        raise JtfdiError(f"--to must end in .npz or .csv, got {out.name!r}")
+    check_output_path(out, what="log file")
+    robot = robot_from_args(args) if args.robot else None
+    log = read_log(args, robot)
+    path = log.save(out)
+    signals = ", ".join(["q", "tau_J", *(s for s in ("tau_m", "qd") if getattr(log, s) is not None)])
+    print(
+        f"wrote {path} ({len(log)} samples of {log.n} joints, dt {log.dt:.6g} s, {signals}"
+        + (f", extra {', '.join(log.extra)}" if log.extra else "")
+        + ")"
+    )
+    for note in _import_notes(log):
+        print(f"note: {note}")
+    return 0
 
 
 def _cmd_diagnose(args: argparse.Namespace) -> int:
@@ -248,6 +375,10 @@ def _cmd_view(args: argparse.Namespace) -> int:
             raise JtfdiError("--fault applies when view simulates; a saved log already has its faults")
         log, robot, noise = _saved_run(args)
     else:
+        if args.format or args.mapping or args.topic:
+            raise JtfdiError(
+                "--format, --mapping and --topic apply to a saved log; view simulates without one"
+            )
         args.robot = args.robot or "wrist3"
         robot = robot_from_args(args)
         log = _simulate_from_args(robot, args)
@@ -332,13 +463,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "diagnose",
         help="run the detector over a saved log and print the events",
-        description="Run the observer, thresholds and signatures over a saved log (NPZ or CSV).",
-        epilog="example: jtfdi diagnose panda.npz --noise-bound 0.05 --out diagnosis/",
+        description="Run the observer, thresholds and signatures over a saved log (NPZ or CSV), "
+        "a ROS bag (--mapping, --topic) or a log of another --format.",
+        epilog="example: jtfdi diagnose panda.npz --noise-bound 0.05 --out diagnosis/\n"
+        "         jtfdi diagnose run.mcap --robot panda --mapping franka.toml --topic tau_m=/cmd:data",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("log", help="log file (.npz or .csv)")
+    p.add_argument("log", help="log file (.npz, .csv), ROS bag (.mcap, .db3, .bag or folder), or --format's")
     add_robot_options(p)
     p.set_defaults(robot=None)
+    add_log_options(p)
     add_detector_options(p)
     p.add_argument("--out", help="folder for the diagnosis figure")
     p.set_defaults(func=_cmd_diagnose)
@@ -352,9 +486,10 @@ def build_parser() -> argparse.ArgumentParser:
         "         jtfdi view run.npz --open",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("log", nargs="?", help="saved log to replay (default: simulate)")
+    p.add_argument("log", nargs="?", help="saved log or ROS bag to replay (default: simulate)")
     add_robot_options(p)
     p.set_defaults(robot=None)
+    add_log_options(p)
     add_run_options(p)
     add_detector_options(p)
     p.add_argument("--html", help="write a self-contained HTML page with the animation")
@@ -362,6 +497,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--speed", type=float, default=1.0, help="replay speed, x real time (default 1)")
     p.add_argument("--hold", type=float, default=None, help=argparse.SUPPRESS)
     p.set_defaults(func=_cmd_view)
+
+    p = sub.add_parser(
+        "convert",
+        help="read a log of any format (a ROS bag, ...) and save it as jtfdi's NPZ or CSV",
+        description="Read a log of any supported format (jtfdi.io.log_formats(): a ROS 2 or ROS 1 bag "
+        "with --mapping and --topic, ...) and save it as jtfdi's log (NPZ or CSV, by the suffix of --to). "
+        "Notes on what the import dropped, cut or sorted are printed.",
+        epilog="example: jtfdi convert run.mcap --to run.npz\n"
+        "         jtfdi convert run.mcap --to run.csv --robot panda --mapping franka_ros2",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("log", help="the log: a ROS bag (.mcap, .db3, .bag or folder), .npz, .csv, or --format's")
+    p.add_argument("--to", required=True, metavar="OUT.npz|OUT.csv", help="jtfdi log file to write")
+    add_log_options(p)
+    add_robot_options(p)
+    p.set_defaults(robot=None, func=_cmd_convert)
 
     p = sub.add_parser(
         "reproduce",

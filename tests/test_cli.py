@@ -151,3 +151,121 @@ def test_simulate_reports_progress() -> None:
     seen: list[float] = []
     jtfdi.simulate(jtfdi.load("wrist3"), 0.5, 1e-3, progress=seen.append)
     assert seen[0] == 0.0 and seen[-1] == 1.0 and seen == sorted(seen) and len(seen) >= 50
+
+
+# ------------------------------------------------------------------ ROS bags: convert, diagnose
+def write_wrist_bag(path, log, *, tau_m: bool = True):
+    """An MCAP bag of a wrist log, written with rosbags: /joint_states (q, tau_J) and /cmd (tau_m)."""
+    import numpy as np
+
+    pytest.importorskip("rosbags")
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS2_HUMBLE)
+    stamps = 1_700_000_000_000_000_000 + np.round(log.t * 1e9).astype(np.int64)
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        js = w.add_connection("/joint_states", "sensor_msgs/msg/JointState", typestore=ts)
+        cmd = w.add_connection("/cmd", "std_msgs/msg/Float64MultiArray", typestore=ts)
+        for k, t in enumerate(stamps.tolist()):
+            stamp = ts.types["builtin_interfaces/msg/Time"](sec=t // 10**9, nanosec=t % 10**9)
+            msg = ts.types["sensor_msgs/msg/JointState"](
+                header=ts.types["std_msgs/msg/Header"](stamp=stamp, frame_id=""),
+                name=list(log.joint_names),
+                position=log.q[k].copy(),
+                velocity=np.array([], dtype=np.float64),
+                effort=log.tau_J[k].copy(),
+            )
+            w.write(js, t, ts.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+            if tau_m:
+                layout = ts.types["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0)
+                arr = ts.types["std_msgs/msg/Float64MultiArray"](layout=layout, data=log.tau_m[k].copy())
+                w.write(cmd, t, ts.serialize_cdr(arr, "std_msgs/msg/Float64MultiArray"))
+    return path
+
+
+@pytest.fixture(scope="module")
+def wrist_run():
+    import jtfdi
+
+    return jtfdi.simulate(jtfdi.load("wrist3"), 1.0, 1e-3, faults=[jtfdi.StepFault(0, 1e-2, 0.5)])
+
+
+def test_convert_a_bag_to_npz_and_csv(tmp_path, capsys: pytest.CaptureFixture[str], wrist_run) -> None:
+    import numpy as np
+
+    import jtfdi
+
+    bag = write_wrist_bag(tmp_path / "run", wrist_run)
+    for out in (tmp_path / "run.npz", tmp_path / "run.csv"):
+        argv = ["convert", str(bag), "--to", str(out), "--robot", "wrist3", "--topic", "tau_m=/cmd:data"]
+        assert main(argv) == 0
+        assert (
+            f"wrote {out} (1000 samples of 3 joints, dt 0.001 s, q, tau_J, tau_m)" in capsys.readouterr().out
+        )
+        log = jtfdi.load_log(out)
+        assert log.robot == "wrist3" and log.joint_names == wrist_run.joint_names
+        for signal in ("q", "tau_J", "tau_m"):
+            assert np.array_equal(getattr(log, signal), getattr(wrist_run, signal)), signal
+        assert log.metadata["import"]["signals"]["tau_m"] == "/cmd:data"
+    # No mapping: /joint_states only, and the log says it has no motor torque.
+    assert main(["convert", str(bag), "--to", str(tmp_path / "plain.npz")]) == 0
+    out = capsys.readouterr().out
+    assert "(1000 samples of 3 joints, dt 0.001 s, q, tau_J)" in out and "note: no tau_m" in out
+    assert jtfdi.load_log(tmp_path / "plain.npz").tau_m is None
+
+
+def test_diagnose_a_bag_as_its_log(tmp_path, capsys: pytest.CaptureFixture[str], wrist_run) -> None:
+    bag = write_wrist_bag(tmp_path / "run", wrist_run)
+    npz = wrist_run.save(tmp_path / "run.npz")
+    assert main(["diagnose", str(npz)]) == 0
+    expected = capsys.readouterr().out
+    assert "fault on joint 0 (joint1)" in expected
+    mapping = tmp_path / "wrist.toml"
+    mapping.write_text(
+        'name = "wrist bag"\n[signals]\nq = "/joint_states:position"\ntau_J = "/joint_states:effort"\n'
+        'tau_m = { topic = "/cmd", field = "data" }\n'
+    )
+    assert main(["diagnose", str(bag), "--robot", "wrist3", "--mapping", str(mapping)]) == 0
+    assert capsys.readouterr().out == expected
+    assert (
+        main(["diagnose", str(bag), "--format", "rosbag", "--robot", "wrist3", "--topic", "tau_m=/cmd:data"])
+        == 0
+    )
+    assert capsys.readouterr().out == expected
+
+
+def test_diagnose_a_bag_without_motor_torque_fails_in_one_line(
+    tmp_path, capsys: pytest.CaptureFixture[str], wrist_run
+) -> None:
+    bag = write_wrist_bag(tmp_path / "run", wrist_run, tau_m=False)
+    for argv in (["diagnose", str(bag), "--robot", "wrist3"], ["diagnose", str(bag)]):
+        assert main(argv) == 2
+        (err,) = capsys.readouterr().err.strip().splitlines()
+        assert err.startswith(f"jtfdi: error: {bag} has no motor torque (tau_m), which the rotor-side")
+        assert "jtfdi convert still saves the log" in err
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["diagnose", "LOG", "--format", "nope"], "unknown log format 'nope'; formats are jtfdi, rosbag"),
+        (["diagnose", "LOG", "--mapping", "franka_ros2"], "--mapping and --topic apply to ROS bags"),
+        (["diagnose", "BAG", "--topic", "tau_m"], "--topic 'tau_m': expected SIGNAL=TOPIC[:FIELD]"),
+        (["diagnose", "BAG", "--robot", "wrist3", "--mapping", "kuka"], "mapping 'kuka' is neither a file"),
+        (["diagnose", "BAG", "--robot", "ur5"], "lacks joints shoulder_pan_joint"),
+        (["diagnose", "BAG", "--topic", "tau_m=/cmd:data"], "names no robot: pass --robot NAME"),
+        (["convert", "BAG", "--to", "out.txt"], "--to must end in .npz or .csv, got 'out.txt'"),
+        (["convert", "notes.log", "--to", "out.npz"], "cannot tell the format of"),
+        (["view", "--mapping", "franka_ros2", "--html", "x.html"], "apply to a saved log"),
+    ],
+)
+def test_log_option_errors_exit_2(tmp_path, capsys, wrist_run, argv, message) -> None:
+    (tmp_path / "notes.log").write_text("x")
+    subs = {"LOG": str(wrist_run.save(tmp_path / "w.npz")), "notes.log": str(tmp_path / "notes.log")}
+    if "BAG" in argv:
+        subs["BAG"] = str(write_wrist_bag(tmp_path / "run", wrist_run))
+    subs |= {"out.txt": str(tmp_path / "out.txt"), "out.npz": str(tmp_path / "out.npz")}
+    assert main([subs.get(a, a) for a in argv]) == 2
+    (err,) = capsys.readouterr().err.strip().splitlines()
+    assert message in err and err.startswith("jtfdi: error: ")
