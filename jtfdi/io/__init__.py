@@ -2,6 +2,7 @@
 
 from . import franka as franka  # registers load_log(path, format="franka")
 from . import kinova  # registers load_log(path, format="kinova")
+from . import rosbag as rosbag  # registers load_log(path, format="rosbag")
 from .files import (
     atomic_write,
     atomic_write_text,
