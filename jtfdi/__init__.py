@@ -22,7 +22,7 @@ from typing import Any
 
 from .detection.calibration import Calibration, CalibrationError, calibrate
 from .detection.design import Design, design
-from .detection.diagnose import Diagnosis, diagnose
+from .detection.diagnose import Diagnosis, Incident, diagnose
 from .detection.events import Episode, FaultEvent
 from .detection.link import Contact, LinkCalibration, LinkObserver, LinkResidual, SlowBias, calibrate_link
 from .detection.observer import Detector, Restart, Step
@@ -91,6 +91,7 @@ __all__ = [
     "ExternalForce",
     "FaultEvent",
     "GainError",
+    "Incident",
     "InputError",
     "IntermittentFault",
     "JointLimits",

@@ -2,7 +2,7 @@
 
 from .calibration import Calibration, CalibrationError, calibrate
 from .design import Design, design
-from .diagnose import Diagnosis, declared_options, diagnose
+from .diagnose import Diagnosis, Evidence, Incident, LinkSetup, classify, declared_options, diagnose
 from .events import Episode, FaultEvent, settling_time, signature
 from .link import (
     Contact,
@@ -35,10 +35,13 @@ __all__ = [
     "Detector",
     "Diagnosis",
     "Episode",
+    "Evidence",
     "FaultEvent",
+    "Incident",
     "LinkCalibration",
     "LinkObserver",
     "LinkResidual",
+    "LinkSetup",
     "LinkStep",
     "Restart",
     "SlowBias",
@@ -48,6 +51,7 @@ __all__ = [
     "calibrate",
     "calibrate_link",
     "cascade_constants",
+    "classify",
     "declared_options",
     "design",
     "diagnose",

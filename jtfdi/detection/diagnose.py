@@ -11,6 +11,13 @@ with `T` are O(n) per sample (ERRATA section 1's closed form), and memory
 beyond the (T, n) results is per block. The result is the streaming
 detector's, sample for sample, to rounding. An irregularly sampled log runs
 through `Detector.update` sample by sample.
+
+Beside it, on request or when the log has no motor torque, the link-side
+residual (`link.LinkObserver`, driven by the measured `tau_J`) runs on the
+same log, and the two are read together (`classify`): an event of the rotor
+side alone is an actuator fault, an episode of the link side alone is a
+contact, and both on the same joint with opposite signs and amplitudes that
+agree within their error bounds are a bias of the torque sensor.
 """
 
 from __future__ import annotations
@@ -26,13 +33,22 @@ from typing import Any
 import numpy as np
 from scipy.signal import lfilter
 
-from ..exceptions import InputError, ModelWarning
+from ..exceptions import InputError, LogError, ModelWarning
 from ..io.log import check_log
 from ..model.kinematics import AxisChain, Tdot_times, solve_T
 from ..model.robot import Robot
 from .calibration import Calibration
 from .design import Design
 from .events import Episode, FaultEvent, episodes_from_arrays, events_from_arrays, settling_time, signature
+from .link import (
+    Contact,
+    LinkCalibration,
+    LinkObserver,
+    LinkResidual,
+    Sampling,
+    SlowBias,
+    difference_velocity,
+)
 from .observer import Detector, Restart, foh_matrices
 
 
@@ -64,6 +80,17 @@ class Diagnosis:
         guaranteed: (T, n) the guaranteed thresholds beside the calibrated ones (without a
             calibration, `threshold` itself).
         h_guaranteed: (T, n) bool, residual above the guaranteed threshold.
+        sides: which observers ran: `("rotor",)`, `("rotor", "link")` or `("link",)` (a log
+            without `tau_m`). When the rotor side did not run, its arrays (`q_tilde`,
+            `threshold`, `h`, `r`, `v`) have shape (0, n), `events` and `episodes` are empty,
+            `constants` is None, and `residual`, `ratio` raise.
+        link: the link-side residual (`LinkResidual`), or None if the link side did not run.
+        link_setup: how the link side was set up (velocity source, sampling, thresholds), or None.
+        link_episodes: every episode of the link side (`Contact`: start, end, peak, joints), in
+            time order, including those a torque-sensor fault explains.
+        contacts: the link episodes classified as contacts (`classify`), in time order.
+        incidents: everything found, classified, in time order (`Incident`: kind, joint,
+            start, end, evidence): one per rotor-side episode and one per contact.
     """
 
     @property
@@ -90,10 +117,28 @@ class Diagnosis:
     calibration: Calibration | None = None
     guaranteed: np.ndarray | None = None
     h_guaranteed: np.ndarray | None = None
+    sides: tuple[str, ...] = ("rotor",)
+    link: LinkResidual | None = None
+    link_setup: LinkSetup | None = None
+    link_episodes: tuple[Contact, ...] = ()
+    contacts: tuple[Contact, ...] = ()
+    incidents: tuple[Incident, ...] = ()
+
+    def _rotor(self, what: str) -> None:
+        if "rotor" not in self.sides:
+            raise LogError(
+                f"`{what}` is a rotor-side array, and the rotor side did not run on this log (it has no "
+                "`tau_m`): Diagnosis.sides is ('link',); the link side's residual is `Diagnosis.link`"
+            )
 
     @property
     def residual(self) -> np.ndarray:
-        """(T, n) the residual the thresholds apply to: q_tilde, or s with measured velocity."""
+        """(T, n) the residual the thresholds apply to: q_tilde, or s with measured velocity.
+
+        Raises:
+            LogError: the rotor side did not run.
+        """
+        self._rotor("residual")
         return self.q_tilde if self.s is None else self.s
 
     @property
@@ -108,7 +153,12 @@ class Diagnosis:
 
     @property
     def ratio(self) -> np.ndarray:
-        """(T, n) |residual| / threshold (inf where the threshold is 0 and the residual is not)."""
+        """(T, n) |residual| / threshold (inf where the threshold is 0 and the residual is not).
+
+        Raises:
+            LogError: the rotor side did not run (`link_ratio` is the link side's).
+        """
+        self._rotor("ratio")
         res = np.abs(self.residual)
         with np.errstate(divide="ignore", invalid="ignore"):
             out = np.where(
@@ -118,10 +168,24 @@ class Diagnosis:
             )
         return out
 
+    @property
+    def link_ratio(self) -> np.ndarray:
+        """(T, n) the link side's |r_i - b_i| / threshold_i [-].
+
+        Raises:
+            LogError: the link side did not run.
+        """
+        if self.link is None:
+            raise LogError("the link side did not run: pass `link=True` (or a LinkObserver) to diagnose")
+        return link_ratio(self.link)
+
     def plot(
         self, path: str | Path | None = None, *, title: str | None = None, fault_time: float | None = None
     ) -> Any:
         """Residuals with their +-l_i(t) band and the signatures, as the paper's Figs. 2-4.
+
+        With the link side, a column of its residual `r - b` and thresholds, contacts
+        shaded; without the rotor side, that column alone.
 
         Args:
             path: where to save the figure (PNG, PDF, ...); not saved if None.
@@ -178,9 +242,11 @@ def diagnose(
     v0: np.ndarray | None = None,
     batch: bool = True,
     max_iterations: int = 60,
+    link: bool | LinkObserver | LinkCalibration | None = None,
+    link_velocity: str = "auto",
     **detector_options: Any,
 ) -> Diagnosis:
-    """Run the detector over a whole log.
+    """Run the detector over a whole log, and the link-side residual beside it (`link`).
 
     The log's declared settings (`declared_options`: noise bound, encoder
     resolution, torque timing) are used unless given here; a log that declares no
@@ -190,6 +256,30 @@ def diagnose(
     streaming `Detector` does, and `Diagnosis.gaps` lists it. Without `k`, the gains
     are designed for the log's period and noise (`jtfdi.design`).
 
+    Link side (`link`; `Diagnosis.sides` says which sides ran). None: the rotor
+    side alone when the log has `tau_m`, the link side alone when it has not
+    (many robots do not expose the motor torque). True, a `LinkObserver` or a
+    `LinkCalibration`: both sides (the link side alone without `tau_m`). False:
+    the rotor side only. Its settings (`link_setup`; see `link_observer`):
+
+    - velocity (`link_velocity="auto"`): the measured one (`qd`, or the log's `qd`),
+      else differences of `q` between fresh samples (`difference_velocity`). Not the
+      rotor observer's estimate `v`, which a rotor-side fault biases by about
+      `T^-1 f / (J k)` (a 1 N m actuator fault on the Panda fires the link side
+      through it, a torque-sensor bias ends the link episode early); ask for it with
+      `link_velocity="rotor"`. `"measured"` and `"difference"` force the others.
+    - thresholds: a `LinkCalibration`'s (the observer then has `SlowBias()`), a given
+      observer's, else the guaranteed bound of `LinkObserver` with the model error
+      `LINK_MODEL_ERROR` (5 %) and `tau_J_noise` = the noise bound (`noise_bound=`,
+      else the log's declared one, else 0).
+    - sampling: `"held"` for a log of `jtfdi.simulate` (`metadata["source"]`), whose
+      torques are held over each sample; `"continuous"` for every other log.
+    - gain `LINK_GAIN` (50 1/s), `initial="zero"`; a given `LinkObserver` keeps its own
+      settings (its velocity too, unless it is `"measured"` and there is no `qd`).
+
+    Events are then classified (`classify`): `FaultEvent.kind` and `evidence`,
+    `Diagnosis.contacts`, `Diagnosis.incidents`.
+
     Args:
         robot: the robot model (its joints must match the log's).
         log: a `jtfdi.Log` (or any object with `t`, `q`, `tau_m`, `tau_J`, `joint_names`).
@@ -198,16 +288,24 @@ def diagnose(
         v0: (n,) initial velocity estimate [rad/s] (default 0).
         batch: use the vectorised solve for regularly sampled stretches (False: sample by sample).
         max_iterations: limit of the batch fixed point before falling back to the streaming loop.
+        link: whether and how the link side runs (above).
+        link_velocity: the link side's velocity: `"auto"`, `"measured"`, `"difference"` or
+            `"rotor"` (the rotor observer's `v`; needs the rotor side).
         **detector_options: `k`, `L`, `alpha`, `noise_bound`, `velocity`, `q_resolution`,
-            `torque_timing`, `thresholds`, `max_gap`, `sample_period`, ... of `Detector`.
+            `torque_timing`, `thresholds`, `max_gap`, `sample_period`, ... of `Detector`
+            (without the rotor side only `noise_bound` is read).
 
     Returns:
         The diagnosis.
 
     Raises:
-        LogError: the log does not belong to the robot, is malformed, or has no `tau_m`.
-        InputError: bad detector options or `qd` of the wrong shape.
+        LogError: the log does not belong to the robot, is malformed, has no `tau_m` with
+            `link=False`, or lacks the velocity asked for.
+        InputError: bad detector or link options, or `qd` of the wrong shape.
     """
+    sides = diagnosis_sides(log, link)
+    if "rotor" not in sides:
+        return _link_only(robot, log, link, link_velocity, qd, detector_options)
     check_log(robot, log)
     declared = {key: value for key, value in declared_options(log).items() if key not in detector_options}
     options = {**declared, **detector_options}
@@ -291,7 +389,7 @@ def diagnose(
     hold = max(settling_time(det.k, float(Li)) for Li in det.L)
     found = events_from_arrays(robot.joint_names, c, t, r, hmat, q_tilde, hold, h_g)
     events, episodes = episodes_from_arrays(robot.joint_names, hold, t, hmat, found)
-    return Diagnosis(
+    d = Diagnosis(
         robot=robot.name,
         joint_names=robot.joint_names,
         t=t.copy(),
@@ -312,6 +410,10 @@ def diagnose(
         h_guaranteed=h_g,
         declared=declared,
     )
+    # The link side and the classification (issue 12).
+    if "link" not in sides:
+        return d
+    return _with_link(robot, log, d, link, link_velocity, qd, detector_options)
 
 
 def _regular(t: np.ndarray) -> bool:
@@ -437,3 +539,464 @@ def _batch(
     if not (np.all(np.isfinite(QT_out)) and np.all(np.isfinite(V_out))):
         return None
     return QT_out, V_out, iterations
+
+
+# ------------------------------------------------------------------ link side and classification
+#: Gain of the link-side observer `diagnose` builds [1/s] (the Franka study's choice: 1/K = 20 ms).
+LINK_GAIN = 50.0
+#: Relative model error of `P = M - J T`, `C` and `g` that `diagnose`'s guaranteed link thresholds
+#: assume when no calibration is given (`LinkObserver`'s bound) [-].
+LINK_MODEL_ERROR = 0.05
+#: The link side's velocity sources `diagnose` takes (`link_velocity`).
+LINK_VELOCITIES = ("auto", "measured", "difference", "rotor")
+#: Kinds of `Incident` (and of `FaultEvent.kind`).
+KINDS = ("actuator", "contact", "torque_sensor")
+
+
+@dataclass(frozen=True)
+class LinkSetup:
+    """How `diagnose` set up the link side.
+
+    Attributes:
+        velocity: its velocity: `"measured"` (qd), `"difference"` (of q), `"rotor"` (the
+            rotor observer's v), `"true"` (a simulation's `v_true`) or `"given"` (an array
+            of the observer).
+        sampling: `"held"` or `"continuous"` (`LinkObserver`).
+        thresholds: `"guaranteed"` (the bound, `model_error`), `"calibrated"` (a
+            `LinkCalibration`) or `"given"` (the observer's per-joint thresholds).
+        model_error: relative model error of the guaranteed bound, or None.
+        tau_J_noise: torque-sensor error bound in the guaranteed bound [N m].
+        K: (n,) observer gains [1/s].
+    """
+
+    velocity: str
+    sampling: str
+    thresholds: str
+    model_error: float | None
+    tau_J_noise: float
+    K: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class Evidence:
+    """The numbers behind an incident's kind (`classify`).
+
+    Attributes:
+        rotor_amplitude: the rotor-side amplitude estimate on the incident's joint [N m], or
+            None (the rotor side saw nothing there or did not run).
+        rotor_bound: its error bound (`FaultEvent.amplitude_bound`) [N m], or None.
+        link_amplitude: median of the link side's `r_i - b_i` on that joint over the
+            overlap with the rotor event (or at the link episode's peak for a contact) [N m],
+            or None.
+        link_bound: the link side's threshold on that joint there [N m], or None.
+        link_strength: peak `|r_i - b_i| / threshold_i` of the link episode [-], or None.
+        summary: one line with the numbers and the reason.
+    """
+
+    rotor_amplitude: float | None
+    rotor_bound: float | None
+    link_amplitude: float | None
+    link_bound: float | None
+    link_strength: float | None
+    summary: str
+
+    def __str__(self) -> str:
+        return self.summary
+
+
+@dataclass(frozen=True)
+class Incident:
+    """One thing found on a log, classified (`Diagnosis.incidents`).
+
+    Attributes:
+        kind: `"actuator"` (rotor side only), `"contact"` (link side only) or
+            `"torque_sensor"` (both, consistent with a bias of the measured `tau_J`).
+        joint: 0-based joint: the rotor episode's isolated joint, or for a contact the last
+            significant joint at its peak (the touched link is the one it moves or a later
+            one); None if no joint was significant at the peak.
+        joint_name: its name, or None.
+        start: first alarm [s].
+        end: last alarm [s] (the rotor episode's last firing, the contact's last alarm).
+        evidence: the numbers behind `kind`.
+    """
+
+    kind: str
+    joint: int | None
+    joint_name: str | None
+    start: float
+    end: float
+    evidence: Evidence
+
+
+def diagnosis_sides(log: Any, link: object) -> tuple[str, ...]:
+    """Which sides `diagnose` runs on `log` for its `link` argument (see there).
+
+    Raises:
+        InputError: `link` is not None, a bool, a `LinkObserver` or a `LinkCalibration`.
+        LogError: `link=False` and the log has no `tau_m`.
+    """
+    if link is not None and not isinstance(link, (bool, LinkObserver, LinkCalibration)):
+        raise InputError(
+            "`link` must be None, True, False, a LinkObserver or a LinkCalibration, "
+            f"got {type(link).__name__}"
+        )
+    has_tau_m = getattr(log, "tau_m", None) is not None
+    if link is False or (link is None and has_tau_m):
+        if not has_tau_m:
+            raise LogError(
+                "log has no `tau_m`; the rotor-side observer needs the motor torque (pass link=None or "
+                "link=True to run the link side alone)"
+            )
+        return ("rotor",)
+    return ("rotor", "link") if has_tau_m else ("link",)
+
+
+def link_observer(
+    robot: Robot, log: Any, link: object, noise_bound: float | None = None
+) -> tuple[LinkObserver, str]:
+    """The link-side observer `diagnose` runs for its `link` argument, and what its thresholds are.
+
+    Args:
+        robot: the robot.
+        log: the log (its metadata decide the sampling and the noise bound).
+        link: True (or None), a `LinkObserver` (used as it is) or a `LinkCalibration`.
+        noise_bound: the torque-sensor error bound of the guaranteed thresholds [N m]
+            (default: the log's declared noise bound, else 0).
+
+    Returns:
+        `(observer, thresholds)` with thresholds `"guaranteed"`, `"calibrated"` or `"given"`.
+
+    Raises:
+        InputError: an observer of another robot, or one without thresholds.
+    """
+    if isinstance(link, LinkObserver):
+        if link.robot is not robot and link.robot.joint_names != robot.joint_names:
+            raise InputError(f"`link` is a LinkObserver of '{link.robot.name}', not of '{robot.name}'")
+        if link.threshold is None and link.model_error is None:
+            raise InputError(
+                "`link` observer has no thresholds: give it `threshold=` (e.g. calibrate_link) "
+                "or `model_error=`"
+            )
+        kind = (
+            "calibrated"
+            if isinstance(link.threshold, LinkCalibration)
+            else ("guaranteed" if link.threshold is None else "given")
+        )
+        return link, kind
+    meta = getattr(log, "metadata", None) or {}
+    sampling: Sampling = "held" if meta.get("source") == "jtfdi.simulate" else "continuous"
+    if isinstance(link, LinkCalibration):
+        obs = LinkObserver(robot, LINK_GAIN, bias=SlowBias(), threshold=link, sampling=sampling)
+        return obs, "calibrated"
+    if noise_bound is None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ModelWarning)  # the rotor side warns about it already
+            noise_bound = float(declared_options(log).get("noise_bound", 0.0))
+    obs = LinkObserver(
+        robot, LINK_GAIN, model_error=LINK_MODEL_ERROR, tau_J_noise=float(noise_bound), sampling=sampling
+    )
+    return obs, "guaranteed"
+
+
+def _link_velocity(
+    log: Any, obs: LinkObserver, choice: str, qd: np.ndarray | None, rotor_v: np.ndarray | None
+) -> tuple[str, np.ndarray | None]:
+    """`(source, velocity)` for `LinkObserver.residual` (None: the observer's own source)."""
+    if choice not in LINK_VELOCITIES:
+        raise InputError(f"`link_velocity` must be one of {', '.join(LINK_VELOCITIES)}; got {choice!r}")
+    t = np.asarray(log.t, dtype=float)
+    measured = qd if qd is not None else getattr(log, "qd", None)
+    if choice == "auto" and not (isinstance(obs.velocity, str) and obs.velocity == "measured"):
+        return ("given" if not isinstance(obs.velocity, str) else obs.velocity), None
+    if choice == "rotor":
+        if rotor_v is None:
+            raise InputError("`link_velocity='rotor'` needs the rotor side, which did not run (no `tau_m`)")
+        return "rotor", rotor_v
+    if choice == "measured" or (choice == "auto" and measured is not None):
+        if measured is None:
+            raise LogError("`link_velocity='measured'` needs the log's `qd`, which it lacks")
+        return "measured", np.asarray(measured, dtype=float)
+    q, tau_J = np.asarray(log.q, dtype=float), np.asarray(log.tau_J, dtype=float)
+    return "difference", difference_velocity(t, q, tau_J)
+
+
+def link_ratio(res: LinkResidual) -> np.ndarray:
+    """(T, n) `|r_i - b_i| / threshold_i` of a link residual (0 on samples not `ready`) [-]."""
+    x = np.abs(res.corrected)
+    thr = _link_threshold(res)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(thr > 0, x / np.where(thr > 0, thr, 1.0), np.where(x > 0, np.inf, 0.0))
+    return np.where(res.ready[:, None], out, 0.0)
+
+
+def _link_threshold(res: LinkResidual) -> np.ndarray:
+    """(T, n) the thresholds of a link residual: its per-joint ones, else its guaranteed bound."""
+    if res.threshold is not None:
+        return np.broadcast_to(np.asarray(res.threshold, dtype=float), res.r.shape)
+    if res.bound is not None:
+        return res.bound
+    raise InputError("the link residual has no thresholds")
+
+
+def _run_link(
+    robot: Robot,
+    log: Any,
+    link: object,
+    choice: str,
+    qd: np.ndarray | None,
+    rotor_v: np.ndarray | None,
+    options: Mapping[str, Any],
+) -> tuple[LinkResidual, LinkSetup, tuple[Contact, ...]]:
+    noise = options.get("noise_bound")
+    obs, thresholds = link_observer(robot, log, link, None if noise is None else float(noise))
+    source, velocity = _link_velocity(log, obs, choice, qd, rotor_v)
+    res = obs.residual(log, velocity=velocity)
+    setup = LinkSetup(
+        velocity=source,
+        sampling=obs.sampling,
+        thresholds=thresholds,
+        model_error=obs.model_error,
+        tau_J_noise=obs.tau_J_noise,
+        K=tuple(float(k) for k in obs.K),
+    )
+    return res, setup, tuple(res.contacts())
+
+
+def _link_only(
+    robot: Robot,
+    log: Any,
+    link: object,
+    choice: str,
+    qd: np.ndarray | None,
+    options: Mapping[str, Any],
+) -> Diagnosis:
+    """The diagnosis of a log without `tau_m`: the link side alone, every episode a contact."""
+    check_log(robot, log, tau_m=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelWarning)
+        declared = {key: value for key, value in declared_options(log).items() if key not in options}
+    res, setup, found = _run_link(robot, log, True if link is None else link, choice, qd, None, options)
+    n = robot.n
+    empty = np.zeros((0, n))
+    _, contacts, incidents = classify(robot.joint_names, (), (), res, found, rotor=False)
+    return Diagnosis(
+        robot=robot.name,
+        joint_names=robot.joint_names,
+        t=np.asarray(log.t, dtype=float).copy(),
+        q_tilde=empty,
+        threshold=empty.copy(),
+        h=np.zeros((0, n), dtype=bool),
+        r=np.zeros((0, n), dtype=bool),
+        v=empty.copy(),
+        s=None,
+        events=(),
+        constants=None,
+        iterations=0,
+        declared=declared,
+        sides=("link",),
+        link=res,
+        link_setup=setup,
+        link_episodes=found,
+        contacts=contacts,
+        incidents=incidents,
+    )
+
+
+def _with_link(
+    robot: Robot,
+    log: Any,
+    d: Diagnosis,
+    link: object,
+    choice: str,
+    qd: np.ndarray | None,
+    options: Mapping[str, Any],
+) -> Diagnosis:
+    """`d` with the link side run on the same log and its events classified."""
+    res, setup, found = _run_link(robot, log, link, choice, qd, d.v, options)
+    events, contacts, incidents = classify(robot.joint_names, d.events, d.episodes, res, found)
+    return dataclasses.replace(
+        d,
+        events=events,
+        sides=("rotor", "link"),
+        link=res,
+        link_setup=setup,
+        link_episodes=found,
+        contacts=contacts,
+        incidents=incidents,
+    )
+
+
+def _episode_of(event: FaultEvent, episodes: tuple[Episode, ...]) -> Episode | None:
+    """The rotor episode that holds `event` (by time and joint)."""
+    for ep in episodes:
+        if ep.t_start <= event.t <= ep.t_end and event.joint in ep.joints:
+            return ep
+    return None
+
+
+def classify(
+    joint_names: tuple[str, ...],
+    events: tuple[FaultEvent, ...],
+    episodes: tuple[Episode, ...],
+    link: LinkResidual,
+    found: tuple[Contact, ...],
+    *,
+    rotor: bool = True,
+) -> tuple[tuple[FaultEvent, ...], tuple[Contact, ...], tuple[Incident, ...]]:
+    """Read the two sides together: the kind of each rotor event, the contacts, the incidents.
+
+    The physics (`link` module): an actuator fault `f` shows on the rotor side
+    only, a contact on the link side only, a bias `b` of the measured `tau_J_i`
+    on both, on joint i, as `+b` on the rotor side and `-b` on the link side.
+    Rule. A rotor event on joint i, with amplitude `a_r` (error bound `e_r`,
+    `FaultEvent.amplitude_bound`), is `"torque_sensor"` when a link episode
+    overlaps the event's rotor episode in time and, over the overlap (from
+    `5 / K_i` after the link episode opened, when the filter has reached 99 %
+    of a step), the median `a_l` of the link side's `r_i - b_i` and its
+    threshold `e_l` (the largest there) satisfy
+
+    1. `|a_l| > e_l`: joint i is significant on the link side;
+    2. `a_l a_r < 0`: opposite signs;
+    3. `|a_r + a_l| <= e_r + e_l`: some `b` lies within `e_r` of `a_r` and within
+       `e_l` of `-a_l` (both sides' error bounds; with guaranteed link thresholds,
+       `e_l` bounds `|r - F[tau_ext]|`). An event not yet settled (the log ends
+       within the rotor residual's settling time) has an estimate still on its way
+       to `b` along the step response of eq. (23), which has two real poles and so
+       rises without overshoot: then `|a_r| <= |a_l| + e_r + e_l`;
+    4. every other joint's median stays within its threshold (a bias of `tau_J_i`
+       enters only row i of the link side's equation).
+
+    Otherwise it is `"actuator"`. Every link episode no rotor event explains is a
+    `"contact"`. Limits: a bias smaller than the link threshold shows on the
+    rotor side only and is called an actuator fault; a contact and an actuator
+    fault on the same joint at once, opposite and of equal size, would pass as a
+    sensor bias. Without the rotor side (`rotor=False`) every link episode is a
+    contact, and the evidence says a sensor bias cannot be told apart.
+
+    Args:
+        joint_names: (n,) joint names.
+        events: the rotor side's events.
+        episodes: the rotor side's episodes.
+        link: the link residual.
+        found: its episodes (`LinkResidual.contacts`).
+        rotor: whether the rotor side ran.
+
+    Returns:
+        `(events, contacts, incidents)`: the events with `kind` and `evidence`, the link
+        episodes that are contacts, and every incident in time order.
+    """
+    t = link.t
+    x = link.corrected
+    thr = _link_threshold(link)
+    settle = 5.0 / np.asarray(link.K, dtype=float)
+    explained: dict[int, int] = {}  # link episode -> rotor event that explains it
+    out_events: list[FaultEvent] = []
+    event_evidence: dict[int, tuple[Evidence, Contact | None]] = {}
+    for k, ev in enumerate(events):
+        i = ev.joint
+        ep = _episode_of(ev, episodes)
+        end = ep.t_end if ep is not None else ev.t
+        best: tuple[Evidence, int] | None = None
+        near: Evidence | None = None
+        for c_idx, c in enumerate(found):
+            lo, hi = max(ev.t, c.start), min(end, c.end)
+            if lo > hi:
+                continue
+            window = (t >= lo) & (t <= hi) & link.ready
+            if not window.any():
+                continue
+            steady = window & (t >= c.start + settle[i])
+            use = steady if steady.any() else window
+            medians = np.median(x[use], axis=0)
+            bounds = thr[use].max(axis=0)
+            a_l, e_l = float(medians[i]), float(bounds[i])
+            others = np.delete(np.abs(medians) / np.where(bounds > 0, bounds, np.inf), i)
+            worst = float(others.max()) if others.size else 0.0
+            tolerance = ev.amplitude_bound + e_l
+            agree = (
+                abs(ev.amplitude + a_l) <= tolerance
+                if ev.settled
+                else abs(ev.amplitude) <= abs(a_l) + tolerance  # still rising towards b
+            )
+            checks = (abs(a_l) > e_l, a_l * ev.amplitude < 0, agree, worst <= 1.0)
+            numbers = (
+                f"rotor {ev.amplitude:+.4g} +- {ev.amplitude_bound:.3g} N m"
+                f"{'' if ev.settled else ' (not settled)'}, "
+                f"link {a_l:+.4g} +- {e_l:.3g} N m on joint {i} over {lo:.3f}-{hi:.3f} s"
+            )
+            if all(checks):
+                evidence = Evidence(
+                    ev.amplitude,
+                    ev.amplitude_bound,
+                    a_l,
+                    e_l,
+                    c.strength,
+                    f"torque sensor: {numbers}: opposite signs, "
+                    + (
+                        f"|sum| {abs(ev.amplitude + a_l):.3g} <= {tolerance:.3g} N m"
+                        if ev.settled
+                        else f"rotor {abs(ev.amplitude):.3g} <= link {abs(a_l):.3g} + {tolerance:.3g} N m"
+                    )
+                    + f", other joints at most {worst:.2f} x their thresholds",
+                )
+                best = (evidence, c_idx)
+                break
+            why = ("link side below its threshold", "same sign", "sizes disagree", "other joints significant")
+            failed = ", ".join(w for w, ok in zip(why, checks, strict=True) if not ok)
+            near = Evidence(
+                ev.amplitude, ev.amplitude_bound, a_l, e_l, c.strength, f"actuator: {numbers}: {failed}"
+            )
+        if best is not None:
+            evidence, c_idx = best
+            explained[c_idx] = k
+            event_evidence[k] = (evidence, found[c_idx])
+            out_events.append(dataclasses.replace(ev, kind="torque_sensor", evidence=evidence.summary))
+            continue
+        if near is None:
+            near = Evidence(
+                ev.amplitude,
+                ev.amplitude_bound,
+                None,
+                None,
+                None,
+                f"actuator: rotor {ev.amplitude:+.4g} +- {ev.amplitude_bound:.3g} N m on joint {i}; "
+                "no link episode then",
+            )
+        event_evidence[k] = (near, None)
+        out_events.append(dataclasses.replace(ev, kind="actuator", evidence=near.summary))
+
+    incidents: list[Incident] = []
+    for ep in episodes:
+        isolating = next(
+            (m for m, e in enumerate(out_events) if e.joint == ep.joint and ep.t_start <= e.t <= ep.t_end),
+            None,
+        )
+        if isolating is None:
+            continue
+        evidence, matched = event_evidence[isolating]
+        start, end = ep.t_start, ep.t_end
+        if matched is not None:
+            start, end = min(start, matched.start), max(end, matched.end)
+        kind = out_events[isolating].kind
+        incidents.append(Incident(kind, ep.joint, ep.joint_name, start, end, evidence))
+    contacts = tuple(c for c_idx, c in enumerate(found) if c_idx not in explained)
+    for c in contacts:
+        joints = ", ".join(f"{j} ({c.peak[j]:+.3g} N m)" for j in c.significant) or "none"
+        rotor_note = (
+            "rotor side quiet or not consistent with a sensor bias"
+            if rotor
+            else "rotor side did not run (no tau_m): a torque-sensor bias would look the same"
+        )
+        j = c.joint
+        evidence = Evidence(
+            None,
+            None,
+            None if j is None else float(c.peak[j]),
+            None if j is None else float(thr[np.searchsorted(t, c.peak_time), j]),
+            c.strength,
+            f"contact: link side {c.strength:.3g} x its threshold at {c.peak_time:.3f} s, significant joints "
+            f"{joints}; {rotor_note}",
+        )
+        incidents.append(Incident("contact", j, c.joint_name, c.start, c.end, evidence))
+    incidents.sort(key=lambda inc: (inc.start, inc.kind))
+    return tuple(out_events), contacts, tuple(incidents)

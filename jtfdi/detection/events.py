@@ -54,6 +54,9 @@ class FaultEvent:
         supersedes: joints of earlier events of the same episode whose isolation this revises.
         certified: the joint's guaranteed threshold was crossed too while the event was open
             (always True without a calibration, where the thresholds are the guaranteed ones).
+        kind: what caused it, as `diagnose` classifies it with the link side: `"actuator"`
+            (the default, and all the rotor side alone can say) or `"torque_sensor"`.
+        evidence: the numbers behind `kind`, one line (empty without the link side).
     """
 
     joint: int
@@ -66,6 +69,8 @@ class FaultEvent:
     samples: int
     supersedes: tuple[int, ...] = ()
     certified: bool = True
+    kind: str = "actuator"
+    evidence: str = ""
 
 
 @dataclass(frozen=True)

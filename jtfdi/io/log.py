@@ -538,8 +538,13 @@ def logs_equal(a: Log, b: Log) -> bool:
     )
 
 
-def check_log(robot: Any, log: Any) -> None:
+def check_log(robot: Any, log: Any, *, tau_m: bool = True) -> None:
     """Check that a log belongs to a robot and is well formed.
+
+    Args:
+        robot: the robot.
+        log: the log.
+        tau_m: whether the log must have the motor torque (False: the link side alone runs).
 
     Raises:
         LogError: joint count or names differ, shapes disagree, time not increasing, non-finite data.
@@ -560,6 +565,8 @@ def check_log(robot: Any, log: Any) -> None:
         raise LogError(f"log `t` must be (T,) with T >= 2, got shape {t.shape}")
     for name in ("q", "tau_m", "tau_J"):
         value = getattr(log, name, None)
+        if value is None and name == "tau_m" and not tau_m:
+            continue
         if value is None:
             raise LogError(
                 f"log has no `{name}`"

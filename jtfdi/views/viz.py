@@ -625,9 +625,15 @@ class Viewer:
 def replay_of(log: Any, diagnosis: Any, title: str = "") -> Replay:
     """The MeshCat replay of a log and its diagnosis (measured q, level |residual|/l, signatures).
 
+    Without the rotor side (a log without `tau_m`) the level is the link side's
+    `|r_i - b_i| / threshold_i` and a joint is lit while it is above its threshold.
+
     Args:
         log: the `jtfdi.Log` that was diagnosed.
         diagnosis: its `jtfdi.Diagnosis`.
         title: shown above the view.
     """
+    if "rotor" not in getattr(diagnosis, "sides", ("rotor",)):
+        level = diagnosis.link_ratio
+        return Replay(t=log.t, q=log.q, level=level, fired=level > 1.0, title=title)
     return Replay(t=log.t, q=log.q, level=diagnosis.ratio, fired=diagnosis.r, title=title)

@@ -248,7 +248,8 @@ def test_a_log_without_tau_m_runs_the_link_side_only(robot) -> None:
     b = LinkObserver(r, velocity="true", sampling="held").residual(sim)
     np.testing.assert_array_equal(a.r, b.r)
     with pytest.raises(jtfdi.LogError, match="tau_m"):
-        jtfdi.diagnose(r, log)
+        jtfdi.diagnose(r, log, link=False)
+    assert jtfdi.diagnose(r, log).sides == ("link",)
     with pytest.raises(jtfdi.LogError, match="needs the log's `qd`"):
         LinkObserver(r, velocity="measured").residual(sim)
 

@@ -1,0 +1,345 @@
+"""Both sides read together: contact vs actuator fault vs torque-sensor fault, on simulated arms.
+
+The facts the tests check against are the simulator's causes (which fault, which
+wrench, when) and its truth (`tau_ext_true`), not the classifier's output: a
+contact must not fire the rotor side, an actuator fault must not fire the link
+side, a bias `b` of the measured `tau_J` shows as `+b` on the rotor side and `-b`
+on the link side. Amplitudes are twice each side's minimum detectable: the rotor
+side's `min_detectable`, the link side's largest threshold on the fault-free run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import warnings
+from functools import cache
+
+import numpy as np
+import pytest
+from scipy.signal import lsim
+
+import jtfdi
+from jtfdi.detection.diagnose import LINK_MODEL_ERROR, classify
+from jtfdi.detection.link import LinkObserver, calibrate_link, residual_from_signal
+from jtfdi.simulation.contacts import link_joint
+
+NOISE = jtfdi.Noise(torque_bound=1e-3, motor_bound=1e-3)
+DURATION, DT, ONSET = 3.0, 1e-3, 1.0
+TOUCH = (1.0, 1.5)
+#: A generic direction of push (not through any joint axis) and its point on the link [m].
+DIRECTION = np.array([0.8, -0.45, 0.4])
+POINT = (0.02, 0.03, 0.05)
+
+
+@cache
+def arm(name: str) -> jtfdi.Robot:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        return jtfdi.random_chain(6, seed=3) if name == "random" else jtfdi.load(name)
+
+
+@cache
+def fault_free(name: str) -> tuple[jtfdi.Log, jtfdi.Diagnosis]:
+    r = arm(name)
+    log = jtfdi.simulate(r, DURATION, DT, noise=NOISE, seed=1)
+    return log, jtfdi.diagnose(r, log, link=True)
+
+
+def minimum_detectable(name: str) -> tuple[np.ndarray, float]:
+    """(n,) the rotor side's minimum detectable step [N m], and the link side's largest threshold [N m]."""
+    _, d = fault_free(name)
+    assert d.link is not None and d.link.bound is not None
+    return np.asarray(d.constants.min_detectable), float(d.link.bound[d.link.ready].max())
+
+
+def link_of(r: jtfdi.Robot, joint: int) -> str:
+    """The body the chain joint `joint` moves."""
+    import pinocchio as pin
+
+    frames = [f for f in r.model.frames if f.type == pin.FrameType.BODY and f.parentJoint > 0]
+    return next(f.name for f in frames if link_joint(r, f.name) == joint)
+
+
+def touch_run(name: str, joint: int, target: float, windows=(TOUCH,)) -> jtfdi.Log:
+    """A push on the link joint `joint` moves, scaled so that the largest |tau_ext_true| is `target`."""
+    r = arm(name)
+
+    def run(scale: float) -> jtfdi.Log:
+        wrench = (*(scale * DIRECTION), 0.0, 0.0, 0.0)
+        pushes = [jtfdi.ExternalForce(link_of(r, joint), wrench, a, b, point=POINT) for a, b in windows]
+        return jtfdi.simulate(r, DURATION, DT, noise=NOISE, seed=1, contacts=pushes)
+
+    unit = run(1.0)
+    assert unit.tau_ext_true is not None
+    return run(target / float(np.abs(unit.tau_ext_true).max()))
+
+
+def filtered(x: np.ndarray, t: np.ndarray, gain: float) -> np.ndarray:
+    """`gain / (s + gain)` on each column, held over the samples (scipy's lsim)."""
+    columns = [lsim(([gain], [1.0, gain]), x[:, i], t, interp=False)[1] for i in range(x.shape[1])]
+    return np.column_stack(columns)
+
+
+# ------------------------------------------------------------------------------- the three causes
+def check_contact(name: str, joint: int) -> None:
+    r = arm(name)
+    _, thr = minimum_detectable(name)
+    windows = ((1.0, 1.4), (1.8, 2.3))  # two touches: the contact opens, closes, opens again
+    log = touch_run(name, joint, 2.0 * thr, windows)
+    assert log.tau_ext_true is not None
+    assert np.abs(log.tau_ext_true).max() == pytest.approx(2.0 * thr, rel=0.05)
+    d = jtfdi.diagnose(r, log, link=True)
+    assert d.sides == ("rotor", "link")
+    assert d.events == () and not d.h.any(), "a contact never fires the rotor side"
+    assert len(d.contacts) == 2 == len(d.link_episodes)
+    for c, (t0, t1) in zip(d.contacts, windows, strict=True):
+        assert t0 < c.start < t0 + 0.05, "opens with the touch (2x the threshold: ln 2 / K = 14 ms)"
+        assert t1 < c.end < t1 + 0.05 and c.closed, "closes after the release"
+        assert c.joint is not None and c.joint <= joint, "the touched link is at or after the last joint"
+    assert [i.kind for i in d.incidents] == ["contact", "contact"]
+    assert [(i.start, i.end) for i in d.incidents] == [(c.start, c.end) for c in d.contacts]
+
+
+def check_actuator(name: str, joint: int) -> None:
+    r = arm(name)
+    md, _ = minimum_detectable(name)
+    f = 2.0 * md[joint]
+    log = jtfdi.simulate(r, DURATION, DT, noise=NOISE, seed=1, faults=[jtfdi.StepFault(joint, f, ONSET)])
+    d = jtfdi.diagnose(r, log, link=True)
+    assert d.events and {e.joint for e in d.events} == {joint}
+    assert all(e.kind == "actuator" for e in d.events)
+    assert d.link_episodes == () and d.contacts == (), "an actuator fault never fires the link side"
+    assert [(i.kind, i.joint) for i in d.incidents] == [("actuator", joint)]
+    inc = d.incidents[0]
+    assert inc.start > ONSET
+    assert inc.evidence.rotor_amplitude == pytest.approx(f, abs=inc.evidence.rotor_bound)
+
+
+def check_sensor(name: str, joint: int) -> None:
+    r = arm(name)
+    md, thr = minimum_detectable(name)
+    b = 2.0 * max(md[joint], thr)
+    fault = jtfdi.StepFault(joint, b, ONSET, kind="sensor")
+    log = jtfdi.simulate(r, DURATION, DT, noise=NOISE, seed=1, faults=[fault])
+    d = jtfdi.diagnose(r, log, link=True)
+    assert d.events and all(e.joint == joint and e.kind == "torque_sensor" for e in d.events)
+    assert len(d.link_episodes) == 1 and d.contacts == (), "the link episode is the bias, not a contact"
+    assert [(i.kind, i.joint) for i in d.incidents] == [("torque_sensor", joint)]
+    ev = d.incidents[0].evidence
+    assert ev.rotor_amplitude is not None and ev.link_amplitude is not None and ev.link_bound is not None
+    # The rotor bound assumes the velocity estimate within its clip; a bias 1000 x the rotor side's
+    # minimum detectable drives it out (v lags qd by b / (J k)), and the estimate is off by 0.3 %.
+    assert abs(ev.rotor_amplitude - b) <= ev.rotor_bound + 0.01 * b, "rotor side sees +b"
+    assert abs(ev.link_amplitude + b) <= ev.link_bound, "link side sees -b"
+    assert "torque sensor" in d.events[0].evidence
+
+
+@pytest.mark.parametrize("joint", [1, 3])
+def test_panda_contact_is_link_side_only_and_opens_and_closes(joint: int) -> None:
+    check_contact("panda", joint)
+
+
+@pytest.mark.parametrize("joint", [1, 5])
+def test_panda_actuator_fault_is_rotor_side_only(joint: int) -> None:
+    check_actuator("panda", joint)
+
+
+@pytest.mark.parametrize("joint", [1, 5])
+def test_panda_tau_J_bias_fires_both_sides_and_is_a_sensor_fault(joint: int) -> None:
+    check_sensor("panda", joint)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["ur5", "random"])
+@pytest.mark.parametrize("cause", ["contact", "actuator", "sensor"])
+def test_other_arms_classify_each_cause(name: str, cause: str) -> None:
+    check = {"contact": check_contact, "actuator": check_actuator, "sensor": check_sensor}[cause]
+    for joint in (0, 2, 4):
+        check(name, joint)
+
+
+def test_fault_free_runs_have_no_incident() -> None:
+    for name in ("panda", "ur5", "random"):
+        _, d = fault_free(name)
+        assert d.incidents == () and d.events == () and d.link_episodes == ()
+
+
+def test_a_large_actuator_fault_stays_off_the_link_side_with_q_differences() -> None:
+    """Why the link side does not take the rotor observer's velocity by default.
+
+    The rotor observer's `v` lags `qd` by about `T^-1 f / (J k)` under a fault `f`, and the
+    momentum `(M - J T) v` then moves: with `link_velocity="rotor"` a 1 N m actuator fault
+    (200 x the minimum detectable) fires the link side, as a torque-sensor fault would.
+    """
+    r = arm("panda")
+    log = jtfdi.simulate(r, DURATION, DT, noise=NOISE, seed=1, faults=[jtfdi.StepFault(1, 1.0, ONSET)])
+    d = jtfdi.diagnose(r, log, link=True)
+    assert d.link_setup is not None and d.link_setup.velocity == "difference"
+    assert d.link_episodes == () and [i.kind for i in d.incidents] == ["actuator"]
+    rotor_v = jtfdi.diagnose(r, log, link=True, link_velocity="rotor")
+    assert rotor_v.link is not None and rotor_v.link.velocity is not None
+    np.testing.assert_array_equal(rotor_v.link.velocity, rotor_v.v)
+    assert rotor_v.link_episodes != ()
+
+
+def test_a_bias_below_the_link_threshold_is_called_an_actuator_fault() -> None:
+    """The documented limit: such a bias shows on the rotor side only."""
+    r = arm("panda")
+    md, thr = minimum_detectable("panda")
+    b = 4.0 * md[2]
+    assert b < thr
+    fault = jtfdi.StepFault(2, b, ONSET, kind="sensor")
+    log = jtfdi.simulate(r, DURATION, DT, noise=NOISE, seed=1, faults=[fault])
+    d = jtfdi.diagnose(r, log, link=True)
+    assert [(i.kind, i.joint) for i in d.incidents] == [("actuator", 2)]
+    assert "no link episode" in d.incidents[0].evidence.summary
+
+
+# ------------------------------------------------------------------------------- link side alone
+def without(log: jtfdi.Log, **changes) -> jtfdi.Log:
+    return dataclasses.replace(log, **changes)
+
+
+def test_a_log_without_tau_m_runs_the_link_side_only(tmp_path) -> None:
+    r = arm("panda")
+    _, thr = minimum_detectable("panda")
+    sim = touch_run("panda", 3, 2.0 * thr)
+    log = without(sim, tau_m=None)
+    d = jtfdi.diagnose(r, log)
+    assert d.sides == ("link",)
+    assert d.q_tilde.shape == d.h.shape == d.v.shape == (0, r.n) and d.events == () and d.constants is None
+    with pytest.raises(jtfdi.LogError, match="rotor side did not run"):
+        _ = d.ratio
+    with pytest.raises(jtfdi.LogError, match="rotor side did not run"):
+        _ = d.residual
+    assert len(d.contacts) == 1 and d.incidents[0].kind == "contact"
+    assert "did not run" in d.incidents[0].evidence.summary
+    # The residual is the external torque through K / (s + K) (simulated log: held sampling).
+    assert d.link is not None and d.link_setup is not None and d.link_setup.sampling == "held"
+    assert sim.tau_ext_true is not None
+    expected = filtered(sim.tau_ext_true, sim.t, d.link_setup.K[0])
+    assert np.abs(d.link.r - expected).max() <= 0.02 * np.abs(sim.tau_ext_true).max()
+    # Its views cope: the figure has the link column only, the replay the link side's level.
+    fig = d.plot(tmp_path / "link.png")
+    assert len(fig.axes) == r.n and (tmp_path / "link.png").stat().st_size > 10_000
+    replay = jtfdi.replay_of(log, d)
+    assert replay.fired.any() and replay.level.shape == (len(log), r.n)
+    # Asking for the rotor side on it is an error that says why.
+    with pytest.raises(jtfdi.LogError, match="tau_m"):
+        jtfdi.diagnose(r, log, link=False)
+    with pytest.raises(jtfdi.InputError, match="needs the rotor side"):
+        jtfdi.diagnose(r, log, link_velocity="rotor")
+
+
+def test_link_velocity_is_qd_else_q_differences() -> None:
+    r = arm("panda")
+    _, thr = minimum_detectable("panda")
+    sim = touch_run("panda", 3, 2.0 * thr)
+    assert sim.v_true is not None
+    measured = jtfdi.diagnose(r, without(sim, qd=sim.v_true), link=True)
+    assert measured.link_setup is not None and measured.link_setup.velocity == "measured"
+    assert measured.link is not None and measured.link.velocity is not None
+    np.testing.assert_array_equal(measured.link.velocity, sim.v_true)
+    diff = jtfdi.diagnose(r, sim, link=True)
+    assert diff.link_setup is not None and diff.link_setup.velocity == "difference"
+    assert diff.link is not None and diff.link.velocity is not None
+    # q differences of an exactly sampled q: the mean velocity over each sample.
+    mean_v = np.diff(sim.q, axis=0) / DT
+    np.testing.assert_allclose(diff.link.velocity[1:], mean_v, rtol=0, atol=1e-9)
+    assert np.abs(diff.link.velocity[1:] - sim.v_true[1:]).max() < 0.01
+    # Both see the same touch.
+    assert [(round(c.start, 2), c.joint) for c in diff.contacts] == [
+        (round(c.start, 2), c.joint) for c in measured.contacts
+    ]
+
+
+def test_sampling_follows_the_log_source() -> None:
+    r = arm("panda")
+    log, d = fault_free("panda")
+    assert d.link_setup is not None and d.link_setup.sampling == "held"
+    other = jtfdi.diagnose(r, without(log, metadata={**log.metadata, "source": "recorded"}), link=True)
+    assert other.link_setup is not None and other.link_setup.sampling == "continuous"
+
+
+def test_link_thresholds_guaranteed_by_default_or_calibrated() -> None:
+    r = arm("panda")
+    log, d = fault_free("panda")
+    s = d.link_setup
+    assert s is not None and s.thresholds == "guaranteed" and s.model_error == LINK_MODEL_ERROR
+    assert s.tau_J_noise == pytest.approx(NOISE.torque_bound + NOISE.motor_bound)  # the declared bound
+    # A calibration on the fault-free run: its thresholds, and the touch is still a contact.
+    obs = LinkObserver(r, velocity="difference", sampling="held", bias=jtfdi.SlowBias())
+    cal = calibrate_link(r, [log], observer=obs, margin=3.0)
+    _, thr = minimum_detectable("panda")
+    touched = touch_run("panda", 3, 2.0 * thr)
+    dc = jtfdi.diagnose(r, touched, link=cal)
+    assert dc.link_setup is not None and dc.link_setup.thresholds == "calibrated"
+    assert dc.link is not None and dc.link.calibration is cal
+    assert len(dc.contacts) == 1 and dc.events == ()
+    # A given observer is used as it is.
+    given = LinkObserver(r, 40.0, velocity="true", sampling="held", threshold=1.0)
+    dg = jtfdi.diagnose(r, touched, link=given)
+    assert dg.link_setup is not None and dg.link_setup.velocity == "true" and dg.link_setup.K[0] == 40.0
+    assert dg.link_setup.thresholds == "given" and len(dg.contacts) == 1
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "error", "match"),
+    [
+        ({"link": "yes"}, jtfdi.InputError, "`link` must be None, True, False"),
+        ({"link": True, "link_velocity": "fast"}, jtfdi.InputError, "`link_velocity` must be one of"),
+        ({"link": True, "link_velocity": "measured"}, jtfdi.LogError, "needs the log's `qd`"),
+    ],
+)
+def test_bad_link_arguments(kwargs: dict, error: type, match: str) -> None:
+    r = arm("panda")
+    log, _ = fault_free("panda")
+    with pytest.raises(error, match=match):
+        jtfdi.diagnose(r, log, **kwargs)
+
+
+def test_an_observer_without_thresholds_is_refused() -> None:
+    r = arm("panda")
+    log, _ = fault_free("panda")
+    with pytest.raises(jtfdi.InputError, match="no thresholds"):
+        jtfdi.diagnose(r, log, link=LinkObserver(r))
+
+
+def test_classify_rule_on_a_constructed_case() -> None:
+    """The rule's four conditions, on a residual made by hand (no dynamics)."""
+    names = ("a", "b", "c")
+    t = np.arange(0.0, 2.0, 1e-3)
+    r = np.zeros((t.size, 3))
+    r[t >= 1.0, 1] = -2.0  # the link side sees -b on joint b
+    res = residual_from_signal(t, r, names, threshold=np.full(3, 0.5))
+    found = tuple(res.contacts())
+    assert len(found) == 1
+
+    def event(amplitude: float, settled: bool = True) -> jtfdi.FaultEvent:
+        return jtfdi.FaultEvent(1, "b", 1.01, amplitude, math.nan, 0.1, settled, 100)
+
+    episode = jtfdi.Episode(1.01, 1.999, 1, "b", 1, (1,))
+    cases = [(2.0, "torque_sensor"), (2.55, "torque_sensor"), (2.7, "actuator"), (-2.0, "actuator")]
+    for amplitude, kind in cases:
+        events, contacts, incidents = classify(names, (event(amplitude),), (episode,), res, found)
+        assert events[0].kind == kind, amplitude
+        # In time order: the link episode opened at 1.0 s, the rotor event at 1.01 s.
+        assert [i.kind for i in incidents] == ([kind] if kind == "torque_sensor" else ["contact", kind])
+        assert len(contacts) == (0 if kind == "torque_sensor" else 1)
+    # Not settled: the estimate is still rising towards b, so only its being no larger is tested.
+    for amplitude, kind in [(1.0, "torque_sensor"), (2.55, "torque_sensor"), (2.7, "actuator")]:
+        events, _, _ = classify(names, (event(amplitude, settled=False),), (episode,), res, found)
+        assert events[0].kind == kind, amplitude
+    # Another joint significant on the link side: not a bias of joint b's sensor.
+    r2 = r.copy()
+    r2[t >= 1.0, 2] = 1.0
+    res2 = residual_from_signal(t, r2, names, threshold=np.full(3, 0.5))
+    events, _, _ = classify(names, (event(2.0),), (episode,), res2, tuple(res2.contacts()))
+    assert events[0].kind == "actuator" and "other joints significant" in events[0].evidence
+
+
+def test_plot_with_both_sides_has_a_link_column(tmp_path) -> None:
+    _, d = fault_free("ur5")
+    fig = d.plot(tmp_path / "both.png")
+    assert len(fig.axes) == 3 * len(d.joint_names) and (tmp_path / "both.png").stat().st_size > 10_000
