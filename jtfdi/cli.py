@@ -192,10 +192,43 @@ def _diagnose_from_args(robot: Robot, log: Any, args: argparse.Namespace) -> Any
 
         options["calibration"] = Calibration.load(args.calibration)
         options.pop("alpha")  # the calibration's
-    return diagnose(robot, log, **options)
+    link = True if getattr(args, "link", False) else None
+    return diagnose(robot, log, link=link, **options)
 
 
 def _print_events(d: Any) -> None:
+    if "rotor" not in d.sides:
+        print("rotor side not run: the log has no motor torque (tau_m)")
+    else:
+        _print_rotor(d)
+    if d.link is not None:
+        _print_link(d)
+
+
+def _print_link(d: Any) -> None:
+    """The link side's settings, its contacts and the classified incidents."""
+    s = d.link_setup
+    gains = ", ".join(f"{k:.4g}" for k in sorted(set(s.K)))
+    if s.thresholds == "guaranteed":
+        why = f"guaranteed thresholds (model error {s.model_error:g}, tau_J noise {s.tau_J_noise:g} N m)"
+    else:
+        why = f"{s.thresholds} thresholds"
+    print(f"link side: K = {gains} 1/s, velocity {s.velocity}, {s.sampling} sampling, {why}")
+    if not d.contacts:
+        print("no contact detected")
+    for c in d.contacts:
+        where = f"joint {c.joint} ({c.joint_name})" if c.joint is not None else "no joint at its peak"
+        state = "" if c.closed else ", still open at the end of the log"
+        print(
+            f"contact from t = {c.start:.4f} s to {c.end:.4f} s{state}: peak {c.strength:.3g} x threshold "
+            f"at {c.peak_time:.4f} s, last significant {where}"
+        )
+    for inc in d.incidents:
+        joint = "" if inc.joint is None else f" on joint {inc.joint} ({inc.joint_name})"
+        print(f"incident: {inc.kind}{joint}, {inc.start:.4f}-{inc.end:.4f} s: {inc.evidence}")
+
+
+def _print_rotor(d: Any) -> None:
     c = d.constants
     gains = f"k = {c.k:.4g} 1/s, L = {', '.join(f'{x:.4g}' for x in np.unique(c.L))} 1/s"
     why = f"designed ({d.design.limit} limit; `jtfdi design` explains)" if d.design else "given"
@@ -271,7 +304,7 @@ def _saved_run(args: argparse.Namespace) -> tuple[Any, Robot]:
     """The log of `args.log` and its robot (`--robot` or the log's)."""
     from .io.log import load_log
 
-    log = load_log(args.log)
+    log = load_log(args.log, format=getattr(args, "format", None))
     args.robot = args.robot or log.robot
     if not args.robot:
         raise JtfdiError(f"{args.log} names no robot: pass --robot NAME or --robot URDF")
@@ -460,15 +493,26 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "diagnose",
-        help="run the detector over a saved log and print the events",
-        description="Run the observer, thresholds and signatures over a saved log (NPZ or CSV).",
-        epilog="example: jtfdi diagnose panda.npz --noise-bound 0.05 --out diagnosis/",
+        help="run the detector over a saved log and print the events, contacts and their kinds",
+        description="Run the observer, thresholds and signatures over a saved log (NPZ or CSV, or a "
+        "robot's own log with --format); with --link, or on a log without motor torque, the link-side "
+        "residual too, and classify what was found: actuator fault, contact or torque-sensor fault.",
+        epilog="example: jtfdi diagnose panda.npz --noise-bound 0.05 --out diagnosis/\n"
+        "         jtfdi diagnose c3.csv.gz --robot panda --format franka",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("log", help="log file (.npz or .csv)")
     add_robot_options(p)
     p.set_defaults(robot=None)
     add_detector_options(p)
+    p.add_argument(
+        "--format", metavar="NAME", default=None, help="log format, e.g. franka (default: jtfdi's NPZ or CSV)"
+    )
+    p.add_argument(
+        "--link",
+        action="store_true",
+        help="run the link-side residual beside the rotor side and classify (always on without tau_m)",
+    )
     p.add_argument("--out", help="folder for the diagnosis figure")
     p.set_defaults(func=_cmd_diagnose)
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from jtfdi.cli import main
@@ -151,3 +153,48 @@ def test_simulate_reports_progress() -> None:
     seen: list[float] = []
     jtfdi.simulate(jtfdi.load("wrist3"), 0.5, 1e-3, progress=seen.append)
     assert seen[0] == 0.0 and seen[-1] == 1.0 and seen == sorted(seen) and len(seen) >= 50
+
+
+FRANKA = Path(__file__).resolve().parent / "data" / "franka"
+
+
+def test_diagnose_a_franka_log_runs_the_link_side(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`jtfdi diagnose FILE --robot panda --format franka`: no tau_m, the link side finds each touch."""
+    import re
+
+    import numpy as np
+
+    from jtfdi import load_log
+
+    path = FRANKA / "c3_head.csv.gz"
+    argv = ["diagnose", str(path), "--robot", "panda", "--format", "franka", "--out", str(tmp_path / "d")]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "rotor side not run" in out and "link side: K = 50 1/s, velocity measured" in out
+    found = [tuple(map(float, m)) for m in re.findall(r"contact from t = ([\d.]+) s to ([\d.]+) s", out)]
+    # The labels of the recording (the person's glove), read here from the file's own column.
+    log = load_log(path, format="franka")
+    label = np.asarray(log.extra["label"]) > 0.5
+    edges = np.diff(np.concatenate([[0], label.astype(int), [0]]))
+    on, off = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    touches = [(log.t[a], log.t[b]) for a, b in zip(on, off, strict=True)]
+    assert len(found) == len(touches) == 2
+    for (start, end), (on, off) in zip(found, touches, strict=True):
+        assert on <= start <= off and start < end <= off + 0.3
+    assert out.count("incident: contact on joint") == 2 and (tmp_path / "d" / "diagnosis.png").is_file()
+
+
+def test_diagnose_link_classifies_a_sensor_fault(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    log = tmp_path / "p.npz"
+    argv = ["simulate", "--robot", "panda", "--fault", "1:8@1.0:sensor", "--noise", "1e-3", "--duration", "2"]
+    assert main([*argv, "--out", str(log)]) == 0
+    assert main(["diagnose", str(log), "--link"]) == 0
+    out = capsys.readouterr().out
+    assert "fault on joint 1 (panda_joint2)" in out and "no contact detected" in out
+    assert "incident: torque_sensor on joint 1 (panda_joint2)" in out
+
+
+def test_diagnose_unknown_format(capsys: pytest.CaptureFixture[str]) -> None:
+    path = FRANKA / "c3_head.csv.gz"
+    assert main(["diagnose", str(path), "--robot", "panda", "--format", "kuka"]) == 2
+    assert "unknown log format 'kuka'" in capsys.readouterr().err
