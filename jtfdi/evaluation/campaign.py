@@ -71,6 +71,34 @@ CSV columns (one row per run x model error x method), `COLUMNS`:
   smallest over the joints.
 - `peak_ratio`: largest |residual| / threshold of the faulty joint after
   the onset (of any joint over the whole run if fault-free).
+- `classified_kind`: what `diagnose` called what it found after the onset,
+  the kinds of its incidents joined by `+` (`actuator`, `contact`,
+  `torque_sensor`; `none`: nothing); empty in the detection campaign, which
+  runs the rotor side only. CSVs written before this column are read with it
+  empty.
+
+Classification campaign (`run_classification`, `ClassificationConfig`):
+contact vs actuator fault vs torque-sensor fault, both sides of `diagnose`
+(rotor side and link side) on each run, one row per run, the same columns.
+Per robot and noise level, per joint and cause, `replicates` runs at
+`amplitude_x` times each side's minimum detectable: an actuator step of
+`x min_detectable_j` (the rotor side's, as `diagnose` designs it), a push on
+the link joint j moves with its largest `|tau_ext_j|` (any joint) at `x` times
+the link side's threshold (the largest guaranteed link threshold seen on
+`link_runs` fault-free runs of other seeds), a step bias of the measured
+`tau_J_j` of `x max(min_detectable_j, link threshold)` (it must fire both
+sides); signs, push directions and points drawn from the run's seed. Plus
+`fault_free_runs` runs without any, for false alarms. Columns: `kind` is the
+cause (`actuator`, `contact`, `sensor`, `none`), `amplitude` its size [N m]
+(for a contact, the target peak torque), `min_detectable` the side's minimum
+it is a multiple of, `method` `jtfdi`, `model_error` 0 (the link-side
+observer has the exact links; its thresholds assume 5 %), `false_alarms` the
+incidents that start before the onset (or anywhere on a fault-free run),
+`alarm_t` / `alarm_joint` the first incident at or after it, `peak_ratio` the
+side's peak |residual| / threshold after the onset (rotor, link, or the
+smaller of the two for a sensor fault), `classified_kind` as above. A run is
+classified correctly when `classified_kind` is the cause's kind
+(`EXPECTED_KIND`) and there is no false alarm.
 """
 
 from __future__ import annotations
@@ -81,6 +109,7 @@ import io
 import json
 import math
 import multiprocessing
+import re
 import sys
 import time
 import warnings
@@ -91,6 +120,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from ..detection.diagnose import diagnose
 from ..detection.observer import Detector
@@ -98,8 +128,11 @@ from ..exceptions import GainError, InputError, ModelWarning
 from ..model.bounds import Bounds
 from ..model.registry import load
 from ..model.robot import Robot
+from ..model.synthetic import random_chain
+from ..simulation.contacts import ContactForces, ExternalForce, link_joint
 from ..simulation.faults import RampFault, StepFault
 from ..simulation.noise import Noise
+from ..simulation.plant import Plant
 from ..simulation.simulate import simulate
 from .baselines import DirectResidual, MomentumObserver, scaled_model
 
@@ -136,7 +169,10 @@ COLUMNS = (
     "isolation_correct",
     "min_detectable",
     "peak_ratio",
+    "classified_kind",
 )
+#: The columns of CSVs written before `classified_kind` (read with it empty).
+COLUMNS_V1 = COLUMNS[:-1]
 
 
 @dataclass(frozen=True)
@@ -254,6 +290,7 @@ class CampaignConfig:
 LOW = NoiseLevel("low", torque_bound=1e-4, motor_bound=1e-4)
 HIGH = NoiseLevel("high", torque_bound=1e-3, motor_bound=1e-3)
 ENCODER = NoiseLevel("low+enc20", torque_bound=1e-4, motor_bound=1e-4, encoder_counts=2**20)
+HIGH_ENCODER = NoiseLevel("high+enc20", torque_bound=1e-3, motor_bound=1e-3, encoder_counts=2**20)
 
 
 def preset(name: str) -> CampaignConfig:
@@ -366,11 +403,16 @@ _ROBOTS: dict[str, Robot] = {}
 
 
 def _robot(name: str) -> Robot:
-    """The robot, loaded once per process (curated rotor data; their warnings are known)."""
+    """The robot, loaded once per process (curated rotor data; their warnings are known).
+
+    `random_chain_n<N>_seed<S>` (the name `jtfdi.random_chain(N, seed=S)` gives its robot)
+    is that random chain.
+    """
     if name not in _ROBOTS:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ModelWarning)
-            _ROBOTS[name] = load(name)
+            chain = re.fullmatch(r"random_chain_n(\d+)_seed(\d+)", name)
+            _ROBOTS[name] = random_chain(int(chain[1]), seed=int(chain[2])) if chain else load(name)
     return _ROBOTS[name]
 
 
@@ -393,7 +435,7 @@ def _simulate(config: CampaignConfig, robot: Robot, nl: NoiseLevel, seed: int, f
     )
 
 
-def _noise_level(config: CampaignConfig, name: str) -> NoiseLevel:
+def _noise_level(config: CampaignConfig | ClassificationConfig, name: str) -> NoiseLevel:
     return next(nl for nl in config.noise_levels if nl.name == name)
 
 
@@ -609,6 +651,7 @@ def evaluate_run(
                     "isolation_correct": bool(detected and o.alarm_joint == spec.joint),
                     "min_detectable": o.min_detectable,
                     "peak_ratio": o.peak_ratio,
+                    "classified_kind": None,
                 }
             )
     return rows
@@ -638,41 +681,57 @@ def _rows_text(rows: Iterable[dict[str, Any]], header: bool) -> str:
 def read_csv(path: str | Path) -> list[dict[str, str]]:
     """The rows of a campaign CSV as dicts of strings (complete lines only).
 
+    A CSV written before the `classified_kind` column (`COLUMNS_V1`) is read with
+    that column empty.
+
     Raises:
-        InputError: the file's header is not `COLUMNS`.
+        InputError: the file's header is neither `COLUMNS` nor `COLUMNS_V1`.
     """
+    return _read_rows(path)[0]
+
+
+def _read_rows(path: str | Path) -> tuple[list[dict[str, str]], bool]:
+    """`(rows, current)`: the complete rows, and whether the header is the current `COLUMNS`."""
     text = Path(path).read_text(encoding="utf-8")
     if not text:
-        return []
+        return [], True
     if not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]  # an interrupted write leaves a partial last line
     reader = csv.reader(io.StringIO(text))
     header = next(reader, None)
     if header is None:
-        return []
-    if tuple(header) != COLUMNS:
+        return [], True
+    if tuple(header) not in (COLUMNS, COLUMNS_V1):
         raise InputError(f"{path} is not a campaign CSV: its header is {header}, expected {list(COLUMNS)}")
-    return [dict(zip(COLUMNS, line, strict=True)) for line in reader if len(line) == len(COLUMNS)]
+    columns = tuple(header)
+    rows = [
+        {c: "" for c in COLUMNS} | dict(zip(columns, line, strict=True))
+        for line in reader
+        if len(line) == len(columns)
+    ]
+    return rows, columns == COLUMNS
 
 
-def _completed(path: Path, config: CampaignConfig) -> set[str]:
-    """Run ids already complete in the CSV; drops partial runs and a partial last line from the file."""
+def _completed(path: Path, fingerprint: str, rows_per_run: int) -> set[str]:
+    """Run ids already complete in the CSV; drops partial runs and a partial last line from the file.
+
+    A CSV of the previous columns is rewritten with the current ones (so appended rows fit).
+    """
     if not path.exists() or path.stat().st_size == 0:
         return set()
-    rows = read_csv(path)
-    other = {r["config"] for r in rows} - {config.fingerprint}
+    rows, current = _read_rows(path)
+    other = {r["config"] for r in rows} - {fingerprint}
     if other:
         raise InputError(
             f"{path} holds runs of another campaign configuration ({', '.join(sorted(other))}, this one is "
-            f"{config.fingerprint}); write to another file"
+            f"{fingerprint}); write to another file"
         )
-    expected = len(METHODS) * len(config.model_errors)
     counts: dict[str, int] = {}
     for r in rows:
         counts[r["run_id"]] = counts.get(r["run_id"], 0) + 1
-    done = {k for k, c in counts.items() if c == expected}
+    done = {k for k, c in counts.items() if c == rows_per_run}
     kept = [r for r in rows if r["run_id"] in done]
-    if len(kept) != len(rows) or not path.read_text(encoding="utf-8").endswith("\n"):
+    if len(kept) != len(rows) or not current or not path.read_text(encoding="utf-8").endswith("\n"):
         path.write_text(_rows_text(kept, header=True), encoding="utf-8")
     return done
 
@@ -736,7 +795,7 @@ def run_campaign(
     )
     start = time.perf_counter()
     path = Path(path)
-    done = _completed(path, config)
+    done = _completed(path, config.fingerprint, len(METHODS) * len(config.model_errors))
     sizes = {name: _robot(name).n for name in config.robots}
     specs = run_specs(config, sizes)
     todo = [s for s in specs if s.run_id not in done]
@@ -773,6 +832,373 @@ def run_campaign(
             bounds, gains, md = prepared[s.robot]
             job = (config, s, bounds, gains[s.noise], md[s.noise], thresholds[(s.robot, s.noise)])
             futures[pool.submit(evaluate_run, *job)] = s
+        run_start = time.perf_counter()
+        step = max(1, len(todo) // 20)
+        with path.open("a", encoding="utf-8") as fh:
+            for fut in as_completed(futures):
+                spec = futures[fut]
+                try:
+                    rows = fut.result()
+                except Exception as err:  # a failed run is reported, the others go on
+                    failures.append((spec.run_id, f"{type(err).__name__}: {err}"))
+                    report(f"run {spec.run_id} failed: {type(err).__name__}: {err}")
+                    continue
+                fh.write(_rows_text(rows, header=False))
+                fh.flush()
+                completed += 1
+                rows_written += len(rows)
+                if completed % step == 0 or completed == len(todo):
+                    el = time.perf_counter() - run_start
+                    left = el / completed * (len(todo) - completed)
+                    report(f"{completed}/{len(todo)} runs, {el:.1f} s, ~{left:.0f} s left")
+    finally:
+        if own:
+            pool.shutdown(wait=True, cancel_futures=True)
+    return CampaignResult(
+        path, len(specs), skipped, completed, rows_written, time.perf_counter() - start, tuple(failures)
+    )
+
+
+# ------------------------------------------------------------ classification campaign
+#: Causes the classification campaign injects (`ClassificationConfig.causes`).
+CAUSES = ("actuator", "contact", "sensor")
+#: The incident kind `diagnose` should report for each cause (`none`: a fault-free run).
+EXPECTED_KIND = {"actuator": "actuator", "contact": "contact", "sensor": "torque_sensor", "none": "none"}
+
+
+@dataclass(frozen=True)
+class ClassificationConfig:
+    """A classification campaign: contact vs actuator fault vs torque-sensor fault (module docstring).
+
+    Attributes:
+        name: label in the CSV.
+        robots: robot names (`jtfdi.load`, or `random_chain_n<N>_seed<S>` for `jtfdi.random_chain`).
+        joints: joints of the causes per robot, 0-based (None: all), same length as `robots`.
+        noise_levels: noise settings.
+        causes: among `actuator`, `contact`, `sensor`.
+        amplitude_x: multiple of each side's minimum detectable.
+        replicates: runs per robot, noise level, joint and cause.
+        fault_free_runs: runs without any cause per robot and noise level.
+        link_runs: fault-free runs per robot and noise level that give the link side's threshold.
+        duration: length of each run [s].
+        dt: sample period [s].
+        t_onset: onset of the cause [s].
+        touch: duration of a push [s].
+        alpha: velocity bound of the motion [rad/s].
+        seed: base seed of the campaign.
+    """
+
+    name: str
+    robots: tuple[str, ...]
+    joints: tuple[tuple[int, ...] | None, ...]
+    noise_levels: tuple[NoiseLevel, ...]
+    causes: tuple[str, ...] = CAUSES
+    amplitude_x: float = 2.0
+    replicates: int = 1
+    fault_free_runs: int = 5
+    link_runs: int = 2
+    duration: float = 3.0
+    dt: float = 1e-3
+    t_onset: float = 1.0
+    touch: float = 0.5
+    alpha: float = 0.1
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if not self.robots or len(self.joints) != len(self.robots):
+            raise InputError(
+                f"`robots` must name at least one robot and `joints` have one entry per robot, got "
+                f"{len(self.robots)} robots and {len(self.joints)} entries"
+            )
+        bad = [c for c in self.causes if c not in CAUSES]
+        if bad or not self.causes:
+            raise InputError(f"`causes` must be among {', '.join(CAUSES)}; got {list(self.causes)}")
+        if not self.noise_levels:
+            raise InputError("`noise_levels` must hold at least one NoiseLevel")
+        if not (math.isfinite(self.amplitude_x) and self.amplitude_x > 0):
+            raise InputError(f"`amplitude_x` must be a positive multiple, got {self.amplitude_x!r}")
+        for name in ("replicates", "link_runs"):
+            if int(getattr(self, name)) < 1:
+                raise InputError(f"`{name}` must be >= 1, got {getattr(self, name)!r}")
+        if self.fault_free_runs < 0:
+            raise InputError(f"`fault_free_runs` must be >= 0, got {self.fault_free_runs!r}")
+        if not 0 < self.t_onset < self.t_onset + self.touch < self.duration:
+            raise InputError(
+                f"the push [t_onset, t_onset + touch] = [{self.t_onset}, {self.t_onset + self.touch}] "
+                f"must lie inside (0, duration = {self.duration})"
+            )
+
+    @property
+    def fingerprint(self) -> str:
+        """12 hex digits identifying the configuration (a CSV holds one configuration only)."""
+        text = json.dumps({"classification": asdict(self)}, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:12]
+
+
+#: The random chain of the classification campaign (6 joints, `jtfdi.random_chain(6, seed=3)`).
+RANDOM_CHAIN = "random_chain_n6_seed3"
+
+
+def classification_preset(name: str) -> ClassificationConfig:
+    """A named classification campaign: `small` (tests) or `benchmark` (`benchmarks/classification.py`).
+
+    Raises:
+        InputError: unknown name.
+    """
+    if name == "small":
+        return ClassificationConfig(
+            name="classification-small",
+            robots=("panda", RANDOM_CHAIN),
+            joints=((1,), (2,)),
+            noise_levels=(HIGH,),
+            fault_free_runs=1,
+            link_runs=1,
+        )
+    if name == "benchmark":
+        return ClassificationConfig(
+            name="classification",
+            robots=("panda", "ur5", RANDOM_CHAIN),
+            joints=(None, None, None),
+            noise_levels=(HIGH, HIGH_ENCODER),
+            replicates=1,
+            fault_free_runs=6,
+            link_runs=2,
+        )
+    raise InputError(f"unknown classification preset {name!r}; presets are small, benchmark")
+
+
+def classification_specs(config: ClassificationConfig, sizes: dict[str, int]) -> list[RunSpec]:
+    """All runs of a classification campaign, with causes first then fault-free, in a fixed order."""
+    out = []
+    for robot, joints in zip(config.robots, config.joints, strict=True):
+        chosen = range(sizes[robot]) if joints is None else joints
+        for nl in config.noise_levels:
+            for cause in config.causes:
+                for j in chosen:
+                    if not 0 <= j < sizes[robot]:
+                        raise InputError(f"joint {j} not in robot '{robot}' (0..{sizes[robot] - 1})")
+                    for rep in range(config.replicates):
+                        out.append(RunSpec(robot, nl.name, cause, int(j), config.amplitude_x, rep))
+            for rep in range(config.fault_free_runs):
+                out.append(RunSpec(robot, nl.name, "none", -1, 0.0, rep))
+    return out
+
+
+def _classification_run(
+    config: ClassificationConfig, robot: Robot, nl: NoiseLevel, seed: int, **kwargs: Any
+) -> Any:
+    return simulate(
+        robot,
+        config.duration,
+        config.dt,
+        noise=nl.noise(),
+        q0=_start_posture(robot, seed),
+        seed=seed,
+        alpha=config.alpha,
+        **kwargs,
+    )
+
+
+def prepare_classification(
+    config: ClassificationConfig, robot_name: str
+) -> dict[str, tuple[list[float], float]]:
+    """Per noise level, the rotor side's minimum detectable steps (n,) and the link side's threshold [N m].
+
+    The rotor side's are those of the detector `diagnose` designs for the log
+    (`Detector` with the declared noise bound, encoder resolution and sample
+    period); the link
+    side's is the largest guaranteed link threshold (`LinkObserver`'s bound,
+    5 % model error) over `link_runs` fault-free runs of other seeds.
+    """
+    robot = _robot(robot_name)
+    out = {}
+    for nl in config.noise_levels:
+        det = Detector(
+            robot,
+            noise_bound=nl.detector_bound,
+            sample_period=config.dt,
+            alpha=config.alpha,
+            torque_timing="after",
+            q_resolution=0.0 if nl.encoder_counts is None else 2.0 * math.pi / nl.encoder_counts,
+        )
+        largest = 0.0
+        for c in range(config.link_runs):
+            seed = derived_seed(config.seed, f"{robot_name}|{nl.name}|link|{c}")
+            d = diagnose(robot, _classification_run(config, robot, nl, seed), link=True)
+            assert d.link is not None and d.link.bound is not None
+            largest = max(largest, float(d.link.bound[d.link.ready].max()))
+        out[nl.name] = (det.constants.min_detectable.tolist(), largest)
+    return out
+
+
+def _push(
+    config: ClassificationConfig, robot: Robot, nl: NoiseLevel, seed: int, joint: int, target: float
+) -> Any:
+    """A push on the link `joint` moves, its largest `|tau_ext|` `target` [N m] along the run's motion."""
+    frames = [f for f in robot.model.frames if f.type == pin.FrameType.BODY and f.parentJoint > 0]
+    link = next(f.name for f in frames if link_joint(robot, f.name) == joint)
+    plain = _classification_run(config, robot, nl, seed)
+    rng = np.random.default_rng([seed, 3])
+    t0, t1 = config.t_onset, config.t_onset + config.touch
+    model = Plant(robot).model
+    for _ in range(50):  # a direction whose torque is not ~0 (a force through every axis)
+        direction = rng.normal(size=3)
+        direction /= np.linalg.norm(direction)
+        point = tuple(rng.uniform(-0.05, 0.05, 3))
+        unit = ExternalForce(link, (*direction, 0.0, 0.0, 0.0), t0, t1, point=point)
+        tau = ContactForces(robot, model, [unit], plain.t).joint_torques(plain.q_true)
+        peak = float(np.abs(tau).max())
+        if peak > 1e-3:
+            break
+    scale = target / peak
+    push = ExternalForce(link, (*(scale * direction), 0.0, 0.0, 0.0), t0, t1, point=point)
+    return _classification_run(config, robot, nl, seed, contacts=[push])
+
+
+def evaluate_classification(
+    config: ClassificationConfig, spec: RunSpec, min_detectable: Sequence[float], link_threshold: float
+) -> list[dict[str, Any]]:
+    """Simulate one run of the classification campaign, diagnose both sides: its CSV row."""
+    robot = _robot(spec.robot)
+    nl = _noise_level(config, spec.noise)
+    seed = derived_seed(config.seed, f"classification|{spec.run_id}")
+    j = spec.joint
+    sign = 1.0 if np.random.default_rng([seed, 2]).random() < 0.5 else -1.0
+    onset: float | None = config.t_onset
+    if spec.kind == "actuator":
+        floor = float(min_detectable[j])
+        amplitude = spec.amplitude_x * floor
+        log = _classification_run(
+            config, robot, nl, seed, faults=[StepFault(j, sign * amplitude, config.t_onset)]
+        )
+    elif spec.kind == "sensor":
+        floor = max(float(min_detectable[j]), link_threshold)
+        amplitude = spec.amplitude_x * floor
+        fault = StepFault(j, sign * amplitude, config.t_onset, kind="sensor")
+        log = _classification_run(config, robot, nl, seed, faults=[fault])
+    elif spec.kind == "contact":
+        floor = link_threshold
+        amplitude = spec.amplitude_x * floor
+        log = _push(config, robot, nl, seed, j, amplitude)
+    else:
+        floor, amplitude, onset = min(float(min(min_detectable)), link_threshold), 0.0, None
+        log = _classification_run(config, robot, nl, seed)
+    d = diagnose(robot, log, link=True)
+    t = np.asarray(log.t)
+    start = -math.inf if onset is None else onset
+    early = [i for i in d.incidents if i.start < start]
+    found = [i for i in d.incidents if i.start >= start]
+    kinds = "+".join(sorted({i.kind for i in found})) or "none"
+    first = min(found, key=lambda i: i.start) if found else None
+    after = t >= start
+    rotor = d.ratio[after]
+    link = d.link_ratio[after]
+    if spec.kind == "actuator":
+        peak = float(rotor[:, j].max())
+    elif spec.kind == "contact":
+        peak = float(link.max())
+    elif spec.kind == "sensor":
+        peak = float(min(rotor[:, j].max(), link[:, j].max()))
+    else:
+        peak = float(max(rotor.max(), link.max()))
+    detected = onset is not None and first is not None and not early
+    return [
+        {
+            "config": config.fingerprint,
+            "campaign": config.name,
+            "run_id": spec.run_id,
+            "seed": seed,
+            "robot": spec.robot,
+            "n": robot.n,
+            "noise": nl.name,
+            "torque_bound": nl.torque_bound,
+            "motor_bound": nl.motor_bound,
+            "encoder_counts": nl.encoder_counts,
+            "kind": spec.kind,
+            "faulty_joint": j if onset is not None else None,
+            "amplitude_x": spec.amplitude_x,
+            "amplitude": sign * amplitude if spec.kind in ("actuator", "sensor") else amplitude,
+            "t_fault": onset,
+            "duration": config.duration,
+            "model_error": 0.0,
+            "method": "jtfdi",
+            "jtfdi_k": float(d.constants.k),
+            "monitored_s": onset if onset is not None else float(t[-1] - t[0]),
+            "false_alarms": len(early) if onset is not None else len(d.incidents),
+            "alarm_t": None if first is None else first.start,
+            "alarm_joint": None if first is None else first.joint,
+            "detected": bool(detected),
+            "delay_s": (first.start - config.t_onset) if detected and first is not None else None,
+            "isolated_joint": first.joint if detected and first is not None else None,
+            "isolation_correct": bool(detected and first is not None and first.joint == j),
+            "min_detectable": floor,
+            "peak_ratio": peak,
+            "classified_kind": kinds,
+        }
+    ]
+
+
+def run_classification(
+    config: ClassificationConfig,
+    path: str | Path,
+    executor: Executor | None = None,
+    *,
+    progress: bool | Callable[[str], None] = True,
+) -> CampaignResult:
+    """Run (or resume) a classification campaign and append its rows to a CSV (as `run_campaign`).
+
+    Args:
+        config: the campaign (`classification_preset("benchmark")`, ...).
+        path: the CSV (created with its header if missing; runs already in it are skipped).
+        executor: where runs execute (default: a local `ProcessPoolExecutor` with 2 workers).
+        progress: print progress to stderr (True), stay silent (False), or call `progress(message)`.
+
+    Returns:
+        Counts of runs done and skipped.
+
+    Raises:
+        InputError: a CSV of another configuration or not a campaign CSV.
+    """
+    if not isinstance(config, ClassificationConfig):
+        raise InputError(f"`config` must be a ClassificationConfig, got {type(config).__name__}")
+    if executor is not None and not isinstance(executor, Executor):
+        raise InputError(f"`executor` must be a concurrent.futures.Executor, got {type(executor).__name__}")
+    report: Callable[[str], None] = (
+        progress if callable(progress) else (_stderr_progress if progress else (lambda _m: None))
+    )
+    start = time.perf_counter()
+    path = Path(path)
+    done = _completed(path, config.fingerprint, 1)
+    sizes = {name: _robot(name).n for name in config.robots}
+    specs = classification_specs(config, sizes)
+    todo = [s for s in specs if s.run_id not in done]
+    skipped = len(specs) - len(todo)
+    if not todo:
+        report(f"{config.name}: all {len(specs)} runs already in {path}")
+        return CampaignResult(path, len(specs), skipped, 0, 0, time.perf_counter() - start)
+    if not path.exists() or path.stat().st_size == 0:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(_rows_text((), header=True), encoding="utf-8")
+    own = executor is None
+    pool: Executor = (
+        ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn"))
+        if executor is None
+        else executor
+    )
+    failures: list[tuple[str, str]] = []
+    completed = rows_written = 0
+    try:
+        robots = sorted({s.robot for s in todo})
+        report(f"{config.name}: {len(todo)} runs to do ({skipped} already in {path}); preparing {robots}")
+        prepared = {
+            r: f.result()
+            for r, f in {r: pool.submit(prepare_classification, config, r) for r in robots}.items()
+        }
+        report(f"prepared in {time.perf_counter() - start:.1f} s")
+        futures: dict[Future, RunSpec] = {}
+        for s in todo:
+            md, thr = prepared[s.robot][s.noise]
+            futures[pool.submit(evaluate_classification, config, s, md, thr)] = s
         run_start = time.perf_counter()
         step = max(1, len(todo) // 20)
         with path.open("a", encoding="utf-8") as fh:
