@@ -68,7 +68,7 @@ def per_robot_table(rows: list[dict[str, str]]) -> str:
     head = (
         "| robot | noise | actuator | contact | sensor | fault-free runs with an incident | "
         "median delay act. / contact / sensor [ms] | rotor min detectable, median [N m] | "
-        "link threshold [N m] |"
+        "link threshold in the pushes, median (max) [N m] |"
     )
     lines = [head, "|" + "---|" * 9]
     groups = sorted({(r["robot"], r["noise"]) for r in rows}, key=lambda g: (g[0], g[1]))
@@ -84,7 +84,7 @@ def per_robot_table(rows: list[dict[str, str]]) -> str:
             f"| {robot} | {noise} | {_rate(by['actuator'])} | {_rate(by['contact'])} | "
             f"{_rate(by['sensor'])} | {alarmed}/{len(ff)} | {delays} | "
             f"{statistics.median(md) if md else math.nan:.3g} | "
-            f"{max(thr) if thr else math.nan:.3g} |"
+            f"{statistics.median(thr) if thr else math.nan:.3g} ({max(thr) if thr else math.nan:.3g}) |"
         )
     return "\n".join(lines)
 

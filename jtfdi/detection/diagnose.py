@@ -263,7 +263,8 @@ def diagnose(
     the rotor side only. Its settings (`link_setup`; see `link_observer`):
 
     - velocity (`link_velocity="auto"`): the measured one (`qd`, or the log's `qd`),
-      else differences of `q` between fresh samples (`difference_velocity`). Not the
+      else differences of `q` between fresh samples (`difference_velocity`; centred
+      over `+-velocity_window` when the log declares an encoder resolution). Not the
       rotor observer's estimate `v`, which a rotor-side fault biases by about
       `T^-1 f / (J k)` (a 1 N m actuator fault on the Panda fires the link side
       through it, a torque-sensor bias ends the link episode early); ask for it with
@@ -567,6 +568,8 @@ class LinkSetup:
         model_error: relative model error of the guaranteed bound, or None.
         tau_J_noise: torque-sensor error bound in the guaranteed bound [N m].
         K: (n,) observer gains [1/s].
+        velocity_window: half width of the centred differences of quantised angles
+            (`velocity_window`) [s]; 0: one sample, or not a difference.
     """
 
     velocity: str
@@ -575,6 +578,7 @@ class LinkSetup:
     model_error: float | None
     tau_J_noise: float
     K: tuple[float, ...]
+    velocity_window: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -700,24 +704,87 @@ def link_observer(
 
 def _link_velocity(
     log: Any, obs: LinkObserver, choice: str, qd: np.ndarray | None, rotor_v: np.ndarray | None
-) -> tuple[str, np.ndarray | None]:
-    """`(source, velocity)` for `LinkObserver.residual` (None: the observer's own source)."""
+) -> tuple[str, np.ndarray | None, float]:
+    """`(source, velocity, window)` for `LinkObserver.residual` (velocity None: the observer's own)."""
     if choice not in LINK_VELOCITIES:
         raise InputError(f"`link_velocity` must be one of {', '.join(LINK_VELOCITIES)}; got {choice!r}")
     t = np.asarray(log.t, dtype=float)
     measured = qd if qd is not None else getattr(log, "qd", None)
     if choice == "auto" and not (isinstance(obs.velocity, str) and obs.velocity == "measured"):
-        return ("given" if not isinstance(obs.velocity, str) else obs.velocity), None
+        return ("given" if not isinstance(obs.velocity, str) else obs.velocity), None, 0.0
     if choice == "rotor":
         if rotor_v is None:
             raise InputError("`link_velocity='rotor'` needs the rotor side, which did not run (no `tau_m`)")
-        return "rotor", rotor_v
+        return "rotor", rotor_v, 0.0
     if choice == "measured" or (choice == "auto" and measured is not None):
         if measured is None:
             raise LogError("`link_velocity='measured'` needs the log's `qd`, which it lacks")
-        return "measured", np.asarray(measured, dtype=float)
+        return "measured", np.asarray(measured, dtype=float), 0.0
     q, tau_J = np.asarray(log.q, dtype=float), np.asarray(log.tau_J, dtype=float)
-    return "difference", difference_velocity(t, q, tau_J)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelWarning)
+        resolution = np.asarray(declared_options(log).get("q_resolution") or 0.0, dtype=float)
+    if np.any(resolution > 0):
+        window = velocity_window(obs)
+        return "difference", centred_difference_velocity(t, q, tau_J, window), window
+    return "difference", difference_velocity(t, q, tau_J), 0.0
+
+
+def velocity_window(obs: LinkObserver) -> float:
+    """Half width of the centred differences of quantised angles for a link observer: `1 / (4 min K)` [s].
+
+    Why: a difference of angles quantised to `dq` over one sample `h` is off by up
+    to `dq / h` (6 mrad/s for 2^20 counts at 1 kHz), and the residual takes the
+    momentum `(M - J T) v` through `K`: about `K ||M|| dq / h`, 1-2 N m on the UR5
+    and the Panda, above the guaranteed threshold at rest (which assumes the velocity
+    exact). Over `+-1 / (4 K)` (10 ms in all at K = 50 1/s, half the residual's time
+    constant) the error is ten times smaller and the residual's response barely moves.
+    """
+    return 0.25 / float(np.min(obs.K))
+
+
+def centred_difference_velocity(
+    t: np.ndarray, q: np.ndarray, tau_J: np.ndarray, half_width: float
+) -> np.ndarray:
+    """Joint velocity from centred differences of `q` over `+-half_width` seconds of fresh samples [rad/s].
+
+    `v_k = (q_b - q_a) / (t_b - t_a)` with `a` the first fresh sample at or after
+    `t_k - half_width` and `b` the last at or before `t_k + half_width` (clipped at the
+    ends of the log; fresh as in `difference_velocity`: not a repeat of the previous
+    `q` and `tau_J`). Exact for a motion linear in time; for a smooth one the error is
+    `O(half_width^2 |d^3 q / dt^3|)`, and a quantisation `dq` of the angles costs at
+    most `dq / (t_b - t_a)`. Not causal: for batch diagnosis.
+
+    Args:
+        t: (T,) sample times [s].
+        q: (T, n) joint angles [rad].
+        tau_J: (T, n) joint torques [N m].
+        half_width: half the window [s] (0: the next fresh sample after the previous one).
+
+    Returns:
+        (T, n) velocities [rad/s].
+    """
+    t = np.asarray(t, dtype=float)
+    q = np.asarray(q, dtype=float)
+    tau_J = np.asarray(tau_J, dtype=float)
+    fresh = np.concatenate(
+        [[True], np.any(np.diff(q, axis=0) != 0, axis=1) | np.any(np.diff(tau_J, axis=0) != 0, axis=1)]
+    )
+    idx = np.flatnonzero(fresh)
+    if idx.size < 2:
+        return np.zeros_like(q)
+    tf = t[idx]
+    last = idx.size - 1
+    # Sample times are rounded (t = k h): a relative slack keeps the window symmetric.
+    slack = 1e-6 * half_width + 4.0 * float(np.spacing(np.abs(t).max()))
+    a = np.clip(np.searchsorted(tf, t - half_width - slack, side="left"), 0, last)
+    b = np.clip(np.searchsorted(tf, t + half_width + slack, side="right") - 1, 0, last)
+    # Too narrow a window (or an end of the log): widen to two fresh samples.
+    narrow = b <= a
+    b = np.where(narrow, np.minimum(a + 1, last), b)
+    a = np.where(narrow & (b == a), a - 1, a)
+    lo, hi = idx[a], idx[b]
+    return np.asarray((q[hi] - q[lo]) / (t[hi] - t[lo])[:, None])
 
 
 def link_ratio(res: LinkResidual) -> np.ndarray:
@@ -749,7 +816,7 @@ def _run_link(
 ) -> tuple[LinkResidual, LinkSetup, tuple[Contact, ...]]:
     noise = options.get("noise_bound")
     obs, thresholds = link_observer(robot, log, link, None if noise is None else float(noise))
-    source, velocity = _link_velocity(log, obs, choice, qd, rotor_v)
+    source, velocity, window = _link_velocity(log, obs, choice, qd, rotor_v)
     res = obs.residual(log, velocity=velocity)
     setup = LinkSetup(
         velocity=source,
@@ -758,6 +825,7 @@ def _run_link(
         model_error=obs.model_error,
         tau_J_noise=obs.tau_J_noise,
         K=tuple(float(k) for k in obs.K),
+        velocity_window=window,
     )
     return res, setup, tuple(res.contacts())
 

@@ -79,19 +79,20 @@ CSV columns (one row per run x model error x method), `COLUMNS`:
 
 Classification campaign (`run_classification`, `ClassificationConfig`):
 contact vs actuator fault vs torque-sensor fault, both sides of `diagnose`
-(rotor side and link side) on each run, one row per run, the same columns.
-Per robot and noise level, per joint and cause, `replicates` runs at
-`amplitude_x` times each side's minimum detectable: an actuator step of
-`x min_detectable_j` (the rotor side's, as `diagnose` designs it), a push on
-the link joint j moves with its largest `|tau_ext_j|` (any joint) at `x` times
-the link side's threshold (the largest guaranteed link threshold seen on
-`link_runs` fault-free runs of other seeds), a step bias of the measured
-`tau_J_j` of `x max(min_detectable_j, link threshold)` (it must fire both
-sides); signs, push directions and points drawn from the run's seed. Plus
-`fault_free_runs` runs without any, for false alarms. Columns: `kind` is the
-cause (`actuator`, `contact`, `sensor`, `none`), `amplitude` its size [N m]
-(for a contact, the target peak torque), `min_detectable` the side's minimum
-it is a multiple of, `method` `jtfdi`, `model_error` 0 (the link-side
+(rotor side and link side) on each run, one row per run, the same columns. Per
+robot and noise level, per joint and cause, `replicates` runs at `amplitude_x`
+times each side's minimum detectable: an actuator step of `x min_detectable_j`
+(the rotor side's, as `diagnose` designs it), a push on the link joint j moves
+with its largest `|tau_ext|` (any joint) at `x` times the link side's
+threshold (the largest guaranteed link threshold, 5 % model error, of the same
+run without the push over the push's interval: it depends on the posture and
+the speed), a step bias of the measured `tau_J_j` of `x max(min_detectable_j,
+link threshold)` (the link threshold from the onset to the end; the bias must
+fire both sides); signs, push directions and points drawn from the run's seed.
+Plus `fault_free_runs` runs without any, for false alarms. Columns: `kind` is
+the cause (`actuator`, `contact`, `sensor`, `none`), `amplitude` its size [N
+m] (for a contact, the target peak torque), `min_detectable` the side's
+minimum it is a multiple of, `method` `jtfdi`, `model_error` 0 (the link-side
 observer has the exact links; its thresholds assume 5 %), `false_alarms` the
 incidents that start before the onset (or anywhere on a fault-free run),
 `alarm_t` / `alarm_joint` the first incident at or after it, `peak_ratio` the
@@ -879,7 +880,6 @@ class ClassificationConfig:
         amplitude_x: multiple of each side's minimum detectable.
         replicates: runs per robot, noise level, joint and cause.
         fault_free_runs: runs without any cause per robot and noise level.
-        link_runs: fault-free runs per robot and noise level that give the link side's threshold.
         duration: length of each run [s].
         dt: sample period [s].
         t_onset: onset of the cause [s].
@@ -896,7 +896,6 @@ class ClassificationConfig:
     amplitude_x: float = 2.0
     replicates: int = 1
     fault_free_runs: int = 5
-    link_runs: int = 2
     duration: float = 3.0
     dt: float = 1e-3
     t_onset: float = 1.0
@@ -917,9 +916,8 @@ class ClassificationConfig:
             raise InputError("`noise_levels` must hold at least one NoiseLevel")
         if not (math.isfinite(self.amplitude_x) and self.amplitude_x > 0):
             raise InputError(f"`amplitude_x` must be a positive multiple, got {self.amplitude_x!r}")
-        for name in ("replicates", "link_runs"):
-            if int(getattr(self, name)) < 1:
-                raise InputError(f"`{name}` must be >= 1, got {getattr(self, name)!r}")
+        if int(self.replicates) < 1:
+            raise InputError(f"`replicates` must be >= 1, got {self.replicates!r}")
         if self.fault_free_runs < 0:
             raise InputError(f"`fault_free_runs` must be >= 0, got {self.fault_free_runs!r}")
         if not 0 < self.t_onset < self.t_onset + self.touch < self.duration:
@@ -952,7 +950,6 @@ def classification_preset(name: str) -> ClassificationConfig:
             joints=((1,), (2,)),
             noise_levels=(HIGH,),
             fault_free_runs=1,
-            link_runs=1,
         )
     if name == "benchmark":
         return ClassificationConfig(
@@ -962,7 +959,6 @@ def classification_preset(name: str) -> ClassificationConfig:
             noise_levels=(HIGH, HIGH_ENCODER),
             replicates=1,
             fault_free_runs=6,
-            link_runs=2,
         )
     raise InputError(f"unknown classification preset {name!r}; presets are small, benchmark")
 
@@ -999,16 +995,11 @@ def _classification_run(
     )
 
 
-def prepare_classification(
-    config: ClassificationConfig, robot_name: str
-) -> dict[str, tuple[list[float], float]]:
-    """Per noise level, the rotor side's minimum detectable steps (n,) and the link side's threshold [N m].
+def prepare_classification(config: ClassificationConfig, robot_name: str) -> dict[str, list[float]]:
+    """Per noise level, the rotor side's minimum detectable steps (n,) [N m].
 
-    The rotor side's are those of the detector `diagnose` designs for the log
-    (`Detector` with the declared noise bound, encoder resolution and sample
-    period); the link
-    side's is the largest guaranteed link threshold (`LinkObserver`'s bound,
-    5 % model error) over `link_runs` fault-free runs of other seeds.
+    Those of the detector `diagnose` designs for the log (`Detector` with the
+    declared noise bound, encoder resolution and sample period).
     """
     robot = _robot(robot_name)
     out = {}
@@ -1021,23 +1012,30 @@ def prepare_classification(
             torque_timing="after",
             q_resolution=0.0 if nl.encoder_counts is None else 2.0 * math.pi / nl.encoder_counts,
         )
-        largest = 0.0
-        for c in range(config.link_runs):
-            seed = derived_seed(config.seed, f"{robot_name}|{nl.name}|link|{c}")
-            d = diagnose(robot, _classification_run(config, robot, nl, seed), link=True)
-            assert d.link is not None and d.link.bound is not None
-            largest = max(largest, float(d.link.bound[d.link.ready].max()))
-        out[nl.name] = (det.constants.min_detectable.tolist(), largest)
+        out[nl.name] = det.constants.min_detectable.tolist()
     return out
 
 
+def _link_threshold(robot: Robot, plain: Any, t0: float, t1: float) -> float:
+    """The largest guaranteed link threshold of `diagnose` on a run, over `[t0, t1]` [N m]."""
+    d = diagnose(robot, plain, link=True)
+    assert d.link is not None and d.link.bound is not None
+    inside = (d.link.t >= t0) & (d.link.t <= t1) & d.link.ready
+    return float(d.link.bound[inside].max())
+
+
 def _push(
-    config: ClassificationConfig, robot: Robot, nl: NoiseLevel, seed: int, joint: int, target: float
+    config: ClassificationConfig,
+    robot: Robot,
+    nl: NoiseLevel,
+    seed: int,
+    plain: Any,
+    joint: int,
+    target: float,
 ) -> Any:
-    """A push on the link `joint` moves, its largest `|tau_ext|` `target` [N m] along the run's motion."""
+    """A push on the link `joint` moves, its largest `|tau_ext|` `target` [N m] along `plain`'s motion."""
     frames = [f for f in robot.model.frames if f.type == pin.FrameType.BODY and f.parentJoint > 0]
     link = next(f.name for f in frames if link_joint(robot, f.name) == joint)
-    plain = _classification_run(config, robot, nl, seed)
     rng = np.random.default_rng([seed, 3])
     t0, t1 = config.t_onset, config.t_onset + config.touch
     model = Plant(robot).model
@@ -1056,7 +1054,7 @@ def _push(
 
 
 def evaluate_classification(
-    config: ClassificationConfig, spec: RunSpec, min_detectable: Sequence[float], link_threshold: float
+    config: ClassificationConfig, spec: RunSpec, min_detectable: Sequence[float]
 ) -> list[dict[str, Any]]:
     """Simulate one run of the classification campaign, diagnose both sides: its CSV row."""
     robot = _robot(spec.robot)
@@ -1072,16 +1070,18 @@ def evaluate_classification(
             config, robot, nl, seed, faults=[StepFault(j, sign * amplitude, config.t_onset)]
         )
     elif spec.kind == "sensor":
-        floor = max(float(min_detectable[j]), link_threshold)
+        plain = _classification_run(config, robot, nl, seed)
+        floor = max(float(min_detectable[j]), _link_threshold(robot, plain, config.t_onset, config.duration))
         amplitude = spec.amplitude_x * floor
         fault = StepFault(j, sign * amplitude, config.t_onset, kind="sensor")
         log = _classification_run(config, robot, nl, seed, faults=[fault])
     elif spec.kind == "contact":
-        floor = link_threshold
+        plain = _classification_run(config, robot, nl, seed)
+        floor = _link_threshold(robot, plain, config.t_onset, config.t_onset + config.touch)
         amplitude = spec.amplitude_x * floor
-        log = _push(config, robot, nl, seed, j, amplitude)
+        log = _push(config, robot, nl, seed, plain, j, amplitude)
     else:
-        floor, amplitude, onset = min(float(min(min_detectable)), link_threshold), 0.0, None
+        floor, amplitude, onset = float(min(min_detectable)), 0.0, None
         log = _classification_run(config, robot, nl, seed)
     d = diagnose(robot, log, link=True)
     t = np.asarray(log.t)
@@ -1197,8 +1197,7 @@ def run_classification(
         report(f"prepared in {time.perf_counter() - start:.1f} s")
         futures: dict[Future, RunSpec] = {}
         for s in todo:
-            md, thr = prepared[s.robot][s.noise]
-            futures[pool.submit(evaluate_classification, config, s, md, thr)] = s
+            futures[pool.submit(evaluate_classification, config, s, prepared[s.robot][s.noise])] = s
         run_start = time.perf_counter()
         step = max(1, len(todo) // 20)
         with path.open("a", encoding="utf-8") as fh:

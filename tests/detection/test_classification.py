@@ -20,7 +20,7 @@ import pytest
 from scipy.signal import lsim
 
 import jtfdi
-from jtfdi.detection.diagnose import LINK_MODEL_ERROR, classify
+from jtfdi.detection.diagnose import LINK_MODEL_ERROR, centred_difference_velocity, classify
 from jtfdi.detection.link import LinkObserver, calibrate_link, residual_from_signal
 from jtfdi.simulation.contacts import link_joint
 
@@ -343,3 +343,38 @@ def test_plot_with_both_sides_has_a_link_column(tmp_path) -> None:
     _, d = fault_free("ur5")
     fig = d.plot(tmp_path / "both.png")
     assert len(fig.axes) == 3 * len(d.joint_names) and (tmp_path / "both.png").stat().st_size > 10_000
+
+
+def test_centred_differences_against_the_derivative_and_the_quantisation() -> None:
+    t = np.arange(0.0, 1.0, 1e-3)
+    q = np.column_stack([np.sin(3 * t), 0.5 * t**2])
+    qd = np.column_stack([3 * np.cos(3 * t), t])
+    tau_J = np.arange(t.size, dtype=float)[:, None] * np.ones(2)  # every sample fresh
+    half = 5e-3
+    v = centred_difference_velocity(t, q, tau_J, half)
+    inner = (t > half + 1e-9) & (t < t[-1] - half - 1e-9)
+    # Exact for a quadratic (a centred difference); for sin(3t) off by |q'''| half^2 / 6 at most.
+    assert np.abs(v[inner, 1] - qd[inner, 1]).max() < 1e-9
+    assert np.abs(v[inner, 0] - qd[inner, 0]).max() <= 27 * half**2 / 6 * 1.01
+    # Angles quantised to dq: the error is at most dq / (2 half) beyond that.
+    dq = 2 * np.pi / 2**20
+    vq = centred_difference_velocity(t, np.round(q / dq) * dq, tau_J, half)
+    assert np.abs(vq[inner] - v[inner]).max() <= dq / (2 * half) * 1.001
+    # Stale samples (a repeat of q and tau_J) are skipped, not taken for a stop.
+    stale = np.repeat(np.arange(0, t.size, 2), 2)[: t.size]
+    vs = centred_difference_velocity(t, q[stale], tau_J[stale], half)
+    assert np.abs(vs[inner, 1] - qd[inner, 1]).max() < 2e-3
+
+
+def test_quantised_angles_use_centred_differences_and_raise_no_false_alarm() -> None:
+    """A 2^20-count UR5 (one-sample differences gave a false alarm of 1.15 x its threshold there)."""
+    r = arm("ur5")
+    noise = jtfdi.Noise(torque_bound=1e-3, motor_bound=1e-3, encoder_counts=2**20)
+    log = jtfdi.simulate(r, DURATION, DT, noise=noise, seed=5)
+    d = jtfdi.diagnose(r, log, link=True)
+    assert d.link_setup is not None and d.link_setup.velocity == "difference"
+    assert d.link_setup.velocity_window == pytest.approx(0.25 / d.link_setup.K[0])
+    assert d.incidents == () and d.link_ratio.max() < 0.5
+    plain = without(log, metadata={**log.metadata, "q_resolution": None, "noise": {}})
+    exact = jtfdi.diagnose(r, plain, link=True)
+    assert exact.link_setup is not None and exact.link_setup.velocity_window == 0.0

@@ -63,7 +63,7 @@ def test_csv_of_the_previous_columns_is_read_with_an_empty_classified_kind(tmp_p
         ({"causes": ("gremlin",)}, "`causes`"),
         ({"amplitude_x": 0.0}, "`amplitude_x`"),
         ({"t_onset": 2.8}, "must lie inside"),
-        ({"link_runs": 0}, "`link_runs`"),
+        ({"replicates": 0}, "`replicates`"),
         ({"noise_levels": ()}, "`noise_levels`"),
     ],
 )
