@@ -117,6 +117,7 @@ def leave_one_out(
     out: dict[str, dict[str, Score]] = {"joint": {}, "mahalanobis": {}}
     for test in names:
         train = [n for n in names if n != test]
+        assert test not in train and len(train) == len(names) - 1  # never score a calibration file
         exclude = [guarded(logs[n]) for n in train]
         cal = calibrate_residuals(
             [residuals[n] for n in train],
@@ -144,6 +145,24 @@ def summary(scores: dict[str, Score]) -> dict[str, float]:
         "margin_min": min(m for s in S for m in s.margins),
         "untouched": sum(s.untouched_time for s in S),
     }
+
+
+def per_file(main: dict[str, dict[str, dict[str, Score]]], names: Sequence[str]) -> list[str]:
+    """Per file (each scored with the calibration of the other files): touches found, false alarms, delay."""
+    lines = [
+        "| file (calibrated on the others) | touches | link: found | link: false alarms | "
+        "link: median delay [ms] | tau_ext: found | tau_ext: false alarms | tau_ext: median delay [ms] |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for n in names:
+        cells = []
+        for detector in ("link", "tau_ext"):
+            sc = main[detector]["joint"][n]
+            delay = f"{1e3 * float(np.median(sc.delays)):.0f}" if sc.delays else "-"
+            cells += [f"{sc.found}", f"{sc.false_alarms}", delay]
+        touched = main["link"]["joint"][n].touches
+        lines.append(f"| {n} | {touched} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def row(name: str, s: dict[str, float]) -> str:
@@ -211,8 +230,9 @@ def section(data: Path | str = DEFAULT_DATA, *, quick: bool = False) -> str:
         f"Link side: `LinkObserver(panda, K={K:g}, velocity='difference', initial='rest', bias=SlowBias())` "
         f"(velocity from q differences of fresh samples; bias: T_b = {bias.time_constant:g} s, hold "
         f"{bias.hold:g} s, steady re-anchoring after {bias.steady_time:g} s). Leave one file out: "
-        f"thresholds {MARGIN:g} x the largest value on the other 11 files, labels +-{CALIBRATION_GUARD:g} s "
-        f"excluded. Tolerance {TOLERANCE[0]:g} s before the label onset, {TOLERANCE[1]:g} s after its end; "
+        f"thresholds {MARGIN:g} x the largest value on the other {len(names) - 1} files, labels "
+        f"+-{CALIBRATION_GUARD:g} s excluded. Tolerance {TOLERANCE[0]:g} s before the label onset, "
+        f"{TOLERANCE[1]:g} s after its end; "
         f"false alarms are episodes ({HOLD:g} s hold) outside every window. "
         "Delay: first alarm minus label onset.",
         "",
@@ -229,6 +249,29 @@ def section(data: Path | str = DEFAULT_DATA, *, quick: bool = False) -> str:
     out += [
         f"Goal (every touch, no false alarm, onset no later than tau_ext's): "
         f"{'met' if goal else 'NOT met'} by the per-joint link-side detector.",
+        "",
+        "Per file, per-joint thresholds (each file scored with the calibration learned on the other "
+        f"{len(names) - 1}, so no file is scored by a calibration that saw it):",
+        "",
+        *per_file(main, names),
+        "",
+    ]
+    # What `jtfdi diagnose FILE --robot panda --format franka` reports: nothing learned, so no rotation.
+    plain = {}
+    for n in names:
+        d = jtfdi.diagnose(robot, logs[n])
+        assert d.sides == ("link",) and d.link is not None
+        plain[n] = score(d.link, logs[n], "joint")
+    setup = jtfdi.diagnose(robot, logs[names[0]]).link_setup
+    assert setup is not None
+    out += [
+        "Without any calibration, as `jtfdi diagnose FILE --robot panda --format franka` runs it "
+        f"(`jtfdi.diagnose`: link side alone, velocity {setup.velocity} (Franka's dq), "
+        f"{setup.sampling} sampling, no bias model, guaranteed thresholds with {setup.model_error:g} model "
+        "error; same scoring):",
+        "",
+        HEADER,
+        row("jtfdi.diagnose, guaranteed link thresholds", summary(plain)),
         "",
     ]
     # Localisation: the last significant joint of the episode that found each touch.
@@ -256,7 +299,7 @@ def section(data: Path | str = DEFAULT_DATA, *, quick: bool = False) -> str:
     )
     releases = sum(link[n].with_thresholds(pooled, bias).releases for n in names)
     out += [
-        "Pooled calibration on all 12 files (what tests/detection/test_link.py pins): thresholds "
+        f"Pooled calibration on all {len(names)} files (what tests/detection/test_link.py pins): thresholds "
         f"`{np.round(pooled.threshold, 3).tolist()}` N m, freeze thresholds "
         f"`{np.round(pooled.freeze_threshold, 3).tolist()}` N m, Mahalanobis threshold "
         f"{pooled.mahalanobis_threshold:.2f}. Steady re-anchorings of the bias with them: {releases}.",

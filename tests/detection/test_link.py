@@ -588,3 +588,20 @@ def test_real_data_benchmark_runs_on_the_excerpts() -> None:
         del sys.modules[spec.name]
     assert "2 recordings, 4 labelled touches" in text
     assert "| link-side residual, per-joint thresholds |" in text
+
+
+def test_real_data_document_on_the_excerpts(tmp_path) -> None:
+    """benchmarks/real_data.py: the Franka section, and a note for Kinova when its script is absent."""
+    import subprocess
+    import sys
+
+    script = Path(__file__).resolve().parents[2] / "benchmarks" / "real_data.py"
+    out = tmp_path / "REAL_DATA.md"
+    args = [sys.executable, str(script), "--franka", str(DATA), "--kinova", str(tmp_path / "none")]
+    proc = subprocess.run([*args, "--quick", "--out", str(out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    text = out.read_text()
+    assert text.startswith("# Real data") and "| libfranka tau_ext, per-joint thresholds |" in text
+    assert "calibrated on the others" in text and "| c3_head | 2 |" in text
+    kinova = (script.parent / "real_data_kinova.py").is_file()
+    assert "## Kinova Gen3" in text and (kinova or "Skipped:" in text)
