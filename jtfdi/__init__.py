@@ -23,7 +23,7 @@ from typing import Any
 
 from .detection.calibration import Calibration, CalibrationError, calibrate
 from .detection.design import Design, design
-from .detection.diagnose import Diagnosis, diagnose
+from .detection.diagnose import Diagnosis, Incident, diagnose
 from .detection.events import Episode, FaultEvent
 from .detection.friction import FrictionModel, Identification, identify
 from .detection.link import Contact, LinkCalibration, LinkObserver, LinkResidual, SlowBias, calibrate_link
@@ -96,6 +96,7 @@ __all__ = [
     "FrictionModel",
     "GainError",
     "Identification",
+    "Incident",
     "InputError",
     "IntermittentFault",
     "JointLimits",

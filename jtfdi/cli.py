@@ -234,10 +234,43 @@ def _diagnose_from_args(robot: Robot, log: Any, args: argparse.Namespace) -> Any
 
         options["calibration"] = Calibration.load(args.calibration)
         options.pop("alpha")  # the calibration's
-    return diagnose(robot, log, **options)
+    link = True if getattr(args, "link", False) else None
+    return diagnose(robot, log, link=link, **options)
 
 
 def _print_events(d: Any) -> None:
+    if "rotor" not in d.sides:
+        print("rotor side not run: the log has no motor torque (tau_m)")
+    else:
+        _print_rotor(d)
+    if d.link is not None:
+        _print_link(d)
+
+
+def _print_link(d: Any) -> None:
+    """The link side's settings, its contacts and the classified incidents."""
+    s = d.link_setup
+    gains = ", ".join(f"{k:.4g}" for k in sorted(set(s.K)))
+    if s.thresholds == "guaranteed":
+        why = f"guaranteed thresholds (model error {s.model_error:g}, tau_J noise {s.tau_J_noise:g} N m)"
+    else:
+        why = f"{s.thresholds} thresholds"
+    print(f"link side: K = {gains} 1/s, velocity {s.velocity}, {s.sampling} sampling, {why}")
+    if not d.contacts:
+        print("no contact detected")
+    for c in d.contacts:
+        where = f"joint {c.joint} ({c.joint_name})" if c.joint is not None else "no joint at its peak"
+        state = "" if c.closed else ", still open at the end of the log"
+        print(
+            f"contact from t = {c.start:.4f} s to {c.end:.4f} s{state}: peak {c.strength:.3g} x threshold "
+            f"at {c.peak_time:.4f} s, last significant {where}"
+        )
+    for inc in d.incidents:
+        joint = "" if inc.joint is None else f" on joint {inc.joint} ({inc.joint_name})"
+        print(f"incident: {inc.kind}{joint}, {inc.start:.4f}-{inc.end:.4f} s: {inc.evidence}")
+
+
+def _print_rotor(d: Any) -> None:
     from .views.labels import joint_label, joint_labels
 
     c = d.constants
@@ -393,7 +426,7 @@ def parse_topics(texts: Sequence[str]) -> dict[str, str]:
 def read_log(args: argparse.Namespace, robot: Robot | None) -> Any:
     """The log of `args.log` in `--format`, with `--mapping` and `--topic` for its reader.
 
-    A reader of another format gets `robot=` (to match joints by name) when it takes it.
+    A ROS bag's reader gets the robot (`--robot`) to match the joints by name.
     """
     from .io.log import load_log
 
@@ -409,15 +442,10 @@ def read_log(args: argparse.Namespace, robot: Robot | None) -> Any:
                 f"--mapping and --topic apply to ROS bags and other formats, not to jtfdi's log {args.log}"
             )
         return load_log(args.log)
-    if robot is None:
+    if robot is None or fmt != "rosbag":
+        # A robot's own format (franka, kinova) knows its joints; only a bag matches them by name.
         return load_log(args.log, format=fmt, **options)
-    try:
-        return load_log(args.log, format=fmt, robot=robot, **options)
-    except TypeError as err:
-        # A reader that matches no joints by name takes no `robot`: read without it.
-        if "unexpected keyword argument 'robot'" not in str(err):
-            raise
-        return load_log(args.log, format=fmt, **options)
+    return load_log(args.log, format=fmt, robot=robot, **options)
 
 
 def _import_notes(log: Any) -> list[str]:
@@ -429,16 +457,14 @@ def _import_notes(log: Any) -> list[str]:
 def _saved_run(args: argparse.Namespace) -> tuple[Any, Robot]:
     """The log of `args.log` (in `--format`) and its robot (`--robot` or the log's).
 
+    A log without motor torque (`tau_m`) is read too: `diagnose` then runs the link side
+    alone and says so.
+
     Raises:
-        JtfdiError: no robot known, or a log without motor torque (the observer needs it).
+        JtfdiError: no robot known.
     """
     robot = robot_from_args(args) if args.robot else None
     log = read_log(args, robot)
-    if not log.has_tau_m:
-        raise JtfdiError(
-            f"{args.log} has no motor torque (tau_m), which the rotor-side observer needs: map one with "
-            f"--topic tau_m=TOPIC:FIELD or --mapping (jtfdi convert still saves the log)"
-        )
     if robot is None:
         args.robot = log.robot
         if not args.robot:
@@ -664,11 +690,14 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "diagnose",
-        help="run the detector over a saved log and print the events",
+        help="run the detector over a saved log and print the events, contacts and their kinds",
         description="Run the observer, thresholds and signatures over a saved log (NPZ or CSV), "
-        "a ROS bag (--mapping, --topic) or a log of another --format.",
+        "a ROS bag (--mapping, --topic) or a robot's own log (--format); with --link, or on a log "
+        "without motor torque, the link-side residual too, and classify what was found: actuator "
+        "fault, contact or torque-sensor fault.",
         epilog="example: jtfdi diagnose panda.npz --noise-bound 0.05 --out diagnosis/\n"
-        "         jtfdi diagnose run.mcap --robot panda --mapping franka.toml --topic tau_m=/cmd:data",
+        "         jtfdi diagnose run.mcap --robot panda --mapping franka.toml --topic tau_m=/cmd:data\n"
+        "         jtfdi diagnose c3.csv.gz --robot panda --format franka --link",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("log", help="log file (.npz, .csv), ROS bag (.mcap, .db3, .bag or folder), or --format's")
@@ -676,6 +705,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(robot=None)
     add_log_options(p)
     add_detector_options(p)
+    p.add_argument(
+        "--link",
+        action="store_true",
+        help="run the link-side residual beside the rotor side and classify (always on without tau_m)",
+    )
     p.add_argument("--out", help="folder for the diagnosis figure")
     p.set_defaults(func=_cmd_diagnose)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from pathlib import Path
 
 import pytest
 
@@ -283,15 +284,16 @@ def test_diagnose_a_bag_as_its_log(tmp_path, capsys: pytest.CaptureFixture[str],
     assert capsys.readouterr().out == expected
 
 
-def test_diagnose_a_bag_without_motor_torque_fails_in_one_line(
+def test_diagnose_a_bag_without_motor_torque_runs_the_link_side_alone(
     tmp_path, capsys: pytest.CaptureFixture[str], wrist_run
 ) -> None:
     bag = write_wrist_bag(tmp_path / "run", wrist_run, tau_m=False)
-    for argv in (["diagnose", str(bag), "--robot", "wrist3"], ["diagnose", str(bag)]):
-        assert main(argv) == 2
-        (err,) = capsys.readouterr().err.strip().splitlines()
-        assert err.startswith(f"jtfdi: error: {bag} has no motor torque (tau_m), which the rotor-side")
-        assert "jtfdi convert still saves the log" in err
+    assert main(["diagnose", str(bag), "--robot", "wrist3"]) == 0
+    out = capsys.readouterr().out
+    assert "rotor side not run: the log has no motor torque (tau_m)" in out and "link side: K = " in out
+    assert main(["diagnose", str(bag)]) == 2  # a bag names no robot
+    (err,) = capsys.readouterr().err.strip().splitlines()
+    assert err.startswith("jtfdi: error: ") and "names no robot: pass --robot NAME" in err
 
 
 @pytest.mark.parametrize(
@@ -460,7 +462,7 @@ def test_info_on_implausible_urdfs(
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
-        (["diagnose", "LOG", "--format", "nope"], "unknown log format 'nope'; formats are jtfdi, franka, kinova, rosbag"),
+        (["diagnose", "LOG", "--format", "nope"], "unknown log format 'nope'; formats are jtfdi, franka"),
         (["diagnose", "LOG", "--mapping", "franka_ros2"], "--mapping and --topic apply to ROS bags"),
         (["diagnose", "BAG", "--topic", "tau_m"], "--topic 'tau_m': expected SIGNAL=TOPIC[:FIELD]"),
         (["diagnose", "BAG", "--robot", "wrist3", "--mapping", "kuka"], "mapping 'kuka' is neither a file"),
@@ -480,3 +482,48 @@ def test_log_option_errors_exit_2(tmp_path, capsys, wrist_run, argv, message) ->
     assert main([subs.get(a, a) for a in argv]) == 2
     (err,) = capsys.readouterr().err.strip().splitlines()
     assert message in err and err.startswith("jtfdi: error: ")
+
+
+FRANKA = Path(__file__).resolve().parent / "data" / "franka"
+
+
+def test_diagnose_a_franka_log_runs_the_link_side(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    """`jtfdi diagnose FILE --robot panda --format franka`: no tau_m, the link side finds each touch."""
+    import re
+
+    import numpy as np
+
+    from jtfdi import load_log
+
+    path = FRANKA / "c3_head.csv.gz"
+    argv = ["diagnose", str(path), "--robot", "panda", "--format", "franka", "--out", str(tmp_path / "d")]
+    assert main(argv) == 0
+    out = capsys.readouterr().out
+    assert "rotor side not run" in out and "link side: K = 50 1/s, velocity measured" in out
+    found = [tuple(map(float, m)) for m in re.findall(r"contact from t = ([\d.]+) s to ([\d.]+) s", out)]
+    # The labels of the recording (the person's glove), read here from the file's own column.
+    log = load_log(path, format="franka")
+    label = np.asarray(log.extra["label"]) > 0.5
+    edges = np.diff(np.concatenate([[0], label.astype(int), [0]]))
+    on, off = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    touches = [(log.t[a], log.t[b]) for a, b in zip(on, off, strict=True)]
+    assert len(found) == len(touches) == 2
+    for (start, end), (on, off) in zip(found, touches, strict=True):
+        assert on <= start <= off and start < end <= off + 0.3
+    assert out.count("incident: contact on joint") == 2 and (tmp_path / "d" / "diagnosis.png").is_file()
+
+
+def test_diagnose_link_classifies_a_sensor_fault(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    log = tmp_path / "p.npz"
+    argv = ["simulate", "--robot", "panda", "--fault", "1:8@1.0:sensor", "--noise", "1e-3", "--duration", "2"]
+    assert main([*argv, "--out", str(log)]) == 0
+    assert main(["diagnose", str(log), "--link"]) == 0
+    out = capsys.readouterr().out
+    assert "fault on joint 1 (panda_joint2)" in out and "no contact detected" in out
+    assert "incident: torque_sensor on joint 1 (panda_joint2)" in out
+
+
+def test_diagnose_unknown_format(capsys: pytest.CaptureFixture[str]) -> None:
+    path = FRANKA / "c3_head.csv.gz"
+    assert main(["diagnose", str(path), "--robot", "panda", "--format", "kuka"]) == 2
+    assert "unknown log format 'kuka'" in capsys.readouterr().err

@@ -2,7 +2,7 @@
 
 from .calibration import Calibration, CalibrationError, calibrate
 from .design import Design, design
-from .diagnose import Diagnosis, declared_options, diagnose
+from .diagnose import Diagnosis, Evidence, Incident, LinkSetup, classify, declared_options, diagnose
 from .events import Episode, FaultEvent, settling_time, signature
 from .friction import FrictionModel, Identification, ResidualStats, identify
 from .link import (
@@ -36,12 +36,15 @@ __all__ = [
     "Detector",
     "Diagnosis",
     "Episode",
+    "Evidence",
     "FaultEvent",
     "FrictionModel",
     "Identification",
+    "Incident",
     "LinkCalibration",
     "LinkObserver",
     "LinkResidual",
+    "LinkSetup",
     "LinkStep",
     "ResidualStats",
     "Restart",
@@ -52,6 +55,7 @@ __all__ = [
     "calibrate",
     "calibrate_link",
     "cascade_constants",
+    "classify",
     "declared_options",
     "design",
     "diagnose",

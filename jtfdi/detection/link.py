@@ -43,7 +43,7 @@ This is stable for any `K h` and needs no regular sampling. A log that
 repeats a stale sample (Franka logs do) just holds `p` and `tau_J` there.
 
 `M`, `C` and `g` come from Pinocchio's `crba`, `computeCoriolisMatrix` and
-`computeGeneralizedGravity` on the exact model (`jtfdi.Plant(robot).model`:
+`computeGeneralizedGravity` on the exact model (`jtfdi.model.dynamics.rotor_model(robot)`:
 the links with the rotor inertias folded in, ERRATA 2), `T` from the joint
 axes (`model/kinematics.py`).
 
@@ -67,6 +67,7 @@ import pinocchio as pin
 
 from .._checks import check_vector, finite, positive
 from ..exceptions import InputError, LogError
+from ..model.dynamics import rotor_model
 from ..model.robot import Robot
 
 VelocitySource = Literal["measured", "true", "difference"]
@@ -864,7 +865,7 @@ class LinkObserver:
         settle_time: samples before this time after the start are not tested, and the
             bias is not fed [s]; default `5 / min(K)` for `"zero"`, 0 for `"rest"`.
         model: the observer's Pinocchio model (default: the exact one,
-            `jtfdi.Plant(robot).model`); e.g. `evaluation.baselines.momentum.observer_model`
+            `jtfdi.model.dynamics.rotor_model(robot)`); e.g. `evaluation.baselines.momentum.observer_model`
             with a link model with errors.
 
     Raises:
@@ -922,11 +923,7 @@ class LinkObserver:
             settle_time = 5.0 / float(self.K.min()) if initial == "zero" else 0.0
         self.settle_time = positive(settle_time, "settle_time", zero=True)
         if model is None:
-            # The exact rotor model is built by the plant (ERRATA 2); a function-level import
-            # keeps detection from importing its sibling wing at module level.
-            from ..simulation.plant import Plant
-
-            model = Plant(robot).model
+            model = rotor_model(robot, "exact")  # the exact rotor model (ERRATA 2), as the plant's
         elif not isinstance(model, pin.Model) or model.nv != n or model.njoints != robot.model.njoints:
             raise InputError(f"`model` must be a pinocchio.Model of the robot's {n} joints, got {model!r}")
         self.model = model

@@ -11,7 +11,10 @@ What a figure shows, row i for joint i (0-based, named as in `views.labels`):
 - right, `h_i` (residual outside its band, filled) and the signature `r_i`
   (eq. 27, the line); `r_i = 0` under a filled `h_i` is the mask at work;
 - vertical markers: the fault onset when given, the start of each episode,
-  the observer's restarts; a dot on the residual at each event.
+  the observer's restarts; a dot on the residual at each event;
+- with the link side (`Diagnosis.link`), a third column: its residual
+  `r_i - b_i` [N m] with its +-threshold and the contacts shaded; when the
+  rotor side did not run (`Diagnosis.sides == ("link",)`), that column alone.
 
 One legend for the figure, above the axes, so no band is hidden behind it.
 """
@@ -42,6 +45,9 @@ FAULT_ONSET: dict[str, Any] = {"color": "k", "lw": 1.0, "ls": ":"}
 EPISODE: dict[str, Any] = {"color": "C2", "lw": 1.3, "ls": "-", "alpha": 0.55}
 RESTART: dict[str, Any] = {"color": "0.45", "lw": 0.8, "ls": "--"}
 EVENT: dict[str, Any] = {"marker": "o", "ms": 6, "mfc": "none", "mec": "k", "mew": 1.2, "ls": "none"}
+LINK_RESIDUAL: dict[str, Any] = {"color": "C1", "lw": 1.0}
+LINK_THRESHOLD: dict[str, Any] = {"color": "C3", "lw": 0.9, "ls": "--"}
+CONTACT: dict[str, Any] = {"color": "C1", "alpha": 0.15, "lw": 0}
 #: Events and episodes named in the title, at most.
 TITLE_ITEMS = 4
 #: Unit prefixes of the residual axes: scale factor and prefix.
@@ -143,8 +149,10 @@ def plot_diagnosis(
 ) -> Any:
     """Draw each joint's residual with its threshold band (left) and its h_i and signature r_i (right).
 
-    See the module docstring for what is drawn. The figure has `2 n` axes, row i
-    for joint i: `fig.axes[2 i]` the residual, `fig.axes[2 i + 1]` the signature.
+    See the module docstring for what is drawn. Without the link side the figure
+    has `2 n` axes, row i for joint i: `fig.axes[2 i]` the residual,
+    `fig.axes[2 i + 1]` the signature; with it, `3 n` (the link residual third);
+    link side alone, `n`.
 
     Args:
         diagnosis: the diagnosis.
@@ -162,8 +170,10 @@ def plot_diagnosis(
 
     d = diagnosis
     n = len(d.joint_names)
-    t = np.asarray(d.t, dtype=float)
-    residual = d.residual
+    rotor = "rotor" in d.sides
+    ratios = ([3, 1] if rotor else []) + ([3] if d.link is not None else [])
+    t = np.asarray(d.t if rotor or d.link is None else d.link.t, dtype=float)
+    residual = d.residual if rotor else np.zeros((t.size, n))
     measured = d.s is not None
     unit = "rad/s" if measured else "rad"
     sym = "s" if measured else r"\tilde q"
@@ -173,11 +183,11 @@ def plot_diagnosis(
     r = np.asarray(d.r, dtype=bool)
     fig, axes = plt.subplots(
         n,
-        2,
-        figsize=(11.0, 1.55 * n + 1.6),
+        len(ratios),
+        figsize=(11.0 * sum(ratios) / 4.0, 1.55 * n + 1.6),
         sharex="col",
         squeeze=False,
-        gridspec_kw={"width_ratios": [3, 1]},
+        gridspec_kw={"width_ratios": ratios},
         layout="constrained",
     )
     span = (float(t[0]), float(t[-1])) if t[-1] > t[0] else (float(t[0]) - 0.5, float(t[0]) + 0.5)
@@ -187,8 +197,10 @@ def plot_diagnosis(
     events_by_joint: dict[int, list[Any]] = {}
     for e in d.events:
         events_by_joint.setdefault(e.joint, []).append(e)
-    for i in range(n):
-        ax, ax_r = axes[i]
+    if d.link is not None:
+        _link_column(d, axes[:, -1], fault_time)
+    for i in range(n if rotor else 0):
+        ax, ax_r = axes[i, 0], axes[i, 1]
         for a in (ax, ax_r):
             if masked[:, i].any():
                 a.fill_between(
@@ -243,35 +255,29 @@ def plot_diagnosis(
                 a.axvline(ep.t_start, **EPISODE)
             for rs in d.restarts:
                 a.axvline(rs.t, **RESTART)
-    for col, bins in ((0, 8), (1, 3)):
+    columns = ([(0, 8), (1, 3)] if rotor else []) + ([(len(ratios) - 1, 8)] if d.link is not None else [])
+    for col, bins in columns:
         axes[-1, col].set_xlim(*span)
         axes[-1, col].xaxis.set_major_locator(MaxNLocator(nbins=bins, steps=[1, 2, 2.5, 5, 10]))
         axes[-1, col].set_xlabel("t [s]")
-    entries: list[tuple[Any, str]] = [(Line2D([], [], **RESIDUAL), f"residual ${sym}_i$")]
-    if masked.any():
-        masked_handle = (Patch(**MASKED_BACKGROUND), Line2D([], [], **MASKED_RESIDUAL))
-        entries.append((masked_handle, "masked by eq. (27): a lower joint fires"))
-    if calibrated:
-        entries.append((Line2D([], [], **CALIBRATED), r"$\pm$ calibrated threshold (in force)"))
-        entries.append((Line2D([], [], **GUARANTEED_BESIDE), r"$\pm \ell_i(t)$ guaranteed threshold"))
-    else:
-        entries.append((Line2D([], [], **THRESHOLD), r"$\pm \ell_i(t)$ guaranteed threshold"))
-    if h.any():
-        entries.append((Patch(**ABOVE), r"$h_i$: residual outside its threshold"))
-    entries.append((Line2D([], [], **SIGNATURE), r"$r_i$: signature, eq. (27)"))
-    if d.events:
-        entries.append((Line2D([], [], **EVENT), "event: first sample with $r_i = 1$"))
-    if d.episodes:
-        entries.append((Line2D([], [], **EPISODE), "episode start"))
+    entries: list[tuple[Any, str]] = []
+    if rotor:
+        entries += _rotor_entries(d, sym, masked, h, calibrated)
+    if d.link is not None:
+        entries.append((Line2D([], [], **LINK_RESIDUAL), "link side: $r_i - b_i$"))
+        entries.append((Line2D([], [], **LINK_THRESHOLD), r"$\pm$ link threshold"))
+        if d.contacts:
+            entries.append((Patch(**CONTACT), "contact"))
     if fault_time is not None:
         entries.append((Line2D([], [], **FAULT_ONSET), f"fault onset, t = {fault_time:g} s"))
-    if d.restarts:
-        entries.append((Line2D([], [], **RESTART), "observer restart (gap or overflow)"))
     handles = [handle for handle, _ in entries]
     # Title, then the legend, in a strip above the axes that the layout leaves free (constrained
     # layout places an "outside" legend and a suptitle independently, one over the other).
-    head = title or f"{d.robot}: residuals and signatures ({d.threshold_kind} thresholds)"
+    kind = f"{d.threshold_kind} thresholds" if rotor else "rotor side not run: no tau_m"
+    head = title or f"{d.robot}: residuals and signatures ({kind})"
     text = _title(d, head)
+    if d.link is not None:
+        text += f"; contacts: {len(d.contacts)}"
     height = fig.get_figheight()
     ncol = min(4, len(handles))
     title_in = 0.08 + 0.19 * (text.count("\n") + 1)  # [in] at 10 pt
@@ -291,6 +297,58 @@ def plot_diagnosis(
     if path is not None:
         fig.savefig(Path(path), dpi=110)
     return fig
+
+
+def _rotor_entries(
+    d: Diagnosis, sym: str, masked: np.ndarray, h: np.ndarray, calibrated: bool
+) -> list[tuple[Any, str]]:
+    """The legend entries of the rotor side's columns."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    entries: list[tuple[Any, str]] = [(Line2D([], [], **RESIDUAL), f"residual ${sym}_i$")]
+    if masked.any():
+        masked_handle = (Patch(**MASKED_BACKGROUND), Line2D([], [], **MASKED_RESIDUAL))
+        entries.append((masked_handle, "masked by eq. (27): a lower joint fires"))
+    if calibrated:
+        entries.append((Line2D([], [], **CALIBRATED), r"$\pm$ calibrated threshold (in force)"))
+        entries.append((Line2D([], [], **GUARANTEED_BESIDE), r"$\pm \ell_i(t)$ guaranteed threshold"))
+    else:
+        entries.append((Line2D([], [], **THRESHOLD), r"$\pm \ell_i(t)$ guaranteed threshold"))
+    if h.any():
+        entries.append((Patch(**ABOVE), r"$h_i$: residual outside its threshold"))
+    entries.append((Line2D([], [], **SIGNATURE), r"$r_i$: signature, eq. (27)"))
+    if d.events:
+        entries.append((Line2D([], [], **EVENT), "event: first sample with $r_i = 1$"))
+    if d.episodes:
+        entries.append((Line2D([], [], **EPISODE), "episode start"))
+    if d.restarts:
+        entries.append((Line2D([], [], **RESTART), "observer restart (gap or overflow)"))
+    return entries
+
+
+def _link_column(d: Diagnosis, axes: Any, fault_time: float | None) -> None:
+    """The link side's `r_i - b_i` [N m] with +-threshold per joint, contacts shaded."""
+    from matplotlib.ticker import MaxNLocator
+
+    link = d.link
+    assert link is not None
+    x = link.corrected
+    given = link.threshold if link.threshold is not None else link.bound
+    thr = np.broadcast_to(np.asarray(np.inf if given is None else given, dtype=float), x.shape)
+    for i, ax in enumerate(axes):
+        ax.plot(link.t, x[:, i], **LINK_RESIDUAL)
+        finite = np.isfinite(thr[:, i])
+        if finite.any():
+            for sign in (1, -1):
+                ax.plot(link.t, np.where(finite, sign * thr[:, i], np.nan), **LINK_THRESHOLD)
+        for c in d.contacts:
+            ax.axvspan(c.start, c.end, **CONTACT)
+        if fault_time is not None:
+            ax.axvline(fault_time, **FAULT_ONSET)
+        ax.yaxis.set_major_locator(MaxNLocator(nbins=5, symmetric=True, min_n_ticks=3))
+        ax.set_ylabel(f"{joint_symbol('r', i, d.joint_names[i])} link\n[N m]", fontsize=9)
+        ax.grid(alpha=0.3)
 
 
 def close(fig: Any) -> None:
