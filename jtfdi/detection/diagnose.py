@@ -46,7 +46,8 @@ class Diagnosis:
         joint_names: (n,) joint names.
         t: (T,) sample times [s].
         q_tilde: (T, n) residuals q - q_hat [rad].
-        threshold: (T, n) thresholds l_i(t) (eq. 40; eq. 39 with measured velocity).
+        threshold: (T, n) thresholds l_i(t) (eq. 40; eq. 39 with measured velocity); inf on
+            joints not monitored and on the samples `diagnose` was told to `exclude`.
         h: (T, n) bool, residual above threshold.
         r: (T, n) bool, signatures (eq. 27).
         v: (T, n) observer velocity estimates [rad/s].
@@ -185,6 +186,7 @@ def diagnose(
     v0: np.ndarray | None = None,
     batch: bool = True,
     max_iterations: int = 60,
+    exclude: np.ndarray | None = None,
     **detector_options: Any,
 ) -> Diagnosis:
     """Run the detector over a whole log.
@@ -205,6 +207,12 @@ def diagnose(
         v0: (n,) initial velocity estimate [rad/s] (default 0).
         batch: use the vectorised solve for regularly sampled stretches (False: sample by sample).
         max_iterations: limit of the batch fixed point before falling back to the streaming loop.
+        exclude: (T,) or (T, n) bool, True on samples whose residual is not tested (a (T,)
+            mask applies to every joint): their thresholds are inf, so they raise no flag and
+            no event, as an unmonitored joint. The observer runs through them (no restart),
+            so its residual after them is the same as without the mask. For samples known to
+            be corrupt, e.g. a joint whose position packet was repeated (the Kinova reader's
+            `extra["stale_sample"]`) and the time its residual takes to recover. Default: none.
         **detector_options: `k`, `L`, `alpha`, `noise_bound`, `velocity`, `q_resolution`,
             `torque_timing`, `thresholds`, `max_gap`, `sample_period`, ... of `Detector`.
 
@@ -213,9 +221,10 @@ def diagnose(
 
     Raises:
         LogError: the log does not belong to the robot, is malformed, or has no `tau_m`.
-        InputError: bad detector options or `qd` of the wrong shape.
+        InputError: bad detector options, `qd` or `exclude` of the wrong shape or type.
     """
     check_log(robot, log)
+    skip = _exclude_mask(exclude, len(log.t), robot.n)
     declared = {key: value for key, value in declared_options(log).items() if key not in detector_options}
     options = {**declared, **detector_options}
     if "monitored" not in options:
@@ -318,6 +327,9 @@ def diagnose(
     if not det.monitored.all():
         threshold[:, ~det.monitored] = np.inf
         guaranteed[:, ~det.monitored] = np.inf
+    if skip is not None:
+        threshold[skip] = np.inf
+        guaranteed[skip] = np.inf
     if qd is None:
         s = None
         level = np.abs(q_tilde)
@@ -352,6 +364,20 @@ def diagnose(
         declared=declared,
         monitored=None if det.monitored.all() else det.monitored.copy(),
     )
+
+
+def _exclude_mask(exclude: object, T: int, n: int) -> np.ndarray | None:
+    """`exclude` of `diagnose` as a (T, n) bool array (None: nothing excluded)."""
+    if exclude is None:
+        return None
+    mask = np.asarray(exclude)
+    if mask.dtype != bool:
+        raise InputError(f"`exclude` must be a bool array (True = not tested), got dtype {mask.dtype}")
+    if mask.shape == (T,):
+        mask = np.repeat(mask[:, None], n, axis=1)
+    if mask.shape != (T, n):
+        raise InputError(f"`exclude` must have shape ({T},) or ({T}, {n}), got {mask.shape}")
+    return mask
 
 
 def _regular(t: np.ndarray) -> bool:

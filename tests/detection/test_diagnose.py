@@ -313,3 +313,66 @@ def test_amplitude_window_closes_when_the_fault_ends(wrist: jtfdi.Robot) -> None
     d2 = jtfdi.diagnose(wrist, two, **PAPER, noise_bound=1e-5)
     assert [e.joint for e in d2.events] == [2, 0]
     assert d2.events[0].amplitude == pytest.approx(0.02, rel=0.01)
+
+
+def _glitched(wrist: jtfdi.Robot, k0: int, joint: int, size: float) -> jtfdi.Log:
+    """A fault-free log of the wrist whose angle of `joint` reads `size` [rad] off at sample k0."""
+    log = jtfdi.simulate(wrist, 2.0, 1e-3, noise=jtfdi.Noise(torque_bound=1e-5), seed=3)
+    q = log.q.copy()
+    q[k0, joint] += size
+    return dataclasses.replace(log, q=q)
+
+
+def test_excluded_samples_are_not_tested_and_the_observer_runs_through(wrist: jtfdi.Robot) -> None:
+    """One corrupt angle reading raises a false alarm; excluding it and the residual's recovery
+    (joint 1 only) removes it, and leaves the residual and every other threshold bit for bit."""
+    k0, joint = 1200, 1
+    log = _glitched(wrist, k0, joint, 5e-3)
+    options = {"noise_bound": 1e-5, "sample_period": 1e-3}
+    plain = jtfdi.diagnose(wrist, log, **options)
+    assert [e.joint for e in plain.events] == [joint]
+    assert plain.events[0].t == pytest.approx(log.t[k0])
+    mask = np.zeros((len(log.t), wrist.n), dtype=bool)
+    mask[k0 : k0 + 40, joint] = True
+    assert not (np.abs(plain.q_tilde[k0 + 40 :, joint]) > plain.threshold[k0 + 40 :, joint]).any(), (
+        "the residual has recovered 40 samples after the glitch"
+    )
+    d = jtfdi.diagnose(wrist, log, exclude=mask, **options)
+    assert d.events == () and not d.h.any()
+    np.testing.assert_array_equal(d.q_tilde, plain.q_tilde)
+    np.testing.assert_array_equal(d.v, plain.v)
+    assert np.all(np.isinf(d.threshold[mask]))
+    np.testing.assert_array_equal(d.threshold[~mask], plain.threshold[~mask])
+    assert d.restarts == ()
+    # A (T,) mask applies to every joint.
+    rows = mask.any(axis=1)
+    d_rows = jtfdi.diagnose(wrist, log, exclude=rows, **options)
+    assert d_rows.events == () and np.all(np.isinf(d_rows.threshold[rows]))
+
+
+def test_a_fault_inside_an_excluded_window_is_found_when_it_ends(wrist: jtfdi.Robot) -> None:
+    """A step starting in an excluded stretch is detected at the first tested sample after it."""
+    log = jtfdi.simulate(
+        wrist, 2.0, 1e-3, faults=[jtfdi.StepFault(2, 0.05, 1.0)], noise=jtfdi.Noise(torque_bound=1e-5), seed=3
+    )
+    options = {"noise_bound": 1e-5, "sample_period": 1e-3}
+    plain = jtfdi.diagnose(wrist, log, **options)
+    assert [e.joint for e in plain.events] == [2]
+    hidden = (log.t >= 0.99) & (log.t < 1.2)
+    d = jtfdi.diagnose(wrist, log, exclude=hidden, **options)
+    assert [e.joint for e in d.events] == [2]
+    assert d.events[0].t == pytest.approx(1.2) and plain.events[0].t < 1.2
+
+
+@pytest.mark.parametrize(
+    ("exclude", "match"),
+    [
+        (np.zeros(5, dtype=bool), r"`exclude` must have shape \(2000,\) or \(2000, 3\)"),
+        (np.zeros((2000, 2), dtype=bool), r"got \(2000, 2\)"),
+        (np.zeros(2000), "`exclude` must be a bool array"),
+    ],
+)
+def test_bad_exclude(wrist: jtfdi.Robot, exclude: np.ndarray, match: str) -> None:
+    log = jtfdi.simulate(wrist, 2.0, 1e-3, seed=3)
+    with pytest.raises(jtfdi.InputError, match=match):
+        jtfdi.diagnose(wrist, log, exclude=exclude, noise_bound=1e-5)
