@@ -400,3 +400,34 @@ def test_real_data_benchmark_runs_on_the_excerpts(robot) -> None:
         bench.inject_step(log, "joint_9", 1.0, t0)
     with pytest.raises(jtfdi.InputError, match="after the log's end"):
         bench.inject_step(log, 0, 1.0, 1e3)
+
+
+def test_real_data_detection_helpers_on_the_excerpts(robot) -> None:
+    bench = real_data_benchmark()
+    log = bench.load_recordings(DATA)["opti_traj_testing1"]
+    events = np.asarray(log.extra["stale_sample"]) != 0
+    assert events.any()
+    # blank_mask against a plain loop: each event row of a joint and `rows` after, that joint only.
+    expected = np.zeros_like(events)
+    for k in range(len(log)):
+        for i in range(log.n):
+            if events[max(0, k - 3) : k + 1, i].any():
+                expected[k, i] = True
+    np.testing.assert_array_equal(bench.blank_mask(log, rows=3), expected)
+    # log_rows: every per-sample array is the slice, the rows are recorded.
+    part = bench.log_rows(log, 40, 140)
+    np.testing.assert_array_equal(part.t, log.t[40:140])
+    np.testing.assert_array_equal(part.tau_J, np.asarray(log.tau_J)[40:140])
+    np.testing.assert_array_equal(part.extra["stale_sample"], np.asarray(log.extra["stale_sample"])[40:140])
+    assert part.metadata["rows"] == [40, 140]
+    with pytest.raises(jtfdi.InputError, match="not inside"):
+        bench.log_rows(log, 100, 100)
+    # drop_stale_rows keeps exactly the rows without an event, in order.
+    kept = bench.drop_stale_rows(log)
+    keep = [k for k in range(len(log)) if not events[k].any()]
+    np.testing.assert_array_equal(kept.t, log.t[keep])
+    np.testing.assert_array_equal(kept.q, np.asarray(log.q)[keep])
+    # reversals: a hand-made velocity that turns at rows 3 and 7 (row 5 too slow to count).
+    qd = np.zeros((10, log.n))
+    qd[:, 0] = [1, 1, 1, -1, -1, 0.0, -1, 1, 1, 1]
+    assert bench.reversals(dataclasses.replace(bench.log_rows(log, 0, 10), qd=qd))[0] == [3, 7]
