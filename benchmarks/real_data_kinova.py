@@ -225,7 +225,7 @@ def log_rows(log: jtfdi.Log, start: int, stop: int) -> jtfdi.Log:
         raise jtfdi.InputError(f"rows {start}..{stop} not inside the log's 0..{len(log)}")
     cut = slice(start, stop)
     names = ("q", "tau_m", "tau_J", "qd", "q_true", "v_true", "tau_J_true", "f", "f_sensor")
-    arrays = {
+    arrays: dict[str, Any] = {
         name: None if getattr(log, name) is None else np.asarray(getattr(log, name))[cut]
         for name in (*names, "tau_m_noise", "tau_ext_true")
     }
@@ -238,7 +238,7 @@ def drop_stale_rows(log: jtfdi.Log) -> jtfdi.Log:
     """`log` without the rows where any joint has a stale or skipped sample (times kept, so gaps)."""
     keep = ~(np.asarray(log.extra["stale_sample"]) != 0).any(axis=1)
     names = ("q", "tau_m", "tau_J", "qd", "q_true", "v_true", "tau_J_true", "f", "f_sensor")
-    arrays = {
+    arrays: dict[str, Any] = {
         name: None if getattr(log, name) is None else np.asarray(getattr(log, name))[keep]
         for name in (*names, "tau_m_noise", "tau_ext_true")
     }
@@ -409,7 +409,7 @@ def _fold(
 ) -> DetectionFold:
     """A fold: the friction, velocity bound and noise bounds from `train_logs` only."""
     fit = jtfdi.identify(robot, list(train_logs), min_speed=MIN_SPEED)
-    alpha = ALPHA_MARGIN * max(float(np.max(np.linalg.norm(lg.qd, axis=1))) for lg in train_logs)
+    alpha = ALPHA_MARGIN * max(float(np.max(np.linalg.norm(np.asarray(lg.qd), axis=1))) for lg in train_logs)
     residuals = [np.abs(unmodelled_torque(robot, fit, lg)) for lg in train_logs]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # joint 1 of RunTrajectory1: all NaN
@@ -431,8 +431,8 @@ def _fold(
     ratio = {name: _train_ratio(robot, fold, name) for name in noise}
     # The settled threshold is linear in c_n + c_d (c_d from the gains and alpha): scale c_n
     # so that c_n + c_d becomes TUNED_MARGIN * ratio * (c_max + c_d).
-    c_d = jtfdi.design(robot, SAMPLE_PERIOD, noise_bound=noise["max"], alpha=alpha).constants
-    c_d = c_d.sample_torque_bound
+    constants = jtfdi.design(robot, SAMPLE_PERIOD, noise_bound=noise["max"], alpha=alpha).constants
+    c_d = np.asarray(constants.sample_torque_bound, dtype=float)
     noise = {**noise, "tuned": np.maximum(TUNED_MARGIN * ratio["max"] * (noise["max"] + c_d) - c_d, 0.0)}
     fold = dataclasses.replace(fold, noise=noise)
     ratio["tuned"] = _train_ratio(robot, fold, "tuned")
@@ -909,10 +909,10 @@ def detection_section(folder: str | Path = DEFAULT_FOLDER) -> str:
         f'to {np.max(first.fit.friction.lipschitz / robot.J):.0f} 1/s; `jtfdi.design`: "{gain_message}" |',
         f"| gains | `jtfdi.design` for dt = {SAMPLE_PERIOD * 1e3:g} ms: k = L = {design.k:g} 1/s "
         f"(limit: {design.limit}) | the rule of `jtfdi.design`; k dt <= 0.1 binds, c_d,i = "
-        f"{', '.join(f'{x:.2f}' for x in design.constants.sample_torque_bound)} N m |",
+        f"{', '.join(f'{x:.2f}' for x in np.atleast_1d(design.constants.sample_torque_bound))} N m |",
         f"| velocity bound | alpha = {ALPHA_MARGIN} x the largest ‖qd‖ of the identification data "
         f"= {first.alpha:.2f} rad/s | the scoring parts stay below it "
-        f"({max(float(np.max(np.linalg.norm(f.test_log.qd, axis=1))) for f in folds):.2f}) |",
+        f"({max(float(np.max(np.linalg.norm(np.asarray(f.test_log.qd), axis=1))) for f in folds):.2f}) |",
         '| thresholds | guaranteed cascade thresholds (`thresholds="cascade"`), per-joint `noise_bound` | '
         f"`jtfdi.calibrate` cannot run on {len(logs[SENSOR_FILES[0]]) / 1e3:.1f} + "
         f'{len(logs[SENSOR_FILES[1]]) / 1e3:.1f} s of data: "{calibration_message}" |',
