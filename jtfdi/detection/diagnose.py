@@ -62,7 +62,8 @@ class Diagnosis:
         joint_names: (n,) joint names.
         t: (T,) sample times [s].
         q_tilde: (T, n) residuals q - q_hat [rad].
-        threshold: (T, n) thresholds l_i(t) (eq. 40; eq. 39 with measured velocity).
+        threshold: (T, n) thresholds l_i(t) (eq. 40; eq. 39 with measured velocity); inf on
+            joints not monitored and on the samples `diagnose` was told to `exclude`.
         h: (T, n) bool, residual above threshold.
         r: (T, n) bool, signatures (eq. 27).
         v: (T, n) observer velocity estimates [rad/s].
@@ -249,6 +250,7 @@ def diagnose(
     v0: np.ndarray | None = None,
     batch: bool = True,
     max_iterations: int = 60,
+    exclude: np.ndarray | None = None,
     link: bool | LinkObserver | LinkCalibration | None = None,
     link_velocity: str = "auto",
     **detector_options: Any,
@@ -296,6 +298,12 @@ def diagnose(
         v0: (n,) initial velocity estimate [rad/s] (default 0).
         batch: use the vectorised solve for regularly sampled stretches (False: sample by sample).
         max_iterations: limit of the batch fixed point before falling back to the streaming loop.
+        exclude: (T,) or (T, n) bool, True on samples whose residual is not tested (a (T,)
+            mask applies to every joint): their thresholds are inf, so they raise no flag and
+            no event, as an unmonitored joint. The observer runs through them (no restart),
+            so its residual after them is the same as without the mask. For samples known to
+            be corrupt, e.g. a joint whose position packet was repeated (the Kinova reader's
+            `extra["stale_sample"]`) and the time its residual takes to recover. Default: none.
         link: whether and how the link side runs (above).
         link_velocity: the link side's velocity: `"auto"`, `"measured"`, `"difference"` or
             `"rotor"` (the rotor observer's `v`; needs the rotor side).
@@ -309,12 +317,13 @@ def diagnose(
     Raises:
         LogError: the log does not belong to the robot, is malformed, has no `tau_m` with
             `link=False`, or lacks the velocity asked for.
-        InputError: bad detector or link options, or `qd` of the wrong shape.
+        InputError: bad detector or link options, `qd` or `exclude` of the wrong shape or type.
     """
     sides = diagnosis_sides(log, link)
     if "rotor" not in sides:
         return _link_only(robot, log, link, link_velocity, qd, detector_options)
     check_log(robot, log)
+    skip = _exclude_mask(exclude, len(log.t), robot.n)
     declared = {key: value for key, value in declared_options(log).items() if key not in detector_options}
     options = {**declared, **detector_options}
     if "monitored" not in options:
@@ -418,6 +427,9 @@ def diagnose(
     if not det.monitored.all():
         threshold[:, ~det.monitored] = np.inf
         guaranteed[:, ~det.monitored] = np.inf
+    if skip is not None:
+        threshold[skip] = np.inf
+        guaranteed[skip] = np.inf
     if qd is None:
         s = None
         level = np.abs(q_tilde)
@@ -456,6 +468,20 @@ def diagnose(
     if "link" not in sides:
         return d
     return _with_link(robot, log, d, link, link_velocity, qd, detector_options)
+
+
+def _exclude_mask(exclude: object, T: int, n: int) -> np.ndarray | None:
+    """`exclude` of `diagnose` as a (T, n) bool array (None: nothing excluded)."""
+    if exclude is None:
+        return None
+    mask = np.asarray(exclude)
+    if mask.dtype != bool:
+        raise InputError(f"`exclude` must be a bool array (True = not tested), got dtype {mask.dtype}")
+    if mask.shape == (T,):
+        mask = np.repeat(mask[:, None], n, axis=1)
+    if mask.shape != (T, n):
+        raise InputError(f"`exclude` must have shape ({T},) or ({T}, {n}), got {mask.shape}")
+    return mask
 
 
 def _regular(t: np.ndarray) -> bool:
