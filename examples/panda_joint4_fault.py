@@ -44,7 +44,7 @@ def main(argv: list[str] | None = None) -> None:
     d = jtfdi.diagnose(panda, log, k=10, L=10, alpha=0.1, noise_bound=noise)
     for e in d.events:
         print(
-            f"fault on {e.joint_name} (joint {e.joint}) at t = {e.t:.3f} s: f ~ {e.amplitude:.3f} N m "
+            f"fault on joint {e.joint} ({e.joint_name}) at t = {e.t:.3f} s: f ~ {e.amplitude:.3f} N m "
             f"(true {amplitude:.3f}, error bound {e.amplitude_bound:.3f})"
         )
     out = Path(args.out)

@@ -552,7 +552,8 @@ def _workspace_bounds(
         result[name] = best_val
         where[name] = best_q
     method = (
-        f"scrambled Sobol sample of q_2..q_{{n-1}} ({Q.shape[0]} configurations, seed {seed}) "
+        "scrambled Sobol sample of the angles of joints 1..n-2 (0-based; the paper's q_2..q_n-1) "
+        f"({Q.shape[0]} configurations, seed {seed}) "
         f"+ bounded Powell refinement of the {refine} best per quantity; "
         f"c' by alternating ascent over (u, w, y)"
     )

@@ -112,7 +112,8 @@ def coupling_bounds(
     dot = np.where(below, _finish(dot_lo, dot_hi), 0.0)
     triple = np.where(between, _finish(tri_lo, tri_hi), 0.0)
     method = (
-        f"scrambled Sobol sample of q_2..q_{{n-1}} ({Q.shape[0]} configurations, seed {seed}); "
+        "scrambled Sobol sample of the angles of joints 1..n-2 (0-based; the paper's q_2..q_n-1) "
+        f"({Q.shape[0]} configurations, seed {seed}); "
         f"constant entries exact, others the sampled maximum + {100 * MARGIN:g} %, at most 1"
     )
     return CouplingBounds(dot=dot, triple=triple, samples=int(Q.shape[0]), seed=seed, method=method)

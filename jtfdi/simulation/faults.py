@@ -87,10 +87,10 @@ class _JointFault:
         return out
 
     def describe(self, robot: Robot) -> str:
-        """One-line label naming the joint, e.g. `"actuator StepFault on panda_joint2: ..."`."""
+        """One-line label, e.g. `"actuator StepFault on joint 1 (panda_joint2): ..."` (joint k (name))."""
         i = resolve_joint(robot, self.joint)
         params = ", ".join(f"{k}={v!r}" for k, v in self.parameters().items())
-        return f"{self.kind} {type(self).__name__} on {robot.joint_names[i]} (joint {i}): {params}"
+        return f"{self.kind} {type(self).__name__} on joint {i} ({robot.joint_names[i]}): {params}"
 
     def parameters(self) -> dict[str, float]:
         """The fault's numeric parameters (JSON-serialisable)."""

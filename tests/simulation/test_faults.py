@@ -96,7 +96,7 @@ def test_fault_in_simulation_starts_on_its_sample(robot) -> None:
     np.testing.assert_array_equal(faulty.tau_J[:250], clean.tau_J[:250])
     assert np.abs(faulty.tau_J[250] - clean.tau_J[250]).max() > 1e-3
     assert faulty.fault_labels == (
-        "actuator StepFault on panda_joint4 (joint 3): amplitude=0.5, t0=0.25, t1=inf",
+        "actuator StepFault on joint 3 (panda_joint4): amplitude=0.5, t0=0.25, t1=inf",
     )
     assert faulty.metadata["faults"][0]["joint_name"] == "panda_joint4"
 
