@@ -7,9 +7,10 @@ Sections, each from its own script's `section()`:
 - Franka Panda touches (`real_data_franka.py`): the link-side residual against
   libfranka's `tau_ext`, leave one file out (calibrate on the other recordings,
   labelled touches excluded; score the file itself).
-- Kinova Gen3 (`real_data_kinova.py`), when that script is in the tree (another
-  branch adds it) and its data folder exists; otherwise a note says why it is
-  missing.
+- Kinova Gen3 (`real_data_kinova.py`): the rotor-side friction model fitted on
+  one recording and scored on the other (`section()`), then fault detection
+  with it on held-out parts (`detection_section()`); when its data folder is
+  missing, a note says so.
 
 These scripts read data outside the repository and are not run by `run.py`.
 """
@@ -52,18 +53,12 @@ def franka_section(data: Path, quick: bool) -> str:
 
 def kinova_section(data: Path) -> str:
     head = "## Kinova Gen3\n\n"
-    try:
-        module = load_script("real_data_kinova")
-    except ImportError as err:  # the script needs parts of jtfdi that this tree does not have yet
-        return f"{head}Skipped: `benchmarks/real_data_kinova.py` does not import here ({err}).\n"
+    module = load_script("real_data_kinova")
     if module is None:
-        return (
-            f"{head}Skipped: `benchmarks/real_data_kinova.py` is not in this tree (it comes with the "
-            "Kinova work of another branch); rerun this script once it is merged.\n"
-        )
+        raise FileNotFoundError(f"{HERE / 'real_data_kinova.py'} is missing")
     if not data.is_dir():
         return f"{head}Skipped: no data folder `{data}`.\n"
-    return str(module.section(data))
+    return f"{module.section(data)}\n{module.detection_section(data)}"
 
 
 def document(franka: Path, kinova: Path, quick: bool) -> str:
