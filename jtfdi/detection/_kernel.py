@@ -41,7 +41,38 @@ def compiled_step() -> Any:
         from numba import njit
 
         _COMPILED.append(njit(cache=True, nogil=True)(step))
+        _COMPILED.append(njit(cache=True, nogil=True)(restart))
     return _COMPILED[0]
+
+
+def compiled_restart() -> Any:
+    """`restart` compiled by numba (with `step`)."""
+    compiled_step()
+    return _COMPILED[1]
+
+
+def restart(ws: np.ndarray, q: np.ndarray, k: float, t: float) -> None:
+    """Start the observer's workspace afresh at `(t, q)` with v = 0 (`Detector.reset`'s part in `ws`).
+
+    `w = -k q`, `q_hat = q`, `v = 0`, no previous input, the input-jump bound zeroed;
+    the event state is kept (events outlive a restart). In place, no allocation: the
+    sample that restarts after a gap is the real-time worst case.
+    """
+    n = q.shape[0]
+    for i in range(n):
+        ws[i] = -k * q[i]
+        ws[n + i] = q[i]
+        ws[2 * n + i] = 0.0
+        ws[3 * n + i] = 0.0
+        ws[4 * n + i] = q[i]
+        ws[5 * n + i] = 0.0
+    for j in range(W_JUMP * n, W_BLOCKS * n):
+        ws[j] = 0.0
+    sc = W_BLOCKS * n
+    ws[sc + S_TPREV] = t
+    ws[sc + S_T0] = t
+    ws[sc + S_HASA] = 0.0
+    ws[sc + S_HASU] = 0.0
 
 
 #: Per-joint blocks of `ws`: the observer's six, the event state (9 rows) and that of the

@@ -458,6 +458,7 @@ class Detector:
         )
         self._chain = AxisChain(robot.model).matrices() if self.kernel == "numba" else None
         self._step: Any = _kernel.compiled_step() if self.kernel == "numba" else None
+        self._restart_ws: Any = _kernel.compiled_restart() if self.kernel == "numba" else None
         self._fm = np.zeros((n, 2, 6))
         self._cache: dict[tuple, Any] = {}
         first = self.constants_for(self._period)
@@ -712,6 +713,33 @@ class Detector:
         self._constants_cached(self._period, s0)
         self.reset_pending = False
 
+    def _restart(self, t: float, q: np.ndarray) -> None:
+        """`reset(t, q)` in place, for a restart inside `update` (checked inputs, v0 = 0).
+
+        The same state as `reset` (tested), without building the state vector and its
+        views again, the workspace set by one compiled call (`_kernel.restart`): the
+        sample that restarts after a gap is the real-time worst case.
+        """
+        self._t0 = t
+        self._t = t
+        if self.kernel == "numba":
+            self._restart_ws(self._ws, q, self.k, t)
+        else:
+            n = self._n
+            self._x[...] = 0.0
+            self._x_q1[...] = q
+            np.multiply(q, -self.k, out=self._x_state[:n])
+            self._x_qh[...] = q
+            _kernel.restart(self._ws, q, self.k, t)
+        self._has_a = False
+        self._tau_prev = None
+        self._u_prev = None
+        if self._jump is not None:
+            self._jump.reset()
+        self._s0 = np.full(self._n, self.alpha) if self.thresholds == "cascade" else 2.0 * self.alpha
+        self._constants_cached(self._period, self._s0)
+        self.reset_pending = False
+
     def _check(
         self, t: object, q: object, tau_m: object, tau_J: object, qd: object | None
     ) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
@@ -801,7 +829,7 @@ class Detector:
                 self.restarts.append(
                     Restart(t=t, reason="gap", detail=f"{dt:.6g} s without samples after t = {self._t!r}")
                 )
-                self.reset(t, q)
+                self._restart(t, q)
                 restarted = True
         if self._before:
             # The reading was taken under the previous command (the first one: its own); the

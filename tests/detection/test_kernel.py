@@ -118,3 +118,36 @@ def test_compiled_step_with_a_calibration_equals_the_reference(robot) -> None:
     d = jtfdi.diagnose(r, log, calibration=cal)
     np.testing.assert_allclose(np.array([s.threshold for s in a]), d.threshold, rtol=1e-9, atol=1e-15)
     assert [(e.joint, e.t) for e in d.events] == [(e.joint, e.t) for e in fast.events]
+
+
+@pytest.mark.parametrize("kernel", ["numba", "python"])
+def test_the_in_place_restart_of_a_gap_equals_a_full_reset(robot, kernel: str) -> None:
+    """After a gap, `update` restarts in place (`Detector._restart`); a detector reset by hand
+    (`reset(t, q)`, then the same sample) must give the same residuals, thresholds and events,
+    sample for sample, with every joint latched when the gap comes."""
+    r = robot("panda")
+    log = states_log(r, "every joint latched")
+    keep = np.ones(len(log.t), bool)
+    cut = int(np.searchsorted(log.t, log.t[-1] - 0.3))
+    keep[cut - 20 : cut] = False  # 20 ms without samples: longer than max_gap
+    rows = np.flatnonzero(keep)
+    cn = 0.1 * float(np.max(r.J))
+    gap = jtfdi.Detector(r, k=10.0, noise_bound=cn, kernel=kernel, sample_period=1e-3)
+    hand = jtfdi.Detector(r, k=10.0, noise_bound=cn, kernel=kernel, sample_period=1e-3)
+    a, b = [], []
+    for j in rows:
+        t = float(log.t[j])
+        if j == cut:
+            hand.reset(t, log.q[j])
+        a.append(gap.update(t, log.q[j], log.tau_m[j], log.tau_J[j]))
+        b.append(hand.update(t, log.q[j], log.tau_m[j], log.tau_J[j]))
+    assert [rs.reason for rs in gap.restarts] == ["gap"] and hand.restarts == []
+    assert a[int(np.searchsorted(rows, cut))].restarted
+    for f in ("q_tilde", "v", "threshold", "h", "r"):
+        np.testing.assert_array_equal([getattr(s, f) for s in a], [getattr(s, f) for s in b], err_msg=f)
+    np.testing.assert_array_equal(gap._ws, hand._ws)
+    assert [(e.joint, e.t, e.amplitude) for e in gap.events] == [
+        (e.joint, e.t, e.amplitude) for e in hand.events
+    ]
+    for key, value in gap.state.items():
+        np.testing.assert_array_equal(value, hand.state[key], err_msg=key)
