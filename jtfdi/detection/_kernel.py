@@ -111,8 +111,9 @@ K_HEAD = 8
     K_LROW,
     K_JENV,
     K_JCAP,
-) = range(21)
-K_BLOCKS = 21  # then the (n, n) coupling bound A of the jump bound, then the axis chain
+    K_ABSURD,
+) = range(22)
+K_BLOCKS = 22  # then the (n, n) coupling bound A of the jump bound, then the axis chain
 
 
 def workspace(n: int) -> np.ndarray:
@@ -140,13 +141,15 @@ def constants(
     friction: Any = None,
     friction_measured: bool = False,
     jump: Any = None,
+    absurd: np.ndarray | None = None,
 ) -> np.ndarray:
     """Pack the constants of the kernel (see the module docstring); `chain` is (n, 3, 10).
 
     `level` (n,) and `scale` (n, 3) are a calibration's (`Calibration.level`, `.scale`);
     `friction` a `FrictionModel`, evaluated at the measured velocity (the kernel's `qf`)
     or at the clipped estimate; `jump` a `thresholds.JumpBound` (its `A`, `k_row`, `L`),
-    None for none.
+    None for none; `absurd` (n,) the torque [N m] beyond which a sample is absurd
+    (`Detector.absurd_torque`; None: none is).
     """
     cal = level is not None and scale is not None
     fric = 0.0 if friction is None else (2.0 if friction_measured else 1.0)
@@ -172,7 +175,8 @@ def constants(
         jr, jl, je, jc = jump.k_row, jump.L, jump.envelope, np.minimum(jump.cap, 1e300)
         jA = np.asarray(jump.A, dtype=float)
     per_joint = [inv_N, Jinv, vmax, settled, gain, limit, settle, lv, sc[:, 0], sc[:, 1], sc[:, 2]]
-    per_joint += [*fr, jr, jl, je, jc]
+    ab = np.full(n, np.inf) if absurd is None else np.asarray(absurd, dtype=float)
+    per_joint += [*fr, jr, jl, je, jc, ab]
     blocks = np.concatenate(per_joint)
     return np.concatenate([head, blocks, jA.ravel(), np.ascontiguousarray(chain, dtype=float).ravel()])
 
@@ -196,7 +200,8 @@ def step(
     Written for numba (`compiled_step`); as plain Python it computes the same, slowly.
 
     `code` is the joint of an event opened at this sample, -1 if none, -2 if the new
-    state is not finite (the state is then left unchanged). `fm` is (n, 2, 6), the FOH
+    state is not finite, -3 if a torque of the sample is absurd (beyond `absurd`); the
+    state is then left unchanged. `fm` is (n, 2, 6), the FOH
     matrices of the step `t - t_prev` (unused at the first sample).
     """
     n = q.shape[0]
@@ -225,6 +230,7 @@ def step(
     lrow = kc[base + K_LROW * n : base + (K_LROW + 1) * n]
     jenv = kc[base + K_JENV * n : base + (K_JENV + 1) * n]
     jcap = kc[base + K_JCAP * n : base + (K_JCAP + 1) * n]
+    absurd = kc[base + K_ABSURD * n : base + (K_ABSURD + 1) * n]
     jA = kc[base + K_BLOCKS * n : base + K_BLOCKS * n + n * n]
     chain = kc[base + K_BLOCKS * n + n * n :]
     w = ws[0:n]
@@ -241,6 +247,9 @@ def step(
     sc = W_BLOCKS * n
     t_prev = ws[sc + S_TPREV]
     has_a = ws[sc + S_HASA]
+    for i in range(n):
+        if abs(tau_m[i]) > absurd[i] or abs(tau_J[i]) > absurd[i]:
+            return np.zeros(4 * n), np.zeros(3 * n, dtype=np.bool_), -3
 
     # Joint axes z_i, by the recursion of AxisChain: R_{i-1} C_i = [B, B[a]x, B[a]x^2, z_i].
     Z = np.empty((3, n))

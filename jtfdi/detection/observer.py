@@ -205,14 +205,41 @@ def step_map(k: float, L: tuple[float, ...], dt: float) -> np.ndarray:
     return M
 
 
+#: A torque this many times a joint's effort limit is absurd (no drive or sensor gives it).
+ABSURD_FACTOR = 1e3
+#: The absurd torque [N m] of a joint without an effort limit.
+ABSURD_TORQUE = 1e6
+
+
+def default_absurd_torque(effort: np.ndarray | None, n: int) -> np.ndarray:
+    """(n,) the torque [N m] beyond which a sample is absurd.
+
+    `ABSURD_FACTOR` x the effort limit, or `ABSURD_TORQUE` where the URDF gives
+    none (0, negative or not finite).
+
+    A real fault or contact stays far below: drives saturate near their limit and
+    sensors clip. An absurd sample (a glitch of 1e8 or 1e300 N m) would otherwise drive
+    the observer's error to a size that takes seconds to decay, with every joint after
+    it masked; `Detector.update` restarts the observer there instead (`Restart`).
+    """
+    out = np.full(n, ABSURD_TORQUE)
+    if effort is not None:
+        e = np.asarray(effort, dtype=float)
+        ok = np.isfinite(e) & (e > 0)
+        out[ok] = ABSURD_FACTOR * e[ok]
+    return out
+
+
 @dataclass(frozen=True)
 class Restart:
     """A (re)start of the observer after the first one: why and when.
 
     Attributes:
         t: time of the sample the observer restarted at [s].
-        reason: `"gap"` (a step longer than `max_gap` before this sample) or
-            `"non-finite"` (the state overflowed; the sample was absurd).
+        reason: `"gap"` (a step longer than `max_gap` before this sample),
+            `"absurd"` (a torque of this sample beyond `Detector.absurd_torque`: no drive
+            or sensor gives it; the sample's input is not used) or `"non-finite"` (the
+            state overflowed).
         detail: a one-line description (the gap's length, the offending values).
     """
 
@@ -274,6 +301,12 @@ class Detector:
             the cascade thresholds without measured velocity, else the reference),
             "numba" (that step, or an error if it cannot run) or "python" (the reference:
             Pinocchio kinematics and numpy, which the compiled step is tested against).
+        absurd_torque: scalar or (n,) [N m]: a sample with `|tau_m_i|` or `|tau_J_i|`
+            beyond it is absurd (a glitch no drive or sensor gives): the observer restarts
+            at it without its input (`Restart(reason="absurd")`), so that it does not drive
+            the residuals to sizes that take seconds to decay and mask every joint after
+            it. Default (`absurd_torque(...)`): 1000 x the URDF's effort limit, 1e6 N m
+            where there is none; `np.inf` turns the check off.
 
     Attributes:
         kinematics: the detector's own `Kinematics` (a Pinocchio Data of its own, so
@@ -308,6 +341,7 @@ class Detector:
         friction: FrictionModel | None = None,
         friction_velocity: str = "estimated",
         monitored: int | None = None,
+        absurd_torque: float | np.ndarray | None = None,
     ) -> None:
         self.robot = robot
         n = robot.n
@@ -464,6 +498,18 @@ class Detector:
         first = self.constants_for(self._period)
         limit = np.asarray(robot.model.effortLimit, dtype=float)[:n] if robot.model.nv == n else None
         self._jump = JumpBound(first, limit) if first.kind == "cascade" else None
+        if absurd_torque is None:
+            self.absurd_torque = default_absurd_torque(limit, n)
+        else:
+            try:
+                given = np.broadcast_to(np.asarray(absurd_torque, dtype=float), (n,)).copy()
+            except (TypeError, ValueError) as err:
+                why = f"`absurd_torque` must be a number or {n} numbers, got {absurd_torque!r}"
+                raise InputError(why) from err
+            if not np.all(given > 0):  # NaN fails too; inf turns the check off
+                raise InputError(f"`absurd_torque` must be > 0 on every joint, got {absurd_torque!r}")
+            self.absurd_torque = given
+        self.absurd_torque.setflags(write=False)
         self._schedule: Any = None
         self._in_force: Any = None
         self._use(first)
@@ -573,6 +619,7 @@ class Detector:
                 friction=self.friction,
                 friction_measured=self._fric_measured,
                 jump=self._jump,
+                absurd=self.absurd_torque,
             )
             table = sched.table
             if self.calibration is not None:
@@ -839,6 +886,13 @@ class Detector:
             self._tau_prev = latest.copy()
         if self.kernel == "numba":
             return self._step_compiled(t, q, tau_m, tau_J, restarted, qd)
+        if np.any(np.abs(tau_m) > self.absurd_torque) or np.any(np.abs(tau_J) > self.absurd_torque):
+            # As the compiled step: restart here without this sample's input.
+            self.restarts.append(Restart(t=t, reason="absurd", detail=self._absurd_detail(tau_m, tau_J)))
+            self.reset(t, q)
+            if self._before:
+                self._tau_prev = latest.copy()
+            return self._result(t, q - self._x_qh, self._x_v.copy(), qd, True, None)
         kin = self.kinematics
         u = (tau_m - tau_J) * self._Jinv
         v_td = np.minimum(self._x_v, self._vmax, out=self._vbuf)
@@ -887,6 +941,19 @@ class Detector:
         self._t = t
         return self._result(t, out[3 * n :], out[2 * n : 3 * n], qd, restarted, u, dt)
 
+    def _absurd_detail(self, tau_m: np.ndarray, tau_J: np.ndarray) -> str:
+        """Which torque of a sample is absurd, for its `Restart`."""
+        names = self.robot.joint_names
+        for label, tau in (("tau_m", tau_m), ("tau_J", tau_J)):
+            over = np.flatnonzero(np.abs(tau) > self.absurd_torque)
+            if over.size:
+                i = int(over[0])
+                return (
+                    f"{label} on joint {i} ({names[i]}) is {float(tau[i]):.3g} N m, beyond "
+                    f"{float(self.absurd_torque[i]):.3g} N m (absurd_torque): its input is not used"
+                )
+        return "absurd torque"
+
     def _step_compiled(
         self,
         t: float,
@@ -905,11 +972,16 @@ class Detector:
         qf = qd if self._fric_measured else self._zeros
         out, flags, code = self._step(self._ws, self._kc, self._fm, self._table, q, tau_m, tau_J, qf, t)
         n = self._n
-        if code == -2:
-            worst = float(np.max(np.abs(np.concatenate([tau_m, tau_J]))))
-            detail = f"the state overflowed (largest |torque| {worst:.3g} N m)"
-            self.restarts.append(Restart(t=t, reason="non-finite", detail=detail))
+        if code <= -2:
+            if code == -3:
+                self.restarts.append(Restart(t=t, reason="absurd", detail=self._absurd_detail(tau_m, tau_J)))
+            else:
+                worst = float(np.max(np.abs(np.concatenate([tau_m, tau_J]))))
+                detail = f"the state overflowed (largest |torque| {worst:.3g} N m)"
+                self.restarts.append(Restart(t=t, reason="non-finite", detail=detail))
+            latest = self._tau_prev  # torque_timing="before": the command of this sample stays
             self.reset(t, q)
+            self._tau_prev = latest
             zeros = np.zeros(n)
             threshold = self._schedule.residual(0.0)
             h = zeros > threshold
@@ -1025,8 +1097,10 @@ class Detector:
 
     @property
     def state(self) -> Mapping[str, np.ndarray]:
-        """The observer state: `w`, `q_hat` and `v` (n,) each."""
+        """The observer state: `w`, `q_hat` and `v` (n,) each (zeros before the first sample)."""
         n = self.robot.n
+        if self._t0 is None:
+            return {"w": np.zeros(n), "q_hat": np.zeros(n), "v": np.zeros(n)}
         if self.kernel == "numba":
             ws = self._ws
             return {"w": ws[:n].copy(), "q_hat": ws[n : 2 * n].copy(), "v": ws[2 * n : 3 * n].copy()}

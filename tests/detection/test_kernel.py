@@ -80,8 +80,10 @@ def test_compiled_step_on_irregular_sampling_gaps_and_overflow(robot) -> None:
         joint_names=log.joint_names,
         dt=log.dt,
     )
-    with np.errstate(over="ignore", invalid="ignore"):
-        fast, _ = compare(r, spiked, sample_period=1e-3)
+    fast, _ = compare(r, spiked, sample_period=1e-3)
+    assert [x.reason for x in fast.restarts] == ["absurd"]
+    with np.errstate(over="ignore", invalid="ignore"):  # the overflow guard behind the check
+        fast, _ = compare(r, spiked, sample_period=1e-3, absurd_torque=np.inf)
     assert [x.reason for x in fast.restarts] == ["non-finite"]
 
 

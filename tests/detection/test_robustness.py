@@ -69,32 +69,52 @@ def test_batch_gap_reported_and_same_events(wrist: jtfdi.Robot, fault_log: jtfdi
     np.testing.assert_allclose(np.array([x.threshold for x in steps]), d.threshold, rtol=1e-12)
 
 
-@pytest.mark.parametrize("spike", [1e8, 3.4e38])
+@pytest.mark.parametrize("spike", [1e8, 3.4e38, 1e300])
+@pytest.mark.parametrize("kernel", ["numba", "python"])
 def test_one_absurd_sample_while_moving_does_not_blind_the_detector(
-    wrist: jtfdi.Robot, fault_log, spike
+    wrist: jtfdi.Robot, fault_log, spike, kernel
 ) -> None:
-    """A single tau_J spike (1e8 N m, or 3.4e38) is seen as an event there, and a fault seconds later
-    is still isolated; the state stays finite (the velocity clip in the Td term)."""
-    det = jtfdi.Detector(wrist, k=10.0, noise_bound=1e-4, sample_period=1e-3)
+    """A single tau_J spike (1e8 N m, 3.4e38 or 1e300; the wrist's effort limit is 5 N m)
+    restarts the observer there and says so; the fault on joint 1 a second later is still
+    isolated, and the state stays finite. Before `absurd_torque`, 1e300 left the residuals
+    of joints 0 and 2 near 1e242 for seconds, masking joint 1's fault (no event at all)."""
+    det = jtfdi.Detector(wrist, k=10.0, noise_bound=1e-4, sample_period=1e-3, kernel=kernel)
+    assert det.absurd_torque.tolist() == [5e3] * 3  # 1000 x the URDF's effort limit
     steps = run(det, fault_log, tau_J={1000: np.array([0.0, 0.0, spike])})
-    q_tilde = np.array([s.q_tilde for s in steps])
-    assert np.all(np.isfinite(q_tilde))
-    assert [e.joint for e in det.events][:1] == [2] and det.events[0].t == pytest.approx(1.0)
-    assert not steps[-400].h[0] and steps[-1].h[1], "back under its bound, then the fault on joint 1"
-    assert 1 in [e.joint for e in det.events]
+    assert np.all(np.isfinite([s.q_tilde for s in steps]))
+    (r,) = det.restarts
+    assert r.reason == "absurd" and r.t == pytest.approx(1.0) and steps[1000].restarted
+    assert "tau_J on joint 2 (joint3)" in r.detail and f"{spike:.3g}" in r.detail
+    assert [e.joint for e in det.events] == [1]
+    d = jtfdi.diagnose(wrist, spiked(fault_log, 1000, 2, spike), k=10.0, noise_bound=1e-4)
+    assert d.restarts == (r,) and [e.joint for e in d.events] == [1]
+    np.testing.assert_allclose(d.q_tilde, [s.q_tilde for s in steps], atol=1e-12)
+
+
+def spiked(log: jtfdi.Log, row: int, joint: int, value: float) -> jtfdi.Log:
+    tau_J = log.tau_J.copy()
+    tau_J[row, joint] = value
+    return dataclasses.replace(log, tau_J=tau_J)
 
 
 @pytest.mark.filterwarnings(
     "ignore:overflow encountered:RuntimeWarning", "ignore:invalid value:RuntimeWarning"
 )
 def test_overflowing_sample_restarts_the_observer_and_says_so(wrist: jtfdi.Robot, fault_log) -> None:
-    det = jtfdi.Detector(wrist, k=10.0, noise_bound=1e-4, sample_period=1e-3)
+    # With the absurd-torque check off, the overflow guard behind it restarts the observer.
+    det = jtfdi.Detector(wrist, k=10.0, noise_bound=1e-4, sample_period=1e-3, absurd_torque=np.inf)
     steps = run(det, fault_log, tau_J={1000: np.array([0.0, 1e306, 0.0])})
     (r,) = det.restarts
     assert r.reason == "non-finite" and r.t == pytest.approx(1.0) and "1e+306" in r.detail
     assert steps[1000].restarted
     assert np.all(np.isfinite([s.q_tilde for s in steps]))
     assert [e.joint for e in det.events] == [1]
+
+
+@pytest.mark.parametrize("bad", [0.0, -1.0, np.nan, "x", [1.0, 2.0]])
+def test_absurd_torque_must_be_positive_per_joint(wrist: jtfdi.Robot, bad) -> None:
+    with pytest.raises(jtfdi.InputError, match="`absurd_torque` must be"):
+        jtfdi.Detector(wrist, k=10.0, noise_bound=1e-4, absurd_torque=bad)
 
 
 @pytest.mark.parametrize(
