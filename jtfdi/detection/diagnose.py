@@ -361,14 +361,19 @@ def diagnose(
         qd = np.asarray(qd, dtype=float)
         if qd.shape != (K, n) or not np.all(np.isfinite(qd)):
             raise InputError(f"`qd` must be finite with shape ({K}, {n}), got {qd.shape}")
-    elif qd is not None:
-        raise InputError("`qd` given but velocity is not 'measured'")
+    fric_measured = det.friction is not None and det.friction_velocity == "measured"
     fric_qd = None  # the measured velocity friction is evaluated at, if it is
-    if det.friction is not None and det.friction_velocity == "measured":
+    if fric_measured:
         fric_qd = getattr(log, "qd", None) if qd is None else qd
         if fric_qd is None:
-            raise InputError("friction_velocity='measured' needs the log's `qd` (measured velocity)")
+            raise InputError("friction_velocity='measured' needs `qd` or the log's `qd` (measured velocity)")
         fric_qd = np.asarray(fric_qd, dtype=float)
+        if fric_qd.shape != (K, n) or not np.all(np.isfinite(fric_qd)):
+            raise InputError(f"`qd` must be finite with shape ({K}, {n}), got {fric_qd.shape}")
+    if det.velocity != "measured":
+        if qd is not None and not fric_measured:
+            raise InputError("`qd` given but neither velocity nor friction_velocity is 'measured'")
+        qd = None  # the residual is q_tilde: a `qd` given serves the friction only
     # Segments between gaps; each starts the observer afresh (v = 0 after a gap).
     cuts = (np.flatnonzero(steps > det.max_gap) + 1).tolist()
     bounds = list(zip([0, *cuts], [*cuts, K], strict=True))

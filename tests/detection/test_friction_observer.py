@@ -192,3 +192,20 @@ def test_calibrate_at_the_estimated_velocity_widens_a_steep_model(friction_train
         jtfdi.calibrate(r, no_qd, friction_velocity="measured")
     with pytest.raises(jtfdi.InputError, match=r"`friction` must be True, False or a jtfdi.FrictionModel"):
         jtfdi.calibrate(r, logs, friction="yes")
+
+
+def test_measured_friction_velocity_given_as_qd_equals_the_logs_own(setting) -> None:
+    """`diagnose(..., friction_velocity="measured", qd=...)` on a log without `qd` is the
+    diagnosis of the same log carrying that `qd` (it used to refuse `qd`); the residual
+    stays q_tilde, and a `qd` that serves nothing is still refused."""
+    r, f, free = setting
+    with_qd = jtfdi.Log(**{**_fields(free), "qd": free.v_true})
+    a = jtfdi.diagnose(r, with_qd, friction=f, friction_velocity="measured")
+    b = jtfdi.diagnose(r, free, friction=f, friction_velocity="measured", qd=free.v_true)
+    assert a.s is None and b.s is None
+    np.testing.assert_array_equal(a.q_tilde, b.q_tilde)
+    np.testing.assert_array_equal(a.threshold, b.threshold)
+    with pytest.raises(jtfdi.InputError, match=r"`qd` must be finite with shape"):
+        jtfdi.diagnose(r, free, friction=f, friction_velocity="measured", qd=free.v_true[:-1])
+    with pytest.raises(jtfdi.InputError, match="neither velocity nor friction_velocity is 'measured'"):
+        jtfdi.diagnose(r, free, friction=f, qd=free.v_true)
