@@ -1,11 +1,23 @@
 """Detection campaign: jtfdi against the baselines over robots, faults, noise and link-model errors.
 
 Every run simulates the exact plant (true links and rotors, `jtfdi.simulate`)
-and hands the same log to three detectors:
+and hands the same log to four detectors:
 
 - `jtfdi`: `jtfdi.diagnose` (observer (10), guaranteed thresholds (40),
   signatures (27)); it uses the rotor model only, never the link dynamics,
   so its result does not depend on the link-model error;
+- `jtfdi_calibrated`: `jtfdi.diagnose(..., calibration=cal)`, the same
+  rotor-side observer with gains k = L = `calibrated_k` (100 1/s at 1 kHz,
+  the fast end of `benchmarks/tradeoff.py`) and thresholds learned by
+  `jtfdi.calibrate(robot, logs, false_alarms_per_hour=...)` on
+  `calibrated_runs` fault-free runs of `calibrated_run_duration` seconds per
+  robot and noise level, simulated for it alone (seeds from
+  `robot|noise|jtfdi-calibration|c`, `calibration_seeds`: other seeds, start
+  postures and reference motions than every scored run and than the
+  baselines' calibration runs). Its minimum detectable step on joint i is
+  the settled residual of a step, `f_i / (J_i k L_i)` (ERRATA 5), at the
+  median calibrated threshold over those calibration runs (after the
+  start-up); no link model either;
 - `momentum`: `baselines.MomentumObserver` with the link model scaled by
   `1 + model_error` (`baselines.scaled_model`), exact rotors, velocity from
   the log's `v_true` (an ideal tachometer: its best case);
@@ -18,10 +30,12 @@ start postures than every test run): `margin` times the largest |r_i| seen.
 jtfdi's thresholds come from its bounds (`noise_bound` = sensor + motor
 noise bounds), without calibration.
 
-Grid: robots x faulty joint x fault kind (`step`, `ramp`) x amplitude (a
-multiple of jtfdi's minimum detectable step amplitude (`min_detectable`) on that
-joint at that noise level) x noise level x replicate, plus
-`fault_free_runs` fault-free runs per robot and noise level; each run is
+Grid: robots x faulty joint x fault kind (`step`, `ramp`) x amplitude x
+noise level x replicate, plus `fault_free_runs` fault-free runs per robot and
+noise level. Amplitudes have two bases: `amplitudes` are multiples of jtfdi's
+guaranteed minimum detectable step (`min_detectable`) on that joint at that
+noise level, `calibrated_amplitudes` multiples of the calibrated method's own
+(far smaller) one; every method scores every run of both. Each run is
 evaluated for every model error. Every run starts at rest at a random
 posture (middle 80 % of each joint's range) and follows a random sum of
 sines with `||qd|| <= alpha`. Its seed is derived from its parameters
@@ -50,7 +64,8 @@ atomically; complete runs are never removed.
 CSV columns (one row per run x model error x method), `COLUMNS`:
 
 - `config`: fingerprint of the configuration (12 hex digits); `campaign`: its name.
-- `run_id`: `robot|noise|kind|joint|amplitude multiple|replicate`; `seed`: the simulation seed.
+- `run_id`: `robot|noise|kind|joint|amplitude multiple|replicate`, the multiple followed by
+  `@cal` on runs of the calibrated basis; `seed`: the simulation seed.
 - `robot`, `n` (joints), `noise`, `torque_bound`, `motor_bound` [N m],
   `encoder_counts` (empty: exact encoders).
 - `kind`: `step`, `ramp` or `none` (fault-free); `faulty_joint` (0-based,
@@ -58,9 +73,11 @@ CSV columns (one row per run x model error x method), `COLUMNS`:
   amplitude, 0 if none); `amplitude` [N m] (the ramp's final value);
   `t_fault` [s] (empty if none); `duration` [s].
 - `model_error`: relative error of the detector's link masses and inertias
-  (the plant keeps the true ones); `method`: `jtfdi`, `momentum`, `direct`.
+  (the plant keeps the true ones); `method`: `jtfdi`, `jtfdi_calibrated`,
+  `momentum`, `direct`.
 - `jtfdi_k`: jtfdi's observer gain k for this robot and noise level [1/s]
-  (`CampaignConfig.k`, raised along `K_LADDER` where the noise needs it).
+  (`CampaignConfig.k`, raised along `K_LADDER` where the noise needs it; on
+  `jtfdi_calibrated` rows the calibration's k, `calibrated_k`).
 - `monitored_s`: fault-free time monitored [s] (the onset, or the whole run).
 - `false_alarms`: number of joints whose residual crossed its threshold in
   that fault-free time.
@@ -73,7 +90,8 @@ CSV columns (one row per run x model error x method), `COLUMNS`:
   alarm's joint when detected; `isolation_correct`: detected and isolated
   the faulty joint.
 - `min_detectable` [N m]: the method's nominal minimum detectable step on
-  the faulty joint (jtfdi: `min_detectable`; baselines: the threshold, which a
+  the faulty joint (jtfdi: `min_detectable`; jtfdi_calibrated: its own, above;
+  baselines: the threshold, which a
   settled residual `r_i = f_i` must exceed); on fault-free runs, the
   smallest over the joints.
 - `peak_ratio`: largest |residual| / threshold of the faulty joint after
@@ -82,6 +100,10 @@ CSV columns (one row per run x model error x method), `COLUMNS`:
   the kinds of its incidents joined by `+` (`actuator`, `contact`,
   `torque_sensor`; `none`: nothing); empty in the detection campaign, which
   runs the rotor side only. CSVs written before this column are read with it
+  empty.
+- `amplitude_basis`: whose minimum detectable step `amplitude_x` multiplies,
+  `jtfdi` or `jtfdi_calibrated` (empty on fault-free runs and in the
+  classification campaign). CSVs written before this column are read with it
   empty.
 
 Classification campaign (`run_classification`, `ClassificationConfig`):
@@ -131,7 +153,9 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
+from ..detection.calibration import Calibration, calibrate
 from ..detection.diagnose import diagnose
+from ..detection.events import settling_time
 from ..detection.observer import Detector
 from ..exceptions import GainError, InputError, ModelWarning
 from ..io.files import atomic_write_text, exclusive_lock
@@ -146,7 +170,9 @@ from ..simulation.plant import Plant
 from ..simulation.simulate import simulate
 from .baselines import DirectResidual, MomentumObserver, scaled_model
 
-METHODS = ("jtfdi", "momentum", "direct")
+METHODS = ("jtfdi", "jtfdi_calibrated", "momentum", "direct")
+#: Whose minimum detectable step an amplitude multiplies (`RunSpec.basis`).
+BASES = ("jtfdi", "jtfdi_calibrated")
 KINDS = ("step", "ramp")
 
 COLUMNS = (
@@ -180,9 +206,12 @@ COLUMNS = (
     "min_detectable",
     "peak_ratio",
     "classified_kind",
+    "amplitude_basis",
 )
 #: The columns of CSVs written before `classified_kind` (read with it empty).
-COLUMNS_V1 = COLUMNS[:-1]
+COLUMNS_V1 = COLUMNS[:-2]
+#: The columns of CSVs written before `amplitude_basis` (read with it empty).
+COLUMNS_V2 = COLUMNS[:-1]
 
 
 @dataclass(frozen=True)
@@ -238,6 +267,14 @@ class CampaignConfig:
         momentum_gain: K of the momentum observer [1/s].
         direct_bandwidth: w of the direct residual's filter [rad/s].
         margin: calibrated baseline thresholds over the largest fault-free residual [-].
+        calibrated_amplitudes: fault amplitudes as multiples of the calibrated method's own
+            minimum detectable step (runs besides those of `amplitudes`).
+        calibrated_k: gain k = L of the calibrated method [1/s].
+        false_alarms_per_hour: the rate its calibration is asked for [1/h].
+        calibrated_runs: fault-free runs per robot and noise level its calibration learns from.
+        calibrated_run_duration: length of each of those runs [s] (`jtfdi.calibrate` needs
+            at least 30 blocks and 1 % of the return period: about 250 s in all for 1 per hour
+            on 7 joints).
         seed: base seed of the campaign.
     """
 
@@ -261,6 +298,11 @@ class CampaignConfig:
     momentum_gain: float = 20.0
     direct_bandwidth: float = 20.0
     margin: float = 1.5
+    calibrated_amplitudes: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)
+    calibrated_k: float = 100.0
+    false_alarms_per_hour: float = 1.0
+    calibrated_runs: int = 4
+    calibrated_run_duration: float = 70.0
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -282,7 +324,15 @@ class CampaignConfig:
             raise InputError(f"`model_errors` must be finite numbers > -1, got {self.model_errors}")
         if any(not (math.isfinite(a) and a > 0) for a in self.amplitudes):
             raise InputError(f"`amplitudes` must be positive multiples, got {self.amplitudes}")
-        for name in ("replicates", "calibration_runs"):
+        if any(not (math.isfinite(a) and a > 0) for a in self.calibrated_amplitudes):
+            raise InputError(
+                f"`calibrated_amplitudes` must be positive multiples, got {self.calibrated_amplitudes}"
+            )
+        for name in ("calibrated_k", "false_alarms_per_hour", "calibrated_run_duration"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
+                raise InputError(f"`{name}` must be a positive number, got {value!r}")
+        for name in ("replicates", "calibration_runs", "calibrated_runs"):
             if int(getattr(self, name)) < 1:
                 raise InputError(f"`{name}` must be >= 1, got {getattr(self, name)!r}")
         if self.fault_free_runs < 0:
@@ -304,11 +354,33 @@ HIGH_ENCODER = NoiseLevel("high+enc20", torque_bound=1e-3, motor_bound=1e-3, enc
 
 
 def preset(name: str) -> CampaignConfig:
-    """A named campaign: `small` (tests, ~20 s on 2 cores), `medium` (benchmarks), `full`.
+    """A named campaign: `tiny` (fast tests), `small` (tests, ~30 s), `medium` (benchmarks), `full`.
+
+    `tiny` and `small` calibrate on 20-24 s of fault-free motion per robot and noise
+    level, so they ask `jtfdi.calibrate` for 20 false alarms per hour (what that much
+    data supports); `medium` and `full` for 1 per hour, on 4 x 70 s and 8 x 70 s.
 
     Raises:
         InputError: unknown name.
     """
+    if name == "tiny":
+        return CampaignConfig(
+            name="tiny",
+            robots=("wrist3",),
+            joints=((0, 2),),
+            amplitudes=(2.0,),
+            noise_levels=(LOW,),
+            model_errors=(0.0, 0.1),
+            kinds=("step",),
+            fault_free_runs=1,
+            calibration_runs=1,
+            duration=2.5,
+            t_fault=1.0,
+            calibrated_amplitudes=(2.0,),
+            false_alarms_per_hour=20.0,
+            calibrated_runs=2,
+            calibrated_run_duration=10.0,
+        )
     if name == "small":
         return CampaignConfig(
             name="small",
@@ -322,6 +394,10 @@ def preset(name: str) -> CampaignConfig:
             calibration_runs=2,
             duration=3.0,
             t_fault=1.0,
+            calibrated_amplitudes=(1.0, 2.0),
+            false_alarms_per_hour=20.0,
+            calibrated_runs=2,
+            calibrated_run_duration=12.0,
         )
     if name == "medium":
         return CampaignConfig(
@@ -349,8 +425,10 @@ def preset(name: str) -> CampaignConfig:
             calibration_runs=5,
             duration=6.0,
             t_fault=2.0,
+            calibrated_amplitudes=(0.25, 0.5, 1.0, 1.5, 2.0, 4.0, 8.0),
+            calibrated_runs=8,
         )
-    raise InputError(f"unknown campaign preset {name!r}; presets are small, medium, full")
+    raise InputError(f"unknown campaign preset {name!r}; presets are tiny, small, medium, full")
 
 
 @dataclass(frozen=True)
@@ -362,8 +440,10 @@ class RunSpec:
         noise: noise level name.
         kind: `step`, `ramp` or `none`.
         joint: faulty joint (0-based), -1 if none.
-        amplitude_x: amplitude as a multiple of jtfdi's minimum detectable amplitude (0 if none).
+        amplitude_x: amplitude as a multiple of `basis`'s minimum detectable amplitude (0 if none).
         replicate: replicate index.
+        basis: whose minimum detectable step `amplitude_x` multiplies (`BASES`): `jtfdi`
+            (the guaranteed one) or `jtfdi_calibrated` (the calibrated method's own).
     """
 
     robot: str
@@ -372,11 +452,15 @@ class RunSpec:
     joint: int
     amplitude_x: float
     replicate: int
+    basis: str = "jtfdi"
 
     @property
     def run_id(self) -> str:
-        """Stable identifier, the key of resumption."""
-        return f"{self.robot}|{self.noise}|{self.kind}|{self.joint}|{self.amplitude_x:g}|{self.replicate}"
+        """Stable identifier, the key of resumption (`@cal` marks the calibrated basis)."""
+        mark = "@cal" if self.basis == "jtfdi_calibrated" else ""
+        return (
+            f"{self.robot}|{self.noise}|{self.kind}|{self.joint}|{self.amplitude_x:g}{mark}|{self.replicate}"
+        )
 
 
 def derived_seed(base: int, key: str) -> int:
@@ -400,9 +484,12 @@ def run_specs(config: CampaignConfig, sizes: dict[str, int]) -> list[RunSpec]:
                 for j in chosen:
                     if not 0 <= j < sizes[robot]:
                         raise InputError(f"joint {j} not in robot '{robot}' (0..{sizes[robot] - 1})")
-                    for a in config.amplitudes:
-                        for rep in range(config.replicates):
-                            out.append(RunSpec(robot, nl.name, kind, int(j), float(a), rep))
+                    for basis, amps in zip(
+                        BASES, (config.amplitudes, config.calibrated_amplitudes), strict=True
+                    ):
+                        for a in amps:
+                            for rep in range(config.replicates):
+                                out.append(RunSpec(robot, nl.name, kind, int(j), float(a), rep, basis))
             for rep in range(config.fault_free_runs):
                 out.append(RunSpec(robot, nl.name, "none", -1, 0.0, rep))
     return out
@@ -432,10 +519,17 @@ def _start_posture(robot: Robot, seed: int) -> np.ndarray:
     return lo + (hi - lo) * u
 
 
-def _simulate(config: CampaignConfig, robot: Robot, nl: NoiseLevel, seed: int, faults: Sequence[Any]) -> Any:
+def _simulate(
+    config: CampaignConfig,
+    robot: Robot,
+    nl: NoiseLevel,
+    seed: int,
+    faults: Sequence[Any],
+    duration: float | None = None,
+) -> Any:
     return simulate(
         robot,
-        config.duration,
+        config.duration if duration is None else duration,
         config.dt,
         faults=faults,
         noise=nl.noise(),
@@ -522,6 +616,73 @@ def calibrate_baselines(config: CampaignConfig, robot_name: str, noise: str) -> 
     return out
 
 
+def calibration_seeds(config: CampaignConfig, robot_name: str, noise: str) -> list[int]:
+    """Seeds of the fault-free runs the calibrated method learns from, for one robot and noise level.
+
+    Derived from `robot|noise|jtfdi-calibration|c`, a key no scored run id (`RunSpec.run_id`)
+    and no baseline calibration run can have.
+    """
+    return [
+        derived_seed(config.seed, f"{robot_name}|{noise}|jtfdi-calibration|{c}")
+        for c in range(config.calibrated_runs)
+    ]
+
+
+@dataclass(frozen=True)
+class CalibratedSetup:
+    """The calibrated method of one robot and noise level, learned before any scored run.
+
+    Attributes:
+        calibration: what `jtfdi.calibrate` learned.
+        min_detectable: (n,) its minimum detectable step per joint [N m]: the settled residual
+            of a step, `f_i / (J_i k L_i)` (ERRATA 5), at the median calibrated threshold of
+            its calibration runs after the start-up.
+        seeds: the seeds of its calibration runs (`calibration_seeds`).
+        seconds: wall time of simulating and calibrating [s].
+    """
+
+    calibration: Calibration
+    min_detectable: tuple[float, ...]
+    seeds: tuple[int, ...]
+    seconds: float
+
+
+def calibrate_jtfdi(config: CampaignConfig, robot_name: str, noise: str) -> CalibratedSetup:
+    """Calibrate jtfdi for one robot and noise level on fault-free runs of its own.
+
+    `calibrated_runs` runs of `calibrated_run_duration` seconds (seeds `calibration_seeds`),
+    `jtfdi.calibrate` at `false_alarms_per_hour` with k = L = `calibrated_k`, the noise bound
+    of the level, no friction model (the simulated plant has none).
+
+    Raises:
+        CalibrationError: the runs hold too little data for the requested rate (the message
+            says how much more).
+    """
+    start = time.perf_counter()
+    robot = _robot(robot_name)
+    nl = _noise_level(config, noise)
+    seeds = calibration_seeds(config, robot_name, noise)
+    logs = [_simulate(config, robot, nl, s, (), duration=config.calibrated_run_duration) for s in seeds]
+    cal = calibrate(
+        robot,
+        logs,
+        false_alarms_per_hour=config.false_alarms_per_hour,
+        friction=False,
+        k=config.calibrated_k,
+        L=config.calibrated_k,
+        alpha=config.alpha,
+        noise_bound=nl.detector_bound,
+        sample_period=config.dt,
+    )
+    medians = []
+    for log in logs:
+        d = diagnose(robot, log, calibration=cal)
+        settled = np.asarray(log.t) >= float(log.t[0]) + settling_time(cal.k, float(np.max(cal.L)))
+        medians.append(np.median(d.threshold[settled], axis=0))
+    md = np.median(np.array(medians), axis=0) * robot.J * cal.k * cal.L
+    return CalibratedSetup(cal, tuple(float(x) for x in md), tuple(seeds), time.perf_counter() - start)
+
+
 @dataclass(frozen=True)
 class _Outcome:
     """What one method saw on one run (before it becomes a CSV row)."""
@@ -566,13 +727,27 @@ def evaluate_run(
     k: float,
     min_detectable: Sequence[float],
     thresholds: dict[str, list[float]],
+    calibrated: CalibratedSetup,
 ) -> list[dict[str, Any]]:
-    """Simulate one run and evaluate every method and model error on it: the run's CSV rows."""
+    """Simulate one run and evaluate every method and model error on it: the run's CSV rows.
+
+    Args:
+        config: the campaign.
+        spec: the run.
+        bounds: the robot's workspace bounds.
+        k: jtfdi's (guaranteed) gain for this robot and noise level [1/s].
+        min_detectable: (n,) jtfdi's guaranteed minimum detectable steps [N m].
+        thresholds: the baselines' calibrated thresholds (`calibrate_baselines`).
+        calibrated: the calibrated method of this robot and noise level (`calibrate_jtfdi`).
+    """
     robot = _robot(spec.robot)
     nl = _noise_level(config, spec.noise)
     seed = derived_seed(config.seed, spec.run_id)
     faulty = spec.kind != "none"
-    amplitude = spec.amplitude_x * float(min_detectable[spec.joint]) if faulty else 0.0
+    if spec.basis not in BASES:
+        raise InputError(f"`basis` must be among {', '.join(BASES)}, got {spec.basis!r}")
+    basis_md = min_detectable if spec.basis == "jtfdi" else calibrated.min_detectable
+    amplitude = spec.amplitude_x * float(basis_md[spec.joint]) if faulty else 0.0
     t_fault = config.t_fault if faulty else None
     if spec.kind == "step":
         faults: tuple[Any, ...] = (StepFault(spec.joint, amplitude, config.t_fault),)
@@ -599,6 +774,10 @@ def evaluate_run(
     after = np.flatnonzero(np.any(d.r, axis=1) & (t >= t0))
     alarm = None if not after.size else (float(t[after[0]]), int(np.argmax(d.r[after[0]])))
     jt = _outcome(t, d.h, alarm, d.ratio, t_fault, spec.joint, d.constants.min_detectable)
+    dc = diagnose(robot, log, calibration=calibrated.calibration, bounds=bounds)
+    after = np.flatnonzero(np.any(dc.r, axis=1) & (t >= t0))
+    alarm = None if not after.size else (float(t[after[0]]), int(np.argmax(dc.r[after[0]])))
+    jc = _outcome(t, dc.h, alarm, dc.ratio, t_fault, spec.joint, np.asarray(calibrated.min_detectable))
     direct = DirectResidual(robot, config.direct_bandwidth, threshold=np.array(thresholds["direct"])).run(log)
     a = direct.alarm_after(t0)
     dr = _outcome(
@@ -613,6 +792,7 @@ def evaluate_run(
     for me in config.model_errors:
         key = _me_key(me)
         outcomes[("jtfdi", key)] = jt
+        outcomes[("jtfdi_calibrated", key)] = jc
         outcomes[("direct", key)] = dr
         mom = MomentumObserver(
             robot,
@@ -650,7 +830,7 @@ def evaluate_run(
                     "duration": config.duration,
                     "model_error": me,
                     "method": method,
-                    "jtfdi_k": k,
+                    "jtfdi_k": calibrated.calibration.k if method == "jtfdi_calibrated" else k,
                     "monitored_s": (config.t_fault if faulty else float(t[-1] - t[0])),
                     "false_alarms": o.false_alarms,
                     "alarm_t": o.alarm_t,
@@ -662,6 +842,7 @@ def evaluate_run(
                     "min_detectable": o.min_detectable,
                     "peak_ratio": o.peak_ratio,
                     "classified_kind": None,
+                    "amplitude_basis": spec.basis if faulty else None,
                 }
             )
     return rows
@@ -691,11 +872,11 @@ def _rows_text(rows: Iterable[dict[str, Any]], header: bool) -> str:
 def read_csv(path: str | Path) -> list[dict[str, str]]:
     """The rows of a campaign CSV as dicts of strings (complete lines only).
 
-    A CSV written before the `classified_kind` column (`COLUMNS_V1`) is read with
-    that column empty.
+    A CSV written before the `classified_kind` or `amplitude_basis` column
+    (`COLUMNS_V1`, `COLUMNS_V2`) is read with the missing columns empty.
 
     Raises:
-        InputError: the file's header is neither `COLUMNS` nor `COLUMNS_V1`.
+        InputError: the file's header is none of `COLUMNS`, `COLUMNS_V1`, `COLUMNS_V2`.
     """
     return _read_rows(path)[0]
 
@@ -711,7 +892,7 @@ def _read_rows(path: str | Path) -> tuple[list[dict[str, str]], bool]:
     header = next(reader, None)
     if header is None:
         return [], True
-    if tuple(header) not in (COLUMNS, COLUMNS_V1):
+    if tuple(header) not in (COLUMNS, COLUMNS_V1, COLUMNS_V2):
         raise InputError(f"{path} is not a campaign CSV: its header is {header}, expected {list(COLUMNS)}")
     columns = tuple(header)
     rows = [
@@ -860,13 +1041,23 @@ def _run_locked(
         )
         prep = {r: pool.submit(prepare_robot, config, r) for r in robots}
         cal = {g: pool.submit(calibrate_baselines, config, *g) for g in groups}
+        own_cal = {g: pool.submit(calibrate_jtfdi, config, *g) for g in groups}
         prepared = {r: f.result() for r, f in prep.items()}
         thresholds = {g: f.result() for g, f in cal.items()}
+        calibrated = {g: f.result() for g, f in own_cal.items()}
         report(f"prepared and calibrated in {time.perf_counter() - start:.1f} s")
+        for g, c in calibrated.items():
+            lo, hi = c.calibration.rate_interval
+            report(
+                f"jtfdi calibrated {g[0]}/{g[1]}: {c.calibration.seen:.0f} s, {c.calibration.blocks} blocks, "
+                f"{c.calibration.false_alarms_per_hour:g}/h asked, 90 % interval {lo:.2g}-{hi:.2g}/h, "
+                f"min detectable {min(c.min_detectable):.3g}-{max(c.min_detectable):.3g} N m"
+            )
         futures: dict[Future, RunSpec] = {}
         for s in todo:
             bounds, gains, md = prepared[s.robot]
-            job = (config, s, bounds, gains[s.noise], md[s.noise], thresholds[(s.robot, s.noise)])
+            g = (s.robot, s.noise)
+            job = (config, s, bounds, gains[s.noise], md[s.noise], thresholds[g], calibrated[g])
             futures[pool.submit(evaluate_run, *job)] = s
         run_start = time.perf_counter()
         step = max(1, len(todo) // 20)
@@ -1172,6 +1363,7 @@ def evaluate_classification(
             "min_detectable": floor,
             "peak_ratio": peak,
             "classified_kind": kinds,
+            "amplitude_basis": None,
         }
     ]
 

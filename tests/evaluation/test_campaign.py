@@ -48,7 +48,11 @@ def test_jtfdi_isolates_its_step_faults_and_raises_no_false_alarm(small: tuple) 
     _, rows, _ = small
     ours = [r for r in rows if r["method"] == "jtfdi"]
     assert all(r["false_alarms"] == "0" for r in ours)
-    strong = [r for r in ours if r["kind"] == "step" and float(r["amplitude_x"]) >= 2.0]
+    strong = [
+        r
+        for r in ours
+        if r["kind"] == "step" and r["amplitude_basis"] == "jtfdi" and float(r["amplitude_x"]) >= 2.0
+    ]
     assert strong
     for r in strong:
         assert r["detected"] == "true" and r["isolation_correct"] == "true", r["run_id"]
@@ -71,7 +75,9 @@ def test_jtfdi_does_not_depend_on_the_link_model(small: tuple) -> None:
 def test_amplitudes_are_multiples_of_the_minimum_detectable(small: tuple) -> None:
     _, rows, _ = small
     for r in rows:
-        if r["method"] == "jtfdi" and r["kind"] != "none":
+        # Each run's amplitude multiplies the minimum detectable of its basis (the
+        # guaranteed one, or the calibrated method's own on `@cal` runs).
+        if r["kind"] != "none" and r["method"] == r["amplitude_basis"]:
             expected = float(r["amplitude_x"]) * float(r["min_detectable"])
             assert float(r["amplitude"]) == pytest.approx(expected)
 

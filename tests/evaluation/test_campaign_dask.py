@@ -30,6 +30,10 @@ TINY = CampaignConfig(
     calibration_runs=1,
     duration=1.5,
     t_fault=0.5,
+    calibrated_amplitudes=(),
+    false_alarms_per_hour=20.0,
+    calibrated_runs=2,
+    calibrated_run_duration=10.0,
 )
 
 
