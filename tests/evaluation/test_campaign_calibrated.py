@@ -7,6 +7,7 @@ logs `jtfdi.calibrate` receives can be recorded: about 10 s on 2 cores.
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -17,6 +18,7 @@ import pytest
 import jtfdi
 from jtfdi.evaluation import campaign
 from jtfdi.evaluation.campaign import (
+    COLUMNS_V2,
     METHODS,
     CampaignConfig,
     calibrate_jtfdi,
@@ -28,6 +30,7 @@ from jtfdi.evaluation.campaign import (
 )
 
 TINY = preset("tiny")
+ROOT = Path(__file__).resolve().parents[2]
 
 
 @pytest.fixture(scope="module")
@@ -158,3 +161,30 @@ def test_the_calibrated_minimum_detectable_is_the_settled_residual_at_its_thresh
     # median settled residual on joint j is within the noise of the median threshold.
     ratio = np.median(np.abs(d.q_tilde[settled, j])) / np.median(d.threshold[settled, j])
     assert 0.7 < ratio < 1.3
+
+
+def test_a_csv_of_the_previous_columns_is_read_with_an_empty_basis(tmp_path: Path) -> None:
+    old = tmp_path / "v2.csv"
+    values = [str(i) for i in range(len(COLUMNS_V2))]
+    old.write_text(",".join(COLUMNS_V2) + "\n" + ",".join(values) + "\n")
+    (row,) = read_csv(old)
+    assert row["amplitude_basis"] == "" and [row[c] for c in COLUMNS_V2] == values
+
+
+def test_the_benchmark_summary_reports_the_calibrated_row(tiny: dict[str, Any]) -> None:
+    spec = importlib.util.spec_from_file_location("campaign_bench", ROOT / "benchmarks" / "campaign.py")
+    assert spec is not None and spec.loader is not None
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    rows = tiny["rows"]
+    for basis in ("jtfdi", "jtfdi_calibrated"):
+        table = bench.detection_table(rows, "step", basis)
+        (line,) = [x for x in table.splitlines() if x.startswith("| jtfdi calibrated (any model error) |")]
+        assert line.split(" | ")[1] == "100 %"  # 2x of either basis, isolated
+    goals = bench.goals_table(rows).splitlines()
+    assert goals[2].startswith("| all | all |") and goals[3].startswith("| wrist3 | low |")
+    own = [
+        r for r in rows if r["method"] == "jtfdi_calibrated" and r["amplitude_basis"] == "jtfdi_calibrated"
+    ]
+    delay_ms = 1e3 * float(np.median([float(r["delay_s"]) for r in own]))
+    assert f"| {delay_ms:.0f} / - |" in goals[2]
