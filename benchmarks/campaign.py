@@ -374,9 +374,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--summary-only", action="store_true", help="do not run, summarise the CSV")
     parser.add_argument("--how-good", type=Path, default=HERE / "HOW_GOOD.md")
+    parser.add_argument("--elapsed", help="with --summary-only: how long the run took, as text")
     args = parser.parse_args(argv)
     config = preset(args.preset)
-    elapsed = "summary of an earlier run"
+    elapsed = f"summary of an earlier run ({args.elapsed})" if args.elapsed else "summary of an earlier run"
     if not args.summary_only:
         start = time.perf_counter()
         import multiprocessing
