@@ -165,6 +165,11 @@ TINY = CampaignConfig(
     calibration_runs=1,
     duration=1.0,
     t_fault=0.5,
+    # Two runs (no calibrated-basis runs); the calibrated method learns on 20 s at 20/h.
+    calibrated_amplitudes=(),
+    false_alarms_per_hour=20.0,
+    calibrated_runs=2,
+    calibrated_run_duration=10.0,
 )
 
 
