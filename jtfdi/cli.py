@@ -436,11 +436,9 @@ def read_log(args: argparse.Namespace, robot: Robot | None) -> Any:
         options["mapping"] = args.mapping
     if args.topic:
         options["topics"] = parse_topics(args.topic)
+    if options and fmt != "rosbag":
+        raise JtfdiError(f"--mapping and --topic apply to ROS bags only, not to the {fmt} log {args.log}")
     if fmt == "jtfdi":
-        if options:
-            raise JtfdiError(
-                f"--mapping and --topic apply to ROS bags and other formats, not to jtfdi's log {args.log}"
-            )
         return load_log(args.log)
     if robot is None or fmt != "rosbag":
         # A robot's own format (franka, kinova) knows its joints; only a bag matches them by name.

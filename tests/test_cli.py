@@ -464,6 +464,10 @@ def test_info_on_implausible_urdfs(
     [
         (["diagnose", "LOG", "--format", "nope"], "unknown log format 'nope'; formats are jtfdi, franka"),
         (["diagnose", "LOG", "--mapping", "franka_ros2"], "--mapping and --topic apply to ROS bags"),
+        (
+            ["diagnose", "LOG", "--format", "franka", "--topic", "tau_m=/x:data"],
+            "--mapping and --topic apply to ROS bags only, not to the franka log",
+        ),
         (["diagnose", "BAG", "--topic", "tau_m"], "--topic 'tau_m': expected SIGNAL=TOPIC[:FIELD]"),
         (["diagnose", "BAG", "--robot", "wrist3", "--mapping", "kuka"], "mapping 'kuka' is neither a file"),
         (["diagnose", "BAG", "--robot", "ur5"], "lacks joints shoulder_pan_joint"),

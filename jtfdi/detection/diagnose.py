@@ -320,6 +320,7 @@ def diagnose(
         InputError: bad detector or link options, `qd` or `exclude` of the wrong shape or type.
     """
     sides = diagnosis_sides(log, link)
+    qd_given = qd  # the link side may use it whatever the rotor side does with it
     if "rotor" not in sides:
         return _link_only(robot, log, link, link_velocity, qd, detector_options)
     check_log(robot, log)
@@ -476,7 +477,7 @@ def diagnose(
     # The link side and the classification (issue 12).
     if "link" not in sides:
         return d
-    return _with_link(robot, log, d, link, link_velocity, qd, detector_options)
+    return _with_link(robot, log, d, link, link_velocity, qd_given, detector_options)
 
 
 def _exclude_mask(exclude: object, T: int, n: int) -> np.ndarray | None:

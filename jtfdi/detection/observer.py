@@ -305,7 +305,7 @@ class Detector:
             beyond it is absurd (a glitch no drive or sensor gives): the observer restarts
             at it without its input (`Restart(reason="absurd")`), so that it does not drive
             the residuals to sizes that take seconds to decay and mask every joint after
-            it. Default (`absurd_torque(...)`): 1000 x the URDF's effort limit, 1e6 N m
+            it. Default (`default_absurd_torque`): 1000 x the URDF's effort limit, 1e6 N m
             where there is none; `np.inf` turns the check off.
 
     Attributes:
@@ -515,6 +515,13 @@ class Detector:
         self._use(first)
         self._t0: float | None = None
         self.reset_pending = True
+        if self.kernel == "numba":
+            # Compile (or load from numba's cache) the step and the restart now, on scratch
+            # copies: neither the first sample nor the first gap pays for it in the loop.
+            zeros = np.zeros(n)
+            step, restart = _kernel.compiled_step(), _kernel.compiled_restart()
+            step(self._ws.copy(), self._kc, self._fm, self._table, zeros, zeros, zeros, zeros, 0.0)
+            restart(self._ws.copy(), zeros, self.k, 0.0)
 
     # ---------------------------------------------------------------- constants
     def constants_for(self, dt: float | None, s0: float | np.ndarray | None = None) -> Any:
@@ -820,8 +827,9 @@ class Detector:
 
         In the `Td(q, v) v` term the velocity estimate is clipped to the largest |v_i|
         that a fault-free run can have (`alpha` plus the peak of the bound of |s_i|): the
-        clip never acts while the thresholds hold, and keeps an absurd sample (a spike of
-        1e8 N m) from driving the quadratic term to overflow. A state that still becomes
+        clip never acts while the thresholds hold, and keeps a large sample from driving
+        the quadratic term to overflow; a torque beyond `absurd_torque` restarts the
+        observer at its sample without its input (`Restart(reason="absurd")`). A state that still becomes
         non-finite restarts the observer at that sample (`restarts`).
 
         Args:
@@ -892,6 +900,8 @@ class Detector:
             self.reset(t, q)
             if self._before:
                 self._tau_prev = latest.copy()
+            if self.velocity != "measured":
+                return self._restart_step(t)
             return self._result(t, q - self._x_qh, self._x_v.copy(), qd, True, None)
         kin = self.kinematics
         u = (tau_m - tau_J) * self._Jinv
@@ -935,11 +945,25 @@ class Detector:
             self.reset(t, q)
             if self._before:
                 self._tau_prev = latest.copy()
+            if self.velocity != "measured":
+                return self._restart_step(t)
             return self._result(t, q - self._x_qh, self._x_v.copy(), qd, True, None)
         n = self._n
         self._x_state[...] = out[: 3 * n]
         self._t = t
         return self._result(t, out[3 * n :], out[2 * n : 3 * n], qd, restarted, u, dt)
+
+    def _restart_step(self, t: float) -> Step:
+        """The step of a sample the observer restarted at without its input (absurd or overflow).
+
+        The residual is 0 (q_hat = q), the threshold the guaranteed one at the restart,
+        and no event is updated: the sample says nothing about a fault, so it enters no
+        amplitude window (the same in both kernels and in `diagnose`).
+        """
+        zeros = np.zeros(self._n)
+        threshold = self._schedule.residual(0.0) + self._unmonitored
+        h = zeros > threshold
+        return _new_step(t, zeros, threshold, h, h.copy(), np.zeros(self._n), None, (), True)
 
     def _absurd_detail(self, tau_m: np.ndarray, tau_J: np.ndarray) -> str:
         """Which torque of a sample is absurd, for its `Restart`."""
@@ -982,10 +1006,7 @@ class Detector:
             latest = self._tau_prev  # torque_timing="before": the command of this sample stays
             self.reset(t, q)
             self._tau_prev = latest
-            zeros = np.zeros(n)
-            threshold = self._schedule.residual(0.0)
-            h = zeros > threshold
-            return _new_step(t, zeros, threshold, h, h.copy(), np.zeros(n), None, (), True)
+            return self._restart_step(t)
         self._t = t
         self._has_a = True
         new: tuple[FaultEvent, ...] = ()

@@ -903,8 +903,15 @@ class JumpBound:
     from the measured jumps: per row `P_i` decays at the row's rate `k - Lip_i/J_i`
     and takes each jump's `|du_i| dt / 2`, `S_i = P_i + sum_{l<i} |T_il| S_l`, and
     `Q_i` filters `S_i` at rate `L_i` (the larger of its two sample values over each
-    step, as `CascadeSchedule`). It is added to the thresholds; for smooth motion it
-    is zero unless the input jumps beyond its noise.
+    step, as `CascadeSchedule`). It is added to the thresholds. Any change of the
+    input over one sample larger than `2 c_n,i / J_i` counts, so with a noise bound
+    that is too small (or none declared) it grows with the motion's torque rate.
+
+    An engineering bound, like `c_d`: its source is `u = J^-1 (tau_m - tau_J)`, not
+    the friction-compensated input (a friction sign change inside a sample at the
+    measured velocity is not counted), and with friction at the estimated velocity
+    the rows' decay takes `Lip_i / J_i` off but not the coupling of that feedback
+    through the other rows' errors.
 
     A jump beyond what any torque within the joints' limits can make (`2 tau_max,i / J_i`,
     e.g. a sensor glitch of 1e8 N m) counts only up to that: it cannot be a real input,

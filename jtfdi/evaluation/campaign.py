@@ -1398,6 +1398,19 @@ def run_classification(
     )
     start = time.perf_counter()
     path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with exclusive_lock(path, what="classification CSV"):
+        return _classify_locked(config, path, executor, report, start)
+
+
+def _classify_locked(
+    config: ClassificationConfig,
+    path: Path,
+    executor: Executor | None,
+    report: Callable[[str], None],
+    start: float,
+) -> CampaignResult:
+    """`run_classification` while it holds the CSV's lock (the same rules as `_run_locked`)."""
     done = _completed(path, config.fingerprint, {(_format(0.0), "jtfdi")})
     sizes = {name: _robot(name).n for name in config.robots}
     specs = classification_specs(config, sizes)
@@ -1407,8 +1420,7 @@ def run_classification(
         report(f"{config.name}: all {len(specs)} runs already in {path}")
         return CampaignResult(path, len(specs), skipped, 0, 0, time.perf_counter() - start)
     if not path.exists() or path.stat().st_size == 0:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(_rows_text((), header=True), encoding="utf-8")
+        atomic_write_text(path, _rows_text((), header=True), what="classification CSV")
     own = executor is None
     pool: Executor = (
         ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn"))
@@ -1441,6 +1453,7 @@ def run_classification(
                     continue
                 fh.write(_rows_text(rows, header=False))
                 fh.flush()
+                os.fsync(fh.fileno())
                 completed += 1
                 rows_written += len(rows)
                 if completed % step == 0 or completed == len(todo):

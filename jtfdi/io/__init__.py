@@ -21,10 +21,12 @@ __all__ = [
     "check_log",
     "check_output_path",
     "exclusive_lock",
+    "franka",
     "kinova",
     "load_log",
     "lock_path",
     "log_formats",
     "logs_equal",
     "register_format",
+    "rosbag",
 ]

@@ -323,7 +323,7 @@ def _rotor_entries(
     if d.episodes:
         entries.append((Line2D([], [], **EPISODE), "episode start"))
     if d.restarts:
-        entries.append((Line2D([], [], **RESTART), "observer restart (gap or overflow)"))
+        entries.append((Line2D([], [], **RESTART), "observer restart (gap, absurd sample or overflow)"))
     return entries
 
 

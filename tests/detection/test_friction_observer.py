@@ -205,6 +205,10 @@ def test_measured_friction_velocity_given_as_qd_equals_the_logs_own(setting) -> 
     assert a.s is None and b.s is None
     np.testing.assert_array_equal(a.q_tilde, b.q_tilde)
     np.testing.assert_array_equal(a.threshold, b.threshold)
+    both = jtfdi.diagnose(
+        r, free, friction=f, friction_velocity="measured", qd=free.v_true, link=True, link_velocity="measured"
+    )
+    assert both.link_setup is not None and both.link_setup.velocity == "measured"  # the given qd
     with pytest.raises(jtfdi.InputError, match=r"`qd` must be finite with shape"):
         jtfdi.diagnose(r, free, friction=f, friction_velocity="measured", qd=free.v_true[:-1])
     with pytest.raises(jtfdi.InputError, match="neither velocity nor friction_velocity is 'measured'"):

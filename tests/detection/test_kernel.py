@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -98,12 +100,19 @@ def test_auto_picks_the_compiled_step_where_it_applies(robot) -> None:
         jtfdi.Detector(r, k=10.0, noise_bound=0.0, kernel="fortran")
 
 
-def test_compiled_step_with_a_calibration_equals_the_reference(robot) -> None:
+@pytest.mark.parametrize("spike", [False, True])
+def test_compiled_step_with_a_calibration_equals_the_reference(robot, spike: bool) -> None:
+    """Also with an absurd tau_J sample (1e8 N m) while the fault's event is open: both
+    kernels restart there without feeding the amplitude window, and diagnose agrees."""
     r = robot("ur5")
     noise = jtfdi.Noise(torque_bound=0.05)
     train = [jtfdi.simulate(r, 20.0, 1e-3, noise=noise, seed=s) for s in range(2)]
     cal = jtfdi.calibrate(r, train, false_alarms_per_hour=3600.0)
     log = jtfdi.simulate(r, 2.0, 1e-3, noise=noise, faults=[jtfdi.StepFault(2, 0.05, 1.0)], seed=9)
+    if spike:
+        tau_J = log.tau_J.copy()
+        tau_J[1500, 4] = 1e8
+        log = dataclasses.replace(log, tau_J=tau_J)
     fast = jtfdi.Detector(r, calibration=cal, kernel="numba")
     ref = jtfdi.Detector(r, calibration=cal, kernel="python")
     a = [fast.update(float(log.t[j]), log.q[j], log.tau_m[j], log.tau_J[j]) for j in range(len(log.t))]
@@ -117,6 +126,11 @@ def test_compiled_step_with_a_calibration_equals_the_reference(robot) -> None:
     assert [(e.joint, e.t, e.certified) for e in fast.events] == [
         (e.joint, e.t, e.certified) for e in ref.events
     ]
+    np.testing.assert_allclose(
+        [e.amplitude for e in fast.events], [e.amplitude for e in ref.events], rtol=1e-9, atol=1e-12
+    )
+    if spike:
+        assert [x.reason for x in fast.restarts] == [x.reason for x in ref.restarts] == ["absurd"]
     d = jtfdi.diagnose(r, log, calibration=cal)
     np.testing.assert_allclose(np.array([s.threshold for s in a]), d.threshold, rtol=1e-9, atol=1e-15)
     assert [(e.joint, e.t) for e in d.events] == [(e.joint, e.t) for e in fast.events]

@@ -76,3 +76,16 @@ def test_bad_classification_campaigns_are_refused(change: dict, match: str) -> N
 def test_unknown_classification_preset() -> None:
     with pytest.raises(jtfdi.InputError, match="unknown classification preset"):
         classification_preset("huge")
+
+
+def test_a_second_writer_of_a_classification_csv_is_refused(tmp_path: Path) -> None:
+    """One writer per classification CSV, as for the detection campaign (the merge had lost it)."""
+    from jtfdi.io import exclusive_lock
+
+    path = tmp_path / "c.csv"
+    with (
+        exclusive_lock(path, what="classification CSV"),
+        pytest.raises(jtfdi.LockError, match="is being written by another writer"),
+    ):
+        run_classification(classification_preset("small"), path, progress=False)
+    assert not path.exists()
