@@ -183,6 +183,12 @@ def add_detector_options(parser: argparse.ArgumentParser) -> None:
         help="longer steps are gaps: the observer restarts after them [s] (default 3 sample periods)",
     )
     parser.add_argument(
+        "--max-delay",
+        type=float,
+        default=None,
+        help="delay target of the designed gains [s]: k >= 1.68 / max-delay (not with --k)",
+    )
+    parser.add_argument(
         "--calibration", default=None, help="thresholds learned by `jtfdi calibrate` (a JSON file)"
     )
 
@@ -225,7 +231,16 @@ def _diagnose_from_args(robot: Robot, log: Any, args: argparse.Namespace) -> Any
     from .detection.diagnose import diagnose
 
     options: dict[str, Any] = {"alpha": args.alpha, "thresholds": args.thresholds}
-    for name in ("k", "L", "noise_bound", "q_resolution", "torque_timing", "sample_period", "max_gap"):
+    for name in (
+        "k",
+        "L",
+        "noise_bound",
+        "q_resolution",
+        "torque_timing",
+        "sample_period",
+        "max_gap",
+        "max_delay",
+    ):
         value = getattr(args, name)
         if value is not None:
             options[name] = value
@@ -585,6 +600,7 @@ def _design_from_args(robot: Robot, args: argparse.Namespace) -> Any:
         q_resolution=args.q_resolution,
         alpha=args.alpha,
         thresholds=args.thresholds,
+        max_delay=args.max_delay,
     )
 
 
@@ -634,6 +650,7 @@ def _add_design_options(p: argparse.ArgumentParser, *, required: bool) -> None:
     p.add_argument(
         "--thresholds", choices=("cascade", "paper"), default="cascade", help="guaranteed thresholds"
     )
+    p.add_argument("--max-delay", type=float, default=None, help="delay target [s]: k >= 1.68 / max-delay")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -13,6 +13,10 @@ The rule (for the cascade thresholds, the default):
    most `tolerance` of the sensitivity the noise leaves),
 3. within `k dt <= 0.1` (the observer's time constant spans at least ten samples)
    and `k >= 1 1/s` (a delay under 1.7 s). With `c_n = 0` the sampling limit decides.
+4. With a delay target `max_delay`, k is at least `1.68 / max_delay`: faster, at the
+   price of a larger minimum detectable step where the noise rule gave a smaller k
+   (a small declared noise makes rule 2 slow: the Panda at c_n = 1e-3 N m and 1 kHz
+   gets k = 2.05 1/s, 0.82 s). A target beyond the sampling limit is a `GainError`.
 
 With the paper's thresholds (eq. 40) the same rule applies, and k is raised to
 the smallest value that satisfies the region condition of eq. (21) if it has to be.
@@ -53,7 +57,8 @@ class Design:
         noise_bound: c_n [N m], one for all joints or (n,) per joint.
         limit: which rule set k: "noise" (c_d <= tolerance c_n), "sampling" (k dt <= 0.1),
             "slowest" (k >= 1 1/s), "friction" (twice the feedback of a friction model at the
-            estimated velocity) or "region" (the paper's eq. (21) needed more).
+            estimated velocity), "delay" (the delay target `max_delay`) or "region" (the
+            paper's eq. (21) needed more).
         delay: time for a step of twice `min_detectable` to be detected once settled,
             1.68 / k for L = k [s].
         rule: the rule, in words.
@@ -98,6 +103,7 @@ def design(
     tolerance: float = TOLERANCE,
     bounds: Any = None,
     friction_lipschitz: np.ndarray | None = None,
+    max_delay: float | None = None,
 ) -> Design:
     """Design the observer gains of a robot for a sample period and a noise bound (module rule).
 
@@ -114,13 +120,15 @@ def design(
         friction_lipschitz: (n,) Lipschitz constants of a friction model evaluated at the
             estimated velocity [N m s/rad]: k is then at least twice the largest feedback
             `Lip_i / J_i` (`CascadeConstants.friction_gain`), so each row keeps half its rate.
+        max_delay: delay target [s]: k is at least `1.68 / max_delay` (rule 4); None: none.
 
     Returns:
         The design.
 
     Raises:
         InputError: bad arguments.
-        GainError: paper thresholds and no k up to the sampling limit meets eq. (21).
+        GainError: paper thresholds and no k up to the sampling limit meets eq. (21); a
+            delay target or a friction feedback that needs k beyond the sampling limit.
     """
     dt = positive(sample_period, "sample_period")
     cn = per_joint(noise_bound, robot.n, "noise_bound")
@@ -152,6 +160,18 @@ def design(
         f"L = k; k the largest value with c_d,i <= {tol:g} c_n on every joint (k = {k_noise:.4g}), "
         f"k dt <= {MAX_K_DT:g} (k = {k_sampling:.4g}) and k >= {MIN_K:g} 1/s"
     )
+    if max_delay is not None:
+        target = positive(max_delay, "max_delay")
+        k_delay = HALF_RISE / target
+        if k_delay > k_sampling * (1.0 + 1e-12):
+            raise GainError(
+                f"a delay of {target:g} s needs k >= {k_delay:.4g} 1/s, beyond the sampling limit "
+                f"{k_sampling:.4g} 1/s (k dt <= {MAX_K_DT:g}): the fastest delay at this rate is "
+                f"{HALF_RISE / k_sampling:.3g} s"
+            )
+        rule += f"; at least {HALF_RISE:.3g} / max_delay = {k_delay:.4g} 1/s (delay target {target:g} s)"
+        if k < k_delay:
+            k, limit = min(k_delay, k_sampling), "delay"
 
     def constants(k_: float) -> CascadeConstants | ThresholdConstants:
         lip = friction_lipschitz if thresholds == "cascade" else None

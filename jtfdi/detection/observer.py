@@ -307,6 +307,8 @@ class Detector:
             the residuals to sizes that take seconds to decay and mask every joint after
             it. Default (`default_absurd_torque`): 1000 x the URDF's effort limit, 1e6 N m
             where there is none; `np.inf` turns the check off.
+        max_delay: delay target of the designed gains [s] (`jtfdi.design`'s rule 4: k at
+            least 1.68 / max_delay); only without `k`.
 
     Attributes:
         kinematics: the detector's own `Kinematics` (a Pinocchio Data of its own, so
@@ -342,6 +344,7 @@ class Detector:
         friction_velocity: str = "estimated",
         monitored: int | None = None,
         absurd_torque: float | np.ndarray | None = None,
+        max_delay: float | None = None,
     ) -> None:
         self.robot = robot
         n = robot.n
@@ -446,8 +449,11 @@ class Detector:
                 friction_lipschitz=(
                     friction.lipschitz if friction is not None and friction_velocity == "estimated" else None
                 ),
+                max_delay=max_delay,
             )
             k, L = self.design.k, self.design.L
+        elif max_delay is not None:
+            raise InputError("`max_delay` is a target of the designed gains: give it without `k`")
         self.k = positive(k, "k")
         L = self.k if L is None else L
         L_arr = (

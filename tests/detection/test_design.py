@@ -118,3 +118,43 @@ def test_cli_design_and_info_print_the_gains(capsys: pytest.CaptureFixture[str])
     assert main(["info", "wrist3", "--no-bounds", "--rate", "250", "--noise-bound", "1e-4"]) == 0
     assert "designed gains: k = 19.31 1/s, L = 19.31 1/s (limit: noise)" in capsys.readouterr().out
     assert main(["design", "wrist3", "--rate", "-5"]) == 2
+
+
+def test_a_delay_target_raises_k_and_the_delay_is_met(robot) -> None:
+    """Rule 4: with a small declared noise the noise rule is slow (Panda, c_n = 1e-3 N m: k about
+    2 1/s, 0.8 s); `max_delay` raises k to 1.68 / max_delay, and a step of twice the new
+    min_detectable is then found within the target (simulated, not only by the formula)."""
+    panda = robot("panda")
+    slow = jtfdi.design(panda, 1e-3, noise_bound=1e-3)
+    assert slow.limit == "noise" and slow.delay > 0.5
+    fast = jtfdi.design(panda, 1e-3, noise_bound=1e-3, max_delay=0.05)
+    assert fast.limit == "delay" and fast.k == pytest.approx(HALF_RISE / 0.05) and fast.delay <= 0.05 + 1e-12
+    assert np.all(fast.constants.min_detectable >= slow.constants.min_detectable)  # the price
+    unchanged = jtfdi.design(panda, 1e-3, noise_bound=1e-3, max_delay=5.0)  # already faster
+    assert unchanged.k == slow.k and unchanged.limit == "noise"
+    md = fast.constants.min_detectable
+    log = jtfdi.simulate(
+        panda,
+        1.5,
+        1e-3,
+        faults=[jtfdi.StepFault(3, 2 * md[3], 1.0)],
+        noise=jtfdi.Noise(torque_bound=5e-4),
+        seed=2,
+    )
+    d = jtfdi.diagnose(panda, log, noise_bound=1e-3, max_delay=0.05)
+    assert d.design is not None and d.design.k == fast.k
+    assert d.isolated_joint == 3 and 0 < d.events[0].t - 1.0 <= 0.05
+    with pytest.raises(jtfdi.GainError, match=r"a delay of 0.001 s needs k >= 1678 1/s, beyond the sampling"):
+        jtfdi.design(panda, 1e-3, noise_bound=1e-3, max_delay=1e-3)
+    with pytest.raises(jtfdi.InputError, match="`max_delay` is a target of the designed gains"):
+        jtfdi.Detector(panda, k=10.0, noise_bound=1e-3, max_delay=0.05)
+
+
+def test_cli_design_takes_a_delay_target(capsys: pytest.CaptureFixture[str]) -> None:
+    from jtfdi.cli import main
+
+    assert main(["design", "panda", "--rate", "1000", "--noise-bound", "0.001", "--max-delay", "0.05"]) == 0
+    out = capsys.readouterr().out
+    assert "(limit: delay)" in out and "delay target 0.05 s" in out
+    assert main(["design", "panda", "--rate", "250", "--max-delay", "0.01"]) == 2
+    assert "the fastest delay at this rate is 0.0671 s" in capsys.readouterr().err
