@@ -208,6 +208,10 @@ def test_a_urdf_next_to_its_meshes(tmp_path: Path) -> None:
 #: The virtual-time budget decides what the page shows; the wall clock only how long that takes
 #: on a busy machine, so the budgets grow until the page is ready, never a fixed deadline.
 CHROMIUM_LIMIT_S = 900.0
+#: Wall-clock limit of one browser run: headless Chromium sometimes never ends a virtual-time
+#: budget on the playing page (seen in CI and locally, once in many runs); such a run is killed
+#: and the shot taken again by a new browser, instead of waiting out the whole limit.
+CHROMIUM_ATTEMPT_S = 120.0
 
 
 def chromium(args: list[str], tmp: Path, wall_s: float) -> str:
@@ -247,9 +251,8 @@ def ready_budget(url: str, tmp: Path, deadline: float) -> int:
     """The virtual-time budget [ms] after which the page reports `data-jtfdi-ready` (doubling)."""
     budget = 500
     while time.monotonic() < deadline:
-        dom = chromium(
-            [f"--virtual-time-budget={budget}", "--dump-dom", url], tmp, deadline - time.monotonic()
-        )
+        wall = min(CHROMIUM_ATTEMPT_S, deadline - time.monotonic())
+        dom = chromium([f"--virtual-time-budget={budget}", "--dump-dom", url], tmp, wall)
         if 'data-jtfdi-ready="1"' in dom:
             return budget
         budget *= 2
@@ -261,14 +264,13 @@ def screenshot(url: str, budget: int, tmp: Path, deadline: float) -> np.ndarray:
     image = pytest.importorskip("PIL.Image", reason="Pillow (a meshcat dependency) reads the screenshots")
     while time.monotonic() < deadline:
         out = tmp / f"shot{len(list(tmp.glob('shot*')))}.png"
-        chromium(
-            [f"--screenshot={out}", f"--virtual-time-budget={budget}", url], tmp, deadline - time.monotonic()
-        )
+        wall = min(CHROMIUM_ATTEMPT_S, deadline - time.monotonic())
+        chromium([f"--screenshot={out}", f"--virtual-time-budget={budget}", url], tmp, wall)
         if out.exists():
             img = np.asarray(image.open(out).convert("RGB")).astype(int)
             if drawn_pixels(img) > 5000:
                 return img
-        budget *= 2
+            budget *= 2  # drawn too early: more virtual time (a run that hung keeps its budget)
     raise AssertionError(
         f"headless Chromium drew no robot for {url} within {CHROMIUM_LIMIT_S} s of wall clock"
     )
