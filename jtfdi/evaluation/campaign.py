@@ -940,6 +940,48 @@ def _completed(path: Path, fingerprint: str, expected: set[tuple[str, str]]) -> 
     return done
 
 
+def _default_pool() -> Executor:
+    """The executor when none is given: a local `ProcessPoolExecutor` with 2 spawned workers."""
+    return ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn"))
+
+
+def _append_runs(
+    path: Path,
+    futures: dict[Future, RunSpec],
+    report: Callable[[str], None],
+    failures: list[tuple[str, str]],
+) -> tuple[int, int]:
+    """Append each run's rows to the CSV as it completes; (runs completed, rows written).
+
+    One write per run, flushed and fsynced before the next: a crash leaves whole runs
+    and at most one cut run (removed on resume), never a half-flushed buffer. A run that
+    raised is added to `failures` and reported; the others go on.
+    """
+    start = time.perf_counter()
+    total = len(futures)
+    step = max(1, total // 20)
+    completed = rows_written = 0
+    with path.open("a", encoding="utf-8") as fh:
+        for fut in as_completed(futures):
+            spec = futures[fut]
+            try:
+                rows = fut.result()
+            except Exception as err:  # a failed run is reported, the others go on
+                failures.append((spec.run_id, f"{type(err).__name__}: {err}"))
+                report(f"run {spec.run_id} failed: {type(err).__name__}: {err}")
+                continue
+            fh.write(_rows_text(rows, header=False))
+            fh.flush()
+            os.fsync(fh.fileno())
+            completed += 1
+            rows_written += len(rows)
+            if completed % step == 0 or completed == total:
+                el = time.perf_counter() - start
+                left = el / completed * (total - completed)
+                report(f"{completed}/{total} runs, {el:.1f} s, ~{left:.0f} s left")
+    return completed, rows_written
+
+
 # ---------------------------------------------------------------- runner
 @dataclass(frozen=True)
 class CampaignResult:
@@ -1025,11 +1067,7 @@ def _run_locked(
         atomic_write_text(path, _rows_text((), header=True), what="campaign CSV")
 
     own = executor is None
-    pool: Executor = (
-        ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn"))
-        if executor is None
-        else executor
-    )
+    pool = _default_pool() if executor is None else executor
     failures: list[tuple[str, str]] = []
     completed = rows_written = 0
     try:
@@ -1059,28 +1097,7 @@ def _run_locked(
             g = (s.robot, s.noise)
             job = (config, s, bounds, gains[s.noise], md[s.noise], thresholds[g], calibrated[g])
             futures[pool.submit(evaluate_run, *job)] = s
-        run_start = time.perf_counter()
-        step = max(1, len(todo) // 20)
-        with path.open("a", encoding="utf-8") as fh:
-            for fut in as_completed(futures):
-                spec = futures[fut]
-                try:
-                    rows = fut.result()
-                except Exception as err:  # a failed run is reported, the others go on
-                    failures.append((spec.run_id, f"{type(err).__name__}: {err}"))
-                    report(f"run {spec.run_id} failed: {type(err).__name__}: {err}")
-                    continue
-                # One write per run, on disk before the next: a crash leaves whole runs
-                # and at most one cut run (removed on resume), never a half-flushed buffer.
-                fh.write(_rows_text(rows, header=False))
-                fh.flush()
-                os.fsync(fh.fileno())
-                completed += 1
-                rows_written += len(rows)
-                if completed % step == 0 or completed == len(todo):
-                    el = time.perf_counter() - run_start
-                    left = el / completed * (len(todo) - completed)
-                    report(f"{completed}/{len(todo)} runs, {el:.1f} s, ~{left:.0f} s left")
+        completed, rows_written = _append_runs(path, futures, report, failures)
     finally:
         if own:
             pool.shutdown(wait=True, cancel_futures=True)
@@ -1422,11 +1439,7 @@ def _classify_locked(
     if not path.exists() or path.stat().st_size == 0:
         atomic_write_text(path, _rows_text((), header=True), what="classification CSV")
     own = executor is None
-    pool: Executor = (
-        ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn"))
-        if executor is None
-        else executor
-    )
+    pool = _default_pool() if executor is None else executor
     failures: list[tuple[str, str]] = []
     completed = rows_written = 0
     try:
@@ -1440,26 +1453,7 @@ def _classify_locked(
         futures: dict[Future, RunSpec] = {}
         for s in todo:
             futures[pool.submit(evaluate_classification, config, s, prepared[s.robot][s.noise])] = s
-        run_start = time.perf_counter()
-        step = max(1, len(todo) // 20)
-        with path.open("a", encoding="utf-8") as fh:
-            for fut in as_completed(futures):
-                spec = futures[fut]
-                try:
-                    rows = fut.result()
-                except Exception as err:  # a failed run is reported, the others go on
-                    failures.append((spec.run_id, f"{type(err).__name__}: {err}"))
-                    report(f"run {spec.run_id} failed: {type(err).__name__}: {err}")
-                    continue
-                fh.write(_rows_text(rows, header=False))
-                fh.flush()
-                os.fsync(fh.fileno())
-                completed += 1
-                rows_written += len(rows)
-                if completed % step == 0 or completed == len(todo):
-                    el = time.perf_counter() - run_start
-                    left = el / completed * (len(todo) - completed)
-                    report(f"{completed}/{len(todo)} runs, {el:.1f} s, ~{left:.0f} s left")
+        completed, rows_written = _append_runs(path, futures, report, failures)
     finally:
         if own:
             pool.shutdown(wait=True, cancel_futures=True)
