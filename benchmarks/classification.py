@@ -18,16 +18,14 @@ from __future__ import annotations
 import argparse
 import math
 import multiprocessing
-import os
-import platform
 import statistics
-import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-import jtfdi
+from campaign import machine  # benchmarks/campaign.py: CPU, cores, Python, jtfdi, commit
+
 from jtfdi.evaluation.campaign import (
     CAUSES,
     EXPECTED_KIND,
@@ -99,25 +97,6 @@ def confusion_table(rows: list[dict[str, str]]) -> str:
         cells = [str(sum(r["classified_kind"] == k for r in sel)) for k in kinds]
         lines.append(f"| {cause} ({EXPECTED_KIND[cause]}) | " + " | ".join(cells) + " |")
     return "\n".join(lines)
-
-
-def machine() -> str:
-    cpu = "unknown CPU"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        commit = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=False, cwd=HERE
-        ).stdout.strip()
-    except OSError:
-        commit = "?"
-    py = platform.python_version()
-    return f"{cpu}, {os.cpu_count()} cores, Python {py}, jtfdi {jtfdi.__version__} ({commit})"
 
 
 def summary(rows: list[dict[str, str]], config_name: str, elapsed: str) -> str:
