@@ -51,18 +51,18 @@ def compiled_restart() -> Any:
     return _COMPILED[1]
 
 
-def restart(ws: np.ndarray, q: np.ndarray, k: float, t: float) -> None:
-    """Start the observer's workspace afresh at `(t, q)` with v = 0 (`Detector.reset`'s part in `ws`).
+def restart(ws: np.ndarray, q: np.ndarray, v0: np.ndarray, k: float, t: float) -> None:
+    """Start the observer's workspace afresh at `(t, q)` with v = v0 (`Detector.reset`'s part in `ws`).
 
-    `w = -k q`, `q_hat = q`, `v = 0`, no previous input, the input-jump bound zeroed;
+    `w = v0 - k q`, `q_hat = q`, `v = v0`, no previous input, the input-jump bound zeroed;
     the event state is kept (events outlive a restart). In place, no allocation: the
     sample that restarts after a gap is the real-time worst case.
     """
     n = q.shape[0]
     for i in range(n):
-        ws[i] = -k * q[i]
+        ws[i] = v0[i] - k * q[i]
         ws[n + i] = q[i]
-        ws[2 * n + i] = 0.0
+        ws[2 * n + i] = v0[i]
         ws[3 * n + i] = 0.0
         ws[4 * n + i] = q[i]
         ws[5 * n + i] = 0.0

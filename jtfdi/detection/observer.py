@@ -527,7 +527,7 @@ class Detector:
             zeros = np.zeros(n)
             step, restart = _kernel.compiled_step(), _kernel.compiled_restart()
             step(self._ws.copy(), self._kc, self._fm, self._table, zeros, zeros, zeros, zeros, 0.0)
-            restart(self._ws.copy(), zeros, self.k, 0.0)
+            restart(self._ws.copy(), zeros, zeros, self.k, 0.0)
 
     # ---------------------------------------------------------------- constants
     def constants_for(self, dt: float | None, s0: float | np.ndarray | None = None) -> Any:
@@ -757,19 +757,8 @@ class Detector:
         else:
             s0 = max(2.0 * self.alpha, self.alpha + float(np.linalg.norm(v0)))
         self._s0 = s0
-        ws = self._ws
-        ws[0:n] = v0 - self.k * q0
-        ws[n : 2 * n] = q0
-        ws[2 * n : 3 * n] = v0
-        ws[3 * n : 4 * n] = 0.0
-        ws[4 * n : 5 * n] = q0
-        ws[5 * n : 6 * n] = 0.0
-        ws[_kernel.W_JUMP * n : _kernel.W_BLOCKS * n] = 0.0
-        sc = self._sc
-        ws[sc + _kernel.S_TPREV] = t0
-        ws[sc + _kernel.S_T0] = t0
-        ws[sc + _kernel.S_HASA] = 0.0
-        ws[sc + _kernel.S_HASU] = 0.0
+        restart = _kernel.restart if self._restart_ws is None else self._restart_ws
+        restart(self._ws, q0, v0, self.k, t0)  # the workspace of the compiled step
         self._constants_cached(self._period, s0)
         self.reset_pending = False
 
@@ -782,15 +771,15 @@ class Detector:
         """
         self._t0 = t
         self._t = t
-        if self.kernel == "numba":
-            self._restart_ws(self._ws, q, self.k, t)
-        else:
+        if self._restart_ws is None:  # the reference path's state vector
             n = self._n
             self._x[...] = 0.0
             self._x_q1[...] = q
             np.multiply(q, -self.k, out=self._x_state[:n])
             self._x_qh[...] = q
-            _kernel.restart(self._ws, q, self.k, t)
+            _kernel.restart(self._ws, q, self._zeros, self.k, t)
+        else:
+            self._restart_ws(self._ws, q, self._zeros, self.k, t)
         self._has_a = False
         self._tau_prev = None
         self._u_prev = None
