@@ -408,11 +408,8 @@ def diagnose(
         U_obs = U
         if fric_qd is not None and det.friction is not None:
             U_obs = U - det.friction.torque(fric_qd[seg]) * (1.0 / robot.J)
-        absurd = bool(
-            np.any(np.abs(tau_m[seg]) > det.absurd_torque) or np.any(np.abs(tau_J[seg]) > det.absurd_torque)
-        )
         # A segment with an absurd sample runs sample by sample: the observer restarts there.
-        if batch and b - a > 1 and not absurd and _regular(t[seg]):
+        if batch and b - a > 1 and not det.is_absurd(tau_m[seg], tau_J[seg]) and _regular(t[seg]):
             result = _batch(det, t[seg], Q[seg], U_obs, max_iterations)
         if result is None:
             qd_seg = None if qd is None else qd[seg]

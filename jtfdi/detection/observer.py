@@ -889,7 +889,7 @@ class Detector:
             self._tau_prev = latest.copy()
         if self.kernel == "numba":
             return self._step_compiled(t, q, tau_m, tau_J, restarted, qd)
-        if np.any(np.abs(tau_m) > self.absurd_torque) or np.any(np.abs(tau_J) > self.absurd_torque):
+        if self.is_absurd(tau_m, tau_J):
             # As the compiled step: restart here without this sample's input.
             self.restarts.append(Restart(t=t, reason="absurd", detail=self._absurd_detail(tau_m, tau_J)))
             self.reset(t, q)
@@ -959,6 +959,11 @@ class Detector:
         threshold = self._schedule.residual(0.0) + self._unmonitored
         h = zeros > threshold
         return _new_step(t, zeros, threshold, h, h.copy(), np.zeros(self._n), None, (), True)
+
+    def is_absurd(self, tau_m: np.ndarray, tau_J: np.ndarray) -> bool:
+        """Whether any torque of `(n,)` samples, or of `(T, n)` rows, is beyond `absurd_torque`."""
+        lim = self.absurd_torque
+        return bool(np.any(np.abs(tau_m) > lim) or np.any(np.abs(tau_J) > lim))
 
     def _absurd_detail(self, tau_m: np.ndarray, tau_J: np.ndarray) -> str:
         """Which torque of a sample is absurd, for its `Restart`."""
