@@ -422,6 +422,37 @@ def _evaluate(
     return {k: out[k] for k in quantities}
 
 
+def workspace_sample(
+    lower: np.ndarray, upper: np.ndarray, samples: int, seed: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The configurations the workspace bounds are sampled on, and the joints that vary.
+
+    `T`, `Td` do not change when the chain turns about `z_1`, and `z_n` moves no axis,
+    so only joints 1..n-2 (0-based) vary: a scrambled Sobol sample of `2^ceil(log2
+    samples)` points of their range, the others at 0 clipped into their range, plus
+    that configuration itself (all free joints at 0 too).
+
+    Args:
+        lower: (n,) lower joint limits [rad].
+        upper: (n,) upper joint limits [rad].
+        samples: number of Sobol points (rounded up to a power of 2).
+        seed: the Sobol scrambling seed.
+
+    Returns:
+        `(Q, free)`: (S, n) configurations [rad] and the indices of the sampled joints.
+    """
+    n = lower.size
+    free = np.arange(1, n - 1) if n > 2 else np.arange(0)
+    q_fixed = np.clip(np.zeros(n), lower, upper)
+    if not free.size:
+        return q_fixed[None, :], free
+    m = int(np.ceil(np.log2(max(samples, 2))))
+    unit = qmc.Sobol(d=free.size, scramble=True, seed=seed).random_base2(m)
+    Q = np.tile(q_fixed, (unit.shape[0], 1))
+    Q[:, free] = lower[free] + unit * (upper[free] - lower[free])
+    return np.vstack([Q, q_fixed]), free
+
+
 def workspace_bounds(
     *,
     axes: AxesFn,
@@ -482,17 +513,8 @@ def _workspace_bounds(
     n = len(J)
     lower = np.asarray(lower, dtype=float)
     upper = np.asarray(upper, dtype=float)
-    free = np.arange(1, n - 1) if n > 2 else np.arange(0)
-    q_fixed = np.clip(np.zeros(n), lower, upper)
-    if free.size:
-        m = int(np.ceil(np.log2(max(samples, 2))))
-        unit = qmc.Sobol(d=free.size, scramble=True, seed=seed).random_base2(m)
-        Q = np.tile(q_fixed, (unit.shape[0], 1))
-        Q[:, free] = lower[free] + unit * (upper[free] - lower[free])
-        # Include the box's corners of each free joint at 0 and the limits: common extremes.
-        Q = np.vstack([Q, q_fixed])
-    else:
-        Q = q_fixed[None, :]
+    Q, free = workspace_sample(lower, upper, samples, seed)
+    q_fixed = Q[-1].copy()  # every joint at 0 (clipped into its range): the sample's last row
     runs = len(QUANTITIES) * refine if free.size else 0
     # The sample takes about as long as the refinement runs together: half of the bar each.
     sample_share = 0.5 if runs else 1.0

@@ -23,7 +23,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import qmc
+
+from .bounds import workspace_sample
 
 AxesFn = Callable[[np.ndarray], np.ndarray]
 
@@ -80,16 +81,7 @@ def coupling_bounds(
     """
     lower = np.asarray(lower, dtype=float)
     upper = np.asarray(upper, dtype=float)
-    free = np.arange(1, n - 1) if n > 2 else np.arange(0)
-    q_fixed = np.clip(np.zeros(n), lower, upper)
-    if free.size:
-        m = int(np.ceil(np.log2(max(samples, 2))))
-        unit = qmc.Sobol(d=free.size, scramble=True, seed=seed).random_base2(m)
-        Q = np.tile(q_fixed, (unit.shape[0], 1))
-        Q[:, free] = lower[free] + unit * (upper[free] - lower[free])
-        Q = np.vstack([Q, q_fixed])
-    else:
-        Q = q_fixed[None, :]
+    Q, _ = workspace_sample(lower, upper, samples, seed)  # the sample of Robot.bounds()
     idx = np.arange(n)
     below = idx[:, None] > idx[None, :]
     # between[i, m, j] = i > m > j
