@@ -31,11 +31,11 @@ class _Parser(argparse.ArgumentParser):
         raise _UsageError(2)
 
 
-def _output_file(path: str, what: str) -> Path:
-    """`path` as a file jtfdi can write, checked before the work that fills it."""
+def _output_file(path: str, what: str, inputs: Sequence[str] = (), suffixes: Sequence[str] = ()) -> Path:
+    """`path` as a file jtfdi can write, none of `inputs`, checked before the work that fills it."""
     from .io.files import check_output_path
 
-    return check_output_path(path, what=what)
+    return check_output_path(path, [i for i in inputs if i is not None], what=what, suffixes=suffixes)
 
 
 def _output_folder(path: str) -> Path:
@@ -489,12 +489,10 @@ def _saved_run(args: argparse.Namespace) -> tuple[Any, Robot]:
 
 
 def _cmd_convert(args: argparse.Namespace) -> int:
-    from .io.files import check_output_path
-
     out = Path(args.to)
     if out.suffix.lower() not in (".npz", ".csv"):
         raise JtfdiError(f"--to must end in .npz or .csv, got {out.name!r}")
-    check_output_path(out, what="log file")
+    _output_file(args.to, "log file", [args.log])
     robot = robot_from_args(args) if args.robot else None
     log = read_log(args, robot)
     path = log.save(out)
@@ -513,6 +511,8 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
     from .views.plots import close
 
     out = _output_folder(args.out) if args.out else None
+    if out is not None:
+        _output_file(str(out / "diagnosis.png"), "diagnosis figure", [args.log])
     log, robot = _saved_run(args)
     d = _diagnose_from_args(robot, log, args)
     _print_events(d)
@@ -526,7 +526,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
     from .views.viz import Viewer, replay_of, save_html
 
     if args.html:
-        _output_file(args.html, "HTML page")
+        _output_file(args.html, "HTML page", [args.log], suffixes=(".html", ".htm"))
     if args.log is not None:
         if args.fault:
             raise JtfdiError("--fault applies when view simulates; a saved log already has its faults")
@@ -606,10 +606,9 @@ def _design_from_args(robot: Robot, args: argparse.Namespace) -> Any:
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from .detection.calibration import calibrate
-    from .io.files import check_output_path
     from .io.log import load_log
 
-    check_output_path(args.out, what="calibration file")
+    _output_file(args.out, "calibration file", args.logs, suffixes=(".json",))
     logs = [load_log(path) for path in args.logs]
     args.robot = args.robot or logs[0].robot
     if not args.robot:

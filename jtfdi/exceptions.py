@@ -45,3 +45,7 @@ class LogError(JtfdiError, ValueError):
 
 class ModelWarning(UserWarning):
     """The model departs from the paper's assumptions in a way the user should know."""
+
+
+class OutputError(JtfdiError, OSError):
+    """A file jtfdi writes could not be written (disk full, a file system that refuses it)."""
