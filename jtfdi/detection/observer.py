@@ -40,7 +40,7 @@ from ..exceptions import InputError, ModelWarning
 from ..model.bounds import Bounds
 from ..model.kinematics import AxisChain
 from ..model.robot import Robot
-from . import _kernel
+from . import _foh, _kernel
 from .calibration import Calibration, CalibrationError
 from .design import Design, design
 from .events import Episode, EventTracker, FaultEvent, signature
@@ -500,6 +500,8 @@ class Detector:
         self._step: Any = _kernel.compiled_step() if self.kernel == "numba" else None
         self._restart_ws: Any = _kernel.compiled_restart() if self.kernel == "numba" else None
         self._fm = np.zeros((n, 2, 6))
+        self._fm_buf = np.zeros((n, 2, 6))
+        self._fill: Any = _foh.compiled_fill() if self.kernel == "numba" else _foh.fill
         self._cache: dict[tuple, Any] = {}
         first = self.constants_for(self._period)
         limit = np.asarray(robot.model.effortLimit, dtype=float)[:n] if robot.model.nv == n else None
@@ -528,6 +530,7 @@ class Detector:
             step, restart = _kernel.compiled_step(), _kernel.compiled_restart()
             step(self._ws.copy(), self._kc, self._fm, self._table, zeros, zeros, zeros, zeros, 0.0)
             restart(self._ws.copy(), zeros, zeros, self.k, 0.0)
+            self._fill(np.zeros((n, 2, 6)), self.k, self.L, 1e-3)  # the closed-form FOH step too
 
     # ---------------------------------------------------------------- constants
     def constants_for(self, dt: float | None, s0: float | np.ndarray | None = None) -> Any:
@@ -990,8 +993,15 @@ class Detector:
         """`update` through the compiled step (`_kernel.step`), after the checks and the gap logic."""
         if self._has_a or t != self._t:
             dt = t - self._t
-            if dt != self._map_dt:  # a regular log comes here once per rounding of its step
-                self._fm = _foh_cached(self.k, self._L_key, dt)
+            if (
+                dt != self._map_dt
+            ):  # a regular log comes here once per rounding of its step, a jittered one each sample
+                # Closed form (`_foh`, within 1e-12 of the matrix exponential, well under a
+                # microsecond), else the exponential, cached.
+                if not self._fill(self._fm_buf, self.k, self.L, dt):
+                    self._fm = _foh_cached(self.k, self._L_key, dt)
+                else:
+                    self._fm = self._fm_buf
                 self._map_dt = dt
         qf = qd if self._fric_measured else self._zeros
         out, flags, code = self._step(self._ws, self._kc, self._fm, self._table, q, tau_m, tau_J, qf, t)
