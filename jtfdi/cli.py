@@ -548,7 +548,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
         path = save_html(robot, replay, args.html, speed=args.speed)
         print(f"wrote {path} ({path.stat().st_size / 1e6:.1f} MB, plays offline; #t=1.5 opens at 1.5 s)")
     if args.open:
-        with Viewer(robot) as viewer:
+        with Viewer(robot, host=args.host) as viewer:
             viewer.play(replay, speed=args.speed)
             print(f"MeshCat at {viewer.url} (Ctrl-C to stop)", flush=True)
             try:
@@ -767,6 +767,11 @@ def build_parser() -> argparse.ArgumentParser:
     add_detector_options(p)
     p.add_argument("--html", help="write a self-contained HTML page with the animation")
     p.add_argument("--open", action="store_true", help="start a MeshCat server and print its URL")
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="interface the --open server listens on (default 127.0.0.1: this machine only)",
+    )
     p.add_argument("--speed", type=float, default=1.0, help="replay speed, x real time (default 1)")
     p.add_argument("--hold", type=float, default=None, help=argparse.SUPPRESS)
     p.set_defaults(func=_cmd_view)

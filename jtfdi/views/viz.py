@@ -8,6 +8,7 @@ import html
 import io
 import json
 import math
+import os
 import subprocess
 import warnings
 from dataclasses import dataclass
@@ -547,6 +548,35 @@ requestAnimationFrame(function () {{
 
 
 # --------------------------------------------------------------------------- live
+def _start_server(host: str) -> tuple[subprocess.Popen, str]:
+    """Start `_meshcat_server` on `host`; the process and its ZeroMQ address."""
+    import sys
+
+    from ..exceptions import OutputError
+
+    args = [
+        sys.executable,
+        "-u",
+        "-m",
+        "jtfdi.views._meshcat_server",
+        "--host",
+        host,
+        "--parent",
+        str(os.getpid()),
+    ]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, start_new_session=True)
+    assert proc.stdout is not None
+    line = proc.stdout.readline().decode("utf-8", "replace").strip()
+    if not line.startswith("zmq_url="):
+        _, err = proc.communicate(timeout=10)
+        last = (err.decode("utf-8", "replace").strip().splitlines() or ["no message"])[-1]
+        raise OutputError(f"the MeshCat server could not start on {host}: {last}")
+    proc.stdout.readline()  # web_url=..., asked again through the command channel
+    proc.stderr.close()  # type: ignore[union-attr]  # never read: it must not fill up and block
+    proc.stderr = None
+    return proc, line.partition("=")[2]
+
+
 class Viewer:
     """Live MeshCat view: starts its own meshcat server, shows `robot`, plays replays.
 
@@ -556,15 +586,39 @@ class Viewer:
             print(viewer.url)
             viewer.play(replay)
 
+    The server's page listens on loopback only (127.0.0.1) unless `host` asks for
+    another interface, its command channel on loopback always; it exits by itself
+    within half a second when this process dies, however it dies (`_meshcat_server`).
+
     Args:
         robot: the robot to show.
+        host: the interface the page is served on: "127.0.0.1" (default), "::1", or
+            an address of this machine ("0.0.0.0" serves every interface: anyone who
+            reaches the port sees the robot).
+
+    Raises:
+        InputError: `host` is not a string.
+        OutputError: the server could not start.
     """
 
-    def __init__(self, robot: Robot) -> None:
+    def __init__(self, robot: Robot, *, host: str = "127.0.0.1") -> None:
         meshcat = _meshcat()
         self.robot = robot
-        with contextlib.redirect_stdout(io.StringIO()):
-            self._vis = meshcat.Visualizer(zmq_url=None)
+        if not isinstance(host, str) or not host:
+            raise InputError(f"`host` must be an interface address such as '127.0.0.1', got {host!r}")
+        self.host = host
+        proc, zmq_url = _start_server(host)
+        try:
+            from meshcat.visualizer import ViewerWindow
+
+            with contextlib.redirect_stdout(io.StringIO()):
+                window = ViewerWindow(zmq_url=zmq_url, start_server=False, server_args=[])
+            window.server_proc = proc
+            self._vis = meshcat.Visualizer(window=window)
+        except BaseException:
+            proc.kill()
+            proc.wait()
+            raise
         self._closed = False
         try:
             self._scene = _Scene(self._vis, robot)
