@@ -49,3 +49,7 @@ class ModelWarning(UserWarning):
 
 class OutputError(JtfdiError, OSError):
     """A file jtfdi writes could not be written (disk full, a file system that refuses it)."""
+
+
+class ConcurrentUseError(JtfdiError, RuntimeError):
+    """An object that holds one stream's state (a `Detector`) was fed from two threads at once."""

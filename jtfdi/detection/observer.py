@@ -26,6 +26,7 @@ strict, because at the reset `l(0) = 0 = |q_tilde(0)|`.
 from __future__ import annotations
 
 import math
+import threading
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -36,7 +37,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .._checks import check_vector, finite, integer, nonnegative, per_joint, positive
-from ..exceptions import InputError, ModelWarning
+from ..exceptions import ConcurrentUseError, InputError, ModelWarning
 from ..model.bounds import Bounds
 from ..model.kinematics import AxisChain
 from ..model.robot import Robot
@@ -54,6 +55,8 @@ THRESHOLD_KINDS = ("cascade", "paper")
 KERNELS = ("auto", "numba", "python")
 #: Default `max_gap`, in sample periods.
 GAP_PERIODS = 3.0
+#: This many gaps in a row (each right after the previous restart) say the sample period is wrong.
+GAP_RUN = 5
 #: When the torque sensor of a sample is read relative to that sample's command.
 TORQUE_TIMINGS = ("after", "before")
 _F64 = np.dtype(np.float64)
@@ -238,8 +241,10 @@ class Restart:
         t: time of the sample the observer restarted at [s].
         reason: `"gap"` (a step longer than `max_gap` before this sample),
             `"absurd"` (a torque of this sample beyond `Detector.absurd_torque`: no drive
-            or sensor gives it; the sample's input is not used) or `"non-finite"` (the
-            state overflowed).
+            or sensor gives it; the sample's input is not used), `"non-finite"` (the
+            state overflowed) or `"time"` (this sample came before the one that opened the
+            last gap, but after the sample before that gap: that stamp was wrong, far in
+            the future, and the stream goes on from here instead of being refused).
         detail: a one-line description (the gap's length, the offending values).
     """
 
@@ -418,6 +423,10 @@ class Detector:
         self.noise_bound = per_joint(noise_bound, n, "noise_bound")
         self.alpha = positive(alpha, "alpha")
         self._period = None if sample_period is None else positive(sample_period, "sample_period")
+        self._period_inferred = sample_period is None
+        self._busy = threading.Lock()  # `update` from two threads at once raises
+        self._gap_run = 0  # gaps in a row, each right after the previous restart
+        self._before_gap: float | None = None  # the time before the gap the observer restarted after
         self._fixed_cd = (
             None if sample_torque_bound is None else nonnegative(sample_torque_bound, "sample_torque_bound")
         )
@@ -731,6 +740,8 @@ class Detector:
         """
         n = self.robot.n
         t0 = float(t0)
+        self._before_gap = None
+        self._gap_run = 0
         if not math.isfinite(t0):
             raise InputError(f"`t0` must be finite, got {t0!r}")
         q0 = check_vector(q0, n, "q0")
@@ -817,6 +828,45 @@ class Detector:
         tau_J: np.ndarray,
         qd: np.ndarray | None = None,
     ) -> Step:
+        """Take one sample and return the residual, threshold and signature (see `_update`).
+
+        A detector is fed by one thread at a time: a call while another thread's call
+        is running raises `ConcurrentUseError` (a non-blocking lock, some 0.1 us) instead
+        of mixing the two samples into one state. Feed each stream its own detector.
+
+        Raises:
+            InputError: wrong shapes or types, non-finite values, non-increasing time, or
+                every step a gap (a wrong `sample_period`).
+            ConcurrentUseError: another thread is inside `update` of this detector.
+        """
+        if not self._busy.acquire(False):
+            raise ConcurrentUseError(
+                "Detector.update called from two threads at once: a detector holds one stream's "
+                "state; give each thread its own Detector (or serialise the calls)"
+            )
+        try:
+            return self._update(t, q, tau_m, tau_J, qd)
+        finally:
+            self._busy.release()
+
+    def __getstate__(self) -> dict:
+        """The state without the thread guard (a lock does not copy or pickle; a copy gets its own)."""
+        state = self.__dict__.copy()
+        del state["_busy"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._busy = threading.Lock()
+
+    def _update(
+        self,
+        t: float,
+        q: np.ndarray,
+        tau_m: np.ndarray,
+        tau_J: np.ndarray,
+        qd: np.ndarray | None = None,
+    ) -> Step:
         """Take one sample and return the residual, threshold and signature.
 
         The first sample after construction (without `reset`) starts the observer there
@@ -872,18 +922,42 @@ class Detector:
         restarted = False
         if self._has_a or t != self._t:
             if not t > self._t:
-                raise InputError(f"`t` must increase: got {t!r} after {self._t!r}")
-            dt = t - self._t
-            if self._period is None:
-                # The first step is the nominal period: c_d and max_gap follow it.
-                self._period = dt
-                self._constants_cached(dt, self._s0)
-            if dt > self.max_gap:
+                before = self._before_gap
+                if before is None or not t > before:
+                    raise InputError(f"`t` must increase: got {t!r} after {self._t!r}")
+                # The stream went on before the stamp of the sample that opened a gap: that
+                # stamp was wrong (far in the future). Restart here rather than refuse every
+                # later sample.
                 self.restarts.append(
-                    Restart(t=t, reason="gap", detail=f"{dt:.6g} s without samples after t = {self._t!r}")
+                    Restart(
+                        t=t,
+                        reason="time",
+                        detail=f"the sample at t = {self._t!r} was {self._t - t:.6g} s ahead of the "
+                        f"stream, which went on at t = {t!r} (after {before!r}): its time stamp is wrong",
+                    )
                 )
                 self._restart(t, q)
+                self._gap_run = 0
+                self._before_gap = None
                 restarted = True
+            else:
+                dt = t - self._t
+                if self._period is None:
+                    # The first step is the nominal period: c_d and max_gap follow it.
+                    self._period = dt
+                    self._constants_cached(dt, self._s0)
+                if dt > self.max_gap and self._is_gap(dt):
+                    self.restarts.append(
+                        Restart(t=t, reason="gap", detail=f"{dt:.6g} s without samples after t = {self._t!r}")
+                    )
+                    before = self._t
+                    self._restart(t, q)
+                    self._before_gap = before
+                    self._gap_run += 1
+                    restarted = True
+                else:
+                    self._before_gap = None
+                    self._gap_run = 0
         if self._before:
             # The reading was taken under the previous command (the first one: its own); the
             # latest command is kept once the sample is accepted.
@@ -950,6 +1024,34 @@ class Detector:
         self._x_state[...] = out[: 3 * n]
         self._t = t
         return self._result(t, out[3 * n :], out[2 * n : 3 * n], qd, restarted, u, dt)
+
+    def _is_gap(self, dt: float) -> bool:
+        """Whether a step beyond `max_gap` is a gap, or a run of them says the period is wrong.
+
+        `GAP_RUN` gaps in a row, each right after the restart of the one before, mean
+        every step restarts the observer: with a period inferred from a short first
+        step, the period becomes this step (with a `ModelWarning`) and the sample is a
+        regular one (False); with a given period (or `max_gap`), an `InputError`, the
+        detector left as it was.
+        """
+        if self._gap_run + 1 < GAP_RUN:
+            return True
+        if self._period_inferred and self._max_gap is None:
+            warnings.warn(
+                f"the sample period inferred from the first step ({self._period:.6g} s) is too short: "
+                f"{GAP_RUN} steps in a row of about {dt:.6g} s were gaps; the period is now {dt:.6g} s "
+                "(pass `sample_period=` [s] to fix it)",
+                ModelWarning,
+                stacklevel=3,
+            )
+            self._period = dt
+            self._constants_cached(dt, self._s0)
+            return False
+        raise InputError(
+            f"every step is a gap: {GAP_RUN} steps in a row of about {dt:.6g} s, beyond `max_gap` = "
+            f"{self.max_gap:.6g} s (sample_period {self._period:.6g} s): is `sample_period` right? "
+            f"The data's step is about {dt:.6g} s"
+        )
 
     def _restart_step(self, t: float) -> Step:
         """The step of a sample the observer restarted at without its input (absurd or overflow).
