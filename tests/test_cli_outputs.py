@@ -51,3 +51,9 @@ def test_an_output_is_never_an_input(
     _one_line_error(capsys, [names.get(a, a) for a in argv], message)
     assert run.read_bytes() == before
     assert (tmp_path / "c.json").read_text() == "{}"
+
+
+def test_simulate_beyond_memory_is_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["simulate", "--robot", "wrist3", "--duration", "1e9", "--out", str(tmp_path / "x.npz")]
+    _one_line_error(capsys, argv, "beyond this machine's")
+    assert not (tmp_path / "x.npz").exists()

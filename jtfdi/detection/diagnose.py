@@ -213,31 +213,60 @@ def declared_options(log: Any) -> dict[str, Any]:
     motor noise, `q_resolution` = 2 pi / encoder counts, `torque_timing`); a recorded
     log may carry the same keys. Gaussian noise has no bound: its log declares the
     bounded part only, and this warns.
+
+    Raises:
+        LogError: a declared value is not a number (or list of numbers), e.g. `noise_bound: "lots"`.
     """
+    try:
+        return _declared_options(log)
+    except (TypeError, ValueError) as err:
+        if isinstance(err, LogError):
+            raise
+        raise LogError(f"the log's metadata is malformed: {err}") from err
+
+
+def _number(meta: Mapping, key: str, *, scalar: bool = False) -> Any:
+    """`meta[key]` as a float, or a float array when a list (a per-joint value)."""
+    value = meta[key]
+    if isinstance(value, (list, tuple)) and not scalar:
+        try:
+            return np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            pass
+    elif isinstance(value, (int, float)) and not isinstance(value, bool):
+        return float(value)
+    raise LogError(f"the log's metadata `{key}` must be a number or a list of numbers, got {value!r}")
+
+
+def _declared_options(log: Any) -> dict[str, Any]:
     meta = getattr(log, "metadata", None) or {}
     out: dict[str, Any] = {}
     if meta.get("torque_timing") is not None:
         out["torque_timing"] = meta["torque_timing"]
     noise = meta.get("noise") if isinstance(meta.get("noise"), Mapping) else {}
     if meta.get("noise_bound") is not None:
-        nb = meta["noise_bound"]
-        out["noise_bound"] = np.asarray(nb, dtype=float) if isinstance(nb, (list, tuple)) else float(nb)
+        out["noise_bound"] = _number(meta, "noise_bound")
     elif noise:
-        out["noise_bound"] = float(noise.get("torque_bound", 0.0)) + float(noise.get("motor_bound", 0.0))
-    if noise and (float(noise.get("torque_std", 0.0)) > 0 or float(noise.get("motor_std", 0.0)) > 0):
+        out["noise_bound"] = _number({"torque_bound": 0.0, **noise}, "torque_bound", scalar=True) + _number(
+            {"motor_bound": 0.0, **noise}, "motor_bound", scalar=True
+        )
+    if noise and (
+        _number({"torque_std": 0.0, **noise}, "torque_std", scalar=True) > 0
+        or _number({"motor_std": 0.0, **noise}, "motor_std", scalar=True) > 0
+    ):
         warnings.warn(
             "the log's noise is partly Gaussian, which no bound covers: the declared noise bound is "
             f"its bounded part ({describe_bound(out.get('noise_bound', 0.0), 'N m')}); "
             "pass `noise_bound=` or calibrate",
             ModelWarning,
-            stacklevel=3,
+            stacklevel=4,
         )
     if meta.get("q_resolution") is not None:
-        out["q_resolution"] = meta["q_resolution"]
+        out["q_resolution"] = _number(meta, "q_resolution")
     elif noise and noise.get("encoder_counts") is not None:
-        counts = np.asarray(noise["encoder_counts"], dtype=float)
+        counts = _number(noise, "encoder_counts")
         out["q_resolution"] = (
-            (2.0 * math.pi / counts).tolist() if counts.ndim else 2.0 * math.pi / float(counts)
+            (2.0 * math.pi / counts).tolist() if np.ndim(counts) else 2.0 * math.pi / float(counts)
         )
     return out
 

@@ -73,6 +73,7 @@ import numpy as np
 from .._checks import integer, positive
 from ..exceptions import InputError, LogError, ModelWarning
 from .log import Log, register_format
+from .plausible import check_time_step
 
 #: Joint names of the Gen3 URDF (`robots/gen3.urdf`), base first.
 JOINT_NAMES = tuple(f"joint_{i}" for i in range(1, 8))
@@ -285,6 +286,13 @@ def read_kinova(
             f"{path}: `Time` must increase strictly; row {k + 2} has {counter[k + 1]!r} after {counter[k]!r}"
         )
 
+    step = float(np.median(np.diff(counter)))
+    if step < 0.5:
+        raise LogError(
+            f"{path}: `Time` steps by {step:.6g} (median): a sample counter steps by 1; in seconds? "
+            f"The reader takes `Time` as a counter and t = Time * dt (dt = {dt!r} s)"
+        )
+    check_time_step(counter * dt, f"{path}: `Time` * dt")
     stale, skipped = stale_events(q_raw, qd, dt)
     events = stale | skipped
     mask = stale_mask(events)

@@ -9,6 +9,7 @@ same double).
 from __future__ import annotations
 
 import csv
+import inspect
 import json
 import math
 import zipfile
@@ -154,6 +155,9 @@ class Log:
             meta = json.loads(json.dumps(dict(self.metadata), allow_nan=False))
         except (TypeError, ValueError) as err:
             raise LogError(f"`metadata` must be JSON-serialisable (finite numbers): {err}") from err
+        except RecursionError:
+            raise LogError(f"`metadata`: nested deeper than {MAX_DEPTH} levels") from None
+        check_depth(meta, "`metadata`")
         setattr_(self, "metadata", meta)
         if not isinstance(self.extra, Mapping):
             raise LogError(f"`extra` must be a mapping of name to array, got {type(self.extra).__name__}")
@@ -331,12 +335,85 @@ def _from_header(
         raise LogError(f"{source}: {err}") from err
 
 
+#: Deepest nesting of lists and objects a header or mapping may have (jtfdi's own use 3).
+MAX_DEPTH = 64
+
+
+def check_depth(value: Any, what: str, limit: int = MAX_DEPTH) -> None:
+    """Refuse `value` (parsed JSON or TOML) nested deeper than `limit`, without recursion.
+
+    Raises:
+        LogError: too deep (what would be a RecursionError later, in a copy or a dump).
+    """
+    stack = [(value, 1)]
+    while stack:
+        item, depth = stack.pop()
+        children = item.values() if isinstance(item, Mapping) else item if isinstance(item, list) else ()
+        for child in children:
+            if isinstance(child, (Mapping, list)):
+                if depth + 1 > limit:
+                    raise LogError(f"{what}: nested deeper than {limit} levels")
+                stack.append((child, depth + 1))
+
+
+def parse_json(text: str, what: str) -> Any:
+    """`json.loads(text)` with every failure a one-line `LogError` naming `what`.
+
+    Raises:
+        LogError: not JSON, or nested deeper than `MAX_DEPTH` (a RecursionError in `json`).
+    """
+    try:
+        value = json.loads(text)
+    except ValueError as err:
+        raise LogError(f"{what}: {err}") from err
+    except RecursionError:
+        raise LogError(f"{what}: nested deeper than {MAX_DEPTH} levels") from None
+    check_depth(value, what)
+    return value
+
+
+def _check_npz_members(path: Path) -> None:
+    """Refuse an .npz whose member headers claim more data than the member holds.
+
+    numpy allocates what an .npy header claims before it reads: a header of 1e14
+    elements is a MemoryError (or an allocation of all memory). Each member's
+    claimed size is checked against its size in the zip first.
+
+    Raises:
+        LogError: a member claims more bytes than it has, or has a malformed header.
+    """
+    try:
+        with zipfile.ZipFile(path) as zf:
+            for info in zf.infolist():
+                if not info.filename.endswith(".npy"):
+                    continue
+                with zf.open(info) as fh:
+                    version = np.lib.format.read_magic(fh)
+                    read = (
+                        np.lib.format.read_array_header_1_0
+                        if version == (1, 0)
+                        else np.lib.format.read_array_header_2_0
+                    )
+                    shape, _, dtype = read(fh, max_header_size=10_000)
+                claimed = math.prod(shape) * dtype.itemsize
+                if claimed > info.file_size:
+                    raise LogError(
+                        f"{path}: entry {info.filename[:-4]!r} claims shape {shape} ({claimed:.3g} bytes) "
+                        f"but holds {info.file_size} bytes; a damaged or forged file"
+                    )
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
+        if isinstance(err, LogError):
+            raise
+        raise LogError(f"{path}: not a readable .npz file: {err}") from err
+
+
 def _load_npz(path: Path) -> Log:
+    _check_npz_members(path)
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as err:
-        raise LogError(f"{path}: not a readable .npz file: {err}") from err
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, MemoryError) as err:
+        raise LogError(f"{path}: not a readable .npz file: {err or type(err).__name__}") from err
     # numpy hands a zip member that is not an .npy file over as bytes (found by tests/test_fuzz.py).
     raw_members = sorted(k for k, v in arrays.items() if not isinstance(v, np.ndarray))
     if raw_members:
@@ -346,10 +423,7 @@ def _load_npz(path: Path) -> Log:
     raw = arrays.pop("header")
     if raw.shape != () or raw.dtype.kind != "U":
         raise LogError(f"{path}: malformed header (expected a JSON string)")
-    try:
-        header = json.loads(str(raw))
-    except ValueError as err:
-        raise LogError(f"{path}: malformed header: {err}") from err
+    header = parse_json(str(raw), f"{path}: malformed header")
     if not isinstance(header, dict):
         raise LogError(f"{path}: malformed header (not a JSON object)")
     extra = {k[len(EXTRA) :]: arrays.pop(k) for k in list(arrays) if k.startswith(EXTRA)}
@@ -419,10 +493,7 @@ def _load_csv(path: Path) -> Log:
     header: dict[str, Any] | None = None
     for c in comments:
         if c.startswith("{"):
-            try:
-                header = json.loads(c)
-            except ValueError as err:
-                raise LogError(f"{path}: malformed JSON header line: {err}") from err
+            header = parse_json(c, f"{path}: malformed JSON header line")
             if not isinstance(header, dict):
                 raise LogError(f"{path}: malformed JSON header line (not an object)")
     if not column_line.strip():
@@ -522,6 +593,9 @@ def load_log(path: str | Path, format: str | None = None, **options: Any) -> Log
     path = Path(path)
     if not path.exists():
         raise LogError(f"log file not found: {path}")
+    if not path.is_file() and not path.is_dir():
+        # A FIFO or device would block the reader or read forever.
+        raise LogError(f"{path} is not a regular file or a folder (a FIFO, device or socket); not a log")
     if format is None or format == "jtfdi":
         if options:
             raise LogError(f"jtfdi's own logs take no reader options, got {', '.join(options)}")
@@ -530,7 +604,17 @@ def load_log(path: str | Path, format: str | None = None, **options: Any) -> Log
         return _load_jtfdi(path)
     if format not in _READERS:
         raise LogError(f"unknown log format {format!r}; formats are {', '.join(log_formats())}")
-    return _READERS[format](path, **options)
+    reader = _READERS[format]
+    try:
+        inspect.signature(reader).bind(path, **options)
+    except TypeError as err:
+        takes = [
+            p.name
+            for p in inspect.signature(reader).parameters.values()
+            if p.kind in (p.KEYWORD_ONLY, p.POSITIONAL_OR_KEYWORD)
+        ][1:]
+        raise LogError(f"the {format} reader takes the options {', '.join(takes) or 'none'}; {err}") from None
+    return reader(path, **options)
 
 
 def logs_equal(a: Log, b: Log) -> bool:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import re
+import struct
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -21,7 +22,7 @@ import numpy as np
 
 from ..exceptions import LogError
 from ..model.rotors import robots_dir
-from .log import Log, register_format
+from .log import MAX_DEPTH, Log, check_depth, register_format
 
 FORMAT = "rosbag"
 INSTALL_HINT = 'pip install "jtfdi[ros]"'
@@ -141,7 +142,7 @@ class BagMapping:
                 raise LogError(
                     f"`unwrap` must be one of {', '.join(UNWRAP)} or a list of joints, got {self.unwrap!r}"
                 )
-        elif not all(isinstance(j, str) for j in self.unwrap):
+        elif not isinstance(self.unwrap, (tuple, list)) or not all(isinstance(j, str) for j in self.unwrap):
             raise LogError(f"`unwrap` joints must be names, got {self.unwrap!r}")
         if self.joints is not None and (
             not self.joints or not all(isinstance(j, str) and j for j in self.joints)
@@ -151,6 +152,14 @@ class BagMapping:
             raise LogError(f"mapping {self.name!r}: `joints` has duplicates: {list(self.joints)}")
         if not all(isinstance(k, str) and isinstance(v, str) and v for k, v in self.rename.items()):
             raise LogError(f"mapping {self.name!r}: `rename` must map names to names")
+        targets = list(self.rename.values())
+        twice = sorted({j for j in targets if targets.count(j) > 1})
+        if twice:
+            sources = [k for k, v in self.rename.items() if v in twice]
+            raise LogError(
+                f"mapping {self.name!r}: `rename` maps {', '.join(sources)} onto the same name "
+                f"{', '.join(twice)}: each joint of the log must come from one joint of the bag"
+            )
         if self.state_topic is not None and self.state_topic not in self.topics:
             raise LogError(
                 f"mapping {self.name!r}: `state_topic` {self.state_topic!r} is none of the mapped topics "
@@ -261,6 +270,11 @@ def mapping_from_dict(data: Mapping[str, Any], name: str = "mapping") -> BagMapp
     unwrap = data.get("unwrap", "continuous")
     if isinstance(unwrap, list):
         unwrap = tuple(unwrap)
+    elif not isinstance(unwrap, str):
+        raise LogError(
+            f"mapping {label!r}: `unwrap` must be one of {', '.join(UNWRAP)} or a list of joints, "
+            f"got {unwrap!r}"
+        )
     for key in ("state_topic", "stamp", "note"):
         if key in data and not isinstance(data[key], str):
             raise LogError(f"mapping {label!r}: `{key}` must be a string")
@@ -303,6 +317,9 @@ def load_mapping(ref: str | Path | Mapping[str, Any] | BagMapping) -> BagMapping
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as err:
         raise LogError(f"mapping file {path}: {err}") from err
+    except RecursionError:
+        raise LogError(f"mapping file {path}: nested deeper than {MAX_DEPTH} levels") from None
+    check_depth(data, f"mapping file {path}")
     return mapping_from_dict(data, path.stem)
 
 
@@ -418,6 +435,8 @@ def bag_import(log: Log) -> BagImport:
 # ------------------------------------------------------------------ reading
 def _storage(path: Path) -> str:
     suffix = path.suffix.lower()
+    if not path.is_file() and not path.is_dir():
+        raise LogError(f"{path}: not a regular file or a folder (a FIFO, device or socket); not a ROS bag")
     if path.is_file():
         kinds = {".bag": "ros1", ".mcap": "mcap", ".db3": "sqlite3"}
         if suffix not in kinds:
@@ -589,6 +608,9 @@ def _read_messages(
         raise
     except OSError as err:
         raise LogError(f"{path}: cannot read the bag: {err}") from err
+    except (UnicodeDecodeError, struct.error, EOFError) as err:
+        # Bytes rosbags cannot parse (random data named .bag): a damaged file, not a bug.
+        raise LogError(f"{path}: cannot read the bag (damaged, or not a bag): {err}") from err
     except Exception as err:
         # rosbags' own errors (AnyReaderError, ReaderError, SerdeError, TypesysError) derive
         # from Exception only; a bag it cannot parse is the user's file, not a bug of jtfdi.
@@ -644,6 +666,25 @@ def _sorted(stamps: np.ndarray) -> tuple[np.ndarray, int, int]:
     return order[last], out_of_order, int(np.count_nonzero(~last))
 
 
+def _refuse_duplicates(
+    names: tuple[str, ...], renamed: list[str], joints: tuple[str, ...], topic: Any, k: int
+) -> None:
+    """Raise for a joint of the log that a message names twice (itself, or after the mapping's rename).
+
+    A name twice is ambiguous: which value is the joint's? "The last one" would be a guess.
+    A duplicate among joints the log does not use is harmless and passes.
+    """
+    twice = sorted({j for j in renamed if renamed.count(j) > 1 and j in joints})
+    if not twice:
+        return
+    how = [f"{a} -> {b}" for a, b in zip(names, renamed, strict=True) if b in twice and a != b]
+    raise LogError(
+        f"topic {topic.name} (message {k}) names joint {', '.join(twice)} more than once"
+        + (f" after the mapping's rename ({', '.join(how)})" if how else "")
+        + ": which value is the joint's is ambiguous"
+    )
+
+
 def _joint_table(
     col: _Column,
     keep: np.ndarray,
@@ -680,6 +721,8 @@ def _joint_table(
             else:
                 renamed = [rename.get(j, j) for j in names]
                 index = {j: i for i, j in enumerate(renamed)}
+                if len(index) < len(renamed):
+                    _refuse_duplicates(names, renamed, joints, topic, k)
                 dropped |= set(renamed) - set(joints)
             missing = [j for j in joints if j not in index]
             if missing:

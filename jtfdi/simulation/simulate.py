@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import math
+import os
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -81,6 +82,30 @@ def sample_count(duration: float, dt: float) -> int:
             f"(duration / dt = {ratio!r}); choose e.g. duration = {max(K, 1) * dt!r}"
         )
     return K
+
+
+#: The arrays a run holds per sample and joint (t aside): q, qd, tau_m, tau_J, the true torques and
+#: working copies; a generous count, so that the check refuses only what cannot fit.
+_ARRAYS_PER_SAMPLE = 8
+
+
+def _check_memory(K: int, n: int, duration: float, dt: float) -> None:
+    """Refuse a run whose arrays cannot fit in this machine's memory, before allocating them.
+
+    Raises:
+        InputError: `K` samples of `n` joints need more than the physical memory.
+    """
+    need = 8.0 * K * (n * _ARRAYS_PER_SAMPLE + 1)
+    try:
+        have = float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):  # not a POSIX system: no bound known
+        return
+    if need > have:
+        raise InputError(
+            f"a run of {duration!r} s at dt = {dt!r} s is {K:.3g} samples of {n} joints, about "
+            f"{need / 1e9:.3g} GB, beyond this machine's {have / 1e9:.3g} GB: shorten `duration` "
+            "or raise `dt`"
+        )
 
 
 def simulate(
@@ -142,6 +167,7 @@ def simulate(
     if not isinstance(robot, Robot):
         raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
     K = sample_count(duration, dt)
+    _check_memory(K, robot.n, duration, dt)
     dt = float(dt)
     substeps = integer(substeps, "substeps", 1)
     seed = integer(seed, "seed", 0)

@@ -638,3 +638,23 @@ def test_a_diagnosis_from_a_bag_equals_that_of_the_original_log(tmp_path: Path, 
     assert ours.events and [(e.joint, e.t) for e in ours.events] == [(e.joint, e.t) for e in theirs.events]
     for a, b in zip(ours.events, theirs.events, strict=True):
         assert a.amplitude == pytest.approx(b.amplitude, rel=1e-9)
+
+
+def test_a_joint_named_twice_in_a_message_is_an_error(tmp_path: Path, wrist: jtfdi.Robot) -> None:
+    names = ("joint1", "joint2", "joint2", "joint3")
+    state = series(4, names, seed=11)
+    path = write_bag(tmp_path / "run", "mcap", {"/joint_states": messages(state, names)})
+    with pytest.raises(jtfdi.LogError, match=r"names joint joint2 more than once: which value"):
+        read_rosbag(path, robot=wrist)
+    # Twice after the mapping's rename: a bag name renamed onto a name the message also has.
+    names = ("a", "joint1", "joint2", "joint3")
+    state = series(4, names, seed=12)
+    path = write_bag(tmp_path / "run2", "mcap", {"/joint_states": messages(state, names)})
+    table = {
+        "signals": {"q": "/joint_states:position", "tau_J": "/joint_states:effort"},
+        "joints": {"rename": {"a": "joint1"}},
+    }
+    with pytest.raises(
+        jtfdi.LogError, match=r"joint1 more than once after the mapping's rename \(a -> joint1\)"
+    ):
+        read_rosbag(path, mapping=table, robot=wrist)

@@ -1,0 +1,99 @@
+"""Plausibility of a robot log's units: a time step a controller runs at, angles within the joint limits.
+
+A log in other units than the reader assumes reads without error and
+diagnoses into nonsense (a Franka `time` in ms gives 1 s steps, `q` in degrees
+angles of 120 rad, a Kinova `Time` in seconds a step of 1 us). The readers
+call these checks, which refuse such a log with the likely unit named.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..exceptions import LogError, ModelWarning
+
+#: Sample periods of a joint-torque controller [s]: 10 Hz to 100 kHz.
+STEP_RANGE = (1e-5, 0.1)
+#: How far past a joint limit an angle may go [rad] before the log is refused (encoder
+#: offsets, a limit written with few digits).
+LIMIT_MARGIN = 0.5
+
+_UNITS = (("milliseconds", 1e-3), ("microseconds", 1e-6), ("nanoseconds", 1e-9))
+
+
+def check_time_step(t: np.ndarray, what: str, nominal: float = 1e-3) -> None:
+    """Refuse time stamps [s] whose median step lies outside `STEP_RANGE`, naming the likely unit.
+
+    Args:
+        t: (T,) time stamps, strictly increasing, as the reader turned them into seconds.
+        what: the column and file, for the message (e.g. "x.csv: `time`").
+        nominal: the controller's usual period [s], to name the unit the stamps are likely in.
+
+    Raises:
+        LogError: the median step is not a plausible sample period.
+    """
+    if t.size < 2:
+        return
+    step = float(np.median(np.diff(t)))
+    lo, hi = STEP_RANGE
+    if lo <= step <= hi:
+        return
+    guess = min(_UNITS, key=lambda u: abs(math.log(step * u[1] / nominal)))
+    hint = f"; in {guess[0]}?" if abs(math.log(step * guess[1] / nominal)) < math.log(10) else ""
+    raise LogError(
+        f"{what} steps by {step:.6g} s (median), not a sample period of a torque-controlled arm "
+        f"({lo:g} to {hi:g} s){hint} The reader expects seconds"
+    )
+
+
+def check_angles(
+    q: np.ndarray, lower: np.ndarray, upper: np.ndarray, names: Sequence[str], what: str
+) -> None:
+    """Check joint angles [rad] against the joint limits: refuse degrees, warn past a limit.
+
+    Joints without finite limits (continuous ones) are not checked.
+
+    Args:
+        q: (T, n) joint angles as read [rad].
+        lower: (n,) lower joint limits [rad] (-inf for none).
+        upper: (n,) upper joint limits [rad] (inf for none).
+        names: (n,) joint names.
+        what: the column and file, for the message.
+
+    Raises:
+        LogError: an angle beyond 2 pi (+ `LIMIT_MARGIN`) on a joint with limits: not radians
+            (with a hint when the values fit the limits as degrees).
+
+    Warns:
+        ModelWarning: an angle beyond its joint's limits by more than `LIMIT_MARGIN`.
+    """
+    lo, hi = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    finite = np.isfinite(lo) & np.isfinite(hi)
+    if not finite.any() or q.size == 0:
+        return
+    below = np.where(finite, lo - q.min(axis=0), 0.0)
+    above = np.where(finite, q.max(axis=0) - hi, 0.0)
+    excess = np.maximum(below, above)
+    i = int(np.argmax(excess))
+    if excess[i] <= LIMIT_MARGIN:
+        return
+    worst = float(q[:, i].max() if above[i] >= below[i] else q[:, i].min())
+    where = f"{what}: joint {i} ({names[i]}) reaches {worst:.4g}, beyond its limits "
+    where += f"[{lo[i]:.4g}, {hi[i]:.4g}] rad"
+    big = np.abs(q[:, finite]).max() > 2.0 * math.pi + LIMIT_MARGIN
+    if not big:
+        warnings.warn(f"{where}: check the encoder offsets and the units", ModelWarning, stacklevel=3)
+        return
+    deg = np.radians(q[:, finite])
+    fits = bool(
+        np.all(deg.min(axis=0) >= lo[finite] - LIMIT_MARGIN)
+        and np.all(deg.max(axis=0) <= hi[finite] + LIMIT_MARGIN)
+    )
+    raise LogError(
+        f"{where}, more than a turn: not radians"
+        + ("; the angles fit the limits as degrees: convert them to radians" if fits else "")
+    )
