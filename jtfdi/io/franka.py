@@ -46,13 +46,16 @@ import numpy as np
 
 from ..exceptions import LogError
 from .log import Log, register_format
-from .plausible import check_angles, check_time_step
+from .plausible import check_angles, check_magnitudes, check_time_step
 
 #: Joint names of the Panda arm, as `jtfdi.load("panda")` names them.
 PANDA_JOINTS = tuple(f"panda_joint{i}" for i in range(1, 8))
 #: The Panda's joint limits [rad] (its URDF's, example-robot-data), to check that `q` is in radians.
 PANDA_LOWER = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
 PANDA_UPPER = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
+#: The Panda's joint velocity [rad/s] and torque [N m] limits (its URDF's).
+PANDA_VELOCITY = np.array([2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61])
+PANDA_EFFORT = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
 #: Columns that become the log's signals (per joint, suffix 0..6) and time.
 SIGNAL_COLUMNS = {"q": "q", "dq": "qd", "tau_J": "tau_J"}
 TIME_COLUMN = "time"
@@ -199,6 +202,8 @@ def read_franka(path: str | Path, *, repeats: Repeats = "keep", robot: str = "pa
         raise LogError(f"{path}: fewer than 2 samples after removing repeated rows")
     check_time_step(t_kept, f"{path}: `time`")
     check_angles(block("q"), PANDA_LOWER, PANDA_UPPER, PANDA_JOINTS, f"{path}: `q`")
+    check_magnitudes(block("dq"), PANDA_VELOCITY, PANDA_JOINTS, f"{path}: `dq`", "rad/s")
+    check_magnitudes(block("tau_J"), PANDA_EFFORT, PANDA_JOINTS, f"{path}: `tau_J`", "N m")
     try:
         return Log(
             t=t_kept,

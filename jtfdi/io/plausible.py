@@ -97,3 +97,37 @@ def check_angles(
         f"{where}, more than a turn: not radians"
         + ("; the angles fit the limits as degrees: convert them to radians" if fits else "")
     )
+
+
+#: A rate or torque this many times its limit is implausible for a sample of a working arm.
+LIMIT_FACTOR = 3.0
+
+
+def check_magnitudes(x: np.ndarray, limit: np.ndarray, names: Sequence[str], what: str, unit: str) -> None:
+    """Warn when a joint's `|x|` exceeds `LIMIT_FACTOR` times its limit (velocity, torque).
+
+    Not an error: a contact or a sensor glitch can exceed a limit for a sample; a whole
+    log in other units (deg/s, N mm) exceeds it by far, and the warning names the joint.
+
+    Args:
+        x: (T, n) values as read.
+        limit: (n,) limits, same unit (inf or NaN: none).
+        names: (n,) joint names.
+        what: the column and file, for the message.
+        unit: the unit the reader expects, for the message.
+
+    Warns:
+        ModelWarning: some `|x_i|` beyond `LIMIT_FACTOR * limit_i`.
+    """
+    lim = np.asarray(limit, dtype=float)
+    peak = np.abs(x).max(axis=0) if x.size else np.zeros(lim.shape)
+    with np.errstate(invalid="ignore"):
+        ratio = np.where(np.isfinite(lim) & (lim > 0), peak / lim, 0.0)
+    i = int(np.argmax(ratio))
+    if ratio[i] > LIMIT_FACTOR:
+        warnings.warn(
+            f"{what}: joint {i} ({names[i]}) reaches {peak[i]:.4g} {unit}, {ratio[i]:.3g} x its limit "
+            f"{lim[i]:.4g} {unit}: check the units",
+            ModelWarning,
+            stacklevel=3,
+        )

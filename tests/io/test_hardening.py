@@ -144,7 +144,9 @@ def test_random_bytes_named_bag_and_a_fifo_are_log_errors(tmp_path: Path) -> Non
         jtfdi.load_log(fifo)
 
 
-def _franka_text(time_scale: float = 1.0, q_scale: float = 1.0) -> str:
+def _franka_text(
+    time_scale: float = 1.0, q_scale: float = 1.0, scales: dict[str, float] | None = None
+) -> str:
     with gzip.open(FRANKA, "rt") as fh:
         lines = fh.read().splitlines()
     columns = lines[0].split(",")
@@ -152,6 +154,8 @@ def _franka_text(time_scale: float = 1.0, q_scale: float = 1.0) -> str:
     rows[:, columns.index("time")] *= time_scale
     for j in range(7):
         rows[:, columns.index(f"q{j}")] *= q_scale
+        for base, k in (scales or {}).items():
+            rows[:, columns.index(f"{base}{j}")] *= k
     return "\n".join([lines[0], *(",".join(repr(float(x)) for x in r) for r in rows)]) + "\n"
 
 
@@ -190,3 +194,19 @@ def test_a_kinova_time_in_seconds_is_refused(tmp_path: Path) -> None:
         jtfdi.LogError, match=r"`Time` steps by 0\.001 \(median\): a sample counter steps by 1; in seconds\?"
     ):
         jtfdi.load_log(path, format="kinova")
+
+
+@pytest.mark.parametrize(
+    ("base", "scale", "match"),
+    [
+        ("dq", 180.0 / math.pi * 50, r"`dq`: joint \d \(panda_joint\d\) reaches .* rad/s, .* x its limit"),
+        ("tau_J", 1000.0, r"`tau_J`: joint \d \(panda_joint\d\) reaches .* N m, .* x its limit"),
+    ],
+)
+def test_franka_rates_and_torques_far_beyond_the_limits_warn(
+    tmp_path: Path, base: str, scale: float, match: str
+) -> None:
+    path = tmp_path / "units.csv"
+    path.write_text(_franka_text(scales={base: scale}))
+    with pytest.warns(jtfdi.ModelWarning, match=match):
+        jtfdi.load_log(path, format="franka")
