@@ -45,6 +45,11 @@ from jtfdi import exceptions
 from jtfdi.cli import main
 from jtfdi.exceptions import JtfdiError
 
+try:  # the probe also runs on a tree from before issue 21
+    from jtfdi.detection.observer import GAP_RUN
+except ImportError:
+    GAP_RUN = 20
+
 ROOT = Path(__file__).resolve().parents[1]
 #: (getattr: the probe also runs on a tree from before issue 21, to count what it fixed)
 ConcurrentUseError = getattr(exceptions, "ConcurrentUseError", JtfdiError)
@@ -282,7 +287,7 @@ for _period in (1e-3, 2e-3, 1.2e-3):
             _feed(det, log.t, log)
         except JtfdiError:
             return
-        if len(det.restarts) > 10 and not det.events:
+        if len(det.restarts) >= GAP_RUN and not det.events:
             raise SilentError(f"{len(det.restarts)} restarts, no event, no warning")
 
 
@@ -295,7 +300,7 @@ def _(tmp: Path) -> None:
     with warnings.catch_warnings(record=True) as seen:
         warnings.simplefilter("always")
         _feed(det, t, log)
-    if len(det.restarts) > 10 or not any("inferred" in str(w.message) for w in seen):
+    if len(det.restarts) >= GAP_RUN or not any("inferred" in str(w.message) for w in seen):
         raise SilentError(f"{len(det.restarts)} restarts, {len(seen)} warnings")
 
 

@@ -55,8 +55,9 @@ THRESHOLD_KINDS = ("cascade", "paper")
 KERNELS = ("auto", "numba", "python")
 #: Default `max_gap`, in sample periods.
 GAP_PERIODS = 3.0
-#: This many gaps in a row (each right after the previous restart) say the sample period is wrong.
-GAP_RUN = 5
+#: This many gaps in a row (each right after the previous restart) say the sample period is wrong
+#: (a few in a row happen in real logs: a publisher that stalls and sends stray messages).
+GAP_RUN = 20
 #: When the torque sensor of a sample is read relative to that sample's command.
 TORQUE_TIMINGS = ("after", "before")
 _F64 = np.dtype(np.float64)
