@@ -262,7 +262,8 @@ def _declared_options(log: Any) -> dict[str, Any]:
             stacklevel=4,
         )
     if meta.get("q_resolution") is not None:
-        out["q_resolution"] = _number(meta, "q_resolution")
+        resolution = _number(meta, "q_resolution")  # a list stays a list, as the metadata had it
+        out["q_resolution"] = resolution.tolist() if isinstance(resolution, np.ndarray) else resolution
     elif noise and noise.get("encoder_counts") is not None:
         counts = _number(noise, "encoder_counts")
         out["q_resolution"] = (
