@@ -30,12 +30,14 @@ from .detection.link import Contact, LinkCalibration, LinkObserver, LinkResidual
 from .detection.observer import Detector, Restart, Step
 from .detection.thresholds import CascadeConstants, ThresholdConstants
 from .exceptions import (
+    ConcurrentUseError,
     GainError,
     InputError,
     JtfdiError,
     LockError,
     LogError,
     ModelWarning,
+    OutputError,
     RobotFileError,
     RobotModelError,
     RotorDataError,
@@ -85,6 +87,7 @@ __all__ = [
     "CalibrationError",
     "CascadeConstants",
     "ComputedTorque",
+    "ConcurrentUseError",
     "Contact",
     "CustomFault",
     "Design",
@@ -109,6 +112,7 @@ __all__ = [
     "LogError",
     "ModelWarning",
     "Noise",
+    "OutputError",
     "Plant",
     "RampFault",
     "Replay",
