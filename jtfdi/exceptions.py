@@ -45,3 +45,11 @@ class LogError(JtfdiError, ValueError):
 
 class ModelWarning(UserWarning):
     """The model departs from the paper's assumptions in a way the user should know."""
+
+
+class OutputError(JtfdiError, OSError):
+    """A file jtfdi writes could not be written (disk full, a file system that refuses it)."""
+
+
+class ConcurrentUseError(JtfdiError, RuntimeError):
+    """An object that holds one stream's state (a `Detector`) was fed from two threads at once."""
