@@ -15,7 +15,7 @@ import tempfile
 from pathlib import Path
 
 import jtfdi
-from jtfdi.views.report import info_text
+from jtfdi.views import info_text
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import argparse
 
-from jtfdi.evaluation.reproduce import reproduce, summary_table
+from jtfdi.evaluation import reproduce, summary_table
 
 
 def main(argv: list[str] | None = None) -> None:

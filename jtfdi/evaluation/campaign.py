@@ -8,7 +8,7 @@ and hands the same log to four detectors:
   so its result does not depend on the link-model error;
 - `jtfdi_calibrated`: `jtfdi.diagnose(..., calibration=cal)`, the same
   rotor-side observer with gains k = L = `calibrated_k` (100 1/s at 1 kHz,
-  the fast end of `benchmarks/tradeoff.py`) and thresholds learned by
+  the fast end of `studies/tradeoff.py`) and thresholds learned by
   `jtfdi.calibrate(robot, logs, false_alarms_per_hour=...)` on
   `calibrated_runs` fault-free runs of `calibrated_run_duration` seconds per
   robot and noise level, simulated for it alone (seeds from
@@ -1184,7 +1184,7 @@ RANDOM_CHAIN = "random_chain_n6_seed3"
 
 
 def classification_preset(name: str) -> ClassificationConfig:
-    """A named classification campaign: `small` (tests) or `benchmark` (`benchmarks/classification.py`).
+    """A named classification campaign: `small` (tests) or `benchmark` (`studies/classification.py`).
 
     Raises:
         InputError: unknown name.

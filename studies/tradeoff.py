@@ -1,6 +1,6 @@
 """Delay against minimum detectable step, guaranteed and calibrated thresholds, as the gain k varies.
 
-    python benchmarks/tradeoff.py [--quick] [--out benchmarks/TRADEOFF.md]
+    python studies/tradeoff.py [--quick] [--out studies/TRADEOFF.md]
 
 On the Panda at 1 kHz with bounded uniform torque noise (`Noise(torque_bound=0.05)`):
 for each gain k (L = k),
@@ -108,7 +108,7 @@ def _med(values: object) -> float:
 
 def markdown(rows: list[dict], quick: bool) -> str:
     lines = [
-        "# Delay against minimum detectable step (`python benchmarks/tradeoff.py`"
+        "# Delay against minimum detectable step (`python studies/tradeoff.py`"
         + (" --quick" if quick else "")
         + ")",
         "",

@@ -1,8 +1,8 @@
 """The design table: per robot and sample rate, the designed gains, `min_detectable` per joint and the
 detection delay of a step of twice it, measured by simulation; then the paper's thresholds against the
-per-joint (cascade) ones on two arms with mixed gear ratios. Writes benchmarks/DESIGN.md.
+per-joint (cascade) ones on two arms with mixed gear ratios. Writes studies/DESIGN.md.
 
-    python benchmarks/design_table.py [--quick] [--output PATH]
+    python studies/design_table.py [--quick] [--output PATH]
 
 A script, not a `bench_*.py` module: it times nothing (so RESULTS.md, whose subject is speed, is the
 wrong home), its tables are per joint rather than the `benchmark`/`case`/`value` rows `run.py`
@@ -404,7 +404,7 @@ def header(seconds: float, command: str) -> list[str]:
         "",
         f"Written by `{command}` on {dt.date.today().isoformat()} in {seconds / 60:.1f} min "
         f"(jtfdi {jtfdi.__version__}, git {commit}, Python {platform.python_version()}, "
-        f"numpy {np.__version__}). Method: the docstring of `benchmarks/design_table.py`, in short:",
+        f"numpy {np.__version__}). Method: the docstring of `studies/design_table.py`, in short:",
         "",
         "- noise bound **c_n = 0.1 max_i J_i** [N m] for every robot (J = N^2 Jr, the joint-side rotor "
         "inertia), alpha = 0.1 rad/s, no encoder quantisation;",
@@ -443,7 +443,7 @@ def main(argv: list[str] | None = None) -> int:
             results.append(res)
         cs = [c.result() for c in comparisons]
     seconds = time.perf_counter() - start
-    command = "python benchmarks/design_table.py" + (" --quick" if args.quick else "")
+    command = "python studies/design_table.py" + (" --quick" if args.quick else "")
     md = [
         *header(seconds, command),
         "## Summary",

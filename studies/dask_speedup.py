@@ -1,6 +1,6 @@
 """The campaign on Dask: wall time on one worker process against two, on this machine.
 
-    python benchmarks/dask_speedup.py [--preset small] [--repeats 2]
+    python studies/dask_speedup.py [--preset small] [--repeats 2]
 
 Runs the same campaign (`jtfdi.evaluation.campaign.preset`) into fresh CSVs with
 three executors, interleaved `repeats` times: a local `ProcessPoolExecutor` with
@@ -28,7 +28,7 @@ from concurrent.futures import Executor, ProcessPoolExecutor
 from contextlib import contextmanager
 from pathlib import Path
 
-from jtfdi.evaluation.campaign import preset, read_csv, run_campaign
+from jtfdi.evaluation import preset, read_csv, run_campaign
 
 
 @contextmanager
