@@ -2,7 +2,7 @@
 
     python studies/campaign.py                  # medium preset -> studies/campaign.csv (resumes)
     python studies/campaign.py --summary-only   # tables and plot from an existing CSV
-    python studies/campaign.py --preset small --csv /tmp/small.csv
+    python studies/campaign.py --preset small --csv small.csv
 
 Writes `campaign.csv` (one row per run x model error x method, columns in
 `jtfdi.campaign`), the plot `campaign_detection.png`, and the tables between

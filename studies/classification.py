@@ -2,7 +2,7 @@
 
     python studies/classification.py                  # benchmark preset -> classification.csv (resumes)
     python studies/classification.py --summary-only   # tables from an existing CSV
-    python studies/classification.py --preset small --csv /tmp/small.csv
+    python studies/classification.py --preset small --csv small.csv
 
 On the Panda, the UR5 and a random 6-joint chain (`jtfdi.random_chain(6, seed=3)`),
 every joint, two noise levels: an actuator step, a push on the link the joint

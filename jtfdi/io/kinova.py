@@ -5,8 +5,8 @@ dynamic-identification, MIT; `tests/data/kinova/` holds an excerpt). One row per
 columns `Time`, then `<Group>1..<Group>7` for the groups `Position`, `Velocity`,
 `Torque`, `TorqueSm`, `TorqueCur`, `Temp`, `Cur`, `PositionCmptd`, `VelocityCmptd`,
 `AccCmptd`, `TorqueCmptd`. No column says what it is; the mapping below was decided
-from the data (the analysis and its scripts: `/work/notes/kinova.md`, sections cited
-as "notes §k"):
+from the data (an analysis kept outside the repository, whose sections are cited as
+"notes §k"; each finding is stated here with its numbers):
 
 - `t = Time * dt`, `dt` = 1e-3 s by default. `Time` is a sample counter (0..N-1, step
   exactly 1, no gaps; notes §1). A least-squares fit of `diff(Position)` against

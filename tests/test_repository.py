@@ -1,0 +1,333 @@
+"""Hygiene of the repository as a whole, checked on the source.
+
+- No machine path (a home, a scratch or a shared folder of one machine, a Windows drive)
+  in a tracked file: data come from `--data` or `JTFDI_DATA`, never from a path that
+  exists on one machine only.
+- The package's module-level imports form no cycle.
+- No function is longer than 120 lines, outside the compiled kernel.
+- `examples/` and `studies/` use the public face only: `jtfdi.X` or `jtfdi.<wing>.X`.
+"""
+
+from __future__ import annotations
+
+import ast
+import importlib
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+
+import jtfdi
+
+ROOT = Path(__file__).resolve().parent.parent
+PACKAGE = ROOT / "jtfdi"
+WINGS = ("model", "io", "simulation", "detection", "views", "evaluation", "live")
+
+# The character classes keep this file from matching its own patterns.
+MACHINE_PATH = re.compile(r"(?<![\w.~-])/(?:wor[k]|hom[e]|roo[t]|tm[p])/|\b[A-Z]:\\[A-Za-z]")
+BINARY = {".png", ".gz", ".npz", ".stl", ".dae", ".obj", ".jpg", ".pdf"}
+#: Files that may still name a machine path, each with the reason.
+PATHS_ALLOWED = {
+    # issue 19a rewrites the real-data studies (data from --data / JTFDI_DATA) and
+    # regenerates their page; until then they default to the shared folder.
+    "benchmarks/REAL_DATA.md",
+    "benchmarks/real_data.py",
+    "benchmarks/real_data_franka.py",
+    "benchmarks/real_data_kinova.py",
+}
+
+
+def tracked_files() -> list[str]:
+    """The files git tracks (CI runs in a clone), else every file under the root but caches."""
+    try:
+        out = subprocess.run(
+            ["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True, timeout=60
+        ).stdout.split("\n")
+        files = [f for f in out if f]
+    except (OSError, subprocess.CalledProcessError):
+        skip = {".git", ".venv-ci", "__pycache__", ".mypy_cache", ".ruff_cache", ".pytest_cache"}
+        files = [
+            str(p.relative_to(ROOT))
+            for p in ROOT.rglob("*")
+            if p.is_file() and not skip & set(p.parts) and not p.name.endswith(".egg-info")
+        ]
+    assert len(files) > 100, files
+    return files
+
+
+def test_no_machine_path_in_tracked_files() -> None:
+    found = []
+    for name in tracked_files():
+        path = ROOT / name
+        if path.suffix in BINARY or name in PATHS_ALLOWED or not path.is_file():
+            continue
+        try:
+            text = path.read_text()
+        except UnicodeDecodeError:
+            continue
+        for number, line in enumerate(text.splitlines(), 1):
+            if MACHINE_PATH.search(line):
+                found.append(f"{name}:{number}: {line.strip()[:100]}")
+    assert not found, "machine paths in the tree:\n" + "\n".join(found)
+    stale = sorted(
+        p for p in PATHS_ALLOWED if (ROOT / p).is_file() and not MACHINE_PATH.search((ROOT / p).read_text())
+    )
+    assert not stale, f"remove from PATHS_ALLOWED, they are clean now: {stale}"
+
+
+@pytest.mark.parametrize(
+    "line, hit",
+    [
+        ("data = Path('/" + "work/shared/data')", True),
+        ("see /" + "home/me/notes.md", True),
+        ("python x.py --csv /" + "tmp/small.csv", True),
+        ("open('/" + "root/.config')", True),
+        ("C:" + "\\Users\\me", True),
+        ("tmp_path / 'work' / 'x'", False),
+        ("docs/work/notes.md and jtfdi/tmp/x", False),
+        ("https://example.org/home/page", False),
+    ],
+)
+def test_the_machine_path_pattern(line: str, hit: bool) -> None:
+    assert bool(MACHINE_PATH.search(line)) is hit
+
+
+# ---------------------------------------------------------------- import cycles
+
+
+def module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT).with_suffix("")
+    parts = rel.parts[:-1] if rel.name == "__init__" else rel.parts
+    return ".".join(parts)
+
+
+def is_package(name: str) -> bool:
+    return (ROOT / Path(*name.split(".")) / "__init__.py").is_file()
+
+
+def is_module(name: str) -> bool:
+    return is_package(name) or (ROOT / Path(*name.split("."))).with_suffix(".py").is_file()
+
+
+def top_level_imports(tree: ast.Module) -> list[ast.Import | ast.ImportFrom]:
+    """Imports that run when the module is imported: its body, and inside top-level
+    `try`/`if` blocks except `if TYPE_CHECKING:`."""
+    out: list[ast.Import | ast.ImportFrom] = []
+    stack: list[ast.stmt] = list(tree.body)
+    while stack:
+        node = stack.pop()
+        if isinstance(node, ast.Import | ast.ImportFrom):
+            out.append(node)
+        elif isinstance(node, ast.If):
+            if "TYPE_CHECKING" in ast.unparse(node.test):
+                stack.extend(node.orelse)
+            else:
+                stack.extend(node.body + node.orelse)
+        elif isinstance(node, ast.Try):
+            stack.extend(node.body + node.orelse + node.finalbody)
+            for handler in node.handlers:
+                stack.extend(handler.body)
+    return out
+
+
+def import_graph() -> dict[str, set[str]]:
+    """jtfdi module -> the jtfdi modules its module-level imports load."""
+    graph: dict[str, set[str]] = {}
+    for path in sorted(PACKAGE.rglob("*.py")):
+        name = module_name(path)
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        edges: set[str] = set()
+        for node in top_level_imports(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                edges |= {a.name for a in node.names if a.name.split(".")[0] == "jtfdi"}
+                continue
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                target = ".".join(base + (node.module.split(".") if node.module else []))
+            elif node.module and node.module.split(".")[0] == "jtfdi":
+                target = node.module
+            else:
+                continue
+            if node.module:
+                edges.add(target)
+            for a in node.names:  # `from . import kinova`: the submodule itself
+                if is_module(f"{target}.{a.name}"):
+                    edges.add(f"{target}.{a.name}")
+                elif not node.module:
+                    edges.add(target)
+        graph[name] = {e for e in edges if is_module(e) and e != name}
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One cycle of the graph as a path of names, or None (depth-first search)."""
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        stack.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return [*stack[stack.index(nxt) :], nxt]
+            if nxt not in state and (cycle := visit(nxt)):
+                return cycle
+        stack.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (cycle := visit(node)):
+            return cycle
+    return None
+
+
+def test_module_level_imports_form_no_cycle() -> None:
+    graph = import_graph()
+    assert len(graph) > 40 and graph["jtfdi"], "the import graph sees no package"
+    assert "jtfdi.io.kinova" in graph["jtfdi.io"]  # `from . import kinova` is an edge
+    cycle = find_cycle(graph)
+    assert cycle is None, "module-level import cycle: " + " -> ".join(cycle or [])
+
+
+def test_find_cycle_finds_one() -> None:
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b", "c"}, "b": {"c"}, "c": set()}) is None
+
+
+# ---------------------------------------------------------------- long functions
+
+MAX_LINES = 120
+#: The compiled kernel keeps its loops whole (numba), so it is not checked.
+UNCHECKED = {"jtfdi/detection/_kernel.py"}
+#: Functions over the limit today, in files other engineers change this round; the
+#: lead shrinks this list as those branches merge (a stale entry fails the test).
+LONG_ALLOWED = {
+    # detection/ (issues 19a, 21, 22, 23 change these files this round)
+    "jtfdi/detection/calibration.py::calibrate",
+    "jtfdi/detection/design.py::design",
+    "jtfdi/detection/diagnose.py::classify",
+    "jtfdi/detection/diagnose.py::diagnose",
+    "jtfdi/detection/friction.py::identify",
+    "jtfdi/detection/observer.py::Detector.__init__",
+    "jtfdi/detection/observer.py::Detector.update",
+    # io/ readers and the CLI (issues 19b, 21)
+    "jtfdi/cli.py::build_parser",
+    "jtfdi/io/franka.py::read_franka",
+    "jtfdi/io/kinova.py::read_kinova",
+    "jtfdi/io/rosbag.py::_assemble",
+    # files nobody else owns, still to split (issue 20)
+    "jtfdi/evaluation/campaign.py::evaluate_run",
+    "jtfdi/model/robot.py::from_urdf",
+    "jtfdi/model/rotors.py::resolve",
+    "jtfdi/model/synthetic.py::random_chain_urdf",
+    "jtfdi/simulation/simulate.py::simulate",
+    "jtfdi/views/plots.py::plot_diagnosis",
+}
+
+
+def long_functions() -> dict[str, int]:
+    out = {}
+    for path in sorted(PACKAGE.rglob("*.py")):
+        rel = str(path.relative_to(ROOT))
+        if rel in UNCHECKED:
+            continue
+        tree = ast.parse(path.read_text())
+
+        def walk(node: ast.AST, prefix: str, rel: str = rel) -> None:
+            for child in ast.iter_child_nodes(node):
+                if isinstance(child, ast.FunctionDef | ast.AsyncFunctionDef | ast.ClassDef):
+                    qual = f"{prefix}{child.name}"
+                    if not isinstance(child, ast.ClassDef):
+                        length = (child.end_lineno or child.lineno) - child.lineno + 1
+                        if length > MAX_LINES:
+                            out[f"{rel}::{qual}"] = length
+                    walk(child, qual + ".")
+
+        walk(tree, "")
+    return out
+
+
+def test_no_function_over_120_lines() -> None:
+    found = long_functions()
+    new = {k: v for k, v in found.items() if k not in LONG_ALLOWED}
+    assert not new, "functions over 120 lines (split them):\n" + "\n".join(
+        f"{k}: {v}" for k, v in new.items()
+    )
+    stale = sorted(LONG_ALLOWED - set(found))
+    assert not stale, f"remove from LONG_ALLOWED, now within {MAX_LINES} lines: {stale}"
+
+
+# ---------------------------------------------------------------- examples and studies
+
+
+def public_reach_violations(path: Path) -> list[str]:
+    """Imports and attribute chains of `jtfdi` in a script that go past `jtfdi.X` or
+    `jtfdi.<wing>.X`, or name something private."""
+    bad: list[str] = []
+    tree = ast.parse(path.read_text())
+    inner = {id(n.value) for n in ast.walk(tree) if isinstance(n, ast.Attribute)}
+    for node in ast.walk(tree):
+        if id(node) in inner:
+            continue  # a chain is judged whole, at its outermost attribute
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "jtfdi":
+            parts = node.module.split(".")
+            names = [a.name for a in node.names]
+            if len(parts) > 2 or (len(parts) == 2 and parts[1] not in WINGS):
+                bad.append(f"line {node.lineno}: from {node.module} import {', '.join(names)}")
+            elif any(n.startswith("_") for n in names):
+                bad.append(f"line {node.lineno}: private name from {node.module}")
+            else:
+                module = importlib.import_module(node.module)
+                hidden = [n for n in names if n not in getattr(module, "__all__", ()) and n != "*"]
+                if hidden:
+                    bad.append(f"line {node.lineno}: {node.module} does not export {', '.join(hidden)}")
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                parts = a.name.split(".")
+                if parts[0] == "jtfdi" and (len(parts) > 2 or (len(parts) == 2 and parts[1] not in WINGS)):
+                    bad.append(f"line {node.lineno}: import {a.name}")
+        elif isinstance(node, ast.Attribute):
+            chain = []
+            cur: ast.AST = node
+            while isinstance(cur, ast.Attribute):
+                chain.append(cur.attr)
+                cur = cur.value
+            if not (isinstance(cur, ast.Name) and cur.id == "jtfdi"):
+                continue
+            chain.reverse()
+            if chain[0] in WINGS and len(chain) > 1:
+                wing = importlib.import_module(f"jtfdi.{chain[0]}")
+                if chain[1] not in getattr(wing, "__all__", ()):
+                    bad.append(
+                        f"line {node.lineno}: jtfdi.{'.'.join(chain[:2])} is not in its wing's __all__"
+                    )
+            elif chain[0] not in WINGS and chain[0] not in jtfdi.__all__ and chain[0] != "__version__":
+                bad.append(f"line {node.lineno}: jtfdi.{chain[0]} is not in jtfdi.__all__")
+    return bad
+
+
+SCRIPTS = sorted([*(ROOT / "examples").glob("*.py"), *(ROOT / "studies").glob("*.py")])
+
+
+def test_there_are_examples_and_studies() -> None:
+    folders = {p.parent.name for p in SCRIPTS}
+    assert folders == {"examples", "studies"} and len(SCRIPTS) >= 8
+
+
+@pytest.mark.parametrize("path", SCRIPTS, ids=[f"{p.parent.name}/{p.name}" for p in SCRIPTS])
+def test_scripts_use_the_public_face_only(path: Path) -> None:
+    bad = public_reach_violations(path)
+    assert not bad, f"{path.relative_to(ROOT)} reaches past the public face:\n" + "\n".join(bad)
+
+
+def test_the_public_reach_check_catches_private_imports(tmp_path: Path) -> None:
+    script = tmp_path / "s.py"
+    script.write_text(
+        "import jtfdi\nfrom jtfdi.detection.link import LinkObserver\nfrom jtfdi.evaluation import _x\n"
+        "jtfdi.detection.link.calibrate_link\njtfdi.load\njtfdi.evaluation.run_campaign\n"
+    )
+    bad = public_reach_violations(script)
+    assert len(bad) == 3, bad
