@@ -36,6 +36,7 @@ from __future__ import annotations
 import importlib.metadata
 import math
 from collections.abc import Callable, Iterable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -141,19 +142,10 @@ def simulate(
     """
     if not isinstance(robot, Robot):
         raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
-    K = sample_count(duration, dt)
-    dt = float(dt)
-    substeps = integer(substeps, "substeps", 1)
-    seed = integer(seed, "seed", 0)
+    K, dt = sample_count(duration, dt), float(dt)
+    substeps, seed = integer(substeps, "substeps", 1), integer(seed, "seed", 0)
     rotor_model = check_rotor_model(rotor_model)
-    if isinstance(max_speed, bool) or not (isinstance(max_speed, (int, float)) and max_speed > 0):
-        raise InputError(f"`max_speed` must be a number > 0, got {max_speed!r}")
-    if noise is None:
-        noise = Noise()
-    elif not isinstance(noise, Noise):
-        raise InputError(f"`noise` must be a jtfdi.Noise, got {type(noise).__name__}")
-    if controller is not None and not callable(controller):
-        raise InputError(f"`controller` must be callable (t, q, v) -> tau_m, got {controller!r}")
+    noise = _check_options(max_speed, noise, controller)
     n = robot.n
     q = robot.neutral() if q0 is None else check_vector(q0, n, "q0").copy()
     v = np.zeros(n) if v0 is None else check_vector(v0, n, "v0").copy()
@@ -169,53 +161,232 @@ def simulate(
     n_tau_J, n_tau_m = noise.sample(n, K, noise_seed)
     default = controller is None
     if controller is None:
-        reference = SineReference.random(robot, q0=q, alpha=alpha, rng=np.random.default_rng(reference_seed))
-        controller = ComputedTorque(plant, reference)
+        rng = np.random.default_rng(reference_seed)
+        controller = ComputedTorque(plant, SineReference.random(robot, q0=q, alpha=alpha, rng=rng))
 
-    Q = np.empty((K, n))
-    V = np.empty((K, n))
-    TAU_M = np.empty((K, n))
-    TAU = np.empty((K, n))
-    A = np.empty((K, n))
-    disturbance = f + n_tau_m
-    h = dt / substeps
-    h2 = 0.5 * h
-    h6 = h / 6.0
-    if forces is None:
-        fd = plant.aba
-    elif plant.friction is None:
-        fd = forces.aba
-    else:  # contacts and friction: the wrenches' ABA driven by tau - f_fric(v), as Plant.aba
-        fric = plant.friction
-
-        def fd(q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-            return forces.aba(q, v, tau - fric.torque(v))
-
-    speed2 = float(max_speed) ** 2
     table = _reference_table(controller, t) if default else None
-    every = max(1, K // 100)
-    for k in range(K):
-        if progress is not None and k % every == 0:
-            progress(k / K)
-        Q[k] = q
-        V[k] = v
-        tk = float(t[k])
-        if table is not None:
+    fd = _forward_dynamics(plant, forces)
+    run = _Run(plant, controller, table, fd, forces, dt, substeps, float(max_speed))
+    Q, V, TAU_M, TAU, A = run.integrate(t, q, v, f + n_tau_m, progress)
+
+    F, tau_J_true = _joint_torque(plant, t, Q, V, TAU, A)
+    metadata = _metadata(
+        robot,
+        duration=duration,
+        rotor_model=rotor_model,
+        gravity=gravity,
+        seed=seed,
+        substeps=substeps,
+        controller=_describe(controller, default),
+        alpha=float(alpha) if default else None,
+        noise=noise,
+        resolution=resolution,
+        faults=faults,
+        contacts=contacts,
+        friction=friction,
+    )
+    return Log(
+        t=t,
+        q=Q.copy() if resolution is None else np.round(Q / resolution) * resolution,
+        tau_m=TAU_M,
+        tau_J=tau_J_true + f_sensor + n_tau_J,
+        robot=robot.name,
+        joint_names=robot.joint_names,
+        dt=dt,
+        q_true=Q,
+        v_true=V,
+        tau_J_true=tau_J_true,
+        f=f,
+        f_sensor=f_sensor,
+        tau_m_noise=n_tau_m,
+        tau_ext_true=None if forces is None else forces.joint_torques(Q),
+        fault_labels=tuple(fault.describe(robot) for fault in faults),
+        metadata=metadata,
+        extra={} if F is None else {"friction_true": F},
+    )
+
+
+def _metadata(
+    robot: Robot,
+    *,
+    duration: float,
+    rotor_model: str,
+    gravity: bool,
+    seed: int,
+    substeps: int,
+    controller: str,
+    alpha: float | None,
+    noise: Noise,
+    resolution: np.ndarray | None,
+    faults: Iterable[Fault],
+    contacts: Iterable[ExternalForce],
+    friction: FrictionLaw | None,
+) -> dict[str, Any]:
+    """The log's metadata: how the run was made, and what a detector may assume of it."""
+    metadata: dict[str, Any] = {
+        "source": "jtfdi.simulate",
+        "jtfdi_version": _version(),
+        "duration": float(duration),
+        "rotor_model": rotor_model,
+        "gravity": bool(gravity),
+        "seed": seed,
+        "substeps": substeps,
+        "integrator": "RK4, zero-order hold of the torque over each sample",
+        "torque_timing": "after",
+        "controller": controller,
+        "alpha": alpha,
+        "noise": noise.to_dict(),
+        # What a detector may assume (jtfdi.diagnose reads them): the bounds of the bounded noise
+        # (sensor and motor, both rotor-side torques), and the encoder resolution.
+        "noise_bound": float(noise.torque_bound + noise.motor_bound),
+        "q_resolution": None if resolution is None else resolution.tolist(),
+        "faults": [fault.to_dict(robot) for fault in faults],
+        "gear_ratio": robot.gear_ratio.tolist(),
+        "rotor_inertia": robot.rotor_inertia.tolist(),
+    }
+    if contacts:
+        metadata["contacts"] = [contact.to_dict() for contact in contacts]
+    if friction is not None:
+        metadata["friction"] = friction.to_dict()
+    return metadata
+
+
+def _joint_torque(
+    plant: Plant, t: np.ndarray, Q: np.ndarray, V: np.ndarray, TAU: np.ndarray, A: np.ndarray
+) -> tuple[np.ndarray | None, np.ndarray]:
+    """The drives' friction (None without a model) and the joint torque of corrected eq. (6) [N m].
+
+    Raises:
+        SimulationError: the joint torque is not finite (singular dynamics).
+    """
+    F = None if plant.friction is None else plant.friction_torque(V)
+    tau_J_true = TAU - plant.rotor_torques(Q, V, A) if F is None else TAU - F - plant.rotor_torques(Q, V, A)
+    if not np.all(np.isfinite(tau_J_true)):
+        k = int(np.flatnonzero(~np.all(np.isfinite(tau_J_true), axis=1))[0])
+        raise SimulationError(
+            f"joint torque not finite at t = {t[k]:.6g} s (sample {k}): the dynamics are singular"
+        )
+    return F, tau_J_true
+
+
+ForwardDynamics = Callable[[np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+def _forward_dynamics(plant: Plant, forces: ContactForces | None) -> ForwardDynamics:
+    """`(q, v, tau) -> qdd` of the plant, with the held contact wrenches if any."""
+    if forces is None:
+        return plant.aba
+    if plant.friction is None:
+        return forces.aba
+    fric = plant.friction  # contacts and friction: the wrenches' ABA driven by tau - f_fric(v), as Plant.aba
+
+    def fd(q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        return forces.aba(q, v, tau - fric.torque(v))
+
+    return fd
+
+
+@dataclass
+class _Run:
+    """One run's integration: the controller, RK4 with the torque held over each sample.
+
+    Attributes:
+        plant: the plant (its `rnea` serves the tabulated default controller).
+        controller: `(t, q, v) -> tau_m`.
+        table: the default reference `(q_ref, v_ref, a_ref)` tabulated at the sample
+            times, or None for any other controller.
+        fd: forward dynamics `(q, v, tau) -> qdd`.
+        forces: the contact wrenches, held at each sample, or None.
+        dt: sample period [s].
+        substeps: RK4 steps per sample.
+        max_speed: `||v||` above which the run has diverged [rad/s].
+    """
+
+    plant: Plant
+    controller: Controller
+    table: tuple[np.ndarray, ...] | None
+    fd: ForwardDynamics
+    forces: ContactForces | None
+    dt: float
+    substeps: int
+    max_speed: float
+
+    def integrate(
+        self,
+        t: np.ndarray,
+        q: np.ndarray,
+        v: np.ndarray,
+        disturbance: np.ndarray,
+        progress: Callable[[float], None] | None,
+    ) -> tuple[np.ndarray, ...]:
+        """States, commands, applied torques and accelerations at each sample time.
+
+        Args:
+            t: (K,) sample times [s].
+            q: (n,) initial joint angles [rad].
+            v: (n,) initial joint velocities [rad/s].
+            disturbance: (K, n) torque added to the command: actuator faults and motor
+                noise [N m].
+            progress: called with the fraction done, or None.
+
+        Returns:
+            `(Q, V, TAU_M, TAU, A)`, each (K, n).
+
+        Raises:
+            InputError: a controller output of the wrong shape or not finite.
+            SimulationError: `||v||` beyond `max_speed` or not finite.
+        """
+        K, n = disturbance.shape
+        Q, V, TAU_M, TAU, A = (np.empty((K, n)) for _ in range(5))
+        speed2 = self.max_speed**2
+        every = max(1, K // 100)
+        for k in range(K):
+            if progress is not None and k % every == 0:
+                progress(k / K)
+            Q[k] = q
+            V[k] = v
+            tau_m = self._command(k, float(t[k]), q, v)
+            TAU_M[k] = tau_m
+            tau = tau_m + disturbance[k]
+            TAU[k] = tau
+            if self.forces is not None:
+                self.forces.hold(k)
+            a1 = self.fd(q, v, tau)
+            A[k] = a1
+            if k == K - 1:
+                break
+            q, v = self._step(q, v, tau, a1)
+            vv = v @ v
+            if not vv <= speed2:
+                raise SimulationError(
+                    f"simulation diverged at t = {t[k + 1]:.6g} s (sample {k + 1} of {K}): "
+                    f"||v|| = {math.sqrt(vv) if math.isfinite(vv) else vv} rad/s exceeds max_speed = "
+                    f"{self.max_speed} rad/s; the integration is unstable or the controller drives the arm "
+                    f"away: reduce `dt`, raise `substeps`, or lower the controller gains"
+                )
+        if progress is not None:
+            progress(1.0)
+        return Q, V, TAU_M, TAU, A
+
+    def _command(self, k: int, tk: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The motor torque of sample `k` (the default controller from its table)."""
+        if self.table is not None:
+            controller = self.controller
             assert isinstance(controller, ComputedTorque)
+            table = self.table
             a_cmd = table[2][k] + controller.kd * (table[1][k] - v) + controller.kp * (table[0][k] - q)
-            tau_m = plant.rnea(q, v, a_cmd)
-        else:
-            tau_m = _checked_output(controller(tk, q.copy(), v.copy()), n, tk)
-        TAU_M[k] = tau_m
-        tau = tau_m + disturbance[k]
-        TAU[k] = tau
-        if forces is not None:
-            forces.hold(k)
-        a1 = fd(q, v, tau)
-        A[k] = a1
-        if k == K - 1:
-            break
-        for s in range(substeps):
+            return self.plant.rnea(q, v, a_cmd)
+        return _checked_output(self.controller(tk, q.copy(), v.copy()), q.size, tk)
+
+    def _step(
+        self, q: np.ndarray, v: np.ndarray, tau: np.ndarray, a1: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """`substeps` RK4 steps over one sample with `tau` held; `a1` is `fd(q, v, tau)`."""
+        fd = self.fd
+        h = self.dt / self.substeps
+        h2 = 0.5 * h
+        h6 = h / 6.0
+        for s in range(self.substeps):
             if s:
                 a1 = fd(q, v, tau)
             q2 = q + h2 * v
@@ -229,75 +400,20 @@ def simulate(
             a4 = fd(q4, v4, tau)
             q = q + h6 * (v + 2.0 * (v2 + v3) + v4)
             v = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
-        vv = v @ v
-        if not vv <= speed2:
-            raise SimulationError(
-                f"simulation diverged at t = {t[k + 1]:.6g} s (sample {k + 1} of {K}): "
-                f"||v|| = {math.sqrt(vv) if math.isfinite(vv) else vv} rad/s exceeds max_speed = "
-                f"{max_speed} rad/s; the integration is unstable or the controller drives the arm "
-                f"away: reduce `dt`, raise `substeps`, or lower the controller gains"
-            )
+        return q, v
 
-    if progress is not None:
-        progress(1.0)
-    if friction is None:
-        tau_J_true = TAU - plant.rotor_torques(Q, V, A)
-    else:
-        F = plant.friction_torque(V)
-        tau_J_true = TAU - F - plant.rotor_torques(Q, V, A)
-    if not np.all(np.isfinite(tau_J_true)):
-        k = int(np.flatnonzero(~np.all(np.isfinite(tau_J_true), axis=1))[0])
-        raise SimulationError(
-            f"joint torque not finite at t = {t[k]:.6g} s (sample {k}): the dynamics are singular"
-        )
-    q_meas = Q.copy() if resolution is None else np.round(Q / resolution) * resolution
-    tau_ext_true = None if forces is None else forces.joint_torques(Q)
-    metadata: dict[str, Any] = {
-        "source": "jtfdi.simulate",
-        "jtfdi_version": _version(),
-        "duration": float(duration),
-        "rotor_model": rotor_model,
-        "gravity": bool(gravity),
-        "seed": seed,
-        "substeps": substeps,
-        "integrator": "RK4, zero-order hold of the torque over each sample",
-        "torque_timing": "after",
-        "controller": _describe(controller, default),
-        "alpha": float(alpha) if default else None,
-        "noise": noise.to_dict(),
-        # What a detector may assume (jtfdi.diagnose reads them): the bounds of the bounded noise
-        # (sensor and motor, both rotor-side torques), and the encoder resolution.
-        "noise_bound": float(noise.torque_bound + noise.motor_bound),
-        "q_resolution": None if resolution is None else resolution.tolist(),
-        "faults": [fault.to_dict(robot) for fault in faults],
-        "gear_ratio": robot.gear_ratio.tolist(),
-        "rotor_inertia": robot.rotor_inertia.tolist(),
-    }
-    if contacts:
-        metadata["contacts"] = [contact.to_dict() for contact in contacts]
-    extra: dict[str, np.ndarray] = {}
-    if friction is not None:
-        metadata["friction"] = friction.to_dict()
-        extra["friction_true"] = F
-    return Log(
-        t=t,
-        q=q_meas,
-        tau_m=TAU_M,
-        tau_J=tau_J_true + f_sensor + n_tau_J,
-        robot=robot.name,
-        joint_names=robot.joint_names,
-        dt=dt,
-        q_true=Q,
-        v_true=V,
-        tau_J_true=tau_J_true,
-        f=f,
-        f_sensor=f_sensor,
-        tau_m_noise=n_tau_m,
-        tau_ext_true=tau_ext_true,
-        fault_labels=tuple(fault.describe(robot) for fault in faults),
-        metadata=metadata,
-        extra=extra,
-    )
+
+def _check_options(max_speed: object, noise: Noise | None, controller: object) -> Noise:
+    """Check `max_speed`, `noise` and `controller`; the noise model (default: none)."""
+    if isinstance(max_speed, bool) or not (isinstance(max_speed, (int, float)) and max_speed > 0):
+        raise InputError(f"`max_speed` must be a number > 0, got {max_speed!r}")
+    if noise is None:
+        noise = Noise()
+    elif not isinstance(noise, Noise):
+        raise InputError(f"`noise` must be a jtfdi.Noise, got {type(noise).__name__}")
+    if controller is not None and not callable(controller):
+        raise InputError(f"`controller` must be callable (t, q, v) -> tau_m, got {controller!r}")
+    return noise
 
 
 def _reference_table(controller: Controller, t: np.ndarray) -> tuple[np.ndarray, ...] | None:
