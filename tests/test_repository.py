@@ -223,7 +223,6 @@ LONG_ALLOWED = {
     "jtfdi/model/robot.py::from_urdf",
     "jtfdi/model/rotors.py::resolve",
     "jtfdi/model/synthetic.py::random_chain_urdf",
-    "jtfdi/views/plots.py::plot_diagnosis",
 }
 
 

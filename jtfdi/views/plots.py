@@ -21,6 +21,8 @@ One legend for the figure, above the axes, so no band is hidden behind it.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -166,7 +168,7 @@ def plot_diagnosis(
     plt = _pyplot()
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
-    from matplotlib.ticker import FuncFormatter, MaxNLocator
+    from matplotlib.ticker import MaxNLocator
 
     d = diagnosis
     n = len(d.joint_names)
@@ -200,61 +202,8 @@ def plot_diagnosis(
     if d.link is not None:
         _link_column(d, axes[:, -1], fault_time)
     for i in range(n if rotor else 0):
-        ax, ax_r = axes[i, 0], axes[i, 1]
-        for a in (ax, ax_r):
-            if masked[:, i].any():
-                a.fill_between(
-                    t,
-                    0,
-                    1,
-                    where=masked[:, i],
-                    step="post",
-                    transform=a.get_xaxis_transform(),
-                    **MASKED_BACKGROUND,
-                )
-        bands = [d.threshold[:, i]]
-        if calibrated:
-            assert d.guaranteed is not None
-            bands.append(d.guaranteed[:, i])
-        tb, active, grey, *lines = _broken(t, cuts, *_split(residual[:, i], masked[:, i]), *bands)
-        ax.plot(tb, active, **RESIDUAL)
-        if masked[:, i].any():
-            ax.plot(tb, grey, **MASKED_RESIDUAL)
-        styles = (CALIBRATED, GUARANTEED_BESIDE) if calibrated else (THRESHOLD,)
-        for band, style in zip(lines, styles, strict=True):
-            for sign in (1, -1):
-                ax.plot(tb, sign * band, **style)
-        top = _axis_top(residual[:, i], bands)
-        ax.set_ylim(-top, top)
-        scale, prefix = unit_prefix(top)
-        ax.yaxis.set_major_locator(MaxNLocator(nbins=5, symmetric=True, min_n_ticks=3))
-        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos, s=scale: f"{v * s:.4g}"))
-        ax.set_ylabel(f"{joint_symbol(sym, i, d.joint_names[i])}\n[{prefix}{unit}]", fontsize=9)
-        ax.grid(alpha=0.3)
-        for e in events_by_joint.get(i, ()):
-            j = min(int(np.searchsorted(t, e.t)), t.size - 1)
-            ax.plot([t[j]], [residual[j, i]], **EVENT)
-            ax.annotate(
-                f"{e.t:.3f} s",
-                (t[j], residual[j, i]),
-                xytext=(5, 5 if residual[j, i] >= 0 else -11),
-                textcoords="offset points",
-                fontsize=7,
-                bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8},
-            )
-        ax_r.fill_between(t, 0, h[:, i].astype(float), step="post", **ABOVE)
-        ax_r.step(t, r[:, i].astype(float), where="post", **SIGNATURE)
-        ax_r.set_ylim(-0.15, 1.15)
-        ax_r.set_yticks([0, 1])
-        ax_r.set_ylabel(joint_symbol("r", i), fontsize=9)
-        ax_r.grid(alpha=0.3)
-        for a in (ax, ax_r):
-            if fault_time is not None:
-                a.axvline(fault_time, **FAULT_ONSET)
-            for ep in d.episodes:
-                a.axvline(ep.t_start, **EPISODE)
-            for rs in d.restarts:
-                a.axvline(rs.t, **RESTART)
+        row = _Row(t, cuts, residual[:, i], masked[:, i], h[:, i], r[:, i], unit, sym, calibrated)
+        _rotor_row(axes[i, 0], axes[i, 1], d, i, row, events_by_joint.get(i, ()), fault_time)
     columns = ([(0, 8), (1, 3)] if rotor else []) + ([(len(ratios) - 1, 8)] if d.link is not None else [])
     for col, bins in columns:
         axes[-1, col].set_xlim(*span)
@@ -297,6 +246,83 @@ def plot_diagnosis(
     if path is not None:
         fig.savefig(Path(path), dpi=110)
     return fig
+
+
+@dataclass(frozen=True)
+class _Row:
+    """What one joint's rotor-side row draws: its samples and how to label them."""
+
+    t: np.ndarray
+    cuts: np.ndarray
+    residual: np.ndarray
+    masked: np.ndarray
+    h: np.ndarray
+    r: np.ndarray
+    unit: str
+    sym: str
+    calibrated: bool
+
+
+def _rotor_row(
+    ax: Any, ax_r: Any, d: Diagnosis, i: int, row: _Row, events: Sequence[Any], fault_time: float | None
+) -> None:
+    """Joint i's residual with its threshold band (`ax`) and its h_i and r_i (`ax_r`)."""
+    from matplotlib.ticker import FuncFormatter, MaxNLocator
+
+    for a in (ax, ax_r):
+        if row.masked.any():
+            a.fill_between(
+                row.t,
+                0,
+                1,
+                where=row.masked,
+                step="post",
+                transform=a.get_xaxis_transform(),
+                **MASKED_BACKGROUND,
+            )
+    bands = [d.threshold[:, i]]
+    if row.calibrated:
+        assert d.guaranteed is not None
+        bands.append(d.guaranteed[:, i])
+    tb, active, grey, *lines = _broken(row.t, row.cuts, *_split(row.residual, row.masked), *bands)
+    ax.plot(tb, active, **RESIDUAL)
+    if row.masked.any():
+        ax.plot(tb, grey, **MASKED_RESIDUAL)
+    styles = (CALIBRATED, GUARANTEED_BESIDE) if row.calibrated else (THRESHOLD,)
+    for band, style in zip(lines, styles, strict=True):
+        for sign in (1, -1):
+            ax.plot(tb, sign * band, **style)
+    top = _axis_top(row.residual, bands)
+    ax.set_ylim(-top, top)
+    scale, prefix = unit_prefix(top)
+    ax.yaxis.set_major_locator(MaxNLocator(nbins=5, symmetric=True, min_n_ticks=3))
+    ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _pos, s=scale: f"{v * s:.4g}"))
+    ax.set_ylabel(f"{joint_symbol(row.sym, i, d.joint_names[i])}\n[{prefix}{row.unit}]", fontsize=9)
+    ax.grid(alpha=0.3)
+    for e in events:
+        j = min(int(np.searchsorted(row.t, e.t)), row.t.size - 1)
+        ax.plot([row.t[j]], [row.residual[j]], **EVENT)
+        ax.annotate(
+            f"{e.t:.3f} s",
+            (row.t[j], row.residual[j]),
+            xytext=(5, 5 if row.residual[j] >= 0 else -11),
+            textcoords="offset points",
+            fontsize=7,
+            bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.8},
+        )
+    ax_r.fill_between(row.t, 0, row.h.astype(float), step="post", **ABOVE)
+    ax_r.step(row.t, row.r.astype(float), where="post", **SIGNATURE)
+    ax_r.set_ylim(-0.15, 1.15)
+    ax_r.set_yticks([0, 1])
+    ax_r.set_ylabel(joint_symbol("r", i), fontsize=9)
+    ax_r.grid(alpha=0.3)
+    for a in (ax, ax_r):
+        if fault_time is not None:
+            a.axvline(fault_time, **FAULT_ONSET)
+        for ep in d.episodes:
+            a.axvline(ep.t_start, **EPISODE)
+        for rs in d.restarts:
+            a.axvline(rs.t, **RESTART)
 
 
 def _rotor_entries(
