@@ -220,9 +220,6 @@ LONG_ALLOWED = {
     "jtfdi/io/rosbag.py::_assemble",
     # files nobody else owns, still to split (issue 20)
     "jtfdi/evaluation/campaign.py::evaluate_run",
-    "jtfdi/model/robot.py::from_urdf",
-    "jtfdi/model/rotors.py::resolve",
-    "jtfdi/model/synthetic.py::random_chain_urdf",
 }
 
 

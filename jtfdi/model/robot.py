@@ -434,6 +434,47 @@ def _pinocchio_xml(path: Path, tree: UrdfTree) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
+def _reduced_model(
+    path: Path, xml: str, names: Sequence[str], lock: Mapping[str, float]
+) -> tuple[pin.Model, pin.Model, list[int], np.ndarray]:
+    """Pinocchio's model of the URDF, and the serial chain `names` with the other joints locked.
+
+    Returns:
+        `(full, model, locked_ids, q_ref)`: the full model, the reduced one, the ids (in the
+        full model) of the locked joints, and the full configuration they are locked at.
+
+    Raises:
+        RobotModelError: Pinocchio cannot read the URDF, a joint cannot be locked at a
+            scalar, or the reduced model is not the serial chain.
+    """
+    try:
+        full = pin.buildModelFromXML(xml)
+    except (RuntimeError, ValueError) as err:
+        raise RobotModelError(f"Pinocchio cannot read {path}: {err}") from err
+    q_ref = pin.neutral(full)
+    locked_ids = []
+    for jid in range(1, full.njoints):
+        jname = full.names[jid]
+        if jname in names:
+            continue
+        locked_ids.append(jid)
+        jm = full.joints[jid]
+        value = float(lock.get(jname, 0.0))
+        if jm.nq == 1:
+            q_ref[jm.idx_q] = value
+        elif jm.nq == 2 and jm.nv == 1:
+            q_ref[jm.idx_q : jm.idx_q + 2] = (math.cos(value), math.sin(value))
+        elif jname in lock:
+            raise RobotModelError(f"joint '{jname}' has {jm.nq} coordinates; it cannot be locked at a scalar")
+    model = pin.buildReducedModel(full, locked_ids, q_ref) if locked_ids else full
+    if [model.names[i] for i in range(1, model.njoints)] != names:
+        raise RobotModelError(f"reduced model joints {list(model.names)[1:]} do not match the chain {names}")
+    for i in range(1, model.njoints):
+        if model.parents[i] != i - 1:
+            raise RobotModelError(f"joint '{model.names[i]}' is not serial in the reduced model")
+    return full, model, locked_ids, q_ref
+
+
 def from_urdf(
     path: str | Path,
     *,
@@ -505,31 +546,7 @@ def from_urdf(
     check_inertials(tree, tree.subtree(chain[0].child))
 
     xml = _pinocchio_xml(path, tree)
-    try:
-        full = pin.buildModelFromXML(xml)
-    except (RuntimeError, ValueError) as err:
-        raise RobotModelError(f"Pinocchio cannot read {path}: {err}") from err
-    q_ref = pin.neutral(full)
-    locked_ids = []
-    for jid in range(1, full.njoints):
-        jname = full.names[jid]
-        if jname in names:
-            continue
-        locked_ids.append(jid)
-        jm = full.joints[jid]
-        value = float(lock.get(jname, 0.0))
-        if jm.nq == 1:
-            q_ref[jm.idx_q] = value
-        elif jm.nq == 2 and jm.nv == 1:
-            q_ref[jm.idx_q : jm.idx_q + 2] = (math.cos(value), math.sin(value))
-        elif jname in lock:
-            raise RobotModelError(f"joint '{jname}' has {jm.nq} coordinates; it cannot be locked at a scalar")
-    model = pin.buildReducedModel(full, locked_ids, q_ref) if locked_ids else full
-    if [model.names[i] for i in range(1, model.njoints)] != names:
-        raise RobotModelError(f"reduced model joints {list(model.names)[1:]} do not match the chain {names}")
-    for i in range(1, model.njoints):
-        if model.parents[i] != i - 1:
-            raise RobotModelError(f"joint '{model.names[i]}' is not serial in the reduced model")
+    full, model, locked_ids, q_ref = _reduced_model(path, xml, names, lock)
 
     rotor = _rotors.resolve(
         tree,

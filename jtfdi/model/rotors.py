@@ -109,6 +109,74 @@ def _per_joint(spec: RotorSpec, joint_names: Sequence[str], what: str) -> dict[s
     return dict(zip(joint_names, arr.tolist(), strict=True))
 
 
+def _transmission_ratios(
+    tree: UrdfTree, joint_names: Sequence[str]
+) -> tuple[dict[str, float], dict[str, Transmission]]:
+    """Chain joints' gear ratios from simple URDF transmissions; the joints of coupled ones."""
+    differential: dict[str, Transmission] = {}
+    trans_ratio: dict[str, float] = {}
+    for tr in tree.transmissions:
+        on_chain = [j for j in tr.joints if j in joint_names]
+        if not on_chain:
+            continue
+        if tr.is_simple:
+            if tr.reductions:
+                trans_ratio[on_chain[0]] = tr.reductions[0]
+        else:
+            for j in on_chain:
+                differential[j] = tr
+    return trans_ratio, differential
+
+
+def _first_source(
+    name: str,
+    sources: Sequence[tuple[str, dict[str, float], dict[str, float]]],
+    differential: dict[str, Transmission],
+) -> tuple[tuple[str, float], tuple[str, float]]:
+    """`(source, Jr)` and `(source, N)` of joint `name`, each from the first source that has it.
+
+    Raises:
+        RotorDataError: a value missing, non-finite, a non-positive inertia, a zero gear ratio,
+            or a coupled transmission whose gear ratio would be the only source.
+    """
+    jr = next(((lab, d[name]) for lab, d, _ in sources if name in d), None)
+    nr = next(((lab, d[name]) for lab, _, d in sources if name in d), None)
+    if jr is None:
+        raise RotorDataError(
+            f"no rotor inertia for joint '{name}': pass `rotor_inertia=` (scalar, "
+            f"sequence or {{joint: value}} in kg m^2), an SRDF with <rotor_params>, "
+            f"or add the robot to robots/rotors.toml"
+        )
+    if nr is None and name in differential:
+        tr = differential[name]
+        raise RotorDataError(
+            f"joint '{name}' is driven by {tr.type.split('/')[-1] or 'a coupled transmission'} "
+            f"'{tr.name}' (joints {', '.join(tr.joints)}); jtfdi models one rotor per "
+            f"joint: give `gear_ratio` for these joints explicitly to use that model"
+        )
+    if nr is None:
+        raise RotorDataError(
+            f"no gear ratio for joint '{name}': pass `gear_ratio=` (use 1 for a direct "
+            f"drive), an SRDF with <rotor_params>, or a URDF <transmission>"
+        )
+    if name in differential:
+        warnings.warn(
+            f"joint '{name}' is driven by coupled transmission '{differential[name].name}'; "
+            f"modelled as one rotor per joint with gear ratio {nr[1]:g} from {nr[0]}",
+            ModelWarning,
+            stacklevel=4,
+        )
+    if not (math.isfinite(jr[1]) and jr[1] > 0.0):
+        raise RotorDataError(
+            f"rotor inertia of joint '{name}' must be finite and > 0 kg m^2, got {jr[1]!r} (from {jr[0]})"
+        )
+    if not (math.isfinite(nr[1]) and nr[1] != 0.0):
+        raise RotorDataError(
+            f"gear ratio of joint '{name}' must be finite and non-zero, got {nr[1]!r} (from {nr[0]})"
+        )
+    return jr, nr
+
+
 def resolve(
     tree: UrdfTree,
     joint_names: Sequence[str],
@@ -151,18 +219,7 @@ def resolve(
         srdf_n = {k: v[1] for k, v in params.items() if k in joint_names and not math.isnan(v[1])}
         sources.append((label, srdf_jr, srdf_n))
 
-    differential: dict[str, Transmission] = {}
-    trans_ratio: dict[str, float] = {}
-    for tr in tree.transmissions:
-        on_chain = [j for j in tr.joints if j in joint_names]
-        if not on_chain:
-            continue
-        if tr.is_simple:
-            if tr.reductions:
-                trans_ratio[on_chain[0]] = tr.reductions[0]
-        else:
-            for j in on_chain:
-                differential[j] = tr
+    trans_ratio, differential = _transmission_ratios(tree, joint_names)
     sources.append((f"urdf-transmission:{tree.path.name}", {}, trans_ratio))
 
     shipped_key = None
@@ -183,41 +240,7 @@ def resolve(
     jr_src: list[str] = []
     n_src: list[str] = []
     for name in joint_names:
-        jr = next(((lab, d[name]) for lab, d, _ in sources if name in d), None)
-        nr = next(((lab, d[name]) for lab, _, d in sources if name in d), None)
-        if jr is None:
-            raise RotorDataError(
-                f"no rotor inertia for joint '{name}': pass `rotor_inertia=` (scalar, "
-                f"sequence or {{joint: value}} in kg m^2), an SRDF with <rotor_params>, "
-                f"or add the robot to robots/rotors.toml"
-            )
-        if nr is None and name in differential:
-            tr = differential[name]
-            raise RotorDataError(
-                f"joint '{name}' is driven by {tr.type.split('/')[-1] or 'a coupled transmission'} "
-                f"'{tr.name}' (joints {', '.join(tr.joints)}); jtfdi models one rotor per "
-                f"joint: give `gear_ratio` for these joints explicitly to use that model"
-            )
-        if nr is None:
-            raise RotorDataError(
-                f"no gear ratio for joint '{name}': pass `gear_ratio=` (use 1 for a direct "
-                f"drive), an SRDF with <rotor_params>, or a URDF <transmission>"
-            )
-        if name in differential:
-            warnings.warn(
-                f"joint '{name}' is driven by coupled transmission '{differential[name].name}'; "
-                f"modelled as one rotor per joint with gear ratio {nr[1]:g} from {nr[0]}",
-                ModelWarning,
-                stacklevel=3,
-            )
-        if not (math.isfinite(jr[1]) and jr[1] > 0.0):
-            raise RotorDataError(
-                f"rotor inertia of joint '{name}' must be finite and > 0 kg m^2, got {jr[1]!r} (from {jr[0]})"
-            )
-        if not (math.isfinite(nr[1]) and nr[1] != 0.0):
-            raise RotorDataError(
-                f"gear ratio of joint '{name}' must be finite and non-zero, got {nr[1]!r} (from {nr[0]})"
-            )
+        jr, nr = _first_source(name, sources, differential)
         jr_vals.append(jr[1])
         jr_src.append(jr[0])
         n_vals.append(nr[1])

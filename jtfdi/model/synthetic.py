@@ -166,49 +166,11 @@ def random_chain_urdf(
         "    </visual>",
         "  </link>",
     ]
-    for k in range(n):
-        nxt = offsets[k + 1] if k + 1 < n else tool_offset
-        mass, com, inertia = _link_inertial(rng, nxt)
-        length = float(np.linalg.norm(nxt))
-        lines += [
-            f'  <link name="link{k + 1}">',
-            "    <inertial>",
-            f'      <origin xyz="{_vec(com)}"/>',
-            f'      <mass value="{_fmt(mass)}"/>',
-            f'      <inertia ixx="{_fmt(inertia[0, 0])}" ixy="{_fmt(inertia[0, 1])}" '
-            f'ixz="{_fmt(inertia[0, 2])}" iyy="{_fmt(inertia[1, 1])}" '
-            f'iyz="{_fmt(inertia[1, 2])}" izz="{_fmt(inertia[2, 2])}"/>',
-            "    </inertial>",
-            "    <visual>",
-            f'      <origin xyz="{_vec(nxt / 2)}" rpy="{_vec(_rpy_pointing(nxt))}"/>',
-            f'      <geometry><cylinder radius="{_fmt(rng.uniform(0.02, 0.05))}" '
-            f'length="{_fmt(length)}"/></geometry>',
-            '      <material name="blue"/>',
-            "    </visual>",
-            "  </link>",
-        ]
+    for k in range(n):  # the links, then the joints: the order of the random draws is the text's
+        lines += _link_lines(rng, k + 1, offsets[k + 1] if k + 1 < n else tool_offset)
     lines.append('  <link name="tool"/>')
     for k in range(n):
-        kind = "continuous" if continuous[k] else "revolute"
-        effort, velocity = rng.uniform(5.0, 200.0), rng.uniform(1.0, 4.0)
-        if continuous[k]:
-            limit = f'<limit effort="{_fmt(effort)}" velocity="{_fmt(velocity)}"/>'
-        else:
-            lower, upper = -rng.uniform(1.5, 3.1), rng.uniform(1.5, 3.1)
-            limit = (
-                f'<limit lower="{_fmt(lower)}" upper="{_fmt(upper)}" '
-                f'effort="{_fmt(effort)}" velocity="{_fmt(velocity)}"/>'
-            )
-        parent = "base_link" if k == 0 else f"link{k}"
-        lines += [
-            f'  <joint name="joint{k + 1}" type="{kind}">',
-            f'    <parent link="{parent}"/>',
-            f'    <child link="link{k + 1}"/>',
-            f'    <origin xyz="{_vec(offsets[k])}" rpy="{_vec(rpys[k])}"/>',
-            f'    <axis xyz="{_vec(axes[k])}"/>',
-            f"    {limit}",
-            "  </joint>",
-        ]
+        lines += _joint_lines(rng, k + 1, continuous[k], offsets[k], rpys[k], axes[k])
     lines += [
         '  <joint name="tool_joint" type="fixed">',
         f'    <parent link="link{n}"/>',
@@ -231,6 +193,60 @@ def random_chain_urdf(
     if path is not None:
         Path(path).write_text(text)
     return text
+
+
+def _link_lines(rng: np.random.Generator, index: int, nxt: np.ndarray) -> list[str]:
+    """URDF lines of link `index`: a solid box towards the next joint at `nxt` [m], with a visual rod."""
+    mass, com, inertia = _link_inertial(rng, nxt)
+    length = float(np.linalg.norm(nxt))
+    return [
+        f'  <link name="link{index}">',
+        "    <inertial>",
+        f'      <origin xyz="{_vec(com)}"/>',
+        f'      <mass value="{_fmt(mass)}"/>',
+        f'      <inertia ixx="{_fmt(inertia[0, 0])}" ixy="{_fmt(inertia[0, 1])}" '
+        f'ixz="{_fmt(inertia[0, 2])}" iyy="{_fmt(inertia[1, 1])}" '
+        f'iyz="{_fmt(inertia[1, 2])}" izz="{_fmt(inertia[2, 2])}"/>',
+        "    </inertial>",
+        "    <visual>",
+        f'      <origin xyz="{_vec(nxt / 2)}" rpy="{_vec(_rpy_pointing(nxt))}"/>',
+        f'      <geometry><cylinder radius="{_fmt(rng.uniform(0.02, 0.05))}" '
+        f'length="{_fmt(length)}"/></geometry>',
+        '      <material name="blue"/>',
+        "    </visual>",
+        "  </link>",
+    ]
+
+
+def _joint_lines(
+    rng: np.random.Generator,
+    index: int,
+    continuous: bool,
+    offset: np.ndarray,
+    rpy: np.ndarray,
+    axis: np.ndarray,
+) -> list[str]:
+    """URDF lines of joint `index` (revolute with random limits, or continuous) on link `index - 1`."""
+    kind = "continuous" if continuous else "revolute"
+    effort, velocity = rng.uniform(5.0, 200.0), rng.uniform(1.0, 4.0)
+    if continuous:
+        limit = f'<limit effort="{_fmt(effort)}" velocity="{_fmt(velocity)}"/>'
+    else:
+        lower, upper = -rng.uniform(1.5, 3.1), rng.uniform(1.5, 3.1)
+        limit = (
+            f'<limit lower="{_fmt(lower)}" upper="{_fmt(upper)}" '
+            f'effort="{_fmt(effort)}" velocity="{_fmt(velocity)}"/>'
+        )
+    parent = "base_link" if index == 1 else f"link{index - 1}"
+    return [
+        f'  <joint name="joint{index}" type="{kind}">',
+        f'    <parent link="{parent}"/>',
+        f'    <child link="link{index}"/>',
+        f'    <origin xyz="{_vec(offset)}" rpy="{_vec(rpy)}"/>',
+        f'    <axis xyz="{_vec(axis)}"/>',
+        f"    {limit}",
+        "  </joint>",
+    ]
 
 
 def random_chain(
