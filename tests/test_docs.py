@@ -215,3 +215,40 @@ def test_doc_block_runs(block: Block, workdirs: dict[str, str]) -> None:
     if result["status"] == "skipped":
         pytest.skip(result["detail"])
     assert result["status"] == "passed", f"{block.id} {result['status']}:\n{result['detail']}\n{stderr}"
+
+
+LINK = re.compile(r"\[[^\]]*\]\((?P<target>[^)\s]+)\)")
+
+
+def slug(heading: str) -> str:
+    """GitHub's anchor of a markdown heading."""
+    text = re.sub(r"[^\w\- ]", "", heading.strip().lower())
+    return text.replace(" ", "-")
+
+
+def anchors(path: Path) -> set[str]:
+    return {slug(m[1]) for m in re.finditer(r"^#+ (.*)$", path.read_text(), re.M)}
+
+
+@pytest.mark.parametrize("page", PAGES, ids=[str(p.relative_to(ROOT)) for p in PAGES])
+def test_relative_links_resolve(page: Path) -> None:
+    # The README once linked a page that no longer existed.
+    bad = []
+    for m in LINK.finditer(page.read_text()):
+        target = m["target"]
+        if re.match(r"^[a-z]+:", target):
+            continue  # an absolute URL
+        file, _, anchor = target.partition("#")
+        dest = (page.parent / file).resolve() if file else page
+        if not dest.exists():
+            bad.append(f"{target}: no such file")
+        elif anchor and dest.suffix == ".md" and anchor not in anchors(dest):
+            bad.append(f"{target}: no heading #{anchor} in {dest.name}")
+    assert not bad, f"{page.relative_to(ROOT)}: broken links\n" + "\n".join(bad)
+
+
+def test_slug_is_githubs() -> None:
+    assert slug("Noise bounds, per joint") == "noise-bounds-per-joint"
+    assert slug("Real data: Kinova Gen3, friction on the rotor side") == (
+        "real-data-kinova-gen3-friction-on-the-rotor-side"
+    )
