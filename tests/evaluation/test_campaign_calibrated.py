@@ -172,7 +172,7 @@ def test_a_csv_of_the_previous_columns_is_read_with_an_empty_basis(tmp_path: Pat
 
 
 def test_the_benchmark_summary_reports_the_calibrated_row(tiny: dict[str, Any]) -> None:
-    spec = importlib.util.spec_from_file_location("campaign_bench", ROOT / "benchmarks" / "campaign.py")
+    spec = importlib.util.spec_from_file_location("campaign_bench", ROOT / "studies" / "campaign.py")
     assert spec is not None and spec.loader is not None
     bench = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(bench)
