@@ -1,6 +1,7 @@
 """The I/O wing: the `Log` schema (NPZ, CSV), safe file writing, and readers of the logs robots write."""
 
 from . import franka as franka  # registers load_log(path, format="franka")
+from . import iiwa as iiwa  # registers load_log(path, format="iiwa")
 from . import kinova  # registers load_log(path, format="kinova")
 from . import rosbag as rosbag  # registers load_log(path, format="rosbag")
 from .files import (
@@ -22,6 +23,7 @@ __all__ = [
     "check_output_path",
     "exclusive_lock",
     "franka",
+    "iiwa",
     "kinova",
     "load_log",
     "lock_path",
