@@ -31,6 +31,10 @@ class GainError(InputError):
     """Observer gains too low for the convergence condition of ERRATA section 4."""
 
 
+class LinkIdentificationError(InputError):
+    """The links' inertial parameters cannot be identified from the logs, or the fit is not physical."""
+
+
 class SimulationError(JtfdiError, RuntimeError):
     """A simulation diverged or could not proceed."""
 

@@ -16,6 +16,7 @@ from .link import (
     find_contacts,
     residual_from_signal,
 )
+from .link_parameters import LinkFit, LinkParameters, identify_link
 from .observer import Detector, Restart, Step
 from .thresholds import (
     CascadeConstants,
@@ -42,7 +43,9 @@ __all__ = [
     "Identification",
     "Incident",
     "LinkCalibration",
+    "LinkFit",
     "LinkObserver",
+    "LinkParameters",
     "LinkResidual",
     "LinkSetup",
     "LinkStep",
@@ -61,6 +64,7 @@ __all__ = [
     "diagnose",
     "find_contacts",
     "identify",
+    "identify_link",
     "residual_from_signal",
     "settling_time",
     "signature",

@@ -69,6 +69,7 @@ from .._checks import check_vector, finite, positive
 from ..exceptions import InputError, LogError
 from ..model.dynamics import rotor_model
 from ..model.robot import Robot
+from .link_parameters import LinkParameters
 
 VelocitySource = Literal["measured", "true", "difference"]
 VELOCITY_SOURCES: tuple[str, ...] = ("measured", "true", "difference")
@@ -867,6 +868,9 @@ class LinkObserver:
         model: the observer's Pinocchio model (default: the exact one,
             `jtfdi.model.dynamics.rotor_model(robot)`); e.g. `evaluation.baselines.momentum.observer_model`
             with a link model with errors.
+        parameters: identified links and sensor offsets (`identify_link`): the model is
+            `parameters.observer_model(robot)` and `parameters.offsets` are subtracted from
+            the measured `tau_J` (not with `model`).
 
     Raises:
         InputError: bad gains, velocity source, bias, thresholds or model.
@@ -886,6 +890,7 @@ class LinkObserver:
         sampling: Sampling = "continuous",
         settle_time: float | None = None,
         model: pin.Model | None = None,
+        parameters: LinkParameters | None = None,
     ) -> None:
         if not isinstance(robot, Robot):
             raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
@@ -922,6 +927,14 @@ class LinkObserver:
         if settle_time is None:
             settle_time = 5.0 / float(self.K.min()) if initial == "zero" else 0.0
         self.settle_time = positive(settle_time, "settle_time", zero=True)
+        self._offsets = np.zeros(n)
+        if parameters is not None:
+            if not isinstance(parameters, LinkParameters):
+                raise InputError(f"`parameters` must be LinkParameters (identify_link), got {parameters!r}")
+            if model is not None:
+                raise InputError("give `model` or `parameters`, not both: the parameters make the model")
+            model = parameters.observer_model(robot)
+            self._offsets = np.array(parameters.offsets, dtype=float)
         if model is None:
             model = rotor_model(robot, "exact")  # the exact rotor model (ERRATA 2), as the plant's
         elif not isinstance(model, pin.Model) or model.nv != n or model.njoints != robot.model.njoints:
@@ -1033,7 +1046,7 @@ class LinkObserver:
         t = finite(t, "t")
         q = check_vector(q, n, "q")
         qd = check_vector(qd, n, "qd")
-        tau_J = check_vector(tau_J, n, "tau_J")
+        tau_J = check_vector(tau_J, n, "tau_J") - self._offsets
         p, beta, m, c, g = self.terms(q, qd)
         bound = self._advance(t, p, tau_J, beta, m, c + g)
         r = self._r.copy()
@@ -1112,7 +1125,7 @@ class LinkObserver:
         if t.ndim != 1 or t.size < 2 or not np.all(np.diff(t) > 0):
             raise LogError("log `t` must be (T,) with T >= 2, strictly increasing")
         Q = np.asarray(log.q, dtype=float)
-        TJ = np.asarray(log.tau_J, dtype=float)
+        TJ = np.asarray(log.tau_J, dtype=float) - self._offsets
         V = self._velocity(log, self.velocity if velocity is None else velocity, t)
         saved = (self._prev, self._t0, self._r, self._Fm, self._Fs, self._start)
         self._prev = None

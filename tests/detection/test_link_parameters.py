@@ -1,0 +1,160 @@
+"""identify_link: a robot whose link masses differ from its URDF, simulated with sensor offsets.
+
+The truth is an independent URDF (the same chain, masses scaled by 1.3) simulated by
+jtfdi.simulate; the identified model is checked against Pinocchio's RNEA on the true
+model at states of another run, and the offsets against the ones injected.
+"""
+
+from __future__ import annotations
+
+import re
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import jtfdi
+from jtfdi.detection import LinkObserver, LinkParameters, identify_link
+from jtfdi.detection.link_parameters import consistency_problems
+from jtfdi.exceptions import LinkIdentificationError
+from jtfdi.model.dynamics import rotor_model
+from jtfdi.model.synthetic import random_chain_urdf
+from jtfdi.simulation.faults import StepFault
+
+OFFSETS = np.array([0.3, -0.2, 0.1, 0.05])
+
+
+@pytest.fixture(scope="module")
+def arms(tmp_path_factory: pytest.TempPathFactory) -> tuple[jtfdi.Robot, jtfdi.Robot, list[jtfdi.Log]]:
+    folder = tmp_path_factory.mktemp("arms")
+    text = random_chain_urdf(4, seed=3)
+    heavier = re.sub(r'mass value="([^"]+)"', lambda m: f'mass value="{float(m.group(1)) * 1.3!r}"', text)
+    assert heavier != text
+    (folder / "nominal.urdf").write_text(text)
+    (folder / "true.urdf").write_text(heavier)
+    nominal = jtfdi.from_urdf(folder / "nominal.urdf", rotor_inertia=5e-5)
+    true = jtfdi.from_urdf(folder / "true.urdf", rotor_inertia=5e-5)
+    faults = [StepFault(i, float(OFFSETS[i]), 0.0, kind="sensor") for i in range(4)]
+    logs = [jtfdi.simulate(true, 5.0, 1e-3, faults=faults, seed=s, alpha=1.0) for s in range(2)]
+    return nominal, true, logs
+
+
+def identified(arms: tuple, **options: object) -> LinkParameters:
+    nominal, _, logs = arms
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        return identify_link(nominal, logs, **options)
+
+
+def test_offsets_and_torques_recovered(arms: tuple) -> None:
+    nominal, true, _ = arms
+    p = identified(arms)
+    np.testing.assert_allclose(p.offsets, OFFSETS, atol=5e-3)
+    assert np.all(p.fit.rms_identified < 1e-3)
+    assert np.all(p.fit.rms_identified < p.fit.rms_nominal / 20)
+    assert p.fit.rank < p.fit.unknowns == 44 and p.fit.held_out > 0
+    # Pinocchio's RNEA of the true model at the states of another run (accelerations by
+    # differencing the simulated true velocity), against the identified observer model.
+    other = jtfdi.simulate(true, 2.0, 1e-3, seed=7, alpha=1.0)
+    assert other.v_true is not None and other.q_true is not None
+    acc = np.gradient(other.v_true, 1e-3, axis=0)
+    m_true, m_id, m_nom = rotor_model(true, "exact"), p.observer_model(nominal), rotor_model(nominal, "exact")
+    d_true, d_id, d_nom = m_true.createData(), m_id.createData(), m_nom.createData()
+    err, err_nom = [], []
+    for k in range(50, len(other) - 50, 25):
+        q, v, a = other.q_true[k], other.v_true[k], acc[k]
+        tau = pin.rnea(m_true, d_true, q, v, a)
+        err.append(pin.rnea(m_id, d_id, q, v, a) - tau)
+        err_nom.append(pin.rnea(m_nom, d_nom, q, v, a) - tau)
+    assert np.abs(err).max() < 5e-3
+    assert np.abs(err_nom).max() > 20 * np.abs(err).max()
+
+
+def test_apply_gives_the_links(arms: tuple) -> None:
+    nominal, _, _ = arms
+    p = identified(arms)
+    model = p.apply(nominal.model)
+    got = np.array([model.inertias[i].toDynamicParameters() for i in range(1, 5)])
+    np.testing.assert_allclose(got, p.parameters, rtol=1e-9, atol=1e-12)
+    assert nominal.model.inertias[1].mass == pytest.approx(p.nominal[0, 0])  # the robot is untouched
+
+
+def test_link_observer_uses_parameters(arms: tuple) -> None:
+    nominal, _, logs = arms
+    p = identified(arms)
+    log = logs[1]
+    plain = LinkObserver(nominal, velocity="true", sampling="held").residual(log)
+    tuned = LinkObserver(nominal, velocity="true", sampling="held", parameters=p).residual(log)
+    settled = log.t > 0.5
+    # Fault free: the tuned residual is ~0; the nominal one carries the offsets and the mass error.
+    assert np.abs(tuned.r[settled]).max() < 0.03
+    assert np.abs(plain.r[settled]).max() > 10 * np.abs(tuned.r[settled]).max()
+    step = LinkObserver(nominal, velocity="true", sampling="held", parameters=p)
+    assert log.v_true is not None
+    for k in range(3):
+        last = step.update(float(log.t[k]), log.q[k], log.v_true[k], log.tau_J[k])
+    np.testing.assert_allclose(last.r, tuned.r[2], atol=1e-12)
+    with pytest.raises(jtfdi.InputError, match="not both"):
+        LinkObserver(nominal, parameters=p, model=nominal.model)
+    with pytest.raises(jtfdi.InputError, match="LinkParameters"):
+        LinkObserver(nominal, parameters="p")  # type: ignore[arg-type]
+
+
+def test_physical_consistency(arms: tuple) -> None:
+    nominal, _, logs = arms
+    with pytest.warns(jtfdi.ModelWarning, match="not physical"):
+        loose = identify_link(nominal, logs)
+    assert not loose.consistent and loose.problems
+    assert loose.problems == tuple(consistency_problems(loose.parameters, nominal.joint_names))
+    with pytest.raises(LinkIdentificationError, match="not physical"):
+        identify_link(nominal, logs, physical="refuse")
+    shrunk = identified(arms, physical="shrink")
+    assert shrunk.consistent and shrunk.shrinkage > 0 and not consistency_problems(shrunk.parameters, "abcd")
+
+
+def test_consistency_rules() -> None:
+    good = pin.Inertia(2.0, np.array([0.1, 0.0, 0.05]), np.diag([0.02, 0.03, 0.04])).toDynamicParameters()
+    assert consistency_problems(good[None], ["j"]) == []
+    negative = good.copy()
+    negative[0] = -1.0
+    assert "mass" in consistency_problems(negative[None], ["j"])[0]
+    # Principal moments 0.01, 0.01, 0.05 about the centre of mass: positive, not a body.
+    thin = pin.Inertia(1.0, np.zeros(3), np.eye(3) * 0.01).toDynamicParameters()
+    thin[9] = 0.05
+    assert "triangle" in consistency_problems(thin[None], ["j"])[0]
+    flat = pin.Inertia(1.0, np.zeros(3), np.eye(3) * 0.01).toDynamicParameters()
+    flat[4] = -0.01
+    assert "positive definite" in consistency_problems(flat[None], ["j"])[0]
+
+
+def test_round_trip(arms: tuple) -> None:
+    p = identified(arms)
+    q = LinkParameters.from_dict(p.to_dict())
+    for name in ("parameters", "nominal", "offsets"):
+        np.testing.assert_array_equal(getattr(q, name), getattr(p, name))
+    np.testing.assert_array_equal(q.fit.rms_identified, p.fit.rms_identified)
+    assert (q.problems, q.method, q.fit.rank) == (p.problems, p.method, p.fit.rank)
+    bad = p.to_dict()
+    bad["offsets"] = [0.0]
+    with pytest.raises(jtfdi.InputError, match="offsets"):
+        LinkParameters.from_dict(bad)
+    with pytest.raises(jtfdi.InputError, match="to_dict"):
+        LinkParameters.from_dict({})
+
+
+def test_bad_input(arms: tuple, tmp_path: Path) -> None:
+    nominal, _, logs = arms
+    with pytest.raises(jtfdi.InputError, match="empty"):
+        identify_link(nominal, [])
+    with pytest.raises(jtfdi.InputError, match="physical"):
+        identify_link(nominal, logs, physical="maybe")  # type: ignore[arg-type]
+    with pytest.raises(jtfdi.InputError, match="holdout"):
+        identify_link(nominal, logs, holdout=1.5)
+    with pytest.raises(jtfdi.InputError, match="one entry per log"):
+        identify_link(nominal, logs, exclude=[None])
+    with pytest.raises(jtfdi.LogError):
+        identify_link(jtfdi.load("wrist3"), logs)
+    with pytest.raises(LinkIdentificationError, match="too little data"):
+        identify_link(nominal, logs, exclude=[[(0.0, 4.95)], [(0.0, 4.95)]])
