@@ -1,4 +1,11 @@
-"""The `jtfdi` command line: `info`, `simulate`, `diagnose`, `view`, `convert` and `reproduce`."""
+"""The `jtfdi` command line: info, design, simulate, diagnose, calibrate, view, convert, robot, reproduce.
+
+Every command that reads a log takes `--format`, `--mapping` and `--topic`; every command
+that builds a robot takes `--robot` (a URDF, a shipped robot or one named by `jtfdi robot
+add`) and, for a URDF, `--tip`, `--base`, `--srdf`, `--rotor-inertia`, `--gear-ratio` and
+`--lock`. The workspace bounds a command computes are kept in the user's cache
+(`jtfdi.io.user_config`), so the next command on the same robot skips them.
+"""
 
 from __future__ import annotations
 
@@ -65,40 +72,89 @@ def _float_or_list(text: str) -> float | list[float]:
     return values[0] if len(values) == 1 else values
 
 
+def _lock_item(text: str) -> tuple[str, float]:
+    joint, sep, value = text.partition("=")
+    try:
+        if not sep or not joint.strip():
+            raise ValueError
+        return joint.strip(), float(value)
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(
+            f"expected JOINT=VALUE [rad], e.g. finger_joint=0.0: {text!r}"
+        ) from err
+
+
 def add_robot_options(parser: argparse.ArgumentParser, *, positional: bool = False) -> None:
     """Options that choose a robot, shared by every subcommand."""
     if positional:
-        parser.add_argument("robot", metavar="URDF|NAME", help="a URDF file or a known robot name")
+        parser.add_argument(
+            "robot", metavar="URDF|NAME", help="a URDF file, a known robot or one named by `jtfdi robot add`"
+        )
     else:
-        parser.add_argument("--robot", default="wrist3", help="URDF file or known robot name")
+        parser.add_argument(
+            "--robot", default="wrist3", help="URDF file, known robot name or one named by `jtfdi robot add`"
+        )
     parser.add_argument("--tip", help="tip link of the chain (URDF only)")
     parser.add_argument("--base", help="base link of the chain (URDF only)")
     parser.add_argument("--srdf", help="SRDF with <rotor_params> (URDF only)")
     parser.add_argument("--rotor-inertia", type=_float_or_list, help="rotor inertia Jr [kg m^2]")
     parser.add_argument("--gear-ratio", type=_float_or_list, help="gear ratio N [-]")
+    parser.add_argument(
+        "--lock",
+        type=_lock_item,
+        action="append",
+        default=None,
+        metavar="JOINT=VALUE",
+        help="lock a joint of the URDF at VALUE [rad] (repeatable; URDF only): it leaves the chain",
+    )
+
+
+#: Options that apply to a robot built from a URDF file, by their `argparse` destination.
+URDF_OPTIONS = ("tip", "base", "srdf", "rotor_inertia", "gear_ratio", "lock")
+
+
+def _built(args: argparse.Namespace, robot: Robot) -> Robot:
+    """`robot`, with its workspace bounds read from the user's cache (saved again by `main`)."""
+    from .io.user_config import load_cached_bounds
+
+    load_cached_bounds(robot)
+    built = getattr(args, "built_robots", None)
+    if built is None:
+        built = []
+        args.built_robots = built
+    built.append(robot)
+    return robot
 
 
 def robot_from_args(args: argparse.Namespace) -> Robot:
-    """The robot chosen by `add_robot_options` options."""
+    """The robot chosen by `add_robot_options` options: a URDF, a shipped robot or a named one.
+
+    Its workspace bounds come from the user's cache when they were computed before
+    (`jtfdi.io.user_config`).
+    """
+    from .io.user_config import load_user, user_robots
+
     ref = args.robot
-    if ref in known_robots() and not Path(ref).is_file():
-        if any(
-            getattr(args, a, None) is not None for a in ("tip", "base", "srdf", "rotor_inertia", "gear_ratio")
-        ):
-            raise JtfdiError(
-                f"--tip, --base, --srdf, --rotor-inertia and --gear-ratio apply to a URDF file, "
-                f"not to the known robot '{ref}'"
-            )
-        return load(ref)
+    given = [a for a in URDF_OPTIONS if getattr(args, a, None) is not None]
+    named = ref in known_robots() or ref in user_robots()
+    if named and not Path(ref).is_file():
+        if given:
+            flags = ", ".join("--" + a.replace("_", "-") for a in given)
+            raise JtfdiError(f"{flags} apply to a URDF file, not to the named robot '{ref}'")
+        return _built(args, load(ref) if ref in known_robots() else load_user(ref))
     if not ref.endswith(".urdf") and not Path(ref).exists():
         return load(ref)  # raises with the list of known robots
-    return from_urdf(
-        ref,
-        tip=args.tip,
-        base=args.base,
-        srdf=args.srdf,
-        rotor_inertia=args.rotor_inertia,
-        gear_ratio=args.gear_ratio,
+    return _built(
+        args,
+        from_urdf(
+            ref,
+            tip=args.tip,
+            base=args.base,
+            srdf=args.srdf,
+            rotor_inertia=args.rotor_inertia,
+            gear_ratio=args.gear_ratio,
+            lock=dict(args.lock) if getattr(args, "lock", None) else None,
+        ),
     )
 
 
@@ -488,6 +544,27 @@ def _saved_run(args: argparse.Namespace) -> tuple[Any, Robot]:
     return log, robot
 
 
+def _saved_runs(args: argparse.Namespace, paths: Sequence[str]) -> tuple[list[Any], Robot]:
+    """The logs of `paths` (each in `--format`, with `--mapping`, `--topic`) and their robot.
+
+    Raises:
+        JtfdiError: no robot known.
+    """
+    robot = robot_from_args(args) if args.robot else None
+    logs = []
+    for path in paths:
+        args.log = path
+        logs.append(read_log(args, robot))
+        for note in _import_notes(logs[-1]):
+            print(f"jtfdi: note: {Path(path).name}: {note}", file=sys.stderr)
+    if robot is None:
+        args.robot = logs[0].robot
+        if not args.robot:
+            raise JtfdiError(f"{paths[0]} names no robot: pass --robot NAME or --robot URDF")
+        robot = robot_from_args(args)
+    return logs, robot
+
+
 def _cmd_convert(args: argparse.Namespace) -> int:
     from .io.files import check_output_path
 
@@ -607,14 +684,9 @@ def _design_from_args(robot: Robot, args: argparse.Namespace) -> Any:
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from .detection.calibration import calibrate
     from .io.files import check_output_path
-    from .io.log import load_log
 
     check_output_path(args.out, what="calibration file")
-    logs = [load_log(path) for path in args.logs]
-    args.robot = args.robot or logs[0].robot
-    if not args.robot:
-        raise JtfdiError(f"{args.logs[0]} names no robot: pass --robot NAME or --robot URDF")
-    robot = robot_from_args(args)
+    logs, robot = _saved_runs(args, args.logs)
     options: dict[str, Any] = {"false_alarms_per_hour": args.false_alarms_per_hour}
     for name in ("k", "L", "noise_bound", "torque_timing"):
         value = getattr(args, name)
@@ -631,6 +703,42 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     )
     for i, name in enumerate(robot.joint_names):
         print(f"  {i:>2} {name:<22} level {cal.level[i]:.3g} sigma")
+    return 0
+
+
+def _cmd_robot(args: argparse.Namespace) -> int:
+    from .io.user_config import add_robot, home, remove_robot, user_robots
+
+    if args.action == "add":
+        if not args.urdf:
+            raise JtfdiError("robot add needs NAME and a URDF file: jtfdi robot add NAME arm.urdf ...")
+        robot = add_robot(
+            args.name,
+            args.urdf,
+            tip=args.tip,
+            base=args.base,
+            srdf=args.srdf,
+            rotor_inertia=args.rotor_inertia,
+            gear_ratio=args.gear_ratio,
+            lock=dict(args.lock) if args.lock else None,
+            note=args.note or "",
+            replace=args.replace,
+        )
+        print(
+            f"named robot '{args.name}' ({robot.n} joints: {', '.join(robot.joint_names)}) in "
+            f"{home() / 'robots' / (args.name + '.toml')}; use --robot {args.name}"
+        )
+        return 0
+    if args.action == "remove":
+        if not args.name:
+            raise JtfdiError("robot remove needs the NAME of a robot named with `jtfdi robot add`")
+        print(f"removed {remove_robot(args.name)}")
+        return 0
+    named = user_robots()
+    print(f"robots named in {home() / 'robots'}: {', '.join(named) or 'none'}")
+    for name, path in named.items():
+        print(f"  {name:<20} {path}")
+    print(f"shipped robots: {', '.join(sorted(known_robots()))}")
     return 0
 
 
@@ -736,9 +844,10 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="example: jtfdi calibrate free1.npz free2.npz --robot panda --out cal.json",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("logs", nargs="+", help="fault-free logs (.npz or .csv)")
+    p.add_argument("logs", nargs="+", help="fault-free logs (.npz, .csv, a ROS bag, or --format's)")
     add_robot_options(p)
     p.set_defaults(robot=None)
+    add_log_options(p)
     p.add_argument("--out", required=True, help="calibration file to write (.json)")
     p.add_argument(
         "--false-alarms-per-hour", type=float, default=1.0, help="requested rate [1/h] (default 1)"
@@ -789,6 +898,38 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(robot=None, func=_cmd_convert)
 
     p = sub.add_parser(
+        "robot",
+        help="name a robot given by a URDF and rotor options once, then use --robot NAME",
+        description="Name a robot given by a URDF and its options (tip, rotor data, locked joints) "
+        "so that every command can take --robot NAME; list or remove the named robots. They are "
+        "stored as small TOML files in $JTFDI_HOME/robots (default: the platform's config folder, "
+        "e.g. ~/.config/jtfdi).",
+        epilog="example: jtfdi robot add myarm arm.urdf --tip tool0 --rotor-inertia 5e-5 --gear-ratio 100\n"
+        "         jtfdi diagnose run.npz --robot myarm\n"
+        "         jtfdi robot list",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("action", choices=("add", "list", "remove"), help="what to do")
+    p.add_argument("name", nargs="?", help="the robot's name (add, remove)")
+    p.add_argument("urdf", nargs="?", help="URDF file (add)")
+    p.add_argument("--tip", help="tip link of the chain")
+    p.add_argument("--base", help="base link of the chain")
+    p.add_argument("--srdf", help="SRDF with <rotor_params>")
+    p.add_argument("--rotor-inertia", type=_float_or_list, help="rotor inertia Jr [kg m^2]")
+    p.add_argument("--gear-ratio", type=_float_or_list, help="gear ratio N [-]")
+    p.add_argument(
+        "--lock",
+        type=_lock_item,
+        action="append",
+        default=None,
+        metavar="JOINT=VALUE",
+        help="lock a joint [rad]",
+    )
+    p.add_argument("--note", help="where the rotor data come from (stored with the robot)")
+    p.add_argument("--replace", action="store_true", help="overwrite a robot of that name")
+    p.set_defaults(func=_cmd_robot)
+
+    p = sub.add_parser(
         "reproduce",
         help="the paper's example: wrist, three step faults and a fault-free run",
         description="Reproduce the paper's section 5 on robots/wrist3.urdf: figures fig2-4.png, "
@@ -799,6 +940,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="jtfdi-out", help="output folder (default jtfdi-out)")
     p.set_defaults(func=_cmd_reproduce)
     return parser
+
+
+def _save_bounds(args: argparse.Namespace) -> None:
+    """Keep the workspace bounds the command computed, for the next command on the same robot."""
+    from .io.user_config import save_cached_bounds
+
+    for robot in getattr(args, "built_robots", ()):
+        save_cached_bounds(robot)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -816,7 +965,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except _UsageError:
         return 2
     try:
-        return int(args.func(args))
+        try:
+            return int(args.func(args))
+        finally:
+            _save_bounds(args)
     except JtfdiError as err:
         if args.verbose:
             traceback.print_exc()

@@ -28,6 +28,15 @@ ARMS = [
 ]
 
 
+@pytest.fixture(autouse=True, scope="session")
+def _jtfdi_home(tmp_path_factory: pytest.TempPathFactory) -> Iterator[None]:
+    """A jtfdi home of the session's own: the CLI's named robots and bounds cache never touch the user's."""
+    patch = pytest.MonkeyPatch()
+    patch.setenv("JTFDI_HOME", str(tmp_path_factory.mktemp("jtfdi-home")))
+    yield
+    patch.undo()
+
+
 @cache
 def load_robot(name: str) -> jtfdi.Robot:
     """`jtfdi.load(name)` once per session, its model warnings silenced."""

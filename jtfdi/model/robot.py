@@ -365,6 +365,20 @@ class Robot:
                 )
             return self._bounds_cache[key]
 
+    def computed_bounds(self) -> dict[tuple, Bounds | CouplingBounds]:
+        """A copy of the bounds and couplings computed so far, by their settings (for a disk cache)."""
+        return dict(self._bounds_cache)
+
+    def prime_bounds(self, entries: Mapping[tuple, Bounds | CouplingBounds]) -> None:
+        """Take bounds computed before for this very robot (`computed_bounds` of an equal robot).
+
+        `jtfdi.io.user_config` keys them by a hash of what they depend on; a wrong entry
+        here would give wrong thresholds, so only that cache should call this.
+        """
+        with self._bounds_lock:
+            for key, value in entries.items():
+                self._bounds_cache.setdefault(key, value)  # type: ignore[arg-type]
+
     def coupling(self, *, samples: int = 2048, seed: int = 0) -> CouplingBounds:
         """Joint-by-joint bounds of the entries of T and Td over the joint limits (cached).
 
