@@ -141,11 +141,13 @@ class LinkParameters:
             )
 
     def _check_masses(self) -> None:
+        # A body of zero mass has no centre of mass for Pinocchio's Inertia; any other value,
+        # negative included, gives the fitted (linear) torques.
         for i in range(self.n):
-            if not self.parameters[i, 0] > 0:
+            if not abs(self.parameters[i, 0]) > 1e-9:
                 raise LinkIdentificationError(
-                    f"link of joint {self.joint_names[i]} has mass {self.parameters[i, 0]:.4g} kg <= 0: no "
-                    f"model can hold it (identify with physical='shrink')"
+                    f"link of joint {self.joint_names[i]} has mass {self.parameters[i, 0]:.4g} kg: a model "
+                    f"cannot hold a zero mass (identify with physical='shrink')"
                 )
 
     def apply(self, model: pin.Model) -> pin.Model:
@@ -155,11 +157,13 @@ class LinkParameters:
             model: Pinocchio model of the robot's chain (n joints, as `robot.model`).
 
         Returns:
-            The copy; its RNEA gives the identified links' dynamics (without rotors).
+            The copy; its RNEA gives the identified links' dynamics (without rotors). A fit that
+            is not physical (`consistent` False) gives its torques all the same: Pinocchio's
+            algorithms are linear in the inertias, they do not check them.
 
         Raises:
             InputError: another chain.
-            LinkIdentificationError: a link with mass <= 0 (a fit with `physical="report"`).
+            LinkIdentificationError: a link of zero mass.
         """
         self._check_model(model)
         self._check_masses()
@@ -176,7 +180,7 @@ class LinkParameters:
 
         Raises:
             InputError: another robot.
-            LinkIdentificationError: a link with mass <= 0.
+            LinkIdentificationError: a link of zero mass.
         """
         if robot.joint_names != self.joint_names:
             raise InputError(
