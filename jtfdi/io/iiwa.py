@@ -133,6 +133,7 @@ def read_iiwa(
     *,
     use_dq: bool = False,
     reset_gap: float = DEFAULT_RESET_GAP,
+    tau_lag: float = 0.0,
     joint_names: Sequence[str] | None = None,
     robot: str = "iiwa14",
 ) -> Log:
@@ -143,6 +144,13 @@ def read_iiwa(
         use_dq: make the logged velocity estimate `dq` (delayed by 37-65 ms) the log's
             `qd`; by default it is `extra["dq_estimated"]` only.
         reset_gap: step placed after a plan reset across which `q` jumps [s].
+        tau_lag: pair each row's `tau_J` with `q` (and `dq`) this long earlier [s], rounded to
+            rows (default 0: as logged). The logged torque lags the logged position: shifting it
+            by 39 ms (1 kHz chirp) or 95 ms (200 Hz sweep) lowers the RMS of `tau_J` minus the
+            URDF's rigid-body torque on joint 2 from 17 to 7 N m and from 8.9 to 2.2 N m.
+            Causal: the position is delayed, not the torque advanced, so a detection delay
+            counts from the sample that measured the torque. Rows with no partner in their
+            stretch (the first ones after a gap or reset) are dropped.
         joint_names: (7,) joint names (default `iiwa_joint_1 .. 7`, `robots/iiwa14.urdf`).
         robot: robot name of the log.
 
@@ -160,6 +168,7 @@ def read_iiwa(
     if not isinstance(use_dq, bool):
         raise InputError(f"`use_dq` must be True or False, got {use_dq!r}")
     reset_gap = positive(reset_gap, "reset_gap")
+    tau_lag = positive(tau_lag, "tau_lag", zero=True)
     names = tuple(joint_names) if joint_names is not None else JOINT_NAMES
     if len(names) != 7:
         raise InputError(f"`joint_names` must name the 7 joints of an iiwa log, got {len(names)}")
@@ -190,12 +199,34 @@ def read_iiwa(
     new_steps = np.diff(t)
     gap = np.zeros(t.size, bool)
     gap[1:] = new_steps > GAP_PERIODS * dt
+    lag_rows = round(tau_lag / dt)
+    dropped = 0
+    if lag_rows > 0:
+        # Pair each torque with the position `lag_rows` earlier, within one stretch (no gap or
+        # reset between them); the rows that have none are dropped (their step becomes a gap).
+        brk = gap | restart
+        brk[0] = True
+        sid = np.cumsum(brk) - 1
+        starts_restart = restart[np.flatnonzero(brk)]
+        rows = np.arange(lag_rows, t.size)
+        keep = rows[sid[rows] == sid[rows - lag_rows]]
+        if keep.size < 2:
+            raise LogError(f"{path}: fewer than 2 rows left after `tau_lag` = {tau_lag:g} s")
+        dropped = int(t.size - keep.size)
+        q, dq = q[keep - lag_rows], dq[keep - lag_rows]
+        t, t_plan, tau_logged = t[keep], t_plan[keep], tau_logged[keep]
+        new_sid = sid[keep]
+        first = np.concatenate([[False], new_sid[1:] != new_sid[:-1]])
+        restart = first & starts_restart[new_sid]
+        new_steps = np.diff(t)
+        gap = np.zeros(t.size, bool)
+        gap[1:] = new_steps > GAP_PERIODS * dt
     ordinary = gap[1:] & ~restart[1:]
     metadata: dict[str, Any] = {
         "source": f"KUKA LBR iiwa 14 CSV {path.name} (jtfdi.io.iiwa)",
         "columns": {
             "t": "t made monotonic across plan resets (extra.plan_time is the logged t)",
-            "q": "q1..q7",
+            "q": "q1..q7" + (f" of {lag_rows} rows earlier than tau_J (tau_lag)" if lag_rows else ""),
             "tau_J": "-tau_J1..7 (the logged joint_torque_measured has the opposite sign of Pinocchio's)",
             "qd": "dq1..dq7 (joint_velocity_estimated, delayed 37-65 ms)" if use_dq else "not set",
             "extra.dq_estimated": "dq1..dq7, joint_velocity_estimated: filtered, delayed 37-65 ms",
@@ -205,6 +236,8 @@ def read_iiwa(
             "dt": dt,
             "resets": int(restart.sum()),
             "resets_with_jump": int(jumped.sum()),
+            "tau_lag_s": lag_rows * dt,
+            "rows_dropped_for_tau_lag": dropped,
             "reset_gap": reset_gap,
             "gaps": int(ordinary.sum()),
             "largest_gap_s": float(new_steps[ordinary].max()) if ordinary.any() else 0.0,
@@ -212,6 +245,11 @@ def read_iiwa(
         },
     }
     notes = metadata["import"]["notes"]
+    if lag_rows:
+        notes.append(
+            f"tau_J paired with q {lag_rows * dt:g} s earlier (tau_lag); "
+            f"{dropped} rows without a partner dropped"
+        )
     if restart.any():
         notes.append(
             f"{int(restart.sum())} plan reset(s) (t back to ~0) made monotonic; "
@@ -247,7 +285,7 @@ def read_iiwa(
 
 
 def _reader(path: Path, **options: Any) -> Log:
-    allowed = {"use_dq", "reset_gap", "joint_names", "robot"}
+    allowed = {"use_dq", "reset_gap", "tau_lag", "joint_names", "robot"}
     unknown = sorted(set(options) - allowed)
     if unknown:
         raise LogError(

@@ -163,3 +163,21 @@ def test_robot_loads() -> None:
     assert jtfdi.load("iiwa").name == "iiwa14"
     masses = [robot.model.inertias[i].mass for i in range(1, 8)]
     np.testing.assert_allclose(masses, [5.76, 6.35, 3.5, 3.5, 3.5, 1.8, 1.2])
+
+
+def test_tau_lag_pairs_torque_with_earlier_position() -> None:
+    _, rows = raw(CHIRP)
+    plain = load_log(CHIRP, format="iiwa")
+    lagged = load_log(CHIRP, format="iiwa", tau_lag=0.01)  # 10 rows at 1 kHz
+    k = int(np.flatnonzero(np.diff(rows[:, 0]) <= 0)[0]) + 1  # the reset row
+    # Kept: rows 10..k-1 and k+10..end; each pairs its own torque with q 10 rows before.
+    kept = np.r_[np.arange(10, k), np.arange(k + 10, len(rows))]
+    assert len(lagged) == kept.size and lagged.metadata["import"]["rows_dropped_for_tau_lag"] == 20
+    np.testing.assert_array_equal(lagged.t, plain.t[kept])
+    np.testing.assert_array_equal(lagged.tau_J, -rows[kept, 15:22])
+    np.testing.assert_array_equal(lagged.q, rows[kept - 10, 1:8])
+    assert np.flatnonzero(lagged.extra["restart"]).tolist() == [k - 10]
+    with pytest.raises(jtfdi.InputError, match="tau_lag"):
+        load_log(CHIRP, format="iiwa", tau_lag=-0.01)
+    with pytest.raises(jtfdi.LogError, match="fewer than 2 rows"):
+        load_log(CHIRP, format="iiwa", tau_lag=0.2)
