@@ -190,7 +190,7 @@ def main() -> None:
     print(f"wrote {args.out} ({elapsed:.0f} s)")
 
 
-def write_page(  # noqa: D103
+def write_page(
     out: Path,
     folder: Path,
     logs: dict,
