@@ -683,6 +683,7 @@ def _design_from_args(robot: Robot, args: argparse.Namespace) -> Any:
 
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from .detection.calibration import calibrate
+
     _output_file(args.out, "calibration file", args.logs, suffixes=(".json",))
     logs, robot = _saved_runs(args, args.logs)
     options: dict[str, Any] = {"false_alarms_per_hour": args.false_alarms_per_hour}
