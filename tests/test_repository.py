@@ -215,7 +215,7 @@ LONG_ALLOWED = {
     "jtfdi/io/franka.py::read_franka",
     "jtfdi/io/kinova.py::read_kinova",
     "jtfdi/io/rosbag.py::_assemble",
-    # files nobody else owns, still to split (issue 20)
+    # evaluation/campaign.py: issue 23 changes the campaign this round (126 lines; split after it)
     "jtfdi/evaluation/campaign.py::evaluate_run",
 }
 
