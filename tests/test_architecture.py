@@ -1,6 +1,6 @@
 """The package's layering (docs/ARCHITECTURE.md), checked on the source with `ast`.
 
-- Wings, lowest first: model -> io -> simulation, detection -> views -> evaluation -> cli.
+- Wings, lowest first: model -> io -> simulation, detection -> views -> evaluation, live -> cli.
   A module-level import never reaches a wing above its own (a function-level import of a
   view, for a drawing convenience such as `Diagnosis.plot`, is the one kind allowed).
 - No module imports a private name (leading underscore) of another wing, nor a private
@@ -18,7 +18,16 @@ from pathlib import Path
 import jtfdi
 
 PACKAGE = Path(jtfdi.__file__).resolve().parent
-RANK = {"model": 0, "io": 1, "simulation": 2, "detection": 2, "views": 3, "evaluation": 4, "cli": 5}
+RANK = {
+    "model": 0,
+    "io": 1,
+    "simulation": 2,
+    "detection": 2,
+    "views": 3,
+    "evaluation": 4,
+    "live": 4,
+    "cli": 5,
+}
 SHARED = {"_checks", "exceptions", "__init__"}
 
 

@@ -69,6 +69,7 @@ from .._checks import check_vector, finite, positive
 from ..exceptions import InputError, LogError
 from ..model.dynamics import rotor_model
 from ..model.robot import Robot
+from .observer import absurd_limit, beyond
 
 VelocitySource = Literal["measured", "true", "difference"]
 VELOCITY_SOURCES: tuple[str, ...] = ("measured", "true", "difference")
@@ -800,6 +801,10 @@ class LinkStep:
         alarm: (n,) joints with `|r - b|` above their thresholds (all False if not ready
             or without thresholds).
         bound: (n,) guaranteed bound of the class docstring [N m], or None.
+        threshold: (n,) the detection thresholds `alarm` compares with [N m] (the given or
+            calibrated ones, else the bound), or None without any.
+        absurd: the sample's `tau_J` was beyond `LinkObserver.absurd_torque`: its input was
+            not used (the residual holds its previous value).
     """
 
     t: float
@@ -809,6 +814,8 @@ class LinkStep:
     ready: bool
     alarm: np.ndarray
     bound: np.ndarray | None = None
+    threshold: np.ndarray | None = None
+    absurd: bool = False
 
 
 class LinkObserver:
@@ -867,6 +874,12 @@ class LinkObserver:
         model: the observer's Pinocchio model (default: the exact one,
             `jtfdi.model.dynamics.rotor_model(robot)`); e.g. `evaluation.baselines.momentum.observer_model`
             with a link model with errors.
+        absurd_torque: scalar or (n,) [N m]: a sample with `|tau_J_i|` beyond it is absurd
+            (a glitch no sensor gives, e.g. 3.4e38): its input is not used and the residual
+            holds its previous value (`LinkStep.absurd`), so that it neither reports a
+            phantom contact while the glitch decays nor overflows. The rule and the default
+            are the rotor side's (`jtfdi.Detector`'s `absurd_torque`,
+            `detection.observer.default_absurd_torque`); `np.inf` turns it off.
 
     Raises:
         InputError: bad gains, velocity source, bias, thresholds or model.
@@ -886,6 +899,7 @@ class LinkObserver:
         sampling: Sampling = "continuous",
         settle_time: float | None = None,
         model: pin.Model | None = None,
+        absurd_torque: float | np.ndarray | None = None,
     ) -> None:
         if not isinstance(robot, Robot):
             raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
@@ -927,6 +941,8 @@ class LinkObserver:
         elif not isinstance(model, pin.Model) or model.nv != n or model.njoints != robot.model.njoints:
             raise InputError(f"`model` must be a pinocchio.Model of the robot's {n} joints, got {model!r}")
         self.model = model
+        limit = np.asarray(robot.model.effortLimit, dtype=float)[:n] if robot.model.nv == n else None
+        self.absurd_torque = absurd_limit(absurd_torque, limit, n)
         self.data = model.createData()
         self._kin = robot.new_kinematics()
         self._lower = np.tril_indices(n, -1)
@@ -979,6 +995,7 @@ class LinkObserver:
         self._Fm = np.zeros(n)
         self._Fs = np.zeros(n)
         self._start = np.zeros(n)
+        self._last_bound: np.ndarray | None = None if self.model_error is None else np.zeros(n)
         self._tracker = BiasTracker(n, self.bias) if isinstance(self.bias, SlowBias) else None
 
     def _advance(
@@ -1034,8 +1051,15 @@ class LinkObserver:
         q = check_vector(q, n, "q")
         qd = check_vector(qd, n, "qd")
         tau_J = check_vector(tau_J, n, "tau_J")
-        p, beta, m, c, g = self.terms(q, qd)
-        bound = self._advance(t, p, tau_J, beta, m, c + g)
+        absurd = beyond(self.absurd_torque, tau_J)
+        if absurd:
+            # Its input is not used: the residual (and the bound) hold their previous values.
+            if self._prev is not None and not t > self._prev[0]:
+                raise InputError(f"`t` must increase: got {t!r} after {self._prev[0]!r}")
+            bound = self._last_bound
+        else:
+            p, beta, m, c, g = self.terms(q, qd)
+            bound = self._last_bound = self._advance(t, p, tau_J, beta, m, c + g)
         r = self._r.copy()
         settled = t - self._t0 >= self.settle_time
         if isinstance(self.bias, SlowBias):
@@ -1050,7 +1074,17 @@ class LinkObserver:
             frozen, ready = False, settled
         detect = self._detect_threshold(bound)
         alarm = (np.abs(r - b) > detect) if (ready and detect is not None) else np.zeros(n, bool)
-        return LinkStep(t=t, r=r, bias=b, frozen=frozen, ready=ready, alarm=alarm, bound=bound)
+        return LinkStep(
+            t=t,
+            r=r,
+            bias=b,
+            frozen=frozen,
+            ready=ready,
+            alarm=alarm,
+            bound=bound,
+            threshold=detect,
+            absurd=absurd,
+        )
 
     def _freeze_threshold(self, bound: np.ndarray | None) -> np.ndarray:
         if isinstance(self.threshold, LinkCalibration):
@@ -1116,15 +1150,19 @@ class LinkObserver:
         V = self._velocity(log, self.velocity if velocity is None else velocity, t)
         saved = (self._prev, self._t0, self._r, self._Fm, self._Fs, self._start)
         self._prev = None
+        self._r = np.zeros(n)
         r = np.empty((t.size, n))
         bound = None if self.model_error is None else np.empty((t.size, n))
+        absurd = beyond(self.absurd_torque, TJ, rows=True)
+        last = None if bound is None else np.zeros(n)
         try:
             for k in range(t.size):
-                p, beta, m, c, g = self.terms(Q[k], V[k])
-                b = self._advance(float(t[k]), p, TJ[k], beta, m, c + g)
+                if not absurd[k]:  # an absurd sample's input is not used: r and the bound hold
+                    p, beta, m, c, g = self.terms(Q[k], V[k])
+                    last = self._advance(float(t[k]), p, TJ[k], beta, m, c + g)
                 r[k] = self._r
                 if bound is not None:
-                    bound[k] = b
+                    bound[k] = last
         finally:
             self._prev, self._t0, self._r, self._Fm, self._Fs, self._start = saved
         return _finish(t, r, V, robot.joint_names, self.K, self.bias, self.threshold, bound, self.settle_time)

@@ -230,6 +230,37 @@ def default_absurd_torque(effort: np.ndarray | None, n: int) -> np.ndarray:
     return out
 
 
+def absurd_limit(given: float | np.ndarray | None, effort: np.ndarray | None, n: int) -> np.ndarray:
+    """(n,) read-only absurd-torque limit [N m]: `given` checked (> 0, inf allowed), else the default.
+
+    Raises:
+        InputError: not a number or n numbers, or not > 0 on every joint.
+    """
+    if given is None:
+        out = default_absurd_torque(effort, n)
+    else:
+        try:
+            out = np.broadcast_to(np.asarray(given, dtype=float), (n,)).copy()
+        except (TypeError, ValueError) as err:
+            raise InputError(f"`absurd_torque` must be a number or {n} numbers, got {given!r}") from err
+        if not np.all(out > 0):  # NaN fails too; inf turns the check off
+            raise InputError(f"`absurd_torque` must be > 0 on every joint, got {given!r}")
+    out.setflags(write=False)
+    return out
+
+
+def beyond(limit: np.ndarray, tau: np.ndarray, *, rows: bool = False) -> Any:
+    """The absurd-sample rule of both sides: a torque with `|tau_i| > limit_i`.
+
+    Args:
+        limit: (n,) the limit [N m].
+        tau: (n,) one sample, or (T, n) rows [N m].
+        rows: return the (T,) mask of rows instead of one bool for all.
+    """
+    over = np.abs(tau) > limit
+    return over.any(axis=-1) if rows else bool(over.any())
+
+
 @dataclass(frozen=True)
 class Restart:
     """A (re)start of the observer after the first one: why and when.
@@ -504,18 +535,7 @@ class Detector:
         first = self.constants_for(self._period)
         limit = np.asarray(robot.model.effortLimit, dtype=float)[:n] if robot.model.nv == n else None
         self._jump = JumpBound(first, limit) if first.kind == "cascade" else None
-        if absurd_torque is None:
-            self.absurd_torque = default_absurd_torque(limit, n)
-        else:
-            try:
-                given = np.broadcast_to(np.asarray(absurd_torque, dtype=float), (n,)).copy()
-            except (TypeError, ValueError) as err:
-                why = f"`absurd_torque` must be a number or {n} numbers, got {absurd_torque!r}"
-                raise InputError(why) from err
-            if not np.all(given > 0):  # NaN fails too; inf turns the check off
-                raise InputError(f"`absurd_torque` must be > 0 on every joint, got {absurd_torque!r}")
-            self.absurd_torque = given
-        self.absurd_torque.setflags(write=False)
+        self.absurd_torque = absurd_limit(absurd_torque, limit, n)
         self._schedule: Any = None
         self._in_force: Any = None
         self._use(first)
@@ -963,7 +983,7 @@ class Detector:
     def is_absurd(self, tau_m: np.ndarray, tau_J: np.ndarray) -> bool:
         """Whether any torque of `(n,)` samples, or of `(T, n)` rows, is beyond `absurd_torque`."""
         lim = self.absurd_torque
-        return bool(np.any(np.abs(tau_m) > lim) or np.any(np.abs(tau_J) > lim))
+        return beyond(lim, tau_m) or beyond(lim, tau_J)
 
     def _absurd_detail(self, tau_m: np.ndarray, tau_J: np.ndarray) -> str:
         """Which torque of a sample is absurd, for its `Restart`."""

@@ -195,6 +195,7 @@ class _Scene:
             self.viz.initViewer(viewer=vis)
             self.viz.loadViewerModel(rootNodeName=_ROBOT)
         self.red_loaded: set[int] = set()
+        self.shown_red: dict[int, bool] = {}  # geometry id -> red copy shown (`show`)
         # Geometry ids per joint: the body joint i drives is parentJoint i + 1 in the reduced model.
         self.link_geoms: list[list[int]] = [
             [g for g, o in enumerate(self.geom.geometryObjects) if o.parentJoint == i + 1]
@@ -344,6 +345,23 @@ class _Scene:
                 keys += [(frames[k], bool(on[k])) for k in range(1, len(frames)) if on[k] != on[k - 1]]
                 _key_visible(anim, nodes[f"{_AXES}/{_node_name(name)}/{b}"], keys, end)
         return anim
+
+    def show(self, q: np.ndarray, red: set[int]) -> None:
+        """Pose the arm at `q`, the links driven by `red` joints red and the others in their colours."""
+        self.load_red(red)
+        self.viz.display(self.robot.configuration(q))  # also updates gdata's placements
+        geoms = self.geom.geometryObjects
+        for i in sorted(self.red_loaded):
+            on = i in red
+            for g in self.link_geoms[i]:
+                obj = geoms[g]
+                node = self.vis[f"{_RED}/{_node_name(obj.name)}"]
+                if on:
+                    node.set_transform(_scaled(self.gdata.oMg[g].homogeneous, obj.meshScale))
+                if self.shown_red.get(g) != on:
+                    node.set_property("visible", on)
+                    self.vis[f"{_ROBOT}/visuals/{obj.name}"].set_property("visible", not on)
+                    self.shown_red[g] = on
 
     def _pose(self, q0: np.ndarray, red_geoms: set[int]) -> None:
         """Static pose at the first sample (with mesh scale), for viewers that do not play."""
@@ -606,6 +624,27 @@ class Viewer:
         self._scene.set_camera(replay.q)
         anim = self._scene.animate(replay, speed, fps, markers)
         self._vis.set_animation(anim, play=True, repetitions=1)
+
+    def show(self, q: np.ndarray, red: set[int] | frozenset[int] = frozenset()) -> None:
+        """Show the arm at `q` now, the links moved by the joints in `red` red (a live view's frame).
+
+        Args:
+            q: (n,) joint angles [rad].
+            red: 0-based joints whose links are drawn red (a fault or contact active there).
+
+        Raises:
+            InputError: the viewer is closed, or a bad `q` or joint.
+        """
+        if self._closed:
+            raise InputError("this Viewer is closed")
+        n = self.robot.n
+        q = np.asarray(q, dtype=float)
+        if q.shape != (n,) or not np.all(np.isfinite(q)):
+            raise InputError(f"`q` must be finite with shape ({n},), got {q.shape}")
+        joints = {int(i) for i in red}
+        if not all(0 <= i < n for i in joints):
+            raise InputError(f"`red` joints must be in 0..{n - 1}, got {sorted(joints)}")
+        self._scene.show(q, joints)
 
     def close(self) -> None:
         """Stop the meshcat server and wait for it to exit; the ports are free afterwards."""

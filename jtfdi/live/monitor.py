@@ -1,0 +1,469 @@
+"""The live monitor: both sides per sample, online classification, reaction, recorder and status."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .._checks import positive
+from ..detection.diagnose import LINK_GAIN, LINK_MODEL_ERROR
+from ..detection.events import FaultEvent, settling_time
+from ..detection.link import Contact, LinkObserver, LinkStep, SlowBias
+from ..detection.observer import Detector, Step
+from ..exceptions import InputError
+from ..io.files import check_output_path
+from ..io.log import Log
+from ..model.robot import Robot
+from .adapter import split_calibration
+from .online import Alarm, ContactTracker, rotor_alarm_kind
+from .recorder import FlightRecorder
+from .source import Sample, Source
+from .status import SideStatus, side_status
+
+Reaction = Callable[[Alarm], None]
+
+
+@dataclass(frozen=True, eq=False)
+class MonitorStep:
+    """What the monitor computed at one sample.
+
+    Attributes:
+        t: sample time [s].
+        rotor: the rotor side's step, or None (it did not run: no `tau_m`, or turned off).
+        link: the link side's step, or None (turned off).
+        alarms: alarms raised at this sample.
+        contact: the link episode that closed at this sample, or None.
+        cost: wall-clock time the monitor spent on this sample (both sides, the
+            classification, the reaction, the recorder) [s].
+    """
+
+    t: float
+    rotor: Step | None
+    link: LinkStep | None
+    alarms: tuple[Alarm, ...]
+    contact: Contact | None
+    cost: float
+
+
+@dataclass(frozen=True, eq=False)
+class MonitorReport:
+    """What a `Monitor.run` saw.
+
+    Attributes:
+        samples: samples taken.
+        alarms: every alarm, in order.
+        contacts: the link side's closed episodes (the last one `closed=False` if the
+            source ended during it).
+        events: the rotor side's events.
+        recordings: the flight recorder's logs, one per alarm that triggered it.
+        saved: the files they were written to (with `save_dir`).
+        costs: (samples,) per-sample cost [s].
+        overruns: samples whose cost exceeded the nominal period `dt`.
+        gaps: steps between samples longer than 1.5 `dt` (samples the source lost) [count].
+    """
+
+    samples: int
+    alarms: tuple[Alarm, ...]
+    contacts: tuple[Contact, ...]
+    events: tuple[FaultEvent, ...]
+    recordings: tuple[Log, ...]
+    saved: tuple[Path, ...]
+    costs: np.ndarray
+    overruns: int
+    gaps: int
+
+
+class Monitor:
+    """Runs the rotor side (`jtfdi.Detector`) and the link side (`LinkObserver`) on each sample as it arrives.
+
+    Rotor side: the detector of the rotor calibration (`jtfdi.calibrate`), else the
+    designed gains for `dt` and `noise_bound`; it runs on samples that carry `tau_m`.
+    Link side: as `jtfdi.diagnose(..., link=...)` sets it up on a real log: gain
+    `LINK_GAIN`, the sample's `qd` (else differences of `q` between fresh samples,
+    held on repeated ones), with a link calibration (`calibrate_link`) its thresholds
+    and the slow bias, else the guaranteed bound of `LINK_MODEL_ERROR` with
+    `tau_J_noise = noise_bound`. Its contact episodes follow `find_contacts`
+    (`ContactTracker`), so a replayed log gives the contacts `diagnose` gives.
+    Alarms are classified online (`jtfdi.live.online`), passed to `on_alarm` in the
+    loop's thread (keep it short: stop the motion, set a flag), and trigger the flight
+    recorder, whose log (from `record` seconds before to `record_after` seconds after
+    the alarm) is kept in `recordings` and, with `save_dir`, written there.
+
+    Args:
+        robot: the robot.
+        dt: nominal sample period [s] (default: the rotor calibration's).
+        calibration: `jtfdi.Calibration`, `LinkCalibration`, both (a pair, or an object
+            with `rotor` and `link`), or None (`split_calibration`).
+        noise_bound: bound of the unmodelled rotor-side torques [N m] (rotor side without
+            calibration; the link side's guaranteed bound takes it as `tau_J_noise`).
+        rotor: run the rotor side (on samples with `tau_m`).
+        link: run the link side.
+        on_alarm: the reaction, called with each `Alarm` as it is raised.
+        record: seconds the flight recorder keeps [s] (0: no recorder).
+        record_after: seconds after an alarm before its log is cut [s].
+        save_dir: folder the recorder's logs are written to (`.npz`), or None.
+        stale_after: wall-clock seconds without a sample after which a side is STALE [s].
+        hold: a link episode closes after `hold` seconds without alarm [s].
+        view: anything with `publish(q, joints)` (`LiveView`), given each sample's `q` and
+            the joints whose fault or contact is active; it must return at once.
+        detector_options: further `jtfdi.Detector` options (without a rotor calibration).
+        clock: the wall clock used for costs and staleness [s].
+
+    Raises:
+        InputError: bad options; no `dt` and no rotor calibration.
+    """
+
+    def __init__(
+        self,
+        robot: Robot,
+        *,
+        dt: float | None = None,
+        calibration: Any = None,
+        noise_bound: float | None = None,
+        rotor: bool = True,
+        link: bool = True,
+        on_alarm: Reaction | None = None,
+        record: float = 5.0,
+        record_after: float = 0.5,
+        save_dir: str | Path | None = None,
+        stale_after: float = 0.05,
+        hold: float = 0.1,
+        view: Any = None,
+        detector_options: Mapping[str, Any] | None = None,
+        clock: Callable[[], float] = time.perf_counter,
+    ) -> None:
+        if not isinstance(robot, Robot):
+            raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
+        if not (rotor or link):
+            raise InputError("`rotor` and `link` are both False: nothing to monitor")
+        rotor_cal, link_cal = split_calibration(calibration)
+        if dt is None:
+            if rotor_cal is None:
+                raise InputError(
+                    "`dt` (the nominal sample period [s]) is required without a rotor calibration"
+                )
+            dt = rotor_cal.sample_period
+        self.robot = robot
+        self.dt = positive(dt, "dt")
+        self.rotor_calibration = rotor_cal
+        self.link_calibration = link_cal
+        if on_alarm is not None and not callable(on_alarm):
+            raise InputError(f"`on_alarm` must be callable, got {type(on_alarm).__name__}")
+        self.on_alarm = on_alarm
+        if view is not None and not callable(getattr(view, "publish", None)):
+            raise InputError("`view` must have a `publish(q, joints)` method (e.g. jtfdi.live.LiveView)")
+        self.view = view
+        self.stale_after = positive(stale_after, "stale_after")
+        self.record_after = positive(record_after, "record_after", zero=True)
+        self.save_dir = None if save_dir is None else Path(save_dir)
+        if self.save_dir is not None and not self.save_dir.is_dir():
+            raise InputError(f"`save_dir` {str(self.save_dir)!r} is not a folder")
+        self._clock = clock
+        options = dict(detector_options or {})
+        self.detector: Detector | None = None
+        if rotor:
+            if rotor_cal is not None:
+                self.detector = Detector(robot, calibration=rotor_cal, **options)
+            else:
+                options.setdefault("sample_period", self.dt)
+                self.detector = Detector(robot, noise_bound=noise_bound, **options)
+            self._rotor_hold = max(settling_time(self.detector.k, float(Li)) for Li in self.detector.L)
+        self.link: LinkObserver | None = None
+        if link:
+            if link_cal is not None:
+                self.link = LinkObserver(robot, LINK_GAIN, bias=SlowBias(), threshold=link_cal)
+            else:
+                self.link = LinkObserver(
+                    robot, LINK_GAIN, model_error=LINK_MODEL_ERROR, tau_J_noise=float(noise_bound or 0.0)
+                )
+        self.recorder = (
+            FlightRecorder(
+                robot.name,
+                robot.joint_names,
+                self.dt,
+                duration=record + record_after,
+                metadata={} if noise_bound is None else {"noise_bound": noise_bound},
+            )
+            if positive(record, "record", zero=True) > 0
+            else None
+        )
+        self.record = record
+        self._contacts = ContactTracker(robot.joint_names, positive(hold, "hold", zero=True))
+        self._savers: list[threading.Thread] = []
+        self.reset()
+
+    def __repr__(self) -> str:
+        sides = ", ".join(s for s, on in (("rotor", self.detector), ("link", self.link)) if on is not None)
+        return f"Monitor({self.robot.name!r}, dt={self.dt:g}, sides={sides})"
+
+    def reset(self) -> None:
+        """Forget the stream: the next sample starts both sides afresh."""
+        n = self.robot.n
+        self.alarms: list[Alarm] = []
+        self.contacts: list[Contact] = []
+        self.events: list[FaultEvent] = []
+        self.recordings: list[Log] = []
+        self.saved: list[Path] = []
+        self.costs: list[float] = []
+        self.samples = 0
+        self.gaps = 0
+        self._t = -math.inf
+        self._wall = -math.inf
+        self._q_fresh: np.ndarray | None = None
+        self._tau_fresh: np.ndarray | None = None
+        self._t_fresh = math.nan
+        self._v = np.zeros(n)
+        self._rotor_until = -math.inf
+        self._rotor_joints: set[int] = set()
+        self._rotor_last: Step | None = None
+        self._rotor_ran = False
+        self._link_last: LinkStep | None = None
+        self._contact_alarm: int | None = None
+        self._due: list[tuple[float, float, str]] = []  # (cut time, alarm time, kind) of pending recordings
+        if self.detector is not None:
+            self.detector.reset_pending = True
+            self.detector.restarts.clear()
+        if self.link is not None:
+            self.link.reset()
+        self._contacts.reset()
+
+    # ---------------------------------------------------------------- per sample
+    def _velocity(self, sample: Sample) -> np.ndarray:
+        """The sample's `qd`, else the difference of `q` since the previous fresh sample (held on repeats)."""
+        if sample.qd is not None:
+            return sample.qd
+        q, tau = sample.q, sample.tau_J
+        if self._q_fresh is None:
+            self._q_fresh, self._tau_fresh, self._t_fresh = q.copy(), tau.copy(), sample.t
+            return self._v
+        if np.array_equal(q, self._q_fresh) and np.array_equal(tau, np.asarray(self._tau_fresh)):
+            return self._v  # a repeated sample: hold the latest velocity
+        self._v = (q - self._q_fresh) / (sample.t - self._t_fresh)
+        self._q_fresh, self._tau_fresh, self._t_fresh = q.copy(), tau.copy(), sample.t
+        return self._v
+
+    def _raise(self, alarm: Alarm, out: list[Alarm]) -> None:
+        self.alarms.append(alarm)
+        out.append(alarm)
+        if self.recorder is not None:
+            self._due.append((alarm.t + self.record_after, alarm.t, alarm.kind))
+        if self.on_alarm is not None:
+            self.on_alarm(alarm)
+
+    def step(self, sample: Sample) -> MonitorStep:
+        """Take one sample: both sides, the classification, the reaction, the recorder, the view.
+
+        Raises:
+            InputError: a sample of the wrong shape, non-finite, or not after the previous one.
+        """
+        start = self._clock()
+        t = sample.t
+        if not t > self._t:
+            raise InputError(f"sample `t` must increase: got {t!r} after {self._t!r}")
+        if self.samples and t - self._t > 1.5 * self.dt:
+            self.gaps += 1
+        names = self.robot.joint_names
+        raised: list[Alarm] = []
+        # Link side first: a rotor event at this sample is classified with the link side's latest state.
+        lstep = None
+        closed = None
+        link_open = False
+        corrected = ratio = None
+        if self.link is not None:
+            lstep = self.link.update(t, sample.q, self._velocity(sample), sample.tau_J)
+            corrected = lstep.r - lstep.bias
+            thr = lstep.threshold
+            if lstep.ready and thr is not None:
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    ratio = np.where(thr > 0, np.abs(corrected) / thr, np.where(corrected != 0, np.inf, 0.0))
+            else:
+                ratio = np.zeros(self.robot.n)
+            opened, closed = self._contacts.update(t, corrected, ratio, bool(lstep.alarm.any()))
+            if closed is not None:
+                self.contacts.append(closed)
+                self._contact_alarm = None
+            link_open = self._contacts.is_open
+            if opened:
+                sig = tuple(int(j) for j in np.flatnonzero(ratio > 1))
+                joint = sig[-1] if sig else None
+                kind, revises = "contact", None
+                for i in sorted(self._rotor_joints if t <= self._rotor_until else ()):
+                    last = next((e for e in reversed(self.events) if e.joint == i), None)
+                    if last is not None and ratio[i] > 1 and corrected[i] * last.amplitude < 0:
+                        kind, joint = "torque_sensor", i
+                text = ", ".join(f"{j} ({corrected[j]:+.3g} N m, {ratio[j]:.2f} x)" for j in sig)
+                self._contact_alarm = len(self.alarms)
+                self._raise(
+                    Alarm(
+                        t=t,
+                        kind=kind,
+                        side="link",
+                        joint=joint,
+                        joint_name=None if joint is None else names[joint],
+                        joints=sig,
+                        started=t,
+                        revises=revises,
+                        message=f"{t:.4f} s {kind}: link side above its thresholds on joints {text}",
+                    ),
+                    raised,
+                )
+            self._link_last = lstep
+        rstep = None
+        if self.detector is not None and sample.tau_m is not None:
+            rstep = self.detector.update(t, sample.q, sample.tau_m, sample.tau_J)
+            self._rotor_ran = True
+            if rstep.r.any():
+                self._rotor_until = t + self._rotor_hold
+                self._rotor_joints |= {int(i) for i in np.flatnonzero(rstep.r)}
+            elif t > self._rotor_until:
+                self._rotor_joints = set()
+            for ev in rstep.events:
+                self.events.append(ev)
+                zeros = np.zeros(self.robot.n)
+                kind = rotor_alarm_kind(
+                    ev,
+                    link_open,
+                    zeros if corrected is None else corrected,
+                    zeros if ratio is None else ratio,
+                )
+                revises = self._contact_alarm if kind == "torque_sensor" else None
+                self._raise(
+                    Alarm(
+                        t=t,
+                        kind=kind,
+                        side="rotor",
+                        joint=ev.joint,
+                        joint_name=ev.joint_name,
+                        joints=tuple(int(i) for i in np.flatnonzero(rstep.r)),
+                        started=ev.t,
+                        revises=revises,
+                        message=(
+                            f"{t:.4f} s {kind}: rotor side isolates joint {ev.joint} ({ev.joint_name}), "
+                            f"estimate {ev.amplitude:+.3g} N m"
+                        ),
+                    ),
+                    raised,
+                )
+            self._rotor_last = rstep
+        if self.recorder is not None:
+            self.recorder.push(sample)
+            while self._due and t >= self._due[0][0]:
+                self._cut(*self._due.pop(0))
+        if self.view is not None:
+            active = set(self._rotor_joints) if t <= self._rotor_until else set()
+            if link_open and lstep is not None and ratio is not None:
+                over = np.flatnonzero(ratio > 1)
+                if over.size:
+                    active.add(int(over[-1]))
+            self.view.publish(sample.q, active)
+        self._t = t
+        self._wall = self._clock()
+        self.samples += 1
+        cost = self._wall - start
+        self.costs.append(cost)
+        return MonitorStep(t=t, rotor=rstep, link=lstep, alarms=tuple(raised), contact=closed, cost=cost)
+
+    # ---------------------------------------------------------------- recorder
+    def _cut(self, _end: float, at: float, kind: str) -> None:
+        """Take the recorder's log for an alarm at `at` and, with `save_dir`, write it in a thread."""
+        assert self.recorder is not None
+        log = self.recorder.log(since=at - self.record, metadata={"alarm_time": at, "alarm_kind": kind})
+        self.recordings.append(log)
+        if self.save_dir is None:
+            return
+        path = check_output_path(self.save_dir / f"{self.robot.name}-{kind}-{at:.3f}s.npz")
+        self.saved.append(path)
+        saver = threading.Thread(target=log.save, args=(path,), name="jtfdi-recorder-save", daemon=True)
+        saver.start()
+        self._savers.append(saver)
+
+    def finish(self) -> None:
+        """End of the stream: close the open link episode, cut the pending recordings, wait for the saves."""
+        last = self._contacts.finish()
+        if last is not None:
+            self.contacts.append(last)
+        if self.recorder is not None and len(self.recorder) >= 2:
+            while self._due:
+                self._cut(*self._due.pop(0))
+        for saver in self._savers:
+            saver.join()
+        self._savers.clear()
+
+    def run(self, source: Source, *, limit: int | None = None) -> MonitorReport:
+        """Monitor a source until it ends (or `limit` samples), then `finish`.
+
+        Returns:
+            The report of the run.
+        """
+        if not callable(getattr(source, "samples", None)):
+            raise InputError(f"`source` must be a jtfdi.live.Source, got {type(source).__name__}")
+        names = tuple(getattr(source, "joint_names", self.robot.joint_names))
+        if names != self.robot.joint_names:
+            raise InputError(
+                f"source joints {', '.join(names)} differ from robot '{self.robot.name}' joints "
+                f"{', '.join(self.robot.joint_names)}"
+            )
+        for sample in source.samples():
+            self.step(sample)
+            if limit is not None and self.samples >= limit:
+                break
+        self.finish()
+        return self.report()
+
+    def report(self) -> MonitorReport:
+        """The report of what was seen since the last `reset`."""
+        costs = np.asarray(self.costs, dtype=float)
+        return MonitorReport(
+            samples=self.samples,
+            alarms=tuple(self.alarms),
+            contacts=tuple(self.contacts),
+            events=tuple(self.events),
+            recordings=tuple(self.recordings),
+            saved=tuple(self.saved),
+            costs=costs,
+            overruns=int(np.count_nonzero(costs > self.dt)),
+            gaps=self.gaps,
+        )
+
+    # ---------------------------------------------------------------- status
+    def status(self) -> tuple[SideStatus, ...]:
+        """The status of each side now (ROS diagnostics levels), one per side that runs."""
+        age = self._clock() - self._wall if self.samples else math.inf
+        t = self._t if self.samples else math.nan
+        out = []
+        if self.detector is not None:
+            rstep = self._rotor_last
+            if rstep is not None and t <= self._rotor_until:
+                joints = ", ".join(str(i) for i in sorted(self._rotor_joints))
+                active: str | None = f"rotor-side signature on joints {joints}"
+            else:
+                active = None
+            warming = None
+            if not self._rotor_ran and self.samples:
+                warming = "no tau_m from the source: the rotor side cannot run"
+            elif rstep is not None and rstep.restarted:
+                warming = "the observer restarted at the latest sample (gap or absurd sample)"
+            out.append(
+                side_status(
+                    "rotor", active=active, warming=warming, t=t, age=age, stale_after=self.stale_after
+                )
+            )
+        if self.link is not None:
+            lstep = self._link_last
+            active = None
+            if self._contacts.is_open:
+                active = f"link-side episode open since {self._contacts.start:.4f} s"
+            warming = None if lstep is None or lstep.ready else "starting up (not testing yet)"
+            out.append(
+                side_status(
+                    "link", active=active, warming=warming, t=t, age=age, stale_after=self.stale_after
+                )
+            )
+        return tuple(out)
