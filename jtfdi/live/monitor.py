@@ -66,7 +66,8 @@ class MonitorReport:
         saved: the files they were written to (with `save_dir`).
         costs: (samples,) per-sample cost [s].
         overruns: samples whose cost exceeded the nominal period `dt`.
-        gaps: steps between samples longer than 1.5 `dt` (samples the source lost) [count].
+        gaps: `(before, after)` sample times [s] of each step longer than 1.5 `dt` (samples
+            the source lost before they reached the monitor).
     """
 
     samples: int
@@ -77,7 +78,7 @@ class MonitorReport:
     saved: tuple[Path, ...]
     costs: np.ndarray
     overruns: int
-    gaps: int
+    gaps: tuple[tuple[float, float], ...]
 
 
 class Monitor:
@@ -213,7 +214,7 @@ class Monitor:
         self.saved: list[Path] = []
         self.costs: list[float] = []
         self.samples = 0
-        self.gaps = 0
+        self.gaps: list[tuple[float, float]] = []
         self._t = -math.inf
         self._wall = -math.inf
         self._q_fresh: np.ndarray | None = None
@@ -268,7 +269,7 @@ class Monitor:
         if not t > self._t:
             raise InputError(f"sample `t` must increase: got {t!r} after {self._t!r}")
         if self.samples and t - self._t > 1.5 * self.dt:
-            self.gaps += 1
+            self.gaps.append((self._t, t))
         names = self.robot.joint_names
         raised: list[Alarm] = []
         # Link side first: a rotor event at this sample is classified with the link side's latest state.
@@ -429,7 +430,7 @@ class Monitor:
             saved=tuple(self.saved),
             costs=costs,
             overruns=int(np.count_nonzero(costs > self.dt)),
-            gaps=self.gaps,
+            gaps=tuple(self.gaps),
         )
 
     # ---------------------------------------------------------------- status

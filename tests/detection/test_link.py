@@ -605,3 +605,37 @@ def test_real_data_document_on_the_excerpts(tmp_path) -> None:
     assert "calibrated on the others" in text and "| c3_head | 2 |" in text
     kinova = (script.parent / "real_data_kinova.py").is_file()
     assert "## Kinova Gen3" in text and (kinova or "Skipped:" in text)
+
+
+# ------------------------------------------------------------------------------ absurd samples
+@pytest.mark.parametrize("glitch", [3.4e38, 1.7e308])
+def test_an_absurd_tau_J_sample_is_skipped_as_on_the_rotor_side(robot, glitch: float) -> None:
+    """One glitched tau_J: no phantom contact, r finite, and r is the clean one with that sample held.
+
+    Reference: the clean log's residual on the log without the glitched sample (the trapezoid then
+    spans the gap), which is what skipping the sample's input means; the rotor side restarts there.
+    """
+    r = robot("panda")
+    log = jtfdi.simulate(r, 1.0, 1e-3, seed=4)
+    k = 400
+    tau = log.tau_J.copy()
+    tau[k, 2] = glitch
+    bad = replace(log, tau_J=tau)
+    obs = LinkObserver(r, K, velocity="true", model_error=0.05)
+    res = obs.residual(bad)
+    assert np.all(np.isfinite(res.r)) and res.contacts() == []
+    keep = np.arange(len(log.t)) != k
+    cut = {f: getattr(log, f)[keep] for f in ("t", "q", "tau_m", "tau_J", "v_true")}
+    ref = obs.residual(jtfdi.Log(robot=log.robot, joint_names=log.joint_names, dt=log.dt, **cut))
+    np.testing.assert_allclose(res.r[keep], ref.r, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(res.r[k], res.r[k - 1])
+    # The streaming step says so, and agrees with the batch.
+    obs.reset()
+    rows = zip(bad.t, bad.q, bad.v_true, bad.tau_J, strict=True)
+    steps = [obs.update(float(t), q, v, tj) for t, q, v, tj in rows]
+    assert [s.absurd for s in steps].count(True) == 1 and steps[k].absurd
+    np.testing.assert_allclose([s.r for s in steps], res.r, rtol=1e-12, atol=1e-12)
+    # One rule for both sides: the rotor side's absurd_torque is the link side's.
+    np.testing.assert_array_equal(obs.absurd_torque, jtfdi.Detector(r, k=50.0, noise_bound=0.0).absurd_torque)
+    with pytest.raises(jtfdi.InputError, match="`absurd_torque` must be > 0"):
+        LinkObserver(r, absurd_torque=0.0)
