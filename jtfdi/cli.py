@@ -1,4 +1,4 @@
-"""The `jtfdi` command line: `info`, `simulate`, `diagnose`, `view`, `convert` and `reproduce`."""
+"""The `jtfdi` command line: `info`, `simulate`, `diagnose`, `monitor`, `view`, `convert` and `reproduce`."""
 
 from __future__ import annotations
 
@@ -634,6 +634,60 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_monitor(args: argparse.Namespace) -> int:
+    from .live import FrankaSource, LogSource, Monitor
+
+    out = _output_folder(args.out) if args.out else None
+    if args.source.startswith("franka://"):
+        import franky  # jtfdi.live.franka says how to install it when missing
+
+        if not args.robot:
+            raise JtfdiError("monitoring a Franka needs --robot (its URDF or name, e.g. panda)")
+        robot = robot_from_args(args)
+        if not args.target or len(args.target) != robot.n:
+            raise JtfdiError(f"a Franka motion needs --target with {robot.n} joint angles [rad]")
+        motion = franky.JointWaypointMotion([franky.JointWaypoint(list(args.target))])
+        source: Any = FrankaSource(
+            robot, args.source.removeprefix("franka://"), motion, relative_dynamics_factor=args.dynamics
+        )
+        dt = 1e-3
+    else:
+        args.log = args.source
+        log, robot = _saved_run(args)
+        source = LogSource(log, speed=None if args.speed == 0 else args.speed)
+        dt = float(np.median(np.diff(log.t)))
+    calibration = None
+    if args.calibration:
+        from .detection.calibration import Calibration
+
+        calibration = Calibration.load(args.calibration)
+
+    def react(alarm: Any) -> None:
+        print(f"ALARM {alarm}", flush=True)
+        if alarm.kind in args.stop_on:
+            source.stop()
+
+    monitor = Monitor(
+        robot,
+        dt=dt if calibration is None else None,
+        calibration=calibration,
+        noise_bound=args.noise_bound,
+        on_alarm=react,
+        record=args.record,
+        save_dir=out,
+    )
+    report = monitor.run(source)
+    costs = report.costs * 1e6
+    print(
+        f"{report.samples} samples, {len(report.alarms)} alarms, {len(report.contacts)} contacts, "
+        f"{len(report.events)} rotor events; per sample {np.median(costs):.0f} us median, "
+        f"{np.percentile(costs, 99):.0f} us p99; {len(report.gaps)} gaps in the source"
+    )
+    for path in report.saved:
+        print(f"wrote {path}")
+    return 0
+
+
 def _cmd_design(args: argparse.Namespace) -> int:
     robot = robot_from_args(args)
     print(_design_from_args(robot, args).table(robot.joint_names))
@@ -727,6 +781,40 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", help="folder for the diagnosis figure")
     p.set_defaults(func=_cmd_diagnose)
+
+    p = sub.add_parser(
+        "monitor",
+        help="monitor a running robot (a Franka, or a log or bag replayed) and print alarms as they happen",
+        description="Run both sides sample by sample on a live source, print each alarm when it is raised "
+        "(contact, actuator or torque-sensor fault), and write the flight recorder's log of each to --out. "
+        "The source is a log or bag replayed at --speed times real time, or franka://HOST (a Franka "
+        "through franky, `pip install jtfdi[franka]`, running a joint motion to --target).",
+        epilog="example: jtfdi monitor c3.csv.gz --robot panda --format franka --out alarms/\n"
+        "         jtfdi monitor franka://172.16.0.2 --robot panda --target 0,-0.5,0,-2,0,1.6,0.8",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("source", help="a log (.npz, .csv), a ROS bag, or franka://HOST")
+    add_robot_options(p)
+    p.set_defaults(robot=None)
+    add_log_options(p)
+    p.add_argument(
+        "--speed", type=float, default=1.0, help="replay speed, 0: as fast as possible (default 1)"
+    )
+    p.add_argument("--calibration", help="a rotor-side calibration file (jtfdi calibrate)")
+    p.add_argument(
+        "--noise-bound", type=_float_or_list, default=None, help="c_n [N m] (default: 0 with a warning)"
+    )
+    p.add_argument("--record", type=float, default=5.0, help="seconds the flight recorder keeps (default 5)")
+    p.add_argument("--out", help="folder for the flight recorder's logs (.npz)")
+    p.add_argument(
+        "--stop-on",
+        type=lambda text: tuple(text.split(",")),
+        default=("contact", "actuator", "torque_sensor"),
+        help="alarm kinds that stop the source (comma-separated; default all)",
+    )
+    p.add_argument("--target", type=_float_or_list, help="franka://: the motion's joint target [rad]")
+    p.add_argument("--dynamics", type=float, default=0.1, help="franka://: relative dynamics factor (0.1)")
+    p.set_defaults(func=_cmd_monitor)
 
     p = sub.add_parser(
         "calibrate",

@@ -69,6 +69,7 @@ from .._checks import check_vector, finite, positive
 from ..exceptions import InputError, LogError
 from ..model.dynamics import rotor_model
 from ..model.robot import Robot
+from . import _link_kernel
 from .observer import absurd_limit, beyond
 
 VelocitySource = Literal["measured", "true", "difference"]
@@ -880,6 +881,11 @@ class LinkObserver:
             phantom contact while the glitch decays nor overflows. The rule and the default
             are the rotor side's (`jtfdi.Detector`'s `absurd_torque`,
             `detection.observer.default_absurd_torque`); `np.inf` turns it off.
+        kernel: how `p` and `beta` are computed without `model_error`: `"auto"` (the
+            compiled pass of `detection/_link_kernel.py` when numba is installed), `"numba"`
+            (that, or an error) or `"python"` (Pinocchio's CRBA, Coriolis matrix and
+            gravity, which the compiled pass is tested against). With `model_error` the
+            bound needs the matrices' norms: always Pinocchio.
 
     Raises:
         InputError: bad gains, velocity source, bias, thresholds or model.
@@ -900,6 +906,7 @@ class LinkObserver:
         settle_time: float | None = None,
         model: pin.Model | None = None,
         absurd_torque: float | np.ndarray | None = None,
+        kernel: str = "auto",
     ) -> None:
         if not isinstance(robot, Robot):
             raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
@@ -947,6 +954,21 @@ class LinkObserver:
         self._kin = robot.new_kinematics()
         self._lower = np.tril_indices(n, -1)
         self._J = robot.J.copy()
+        if kernel not in ("auto", "numba", "python"):
+            raise InputError(f"`kernel` must be 'auto', 'numba' or 'python', got {kernel!r}")
+        if kernel == "numba" and not _link_kernel.AVAILABLE:
+            raise InputError(
+                "kernel='numba' needs numba installed (`pip install numba`); use 'auto' or 'python'"
+            )
+        self.kernel = "numba" if kernel != "python" and _link_kernel.AVAILABLE else "python"
+        self._chain: tuple[np.ndarray, ...] = ()
+        if self.kernel == "numba":
+            self._chain = (*_link_kernel.chain_arrays(model), self._J, 1.0 / robot.gear_ratio)
+            self._P1, self._B1 = np.empty((1, n)), np.empty((1, n))
+            self._terms = _link_kernel.compiled()
+            self._advance_rows = _link_kernel.compiled_advance()
+            zeros = np.zeros((1, n))
+            self._terms(*self._chain, zeros, zeros, self._P1, self._B1)  # compile (or load) now
         self.reset()
 
     def __repr__(self) -> str:
@@ -967,6 +989,10 @@ class LinkObserver:
             `||P|| ||qd||` [N m s], `||C|| ||qd||` [N m], `||g||` [N m] (zeros without
             `model_error`).
         """
+        if self.model_error is None and self.kernel == "numba":
+            P1, B1 = self._P1, self._B1
+            self._terms(*self._chain, q.reshape(1, -1), v.reshape(1, -1), P1, B1)
+            return P1[0].copy(), B1[0].copy(), 0.0, 0.0, 0.0
         cfg = self._kin.configuration(q)
         M = pin.crba(self.model, self.data, cfg).copy()
         M[self._lower] = M.T[self._lower]  # CRBA fills the upper triangle only
@@ -1154,6 +1180,18 @@ class LinkObserver:
         r = np.empty((t.size, n))
         bound = None if self.model_error is None else np.empty((t.size, n))
         absurd = beyond(self.absurd_torque, TJ, rows=True)
+        if bound is None and self.kernel == "numba":
+            # One compiled pass for p and beta of every sample, one for the recursion.
+            Qc, Vc, TJc = (np.ascontiguousarray(x, dtype=float) for x in (Q, V, TJ))
+            P, B = np.empty((t.size, n)), np.empty((t.size, n))
+            self._terms(*self._chain, Qc, Vc, P, B)
+            self._advance_rows(
+                t, P, TJc, B, self.K, self.sampling == "held", self.initial == "rest", absurd, r
+            )
+            self._prev, self._t0, self._r, self._Fm, self._Fs, self._start = saved
+            return _finish(
+                t, r, V, robot.joint_names, self.K, self.bias, self.threshold, None, self.settle_time
+            )
         last = None if bound is None else np.zeros(n)
         try:
             for k in range(t.size):

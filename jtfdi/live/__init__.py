@@ -11,6 +11,7 @@ and below `cli`.
 from __future__ import annotations
 
 from .adapter import split_calibration
+from .franka import FrankaSource
 from .monitor import Monitor, MonitorReport, MonitorStep
 from .online import Alarm, ContactTracker
 from .recorder import FlightRecorder
@@ -22,6 +23,7 @@ __all__ = [
     "Alarm",
     "ContactTracker",
     "FlightRecorder",
+    "FrankaSource",
     "Level",
     "LiveView",
     "LogSource",

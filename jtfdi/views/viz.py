@@ -1,4 +1,4 @@
-"""MeshCat view of a diagnosis: the arm replays q(t) and a link turns red once its joint's signature fires."""
+"""MeshCat view of a diagnosis: the arm replays q(t) and a link is red while its joint's signature fires."""
 
 from __future__ import annotations
 
@@ -327,15 +327,17 @@ class _Scene:
             if k == 0:
                 self._pose(q[0], red_geoms)
         # Visibility: discrete tracks, keyed at 0, at each change and at the end so every
-        # clip lasts the whole replay (the viewer seeks all clips together).
+        # clip lasts the whole replay (the viewer seeks all clips together). A link is red
+        # only while its joint fires (a frame shows a firing since the previous frame).
+        active = _frame_fired(replay.t, replay.fired, times)
         for i in sorted(self.red_loaded):
-            red_at = (fire[i] - replay.t[0]) / speed * fps if math.isfinite(fire[i]) else math.inf
+            on = active[:, i]
+            changes = [(frames[k], bool(on[k])) for k in range(1, len(frames)) if on[k] != on[k - 1]]
             for g in self.link_geoms[i]:
                 name = geoms[g].name
                 for node, red in ((f"{_ROBOT}/visuals/{name}", False), (f"{_RED}/{_node_name(name)}", True)):
-                    keys = [(0.0, red == (red_at <= 0))]
-                    if 0 < red_at < math.inf:
-                        keys.append((red_at, red))
+                    keys = [(frames[0], red == bool(on[0]))]
+                    keys += [(frame, red == value) for frame, value in changes]
                     _key_visible(anim, nodes[node], keys, end)
         for i, name in enumerate(self.robot.joint_names):
             band = _bands(level[:, i])
@@ -389,6 +391,17 @@ def _frame_levels(t: np.ndarray, level: np.ndarray, times: np.ndarray) -> np.nda
     lo = 0
     for k, hi in enumerate(idx):
         out[k] = level[min(lo, hi) : hi + 1].max(axis=0)
+        lo = hi + 1
+    return out
+
+
+def _frame_fired(t: np.ndarray, fired: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """(K, n) whether a joint fired at any sample since the previous frame (a short firing shows)."""
+    idx = np.searchsorted(t, times, side="right") - 1
+    out = np.zeros((len(times), fired.shape[1]), dtype=bool)
+    lo = 0
+    for k, hi in enumerate(idx):
+        out[k] = fired[min(lo, hi) : hi + 1].any(axis=0)
         lo = hi + 1
     return out
 

@@ -639,3 +639,31 @@ def test_an_absurd_tau_J_sample_is_skipped_as_on_the_rotor_side(robot, glitch: f
     np.testing.assert_array_equal(obs.absurd_torque, jtfdi.Detector(r, k=50.0, noise_bound=0.0).absurd_torque)
     with pytest.raises(jtfdi.InputError, match="`absurd_torque` must be > 0"):
         LinkObserver(r, absurd_torque=0.0)
+
+
+# ------------------------------------------------------------------------------ compiled pass
+@pytest.mark.parametrize("name", ["panda", "ur5", "kinova"])
+def test_compiled_terms_are_pinocchios(robot, name: str) -> None:
+    """p = (M - J T) qd and beta = C^T qd - g of the compiled pass against CRBA, Coriolis, gravity, T."""
+    r = geared(name)  # gear ratios of both signs and far from 1: the J T term matters
+    fast, ref = LinkObserver(r, kernel="numba"), LinkObserver(r, kernel="python")
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        q, v = rng.uniform(-3, 3, r.n), rng.uniform(-2, 2, r.n)
+        p1, b1, *_ = fast.terms(q, v)
+        p2, b2, *_ = ref.terms(q, v)
+        np.testing.assert_allclose(p1, p2, rtol=1e-12, atol=1e-11)
+        np.testing.assert_allclose(b1, b2, rtol=1e-12, atol=1e-11)
+
+
+def test_compiled_residual_is_the_reference(robot) -> None:
+    """The batch residual of the compiled pass equals the Pinocchio one (a real log, and a held one)."""
+    r = robot("panda")
+    log = jtfdi.load_log(DATA / "c3_head.csv.gz", format="franka")
+    for kwargs in ({"initial": "rest"}, {"sampling": "held", "bias": SlowBias(), "threshold": 0.5}):
+        fast = LinkObserver(r, K, kernel="numba", **kwargs).residual(log)
+        ref = LinkObserver(r, K, kernel="python", **kwargs).residual(log)
+        np.testing.assert_allclose(fast.r, ref.r, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(fast.bias, ref.bias, rtol=1e-10, atol=1e-10)
+    with pytest.raises(jtfdi.InputError, match="`kernel` must be"):
+        LinkObserver(r, kernel="c")

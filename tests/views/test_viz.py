@@ -376,3 +376,19 @@ def test_live_server_starts_and_stops_cleanly(robot) -> None:
     viewer.close()  # idempotent
     with pytest.raises(jtfdi.InputError, match="closed"):
         viewer.play(smooth_replay(wrist, duration=0.2, joint=2))
+
+
+def test_a_link_is_red_only_while_its_joint_fires(robot) -> None:
+    """Two touches on joint 2 (0.5-0.8 s and 1.4-1.6 s): red during each, its own colour between and after."""
+    wrist = robot("wrist3")
+    rep = smooth_replay(wrist, duration=2.0, joint=2)
+    fired = np.zeros_like(rep.fired)
+    fired[(rep.t >= 0.5) & (rep.t < 0.8), 2] = True
+    fired[(rep.t >= 1.4) & (rep.t < 1.6), 2] = True
+    rep = Replay(t=rep.t, q=rep.q, level=rep.level, fired=fired)
+    commands = page_commands(static_html(wrist, rep, speed=1.0, fps=25))
+    geom = wrist.visual_model()
+    (name,) = [o.name for o in geom.geometryObjects if o.parentJoint == 3]
+    normal, copy = f"/meshcat/jtfdi/robot/visuals/{name}", f"/meshcat/jtfdi/red/{name}"
+    for at, red in ((0.3, False), (0.6, True), (1.1, False), (1.5, True), (1.9, False)):
+        assert visible_at(commands, copy, at) == red and visible_at(commands, normal, at) != red, at

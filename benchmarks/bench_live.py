@@ -1,0 +1,118 @@
+"""Live speed: the monitor's per-sample cost (both sides) beside the plainest observer; the batch link side.
+
+Numbers printed (run: `python benchmarks/bench_live.py`, about a minute; `--quick`: seconds):
+
+- per-sample cost of `Monitor.step` on the Panda at 1 kHz, both sides (rotor: designed gains,
+  cascade thresholds, numba kernel; link: `calibrate_link` thresholds, slow bias, the compiled
+  link pass), the samples fed from a `LogSource` without pacing (the cost is the work per
+  sample, what a 1 kHz callback must fit in 1 ms); median and p99 after a warm-up;
+- the same for the plainest momentum observer in the callback: per sample Pinocchio's CRBA,
+  Coriolis matrix and gravity, `p = M qd`, an explicit Euler step of `r` (issue 22's 129 us
+  median, 347 us p99 was such an observer);
+- `LinkObserver.update` alone, compiled pass and Pinocchio path (`kernel="python"`);
+- a 1 kHz replay at real time (`speed=1`): samples whose cost exceeded 1 ms, and gaps;
+- batch: `diagnose` on a 60 s log (10 s with `--quick`), rotor side alone, both sides with
+  calibrated link thresholds, both with the guaranteed bound, in M samples/s.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+import warnings
+
+import numpy as np
+import pinocchio as pin
+
+import jtfdi
+from jtfdi.detection.link import LinkObserver, calibrate_link
+from jtfdi.live import LogSource, Monitor
+
+
+def quiet(fn, *args, **kwargs):  # type: ignore[no-untyped-def]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        return fn(*args, **kwargs)
+
+
+def stats(costs: np.ndarray) -> str:
+    us = np.asarray(costs) * 1e6
+    return f"median {np.median(us):6.1f} us, p99 {np.percentile(us, 99):6.1f} us"
+
+
+def plain_momentum(robot: jtfdi.Robot, log: jtfdi.Log, K: float = 50.0) -> np.ndarray:
+    """The plainest link-side momentum observer, sample by sample; returns the per-sample costs [s]."""
+    model = robot.model
+    data = model.createData()
+    r = np.zeros(robot.n)
+    integral = np.zeros(robot.n)
+    p0 = None
+    costs = np.empty(len(log.t))
+    prev = log.t[0]
+    for k in range(len(log.t)):
+        start = time.perf_counter()
+        q, v, tau = log.q[k], log.v_true[k], log.tau_J[k]
+        cfg = robot.configuration(q)
+        M = pin.crba(model, data, cfg)
+        M = np.triu(M) + np.triu(M, 1).T
+        C = pin.computeCoriolisMatrix(model, data, cfg, v)
+        g = pin.computeGeneralizedGravity(model, data, cfg)
+        p = M @ v
+        if p0 is None:
+            p0 = p
+        h = log.t[k] - prev
+        integral += h * (tau + C.T @ v - g + r)
+        r = K * (p - p0 - integral)
+        prev = log.t[k]
+        costs[k] = time.perf_counter() - start
+    return costs
+
+
+def main(quick: bool) -> None:
+    robot = quiet(jtfdi.load, "panda")
+    dt = 1e-3
+    seconds = 3.0 if quick else 10.0
+    free = quiet(jtfdi.simulate, robot, seconds, dt, seed=2)
+    log = quiet(jtfdi.simulate, robot, seconds, dt, seed=3)
+    cal = calibrate_link(
+        robot, [free], observer=LinkObserver(robot, velocity="true", bias=jtfdi.detection.link.SlowBias())
+    )
+    warm = 500
+    print(f"# Live speed, Panda, 1 kHz, {seconds:g} s logs\n")
+    monitor = Monitor(robot, dt=dt, calibration=cal, noise_bound=0.05, record=5.0)
+    report = monitor.run(LogSource(log))
+    print(f"Monitor.step, both sides (link calibrated): {stats(report.costs[warm:])}")
+    monitor = Monitor(robot, dt=dt, noise_bound=0.05, record=5.0)
+    report = monitor.run(LogSource(log))
+    print(f"Monitor.step, both sides (link guaranteed): {stats(report.costs[warm:])}")
+    print(f"plainest momentum observer (link side only): {stats(plain_momentum(robot, log)[warm:])}")
+    for kernel in ("numba", "python"):
+        obs = LinkObserver(robot, 50.0, kernel=kernel, threshold=cal)
+        costs = []
+        for k in range(len(log.t)):
+            start = time.perf_counter()
+            obs.update(float(log.t[k]), log.q[k], log.v_true[k], log.tau_J[k])
+            costs.append(time.perf_counter() - start)
+        print(f"LinkObserver.update ({kernel}): {stats(np.array(costs[warm:]))}")
+    short = quiet(jtfdi.simulate, robot, 2.0 if quick else 3.0, dt, seed=4)
+    monitor = Monitor(robot, dt=dt, calibration=cal, noise_bound=0.05)
+    report = monitor.run(LogSource(short, speed=1.0))
+    print(
+        f"real-time replay at 1 kHz, {len(short.t)} samples: {report.overruns} over 1 ms, "
+        f"{len(report.gaps)} gaps, {stats(report.costs[warm:])}"
+    )
+    long = quiet(jtfdi.simulate, robot, 10.0 if quick else 60.0, dt, seed=5)
+    quiet(jtfdi.diagnose, robot, short, noise_bound=0.05, link=cal)  # warm-up: compile, caches
+    for label, link in (
+        ("rotor side alone", False),
+        ("both, link calibrated", cal),
+        ("both, link guaranteed", True),
+    ):
+        start = time.perf_counter()
+        quiet(jtfdi.diagnose, robot, long, noise_bound=0.05, link=link)
+        took = time.perf_counter() - start
+        print(f"diagnose, {label}: {len(long.t) / took / 1e6:.3f} M samples/s ({took:.2f} s)")
+
+
+if __name__ == "__main__":
+    main("--quick" in sys.argv)
