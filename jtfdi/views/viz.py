@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pinocchio as pin
 
-from ..exceptions import InputError
+from ..exceptions import InputError, ModelWarning, RobotFileError
 from ..io.files import atomic_write_text, check_output_path
 from ..model.kinematics import local_axes
 
@@ -179,6 +179,52 @@ def _scaled(M: np.ndarray, scale: np.ndarray) -> np.ndarray:
     return out
 
 
+#: Grey of the simple shapes drawn for links without a visual (RGBA).
+SHAPE_GREY = np.array([0.62, 0.64, 0.68, 1.0])
+
+
+def drawable_geometry(robot: Robot) -> pin.GeometryModel:
+    """The robot's visual model, with a capsule for every link that has no visual of its own.
+
+    A link without a visual (a URDF without meshes) is drawn as a capsule from its
+    joint's origin to the next joint's origin (the last link: along its joint axis, a
+    tenth of the arm's reach); a missing mesh file makes the whole arm simple shapes,
+    with a `ModelWarning` naming the file, instead of an error after the diagnosis.
+    """
+    import coal
+
+    try:
+        geom = robot.visual_model()
+    except RobotFileError as err:
+        warnings.warn(f"{err}: the links are drawn as simple shapes", ModelWarning, stacklevel=3)
+        geom = pin.GeometryModel()
+    model = robot.model
+    have = {int(o.parentJoint) for o in geom.geometryObjects}
+    steps = [np.asarray(model.jointPlacements[i].translation) for i in range(2, model.njoints)]
+    reach = float(sum(np.linalg.norm(d) for d in steps)) or 0.5
+    radius = 0.04 * reach
+    axes = local_axes(model)
+    for i in range(1, model.njoints):
+        if i in have:
+            continue
+        end = steps[i - 1] if i - 1 < len(steps) else 0.1 * reach * axes[i - 1]
+        length = float(np.linalg.norm(end))
+        if length < 1e-6:
+            shape: Any = coal.Sphere(radius)
+            placement = pin.SE3.Identity()
+        else:
+            z = end / length
+            helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+            x = np.cross(helper, z)
+            x /= np.linalg.norm(x)
+            placement = pin.SE3(np.column_stack([x, np.cross(z, x), z]), 0.5 * end)
+            shape = coal.Capsule(radius, 0.5 * length)
+        obj = pin.GeometryObject(f"jtfdi_link_{i}", i, placement, shape)
+        obj.meshColor = SHAPE_GREY.copy()
+        geom.addGeometryObject(obj)
+    return geom
+
+
 class _Scene:
     """The robot, its red copies and its axis markers in one meshcat visualizer."""
 
@@ -187,7 +233,7 @@ class _Scene:
 
         self.vis = vis
         self.robot = robot
-        self.geom = robot.visual_model()
+        self.geom = drawable_geometry(robot)
         self.gdata = self.geom.createData()
         self.data = robot.model.createData()
         with contextlib.redirect_stdout(io.StringIO()):

@@ -392,3 +392,41 @@ def test_a_link_is_red_only_while_its_joint_fires(robot) -> None:
     normal, copy = f"/meshcat/jtfdi/robot/visuals/{name}", f"/meshcat/jtfdi/red/{name}"
     for at, red in ((0.3, False), (0.6, True), (1.1, False), (1.5, True), (1.9, False)):
         assert visible_at(commands, copy, at) == red and visible_at(commands, normal, at) != red, at
+
+
+def test_links_without_meshes_are_drawn_as_shapes_and_a_missing_mesh_warns(tmp_path: Path) -> None:
+    """A URDF with no visuals: one capsule per link; a missing mesh file: shapes and a warning, no error."""
+    limit = '<limit lower="-3" upper="3" effort="10" velocity="2"/>'
+    joints = "".join(
+        f'<joint name="j{i}" type="revolute"><parent link="l{i - 1}"/><child link="l{i}"/>'
+        f'<origin xyz="0 0 0.3"/><axis xyz="0 {i % 2} {1 - i % 2}"/>{limit}</joint>'
+        for i in range(1, 4)
+    )
+    links = "".join(
+        f'<link name="l{i}"><inertial><mass value="1"/><inertia ixx="0.01" ixy="0" ixz="0" '
+        f'iyy="0.01" iyz="0" izz="0.01"/></inertial></link>'
+        for i in range(4)
+    )
+    (tmp_path / "bare.urdf").write_text(f'<robot name="bare">{links}{joints}</robot>')
+    arm = jtfdi.from_urdf(tmp_path / "bare.urdf", rotor_inertia=1e-5, gear_ratio=50)
+    t = np.linspace(0.0, 1.0, 11)
+    fired = np.zeros((11, 3), bool)
+    fired[5:, 1] = True
+    rep = Replay(t=t, q=np.zeros((11, 3)), level=np.ones((11, 3)), fired=fired)
+    commands = page_commands(static_html(arm, rep))
+    shapes = {c["path"] for c in commands if c["type"] == "set_object" and "jtfdi_link_" in c["path"]}
+    assert {p.rsplit("/", 1)[-1] for p in shapes} == {"jtfdi_link_1", "jtfdi_link_2", "jtfdi_link_3"}
+    assert any("/red/jtfdi_link_2" in p for p in shapes)  # the fired joint's link has its red copy
+    missing = (
+        (tmp_path / "bare.urdf")
+        .read_text()
+        .replace(
+            '<link name="l2">',
+            '<link name="l2"><visual><geometry><mesh filename="gone.stl"/></geometry></visual>',
+        )
+    )
+    (tmp_path / "missing.urdf").write_text(missing)
+    arm = jtfdi.from_urdf(tmp_path / "missing.urdf", rotor_inertia=1e-5, gear_ratio=50)
+    with pytest.warns(jtfdi.ModelWarning, match="gone.stl"):
+        page = static_html(arm, rep)
+    assert "jtfdi_link_3" in str(page_commands(page))
