@@ -31,6 +31,7 @@ def same_contacts(live: tuple, batch: tuple) -> None:
         assert a.strength == pytest.approx(b.strength, rel=1e-9)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["c3_head", "f2_head"])
 @pytest.mark.parametrize("calibrated", [False, True])
 def test_replayed_franka_touches_give_the_batch_contacts(robot, name: str, calibrated: bool) -> None:
@@ -162,3 +163,27 @@ def test_bad_inputs(robot) -> None:
         monitor.step(s)
     with pytest.raises(jtfdi.InputError, match="source joints"):
         Monitor(r, dt=1e-3, rotor=False).run(LogSource(jtfdi.simulate(robot("ur5"), 0.01, 1e-3)))
+
+
+@pytest.mark.slow
+def test_cli_monitor_prints_the_alarms_and_writes_the_recordings(tmp_path: Path, capsys) -> None:
+    """`jtfdi monitor` on a Franka touch log: an ALARM line per contact, a recorder file per alarm."""
+    from jtfdi.cli import main
+
+    args = [str(DATA / "f2_head.csv.gz"), "--robot", "panda", "--format", "franka", "--speed", "0"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        assert main(["monitor", *args, "--stop-on", "none", "--out", str(tmp_path)]) == 0
+        batch = jtfdi.diagnose(jtfdi.load("panda"), franka("f2_head"))
+    out = capsys.readouterr().out
+    alarms = [line for line in out.splitlines() if line.startswith("ALARM")]
+    assert len(alarms) == len(batch.contacts) == 2 and all("contact" in a for a in alarms)
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(
+        f"panda-contact-{c.start:.3f}s.npz" for c in batch.contacts
+    )
+    # --stop-on contact: the replay ends at the first alarm.
+    assert main(["monitor", *args, "--stop-on", "contact"]) == 0
+    out = capsys.readouterr().out
+    assert out.count("ALARM") == 1
+    assert main(["monitor", "franka://127.0.0.1"]) == 2  # no --robot: a one-line error
+    assert "needs --robot" in capsys.readouterr().err
