@@ -1022,6 +1022,7 @@ class LinkObserver:
         self._Fs = np.zeros(n)
         self._start = np.zeros(n)
         self._last_bound: np.ndarray | None = None if self.model_error is None else np.zeros(n)
+        self._h, self._a = math.nan, np.ones(n)
         self._tracker = BiasTracker(n, self.bias) if isinstance(self.bias, SlowBias) else None
 
     def _advance(
@@ -1044,7 +1045,9 @@ class LinkObserver:
             h = t - t_prev
             if not h > 0:
                 raise InputError(f"`t` must increase: got {t!r} after {t_prev!r}")
-            a = np.exp(-K * h)
+            if h != self._h:  # a regular stream computes the factors once per rounding of its step
+                self._h, self._a = h, np.exp(-K * h)
+            a = self._a
             torque = tau_prev if self.sampling == "held" else 0.5 * (tau_J + tau_prev)
             self._r = a * self._r + (1.0 - a) * ((p - p_prev) / h - torque - 0.5 * (beta + beta_prev))
             if self.model_error is not None:

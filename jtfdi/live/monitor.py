@@ -227,6 +227,8 @@ class Monitor:
         self._rotor_ran = False
         self._link_last: LinkStep | None = None
         self._contact_alarm: int | None = None
+        self._thr: np.ndarray | None = None
+        self._thr_positive = False
         self._due: list[tuple[float, float, str]] = []  # (cut time, alarm time, kind) of pending recordings
         if self.detector is not None:
             self.detector.reset_pending = True
@@ -282,8 +284,14 @@ class Monitor:
             corrected = lstep.r - lstep.bias
             thr = lstep.threshold
             if lstep.ready and thr is not None:
-                with np.errstate(divide="ignore", invalid="ignore"):
-                    ratio = np.where(thr > 0, np.abs(corrected) / thr, np.where(corrected != 0, np.inf, 0.0))
+                if thr is not self._thr:  # calibrated thresholds are one array: test them once
+                    self._thr, self._thr_positive = thr, bool(np.all(thr > 0))
+                if self._thr_positive:
+                    ratio = np.abs(corrected) / thr
+                else:
+                    with np.errstate(divide="ignore", invalid="ignore"):
+                        over = np.where(corrected != 0, np.inf, 0.0)
+                        ratio = np.where(thr > 0, np.abs(corrected) / thr, over)
             else:
                 ratio = np.zeros(self.robot.n)
             opened, closed = self._contacts.update(t, corrected, ratio, bool(lstep.alarm.any()))
