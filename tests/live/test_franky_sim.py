@@ -196,7 +196,8 @@ def setup(tmp_path_factory: pytest.TempPathFactory) -> tuple[jtfdi.Robot, LinkCa
         joint_names=robot.joint_names,
         dt=1e-3,
     )
-    return robot, calibrate_link(robot, [log], margin=2.0)
+    # Margin 3: the thresholds come from one 1.2 s run; the noise of another run may exceed 2x its largest.
+    return robot, calibrate_link(robot, [log], margin=3.0)
 
 
 def run(
