@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+import jtfdi
 from jtfdi.cli import main
 
 
@@ -401,6 +402,7 @@ def test_truncated_and_mistyped_npz_logs(tmp_path, capsys: pytest.CaptureFixture
 
 
 def test_view_with_a_missing_mesh_names_the_file(tmp_path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A missing mesh is a warning naming it, and the view draws simple shapes (issue 22), not an error."""
     limit = '<limit lower="-3" upper="3" effort="10" velocity="2"/>'
     inertial = '<inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01"/></inertial>'
     (tmp_path / "arm.urdf").write_text(
@@ -412,9 +414,9 @@ def test_view_with_a_missing_mesh_names_the_file(tmp_path, capsys: pytest.Captur
 </robot>"""
     )
     argv = ["view", "--robot", str(tmp_path / "arm.urdf"), "--rotor-inertia", "1e-5", "--gear-ratio", "50"]
-    assert main([*argv, "--duration", "0.2", "--html", str(tmp_path / "o.html")]) == 2
-    assert "missing_base.stl" in one_line_error(capsys)
-    assert not (tmp_path / "o.html").exists()
+    with pytest.warns(jtfdi.ModelWarning, match="missing_base.stl"):
+        assert main([*argv, "--duration", "0.2", "--html", str(tmp_path / "o.html")]) == 0
+    assert (tmp_path / "o.html").stat().st_size > 10_000
 
 
 def test_view_html_checked_before_simulating(tmp_path, capsys: pytest.CaptureFixture[str], within) -> None:
