@@ -70,6 +70,8 @@ from ..exceptions import InputError, LogError
 from ..model.dynamics import rotor_model
 from ..model.robot import Robot
 from .link_parameters import LinkParameters
+from . import _link_kernel
+from .observer import absurd_limit, beyond
 
 VelocitySource = Literal["measured", "true", "difference"]
 VELOCITY_SOURCES: tuple[str, ...] = ("measured", "true", "difference")
@@ -801,6 +803,10 @@ class LinkStep:
         alarm: (n,) joints with `|r - b|` above their thresholds (all False if not ready
             or without thresholds).
         bound: (n,) guaranteed bound of the class docstring [N m], or None.
+        threshold: (n,) the detection thresholds `alarm` compares with [N m] (the given or
+            calibrated ones, else the bound), or None without any.
+        absurd: the sample's `tau_J` was beyond `LinkObserver.absurd_torque`: its input was
+            not used (the residual holds its previous value).
     """
 
     t: float
@@ -810,6 +816,8 @@ class LinkStep:
     ready: bool
     alarm: np.ndarray
     bound: np.ndarray | None = None
+    threshold: np.ndarray | None = None
+    absurd: bool = False
 
 
 class LinkObserver:
@@ -871,6 +879,17 @@ class LinkObserver:
         parameters: identified links and sensor offsets (`identify_link`): the model is
             `parameters.observer_model(robot)` and `parameters.offsets` are subtracted from
             the measured `tau_J` (not with `model`).
+        absurd_torque: scalar or (n,) [N m]: a sample with `|tau_J_i|` beyond it is absurd
+            (a glitch no sensor gives, e.g. 3.4e38): its input is not used and the residual
+            holds its previous value (`LinkStep.absurd`), so that it neither reports a
+            phantom contact while the glitch decays nor overflows. The rule and the default
+            are the rotor side's (`jtfdi.Detector`'s `absurd_torque`,
+            `detection.observer.default_absurd_torque`); `np.inf` turns it off.
+        kernel: how `p` and `beta` are computed without `model_error`: `"auto"` (the
+            compiled pass of `detection/_link_kernel.py` when numba is installed), `"numba"`
+            (that, or an error) or `"python"` (Pinocchio's CRBA, Coriolis matrix and
+            gravity, which the compiled pass is tested against). With `model_error` the
+            bound needs the matrices' norms: always Pinocchio.
 
     Raises:
         InputError: bad gains, velocity source, bias, thresholds or model.
@@ -891,6 +910,8 @@ class LinkObserver:
         settle_time: float | None = None,
         model: pin.Model | None = None,
         parameters: LinkParameters | None = None,
+        absurd_torque: float | np.ndarray | None = None,
+        kernel: str = "auto",
     ) -> None:
         if not isinstance(robot, Robot):
             raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
@@ -940,10 +961,27 @@ class LinkObserver:
         elif not isinstance(model, pin.Model) or model.nv != n or model.njoints != robot.model.njoints:
             raise InputError(f"`model` must be a pinocchio.Model of the robot's {n} joints, got {model!r}")
         self.model = model
+        limit = np.asarray(robot.model.effortLimit, dtype=float)[:n] if robot.model.nv == n else None
+        self.absurd_torque = absurd_limit(absurd_torque, limit, n)
         self.data = model.createData()
         self._kin = robot.new_kinematics()
         self._lower = np.tril_indices(n, -1)
         self._J = robot.J.copy()
+        if kernel not in ("auto", "numba", "python"):
+            raise InputError(f"`kernel` must be 'auto', 'numba' or 'python', got {kernel!r}")
+        if kernel == "numba" and not _link_kernel.AVAILABLE:
+            raise InputError(
+                "kernel='numba' needs numba installed (`pip install numba`); use 'auto' or 'python'"
+            )
+        self.kernel = "numba" if kernel != "python" and _link_kernel.AVAILABLE else "python"
+        self._chain: tuple[np.ndarray, ...] = ()
+        if self.kernel == "numba":
+            self._chain = (*_link_kernel.chain_arrays(model), self._J, 1.0 / robot.gear_ratio)
+            self._P1, self._B1 = np.empty((1, n)), np.empty((1, n))
+            self._terms = _link_kernel.compiled()
+            self._advance_rows = _link_kernel.compiled_advance()
+            zeros = np.zeros((1, n))
+            self._terms(*self._chain, zeros, zeros, self._P1, self._B1)  # compile (or load) now
         self.reset()
 
     def __repr__(self) -> str:
@@ -964,6 +1002,10 @@ class LinkObserver:
             `||P|| ||qd||` [N m s], `||C|| ||qd||` [N m], `||g||` [N m] (zeros without
             `model_error`).
         """
+        if self.model_error is None and self.kernel == "numba":
+            P1, B1 = self._P1, self._B1
+            self._terms(*self._chain, q.reshape(1, -1), v.reshape(1, -1), P1, B1)
+            return P1[0].copy(), B1[0].copy(), 0.0, 0.0, 0.0
         cfg = self._kin.configuration(q)
         M = pin.crba(self.model, self.data, cfg).copy()
         M[self._lower] = M.T[self._lower]  # CRBA fills the upper triangle only
@@ -992,6 +1034,8 @@ class LinkObserver:
         self._Fm = np.zeros(n)
         self._Fs = np.zeros(n)
         self._start = np.zeros(n)
+        self._last_bound: np.ndarray | None = None if self.model_error is None else np.zeros(n)
+        self._h, self._a = math.nan, np.ones(n)
         self._tracker = BiasTracker(n, self.bias) if isinstance(self.bias, SlowBias) else None
 
     def _advance(
@@ -1014,7 +1058,9 @@ class LinkObserver:
             h = t - t_prev
             if not h > 0:
                 raise InputError(f"`t` must increase: got {t!r} after {t_prev!r}")
-            a = np.exp(-K * h)
+            if h != self._h:  # a regular stream computes the factors once per rounding of its step
+                self._h, self._a = h, np.exp(-K * h)
+            a = self._a
             torque = tau_prev if self.sampling == "held" else 0.5 * (tau_J + tau_prev)
             self._r = a * self._r + (1.0 - a) * ((p - p_prev) / h - torque - 0.5 * (beta + beta_prev))
             if self.model_error is not None:
@@ -1046,9 +1092,17 @@ class LinkObserver:
         t = finite(t, "t")
         q = check_vector(q, n, "q")
         qd = check_vector(qd, n, "qd")
-        tau_J = check_vector(tau_J, n, "tau_J") - self._offsets
-        p, beta, m, c, g = self.terms(q, qd)
-        bound = self._advance(t, p, tau_J, beta, m, c + g)
+        tau_J = check_vector(tau_J, n, "tau_J")
+        absurd = beyond(self.absurd_torque, tau_J)
+        if absurd:
+            # Its input is not used: the residual (and the bound) hold their previous values.
+            if self._prev is not None and not t > self._prev[0]:
+                raise InputError(f"`t` must increase: got {t!r} after {self._prev[0]!r}")
+            bound = self._last_bound
+        else:
+            tau_J = tau_J - self._offsets
+            p, beta, m, c, g = self.terms(q, qd)
+            bound = self._last_bound = self._advance(t, p, tau_J, beta, m, c + g)
         r = self._r.copy()
         settled = t - self._t0 >= self.settle_time
         if isinstance(self.bias, SlowBias):
@@ -1063,7 +1117,17 @@ class LinkObserver:
             frozen, ready = False, settled
         detect = self._detect_threshold(bound)
         alarm = (np.abs(r - b) > detect) if (ready and detect is not None) else np.zeros(n, bool)
-        return LinkStep(t=t, r=r, bias=b, frozen=frozen, ready=ready, alarm=alarm, bound=bound)
+        return LinkStep(
+            t=t,
+            r=r,
+            bias=b,
+            frozen=frozen,
+            ready=ready,
+            alarm=alarm,
+            bound=bound,
+            threshold=detect,
+            absurd=absurd,
+        )
 
     def _freeze_threshold(self, bound: np.ndarray | None) -> np.ndarray:
         if isinstance(self.threshold, LinkCalibration):
@@ -1125,19 +1189,36 @@ class LinkObserver:
         if t.ndim != 1 or t.size < 2 or not np.all(np.diff(t) > 0):
             raise LogError("log `t` must be (T,) with T >= 2, strictly increasing")
         Q = np.asarray(log.q, dtype=float)
-        TJ = np.asarray(log.tau_J, dtype=float) - self._offsets
+        raw = np.asarray(log.tau_J, dtype=float)
+        TJ = raw - self._offsets  # absurd samples are judged on the raw reading, as per sample
         V = self._velocity(log, self.velocity if velocity is None else velocity, t)
         saved = (self._prev, self._t0, self._r, self._Fm, self._Fs, self._start)
         self._prev = None
+        self._r = np.zeros(n)
         r = np.empty((t.size, n))
         bound = None if self.model_error is None else np.empty((t.size, n))
+        absurd = beyond(self.absurd_torque, raw, rows=True)
+        if bound is None and self.kernel == "numba":
+            # One compiled pass for p and beta of every sample, one for the recursion.
+            Qc, Vc, TJc = (np.ascontiguousarray(x, dtype=float) for x in (Q, V, TJ))
+            P, B = np.empty((t.size, n)), np.empty((t.size, n))
+            self._terms(*self._chain, Qc, Vc, P, B)
+            self._advance_rows(
+                t, P, TJc, B, self.K, self.sampling == "held", self.initial == "rest", absurd, r
+            )
+            self._prev, self._t0, self._r, self._Fm, self._Fs, self._start = saved
+            return _finish(
+                t, r, V, robot.joint_names, self.K, self.bias, self.threshold, None, self.settle_time
+            )
+        last = None if bound is None else np.zeros(n)
         try:
             for k in range(t.size):
-                p, beta, m, c, g = self.terms(Q[k], V[k])
-                b = self._advance(float(t[k]), p, TJ[k], beta, m, c + g)
+                if not absurd[k]:  # an absurd sample's input is not used: r and the bound hold
+                    p, beta, m, c, g = self.terms(Q[k], V[k])
+                    last = self._advance(float(t[k]), p, TJ[k], beta, m, c + g)
                 r[k] = self._r
                 if bound is not None:
-                    bound[k] = b
+                    bound[k] = last
         finally:
             self._prev, self._t0, self._r, self._Fm, self._Fs, self._start = saved
         return _finish(t, r, V, robot.joint_names, self.K, self.bias, self.threshold, bound, self.settle_time)

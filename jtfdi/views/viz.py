@@ -1,4 +1,4 @@
-"""MeshCat view of a diagnosis: the arm replays q(t) and a link turns red once its joint's signature fires."""
+"""MeshCat view of a diagnosis: the arm replays q(t) and a link is red while its joint's signature fires."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import pinocchio as pin
 
-from ..exceptions import InputError
+from ..exceptions import InputError, ModelWarning, RobotFileError
 from ..io.files import atomic_write_text, check_output_path
 from ..model.kinematics import local_axes
 
@@ -180,6 +180,52 @@ def _scaled(M: np.ndarray, scale: np.ndarray) -> np.ndarray:
     return out
 
 
+#: Grey of the simple shapes drawn for links without a visual (RGBA).
+SHAPE_GREY = np.array([0.62, 0.64, 0.68, 1.0])
+
+
+def drawable_geometry(robot: Robot) -> pin.GeometryModel:
+    """The robot's visual model, with a capsule for every link that has no visual of its own.
+
+    A link without a visual (a URDF without meshes) is drawn as a capsule from its
+    joint's origin to the next joint's origin (the last link: along its joint axis, a
+    tenth of the arm's reach); a missing mesh file makes the whole arm simple shapes,
+    with a `ModelWarning` naming the file, instead of an error after the diagnosis.
+    """
+    import coal
+
+    try:
+        geom = robot.visual_model()
+    except RobotFileError as err:
+        warnings.warn(f"{err}: the links are drawn as simple shapes", ModelWarning, stacklevel=3)
+        geom = pin.GeometryModel()
+    model = robot.model
+    have = {int(o.parentJoint) for o in geom.geometryObjects}
+    steps = [np.asarray(model.jointPlacements[i].translation) for i in range(2, model.njoints)]
+    reach = float(sum(np.linalg.norm(d) for d in steps)) or 0.5
+    radius = 0.04 * reach
+    axes = local_axes(model)
+    for i in range(1, model.njoints):
+        if i in have:
+            continue
+        end = steps[i - 1] if i - 1 < len(steps) else 0.1 * reach * axes[i - 1]
+        length = float(np.linalg.norm(end))
+        if length < 1e-6:
+            shape: Any = coal.Sphere(radius)
+            placement = pin.SE3.Identity()
+        else:
+            z = end / length
+            helper = np.array([1.0, 0.0, 0.0]) if abs(z[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+            x = np.cross(helper, z)
+            x /= np.linalg.norm(x)
+            placement = pin.SE3(np.column_stack([x, np.cross(z, x), z]), 0.5 * end)
+            shape = coal.Capsule(radius, 0.5 * length)
+        obj = pin.GeometryObject(f"jtfdi_link_{i}", i, placement, shape)
+        obj.meshColor = SHAPE_GREY.copy()
+        geom.addGeometryObject(obj)
+    return geom
+
+
 class _Scene:
     """The robot, its red copies and its axis markers in one meshcat visualizer."""
 
@@ -188,7 +234,7 @@ class _Scene:
 
         self.vis = vis
         self.robot = robot
-        self.geom = robot.visual_model()
+        self.geom = drawable_geometry(robot)
         self.gdata = self.geom.createData()
         self.data = robot.model.createData()
         with contextlib.redirect_stdout(io.StringIO()):
@@ -196,6 +242,7 @@ class _Scene:
             self.viz.initViewer(viewer=vis)
             self.viz.loadViewerModel(rootNodeName=_ROBOT)
         self.red_loaded: set[int] = set()
+        self.shown_red: dict[int, bool] = {}  # geometry id -> red copy shown (`show`)
         # Geometry ids per joint: the body joint i drives is parentJoint i + 1 in the reduced model.
         self.link_geoms: list[list[int]] = [
             [g for g, o in enumerate(self.geom.geometryObjects) if o.parentJoint == i + 1]
@@ -327,15 +374,17 @@ class _Scene:
             if k == 0:
                 self._pose(q[0], red_geoms)
         # Visibility: discrete tracks, keyed at 0, at each change and at the end so every
-        # clip lasts the whole replay (the viewer seeks all clips together).
+        # clip lasts the whole replay (the viewer seeks all clips together). A link is red
+        # only while its joint fires (a frame shows a firing since the previous frame).
+        active = _frame_fired(replay.t, replay.fired, times)
         for i in sorted(self.red_loaded):
-            red_at = (fire[i] - replay.t[0]) / speed * fps if math.isfinite(fire[i]) else math.inf
+            on = active[:, i]
+            changes = [(frames[k], bool(on[k])) for k in range(1, len(frames)) if on[k] != on[k - 1]]
             for g in self.link_geoms[i]:
                 name = geoms[g].name
                 for node, red in ((f"{_ROBOT}/visuals/{name}", False), (f"{_RED}/{_node_name(name)}", True)):
-                    keys = [(0.0, red == (red_at <= 0))]
-                    if 0 < red_at < math.inf:
-                        keys.append((red_at, red))
+                    keys = [(frames[0], red == bool(on[0]))]
+                    keys += [(frame, red == value) for frame, value in changes]
                     _key_visible(anim, nodes[node], keys, end)
         for i, name in enumerate(self.robot.joint_names):
             band = _bands(level[:, i])
@@ -345,6 +394,23 @@ class _Scene:
                 keys += [(frames[k], bool(on[k])) for k in range(1, len(frames)) if on[k] != on[k - 1]]
                 _key_visible(anim, nodes[f"{_AXES}/{_node_name(name)}/{b}"], keys, end)
         return anim
+
+    def show(self, q: np.ndarray, red: set[int]) -> None:
+        """Pose the arm at `q`, the links driven by `red` joints red and the others in their colours."""
+        self.load_red(red)
+        self.viz.display(self.robot.configuration(q))  # also updates gdata's placements
+        geoms = self.geom.geometryObjects
+        for i in sorted(self.red_loaded):
+            on = i in red
+            for g in self.link_geoms[i]:
+                obj = geoms[g]
+                node = self.vis[f"{_RED}/{_node_name(obj.name)}"]
+                if on:
+                    node.set_transform(_scaled(self.gdata.oMg[g].homogeneous, obj.meshScale))
+                if self.shown_red.get(g) != on:
+                    node.set_property("visible", on)
+                    self.vis[f"{_ROBOT}/visuals/{obj.name}"].set_property("visible", not on)
+                    self.shown_red[g] = on
 
     def _pose(self, q0: np.ndarray, red_geoms: set[int]) -> None:
         """Static pose at the first sample (with mesh scale), for viewers that do not play."""
@@ -372,6 +438,17 @@ def _frame_levels(t: np.ndarray, level: np.ndarray, times: np.ndarray) -> np.nda
     lo = 0
     for k, hi in enumerate(idx):
         out[k] = level[min(lo, hi) : hi + 1].max(axis=0)
+        lo = hi + 1
+    return out
+
+
+def _frame_fired(t: np.ndarray, fired: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """(K, n) whether a joint fired at any sample since the previous frame (a short firing shows)."""
+    idx = np.searchsorted(t, times, side="right") - 1
+    out = np.zeros((len(times), fired.shape[1]), dtype=bool)
+    lo = 0
+    for k, hi in enumerate(idx):
+        out[k] = fired[min(lo, hi) : hi + 1].any(axis=0)
         lo = hi + 1
     return out
 
@@ -660,6 +737,27 @@ class Viewer:
         self._scene.set_camera(replay.q)
         anim = self._scene.animate(replay, speed, fps, markers)
         self._vis.set_animation(anim, play=True, repetitions=1)
+
+    def show(self, q: np.ndarray, red: set[int] | frozenset[int] = frozenset()) -> None:
+        """Show the arm at `q` now, the links moved by the joints in `red` red (a live view's frame).
+
+        Args:
+            q: (n,) joint angles [rad].
+            red: 0-based joints whose links are drawn red (a fault or contact active there).
+
+        Raises:
+            InputError: the viewer is closed, or a bad `q` or joint.
+        """
+        if self._closed:
+            raise InputError("this Viewer is closed")
+        n = self.robot.n
+        q = np.asarray(q, dtype=float)
+        if q.shape != (n,) or not np.all(np.isfinite(q)):
+            raise InputError(f"`q` must be finite with shape ({n},), got {q.shape}")
+        joints = {int(i) for i in red}
+        if not all(0 <= i < n for i in joints):
+            raise InputError(f"`red` joints must be in 0..{n - 1}, got {sorted(joints)}")
+        self._scene.show(q, joints)
 
     def close(self) -> None:
         """Stop the meshcat server and wait for it to exit; the ports are free afterwards."""

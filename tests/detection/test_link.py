@@ -605,3 +605,65 @@ def test_real_data_document_on_the_excerpts(tmp_path) -> None:
     assert "calibrated on the others" in text and "| c3_head | 2 |" in text
     kinova = (script.parent / "real_data_kinova.py").is_file()
     assert "## Kinova Gen3" in text and (kinova or "Skipped:" in text)
+
+
+# ------------------------------------------------------------------------------ absurd samples
+@pytest.mark.parametrize("glitch", [3.4e38, 1.7e308])
+def test_an_absurd_tau_J_sample_is_skipped_as_on_the_rotor_side(robot, glitch: float) -> None:
+    """One glitched tau_J: no phantom contact, r finite, and r is the clean one with that sample held.
+
+    Reference: the clean log's residual on the log without the glitched sample (the trapezoid then
+    spans the gap), which is what skipping the sample's input means; the rotor side restarts there.
+    """
+    r = robot("panda")
+    log = jtfdi.simulate(r, 1.0, 1e-3, seed=4)
+    k = 400
+    tau = log.tau_J.copy()
+    tau[k, 2] = glitch
+    bad = replace(log, tau_J=tau)
+    obs = LinkObserver(r, K, velocity="true", model_error=0.05)
+    res = obs.residual(bad)
+    assert np.all(np.isfinite(res.r)) and res.contacts() == []
+    keep = np.arange(len(log.t)) != k
+    cut = {f: getattr(log, f)[keep] for f in ("t", "q", "tau_m", "tau_J", "v_true")}
+    ref = obs.residual(jtfdi.Log(robot=log.robot, joint_names=log.joint_names, dt=log.dt, **cut))
+    np.testing.assert_allclose(res.r[keep], ref.r, rtol=1e-12, atol=1e-12)
+    np.testing.assert_array_equal(res.r[k], res.r[k - 1])
+    # The streaming step says so, and agrees with the batch.
+    obs.reset()
+    rows = zip(bad.t, bad.q, bad.v_true, bad.tau_J, strict=True)
+    steps = [obs.update(float(t), q, v, tj) for t, q, v, tj in rows]
+    assert [s.absurd for s in steps].count(True) == 1 and steps[k].absurd
+    np.testing.assert_allclose([s.r for s in steps], res.r, rtol=1e-12, atol=1e-12)
+    # One rule for both sides: the rotor side's absurd_torque is the link side's.
+    np.testing.assert_array_equal(obs.absurd_torque, jtfdi.Detector(r, k=50.0, noise_bound=0.0).absurd_torque)
+    with pytest.raises(jtfdi.InputError, match="`absurd_torque` must be > 0"):
+        LinkObserver(r, absurd_torque=0.0)
+
+
+# ------------------------------------------------------------------------------ compiled pass
+@pytest.mark.parametrize("name", ["panda", "ur5", "kinova"])
+def test_compiled_terms_are_pinocchios(robot, name: str) -> None:
+    """p = (M - J T) qd and beta = C^T qd - g of the compiled pass against CRBA, Coriolis, gravity, T."""
+    r = geared(name)  # gear ratios of both signs and far from 1: the J T term matters
+    fast, ref = LinkObserver(r, kernel="numba"), LinkObserver(r, kernel="python")
+    rng = np.random.default_rng(7)
+    for _ in range(20):
+        q, v = rng.uniform(-3, 3, r.n), rng.uniform(-2, 2, r.n)
+        p1, b1, *_ = fast.terms(q, v)
+        p2, b2, *_ = ref.terms(q, v)
+        np.testing.assert_allclose(p1, p2, rtol=1e-12, atol=1e-11)
+        np.testing.assert_allclose(b1, b2, rtol=1e-12, atol=1e-11)
+
+
+def test_compiled_residual_is_the_reference(robot) -> None:
+    """The batch residual of the compiled pass equals the Pinocchio one (a real log, and a held one)."""
+    r = robot("panda")
+    log = jtfdi.load_log(DATA / "c3_head.csv.gz", format="franka")
+    for kwargs in ({"initial": "rest"}, {"sampling": "held", "bias": SlowBias(), "threshold": 0.5}):
+        fast = LinkObserver(r, K, kernel="numba", **kwargs).residual(log)
+        ref = LinkObserver(r, K, kernel="python", **kwargs).residual(log)
+        np.testing.assert_allclose(fast.r, ref.r, rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(fast.bias, ref.bias, rtol=1e-10, atol=1e-10)
+    with pytest.raises(jtfdi.InputError, match="`kernel` must be"):
+        LinkObserver(r, kernel="c")
