@@ -1,5 +1,6 @@
-"""The `jtfdi` command line: info, design, simulate, diagnose, calibrate, monitor, view,
-convert, robot, reproduce.
+"""The `jtfdi` command line: info, design, simulate, diagnose, calibrate, monitor, view, robot...
+
+The commands: info, design, simulate, diagnose, calibrate, monitor, view, convert, robot, reproduce.
 
 Every command that reads a log takes `--format`, `--mapping` and `--topic`; every command
 that builds a robot takes `--robot` (a URDF, a shipped robot or one named by `jtfdi robot

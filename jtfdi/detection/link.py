@@ -69,8 +69,8 @@ from .._checks import check_vector, finite, positive
 from ..exceptions import InputError, LogError
 from ..model.dynamics import rotor_model
 from ..model.robot import Robot
-from .link_parameters import LinkParameters
 from . import _link_kernel
+from .link_parameters import LinkParameters
 from .observer import absurd_limit, beyond
 
 VelocitySource = Literal["measured", "true", "difference"]
