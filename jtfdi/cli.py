@@ -1,4 +1,4 @@
-"""The `jtfdi` command line: info, design, simulate, diagnose, calibrate, monitor, view, robot...
+"""The `jtfdi` command line: one subcommand per task, one-line errors (exit 2).
 
 The commands: info, design, simulate, diagnose, calibrate, monitor, view, convert, robot, reproduce.
 
