@@ -198,7 +198,8 @@ def test_find_cycle_finds_one() -> None:
 
 MAX_LINES = 120
 #: The compiled kernel keeps its loops whole (numba), so it is not checked.
-UNCHECKED = {"jtfdi/detection/_kernel.py"}
+#: Compiled (numba) kernels: one loop each, kept whole so that numba compiles one function.
+UNCHECKED = {"jtfdi/detection/_kernel.py", "jtfdi/detection/_link_kernel.py", "jtfdi/detection/_foh.py"}
 #: Functions over the limit today, in files other engineers change this round; the
 #: lead shrinks this list as those branches merge (a stale entry fails the test).
 LONG_ALLOWED = {

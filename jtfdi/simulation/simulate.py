@@ -90,8 +90,8 @@ def sample_count(duration: float, dt: float) -> int:
 _ARRAYS_PER_SAMPLE = 8
 
 
-def _check_memory(K: int, n: int, duration: float, dt: float) -> None:
-    """Refuse a run whose arrays cannot fit in this machine's memory, before allocating them.
+def _check_memory(K: int, n: int, duration: float, dt: float) -> int:
+    """`K`, once a run of `K` samples is known to fit in this machine's memory (checked before allocating).
 
     Raises:
         InputError: `K` samples of `n` joints need more than the physical memory.
@@ -100,13 +100,14 @@ def _check_memory(K: int, n: int, duration: float, dt: float) -> None:
     try:
         have = float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
     except (ValueError, OSError, AttributeError):  # not a POSIX system: no bound known
-        return
+        return K
     if need > have:
         raise InputError(
             f"a run of {duration!r} s at dt = {dt!r} s is {K:.3g} samples of {n} joints, about "
             f"{need / 1e9:.3g} GB, beyond this machine's {have / 1e9:.3g} GB: shorten `duration` "
             "or raise `dt`"
         )
+    return K
 
 
 def simulate(
@@ -167,8 +168,7 @@ def simulate(
     """
     if not isinstance(robot, Robot):
         raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
-    K, dt = sample_count(duration, dt), float(dt)
-    _check_memory(K, robot.n, duration, dt)
+    K, dt = _check_memory(sample_count(duration, dt), robot.n, duration, float(dt)), float(dt)
     substeps, seed = integer(substeps, "substeps", 1), integer(seed, "seed", 0)
     rotor_model = check_rotor_model(rotor_model)
     noise = _check_options(max_speed, noise, controller)
