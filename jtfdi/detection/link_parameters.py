@@ -51,7 +51,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -434,6 +434,137 @@ def prior_scale(model: pin.Model, n: int, length: float = 0.1) -> np.ndarray:
     return np.concatenate([np.ravel(out), np.ones(n)])
 
 
+def _skip_masks(robot: Robot, logs: list[Any], exclude: Sequence[object] | None) -> list[np.ndarray]:
+    """Return per log the (T,) bool mask of the samples left out: `exclude` and stale rows."""
+    from ..io.log import check_log
+    from .link import exclusion_mask
+
+    excl = [None] * len(logs) if exclude is None else list(exclude)
+    if len(excl) != len(logs):
+        raise InputError(f"`exclude` must have one entry per log ({len(logs)}), got {len(excl)}")
+    skips = []
+    for log, e in zip(logs, excl, strict=True):
+        check_log(robot, log, tau_m=False)
+        skip = exclusion_mask(log.t, e)
+        stale = log.extra.get("stale") if hasattr(log, "extra") else None
+        if stale is not None and np.shape(stale) == np.shape(log.t):
+            skip = skip | (np.asarray(stale) != 0)
+        skips.append(skip)
+    return skips
+
+
+def _samples(
+    robot: Robot,
+    folded: pin.Model,
+    logs: list[Any],
+    skips: list[np.ndarray],
+    *,
+    window: float,
+    max_samples: int,
+    block: float,
+    every: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Return the regressor (S, n, 10 n), the torques (S, n) and the held-out mask (S,) of all logs."""
+    n = robot.n
+    total = sum(int((~s).sum()) for s in skips)
+    stride = max(1, math.ceil(total / max_samples))
+    Ys: list[np.ndarray] = []
+    ys: list[np.ndarray] = []
+    held: list[bool] = []
+    for log, skip in zip(logs, skips, strict=True):
+        a, b, c = _log_rows(robot, folded, log, skip, window=window, stride=stride, block=block, every=every)
+        Ys += a
+        ys += b
+        held += c
+    mask = np.array(held, dtype=bool)
+    unknowns = 10 * n + n
+    if (~mask).sum() < 2 * unknowns // n + 1 or (~mask).sum() * n < 2 * unknowns:
+        raise LinkIdentificationError(
+            f"{int((~mask).sum())} samples to fit {unknowns} unknowns: too little data (each stretch between "
+            f"gaps must be at least 2 windows of {window:g} s long)"
+        )
+    if not mask.any():
+        raise LinkIdentificationError(
+            f"no held-out sample: the logs are shorter than {every} blocks of {block:g} s; lower `block`"
+        )
+    return np.stack(Ys), np.stack(ys), mask
+
+
+def _weighted_normal(
+    A: np.ndarray, b: np.ndarray, prior: np.ndarray, rcond: float
+) -> tuple[_Normal, int, float]:
+    """Return the per-joint weighted least-squares problem, its rank and its condition number."""
+    unknowns = A.shape[2]
+    # Two-step weights: each joint by the inverse RMS of an unweighted fit's residual.
+    x0 = _normal(A.reshape(-1, unknowns), b.ravel(), prior, rcond).solution(0.0)
+    sigma = np.sqrt(np.mean((b - A @ x0) ** 2, axis=0))
+    sigma = np.maximum(sigma, 1e-6 * max(float(sigma.max()), 1e-12))
+    Aw = (A / sigma[None, :, None]).reshape(-1, unknowns)
+    bw = (b / sigma[None, :]).ravel()
+    normal = _normal(Aw, bw, prior, rcond)
+    rank = int(normal.keep.sum())
+    cond = float(normal.S[0] / normal.S[normal.keep][-1])
+    return normal, rank, cond
+
+
+def _physical_fit(
+    normal: _Normal,
+    links_of: Callable[[np.ndarray], np.ndarray],
+    joint_names: Sequence[str],
+    physical: Physical,
+) -> tuple[np.ndarray, float, list[str]]:
+    """Return `(dx, shrinkage, problems)`: the fit, refused or shrunk toward the URDF as `physical` asks."""
+    dx = normal.solution(0.0)
+    problems = consistency_problems(links_of(dx), joint_names)
+    shrinkage = 0.0
+    if problems and physical == "refuse":
+        raise LinkIdentificationError(
+            "the identified link parameters are not physical: "
+            + "; ".join(problems)
+            + " (identify with physical='shrink' or 'report', or give richer motion)"
+        )
+    if problems and physical == "shrink":
+        lo, hi = -12.0, 2.0
+        if consistency_problems(links_of(normal.solution(10.0**hi)), joint_names):
+            raise LinkIdentificationError(
+                "the URDF's own link parameters are not physical: " + "; ".join(problems)
+            )
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            trial = normal.solution(10.0**mid)
+            if consistency_problems(links_of(trial), joint_names):
+                lo = mid
+            else:
+                hi = mid
+        shrinkage = 10.0**hi
+        dx = normal.solution(shrinkage)
+        problems = consistency_problems(links_of(dx), joint_names)
+    return dx, shrinkage, problems
+
+
+def _link_fit(
+    A_all: np.ndarray, b_all: np.ndarray, mask: np.ndarray, dx: np.ndarray, rank: int, cond: float
+) -> LinkFit:
+    """Return the fit statistics of `dx` on the fitted and the held-out (`mask`) samples."""
+    A = A_all[~mask]
+    b = b_all[~mask]
+    held_A = A_all[mask]
+    held_b = b_all[mask]
+    rms_nominal = np.sqrt(np.mean(held_b**2, axis=0))
+    rms_identified = np.sqrt(np.mean((held_b - held_A @ dx) ** 2, axis=0))
+    rms_fit = np.sqrt(np.mean((b - A @ dx) ** 2, axis=0))
+    return LinkFit(
+        samples=int((~mask).sum()),
+        held_out=int(mask.sum()),
+        rms_nominal=rms_nominal,
+        rms_identified=rms_identified,
+        rms_fit=rms_fit,
+        rank=rank,
+        unknowns=A_all.shape[2],
+        condition=cond,
+    )
+
+
 def identify_link(
     robot: Robot,
     logs: Sequence[Any],
@@ -480,9 +611,6 @@ def identify_link(
         LinkIdentificationError: too few samples to fit or to hold out, or (with
             `physical="refuse"`) a fit that is not physical.
     """
-    from ..io.log import check_log
-    from .link import exclusion_mask
-
     if not isinstance(robot, Robot):
         raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
     logs = list(logs)
@@ -497,43 +625,14 @@ def identify_link(
     rcond = positive(rcond, "rcond")
     if physical not in PHYSICAL:
         raise InputError(f"`physical` must be one of {', '.join(PHYSICAL)}, got {physical!r}")
-    excl = [None] * len(logs) if exclude is None else list(exclude)
-    if len(excl) != len(logs):
-        raise InputError(f"`exclude` must have one entry per log ({len(logs)}), got {len(excl)}")
     n = robot.n
-    skips = []
-    for log, e in zip(logs, excl, strict=True):
-        check_log(robot, log, tau_m=False)
-        skip = exclusion_mask(log.t, e)
-        stale = log.extra.get("stale") if hasattr(log, "extra") else None
-        if stale is not None and np.shape(stale) == np.shape(log.t):
-            skip = skip | (np.asarray(stale) != 0)
-        skips.append(skip)
-    total = sum(int((~s).sum()) for s in skips)
-    stride = max(1, math.ceil(total / max_samples))
+    skips = _skip_masks(robot, logs, exclude)
     every = max(2, round(1.0 / holdout))
     folded = rotor_model(robot, "exact")
-    Ys: list[np.ndarray] = []
-    ys: list[np.ndarray] = []
-    held: list[bool] = []
-    for log, skip in zip(logs, skips, strict=True):
-        a, b, c = _log_rows(robot, folded, log, skip, window=window, stride=stride, block=block, every=every)
-        Ys += a
-        ys += b
-        held += c
-    mask = np.array(held, dtype=bool)
     unknowns = 10 * n + n
-    if (~mask).sum() < 2 * unknowns // n + 1 or (~mask).sum() * n < 2 * unknowns:
-        raise LinkIdentificationError(
-            f"{int((~mask).sum())} samples to fit {unknowns} unknowns: too little data (each stretch between "
-            f"gaps must be at least 2 windows of {window:g} s long)"
-        )
-    if not mask.any():
-        raise LinkIdentificationError(
-            f"no held-out sample: the logs are shorter than {every} blocks of {block:g} s; lower `block`"
-        )
-    Y = np.stack(Ys)  # (S, n, 10 n)
-    y = np.stack(ys)  # (S, n)
+    Y, y, mask = _samples(
+        robot, folded, logs, skips, window=window, max_samples=max_samples, block=block, every=every
+    )
     theta_links = _parameters(robot.model)
     theta_fold = _parameters(folded)
     x_nom = np.concatenate([theta_fold.ravel(), np.zeros(n)])
@@ -544,45 +643,12 @@ def identify_link(
     A = A_all[fit_rows]
     b = b_all[fit_rows]
     prior = prior_scale(robot.model, n)
-    # Two-step weights: each joint by the inverse RMS of an unweighted fit's residual.
-    x0 = _normal(A.reshape(-1, unknowns), b.ravel(), prior, rcond).solution(0.0)
-    sigma = np.sqrt(np.mean((b - A @ x0) ** 2, axis=0))
-    sigma = np.maximum(sigma, 1e-6 * max(float(sigma.max()), 1e-12))
-    Aw = (A / sigma[None, :, None]).reshape(-1, unknowns)
-    bw = (b / sigma[None, :]).ravel()
-    normal = _normal(Aw, bw, prior, rcond)
-    dx = normal.solution(0.0)
-    rank = int(normal.keep.sum())
-    cond = float(normal.S[0] / normal.S[normal.keep][-1])
+    normal, rank, cond = _weighted_normal(A, b, prior, rcond)
 
     def links_of(d: np.ndarray) -> np.ndarray:
         return np.asarray(theta_links + d[: 10 * n].reshape(n, 10))
 
-    problems = consistency_problems(links_of(dx), robot.joint_names)
-    shrinkage = 0.0
-    if problems and physical == "refuse":
-        raise LinkIdentificationError(
-            "the identified link parameters are not physical: "
-            + "; ".join(problems)
-            + " (identify with physical='shrink' or 'report', or give richer motion)"
-        )
-    if problems and physical == "shrink":
-        lo, hi = -12.0, 2.0
-        if consistency_problems(links_of(normal.solution(10.0**hi)), robot.joint_names):
-            raise LinkIdentificationError(
-                "the URDF's own link parameters are not physical: " + "; ".join(problems)
-            )
-        for _ in range(40):
-            mid = 0.5 * (lo + hi)
-            trial = normal.solution(10.0**mid)
-            if consistency_problems(links_of(trial), robot.joint_names):
-                lo = mid
-            else:
-                hi = mid
-        shrinkage = 10.0**hi
-        dx = normal.solution(shrinkage)
-        problems_left = consistency_problems(links_of(dx), robot.joint_names)
-        problems = problems_left
+    dx, shrinkage, problems = _physical_fit(normal, links_of, robot.joint_names, physical)
     if problems and physical == "report":
         warnings.warn(
             "the identified link parameters are not physical (the torques they predict are; only the base "
@@ -592,21 +658,7 @@ def identify_link(
         )
     params = links_of(dx)
     offsets = dx[10 * n :].copy()
-    held_A = A_all[mask]
-    held_b = b_all[mask]
-    rms_nominal = np.sqrt(np.mean(held_b**2, axis=0))
-    rms_identified = np.sqrt(np.mean((held_b - held_A @ dx) ** 2, axis=0))
-    rms_fit = np.sqrt(np.mean((b - A @ dx) ** 2, axis=0))
-    fit = LinkFit(
-        samples=int(fit_rows.sum()),
-        held_out=int(mask.sum()),
-        rms_nominal=rms_nominal,
-        rms_identified=rms_identified,
-        rms_fit=rms_fit,
-        rank=rank,
-        unknowns=unknowns,
-        condition=cond,
-    )
+    fit = _link_fit(A_all, b_all, mask, dx, rank, cond)
     method = (
         f"joint torque regressor, Savitzky-Golay {window:g} s (cubic), rank {rank} of {unknowns} "
         f"(rcond {rcond:g}), weighted per joint, {int(fit_rows.sum())} samples fitted, "
