@@ -128,6 +128,92 @@ def monotonic_time(
     return time, restart, jumped
 
 
+def _sample_period(path: Path, t_plan: np.ndarray) -> float:
+    """Return the sample period of the logged `t`, refusing static snapshot files."""
+    if np.any(np.abs(t_plan) > EPOCH):
+        k = int(np.flatnonzero(np.abs(t_plan) > EPOCH)[0])
+        raise LogError(
+            f"{path}: row {k + 1} has t = {t_plan[k]:.6g} s, a Unix-epoch time stamp: a static snapshot "
+            f"file of the iiwa data set (one row per pose), not a time series; it cannot be diagnosed"
+        )
+    steps = np.diff(t_plan)
+    forward = steps[steps > 0]
+    if forward.size == 0:
+        raise LogError(f"{path}: `t` never increases; no sample period can be found")
+    dt = float(np.round(np.median(forward), 6))
+    if not dt < 0.1:
+        raise LogError(
+            f"{path}: the median step of `t` is {dt:g} s: rows are snapshots seconds apart (a static "
+            f"test), not a time series sampled at 200 Hz or 1 kHz"
+        )
+    return dt
+
+
+def _gaps(t: np.ndarray, dt: float) -> np.ndarray:
+    """Return the (T,) bool flags, True on the first row after a step longer than `GAP_PERIODS` periods."""
+    gap = np.zeros(t.size, bool)
+    gap[1:] = np.diff(t) > GAP_PERIODS * dt
+    return gap
+
+
+def _pair_with_lag(
+    path: Path,
+    tau_lag: float,
+    lag_rows: int,
+    gap: np.ndarray,
+    restart: np.ndarray,
+    series: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """Return `(t, t_plan, q, dq, tau, restart, dropped)` with `q`, `dq` `lag_rows` rows before `tau`."""
+    t, t_plan, q, dq, tau_logged = series
+    # Pair each torque with the position `lag_rows` earlier, within one stretch (no gap or
+    # reset between them); the rows that have none are dropped (their step becomes a gap).
+    brk = gap | restart
+    brk[0] = True
+    sid = np.cumsum(brk) - 1
+    starts_restart = restart[np.flatnonzero(brk)]
+    rows = np.arange(lag_rows, t.size)
+    keep = rows[sid[rows] == sid[rows - lag_rows]]
+    if keep.size < 2:
+        raise LogError(f"{path}: fewer than 2 rows left after `tau_lag` = {tau_lag:g} s")
+    dropped = int(t.size - keep.size)
+    new_sid = sid[keep]
+    first = np.concatenate([[False], new_sid[1:] != new_sid[:-1]])
+    restart = first & starts_restart[new_sid]
+    lagged = keep - lag_rows
+    return t[keep], t_plan[keep], q[lagged], dq[lagged], tau_logged[keep], restart, dropped
+
+
+def _import_notes(
+    dt: float,
+    lag_rows: int,
+    dropped: int,
+    reset_gap: float,
+    restart: np.ndarray,
+    jumped: np.ndarray,
+    ordinary: np.ndarray,
+    new_steps: np.ndarray,
+) -> list[str]:
+    """Return the notes of `metadata["import"]`: the torque lag, the plan resets and the gaps."""
+    notes: list[str] = []
+    if lag_rows:
+        notes.append(
+            f"tau_J paired with q {lag_rows * dt:g} s earlier (tau_lag); "
+            f"{dropped} rows without a partner dropped"
+        )
+    if restart.any():
+        notes.append(
+            f"{int(restart.sum())} plan reset(s) (t back to ~0) made monotonic; "
+            f"{int(jumped.sum())} with a jump of q, placed {reset_gap:g} s later (the observers restart)"
+        )
+    if ordinary.any():
+        notes.append(
+            f"{int(ordinary.sum())} gap(s) longer than {GAP_PERIODS:g} periods "
+            f"(largest {float(new_steps[ordinary].max()):.4g} s)"
+        )
+    return notes
+
+
 def read_iiwa(
     path: str | Path,
     *,
@@ -176,51 +262,19 @@ def read_iiwa(
     if values.shape[0] < 2:
         raise LogError(f"{path}: {values.shape[0]} data row(s); a log needs >= 2")
     t_plan = values[:, 0]
-    if np.any(np.abs(t_plan) > EPOCH):
-        k = int(np.flatnonzero(np.abs(t_plan) > EPOCH)[0])
-        raise LogError(
-            f"{path}: row {k + 1} has t = {t_plan[k]:.6g} s, a Unix-epoch time stamp: a static snapshot "
-            f"file of the iiwa data set (one row per pose), not a time series; it cannot be diagnosed"
-        )
-    steps = np.diff(t_plan)
-    forward = steps[steps > 0]
-    if forward.size == 0:
-        raise LogError(f"{path}: `t` never increases; no sample period can be found")
-    dt = float(np.round(np.median(forward), 6))
-    if not dt < 0.1:
-        raise LogError(
-            f"{path}: the median step of `t` is {dt:g} s: rows are snapshots seconds apart (a static "
-            f"test), not a time series sampled at 200 Hz or 1 kHz"
-        )
+    dt = _sample_period(path, t_plan)
     q = values[:, 1:8]
     dq = values[:, 8:15]
     tau_logged = values[:, 15:22]
     t, restart, jumped = monotonic_time(t_plan, q, dt, reset_gap)
-    new_steps = np.diff(t)
-    gap = np.zeros(t.size, bool)
-    gap[1:] = new_steps > GAP_PERIODS * dt
     lag_rows = round(tau_lag / dt)
     dropped = 0
     if lag_rows > 0:
-        # Pair each torque with the position `lag_rows` earlier, within one stretch (no gap or
-        # reset between them); the rows that have none are dropped (their step becomes a gap).
-        brk = gap | restart
-        brk[0] = True
-        sid = np.cumsum(brk) - 1
-        starts_restart = restart[np.flatnonzero(brk)]
-        rows = np.arange(lag_rows, t.size)
-        keep = rows[sid[rows] == sid[rows - lag_rows]]
-        if keep.size < 2:
-            raise LogError(f"{path}: fewer than 2 rows left after `tau_lag` = {tau_lag:g} s")
-        dropped = int(t.size - keep.size)
-        q, dq = q[keep - lag_rows], dq[keep - lag_rows]
-        t, t_plan, tau_logged = t[keep], t_plan[keep], tau_logged[keep]
-        new_sid = sid[keep]
-        first = np.concatenate([[False], new_sid[1:] != new_sid[:-1]])
-        restart = first & starts_restart[new_sid]
-        new_steps = np.diff(t)
-        gap = np.zeros(t.size, bool)
-        gap[1:] = new_steps > GAP_PERIODS * dt
+        t, t_plan, q, dq, tau_logged, restart, dropped = _pair_with_lag(
+            path, tau_lag, lag_rows, _gaps(t, dt), restart, (t, t_plan, q, dq, tau_logged)
+        )
+    new_steps = np.diff(t)
+    gap = _gaps(t, dt)
     ordinary = gap[1:] & ~restart[1:]
     metadata: dict[str, Any] = {
         "source": f"KUKA LBR iiwa 14 CSV {path.name} (jtfdi.io.iiwa)",
@@ -241,25 +295,9 @@ def read_iiwa(
             "reset_gap": reset_gap,
             "gaps": int(ordinary.sum()),
             "largest_gap_s": float(new_steps[ordinary].max()) if ordinary.any() else 0.0,
-            "notes": [],
+            "notes": _import_notes(dt, lag_rows, dropped, reset_gap, restart, jumped, ordinary, new_steps),
         },
     }
-    notes = metadata["import"]["notes"]
-    if lag_rows:
-        notes.append(
-            f"tau_J paired with q {lag_rows * dt:g} s earlier (tau_lag); "
-            f"{dropped} rows without a partner dropped"
-        )
-    if restart.any():
-        notes.append(
-            f"{int(restart.sum())} plan reset(s) (t back to ~0) made monotonic; "
-            f"{int(jumped.sum())} with a jump of q, placed {reset_gap:g} s later (the observers restart)"
-        )
-    if ordinary.any():
-        notes.append(
-            f"{int(ordinary.sum())} gap(s) longer than {GAP_PERIODS:g} periods "
-            f"(largest {float(new_steps[ordinary].max()):.4g} s)"
-        )
     extra = {
         "dq_estimated": dq,
         "tau_J_logged": tau_logged,
