@@ -85,6 +85,45 @@ def _groups(columns: list[str], n: int) -> tuple[dict[str, list[int]], dict[str,
     return groups, singles
 
 
+def _read_table(path: Path) -> tuple[list[str], np.ndarray]:
+    """Return the stripped header names and the (rows, columns) numbers of a Franka CSV."""
+    try:
+        with _open(path) as fh:
+            columns = [c.strip() for c in fh.readline().strip().split(",")]
+            with warnings.catch_warnings():
+                # An empty table is reported below, with the file's name.
+                warnings.filterwarnings("ignore", "loadtxt: input contained no data", UserWarning)
+                values = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=np.float64)
+    except (OSError, EOFError, UnicodeDecodeError) as err:
+        raise LogError(f"{path}: cannot read: {err}") from err
+    except ValueError as err:
+        raise LogError(f"{path}: not a table of {len(columns)} numeric columns: {err}") from err
+    return columns, values
+
+
+def _repeated_rows(
+    path: Path, columns: list[str], values: np.ndarray, t: np.ndarray, index_col: int | None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return the (rows,) bool masks of duplicate rows and of stale rows (rules 1 and 2)."""
+    dt = np.diff(t)
+    # 1. Duplicates: a copy of the previous row in every column but `index`.
+    others = [c for c in range(len(columns)) if c != index_col]
+    same_all = np.concatenate([[False], np.all(values[1:, others] == values[:-1, others], axis=1)])
+    same_time = np.concatenate([[False], dt == 0])
+    clash = np.flatnonzero(same_time & ~same_all)
+    if clash.size:
+        k = int(clash[0])
+        raise LogError(
+            f"{path}: data row {k + 1} repeats the time {t[k]!r} of the row before but differs from it; "
+            f"the rows cannot be ordered"
+        )
+    duplicate = same_all
+    # 2. Stale rows: the robot state equals the previous row's.
+    state = [c for c in range(len(columns)) if columns[c] not in NOT_STATE]
+    stale = np.concatenate([[False], np.all(values[1:, state] == values[:-1, state], axis=1)]) & ~duplicate
+    return duplicate, stale
+
+
 def read_franka(path: str | Path, *, repeats: Repeats = "keep", robot: str = "panda") -> Log:
     """Read a Franka CSV (plain or gzip) into a `Log`; see the module docstring for the rules.
 
@@ -108,17 +147,7 @@ def read_franka(path: str | Path, *, repeats: Repeats = "keep", robot: str = "pa
     if not path.is_file():
         raise LogError(f"log file not found: {path}")
     n = len(PANDA_JOINTS)
-    try:
-        with _open(path) as fh:
-            columns = [c.strip() for c in fh.readline().strip().split(",")]
-            with warnings.catch_warnings():
-                # An empty table is reported below, with the file's name.
-                warnings.filterwarnings("ignore", "loadtxt: input contained no data", UserWarning)
-                values = np.loadtxt(fh, delimiter=",", ndmin=2, dtype=np.float64)
-    except (OSError, EOFError, UnicodeDecodeError) as err:
-        raise LogError(f"{path}: cannot read: {err}") from err
-    except ValueError as err:
-        raise LogError(f"{path}: not a table of {len(columns)} numeric columns: {err}") from err
+    columns, values = _read_table(path)
     if len(set(columns)) != len(columns):
         raise LogError(f"{path}: repeated column names in the header")
     groups, singles = _groups(columns, n)
@@ -141,21 +170,7 @@ def read_franka(path: str | Path, *, repeats: Repeats = "keep", robot: str = "pa
         k = int(back[0]) + 1
         raise LogError(f"{path}: time goes backwards at data row {k + 1} ({t[k]!r} after {t[k - 1]!r})")
 
-    # 1. Duplicates: a copy of the previous row in every column but `index`.
-    others = [c for c in range(len(columns)) if c != index_col]
-    same_all = np.concatenate([[False], np.all(values[1:, others] == values[:-1, others], axis=1)])
-    same_time = np.concatenate([[False], dt == 0])
-    clash = np.flatnonzero(same_time & ~same_all)
-    if clash.size:
-        k = int(clash[0])
-        raise LogError(
-            f"{path}: data row {k + 1} repeats the time {t[k]!r} of the row before but differs from it; "
-            f"the rows cannot be ordered"
-        )
-    duplicate = same_all
-    # 2. Stale rows: the robot state equals the previous row's.
-    state = [c for c in range(len(columns)) if columns[c] not in NOT_STATE]
-    stale = np.concatenate([[False], np.all(values[1:, state] == values[:-1, state], axis=1)]) & ~duplicate
+    duplicate, stale = _repeated_rows(path, columns, values, t, index_col)
     keep = ~duplicate & ~stale if repeats == "drop" else ~duplicate
     if not np.all(np.diff(t[keep]) > 0):  # pragma: no cover - rule 1 leaves distinct times
         raise LogError(f"{path}: time is not strictly increasing after removing duplicates")
