@@ -196,6 +196,140 @@ def stale_mask(events: np.ndarray, before: int = MASK_BEFORE, after: int = MASK_
     return mask
 
 
+def _torque_constants(torque_constant: Sequence[float] | None, n: int) -> np.ndarray | None:
+    """Return the (n,) joint-side torque constants [N m/A] to use, None when there are none."""
+    if torque_constant is None:
+        return np.array(TORQUE_CONSTANT) if n == len(TORQUE_CONSTANT) else None
+    k_t = np.asarray(torque_constant, dtype=float)
+    if k_t.shape != (n,) or not np.all(np.isfinite(k_t)) or np.any(k_t <= 0):
+        raise InputError(f"`torque_constant` must be {n} finite numbers > 0 [N m/A], got {torque_constant!r}")
+    return k_t
+
+
+def _column_groups(
+    path: Path, columns: list[str], n: int, k_t: np.ndarray | None
+) -> dict[str, list[int] | None]:
+    """Return the column indices of every mapped and extra group, checking that the needed ones exist."""
+    try:
+        groups = {g: _group(columns, g, n) for g in (*_MAPPED, *_EXTRA_GROUPS)}
+    except LogError as err:
+        raise LogError(f"{path}: {err}") from err
+    for g in ("Position", "Velocity"):
+        if groups[g] is None:
+            raise LogError(f"{path}: no {g}1..{g}{n} columns")
+    if groups["TorqueCur"] is None and (groups["Cur"] is None or k_t is None):
+        raise LogError(
+            f"{path}: no TorqueCur1..{n} columns, and no Cur columns with torque constants to compute "
+            f"tau_m from (pass `torque_constant=`)"
+        )
+    return groups
+
+
+def _block(values: np.ndarray, groups: dict[str, list[int] | None], g: str) -> np.ndarray:
+    """Return the (T, n) columns of group `g`, which must be present."""
+    idx = groups[g]
+    assert idx is not None
+    return values[:, idx]
+
+
+def _check_counter(path: Path, counter: np.ndarray, q_raw: np.ndarray, qd: np.ndarray, dt: float) -> None:
+    """Raise `LogError` unless Time, Position, Velocity are finite and Time an increasing counter."""
+    for g, arr in (("Time", counter[:, None]), ("Position", q_raw), ("Velocity", qd)):
+        if not np.all(np.isfinite(arr)):
+            k = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0])
+            raise LogError(f"{path}: non-finite {g} value in data row {k + 1}")
+    if np.any(np.diff(counter) <= 0):
+        k = int(np.flatnonzero(np.diff(counter) <= 0)[0])
+        raise LogError(
+            f"{path}: `Time` must increase strictly; row {k + 2} has {counter[k + 1]!r} after {counter[k]!r}"
+        )
+
+    step = float(np.median(np.diff(counter)))
+    if step < 0.5:
+        raise LogError(
+            f"{path}: `Time` steps by {step:.6g} (median): a sample counter steps by 1; in seconds? "
+            f"The reader takes `Time` as a counter and t = Time * dt (dt = {dt!r} s)"
+        )
+    check_time_step(counter * dt, f"{path}: `Time` * dt")
+
+
+def _unwrap(q_raw: np.ndarray, names: tuple[str, ...]) -> tuple[np.ndarray, list[str]]:
+    """Return `q` with the continuous joints unwrapped, and the names of those it changed."""
+    q = q_raw.copy()
+    unwrapped: list[str] = []
+    for i, name in enumerate(names):
+        if name in CONTINUOUS:
+            q[:, i] = np.unwrap(q_raw[:, i])
+            if np.any(q[:, i] != q_raw[:, i]):
+                unwrapped.append(name)
+    return q, unwrapped
+
+
+def _torques(
+    path: Path,
+    values: np.ndarray,
+    groups: dict[str, list[int] | None],
+    names: tuple[str, ...],
+    k_t: np.ndarray | None,
+    keep: int,
+) -> tuple[np.ndarray, np.ndarray, list[str], dict[str, list[str]], float | None]:
+    """Return `tau_m`, `tau_J`, the joints whose `tau_m` is Cur x k_t, the zero channels, the deviation."""
+    missing: dict[str, list[str]] = {}
+    from_current: list[str] = []
+    if groups["TorqueCur"] is not None:
+        tau_m = _block(values, groups, "TorqueCur").copy()
+    else:
+        tau_m = np.zeros_like(_block(values, groups, "Velocity"))
+        from_current = list(names)
+    current = _block(values, groups, "Cur") if groups["Cur"] is not None else None
+    if current is not None and k_t is not None:
+        for i, name in enumerate(names):
+            if name in from_current or (not np.any(tau_m[:, i]) and np.any(current[:, i])):
+                tau_m[:, i] = current[:, i] * k_t[i]
+                if name not in from_current:
+                    from_current.append(name)
+    tau_J = (
+        _block(values, groups, "TorqueSm").copy()
+        if groups["TorqueSm"] is not None
+        else np.zeros_like(_block(values, groups, "Velocity"))
+    )
+    for signal, arr in (("tau_m", tau_m), ("tau_J", tau_J)):
+        if not np.all(np.isfinite(arr)):
+            k = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0])
+            raise LogError(f"{path}: non-finite {signal} value in data row {k + 1}")
+        absent = [name for i, name in enumerate(names) if not np.any(arr[:keep, i])]
+        if absent:
+            missing[signal] = absent
+    deviation = None
+    if groups["TorqueCur"] is not None and current is not None and k_t is not None:
+        deviation = float(np.max(np.abs(_block(values, groups, "TorqueCur") - current * k_t)))
+    return tau_m, tau_J, from_current, missing, deviation
+
+
+def _extra_columns(
+    values: np.ndarray,
+    groups: dict[str, list[int] | None],
+    columns: list[str],
+    names: tuple[str, ...],
+    keep: int,
+    missing: dict[str, list[str]],
+) -> dict[str, np.ndarray]:
+    """Return the extra groups and unmapped columns, adding an all-zero `torque_model` to `missing`."""
+    extra: dict[str, np.ndarray] = {}
+    for g, name in _EXTRA_GROUPS.items():
+        if groups[g] is not None:
+            extra[name] = _block(values, groups, g)
+    if "torque_model" in extra:
+        absent = [name for i, name in enumerate(names) if not np.any(extra["torque_model"][:keep, i])]
+        if absent:
+            missing["torque_model"] = absent
+    used = {0} | {c for g in groups.values() if g is not None for c in g}
+    for c, col in enumerate(columns):
+        if c not in used:
+            extra[_EXTRA_NAME.sub("_", col) or f"column_{c}"] = values[:, c]
+    return extra
+
+
 def read_kinova(
     path: str | Path,
     *,
@@ -242,110 +376,24 @@ def read_kinova(
     names = tuple(joint_names) if joint_names is not None else tuple(f"joint_{i}" for i in range(1, n + 1))
     if len(names) != n:
         raise InputError(f"`joint_names` must name the {n} joints of {path.name}, got {len(names)}")
-    if torque_constant is None:
-        k_t = np.array(TORQUE_CONSTANT) if n == len(TORQUE_CONSTANT) else None
-    else:
-        k_t = np.asarray(torque_constant, dtype=float)
-        if k_t.shape != (n,) or not np.all(np.isfinite(k_t)) or np.any(k_t <= 0):
-            raise InputError(
-                f"`torque_constant` must be {n} finite numbers > 0 [N m/A], got {torque_constant!r}"
-            )
-    try:
-        groups = {g: _group(columns, g, n) for g in (*_MAPPED, *_EXTRA_GROUPS)}
-    except LogError as err:
-        raise LogError(f"{path}: {err}") from err
-    for g in ("Position", "Velocity"):
-        if groups[g] is None:
-            raise LogError(f"{path}: no {g}1..{g}{n} columns")
-    if groups["TorqueCur"] is None and (groups["Cur"] is None or k_t is None):
-        raise LogError(
-            f"{path}: no TorqueCur1..{n} columns, and no Cur columns with torque constants to compute "
-            f"tau_m from (pass `torque_constant=`)"
-        )
-
+    k_t = _torque_constants(torque_constant, n)
+    groups = _column_groups(path, columns, n, k_t)
     rows_in_file = values.shape[0]
     keep = max(rows_in_file - trim_end, 0)
     if keep < 2:
         raise LogError(f"{path}: {rows_in_file} rows, {keep} left after `trim_end` = {trim_end}; need >= 2")
-
-    def block(g: str) -> np.ndarray:
-        idx = groups[g]
-        assert idx is not None
-        return values[:, idx]
-
     counter = values[:, 0]
-    q_raw = block("Position")
-    qd = block("Velocity")
-    for g, arr in (("Time", counter[:, None]), ("Position", q_raw), ("Velocity", qd)):
-        if not np.all(np.isfinite(arr)):
-            k = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0])
-            raise LogError(f"{path}: non-finite {g} value in data row {k + 1}")
-    if np.any(np.diff(counter) <= 0):
-        k = int(np.flatnonzero(np.diff(counter) <= 0)[0])
-        raise LogError(
-            f"{path}: `Time` must increase strictly; row {k + 2} has {counter[k + 1]!r} after {counter[k]!r}"
-        )
-
-    step = float(np.median(np.diff(counter)))
-    if step < 0.5:
-        raise LogError(
-            f"{path}: `Time` steps by {step:.6g} (median): a sample counter steps by 1; in seconds? "
-            f"The reader takes `Time` as a counter and t = Time * dt (dt = {dt!r} s)"
-        )
-    check_time_step(counter * dt, f"{path}: `Time` * dt")
+    q_raw = _block(values, groups, "Position")
+    qd = _block(values, groups, "Velocity")
+    _check_counter(path, counter, q_raw, qd, dt)
     stale, skipped = stale_events(q_raw, qd, dt)
     events = stale | skipped
     mask = stale_mask(events)
-    q = q_raw.copy()
-    unwrapped: list[str] = []
-    if unwrap:
-        for i, name in enumerate(names):
-            if name in CONTINUOUS:
-                q[:, i] = np.unwrap(q_raw[:, i])
-                if np.any(q[:, i] != q_raw[:, i]):
-                    unwrapped.append(name)
-
-    missing: dict[str, list[str]] = {}
-    from_current: list[str] = []
-    if groups["TorqueCur"] is not None:
-        tau_m = block("TorqueCur").copy()
-    else:
-        tau_m = np.zeros_like(qd)
-        from_current = list(names)
-    current = block("Cur") if groups["Cur"] is not None else None
-    if current is not None and k_t is not None:
-        for i, name in enumerate(names):
-            if name in from_current or (not np.any(tau_m[:, i]) and np.any(current[:, i])):
-                tau_m[:, i] = current[:, i] * k_t[i]
-                if name not in from_current:
-                    from_current.append(name)
-    tau_J = block("TorqueSm").copy() if groups["TorqueSm"] is not None else np.zeros_like(qd)
-    for signal, arr in (("tau_m", tau_m), ("tau_J", tau_J)):
-        if not np.all(np.isfinite(arr)):
-            k = int(np.flatnonzero(~np.all(np.isfinite(arr), axis=1))[0])
-            raise LogError(f"{path}: non-finite {signal} value in data row {k + 1}")
-        absent = [name for i, name in enumerate(names) if not np.any(arr[:keep, i])]
-        if absent:
-            missing[signal] = absent
-
-    extra: dict[str, np.ndarray] = {}
-    for g, name in _EXTRA_GROUPS.items():
-        if groups[g] is not None:
-            extra[name] = block(g)
-    if "torque_model" in extra:
-        absent = [name for i, name in enumerate(names) if not np.any(extra["torque_model"][:keep, i])]
-        if absent:
-            missing["torque_model"] = absent
-    used = {0} | {c for g in groups.values() if g is not None for c in g}
-    for c, col in enumerate(columns):
-        if c not in used:
-            extra[_EXTRA_NAME.sub("_", col) or f"column_{c}"] = values[:, c]
+    q, unwrapped = _unwrap(q_raw, names) if unwrap else (q_raw.copy(), [])
+    tau_m, tau_J, from_current, missing, deviation = _torques(path, values, groups, names, k_t, keep)
+    extra = _extra_columns(values, groups, columns, names, keep, missing)
     extra["stale_sample"] = events.astype(float)
     extra["stale"] = mask.astype(float)
-
-    deviation = None
-    if groups["TorqueCur"] is not None and current is not None and k_t is not None:
-        deviation = float(np.max(np.abs(block("TorqueCur") - current * k_t)))
     metadata: dict[str, Any] = {
         "source": f"Kinova Gen3 CSV {path.name} (jtfdi.io.kinova)",
         "columns": {
