@@ -848,24 +848,18 @@ def _log_joints(
     return tuple(mapping.rename.get(j, j) for j in col.names[0]), f"{q_source.topic}'s first message"
 
 
-def _assemble(
-    path: Path, storage: str, mapping: BagMapping, label: str, raw: dict[str, _Topic], robot: Any
-) -> Log:
-    state = mapping.state_topic or mapping.signals["q"].topic
-    order = None if mapping.joints is None else tuple(mapping.joints)
-    joints, who = _log_joints(path, mapping, raw, robot)
-
-    # Stamps, sorting and duplicates, topic by topic.
-    prepared: dict[str, tuple[np.ndarray, np.ndarray, str, int, int]] = {}
-    for name, topic in raw.items():
-        stamps, clock = _clock(topic, path)
-        keep, out_of_order, duplicates = _sorted(stamps)
-        prepared[name] = (keep, stamps[keep], clock, out_of_order, duplicates)
+def _hold(
+    path: Path,
+    mapping: BagMapping,
+    state: str,
+    prepared: dict[str, tuple[np.ndarray, np.ndarray, str, int, int]],
+) -> tuple[dict[str, np.ndarray], dict[str, int], int]:
+    """Return each topic's held message index per state stamp, its count before the first, and the cut."""
     ref = prepared[state][1]
 
     # Hold every topic onto the state stamps: the latest message at or before each sample.
-    held_index = {}
-    before = {}
+    held_index: dict[str, np.ndarray] = {}
+    before: dict[str, int] = {}
     for name, (_keep, stamps, _clock_name, _o, _d) in prepared.items():
         idx = np.searchsorted(stamps, ref, side="right") - 1
         held_index[name] = idx
@@ -880,7 +874,24 @@ def _assemble(
         )
     if ref.size - cut < 2:
         raise LogError(f"{path}: {ref.size - cut} sample after alignment; a log needs at least 2")
-    ref = ref[cut:]
+    return held_index, before, cut
+
+
+def _assemble(
+    path: Path, storage: str, mapping: BagMapping, label: str, raw: dict[str, _Topic], robot: Any
+) -> Log:
+    state = mapping.state_topic or mapping.signals["q"].topic
+    order = None if mapping.joints is None else tuple(mapping.joints)
+    joints, who = _log_joints(path, mapping, raw, robot)
+
+    # Stamps, sorting and duplicates, topic by topic.
+    prepared: dict[str, tuple[np.ndarray, np.ndarray, str, int, int]] = {}
+    for name, topic in raw.items():
+        stamps, clock = _clock(topic, path)
+        keep, out_of_order, duplicates = _sorted(stamps)
+        prepared[name] = (keep, stamps[keep], clock, out_of_order, duplicates)
+    held_index, before, cut = _hold(path, mapping, state, prepared)
+    ref = prepared[state][1][cut:]
 
     arrays: dict[str, np.ndarray] = {}
     extra: dict[str, np.ndarray] = {}
