@@ -210,12 +210,10 @@ LONG_ALLOWED = {
     "jtfdi/detection/diagnose.py::diagnose",
     "jtfdi/detection/friction.py::identify",
     "jtfdi/detection/observer.py::Detector.__init__",
-    "jtfdi/detection/observer.py::Detector.update",
+    # issues 19a and 23 change observer.py this round (`update` now delegates to `_update`)
+    "jtfdi/detection/observer.py::Detector._update",
     # io/ readers and the CLI (issues 19b, 21)
     "jtfdi/cli.py::build_parser",
-    "jtfdi/io/franka.py::read_franka",
-    "jtfdi/io/kinova.py::read_kinova",
-    "jtfdi/io/rosbag.py::_assemble",
     # evaluation/campaign.py: issue 23 changes the campaign this round (126 lines; split after it)
     "jtfdi/evaluation/campaign.py::evaluate_run",
 }
