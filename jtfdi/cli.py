@@ -600,7 +600,7 @@ def _design_from_args(robot: Robot, args: argparse.Namespace) -> Any:
         q_resolution=args.q_resolution,
         alpha=args.alpha,
         thresholds=args.thresholds,
-        max_delay=args.max_delay,
+        **({} if args.max_delay is None else {"max_delay": args.max_delay}),
     )
 
 

@@ -31,7 +31,7 @@ def test_design_rule_sampling_and_slowest_limits(robot) -> None:
     assert jtfdi.design(r, 1e-3, noise_bound=0.0).k == pytest.approx(MAX_K_DT / 1e-3)
     d250 = jtfdi.design(r, 4e-3, noise_bound=0.05)
     assert d250.limit == "sampling" and d250.k == pytest.approx(MAX_K_DT / 4e-3)
-    tiny = jtfdi.design(r, 1e-3, noise_bound=1e-9)
+    tiny = jtfdi.design(r, 1e-3, noise_bound=1e-9, max_delay=None)
     assert tiny.limit == "slowest" and tiny.k == MIN_K
 
 
@@ -116,7 +116,12 @@ def test_cli_design_and_info_print_the_gains(capsys: pytest.CaptureFixture[str])
     assert "designed gains: k = 77.25 1/s" in out and "(limit: noise)" in out
     assert "   0 joint1" in out and "rule: L = k" in out
     assert main(["info", "wrist3", "--no-bounds", "--rate", "250", "--noise-bound", "1e-4"]) == 0
-    assert "designed gains: k = 19.31 1/s, L = 19.31 1/s (limit: noise)" in capsys.readouterr().out
+    # At 250 Hz the noise rule gives 19.31 1/s (0.087 s): the default delay target (50 ms, k = 33.6)
+    # raises it to the sampling limit k dt = 0.1 (67 ms), and says so.
+    out = capsys.readouterr().out
+    assert "designed gains: k = 25 1/s, L = 25 1/s (limit: sampling)" in out
+    assert "traded: the delay target raised k from 19.31 to 25 1/s (delay 0.0869 s -> 0.0671 s)" in out
+    assert "the default delay target 0.05 s needs k = 33.57 1/s, beyond the sampling limit 25 1/s" in out
     assert main(["design", "wrist3", "--rate", "-5"]) == 2
 
 
@@ -125,8 +130,9 @@ def test_a_delay_target_raises_k_and_the_delay_is_met(robot) -> None:
     2 1/s, 0.8 s); `max_delay` raises k to 1.68 / max_delay, and a step of twice the new
     min_detectable is then found within the target (simulated, not only by the formula)."""
     panda = robot("panda")
-    slow = jtfdi.design(panda, 1e-3, noise_bound=1e-3)
+    slow = jtfdi.design(panda, 1e-3, noise_bound=1e-3, max_delay=None)
     assert slow.limit == "noise" and slow.delay > 0.5
+    assert jtfdi.design(panda, 1e-3, noise_bound=1e-3).k == pytest.approx(HALF_RISE / 0.05)  # the default
     fast = jtfdi.design(panda, 1e-3, noise_bound=1e-3, max_delay=0.05)
     assert fast.limit == "delay" and fast.k == pytest.approx(HALF_RISE / 0.05) and fast.delay <= 0.05 + 1e-12
     assert np.all(fast.constants.min_detectable >= slow.constants.min_detectable)  # the price
