@@ -1,10 +1,19 @@
 """The detection wing: thresholds, rotor- and link-side observers, friction, events, batch diagnosis."""
 
 from .calibration import Calibration, CalibrationError, calibrate
-from .design import Design, design
-from .diagnose import Diagnosis, Evidence, Incident, LinkSetup, classify, declared_options, diagnose
+from .classification import Evidence, Incident, classify
+from .design import Design, GainChoice, calibrated_gain, design
+from .diagnose import Diagnosis, LinkSetup, declared_options, diagnose
 from .events import Episode, FaultEvent, settling_time, signature
-from .friction import FrictionModel, Identification, ResidualStats, identify
+from .friction import (
+    FrictionModel,
+    Identification,
+    ResidualStats,
+    TorqueLag,
+    align_torque,
+    estimate_lag,
+    identify,
+)
 from .link import (
     Contact,
     LinkCalibration,
@@ -39,6 +48,7 @@ __all__ = [
     "Evidence",
     "FaultEvent",
     "FrictionModel",
+    "GainChoice",
     "Identification",
     "Incident",
     "LinkCalibration",
@@ -52,13 +62,17 @@ __all__ = [
     "Step",
     "ThresholdConstants",
     "ThresholdSchedule",
+    "TorqueLag",
+    "align_torque",
     "calibrate",
     "calibrate_link",
+    "calibrated_gain",
     "cascade_constants",
     "classify",
     "declared_options",
     "design",
     "diagnose",
+    "estimate_lag",
     "find_contacts",
     "identify",
     "residual_from_signal",

@@ -7,12 +7,14 @@ Real drives add friction to the rotor equation (eq. (5), ERRATA 1):
 with, per joint and with a smooth sign `t(v) = tanh(v / v_eps)` so that an observer
 that feeds its own velocity estimate into `f_fric` stays well posed (Lipschitz),
 
-    f_fric(v) = b + C+ s+(v) - C- s-(v) + Fv v + Fs t(v) exp(-(v / v_s)^2),
+    f_fric(v, tau_J) = b + C+ s+(v) - C- s-(v) + Fl |tau_J| t(v) + Fv v + Fs t(v) exp(-(v / v_s)^2),
     s+(v) = (1 + t(v)) / 2,   s-(v) = (1 - t(v)) / 2:
 
 an offset `b`, a Coulomb level per direction (`C+` while `v > 0`, `C-` while `v < 0`,
 both >= 0 for a dissipative drive), viscous friction `Fv` and a Stribeck term of
-amplitude `Fs` and velocity `v_s`. For fixed `v_s`, `v_eps` the model is linear in
+amplitude `Fs` and velocity `v_s`, and a load-dependent Coulomb term `Fl |tau_J|`
+(harmonic drives: the tooth friction grows with the transmitted torque, which the
+rotor side measures). For fixed `v_s`, `v_eps` the model is linear in
 its parameters; since `s+ + s- = 1`, a moving joint only shows the two levels
 `L+ = b + C+` and `L- = b - C-` (the torque approached as `v -> 0+` and `0-`), so
 `FrictionModel.regressor` uses the parameters `(L+, L-, Fv, Fs)` and a model built
@@ -22,7 +24,17 @@ from them (`FrictionModel.from_parameters`) splits the levels by the convention
 `identify` fits these parameters (and, optionally, the joint-side rotor inertia `J`)
 by linear least squares, joint by joint, on logs that have a measured `tau_J`:
 
-    tau_m - tau_J = J_i (d/dt(T qd))_i + f_fric,i(qd_i) + e.
+    tau_m - tau_J = J_i (d/dt(T qd))_i + f_fric,i(qd_i, tau_J,i) + e.
+
+Which optional terms a joint keeps (`terms="auto"`): the load term `Fl`, the Stribeck
+term (on a grid of `v_s`) and a position ripple `R_c cos(h q) + R_s sin(h q)` (h the
+harmonics `ripple_harmonics`, reported in `Identification.ripple`, not used by the
+detectors) are each kept only if they lower the residual's mean square on held-out
+data: the samples are cut into `FOLDS` contiguous blocks per log, each block is
+predicted by the fit on the others, and a term stays when the held-out mean square
+falls by more than `MIN_GAIN` of itself and by more than twice its standard error
+across blocks (`Identification.selection` gives the numbers). A term is never scored
+on the samples it was fitted on.
 
 Choices (each is a keyword of `identify`):
 
@@ -45,6 +57,7 @@ Choices (each is a keyword of `identify`):
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -62,15 +75,23 @@ from ..model.robot import Robot
 #: Default width of the smooth sign `tanh(v / v_eps)` [rad/s] (notes on the Gen3 logs: 0.01).
 SMOOTHING_VELOCITY = 0.01
 #: Names of the per-joint parameters of `Identification.estimate`, in column order.
-PARAMETERS = ("level_pos", "level_neg", "viscous", "stribeck", "J")
+PARAMETERS = ("level_pos", "level_neg", "viscous", "stribeck", "J", "load")
 #: Longest lag of the residual autocorrelation summed for the effective sample size [samples].
 MAX_LAG = 2000
-#: Name of the `Log.extra` column whose non-zero rows `identify` leaves out.
+#: Names of the `Log.extra` columns whose non-zero rows `identify` leaves out (the Kinova
+#: reader's glitch mask and the readers' repeated-sample flag).
 STALE_COLUMN = "stale"
+STALE_COLUMNS = ("stale", "stale_sample")
+#: Contiguous blocks of the held-out term selection.
+FOLDS = 5
+#: A term is kept when it lowers the held-out mean square by more than this share.
+MIN_GAIN = 0.01
+#: Stribeck velocities tried by the term selection [rad/s].
+STRIBECK_GRID = (0.02, 0.05, 0.1, 0.2)
 #: Model equation, written into `FrictionModel.to_dict`.
 EQUATION = (
     "f(v) = offset + coulomb_pos (1 + t)/2 - coulomb_neg (1 - t)/2 + viscous v "
-    "+ stribeck t exp(-(v / stribeck_velocity)^2), t = tanh(v / smoothing_velocity)"
+    "+ load |tau_J| t + stribeck t exp(-(v / stribeck_velocity)^2), t = tanh(v / smoothing_velocity)"
 )
 _FIELDS = (
     "offset",
@@ -80,6 +101,8 @@ _FIELDS = (
     "stribeck",
     "stribeck_velocity",
     "smoothing_velocity",
+    "load",
+    "load_range",
 )
 
 Velocity = Literal["auto", "measured", "estimated"]
@@ -101,6 +124,10 @@ class FrictionModel:
         stribeck: `Fs`, amplitude of the Stribeck term [N m].
         stribeck_velocity: `v_s` > 0 [rad/s].
         smoothing_velocity: `v_eps` > 0, width of the smooth sign [rad/s].
+        load: `Fl`, load-dependent Coulomb coefficient: friction `Fl |tau_J| t(v)` [-]
+            (N m of friction per N m of measured joint torque).
+        load_range: the largest `|tau_J|` [N m] the load term is known to hold for (the
+            identification data's); `lipschitz` bounds the slope up to it.
         joint_names: (n,) joint names, or () when not given.
     """
 
@@ -111,10 +138,13 @@ class FrictionModel:
     stribeck: np.ndarray = field(default_factory=lambda: np.zeros(1))
     stribeck_velocity: np.ndarray = field(default_factory=lambda: np.full(1, 0.1))
     smoothing_velocity: np.ndarray = field(default_factory=lambda: np.full(1, SMOOTHING_VELOCITY))
+    load: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    load_range: np.ndarray = field(default_factory=lambda: np.zeros(1))
     joint_names: tuple[str, ...] = ()
     _base: np.ndarray = field(init=False, repr=False)
     _slope: np.ndarray = field(init=False, repr=False)
     _has_stribeck: bool = field(init=False, repr=False)
+    _has_load: bool = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         values = {}
@@ -146,6 +176,8 @@ class FrictionModel:
             out = np.broadcast_to(arr, (n,)).copy()
             if name in ("stribeck_velocity", "smoothing_velocity") and np.any(out <= 0):
                 raise InputError(f"`{name}` must be > 0 [rad/s], got {out}")
+            if name == "load_range" and np.any(out < 0):
+                raise InputError(f"`load_range` must be >= 0 [N m], got {out}")
             out.setflags(write=False)
             object.__setattr__(self, name, out)
         object.__setattr__(self, "joint_names", names)
@@ -154,6 +186,7 @@ class FrictionModel:
         object.__setattr__(self, "_base", self.offset + 0.5 * (self.coulomb_pos - self.coulomb_neg))
         object.__setattr__(self, "_slope", 0.5 * (self.coulomb_pos + self.coulomb_neg))
         object.__setattr__(self, "_has_stribeck", bool(np.any(self.stribeck != 0)))
+        object.__setattr__(self, "_has_load", bool(np.any(self.load != 0)))
 
     # ----------------------------------------------------------------- parameters
     @property
@@ -242,11 +275,35 @@ class FrictionModel:
             (0.5 * (1.0 + t), 0.5 * (1.0 - t), v, t * np.exp(-((v / self.stribeck_velocity) ** 2))), axis=-1
         )
 
-    def torque(self, qd: np.ndarray) -> np.ndarray:
-        """Friction torque `f_fric(qd)` of each joint [N m], (n,) or (T, n) like `qd` [rad/s]."""
+    @property
+    def has_load(self) -> bool:
+        """Whether a joint has a load-dependent Coulomb term (`torque` then needs `tau_J`)."""
+        return self._has_load
+
+    def torque(self, qd: np.ndarray, tau_J: np.ndarray | None = None) -> np.ndarray:
+        """Friction torque `f_fric(qd, tau_J)` of each joint [N m], (n,) or (T, n) like `qd`.
+
+        Args:
+            qd: (n,) or (T, n) joint velocities [rad/s].
+            tau_J: measured joint torques of the same shape [N m]; needed when the model
+                has a load term (`has_load`), ignored otherwise.
+
+        Raises:
+            InputError: a load term and no `tau_J`, or shapes that differ.
+        """
         v = self._velocity(qd)
         t = np.tanh(v / self.smoothing_velocity)
-        out = self._base + self._slope * t + self.viscous * v
+        slope: np.ndarray = self._slope
+        if self._has_load:
+            if tau_J is None:
+                raise InputError(
+                    "this friction model has a load-dependent Coulomb term: pass the measured `tau_J` [N m]"
+                )
+            tj = np.asarray(tau_J, dtype=float)
+            if tj.shape != v.shape:
+                raise InputError(f"`tau_J` must have the shape of `qd` {v.shape}, got {tj.shape}")
+            slope = self._slope + self.load * np.abs(tj)
+        out = self._base + slope * t + self.viscous * v
         if self._has_stribeck:
             out += self.stribeck * t * np.exp(-((v / self.stribeck_velocity) ** 2))
         return out
@@ -256,13 +313,14 @@ class FrictionModel:
         """(n,) bound of `|df/dv|` [N m s/rad]: `|f(v) - f(w)| <= lipschitz * |v - w|` per joint.
 
         From `|d tanh(v/e)/dv| <= 1/e` and `max_x |2 x exp(-x^2)| = sqrt(2/e)`:
-        `|C+ + C-| / (2 v_eps) + |Fv| + |Fs| (1 / v_eps + sqrt(2/e) / v_s)`. An observer
+        `(|C+ + C-| / 2 + |Fl| load_range) / v_eps + |Fv| + |Fs| (1 / v_eps + sqrt(2/e) / v_s)`
+        (the load term's part holds for `|tau_J| <= load_range`). An observer
         that evaluates `f` at its own velocity estimate `v` instead of `qd` adds an
         error bounded by this times `|v - qd|`.
         """
         eps, vs = self.smoothing_velocity, self.stribeck_velocity
         return (
-            np.abs(self.coulomb_pos + self.coulomb_neg) / (2.0 * eps)
+            (np.abs(self.coulomb_pos + self.coulomb_neg) / 2.0 + np.abs(self.load) * self.load_range) / eps
             + np.abs(self.viscous)
             + np.abs(self.stribeck) * (1.0 / eps + math.sqrt(2.0 / math.e) / vs)
         )
@@ -298,7 +356,8 @@ class FrictionModel:
     def __repr__(self) -> str:
         return (
             f"FrictionModel(n={self.n}, level_pos={np.round(self.level_pos, 4).tolist()}, "
-            f"level_neg={np.round(self.level_neg, 4).tolist()}, viscous={np.round(self.viscous, 4).tolist()})"
+            f"level_neg={np.round(self.level_neg, 4).tolist()}, viscous={np.round(self.viscous, 4).tolist()}"
+            + (f", load={np.round(self.load, 4).tolist()})" if self._has_load else ")")
         )
 
 
@@ -343,16 +402,26 @@ class Identification:
     Attributes:
         friction: the identified `FrictionModel` (zeros on joints not fitted).
         J: (n,) joint-side rotor inertia of the model [kg m^2]: fitted where
-            `inertia=True`, else the robot's `N^2 Jr`.
-        estimate: (n, 5) parameters `PARAMETERS` = (L+ [N m], L- [N m], Fv [N m s/rad],
-            Fs [N m], J [kg m^2]); fixed ones hold the value used.
-        std: (n, 5) standard errors, autocorrelation corrected (NaN where not fitted).
-        fitted: (n, 5) which parameters were fitted.
+            `inertia=True` (and positive), else the robot's `N^2 Jr`.
+        estimate: (n, 6) parameters `PARAMETERS` = (L+ [N m], L- [N m], Fv [N m s/rad],
+            Fs [N m], J [kg m^2], Fl [-]); fixed ones hold the value used.
+        std: (n, 6) standard errors, autocorrelation corrected (NaN where not fitted).
+        fitted: (n, 6) which parameters were fitted.
         joints_fitted: (n,) joints with a fit (False: no usable `tau_J`).
         effective_samples: (n,) `N / tau` of the residual (module docstring).
         fit: residual statistics on the samples of the fit.
         settings: the keywords of the fit and the velocity source of each log.
         notes: what was fixed or left out, and why (no silent choices).
+        flags: non-physical fits, refused (refitted without the parameter: a J <= 0, a
+            negative load coefficient) or kept with a warning (negative viscous friction,
+            L+ < L-); empty when the fit is physical.
+        heldout_mse: (n,) mean square of the final model's residual on each of `FOLDS`
+            contiguous blocks, fitted on the others, averaged [N m^2] (NaN: not fitted).
+        selection: per joint, one record per optional term tested on held-out blocks
+            (`term`, `kept`, `heldout_mse_without`, `heldout_mse_with`, `gain`, `gain_se`
+            [N m^2], `reason`).
+        ripple: per joint with a kept ripple term, its coefficients [N m] by name
+            (`cos1`, `sin1`, ...); the detectors do not use it.
     """
 
     friction: FrictionModel
@@ -365,6 +434,10 @@ class Identification:
     fit: ResidualStats
     settings: Mapping[str, Any]
     notes: tuple[str, ...] = ()
+    flags: tuple[str, ...] = ()
+    heldout_mse: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    selection: Mapping[str, Any] = field(default_factory=dict)
+    ripple: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
 
     @property
     def joint_names(self) -> tuple[str, ...]:
@@ -383,7 +456,7 @@ class Identification:
         Samples within `window // 2` of the ends use the one-sided filter.
         """
         signals = _signals(robot, log, self._filter(velocity), "log")
-        return signals.y - self.J * signals.pdot - self.friction.torque(signals.v)
+        return signals.y - self.J * signals.pdot - self.friction.torque(signals.v, signals.tau_J)
 
     def score(
         self,
@@ -415,7 +488,7 @@ class Identification:
         for k, (log, mask) in enumerate(zip(logs_, masks, strict=True)):
             s = _signals(robot, log, settings, f"logs[{k}]")
             rows = _rows(s, mask, speed)
-            r = s.y - self.J * s.pdot - self.friction.torque(s.v)
+            r = s.y - self.J * s.pdot - self.friction.torque(s.v, s.tau_J)
             for i in range(robot.n):
                 before[i].append(s.y[rows[:, i], i])
                 after[i].append(r[rows[:, i], i])
@@ -445,17 +518,23 @@ class Identification:
             "fit": self.fit.to_dict(),
             "settings": dict(self.settings),
             "notes": list(self.notes),
+            "flags": list(self.flags),
+            "heldout_mse": _json_list(self.heldout_mse),
+            "selection": {k: list(v) for k, v in self.selection.items()},
+            "ripple": {k: dict(v) for k, v in self.ripple.items()},
         }
 
 
 # --------------------------------------------------------------------------- identification
 @dataclass(frozen=True)
 class _Signals:
+    q: np.ndarray  # (T, n) joint angles
+    tau_J: np.ndarray  # (T, n) measured joint torque
     y: np.ndarray  # (T, n) tau_m - tau_J
     v: np.ndarray  # (T, n) velocity
     pdot: np.ndarray  # (T, n) d/dt(T(q) qd)
     edge: np.ndarray  # (T,) bool: within window // 2 of an end
-    stale: np.ndarray  # (T, n) bool: flagged in extra["stale"]
+    stale: np.ndarray  # (T, n) bool: flagged in extra["stale"] or extra["stale_sample"]
     missing: np.ndarray  # (n,) bool: tau_J or tau_m missing for the joint
     source: str  # velocity source
 
@@ -533,10 +612,11 @@ def _signals(robot: Robot, log: Log, settings: Mapping[str, Any], what: str) -> 
     edge[: window // 2] = True
     edge[T - window // 2 :] = True
     stale = np.zeros((T, n), dtype=bool)
-    flags = log.extra.get(STALE_COLUMN)
-    if flags is not None:
-        bad = np.nan_to_num(np.asarray(flags), nan=1.0) != 0
-        stale |= bad[:, None] if bad.ndim == 1 else bad
+    for column in STALE_COLUMNS:
+        flags = log.extra.get(column)
+        if flags is not None:
+            bad = np.nan_to_num(np.asarray(flags, dtype=float), nan=1.0) != 0
+            stale |= bad[:, None] if bad.ndim == 1 else bad
     missing = np.zeros(n, dtype=bool)
     channels = log.metadata.get("missing_channels", {})
     for signal in ("tau_J", "tau_m"):
@@ -544,6 +624,8 @@ def _signals(robot: Robot, log: Log, settings: Mapping[str, Any], what: str) -> 
             if name in robot.joint_names:
                 missing[robot.joint_names.index(name)] = True
     return _Signals(
+        q=np.asarray(log.q, dtype=float),
+        tau_J=np.asarray(log.tau_J, dtype=float),
         y=log.tau_m - log.tau_J,
         v=np.asarray(v),
         pdot=pdot,
@@ -637,6 +719,8 @@ def identify(
     polyorder: int = 2,
     min_speed: float | None = None,
     min_direction_samples: int = 50,
+    terms: str | Sequence[str] = "auto",
+    ripple_harmonics: Sequence[int] = (1, 2),
 ) -> Identification:
     """Identify the rotor-side friction (and optionally `J`) of each joint by linear least squares.
 
@@ -669,6 +753,13 @@ def identify(
             few samples, faster than the derivative filter resolves (in simulation this
             biases `J` by about +2 sigma); 0 keeps every sample.
         min_direction_samples: samples needed beyond `3 v_eps` to fit a direction's level.
+        terms: the optional terms: `"auto"` (default): each of "load", "stribeck" and
+            "ripple" kept on a joint only where held-out blocks support it (module
+            docstring; `Identification.selection` has the numbers); a sequence of those
+            names: fitted without a test; `()`: none. A `stribeck_velocity` given makes
+            the Stribeck term fitted at it.
+        ripple_harmonics: harmonics `h` of the ripple term `cos(h q)`, `sin(h q)` [1/rad],
+            positive integers (cycles per joint turn).
 
     Returns:
         The identification (model, `J`, standard errors, residual statistics, notes).
@@ -692,6 +783,19 @@ def identify(
     min_speed = 5.0 * eps if min_speed is None else nonnegative(min_speed, "min_speed")
     min_dir = integer(min_direction_samples, "min_direction_samples", 1)
     n = robot.n
+    known_terms = ("load", "stribeck", "ripple")
+    if isinstance(terms, str) and terms == "auto":
+        wanted, forced = set(known_terms), set()
+    elif not isinstance(terms, str) and isinstance(terms, Sequence) and all(t in known_terms for t in terms):
+        wanted, forced = set(terms), set(terms)
+    else:
+        raise InputError(f"`terms` must be 'auto' or a sequence of {', '.join(known_terms)}; got {terms!r}")
+    if stribeck_velocity is not None:
+        wanted.add("stribeck")
+        forced.add("stribeck")
+    harmonics = tuple(ripple_harmonics) if isinstance(ripple_harmonics, Sequence) else ()
+    if not harmonics or not all(isinstance(h, int) and not isinstance(h, bool) and h > 0 for h in harmonics):
+        raise InputError(f"`ripple_harmonics` must be positive integers, got {ripple_harmonics!r}")
     if stribeck_velocity is None:
         vs = np.full(n, 0.1)
     else:
@@ -709,6 +813,9 @@ def identify(
         "inertia": inertia,
         "min_speed": min_speed,
         "min_direction_samples": min_dir,
+        "terms": terms if isinstance(terms, str) else list(terms),
+        "selection": f"held-out mean square over {FOLDS} contiguous blocks per log; a term is kept when it "
+        f"lowers it by more than {MIN_GAIN:g} of itself and 2 standard errors across blocks",
         "derivative": f"centred Savitzky-Golay, window {window} samples, order {order}",
         "uncertainty": "sigma^2 (X^T X)^-1 times the residual's integrated autocorrelation time",
     }
@@ -732,18 +839,31 @@ def identify(
     notes: list[str] = []
     before: list[list[np.ndarray]] = [[] for _ in range(n)]
     after: list[list[np.ndarray]] = [[] for _ in range(n)]
+    stribeck_grid = vs[:, None] if stribeck_velocity is not None else np.tile(STRIBECK_GRID, (n, 1))
+    chosen_vs = vs.copy()
+    load = np.zeros(n)
+    load_range = np.zeros(n)
+    selection: dict[str, list[dict[str, Any]]] = {}
+    ripple: dict[str, dict[str, float]] = {}
+    flags: list[str] = []
+    heldout = np.full(n, np.nan)
     for i, name in enumerate(robot.joint_names):
-        v = np.concatenate([s.v[r[:, i], i] for s, r in zip(signals, rows, strict=True)])
+        used = [(s, r[:, i]) for s, r in zip(signals, rows, strict=True)]
+        v = np.concatenate([s.v[m, i] for s, m in used])
         if v.size == 0:
             notes.append(f"{name}: not fitted: no usable samples (tau_J or tau_m missing, or all left out)")
             continue
-        y = np.concatenate([s.y[r[:, i], i] for s, r in zip(signals, rows, strict=True)])
-        pd = np.concatenate([s.pdot[r[:, i], i] for s, r in zip(signals, rows, strict=True)])
+        y = np.concatenate([s.y[m, i] for s, m in used])
+        pd = np.concatenate([s.pdot[m, i] for s, m in used])
+        tj = np.concatenate([s.tau_J[m, i] for s, m in used])
+        qq = np.concatenate([s.q[m, i] for s, m in used])
+        # Held-out blocks: each log cut into FOLDS contiguous parts in time.
+        folds = np.concatenate([(np.flatnonzero(m) * FOLDS) // max(m.size, 1) for _, m in used])
         one = FrictionModel(stribeck_velocity=vs[i : i + 1], smoothing_velocity=np.array([eps]))
         phi = one.regressor(v[:, None])[:, 0, :]  # (K, 4): s+, s-, v, Stribeck shape
+        th = np.tanh(v / eps)
         pos = int(np.sum(v > 3 * eps))
         neg = int(np.sum(v < -3 * eps))
-        # Columns of the design matrix, by the parameter their coefficient gives.
         columns: list[tuple[str, np.ndarray]] = []
         if pos >= min_dir and neg >= min_dir:
             columns += [("level_pos", phi[:, 0]), ("level_neg", phi[:, 1])]
@@ -765,71 +885,133 @@ def identify(
         moving = pos >= min_dir or neg >= min_dir
         if moving:
             columns.append(("viscous", phi[:, 2]))
-            if stribeck_velocity is not None:
-                columns.append(("stribeck", phi[:, 3]))
         if inertia:
             if moving:
                 columns.append(("J", pd))
             else:
                 notes.append(f"{name}: J not fitted (the joint does not move); the robot's J is used")
-        target = y if any(c == "J" for c, _ in columns) else y - robot.J[i] * pd
-        X = np.column_stack([c for _, c in columns])
-        scale = np.sqrt(np.mean(X**2, axis=0))
-        scale[scale == 0] = 1.0
-        theta_s, _, rank, _ = np.linalg.lstsq(X / scale, target, rcond=None)
-        theta = theta_s / scale
-        resid = target - X @ theta
-        dof = max(v.size - X.shape[1], 1)
-        sigma2 = float(resid @ resid) / dof
-        if rank < X.shape[1]:
+        # Optional terms, each with its candidate columns.
+        candidates: dict[str, list[list[tuple[str, np.ndarray]]]] = {}
+        if moving and "load" in wanted:
+            candidates["load"] = [[("load", th * np.abs(tj))]]
+        if moving and "stribeck" in wanted:
+            candidates["stribeck"] = [
+                [("stribeck", th * np.exp(-((v / float(g)) ** 2)))] for g in stribeck_grid[i]
+            ]
+        if moving and "ripple" in wanted:
+            candidates["ripple"] = [
+                [
+                    *((f"ripple_cos{h}", np.cos(h * qq)) for h in harmonics),
+                    *((f"ripple_sin{h}", np.sin(h * qq)) for h in harmonics),
+                ]
+            ]
+        chosen: dict[str, int] = {}
+        records: list[dict[str, Any]] = []
+        for term, options in candidates.items():
+            if term in forced:
+                chosen[term] = 0
+                columns = columns + options[0]
+                records.append(
+                    {"term": term, "kept": True, "reason": "asked for (`terms` or `stribeck_velocity`)"}
+                )
+                continue
+            record, pick = _select(term, columns, options, y, pd, robot.J[i], folds)
+            if term == "stribeck" and pick is not None:
+                record["stribeck_velocity"] = float(stribeck_grid[i][pick])
+            records.append(record)
+            if pick is not None:
+                chosen[term] = pick
+                columns = columns + options[pick]
+        selection[name] = records
+        if "stribeck" in chosen:
+            chosen_vs[i] = float(stribeck_grid[i][chosen["stribeck"]])
+        fit = _fit(columns, y, pd, robot.J[i], used)
+        # Non-physical fits: refused (refitted without the offending parameter) and said.
+        if "J" in fit.names and fit.theta[fit.names.index("J")] <= 0:
+            bad = fit.theta[fit.names.index("J")]
+            columns = [c for c in columns if c[0] != "J"]
+            fit = _fit(columns, y, pd, robot.J[i], used)
+            flags.append(
+                f"{name}: fitted J = {bad:.4g} kg m^2 is not positive (non-physical): refused, the robot's "
+                f"J = {robot.J[i]:.4g} kg m^2 is used"
+            )
+        if "load" in fit.names and fit.theta[fit.names.index("load")] < 0:
+            bad = fit.theta[fit.names.index("load")]
+            columns = [c for c in columns if c[0] != "load"]
+            fit = _fit(columns, y, pd, robot.J[i], used)
+            flags.append(
+                f"{name}: load-dependent Coulomb coefficient {bad:.4g} < 0 (friction falling with the "
+                "transmitted torque is non-physical): refused, the term is left out"
+            )
+        if fit.rank < len(fit.names):
             notes.append(
-                f"{name}: regressor rank {rank} < {X.shape[1]} (columns {[c for c, _ in columns]}); "
+                f"{name}: regressor rank {fit.rank} < {len(fit.names)} (columns {list(fit.names)}); "
                 f"standard errors are not finite"
             )
-            cov = np.full((X.shape[1], X.shape[1]), np.inf)
-        else:
-            Xs = X / scale
-            cov = np.linalg.inv(Xs.T @ Xs) / np.outer(scale, scale) * sigma2
-        # Residual on each log's own time grid, for its autocorrelation.
-        series = []
-        offset = 0
-        for r in rows:
-            m = r[:, i]
-            e = np.zeros(m.size)
-            e[m] = resid[offset : offset + int(m.sum())]
-            offset += int(m.sum())
-            series.append((e, m))
-        tau = _autocorrelation_time(series)
-        n_eff[i] = v.size / tau
-        se = np.sqrt(np.diag(cov) * tau)
+        n_eff[i] = v.size / fit.tau
         joints_fitted[i] = True
+        blocks = _heldout(
+            np.column_stack([c for _, c in columns]), y if "J" in fit.names else y - robot.J[i] * pd, folds
+        )
+        heldout[i] = float(np.nanmean(blocks)) if np.isfinite(blocks).any() else math.nan
         idx = {name_: k for k, name_ in enumerate(PARAMETERS)}
-        for k, (cname, _) in enumerate(columns):
+        for k, cname in enumerate(fit.names):
             if cname == "level_pos_sym":
-                estimate[i, 0], estimate[i, 1] = theta[k], -theta[k]
-                std[i, 0], fitted[i, 0] = se[k], True
+                estimate[i, 0], estimate[i, 1] = fit.theta[k], -fit.theta[k]
+                std[i, 0], fitted[i, 0] = fit.se[k], True
             elif cname == "level_neg_sym":
-                estimate[i, 1], estimate[i, 0] = theta[k], -theta[k]
-                std[i, 1], fitted[i, 1] = se[k], True
+                estimate[i, 1], estimate[i, 0] = fit.theta[k], -fit.theta[k]
+                std[i, 1], fitted[i, 1] = fit.se[k], True
             elif cname == "offset":
-                estimate[i, 0] = estimate[i, 1] = theta[k]
-                std[i, 0] = std[i, 1] = se[k]
+                estimate[i, 0] = estimate[i, 1] = fit.theta[k]
+                std[i, 0] = std[i, 1] = fit.se[k]
                 fitted[i, 0] = fitted[i, 1] = True
+            elif cname.startswith("ripple_"):
+                ripple.setdefault(name, {})[cname.removeprefix("ripple_")] = float(fit.theta[k])
             else:
-                estimate[i, idx[cname]] = theta[k]
-                std[i, idx[cname]] = se[k]
+                estimate[i, idx[cname]] = fit.theta[k]
+                std[i, idx[cname]] = fit.se[k]
                 fitted[i, idx[cname]] = True
+        if "load" in fit.names:
+            load[i] = estimate[i, 5]
+            load_range[i] = float(np.max(np.abs(tj)))
+        if fitted[i, 2] and estimate[i, 2] < -2 * std[i, 2]:
+            flags.append(
+                f"{name}: viscous coefficient {estimate[i, 2]:.4g} +- {std[i, 2]:.2g} N m s/rad is negative "
+                "(non-physical: friction that feeds energy in); kept, but check the data"
+            )
+        if (
+            fitted[i, 0]
+            and fitted[i, 1]
+            and estimate[i, 0] < estimate[i, 1] - 2 * np.hypot(std[i, 0], std[i, 1])
+        ):
+            flags.append(
+                f"{name}: Coulomb levels L+ = {estimate[i, 0]:.4g} < L- = {estimate[i, 1]:.4g} N m "
+                "(negative Coulomb friction, non-physical); kept, but check the data"
+            )
+        if ripple.get(name):
+            notes.append(
+                f"{name}: a position ripple lowers the held-out residual (`Identification.ripple`); "
+                "the detectors do not compensate it (FrictionModel has no position term)"
+            )
         before[i].append(y)
-        after[i].append(resid)
+        after[i].append(fit.resid)
+    settings["stribeck_velocity"] = (
+        None if stribeck_velocity is None and not np.any(fitted[:, 3]) else chosen_vs.tolist()
+    )
     friction = FrictionModel.from_parameters(
         estimate[:, :4],
-        stribeck_velocity=vs,
+        stribeck_velocity=chosen_vs,
         smoothing_velocity=np.full(n, eps),
         joint_names=robot.joint_names,
     )
+    if np.any(load != 0):
+        friction = dataclasses.replace(friction, load=load, load_range=load_range)
+    J_model = np.where(fitted[:, 4], estimate[:, 4], robot.J)
+    estimate[:, 4] = J_model
     return Identification(
         friction=friction,
-        J=estimate[:, 4].copy(),
+        J=J_model.copy(),
         estimate=estimate,
         std=std,
         fitted=fitted,
@@ -838,8 +1020,265 @@ def identify(
         fit=_stats(robot.joint_names, before, after),
         settings=settings,
         notes=tuple(notes),
+        flags=tuple(flags),
+        heldout_mse=heldout,
+        selection=selection,
+        ripple=ripple,
     )
+
+
+@dataclass(frozen=True)
+class _Fit:
+    names: tuple[str, ...]
+    theta: np.ndarray
+    se: np.ndarray
+    resid: np.ndarray
+    rank: int
+    tau: float
+
+
+def _fit(
+    columns: list[tuple[str, np.ndarray]],
+    y: np.ndarray,
+    pd: np.ndarray,
+    J: float,
+    used: list[tuple[_Signals, np.ndarray]],
+) -> _Fit:
+    """Least squares of one joint; standard errors corrected by the residual's autocorrelation time."""
+    names = tuple(c for c, _ in columns)
+    target = y if "J" in names else y - J * pd
+    X = np.column_stack([c for _, c in columns])
+    scale = np.sqrt(np.mean(X**2, axis=0))
+    scale[scale == 0] = 1.0
+    theta_s, _, rank, _ = np.linalg.lstsq(X / scale, target, rcond=None)
+    theta = theta_s / scale
+    resid = target - X @ theta
+    dof = max(y.size - X.shape[1], 1)
+    sigma2 = float(resid @ resid) / dof
+    if rank < X.shape[1]:
+        cov = np.full((X.shape[1], X.shape[1]), np.inf)
+    else:
+        Xs = X / scale
+        cov = np.linalg.inv(Xs.T @ Xs) / np.outer(scale, scale) * sigma2
+    series = []
+    offset = 0
+    for _, m in used:
+        e = np.zeros(m.size)
+        e[m] = resid[offset : offset + int(m.sum())]
+        offset += int(m.sum())
+        series.append((e, m))
+    tau = _autocorrelation_time(series)
+    return _Fit(names, theta, np.sqrt(np.diag(cov) * tau), resid, int(rank), tau)
+
+
+def _heldout(X: np.ndarray, y: np.ndarray, folds: np.ndarray) -> np.ndarray:
+    """(FOLDS,) mean square of each block's residual under the fit on the other blocks (NaN: empty)."""
+    out = np.full(FOLDS, np.nan)
+    for f in range(FOLDS):
+        test = folds == f
+        if not test.any() or test.all():
+            continue
+        train = ~test
+        scale = np.sqrt(np.mean(X[train] ** 2, axis=0))
+        scale[scale == 0] = 1.0
+        theta = np.linalg.lstsq(X[train] / scale, y[train], rcond=None)[0] / scale
+        e = y[test] - X[test] @ theta
+        out[f] = float(np.mean(e**2))
+    return out
+
+
+def _select(
+    term: str,
+    columns: list[tuple[str, np.ndarray]],
+    options: list[list[tuple[str, np.ndarray]]],
+    y: np.ndarray,
+    pd: np.ndarray,
+    J: float,
+    folds: np.ndarray,
+) -> tuple[dict[str, Any], int | None]:
+    """Whether `term` (its best option) lowers the held-out mean square (module docstring)."""
+    names = [c for c, _ in columns]
+    target = y if "J" in names else y - J * pd
+    base = _heldout(np.column_stack([c for _, c in columns]), target, folds)
+    best: tuple[float, int, np.ndarray] | None = None
+    for k, extra in enumerate(options):
+        X = np.column_stack([c for _, c in columns + extra])
+        cand = _heldout(X, target, folds)
+        d = base - cand
+        ok = np.isfinite(d)
+        if ok.sum() < 2:
+            continue
+        gain = float(np.mean(d[ok]))
+        if best is None or gain > best[0]:
+            best = (gain, k, d[ok])
+    record: dict[str, Any] = {"term": term, "statistic": f"held-out mean square, {FOLDS} contiguous blocks"}
+    ok_base = np.isfinite(base)
+    if best is None or not ok_base.any():
+        record.update(kept=False, reason="too few held-out blocks with data")
+        return record, None
+    gain, k, d = best
+    mse = float(np.mean(base[ok_base]))
+    se = float(np.std(d, ddof=1) / math.sqrt(d.size))
+    kept = gain > MIN_GAIN * mse and gain > 2.0 * se
+    record.update(
+        kept=bool(kept),
+        heldout_mse_without=mse,
+        heldout_mse_with=mse - gain,
+        gain=gain,
+        gain_se=se,
+        reason=(
+            f"held-out mean square {mse:.4g} -> {mse - gain:.4g} N m^2 (gain {gain:.3g} +- {se:.2g})"
+            + ("" if kept else f": not more than {MIN_GAIN:g} of it and 2 standard errors")
+        ),
+    )
+    return record, (k if kept else None)
 
 
 def _json_list(x: np.ndarray) -> list[Any]:
     return [None if isinstance(v, float) and not math.isfinite(v) else v for v in np.asarray(x).tolist()]
+
+
+# --------------------------------------------------------------------------- timing
+@dataclass(frozen=True, eq=False)
+class TorqueLag:
+    """Lag of the measured `tau_J` behind the motor torque `tau_m`, per joint (`estimate_lag`).
+
+    Attributes:
+        joint_names: (n,) joint names.
+        samples: (n,) lag [samples]: `tau_J[t + d]` pairs with `tau_m[t]`.
+        dt: the sample period [s].
+        candidates: (L,) the lags tried [samples].
+        heldout_mse: (L, n) the friction fit's held-out mean square at each lag [N m^2].
+    """
+
+    joint_names: tuple[str, ...]
+    samples: np.ndarray
+    dt: float
+    candidates: np.ndarray
+    heldout_mse: np.ndarray
+
+    @property
+    def seconds(self) -> np.ndarray:
+        """(n,) the lag [s]."""
+        return self.samples * self.dt
+
+    @property
+    def cost(self) -> float:
+        """Detection delay compensation costs a monitor running on line [s].
+
+        Pairing `tau_m[t]` with `tau_J[t + d_i]` means waiting for the later reading: every
+        other signal is delayed by `max(d)` samples (and `tau_J_i` by `max(d) - d_i`), so
+        each alarm comes `max(d) dt` later than on the aligned log's time axis.
+        """
+        return float(np.max(self.samples, initial=0)) * self.dt
+
+    def align(self, log: Log) -> Log:
+        """`log` with each joint's `tau_J` moved earlier by its lag (`align_torque`)."""
+        return align_torque(log, self.samples)
+
+    def __str__(self) -> str:
+        lags = ", ".join(
+            f"{j} {d * self.dt * 1e3:.0f} ms" for j, d in zip(self.joint_names, self.samples, strict=True)
+        )
+        return (
+            f"tau_J lag behind tau_m: {lags} (compensation costs {self.cost * 1e3:.0f} ms of delay on line)"
+        )
+
+
+def align_torque(log: Log, samples: object) -> Log:
+    """A copy of `log` with `tau_J[:, i]` moved earlier by `samples[i]` rows (torque-sensor lag).
+
+    Row `t` of the result holds every signal of row `t` but `tau_J_i`, which is row
+    `t + samples[i]`'s; the last `max(samples)` rows are dropped (times kept: the time axis
+    is `tau_m`'s). A per-sample `extra` column is cut the same way; the lag is written to
+    `metadata["tau_J_lag_samples"]`.
+
+    Args:
+        log: a uniformly sampled log with `tau_J`.
+        samples: (n,) non-negative integer lags [samples], or one for every joint.
+
+    Raises:
+        InputError: negative or non-integer lags, or lags as long as the log.
+    """
+    if not isinstance(log, Log):
+        raise InputError(f"`log` must be a jtfdi.Log, got {type(log).__name__}")
+    d = np.broadcast_to(np.asarray(samples), (log.n,))
+    if d.dtype.kind not in "iu" and not (d.dtype.kind == "f" and np.all(d == np.round(d))):
+        raise InputError(f"`samples` must be integer lags, got {samples!r}")
+    d = d.astype(int)
+    if np.any(d < 0):
+        raise InputError(f"`samples` must be >= 0 (tau_J lags tau_m), got {d.tolist()}")
+    D = int(d.max(initial=0))
+    T = len(log)
+    if D >= T:
+        raise InputError(f"a lag of {D} samples leaves nothing of a log of {T} samples")
+    if log.tau_J is None:
+        raise InputError("`log` has no `tau_J` to align")
+    keep = T - D
+    tau_J = np.column_stack([log.tau_J[d[i] : d[i] + keep, i] for i in range(log.n)])
+    cut: dict[str, Any] = {}
+    for f in dataclasses.fields(log):
+        value = getattr(log, f.name)
+        if f.name == "tau_J":
+            continue
+        if isinstance(value, np.ndarray) and value.ndim >= 1 and value.shape[0] == T:
+            cut[f.name] = value[:keep]
+    extra = {
+        k: (np.asarray(v)[:keep] if np.ndim(v) >= 1 and np.shape(v)[0] == T else v)
+        for k, v in log.extra.items()
+    }
+    meta = {**log.metadata, "tau_J_lag_samples": d.tolist()}
+    return dataclasses.replace(log, tau_J=tau_J, extra=extra, metadata=meta, **cut)
+
+
+def estimate_lag(
+    robot: Robot,
+    logs: Log | Sequence[Log],
+    *,
+    max_lag: float = 0.02,
+    exclude: object = None,
+    **identify_options: Any,
+) -> TorqueLag:
+    """Estimate the lag of the torque sensor behind the motor torque, joint by joint.
+
+    For each lag `d = 0 .. max_lag / dt` samples, every log is aligned (`align_torque`, all
+    joints by `d`) and the friction identified (`identify`, the same options); the lag of
+    joint i is the `d` with the smallest held-out mean square of its residual
+    (`Identification.heldout_mse`: blocks predicted by the fit on the others, so a lag
+    is never chosen by how well a fit matches its own samples). Compensate with
+    `TorqueLag.align`; on line it costs `TorqueLag.cost` of detection delay.
+
+    Args:
+        robot: the robot.
+        logs: fault-free logs with `tau_m` and `tau_J`, one sample period.
+        max_lag: longest lag tried [s].
+        exclude: masks of samples to leave out, as in `identify` (cut with the logs).
+        **identify_options: keywords of `identify`.
+
+    Returns:
+        The lags.
+
+    Raises:
+        InputError: bad arguments, logs of different periods.
+    """
+    logs_ = _as_logs(logs)
+    masks = _as_masks(exclude, logs_)
+    dts = {float(log.dt) for log in logs_}
+    dt = float(logs_[0].dt)
+    if any(abs(x - dt) > 1e-9 * dt for x in dts):
+        raise InputError(f"the logs have different sample periods {sorted(dts)}: estimate the lag per rate")
+    top = math.floor(positive(max_lag, "max_lag") / dt + 1e-9)
+    candidates = np.arange(top + 1)
+    scores = np.full((candidates.size, robot.n), np.nan)
+    for row, d in enumerate(candidates.tolist()):
+        aligned = [align_torque(log, d) for log in logs_]
+        cut = [None if m is None else m[: len(log) - d] for m, log in zip(masks, logs_, strict=True)]
+        ident = identify(robot, aligned, exclude=cut, **identify_options)
+        scores[row] = ident.heldout_mse
+    best = np.zeros(robot.n, dtype=int)
+    for i in range(robot.n):
+        col = scores[:, i]
+        best[i] = int(candidates[int(np.nanargmin(col))]) if np.isfinite(col).any() else 0
+    return TorqueLag(
+        joint_names=robot.joint_names, samples=best, dt=dt, candidates=candidates, heldout_mse=scores
+    )

@@ -42,7 +42,7 @@ from ..model.kinematics import AxisChain
 from ..model.robot import Robot
 from . import _kernel
 from .calibration import Calibration, CalibrationError
-from .design import Design, design
+from .design import DEFAULT_MAX_DELAY, Design, design
 from .events import Episode, EventTracker, FaultEvent, signature
 from .friction import FrictionModel
 from .thresholds import JumpBound, MonitoredSchedule, constants_for_period
@@ -308,7 +308,8 @@ class Detector:
             it. Default (`default_absurd_torque`): 1000 x the URDF's effort limit, 1e6 N m
             where there is none; `np.inf` turns the check off.
         max_delay: delay target of the designed gains [s] (`jtfdi.design`'s rule 4: k at
-            least 1.68 / max_delay); only without `k`.
+            least 1.68 / max_delay; default 50 ms, `design.DEFAULT_MAX_DELAY`; None: no
+            target); only without `k`.
 
     Attributes:
         kinematics: the detector's own `Kinematics` (a Pinocchio Data of its own, so
@@ -344,7 +345,7 @@ class Detector:
         friction_velocity: str = "estimated",
         monitored: int | None = None,
         absurd_torque: float | np.ndarray | None = None,
-        max_delay: float | None = None,
+        max_delay: float | None = DEFAULT_MAX_DELAY,
     ) -> None:
         self.robot = robot
         n = robot.n
@@ -452,7 +453,7 @@ class Detector:
                 max_delay=max_delay,
             )
             k, L = self.design.k, self.design.L
-        elif max_delay is not None:
+        elif max_delay is not None and max_delay is not DEFAULT_MAX_DELAY:
             raise InputError("`max_delay` is a target of the designed gains: give it without `k`")
         self.k = positive(k, "k")
         L = self.k if L is None else L
@@ -906,7 +907,7 @@ class Detector:
         if self.friction is not None:
             # f_fric enters eq. (5) as a known input, at the measured or the (clipped) estimated velocity.
             v_f = qd if self._fric_measured and qd is not None else v_td
-            u_obs = u - self.friction.torque(v_f) * self._Jinv
+            u_obs = u - self.friction.torque(v_f, tau_J) * self._Jinv
         if not self._has_a and t == self._t:
             # First sample at the reset time: it only sets the inputs.
             self._x_a1[...] = kin.acceleration_input(q, u_obs, v_td)
