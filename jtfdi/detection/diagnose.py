@@ -39,6 +39,8 @@ from ..io.log import check_log, missing_channels
 from ..model.kinematics import AxisChain, Tdot_times, solve_T
 from ..model.robot import Robot
 from .calibration import Calibration
+from .classification import Incident, classify
+from .classification import link_threshold as _link_threshold
 from .design import Design
 from .events import Episode, FaultEvent, episodes_from_arrays, events_from_arrays, settling_time, signature
 from .link import (
@@ -407,10 +409,10 @@ def diagnose(
         U = (tm - tau_J[seg]) * (1.0 / robot.J)
         U_obs = U
         if fric_qd is not None and det.friction is not None:
-            U_obs = U - det.friction.torque(fric_qd[seg]) * (1.0 / robot.J)
+            U_obs = U - det.friction.torque(fric_qd[seg], tau_J[seg]) * (1.0 / robot.J)
         # A segment with an absurd sample runs sample by sample: the observer restarts there.
         if batch and b - a > 1 and not det.is_absurd(tau_m[seg], tau_J[seg]) and _regular(t[seg]):
-            result = _batch(det, t[seg], Q[seg], U_obs, max_iterations)
+            result = _batch(det, t[seg], Q[seg], U_obs, max_iterations, tau_J[seg])
         if result is None:
             qd_seg = None if qd is None else qd[seg]
             if fric_qd is not None:
@@ -530,7 +532,7 @@ def _groups(coefficients: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def _batch(
-    det: Detector, t: np.ndarray, Q: np.ndarray, U: np.ndarray, max_iterations: int
+    det: Detector, t: np.ndarray, Q: np.ndarray, U: np.ndarray, max_iterations: int, TJ: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, int] | None:
     """The observer over a regularly sampled log, block by block, each block a fixed point.
 
@@ -538,7 +540,8 @@ def _batch(
     `Td(q_j, v_{j-1}) v_{j-1}` term is known: the velocity estimates are
     iterated (term from the latest estimates, solve, FOH filter of w) until they
     change by at most 1e-13 of their scale; q_hat is filtered once at the end.
-    The block's last state starts the next block, as the next sample would.
+    The block's last state starts the next block, as the next sample would. `TJ` (K, n) is
+    the measured `tau_J` a friction model's load term needs [N m].
 
     Returns:
         (q_tilde, v, iterations), or None if a block does not converge in `max_iterations`
@@ -567,7 +570,7 @@ def _batch(
     # Friction at the estimated velocity is part of the fixed point (at the measured one, U has it).
     fric = det.friction if det.friction is not None and det.friction_velocity == "estimated" else None
     Jinv = (1.0 / robot.J)[:, None]
-    u0 = U[:1].T if fric is None else U[:1].T - fric.torque(v_td.T).T * Jinv
+    u0 = U[:1].T if fric is None else U[:1].T - fric.torque(v_td.T, TJ[:1]).T * Jinv
     e_prev = solve_T(Z, u0 - Tdot_times(Z, v_td, inv_N), inv_N)[:, 0] - k2 * q_prev
     V_out[0] = v_prev
     QT_out[0] = q_prev - qh_prev
@@ -591,7 +594,7 @@ def _batch(
                 Vp[:, 1:] = V[:, :-1]
                 # The clip of `Detector.update` (it never acts while the thresholds hold).
                 np.clip(Vp, -vmax, vmax, out=Vp)
-                Ue = Ub if fric is None else Ub - fric.torque(Vp.T).T * Jinv
+                Ue = Ub if fric is None else Ub - fric.torque(Vp.T, TJ[start:stop]).T * Jinv
                 E = solve_T(Z, Ue - Tdot_times(Z, Vp, inv_N), inv_N)
             E -= k2 * Qb
             # w_j = phi w_{j-1} + g0 e_{j-1} + g1 e_j, one call per distinct (phi, g0, g1).
@@ -629,8 +632,6 @@ LINK_GAIN = 50.0
 LINK_MODEL_ERROR = 0.05
 #: The link side's velocity sources `diagnose` takes (`link_velocity`).
 LINK_VELOCITIES = ("auto", "measured", "difference", "rotor")
-#: Kinds of `Incident` (and of `FaultEvent.kind`).
-KINDS = ("actuator", "contact", "torque_sensor")
 
 
 @dataclass(frozen=True)
@@ -658,57 +659,6 @@ class LinkSetup:
     tau_J_noise: float
     K: tuple[float, ...]
     velocity_window: float = 0.0
-
-
-@dataclass(frozen=True)
-class Evidence:
-    """The numbers behind an incident's kind (`classify`).
-
-    Attributes:
-        rotor_amplitude: the rotor-side amplitude estimate on the incident's joint [N m], or
-            None (the rotor side saw nothing there or did not run).
-        rotor_bound: its error bound (`FaultEvent.amplitude_bound`) [N m], or None.
-        link_amplitude: median of the link side's `r_i - b_i` on that joint over the
-            overlap with the rotor event (or at the link episode's peak for a contact) [N m],
-            or None.
-        link_bound: the link side's threshold on that joint there [N m], or None.
-        link_strength: peak `|r_i - b_i| / threshold_i` of the link episode [-], or None.
-        summary: one line with the numbers and the reason.
-    """
-
-    rotor_amplitude: float | None
-    rotor_bound: float | None
-    link_amplitude: float | None
-    link_bound: float | None
-    link_strength: float | None
-    summary: str
-
-    def __str__(self) -> str:
-        return self.summary
-
-
-@dataclass(frozen=True)
-class Incident:
-    """One thing found on a log, classified (`Diagnosis.incidents`).
-
-    Attributes:
-        kind: `"actuator"` (rotor side only), `"contact"` (link side only) or
-            `"torque_sensor"` (both, consistent with a bias of the measured `tau_J`).
-        joint: 0-based joint: the rotor episode's isolated joint, or for a contact the last
-            significant joint at its peak (the touched link is the one it moves or a later
-            one); None if no joint was significant at the peak.
-        joint_name: its name, or None.
-        start: first alarm [s].
-        end: last alarm [s] (the rotor episode's last firing, the contact's last alarm).
-        evidence: the numbers behind `kind`.
-    """
-
-    kind: str
-    joint: int | None
-    joint_name: str | None
-    start: float
-    end: float
-    evidence: Evidence
 
 
 def diagnosis_sides(log: Any, link: object) -> tuple[str, ...]:
@@ -875,15 +825,6 @@ def link_ratio(res: LinkResidual) -> np.ndarray:
     return np.where(res.ready[:, None], out, 0.0)
 
 
-def _link_threshold(res: LinkResidual) -> np.ndarray:
-    """(T, n) the thresholds of a link residual: its per-joint ones, else its guaranteed bound."""
-    if res.threshold is not None:
-        return np.broadcast_to(np.asarray(res.threshold, dtype=float), res.r.shape)
-    if res.bound is not None:
-        return res.bound
-    raise InputError("the link residual has no thresholds")
-
-
 def _run_link(
     robot: Robot,
     log: Any,
@@ -971,179 +912,3 @@ def _with_link(
         contacts=contacts,
         incidents=incidents,
     )
-
-
-def _episode_of(event: FaultEvent, episodes: tuple[Episode, ...]) -> Episode | None:
-    """The rotor episode that holds `event` (by time and joint)."""
-    for ep in episodes:
-        if ep.t_start <= event.t <= ep.t_end and event.joint in ep.joints:
-            return ep
-    return None
-
-
-def classify(
-    joint_names: tuple[str, ...],
-    events: tuple[FaultEvent, ...],
-    episodes: tuple[Episode, ...],
-    link: LinkResidual,
-    found: tuple[Contact, ...],
-    *,
-    rotor: bool = True,
-) -> tuple[tuple[FaultEvent, ...], tuple[Contact, ...], tuple[Incident, ...]]:
-    """Read the two sides together: the kind of each rotor event, the contacts, the incidents.
-
-    The physics (`link` module): an actuator fault `f` shows on the rotor side
-    only, a contact on the link side only, a bias `b` of the measured `tau_J_i`
-    on both, on joint i, as `+b` on the rotor side and `-b` on the link side.
-    Rule. A rotor event on joint i, with amplitude `a_r` (error bound `e_r`,
-    `FaultEvent.amplitude_bound`), is `"torque_sensor"` when a link episode
-    overlaps the event's rotor episode in time and, over the overlap (from
-    `5 / K_i` after the link episode opened, when the filter has reached 99 %
-    of a step), the median `a_l` of the link side's `r_i - b_i` and its
-    threshold `e_l` (the largest there) satisfy
-
-    1. `|a_l| > e_l`: joint i is significant on the link side;
-    2. `a_l a_r < 0`: opposite signs;
-    3. `|a_r + a_l| <= e_r + e_l`: some `b` lies within `e_r` of `a_r` and within
-       `e_l` of `-a_l` (both sides' error bounds; with guaranteed link thresholds,
-       `e_l` bounds `|r - F[tau_ext]|`). An event not yet settled (the log ends
-       within the rotor residual's settling time) has an estimate still on its way
-       to `b` along the step response of eq. (23), which has two real poles and so
-       rises without overshoot: then `|a_r| <= |a_l| + e_r + e_l`;
-    4. every other joint's median stays within its threshold (a bias of `tau_J_i`
-       enters only row i of the link side's equation).
-
-    Otherwise it is `"actuator"`. Every link episode no rotor event explains is a
-    `"contact"`. Limits: a bias smaller than the link threshold shows on the
-    rotor side only and is called an actuator fault; a contact and an actuator
-    fault on the same joint at once, opposite and of equal size, would pass as a
-    sensor bias. Without the rotor side (`rotor=False`) every link episode is a
-    contact, and the evidence says a sensor bias cannot be told apart.
-
-    Args:
-        joint_names: (n,) joint names.
-        events: the rotor side's events.
-        episodes: the rotor side's episodes.
-        link: the link residual.
-        found: its episodes (`LinkResidual.contacts`).
-        rotor: whether the rotor side ran.
-
-    Returns:
-        `(events, contacts, incidents)`: the events with `kind` and `evidence`, the link
-        episodes that are contacts, and every incident in time order.
-    """
-    t = link.t
-    x = link.corrected
-    thr = _link_threshold(link)
-    settle = 5.0 / np.asarray(link.K, dtype=float)
-    explained: dict[int, int] = {}  # link episode -> rotor event that explains it
-    out_events: list[FaultEvent] = []
-    event_evidence: dict[int, tuple[Evidence, Contact | None]] = {}
-    for k, ev in enumerate(events):
-        i = ev.joint
-        ep = _episode_of(ev, episodes)
-        end = ep.t_end if ep is not None else ev.t
-        best: tuple[Evidence, int] | None = None
-        near: Evidence | None = None
-        for c_idx, c in enumerate(found):
-            lo, hi = max(ev.t, c.start), min(end, c.end)
-            if lo > hi:
-                continue
-            window = (t >= lo) & (t <= hi) & link.ready
-            if not window.any():
-                continue
-            steady = window & (t >= c.start + settle[i])
-            use = steady if steady.any() else window
-            medians = np.median(x[use], axis=0)
-            bounds = thr[use].max(axis=0)
-            a_l, e_l = float(medians[i]), float(bounds[i])
-            others = np.delete(np.abs(medians) / np.where(bounds > 0, bounds, np.inf), i)
-            worst = float(others.max()) if others.size else 0.0
-            tolerance = ev.amplitude_bound + e_l
-            agree = (
-                abs(ev.amplitude + a_l) <= tolerance
-                if ev.settled
-                else abs(ev.amplitude) <= abs(a_l) + tolerance  # still rising towards b
-            )
-            checks = (abs(a_l) > e_l, a_l * ev.amplitude < 0, agree, worst <= 1.0)
-            numbers = (
-                f"rotor {ev.amplitude:+.4g} +- {ev.amplitude_bound:.3g} N m"
-                f"{'' if ev.settled else ' (not settled)'}, "
-                f"link {a_l:+.4g} +- {e_l:.3g} N m on joint {i} over {lo:.3f}-{hi:.3f} s"
-            )
-            if all(checks):
-                evidence = Evidence(
-                    ev.amplitude,
-                    ev.amplitude_bound,
-                    a_l,
-                    e_l,
-                    c.strength,
-                    f"torque sensor: {numbers}: opposite signs, "
-                    + (
-                        f"|sum| {abs(ev.amplitude + a_l):.3g} <= {tolerance:.3g} N m"
-                        if ev.settled
-                        else f"rotor {abs(ev.amplitude):.3g} <= link {abs(a_l):.3g} + {tolerance:.3g} N m"
-                    )
-                    + f", other joints at most {worst:.2f} x their thresholds",
-                )
-                best = (evidence, c_idx)
-                break
-            why = ("link side below its threshold", "same sign", "sizes disagree", "other joints significant")
-            failed = ", ".join(w for w, ok in zip(why, checks, strict=True) if not ok)
-            near = Evidence(
-                ev.amplitude, ev.amplitude_bound, a_l, e_l, c.strength, f"actuator: {numbers}: {failed}"
-            )
-        if best is not None:
-            evidence, c_idx = best
-            explained[c_idx] = k
-            event_evidence[k] = (evidence, found[c_idx])
-            out_events.append(dataclasses.replace(ev, kind="torque_sensor", evidence=evidence.summary))
-            continue
-        if near is None:
-            near = Evidence(
-                ev.amplitude,
-                ev.amplitude_bound,
-                None,
-                None,
-                None,
-                f"actuator: rotor {ev.amplitude:+.4g} +- {ev.amplitude_bound:.3g} N m on joint {i}; "
-                "no link episode then",
-            )
-        event_evidence[k] = (near, None)
-        out_events.append(dataclasses.replace(ev, kind="actuator", evidence=near.summary))
-
-    incidents: list[Incident] = []
-    for ep in episodes:
-        isolating = next(
-            (m for m, e in enumerate(out_events) if e.joint == ep.joint and ep.t_start <= e.t <= ep.t_end),
-            None,
-        )
-        if isolating is None:
-            continue
-        evidence, matched = event_evidence[isolating]
-        start, end = ep.t_start, ep.t_end
-        if matched is not None:
-            start, end = min(start, matched.start), max(end, matched.end)
-        kind = out_events[isolating].kind
-        incidents.append(Incident(kind, ep.joint, ep.joint_name, start, end, evidence))
-    contacts = tuple(c for c_idx, c in enumerate(found) if c_idx not in explained)
-    for c in contacts:
-        joints = ", ".join(f"{j} ({c.peak[j]:+.3g} N m)" for j in c.significant) or "none"
-        rotor_note = (
-            "rotor side quiet or not consistent with a sensor bias"
-            if rotor
-            else "rotor side did not run (no tau_m): a torque-sensor bias would look the same"
-        )
-        j = c.joint
-        evidence = Evidence(
-            None,
-            None,
-            None if j is None else float(c.peak[j]),
-            None if j is None else float(thr[np.searchsorted(t, c.peak_time), j]),
-            c.strength,
-            f"contact: link side {c.strength:.3g} x its threshold at {c.peak_time:.3f} s, significant joints "
-            f"{joints}; {rotor_note}",
-        )
-        incidents.append(Incident("contact", j, c.joint_name, c.start, c.end, evidence))
-    incidents.sort(key=lambda inc: (inc.start, inc.kind))
-    return tuple(out_events), contacts, tuple(incidents)

@@ -55,7 +55,9 @@ class FaultEvent:
         certified: the joint's guaranteed threshold was crossed too while the event was open
             (always True without a calibration, where the thresholds are the guaranteed ones).
         kind: what caused it, as `diagnose` classifies it with the link side: `"actuator"`
-            (the default, and all the rotor side alone can say) or `"torque_sensor"`.
+            (the default, and all the rotor side alone can say), `"torque_sensor"` or
+            `"actuator_or_torque_sensor"` (the link side could not have seen a sensor bias of
+            this size; `jtfdi.detection.classification`).
         evidence: the numbers behind `kind`, one line (empty without the link side).
     """
 

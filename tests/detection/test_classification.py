@@ -20,6 +20,7 @@ import pytest
 from scipy.signal import lsim
 
 import jtfdi
+from jtfdi.detection.classification import AMBIGUOUS
 from jtfdi.detection.diagnose import LINK_MODEL_ERROR, centred_difference_velocity, classify
 from jtfdi.detection.link import LinkObserver, calibrate_link, residual_from_signal
 from jtfdi.simulation.contacts import link_joint
@@ -101,17 +102,23 @@ def check_contact(name: str, joint: int) -> None:
     assert [(i.start, i.end) for i in d.incidents] == [(c.start, c.end) for c in d.contacts]
 
 
-def check_actuator(name: str, joint: int) -> None:
+def check_actuator(name: str, joint: int, f: float | None = None) -> None:
+    """An actuator fault is never a sensor fault nor a contact; where a sensor bias of its size would
+    stay below the link threshold it is `AMBIGUOUS`, else `"actuator"` (decided by the numbers)."""
     r = arm(name)
     md, _ = minimum_detectable(name)
-    f = 2.0 * md[joint]
+    f = 2.0 * md[joint] if f is None else f
     log = jtfdi.simulate(r, DURATION, DT, noise=NOISE, seed=1, faults=[jtfdi.StepFault(joint, f, ONSET)])
     d = jtfdi.diagnose(r, log, link=True)
     assert d.events and {e.joint for e in d.events} == {joint}
-    assert all(e.kind == "actuator" for e in d.events)
     assert d.link_episodes == () and d.contacts == (), "an actuator fault never fires the link side"
-    assert [(i.kind, i.joint) for i in d.incidents] == [("actuator", joint)]
+    assert len(d.incidents) == 1 and d.incidents[0].joint == joint
     inc = d.incidents[0]
+    ev = inc.evidence
+    assert ev.rotor_amplitude is not None and ev.rotor_bound is not None and ev.link_bound is not None
+    visible = abs(ev.rotor_amplitude) - ev.rotor_bound > ev.link_bound
+    assert inc.kind == ("actuator" if visible else AMBIGUOUS), ev.summary
+    assert all(e.kind == inc.kind for e in d.events)
     assert inc.start > ONSET
     assert inc.evidence.rotor_amplitude == pytest.approx(f, abs=inc.evidence.rotor_bound)
 
@@ -176,15 +183,16 @@ def test_a_large_actuator_fault_stays_off_the_link_side_with_q_differences() -> 
     log = jtfdi.simulate(r, DURATION, DT, noise=NOISE, seed=1, faults=[jtfdi.StepFault(1, 1.0, ONSET)])
     d = jtfdi.diagnose(r, log, link=True)
     assert d.link_setup is not None and d.link_setup.velocity == "difference"
-    assert d.link_episodes == () and [i.kind for i in d.incidents] == ["actuator"]
+    # Quiet link side; 1 N m is below its guaranteed threshold there, so a sensor bias is not ruled out.
+    assert d.link_episodes == () and [i.kind for i in d.incidents] == [AMBIGUOUS]
     rotor_v = jtfdi.diagnose(r, log, link=True, link_velocity="rotor")
     assert rotor_v.link is not None and rotor_v.link.velocity is not None
     np.testing.assert_array_equal(rotor_v.link.velocity, rotor_v.v)
     assert rotor_v.link_episodes != ()
 
 
-def test_a_bias_below_the_link_threshold_is_called_an_actuator_fault() -> None:
-    """The documented limit: such a bias shows on the rotor side only."""
+def test_a_bias_below_the_link_threshold_is_ambiguous_not_an_actuator_fault() -> None:
+    """Such a bias shows on the rotor side only, as an actuator fault would: the kind says both."""
     r = arm("panda")
     md, thr = minimum_detectable("panda")
     b = 4.0 * md[2]
@@ -192,8 +200,46 @@ def test_a_bias_below_the_link_threshold_is_called_an_actuator_fault() -> None:
     fault = jtfdi.StepFault(2, b, ONSET, kind="sensor")
     log = jtfdi.simulate(r, DURATION, DT, noise=NOISE, seed=1, faults=[fault])
     d = jtfdi.diagnose(r, log, link=True)
-    assert [(i.kind, i.joint) for i in d.incidents] == [("actuator", 2)]
-    assert "no link episode" in d.incidents[0].evidence.summary
+    assert [(i.kind, i.joint) for i in d.incidents] == [(AMBIGUOUS, 2)]
+    assert "would stay below the link threshold" in d.incidents[0].evidence.summary
+
+
+def test_a_large_actuator_fault_is_called_an_actuator_fault() -> None:
+    """Above the link threshold a sensor bias would have shown there: the quiet link side rules it out."""
+    _, thr = minimum_detectable("panda")
+    check_actuator("panda", 1, f=3.0 * thr)
+
+
+def test_the_ur5_3_nm_sensor_bias_of_the_issue_is_not_an_actuator_fault() -> None:
+    """Issue 23: a 3 N m bias of a UR5 joint's torque sensor was called an actuator fault."""
+    r = arm("ur5")
+    log = jtfdi.simulate(
+        r, DURATION, DT, noise=NOISE, seed=1, faults=[jtfdi.StepFault(1, 3.0, ONSET, kind="sensor")]
+    )
+    d = jtfdi.diagnose(r, log, link=True)
+    assert d.incidents and all(i.kind in ("torque_sensor", AMBIGUOUS) for i in d.incidents)
+    assert all(i.joint == 1 for i in d.incidents)
+
+
+@pytest.mark.parametrize("name", ["ur5", "panda"])
+def test_faults_at_twice_the_rotor_minimum_are_never_the_wrong_kind(name: str) -> None:
+    """Sensor biases and actuator faults of 2x the rotor side's min_detectable on every other joint:
+    no incident of the wrong kind (ambiguous allowed and counted)."""
+    r = arm(name)
+    md, _ = minimum_detectable(name)
+    wrong = {"actuator": ("torque_sensor", "contact"), "sensor": ("actuator", "contact")}
+    counts = {"right": 0, "ambiguous": 0}
+    for joint in range(0, r.n, 2):
+        for cause in ("actuator", "sensor"):
+            fault = jtfdi.StepFault(joint, 2.0 * md[joint], ONSET, kind=cause)
+            log = jtfdi.simulate(r, DURATION, DT, noise=NOISE, seed=5 + joint, faults=[fault])
+            d = jtfdi.diagnose(r, log, link=True)
+            assert d.incidents, (name, joint, cause)
+            for inc in d.incidents:
+                assert inc.kind not in wrong[cause], (name, joint, cause, inc.evidence.summary)
+                counts["ambiguous" if inc.kind == AMBIGUOUS else "right"] += 1
+    # Twice the rotor minimum is far below the link threshold on these arms: all ambiguous.
+    assert counts["ambiguous"] > 0
 
 
 # ------------------------------------------------------------------------------- link side alone
@@ -331,6 +377,14 @@ def test_classify_rule_on_a_constructed_case() -> None:
     for amplitude, kind in [(1.0, "torque_sensor"), (2.55, "torque_sensor"), (2.7, "actuator")]:
         events, _, _ = classify(names, (event(amplitude, settled=False),), (episode,), res, found)
         assert events[0].kind == kind, amplitude
+    # No link episode: ambiguous while a bias of the event's size would stay below the link
+    # threshold (0.5), an actuator fault once it would have crossed it.
+    quiet = residual_from_signal(t, np.zeros_like(r), names, threshold=np.full(3, 0.5))
+    for amplitude, bound, kind in [(0.4, 0.05, AMBIGUOUS), (0.56, 0.1, AMBIGUOUS), (0.7, 0.1, "actuator")]:
+        ev = jtfdi.FaultEvent(1, "b", 1.01, amplitude, math.nan, bound, True, 100)
+        events, contacts, incidents = classify(names, (ev,), (episode,), quiet, ())
+        assert events[0].kind == kind and [i.kind for i in incidents] == [kind], amplitude
+        assert contacts == ()
     # Another joint significant on the link side: not a bias of joint b's sensor.
     r2 = r.copy()
     r2[t >= 1.0, 2] = 1.0
