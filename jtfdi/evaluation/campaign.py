@@ -7,8 +7,9 @@ and hands the same log to four detectors:
   signatures (27)); it uses the rotor model only, never the link dynamics,
   so its result does not depend on the link-model error;
 - `jtfdi_calibrated`: `jtfdi.diagnose(..., calibration=cal)`, the same
-  rotor-side observer with gains k = L = `calibrated_k` (100 1/s at 1 kHz,
-  the fast end of `benchmarks/tradeoff.py`) and thresholds learned by
+  rotor-side observer with gains k = L = `calibrated_k` (default: per robot,
+  noise level and encoder, `calibrated_gain` for a delay target of
+  `calibrated_max_delay` = 20 ms: k = 84 1/s at 1 kHz) and thresholds learned by
   `jtfdi.calibrate(robot, logs, false_alarms_per_hour=...)` on
   `calibrated_runs` fault-free runs of `calibrated_run_duration` seconds per
   robot and noise level, simulated for it alone (seeds from
@@ -154,6 +155,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..detection.calibration import Calibration, calibrate
+from ..detection.design import calibrated_gain
 from ..detection.diagnose import diagnose
 from ..detection.events import settling_time
 from ..detection.observer import Detector
@@ -269,7 +271,10 @@ class CampaignConfig:
         margin: calibrated baseline thresholds over the largest fault-free residual [-].
         calibrated_amplitudes: fault amplitudes as multiples of the calibrated method's own
             minimum detectable step (runs besides those of `amplitudes`).
-        calibrated_k: gain k = L of the calibrated method [1/s].
+        calibrated_k: gain k = L of the calibrated method [1/s]; None (default): chosen per
+            robot, noise level and encoder by `jtfdi.detection.design.calibrated_gain` for
+            the delay target `calibrated_max_delay`.
+        calibrated_max_delay: that delay target [s].
         false_alarms_per_hour: the rate its calibration is asked for [1/h].
         calibrated_runs: fault-free runs per robot and noise level its calibration learns from.
         calibrated_run_duration: length of each of those runs [s] (`jtfdi.calibrate` needs
@@ -299,7 +304,8 @@ class CampaignConfig:
     direct_bandwidth: float = 20.0
     margin: float = 1.5
     calibrated_amplitudes: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0)
-    calibrated_k: float = 100.0
+    calibrated_k: float | None = None
+    calibrated_max_delay: float = 0.02
     false_alarms_per_hour: float = 1.0
     calibrated_runs: int = 4
     calibrated_run_duration: float = 70.0
@@ -328,8 +334,15 @@ class CampaignConfig:
             raise InputError(
                 f"`calibrated_amplitudes` must be positive multiples, got {self.calibrated_amplitudes}"
             )
-        for name in ("calibrated_k", "false_alarms_per_hour", "calibrated_run_duration"):
+        for name in (
+            "calibrated_k",
+            "calibrated_max_delay",
+            "false_alarms_per_hour",
+            "calibrated_run_duration",
+        ):
             value = getattr(self, name)
+            if name == "calibrated_k" and value is None:
+                continue
             if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
                 raise InputError(f"`{name}` must be a positive number, got {value!r}")
         for name in ("replicates", "calibration_runs", "calibrated_runs"):
@@ -651,7 +664,8 @@ def calibrate_jtfdi(config: CampaignConfig, robot_name: str, noise: str) -> Cali
     """Calibrate jtfdi for one robot and noise level on fault-free runs of its own.
 
     `calibrated_runs` runs of `calibrated_run_duration` seconds (seeds `calibration_seeds`),
-    `jtfdi.calibrate` at `false_alarms_per_hour` with k = L = `calibrated_k`, the noise bound
+    `jtfdi.calibrate` at `false_alarms_per_hour` with k = L = `calibrated_k` (or
+    `calibrated_gain`'s for `calibrated_max_delay`, the level's noise and encoder), the noise bound
     of the level, no friction model (the simulated plant has none).
 
     Raises:
@@ -663,13 +677,22 @@ def calibrate_jtfdi(config: CampaignConfig, robot_name: str, noise: str) -> Cali
     nl = _noise_level(config, noise)
     seeds = calibration_seeds(config, robot_name, noise)
     logs = [_simulate(config, robot, nl, s, (), duration=config.calibrated_run_duration) for s in seeds]
+    k = config.calibrated_k
+    if k is None:
+        k = calibrated_gain(
+            robot,
+            config.dt,
+            noise_bound=nl.detector_bound,
+            q_resolution=0.0 if nl.encoder_counts is None else 2.0 * math.pi / nl.encoder_counts,
+            max_delay=config.calibrated_max_delay,
+        ).k
     cal = calibrate(
         robot,
         logs,
         false_alarms_per_hour=config.false_alarms_per_hour,
         friction=False,
-        k=config.calibrated_k,
-        L=config.calibrated_k,
+        k=k,
+        L=k,
         alpha=config.alpha,
         noise_bound=nl.detector_bound,
         sample_period=config.dt,
