@@ -113,8 +113,9 @@ K_HEAD = 8
     K_JCAP,
     K_ABSURD,
     K_FLOAD,
-) = range(23)
-K_BLOCKS = 23  # then the (n, n) coupling bound A of the jump bound, then the axis chain
+    K_FSCALE,
+) = range(24)
+K_BLOCKS = 24  # then the (n, n) coupling bound A of the jump bound, then the axis chain
 
 
 def workspace(n: int) -> np.ndarray:
@@ -161,9 +162,10 @@ def constants(
     zero, one = np.zeros(n), np.ones(n)
     if friction is None:
         fr = [zero, zero, zero, zero, one, one]
-        fload = zero
+        fload = fscale = zero
     else:
         fload = np.asarray(friction.load, dtype=float)
+        fscale = np.asarray(friction.scale, dtype=float)
         fr = [
             friction.offset + 0.5 * (friction.coulomb_pos - friction.coulomb_neg),
             0.5 * (friction.coulomb_pos + friction.coulomb_neg),
@@ -179,7 +181,7 @@ def constants(
         jA = np.asarray(jump.A, dtype=float)
     per_joint = [inv_N, Jinv, vmax, settled, gain, limit, settle, lv, sc[:, 0], sc[:, 1], sc[:, 2]]
     ab = np.full(n, np.inf) if absurd is None else np.asarray(absurd, dtype=float)
-    per_joint += [*fr, jr, jl, je, jc, ab, fload]
+    per_joint += [*fr, jr, jl, je, jc, ab, fload, fscale]
     blocks = np.concatenate(per_joint)
     return np.concatenate([head, blocks, jA.ravel(), np.ascontiguousarray(chain, dtype=float).ravel()])
 
@@ -235,6 +237,7 @@ def step(
     jcap = kc[base + K_JCAP * n : base + (K_JCAP + 1) * n]
     absurd = kc[base + K_ABSURD * n : base + (K_ABSURD + 1) * n]
     fload = kc[base + K_FLOAD * n : base + (K_FLOAD + 1) * n]
+    fscale = kc[base + K_FSCALE * n : base + (K_FSCALE + 1) * n]
     jA = kc[base + K_BLOCKS * n : base + K_BLOCKS * n + n * n]
     chain = kc[base + K_BLOCKS * n + n * n :]
     w = ws[0:n]
@@ -306,7 +309,7 @@ def step(
             # f_fric (friction.FrictionModel.torque) at the measured or the clipped estimated velocity.
             vf = qf[i] if fric == 2.0 else vt[i]
             th = math.tanh(vf / feps[i])
-            ff = fbase[i] + (fslope[i] + fload[i] * abs(tau_J[i])) * th + fvisc[i] * vf
+            ff = fbase[i] + (fslope[i] + fload[i] * abs(tau_J[i])) * th + fvisc[i] * vf + fscale[i] * tau_J[i]
             if fstrib[i] != 0.0:
                 x = vf / fvs[i]
                 ff += fstrib[i] * th * math.exp(-(x * x))

@@ -7,14 +7,16 @@ Real drives add friction to the rotor equation (eq. (5), ERRATA 1):
 with, per joint and with a smooth sign `t(v) = tanh(v / v_eps)` so that an observer
 that feeds its own velocity estimate into `f_fric` stays well posed (Lipschitz),
 
-    f_fric(v, tau_J) = b + C+ s+(v) - C- s-(v) + Fl |tau_J| t(v) + Fv v + Fs t(v) exp(-(v / v_s)^2),
+    f_fric(v, tau_J) = b + C+ s+(v) - C- s-(v) + Fl |tau_J| t(v) + G tau_J + Fv v + Fs t(v) exp(-(v / v_s)^2),
     s+(v) = (1 + t(v)) / 2,   s-(v) = (1 - t(v)) / 2:
 
 an offset `b`, a Coulomb level per direction (`C+` while `v > 0`, `C-` while `v < 0`,
 both >= 0 for a dissipative drive), viscous friction `Fv` and a Stribeck term of
 amplitude `Fs` and velocity `v_s`, and a load-dependent Coulomb term `Fl |tau_J|`
 (harmonic drives: the tooth friction grows with the transmitted torque, which the
-rotor side measures). For fixed `v_s`, `v_eps` the model is linear in
+rotor side measures), and a share `G tau_J` (not friction: a motor torque constant
+off by the ratio `G`, so that `tau_m` carries `G` times the torque it transmits).
+For fixed `v_s`, `v_eps` the model is linear in
 its parameters; since `s+ + s- = 1`, a moving joint only shows the two levels
 `L+ = b + C+` and `L- = b - C-` (the torque approached as `v -> 0+` and `0-`), so
 `FrictionModel.regressor` uses the parameters `(L+, L-, Fv, Fs)` and a model built
@@ -26,7 +28,7 @@ by linear least squares, joint by joint, on logs that have a measured `tau_J`:
 
     tau_m - tau_J = J_i (d/dt(T qd))_i + f_fric,i(qd_i, tau_J,i) + e.
 
-Which optional terms a joint keeps (`terms="auto"`): the load term `Fl`, the Stribeck
+Which optional terms a joint keeps (`terms="auto"`): the load term `Fl`, the scale `G`, the Stribeck
 term (on a grid of `v_s`) and a position ripple `R_c cos(h q) + R_s sin(h q)` (h the
 harmonics `ripple_harmonics`, reported in `Identification.ripple`, not used by the
 detectors) are each kept only if they lower the residual's mean square on held-out
@@ -75,7 +77,7 @@ from ..model.robot import Robot
 #: Default width of the smooth sign `tanh(v / v_eps)` [rad/s] (notes on the Gen3 logs: 0.01).
 SMOOTHING_VELOCITY = 0.01
 #: Names of the per-joint parameters of `Identification.estimate`, in column order.
-PARAMETERS = ("level_pos", "level_neg", "viscous", "stribeck", "J", "load")
+PARAMETERS = ("level_pos", "level_neg", "viscous", "stribeck", "J", "load", "scale")
 #: Longest lag of the residual autocorrelation summed for the effective sample size [samples].
 MAX_LAG = 2000
 #: Names of the `Log.extra` columns whose non-zero rows `identify` leaves out (the Kinova
@@ -91,7 +93,8 @@ STRIBECK_GRID = (0.02, 0.05, 0.1, 0.2)
 #: Model equation, written into `FrictionModel.to_dict`.
 EQUATION = (
     "f(v) = offset + coulomb_pos (1 + t)/2 - coulomb_neg (1 - t)/2 + viscous v "
-    "+ load |tau_J| t + stribeck t exp(-(v / stribeck_velocity)^2), t = tanh(v / smoothing_velocity)"
+    "+ load |tau_J| t + scale tau_J + stribeck t exp(-(v / stribeck_velocity)^2), "
+    "t = tanh(v / smoothing_velocity)"
 )
 _FIELDS = (
     "offset",
@@ -103,6 +106,7 @@ _FIELDS = (
     "smoothing_velocity",
     "load",
     "load_range",
+    "scale",
 )
 
 Velocity = Literal["auto", "measured", "estimated"]
@@ -128,6 +132,8 @@ class FrictionModel:
             (N m of friction per N m of measured joint torque).
         load_range: the largest `|tau_J|` [N m] the load term is known to hold for (the
             identification data's); `lipschitz` bounds the slope up to it.
+        scale: `G`, the share of the measured joint torque in `tau_m - tau_J` beyond
+            friction (a motor torque constant off by `G`) [-].
         joint_names: (n,) joint names, or () when not given.
     """
 
@@ -140,6 +146,7 @@ class FrictionModel:
     smoothing_velocity: np.ndarray = field(default_factory=lambda: np.full(1, SMOOTHING_VELOCITY))
     load: np.ndarray = field(default_factory=lambda: np.zeros(1))
     load_range: np.ndarray = field(default_factory=lambda: np.zeros(1))
+    scale: np.ndarray = field(default_factory=lambda: np.zeros(1))
     joint_names: tuple[str, ...] = ()
     _base: np.ndarray = field(init=False, repr=False)
     _slope: np.ndarray = field(init=False, repr=False)
@@ -186,7 +193,7 @@ class FrictionModel:
         object.__setattr__(self, "_base", self.offset + 0.5 * (self.coulomb_pos - self.coulomb_neg))
         object.__setattr__(self, "_slope", 0.5 * (self.coulomb_pos + self.coulomb_neg))
         object.__setattr__(self, "_has_stribeck", bool(np.any(self.stribeck != 0)))
-        object.__setattr__(self, "_has_load", bool(np.any(self.load != 0)))
+        object.__setattr__(self, "_has_load", bool(np.any(self.load != 0) or np.any(self.scale != 0)))
 
     # ----------------------------------------------------------------- parameters
     @property
@@ -277,7 +284,7 @@ class FrictionModel:
 
     @property
     def has_load(self) -> bool:
-        """Whether a joint has a load-dependent Coulomb term (`torque` then needs `tau_J`)."""
+        """Whether a joint has a load term or a scale (`torque` then needs `tau_J`)."""
         return self._has_load
 
     def torque(self, qd: np.ndarray, tau_J: np.ndarray | None = None) -> np.ndarray:
@@ -304,6 +311,8 @@ class FrictionModel:
                 raise InputError(f"`tau_J` must have the shape of `qd` {v.shape}, got {tj.shape}")
             slope = self._slope + self.load * np.abs(tj)
         out = self._base + slope * t + self.viscous * v
+        if self._has_load:
+            out = out + self.scale * tj
         if self._has_stribeck:
             out += self.stribeck * t * np.exp(-((v / self.stribeck_velocity) ** 2))
         return out
@@ -403,10 +412,10 @@ class Identification:
         friction: the identified `FrictionModel` (zeros on joints not fitted).
         J: (n,) joint-side rotor inertia of the model [kg m^2]: fitted where
             `inertia=True` (and positive), else the robot's `N^2 Jr`.
-        estimate: (n, 6) parameters `PARAMETERS` = (L+ [N m], L- [N m], Fv [N m s/rad],
-            Fs [N m], J [kg m^2], Fl [-]); fixed ones hold the value used.
-        std: (n, 6) standard errors, autocorrelation corrected (NaN where not fitted).
-        fitted: (n, 6) which parameters were fitted.
+        estimate: (n, 7) parameters `PARAMETERS` = (L+ [N m], L- [N m], Fv [N m s/rad],
+            Fs [N m], J [kg m^2], Fl [-], G [-]); fixed ones hold the value used.
+        std: (n, 7) standard errors, autocorrelation corrected (NaN where not fitted).
+        fitted: (n, 7) which parameters were fitted.
         joints_fitted: (n,) joints with a fit (False: no usable `tau_J`).
         effective_samples: (n,) `N / tau` of the residual (module docstring).
         fit: residual statistics on the samples of the fit.
@@ -754,7 +763,7 @@ def identify(
             biases `J` by about +2 sigma); 0 keeps every sample.
         min_direction_samples: samples needed beyond `3 v_eps` to fit a direction's level.
         terms: the optional terms: `"auto"` (default): each of "load", "stribeck" and
-            "ripple" kept on a joint only where held-out blocks support it (module
+            "ripple" (and "scale") kept on a joint only where held-out blocks support it (module
             docstring; `Identification.selection` has the numbers); a sequence of those
             names: fitted without a test; `()`: none. A `stribeck_velocity` given makes
             the Stribeck term fitted at it.
@@ -783,7 +792,7 @@ def identify(
     min_speed = 5.0 * eps if min_speed is None else nonnegative(min_speed, "min_speed")
     min_dir = integer(min_direction_samples, "min_direction_samples", 1)
     n = robot.n
-    known_terms = ("load", "stribeck", "ripple")
+    known_terms = ("load", "scale", "stribeck", "ripple")
     if isinstance(terms, str) and terms == "auto":
         wanted, forced = set(known_terms), set()
     elif not isinstance(terms, str) and isinstance(terms, Sequence) and all(t in known_terms for t in terms):
@@ -894,6 +903,8 @@ def identify(
         candidates: dict[str, list[list[tuple[str, np.ndarray]]]] = {}
         if moving and "load" in wanted:
             candidates["load"] = [[("load", th * np.abs(tj))]]
+        if "scale" in wanted:
+            candidates["scale"] = [[("scale", tj)]]
         if moving and "stribeck" in wanted:
             candidates["stribeck"] = [
                 [("stribeck", th * np.exp(-((v / float(g)) ** 2)))] for g in stribeck_grid[i]
@@ -918,6 +929,20 @@ def identify(
             record, pick = _select(term, columns, options, y, pd, robot.J[i], folds)
             if term == "stribeck" and pick is not None:
                 record["stribeck_velocity"] = float(stribeck_grid[i][pick])
+            if term == "load" and pick is not None:
+                trial = _fit(columns + options[pick], y, pd, robot.J[i], used)
+                coefficient = float(trial.theta[trial.names.index("load")])
+                if coefficient < 0:
+                    # Friction that falls as the transmitted torque grows is not a drive's: refused here,
+                    # so that the terms after it are tested without it.
+                    record.update(
+                        kept=False, reason=record["reason"] + f"; coefficient {coefficient:.4g} < 0"
+                    )
+                    flags.append(
+                        f"{name}: load-dependent Coulomb coefficient {coefficient:.4g} < 0 (friction falling "
+                        "with the transmitted torque is non-physical): refused, the term is left out"
+                    )
+                    pick = None
             records.append(record)
             if pick is not None:
                 chosen[term] = pick
@@ -1005,8 +1030,10 @@ def identify(
         smoothing_velocity=np.full(n, eps),
         joint_names=robot.joint_names,
     )
-    if np.any(load != 0):
-        friction = dataclasses.replace(friction, load=load, load_range=load_range)
+    if np.any(load != 0) or np.any(fitted[:, 6]):
+        friction = dataclasses.replace(
+            friction, load=load, load_range=load_range, scale=estimate[:, 6].copy()
+        )
     J_model = np.where(fitted[:, 4], estimate[:, 4], robot.J)
     estimate[:, 4] = J_model
     return Identification(

@@ -181,11 +181,12 @@ def test_a_large_actuator_fault_stays_off_the_link_side_with_q_differences() -> 
     """
     r = arm("panda")
     log = jtfdi.simulate(r, DURATION, DT, noise=NOISE, seed=1, faults=[jtfdi.StepFault(1, 1.0, ONSET)])
-    d = jtfdi.diagnose(r, log, link=True)
+    # The gains of the noise rule alone (no delay target): the slower k, the larger the lag.
+    d = jtfdi.diagnose(r, log, link=True, max_delay=None)
     assert d.link_setup is not None and d.link_setup.velocity == "difference"
     # Quiet link side; 1 N m is below its guaranteed threshold there, so a sensor bias is not ruled out.
     assert d.link_episodes == () and [i.kind for i in d.incidents] == [AMBIGUOUS]
-    rotor_v = jtfdi.diagnose(r, log, link=True, link_velocity="rotor")
+    rotor_v = jtfdi.diagnose(r, log, link=True, link_velocity="rotor", max_delay=None)
     assert rotor_v.link is not None and rotor_v.link.velocity is not None
     np.testing.assert_array_equal(rotor_v.link.velocity, rotor_v.v)
     assert rotor_v.link_episodes != ()

@@ -178,7 +178,7 @@ def constructed(seed: int, one_way: bool = False, sigma: float = 0.02) -> tuple[
 
 
 def truth_of(model: FrictionModel, robot: jtfdi.Robot) -> np.ndarray:
-    return np.column_stack([model.parameters, robot.J, model.load])
+    return np.column_stack([model.parameters, robot.J, model.load, model.scale])
 
 
 @pytest.mark.parametrize("inertia", [False, True])
@@ -188,9 +188,9 @@ def test_identify_recovers_a_known_law_within_its_uncertainty(robot, inertia: bo
         log, model = constructed(seed)
         fit = identify(gen3, log, inertia=inertia, stribeck_velocity=model.stribeck_velocity)
         assert isinstance(fit, Identification) and fit.notes == ()
-        expect = np.ones((gen3.n, 6), dtype=bool)
+        expect = np.ones((gen3.n, 7), dtype=bool)
         expect[:, 4] = inertia
-        expect[:, 5] = False  # no load term in the law: the held-out blocks do not keep one
+        expect[:, 5:] = False  # no load term or scale in the law: the held-out blocks keep neither
         np.testing.assert_array_equal(fit.fitted, expect)
         z = (fit.estimate - truth_of(model, gen3))[fit.fitted] / fit.std[fit.fitted]
         assert np.abs(z).max() < 3, z
@@ -360,7 +360,7 @@ def test_bad_logs(robot) -> None:
 
 
 def test_parameter_names() -> None:
-    assert PARAMETERS == ("level_pos", "level_neg", "viscous", "stribeck", "J", "load")
+    assert PARAMETERS == ("level_pos", "level_neg", "viscous", "stribeck", "J", "load", "scale")
 
 
 def real_data_benchmark():

@@ -125,12 +125,26 @@ def test_identify_keeps_a_load_term_the_held_out_data_support() -> None:
     assert np.all(without.score(robot, log_of(4, truth)).rms_after > 3 * SIGMA)
 
 
+def test_identify_keeps_a_torque_scale_the_data_hold() -> None:
+    """A motor torque constant off by 3 %: `tau_m` carries 0.03 tau_J more; the scale G finds it."""
+    robot = gen3()
+    truth = dataclasses.replace(law(robot.n, 0.0), scale=np.full(robot.n, 0.03))
+    fit = identify(robot, log_of(10, truth))
+    assert fit.fitted[:, 6].all() and not fit.fitted[:, 5].any(), fit.selection
+    assert np.abs((fit.estimate[:, 6] - 0.03) / fit.std[:, 6]).max() < 3
+    np.testing.assert_allclose(fit.friction.scale, fit.estimate[:, 6])
+    _, _, qd, _, tau_J, _ = motion(10)
+    np.testing.assert_allclose(
+        truth.torque(qd, tau_J) - law(robot.n, 0.0).torque(qd), 0.03 * tau_J, rtol=1e-12, atol=1e-12
+    )
+
+
 def test_identify_drops_terms_the_held_out_data_do_not_support() -> None:
     robot = gen3()
     fit = identify(robot, log_of(5, law(robot.n, 0.0)))
-    assert not fit.fitted[:, 5].any() and not fit.fitted[:, 3].any() and not fit.ripple
+    assert not fit.fitted[:, 5:].any() and not fit.fitted[:, 3].any() and not fit.ripple
     for records in fit.selection.values():
-        assert {r["term"] for r in records} == {"load", "stribeck", "ripple"}
+        assert {r["term"] for r in records} == {"load", "scale", "stribeck", "ripple"}
         assert not any(r["kept"] for r in records)
     with pytest.raises(jtfdi.InputError, match="`terms` must be 'auto' or a sequence"):
         identify(robot, log_of(5, law(robot.n, 0.0)), terms=("coulomb",))
