@@ -430,7 +430,8 @@ class Identification:
             (`term`, `kept`, `heldout_mse_without`, `heldout_mse_with`, `gain`, `gain_se`
             [N m^2], `reason`).
         ripple: per joint with a kept ripple term, its coefficients [N m] by name
-            (`cos1`, `sin1`, ...); the detectors do not use it.
+            (`cos1`, `sin1`, ...), from a fit beside the model's (the detectors have no
+            position term, so the model's other parameters are fitted without it).
     """
 
     friction: FrictionModel
@@ -919,14 +920,23 @@ def identify(
         chosen: dict[str, int] = {}
         records: list[dict[str, Any]] = []
         for term, options in candidates.items():
-            if term in forced:
+            if term in forced and term == "ripple":
+                pick_forced: int | None = 0
+            else:
+                pick_forced = None
+            if term in forced and pick_forced is None:
                 chosen[term] = 0
                 columns = columns + options[0]
                 records.append(
                     {"term": term, "kept": True, "reason": "asked for (`terms` or `stribeck_velocity`)"}
                 )
                 continue
-            record, pick = _select(term, columns, options, y, pd, robot.J[i], folds)
+            record: dict[str, Any]
+            pick: int | None
+            if pick_forced is not None:  # a ripple asked for: reported beside the model, as below
+                record, pick = {"term": term, "kept": True, "reason": "asked for (`terms`)"}, pick_forced
+            else:
+                record, pick = _select(term, columns, options, y, pd, robot.J[i], folds)
             if term == "stribeck" and pick is not None:
                 record["stribeck_velocity"] = float(stribeck_grid[i][pick])
             if term == "load" and pick is not None:
@@ -936,7 +946,7 @@ def identify(
                     # Friction that falls as the transmitted torque grows is not a drive's: refused here,
                     # so that the terms after it are tested without it.
                     record.update(
-                        kept=False, reason=record["reason"] + f"; coefficient {coefficient:.4g} < 0"
+                        kept=False, reason=f"{record['reason']}; coefficient {coefficient:.4g} < 0"
                     )
                     flags.append(
                         f"{name}: load-dependent Coulomb coefficient {coefficient:.4g} < 0 (friction falling "
@@ -944,7 +954,16 @@ def identify(
                     )
                     pick = None
             records.append(record)
-            if pick is not None:
+            if pick is not None and term == "ripple":
+                # Reported, not part of the model: the detectors have no position term, and the
+                # other parameters must be those of the model they compensate.
+                with_ripple = _fit(columns + options[pick], y, pd, robot.J[i], used)
+                ripple[name] = {
+                    c.removeprefix("ripple_"): float(th_)
+                    for c, th_ in zip(with_ripple.names, with_ripple.theta, strict=True)
+                    if c.startswith("ripple_")
+                }
+            elif pick is not None:
                 chosen[term] = pick
                 columns = columns + options[pick]
         selection[name] = records
@@ -991,8 +1010,6 @@ def identify(
                 estimate[i, 0] = estimate[i, 1] = fit.theta[k]
                 std[i, 0] = std[i, 1] = fit.se[k]
                 fitted[i, 0] = fitted[i, 1] = True
-            elif cname.startswith("ripple_"):
-                ripple.setdefault(name, {})[cname.removeprefix("ripple_")] = float(fit.theta[k])
             else:
                 estimate[i, idx[cname]] = fit.theta[k]
                 std[i, idx[cname]] = fit.se[k]

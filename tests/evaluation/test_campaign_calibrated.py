@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 import jtfdi
+from jtfdi.detection.design import HALF_RISE
 from jtfdi.evaluation import campaign
 from jtfdi.evaluation.campaign import (
     COLUMNS_V2,
@@ -60,7 +61,10 @@ def test_every_run_has_a_calibrated_row_per_model_error(tiny: dict[str, Any]) ->
     assert len(rows) == result.runs * len(METHODS) * len(TINY.model_errors)
     ours = [r for r in rows if r["method"] == "jtfdi_calibrated"]
     assert {(r["run_id"], r["model_error"]) for r in ours} == {(r["run_id"], r["model_error"]) for r in rows}
-    assert {float(r["jtfdi_k"]) for r in ours} == {TINY.calibrated_k}
+    # k from the delay target (20 ms at 1 kHz: 1.68 / 0.02), not a fixed value.
+    assert TINY.calibrated_k is None
+    ks = {float(r["jtfdi_k"]) for r in ours}
+    assert len(ks) == 1 and ks.pop() == pytest.approx(HALF_RISE / TINY.calibrated_max_delay)
     # It does not use the link model: its rows are the same at every model error.
     by_run: dict[str, set] = {}
     for r in ours:
