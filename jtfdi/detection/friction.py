@@ -945,9 +945,7 @@ def identify(
                 if coefficient < 0:
                     # Friction that falls as the transmitted torque grows is not a drive's: refused here,
                     # so that the terms after it are tested without it.
-                    record.update(
-                        kept=False, reason=f"{record['reason']}; coefficient {coefficient:.4g} < 0"
-                    )
+                    record.update(kept=False, reason=f"{record['reason']}; coefficient {coefficient:.4g} < 0")
                     flags.append(
                         f"{name}: load-dependent Coulomb coefficient {coefficient:.4g} < 0 (friction falling "
                         "with the transmitted torque is non-physical): refused, the term is left out"
