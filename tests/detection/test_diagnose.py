@@ -328,7 +328,8 @@ def test_excluded_samples_are_not_tested_and_the_observer_runs_through(wrist: jt
     (joint 1 only) removes it, and leaves the residual and every other threshold bit for bit."""
     k0, joint = 1200, 1
     log = _glitched(wrist, k0, joint, 5e-3)
-    options = {"noise_bound": 1e-5, "sample_period": 1e-3}
+    # The noise rule's gains (no delay target): the recovery of 40 samples is theirs.
+    options = {"noise_bound": 1e-5, "sample_period": 1e-3, "max_delay": None}
     plain = jtfdi.diagnose(wrist, log, **options)
     assert [e.joint for e in plain.events] == [joint]
     assert plain.events[0].t == pytest.approx(log.t[k0])
