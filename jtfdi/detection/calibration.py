@@ -341,8 +341,7 @@ def calibrate(
         identify_options: keywords of `jtfdi.identify` (`inertia`, `stribeck_velocity`,
             `smoothing_velocity`, `min_speed`, ...).
         **detector_options: options of `jtfdi.diagnose` / `Detector` (gains, noise bound,
-            torque timing, ...); without `k`, k is `design.calibrated_gain`'s for the noise bound,
-            encoder resolution and delay target (`max_delay`, default 50 ms).
+            torque timing, ...); without gains they are designed for the logs' period.
 
     Returns:
         The calibration.
@@ -353,7 +352,6 @@ def calibrate(
         LogError: a log that does not fit the robot.
     """
     from .. import __version__
-    from .design import calibrated_gain
     from .diagnose import diagnose
 
     lam = positive(false_alarms_per_hour, "false_alarms_per_hour")
@@ -376,14 +374,6 @@ def calibrate(
             f"the logs have different sample periods {sorted(set(periods))}: calibrate per rate"
         )
     options = {"sample_period": period, **detector_options}
-    if options.get("k") is None:  # learned thresholds: k per noise and encoder (design.calibrated_gain)
-        options["k"] = calibrated_gain(
-            robot,
-            period,
-            noise_bound=0.0 if options.get("noise_bound") is None else options["noise_bound"],
-            q_resolution=options.get("q_resolution", 0.0),
-            **({"max_delay": options.pop("max_delay")} if "max_delay" in options else {}),
-        ).k
     timing = str(options.get("torque_timing") or logs[0].metadata.get("torque_timing") or "after")
     n = robot.n
     notes: list[str] = []
