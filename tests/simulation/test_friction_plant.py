@@ -113,11 +113,14 @@ def test_identify_recovers_the_plant_friction(robot, inertia: bool) -> None:
     """|estimate - truth| < 3 sigma for every fitted parameter on four seeds; RMS at the noise level."""
     gen3 = robot("gen3")
     fr = law(gen3.n)
-    truth = np.column_stack([fr.parameters, gen3.J])
+    truth = np.column_stack([fr.parameters, gen3.J, fr.load, fr.scale])  # no load term, no scale
     noise_level = float(np.hypot(SENSOR_STD, CURRENT_STD))
     for seed in range(4):
         log = recorded(run(seed), seed)
-        fit = identify(gen3, log, inertia=inertia, stribeck_velocity=0.1)
+        # The law's own terms only: with `terms="auto"` the scale G tau_J is kept, since the sensor's
+        # noise is in both `tau_m - tau_J` and the regressor `tau_J` (errors in variables: a real
+        # predictor of the residual, not a physical G).
+        fit = identify(gen3, log, inertia=inertia, stribeck_velocity=0.1, terms=())
         assert fit.fitted[:, 4].all() == inertia
         z = (fit.estimate - truth)[fit.fitted] / fit.std[fit.fitted]
         assert np.abs(z).max() < 3, (seed, z)
