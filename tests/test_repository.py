@@ -206,7 +206,7 @@ LONG_ALLOWED = {
     # detection/ (issues 19a, 21, 22, 23 change these files this round)
     "jtfdi/detection/calibration.py::calibrate",
     "jtfdi/detection/design.py::design",
-    "jtfdi/detection/diagnose.py::classify",
+    "jtfdi/detection/classification.py::classify",
     "jtfdi/detection/diagnose.py::diagnose",
     "jtfdi/detection/friction.py::identify",
     "jtfdi/detection/observer.py::Detector.__init__",
