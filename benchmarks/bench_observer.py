@@ -482,7 +482,7 @@ def _calibration(quick: bool) -> Any:
     noise = jtfdi.Noise(torque_bound=0.05)
     seconds, count, lam = (20.0, 1, 100.0) if quick else (30.0, 2, 10.0)
     logs = [jtfdi.simulate(robot, seconds, 1e-3, noise=noise, seed=100 + s) for s in range(count)]
-    return jtfdi.calibrate(robot, logs, false_alarms_per_hour=lam, noise_bound=0.05)
+    return jtfdi.calibrate(robot, logs, false_alarms_per_hour=lam, noise_bound=0.05, link=False)
 
 
 def _one_case(

@@ -68,11 +68,17 @@ def study(quick: bool = False) -> list[dict]:
         md = c.min_detectable
         g_delay = [_delay(r, j, 2.0 * float(md[j]), 10 + j, **opts) for j in JOINTS]
         t0 = time.perf_counter()
-        try:
-            cal = jtfdi.calibrate(r, train, false_alarms_per_hour=1.0, friction=False, **opts)
-        except jtfdi.CalibrationError as err:
+        learned = jtfdi.calibrate(r, train, false_alarms_per_hour=1.0, friction=False, link=False, **opts)
+        cal = learned.rotor
+        assert cal is not None
+        if not cal.states_rate:
             rows.append(
-                {"k": k, "guaranteed_md": md, "guaranteed_delay": g_delay, "calibration_error": str(err)}
+                {
+                    "k": k,
+                    "guaranteed_md": md,
+                    "guaranteed_delay": g_delay,
+                    "calibration_error": cal.statement(),
+                }
             )
             continue
         seconds = time.perf_counter() - t0

@@ -26,7 +26,7 @@ from .detection.design import Design, design
 from .detection.diagnose import Diagnosis, Incident, diagnose
 from .detection.events import Episode, FaultEvent
 from .detection.friction import FrictionModel, Identification, identify
-from .detection.link import Contact, LinkCalibration, LinkObserver, LinkResidual, SlowBias, calibrate_link
+from .detection.link import Contact, LinkCalibration, LinkObserver, LinkResidual, SlowBias
 from .detection.observer import Detector, Restart, Step
 from .detection.thresholds import CascadeConstants, ThresholdConstants
 from .exceptions import (
@@ -128,7 +128,6 @@ __all__ = [
     "Viewer",
     "__version__",
     "calibrate",
-    "calibrate_link",
     "design",
     "diagnose",
     "example_robot_data_dir",

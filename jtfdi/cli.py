@@ -144,7 +144,12 @@ def add_detector_options(parser: argparse.ArgumentParser) -> None:
         "--k", type=float, default=None, help="observer gain k [1/s] (default: designed, see `jtfdi design`)"
     )
     parser.add_argument("--L", type=float, default=None, help="observer gain L [1/s] (default: k)")
-    parser.add_argument("--alpha", type=float, default=0.1, help="velocity bound [rad/s] (default 0.1)")
+    parser.add_argument(
+        "--alpha",
+        type=float,
+        default=None,
+        help="velocity bound [rad/s] (default 0.1, widened to 1.1 x the log's largest speed)",
+    )
     parser.add_argument(
         "--thresholds",
         choices=("cascade", "paper"),
@@ -230,8 +235,9 @@ def _simulate_from_args(robot: Robot, args: argparse.Namespace) -> Any:
 def _diagnose_from_args(robot: Robot, log: Any, args: argparse.Namespace) -> Any:
     from .detection.diagnose import diagnose
 
-    options: dict[str, Any] = {"alpha": args.alpha, "thresholds": args.thresholds}
+    options: dict[str, Any] = {"thresholds": args.thresholds}
     for name in (
+        "alpha",
         "k",
         "L",
         "noise_bound",
@@ -247,8 +253,9 @@ def _diagnose_from_args(robot: Robot, log: Any, args: argparse.Namespace) -> Any
     if getattr(args, "calibration", None):
         from .detection.calibration import Calibration
 
+        if args.alpha is not None:
+            raise JtfdiError("--alpha and --calibration: the calibration brings its own alpha")
         options["calibration"] = Calibration.load(args.calibration)
-        options.pop("alpha")  # the calibration's
     link = True if getattr(args, "link", False) else None
     return diagnose(robot, log, link=link, **options)
 
@@ -607,14 +614,16 @@ def _design_from_args(robot: Robot, args: argparse.Namespace) -> Any:
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     from .detection.calibration import calibrate
     from .io.files import check_output_path
-    from .io.log import load_log
 
     check_output_path(args.out, what="calibration file")
-    logs = [load_log(path) for path in args.logs]
-    args.robot = args.robot or logs[0].robot
-    if not args.robot:
-        raise JtfdiError(f"{args.logs[0]} names no robot: pass --robot NAME or --robot URDF")
-    robot = robot_from_args(args)
+    given = args.robot
+    robot = robot_from_args(args) if given else None
+    logs = [read_log(argparse.Namespace(**{**vars(args), "log": path}), robot) for path in args.logs]
+    if robot is None:
+        args.robot = logs[0].robot
+        if not args.robot:
+            raise JtfdiError(f"{args.logs[0]} names no robot: pass --robot NAME or --robot URDF")
+        robot = robot_from_args(args)
     options: dict[str, Any] = {"false_alarms_per_hour": args.false_alarms_per_hour}
     for name in ("k", "L", "noise_bound", "torque_timing"):
         value = getattr(args, name)
@@ -623,14 +632,18 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     with Progress(f"calibrating {robot.name} on {len(logs)} log(s)", True):
         cal = calibrate(robot, logs, **options)
     path = cal.save(args.out)
-    lo, hi = cal.rate_interval
-    print(
-        f"wrote {path}: {cal.false_alarms_per_hour:g} false alarms/h asked, 90 % interval "
-        f"[{lo:.3g}, {hi:.3g}]/h; learned from {cal.seen:.0f} s ({cal.blocks} blocks of {cal.block:g} s), "
-        f"k = {cal.k:.4g} 1/s"
-    )
-    for i, name in enumerate(robot.joint_names):
-        print(f"  {i:>2} {name:<22} level {cal.level[i]:.3g} sigma")
+    parts = " and ".join(p for p in ("rotor" if cal.rotor else "", "link" if cal.link else "") if p)
+    print(f"wrote {path}: {parts} part{'s' if ' and ' in parts else ''}, alpha = {cal.alpha:.3g} rad/s")
+    print(cal.statement())
+    for note in cal.notes:
+        print(f"note: {note}")
+    if cal.rotor is not None:
+        print(f"rotor side: k = {cal.rotor.k:.4g} 1/s, levels in units of sigma:")
+        for i, name in enumerate(robot.joint_names):
+            print(f"  {i:>2} {name:<22} level {cal.rotor.level[i]:.3g} sigma")
+    if cal.link is not None:
+        thr = ", ".join(f"{x:.3g}" for x in cal.link.threshold)
+        print(f"link side: K = {cal.link.K:g} 1/s, velocity {cal.link.velocity}, thresholds [{thr}] N m")
     return 0
 
 
@@ -733,11 +746,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="learn thresholds from fault-free logs for a false-alarm rate; save them as JSON",
         description="Learn per-joint thresholds from fault-free logs of the robot (NPZ or CSV) "
         "for a requested rate of false alarms, and save them for `diagnose --calibration`.",
-        epilog="example: jtfdi calibrate free1.npz free2.npz --robot panda --out cal.json",
+        epilog="example: jtfdi calibrate free1.npz free2.npz --robot panda --out cal.json\n"
+        "         jtfdi calibrate opti_traj_testing1.csv.gz RunTrajectory1.csv.gz --format kinova "
+        "--robot gen3 --out cal.json",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("logs", nargs="+", help="fault-free logs (.npz or .csv)")
+    p.add_argument("logs", nargs="+", help="fault-free logs (.npz, .csv, a bag, or --format's)")
     add_robot_options(p)
+    add_log_options(p)
     p.set_defaults(robot=None)
     p.add_argument("--out", required=True, help="calibration file to write (.json)")
     p.add_argument(

@@ -1,6 +1,6 @@
 """The detection wing: thresholds, rotor- and link-side observers, friction, events, batch diagnosis."""
 
-from .calibration import Calibration, CalibrationError, calibrate
+from .calibration import Calibration, CalibrationError, RotorCalibration, calibrate
 from .design import Design, design
 from .diagnose import Diagnosis, Evidence, Incident, LinkSetup, classify, declared_options, diagnose
 from .events import Episode, FaultEvent, settling_time, signature
@@ -12,7 +12,6 @@ from .link import (
     LinkResidual,
     LinkStep,
     SlowBias,
-    calibrate_link,
     find_contacts,
     residual_from_signal,
 )
@@ -48,12 +47,12 @@ __all__ = [
     "LinkStep",
     "ResidualStats",
     "Restart",
+    "RotorCalibration",
     "SlowBias",
     "Step",
     "ThresholdConstants",
     "ThresholdSchedule",
     "calibrate",
-    "calibrate_link",
     "cascade_constants",
     "classify",
     "declared_options",

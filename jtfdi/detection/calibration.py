@@ -1,10 +1,20 @@
-"""Thresholds learned from fault-free logs, with a stated false-alarm rate (`calibrate`, `Calibration`).
+"""One learner from fault-free logs to a monitor: `calibrate` and its `Calibration`.
 
-The guaranteed thresholds (`thresholds.py`) bound the worst case of every
-unmodelled torque; real noise is far from its bound most of the time. A
-calibration learns, per joint, how large the residual `q_tilde_i` of the same
-observer gets on fault-free data, and sets the threshold for a requested rate
-of false alarms:
+`calibrate(robot, logs)` learns, from fault-free logs of any format, what a
+monitor needs and returns one `Calibration` with two parts, each present when
+the logs allow it:
+
+- **rotor part** (`RotorCalibration`, logs with `tau_m`): thresholds of the
+  rotor-side observer's residual `q_tilde_i` for a requested rate of false
+  alarms, the friction model it compensates, the velocity bound `alpha` and the
+  noise bounds, all from the data;
+- **link part** (`link.LinkCalibration`, logs with `tau_J`): thresholds of the
+  link-side residual (`LinkObserver`) and the observer settings they hold for.
+
+A slot `link_parameters` is kept for identified inertial parameters and torque
+sensor offsets of the links (filled by another learner; None here).
+
+Rotor part, the method:
 
 1. **Scale.** The residual's spread depends on the state: the discretisation
    error grows with the torque rate, model errors with the speed. A scale
@@ -12,25 +22,35 @@ of false alarms:
    velocity estimate, u = J^-1 (tau_m - tau_J) its input) is fitted by
    non-negative least squares to `q_tilde_i^2`, and `z_i = |q_tilde_i| / sigma_i`
    is the normalised residual.
-2. **Tail.** The fault-free time is cut into blocks of `block` seconds; the
+2. **Tail.** The fault-free time is cut into blocks of `block` seconds; a block
+   counts for joint i when at least half of its samples are tested there. The
    block maxima of `z_i` follow a generalised extreme-value law (Fisher-Tippett),
    fitted by probability-weighted moments (Hosking, Wallis and Wood 1985); a
    fitted bounded tail (xi < 0) is replaced by the Gumbel law (xi = 0), since
-   data of this size cannot show a light tail (`tail_fit`). With
-   the requested rate `lambda` shared equally by the n joints, joint i's level
-   `x_i` is the GEV quantile exceeded by a block maximum with probability
+   data of this size cannot show a light tail (`tail_fit`). With the requested
+   rate `lambda` shared equally by the n joints, joint i's level `x_i` is the
+   GEV quantile exceeded by a block maximum with probability
    `lambda block / (3600 n)`: at most one false alarm per block, so the expected
    number per hour is at most `lambda` (a union bound over joints).
 3. **Confidence.** A bootstrap over the blocks (200 resamples, seeded) refits the
    laws and gives a 90 % interval of the false-alarm rate the chosen levels yield.
-4. **Data.** The extrapolation is refused beyond a factor 100: the data must hold
-   at least 1 % of the return period of every level, and 30 blocks; too little
-   data is a `CalibrationError` that says how much more to record.
+4. **Data.** The extrapolation is allowed up to a factor 100: the data must hold
+   at least 1 % of the return period of every level, and 30 blocks. With less,
+   the levels are **engineering thresholds**, `margin` times the largest `z_i`
+   seen, `states_rate` is False, `needed_seconds` says how much more fault-free
+   time would state the rate, and a `ModelWarning` says so.
 
 The detector's calibrated threshold is `x_i sigma_i(x(t))` plus the start-up part
 of the guaranteed bound (its excess over its settled value, which bounds the
-observer's initial error and vanishes after the start-up). The guaranteed
-thresholds keep running beside it: an event says whether they were crossed too.
+observer's initial error and vanishes after the start-up; it needs `alpha` at
+least the initial speed, so `alpha` is `ALPHA_MARGIN` times the largest speed of
+the logs). The guaranteed thresholds keep running beside it: an event says
+whether they were crossed too.
+
+Samples not learned from: `exclude=` (`samples.exclusion_mask`), the readers'
+stale or repeated samples (`samples.reader_flags`), a joint's missing torque
+channel (`jtfdi.io.log.missing_channels`), the start-up after each start and
+gap, and the settling time after each excluded stretch.
 """
 
 from __future__ import annotations
@@ -38,6 +58,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -49,25 +70,51 @@ from scipy.special import gamma as gamma_fn
 from scipy.stats import genextreme
 
 from .._checks import positive
-from ..exceptions import InputError
+from ..exceptions import InputError, ModelWarning
 from ..io.files import atomic_write_text
-from ..io.log import check_log
+from ..io.log import check_log, missing_channels
+from .link import LinkCalibration, SlowBias
+from .samples import exclusion_mask, peak_speed, reader_flags
 
 FORMAT = "jtfdi-calibration"
-VERSION = 1
+VERSION = 2
 #: Largest extrapolation beyond the data: the data hold at least this share of a level's return period.
 MIN_SHARE = 0.01
 MIN_BLOCKS = 30
 BOOTSTRAP = 200
+#: Sample periods that differ by less than this share are one rate (timestamps jitter: the Franka
+#: logs' median steps differ by 6e-5 of 5 ms) [-].
+PERIOD_TOLERANCE = 1e-3
+#: The link part's thresholds: this times the largest value seen (the Franka study's rule).
+MARGIN = 1.2
+#: Time left out before and after each excluded stretch by the link part [s]: a touch's label leads
+#: its torque by 10-35 ms and its tail outlasts it (Franka study: with 5/K = 0.1 s after only, the
+#: thresholds learn the tails, and 3 of 183 held-out touches are missed).
+LINK_GUARD = 0.2
+#: Engineering rotor thresholds (too little data for a rate): this times the largest value seen. On
+#: the Kinova Gen3 (studies/REAL_DATA.md), a held-out third of a recording reached 1.43 times the
+#: largest value of 4.4 s of calibration data: 1.2 would have alarmed there.
+ROTOR_MARGIN = 1.5
+#: `alpha` = this times the largest joint speed `max ||qd||` of the logs [-], at least `DEFAULT_ALPHA`.
+ALPHA_MARGIN = 1.1
+#: The detector's default velocity bound [rad/s] (`Detector(alpha=)`).
+DEFAULT_ALPHA = 0.1
+#: A block counts for a joint when at least this share of its samples is tested there.
+BLOCK_SHARE = 0.5
+#: Velocity sources of the link part (`calibrate(link_velocity=)`).
+LINK_VELOCITY_SOURCES = ("difference", "measured")
+#: Largest level `Calibration.load` accepts, in units of sigma [-] (a 1/h level over 7 joints
+#: at 1 kHz blocks is about 10; 1e6 is no calibration `calibrate` writes).
+MAX_LEVEL = 1e6
 
 
 class CalibrationError(InputError):
-    """A calibration cannot be learned or used: too little data, another robot or rate."""
+    """A calibration cannot be learned or used: nothing to learn from, another robot or rate, a bad file."""
 
 
 @dataclass(frozen=True)
-class Calibration:
-    """Per-joint thresholds learned from fault-free logs (see the module docstring).
+class RotorCalibration:
+    """Rotor part of a `Calibration`: per-joint thresholds of the rotor-side residual.
 
     Attributes:
         robot: robot name.
@@ -75,22 +122,29 @@ class Calibration:
         k: observer gain the residuals were computed with [1/s].
         L: (n,) observer gains [1/s].
         sample_period: sample period of the data [s].
-        alpha: velocity bound of the guaranteed start-up part [rad/s].
+        alpha: velocity bound of the guaranteed start-up part [rad/s] (from the data).
         noise_bound: c_n of the guaranteed thresholds beside it [N m] (float, or (n,) per joint).
         torque_timing: pairing of the torque readings ("after" or "before").
         false_alarms_per_hour: the requested rate [1/h].
         block: block length of the extreme-value fit [s].
         scale: (n, 3) coefficients (a, b, c) of sigma_i^2 = a + b ||v||^2 + c ||du/dt||^2
             [rad^2, rad^2 s^2/rad^2, rad^2 s^6/rad^2].
-        level: (n,) x_i, the threshold in units of sigma_i [-].
+        level: (n,) x_i, the threshold in units of sigma_i [-] (inf: a joint not monitored).
         gev: (n, 3) shape (scipy's c = -xi), location and scale of the block maxima of z_i.
-        seen: fault-free time the calibration learned from [s].
-        blocks: number of blocks.
-        rate_interval: 90 % bootstrap interval of the total false-alarm rate at these levels [1/h].
+        seen: fault-free time the calibration learned from, the most any joint had [s].
+        blocks: number of blocks, the fewest any monitored joint had.
+        rate_interval: 90 % bootstrap interval of the total false-alarm rate at these levels
+            [1/h] (NaN, NaN when `states_rate` is False).
         method: the method, in words.
         version: the jtfdi version that learned it.
         friction: the identified friction model, as a dict (`FrictionModel.to_dict`), or None.
         friction_velocity: where the detector evaluates it ("estimated" or "measured").
+        states_rate: whether the levels state `false_alarms_per_hour` (False: engineering
+            thresholds, `margin` times the largest value seen).
+        needed_seconds: fault-free time still needed to state the rate [s] (0 if it is stated).
+        margin: factor of the engineering thresholds [-].
+        J: (n,) joint-side rotor inertias the residuals were computed with [kg m^2].
+        gear_ratio: (n,) gear ratios they were computed with [-].
     """
 
     robot: str
@@ -113,6 +167,11 @@ class Calibration:
     version: str
     friction: dict | None = field(default=None)
     friction_velocity: str = "estimated"
+    states_rate: bool = True
+    needed_seconds: float = 0.0
+    margin: float = ROTOR_MARGIN
+    J: np.ndarray | None = None
+    gear_ratio: np.ndarray | None = None
 
     kind = "calibrated"
 
@@ -128,13 +187,118 @@ class Calibration:
         return self.level * self.sigma(speed2, rate2)
 
     def check(self, robot: Any, sample_period: float | None) -> None:
-        """Raise `CalibrationError` unless the calibration fits this robot and sample period."""
-        if tuple(robot.joint_names) != self.joint_names or robot.name != self.robot:
+        """Raise `CalibrationError` unless it fits this robot (names, rotor data) and sample period."""
+        _check_robot(self.robot, self.joint_names, self.J, self.gear_ratio, robot)
+        if (
+            sample_period is not None
+            and abs(sample_period - self.sample_period) > PERIOD_TOLERANCE * self.sample_period
+        ):
             raise CalibrationError(
-                f"calibration is for robot '{self.robot}' (joints {', '.join(self.joint_names)}), "
-                f"not '{robot.name}' ({', '.join(robot.joint_names)})"
+                f"calibration is for a sample period of {self.sample_period:g} s, the data have "
+                f"{sample_period:g} s: calibrate at this rate"
             )
-        if sample_period is not None and abs(sample_period - self.sample_period) > 1e-6 * self.sample_period:
+
+    def statement(self) -> str:
+        """The false-alarm statement these levels can make, and the one they cannot, in one line."""
+        if self.states_rate:
+            lo, hi = self.rate_interval
+            return (
+                f"rotor side: at most {self.false_alarms_per_hour:g} false alarms/h on data like the "
+                f"{self.seen:.0f} s learned from (90 % bootstrap interval {lo:.2g}-{hi:.2g}/h); "
+                "nothing is stated for motions faster or more loaded than those"
+            )
+        return (
+            f"rotor side: no false-alarm rate (engineering thresholds, {self.margin:g} x the largest "
+            f"residual seen in {self.seen:.1f} s); {self.false_alarms_per_hour:g}/h would need "
+            f"{self.needed_seconds:.0f} s more fault-free data"
+        )
+
+
+def _check_robot(
+    name: str, joints: tuple[str, ...], J: np.ndarray | None, N: np.ndarray | None, robot: Any
+) -> None:
+    if tuple(robot.joint_names) != tuple(joints) or robot.name != name:
+        raise CalibrationError(
+            f"calibration is for robot '{name}' (joints {', '.join(joints)}), "
+            f"not '{robot.name}' ({', '.join(robot.joint_names)})"
+        )
+    for what, mine, theirs, unit in (
+        ("rotor inertias J", J, robot.J, "kg m^2"),
+        ("gear ratios", N, robot.gear_ratio, ""),
+    ):
+        if mine is None:
+            continue
+        if not np.allclose(mine, theirs, rtol=1e-9, atol=0.0):
+            i = int(np.argmax(~np.isclose(mine, theirs, rtol=1e-9, atol=0.0)))
+            raise CalibrationError(
+                f"calibration was learned with other {what}: joint {joints[i]} {float(mine[i]):.6g} {unit}, "
+                f"the robot has {float(theirs[i]):.6g}: calibrate this robot"
+            )
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """What a monitor needs, learned from fault-free logs (`calibrate`): a rotor and a link part.
+
+    Attributes:
+        robot: robot name.
+        joint_names: (n,) joint names.
+        sample_period: sample period of the logs [s].
+        rotor: the rotor part, or None (no log with `tau_m`).
+        link: the link part (`LinkCalibration`: thresholds, observer settings), or None.
+        link_parameters: identified inertial parameters and torque-sensor offsets of the
+            links (a JSON-able mapping; its learner documents its keys), or None. The link
+            side uses the URDF's parameters while it is None.
+        alpha: velocity bound of the logs, `ALPHA_MARGIN` times their largest `||qd||` [rad/s].
+        peak_speed: the largest `||qd||` seen (measured, else differenced) [rad/s].
+        J: (n,) joint-side rotor inertias of the robot it was learned on [kg m^2].
+        gear_ratio: (n,) gear ratios of that robot [-].
+        notes: what was done that a user should know, one line each.
+        version: the jtfdi version that learned it.
+    """
+
+    robot: str
+    joint_names: tuple[str, ...]
+    sample_period: float
+    rotor: RotorCalibration | None
+    link: LinkCalibration | None
+    alpha: float
+    peak_speed: float
+    J: np.ndarray
+    gear_ratio: np.ndarray
+    notes: tuple[str, ...] = ()
+    version: str = ""
+    link_parameters: Mapping[str, Any] | None = None
+
+    @property
+    def states_rate(self) -> bool:
+        """Whether the rotor part states its false-alarm rate (the link part never does)."""
+        return self.rotor is not None and self.rotor.states_rate
+
+    @property
+    def needed_seconds(self) -> float:
+        """More fault-free time the rotor part needs to state its rate [s] (0: stated or no rotor part)."""
+        return 0.0 if self.rotor is None else self.rotor.needed_seconds
+
+    def statement(self) -> str:
+        """What false-alarm statement each part can and cannot make (one line per part)."""
+        lines = []
+        lines.append(
+            "rotor side: not calibrated (no log with tau_m)" if self.rotor is None else self.rotor.statement()
+        )
+        if self.link is None:
+            lines.append("link side: not calibrated (no log with tau_J)")
+        else:
+            lines.append(link_statement(self.link))
+        return "\n".join(lines)
+
+    def check(self, robot: Any, sample_period: float | None = None) -> None:
+        """Raise `CalibrationError` unless it fits this robot (names, rotor data) and sample period."""
+        _check_robot(self.robot, self.joint_names, self.J, self.gear_ratio, robot)
+        if (
+            sample_period is not None
+            and abs(sample_period - self.sample_period) > PERIOD_TOLERANCE * self.sample_period
+        ):
             raise CalibrationError(
                 f"calibration is for a sample period of {self.sample_period:g} s, the data have "
                 f"{sample_period:g} s: calibrate at this rate"
@@ -148,88 +312,431 @@ class Calibration:
             "format_version": VERSION,
             "robot": self.robot,
             "joint_names": list(self.joint_names),
-            "k": self.k,
-            "L": self.L.tolist(),
             "sample_period": self.sample_period,
             "alpha": self.alpha,
-            "noise_bound": np.asarray(self.noise_bound, dtype=float).tolist(),
-            "torque_timing": self.torque_timing,
-            "false_alarms_per_hour": self.false_alarms_per_hour,
-            "block": self.block,
-            "scale": self.scale.tolist(),
-            "level": self.level.tolist(),
-            "gev": self.gev.tolist(),
-            "seen": self.seen,
-            "blocks": self.blocks,
-            "rate_interval": list(self.rate_interval),
-            "method": self.method,
+            "peak_speed": self.peak_speed,
+            "J": np.asarray(self.J, dtype=float).tolist(),
+            "gear_ratio": np.asarray(self.gear_ratio, dtype=float).tolist(),
+            "notes": list(self.notes),
             "version": self.version,
-            "friction": self.friction,
-            "friction_velocity": self.friction_velocity,
+            "rotor": None if self.rotor is None else _rotor_dict(self.rotor),
+            "link": None if self.link is None else _link_dict(self.link),
+            "link_parameters": None if self.link_parameters is None else dict(self.link_parameters),
         }
 
     def save(self, path: str | Path) -> Path:
-        """Write the calibration as JSON, atomically (temporary file, fsync, rename)."""
+        """Write the calibration as one JSON file, atomically (temporary file, fsync, rename)."""
         return atomic_write_text(path, json.dumps(self.to_dict(), indent=1) + "\n", what="calibration file")
 
     @classmethod
     def load(cls, path: str | Path) -> Calibration:
-        """Read a calibration written by `save`.
+        """Read a calibration written by `save`, every field checked against what `calibrate` writes.
 
         Raises:
-            CalibrationError: missing file, not a calibration, or a malformed field.
+            CalibrationError: missing file, not a calibration, or a field `calibrate` cannot
+                produce (wrong type or shape, NaN, a negative scale, a level <= 0 or absurd,
+                ...); the message names the field.
         """
         path = Path(path)
         if not path.is_file():
             raise CalibrationError(f"calibration file not found: {path}")
         try:
             data = json.loads(path.read_text(encoding="utf-8"))
-        except (OSError, UnicodeDecodeError, ValueError) as err:
+        except (OSError, UnicodeDecodeError, ValueError, RecursionError) as err:
             raise CalibrationError(f"{path}: not a readable JSON calibration: {err}") from err
-        if not isinstance(data, dict) or data.get("format") != FORMAT:
-            raise CalibrationError(f"{path}: not a {FORMAT} file")
-        if data.get("format_version") != VERSION:
-            raise CalibrationError(f"{path}: {FORMAT} version {data.get('format_version')!r} not supported")
         try:
-            n = len(data["joint_names"])
-            out = cls(
-                robot=str(data["robot"]),
-                joint_names=tuple(str(j) for j in data["joint_names"]),
-                k=float(data["k"]),
-                L=_array(data["L"], (n,)),
-                sample_period=float(data["sample_period"]),
-                alpha=float(data["alpha"]),
-                noise_bound=_bound(data["noise_bound"], n),
-                torque_timing=str(data["torque_timing"]),
-                false_alarms_per_hour=float(data["false_alarms_per_hour"]),
-                block=float(data["block"]),
-                scale=_array(data["scale"], (n, 3)),
-                level=_array(data["level"], (n,)),
-                gev=_array(data["gev"], (n, 3)),
-                seen=float(data["seen"]),
-                blocks=int(data["blocks"]),
-                rate_interval=(float(data["rate_interval"][0]), float(data["rate_interval"][1])),
-                method=str(data["method"]),
-                version=str(data["version"]),
-                friction=data.get("friction"),
-                friction_velocity=str(data.get("friction_velocity", "estimated")),
+            return cls.from_dict(data)
+        except CalibrationError as err:
+            raise CalibrationError(f"{path}: {err}") from None
+
+    @classmethod
+    def from_dict(cls, data: Any) -> Calibration:
+        """The calibration of `to_dict`'s form, validated (see `load`)."""
+        if not isinstance(data, dict) or data.get("format") != FORMAT:
+            raise CalibrationError(f"not a {FORMAT} file")
+        if data.get("format_version") != VERSION:
+            raise CalibrationError(
+                f"{FORMAT} version {data.get('format_version')!r} not supported (this jtfdi reads {VERSION}; "
+                "calibrate again)"
             )
-        except (KeyError, TypeError, ValueError, IndexError) as err:
-            raise CalibrationError(f"{path}: malformed calibration field: {err!r}") from err
+        r = _Reader(data, "")
+        names = r.names("joint_names")
+        n = len(names)
+        period = r.number("sample_period", low=0.0)
+        out = cls(
+            robot=r.text("robot"),
+            joint_names=names,
+            sample_period=period,
+            alpha=r.number("alpha", low=0.0),
+            peak_speed=r.number("peak_speed", low=0.0, strict=False),
+            J=r.array("J", (n,), low=0.0),
+            gear_ratio=r.array("gear_ratio", (n,), nonzero=True),
+            notes=tuple(r.texts("notes")),
+            version=r.text("version"),
+            rotor=None
+            if data.get("rotor", None) is None
+            else _rotor_from(r.sub("rotor"), data, names, period),
+            link=None if data.get("link", None) is None else _link_from(r.sub("link"), n),
+            link_parameters=r.mapping_or_none("link_parameters"),
+        )
+        r.done()
         return out
 
 
-def _bound(value: Any, n: int) -> float | np.ndarray:
-    if isinstance(value, list):
-        return _array(value, (n,))
-    return float(value)
+def link_statement(link: LinkCalibration) -> str:
+    """The link part's false-alarm statement: none (it is a margin over the largest value seen)."""
+    return (
+        f"link side: no false-alarm rate (thresholds {link.margin:g} x the largest residual seen in "
+        f"{link.seen:.1f} s of {link.samples} samples); a rate needs an extreme-value fit it does not make"
+    )
 
 
-def _array(value: Any, shape: tuple[int, ...]) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != shape or not np.all(np.isfinite(arr)):
-        raise ValueError(f"expected finite values of shape {shape}, got {arr.shape}")
+# --------------------------------------------------------------------------- file fields
+class _Reader:
+    """Typed access to one JSON object, naming the field of each error; `done` refuses unknown keys."""
+
+    def __init__(self, data: Any, where: str) -> None:
+        if not isinstance(data, dict):
+            raise CalibrationError(
+                f"`{where.rstrip('.') or 'calibration'}` must be an object, got {type(data).__name__}"
+            )
+        self.data = data
+        self.where = where
+        self.used: set[str] = {"format", "format_version"} if not where else set()
+
+    def _get(self, key: str) -> Any:
+        self.used.add(key)
+        if key not in self.data:
+            raise CalibrationError(f"field `{self.where}{key}` is missing")
+        return self.data[key]
+
+    def _fail(self, key: str, what: str, value: Any) -> CalibrationError:
+        text = repr(value)
+        return CalibrationError(f"field `{self.where}{key}` must be {what}, got {text[:60]}")
+
+    def text(self, key: str, choices: Sequence[str] | None = None) -> str:
+        value = self._get(key)
+        if not isinstance(value, str) or (choices is not None and value not in choices):
+            raise self._fail(key, "a string" if choices is None else f"one of {', '.join(choices)}", value)
+        return value
+
+    def texts(self, key: str) -> list[str]:
+        value = self._get(key)
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            raise self._fail(key, "a list of strings", value)
+        return value
+
+    def names(self, key: str) -> tuple[str, ...]:
+        value = self.texts(key)
+        if not value or len(set(value)) != len(value):
+            raise self._fail(key, "distinct joint names, at least one", value)
+        return tuple(value)
+
+    def number(
+        self, key: str, *, low: float | None = None, strict: bool = True, high: float = math.inf
+    ) -> float:
+        value = self._get(key)
+        return _number(value, f"{self.where}{key}", low=low, strict=strict, high=high)
+
+    def integer(self, key: str, low: int) -> int:
+        value = self._get(key)
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise self._fail(key, f"an integer >= {low}", value)
+        return value
+
+    def flag(self, key: str) -> bool:
+        value = self._get(key)
+        if not isinstance(value, bool):
+            raise self._fail(key, "true or false", value)
+        return value
+
+    def array(
+        self,
+        key: str,
+        shape: tuple[int, ...],
+        *,
+        low: float | None = None,
+        strict: bool = True,
+        nonzero: bool = False,
+        inf: bool = False,
+        high: float = math.inf,
+    ) -> np.ndarray:
+        value = self._get(key)
+        return _array(
+            value, f"{self.where}{key}", shape, low=low, strict=strict, nonzero=nonzero, inf=inf, high=high
+        )
+
+    def array_or_none(self, key: str, shape: tuple[int, ...], **options: Any) -> np.ndarray | None:
+        if self.data.get(key, None) is None:
+            self.used.add(key)
+            return None
+        return self.array(key, shape, **options)
+
+    def mapping_or_none(self, key: str) -> dict | None:
+        self.used.add(key)
+        value = self.data.get(key, None)
+        if value is not None and not isinstance(value, dict):
+            raise self._fail(key, "an object or null", value)
+        return value
+
+    def sub(self, key: str) -> _Reader:
+        return _Reader(self._get(key), f"{self.where}{key}.")
+
+    def done(self) -> None:
+        extra = sorted(set(self.data) - self.used)
+        if extra:
+            raise CalibrationError(f"unknown field `{self.where}{extra[0]}` (this jtfdi does not write it)")
+
+
+def _number(value: Any, where: str, *, low: float | None, strict: bool, high: float = math.inf) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise CalibrationError(f"field `{where}` must be a finite number, got {repr(value)[:60]}")
+    x = float(value)
+    if low is not None and (x < low or (strict and x == low)):
+        raise CalibrationError(f"field `{where}` must be {'>' if strict else '>='} {low:g}, got {x!r}")
+    if x > high:
+        raise CalibrationError(f"field `{where}` must be at most {high:g}, got {x!r}")
+    return x
+
+
+def _array(
+    value: Any,
+    where: str,
+    shape: tuple[int, ...],
+    *,
+    low: float | None = None,
+    strict: bool = True,
+    nonzero: bool = False,
+    inf: bool = False,
+    high: float = math.inf,
+) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError, OverflowError):
+        raise CalibrationError(
+            f"field `{where}` must be numbers of shape {shape}, got {repr(value)[:60]}"
+        ) from None
+    if arr.shape != shape:
+        raise CalibrationError(f"field `{where}` must have shape {shape}, got {arr.shape}")
+    if _has_bool(value):
+        raise CalibrationError(f"field `{where}` must hold numbers, not true/false")
+    bad = np.isnan(arr) | (np.isinf(arr) & ~(inf & (arr > 0)))
+    if bad.any():
+        raise CalibrationError(
+            f"field `{where}` must be finite{' (or +inf)' if inf else ''}, got {arr[bad].ravel()[0]!r}"
+        )
+    fin = arr[np.isfinite(arr)]
+    if low is not None and np.any((fin < low) | (strict & (fin == low))):
+        x = fin[(fin < low) | (strict & (fin == low))][0]
+        raise CalibrationError(f"field `{where}` must be {'>' if strict else '>='} {low:g}, got {float(x)!r}")
+    if np.any(fin > high):
+        raise CalibrationError(f"field `{where}` must be at most {high:g}, got {float(fin[fin > high][0])!r}")
+    if nonzero and np.any(arr == 0):
+        raise CalibrationError(f"field `{where}` must be nonzero")
     return arr
+
+
+def _has_bool(value: Any) -> bool:
+    if isinstance(value, bool):
+        return True
+    if isinstance(value, list):
+        return any(_has_bool(v) for v in value)
+    return False
+
+
+def _json_float(x: float) -> float | str:
+    return "inf" if x == math.inf else float(x)
+
+
+def _rotor_dict(c: RotorCalibration) -> dict[str, Any]:
+    return {
+        "k": c.k,
+        "L": c.L.tolist(),
+        "alpha": c.alpha,
+        "noise_bound": np.asarray(c.noise_bound, dtype=float).tolist(),
+        "torque_timing": c.torque_timing,
+        "false_alarms_per_hour": c.false_alarms_per_hour,
+        "block": c.block,
+        "scale": c.scale.tolist(),
+        "level": [_json_float(x) for x in c.level],
+        "gev": c.gev.tolist(),
+        "seen": c.seen,
+        "blocks": c.blocks,
+        "rate_interval": [None if math.isnan(x) else x for x in c.rate_interval],
+        "method": c.method,
+        "friction": c.friction,
+        "friction_velocity": c.friction_velocity,
+        "states_rate": c.states_rate,
+        "needed_seconds": c.needed_seconds,
+        "margin": c.margin,
+    }
+
+
+def _levels(value: Any, where: str, n: int) -> np.ndarray:
+    if isinstance(value, list):
+        value = [math.inf if v == "inf" else v for v in value]
+    return (
+        _array(value, where, (n,), low=0.0, inf=True, high=MAX_LEVEL)
+        if isinstance(value, list)
+        else _array(value, where, (n,))
+    )
+
+
+def _rotor_from(r: _Reader, top: dict, names: tuple[str, ...], period: float) -> RotorCalibration:
+    from .friction import FrictionModel
+
+    n = len(names)
+    noise = r._get("noise_bound")
+    noise_bound: float | np.ndarray = (
+        _array(noise, "rotor.noise_bound", (n,), low=0.0, strict=False)
+        if isinstance(noise, list)
+        else _number(noise, "rotor.noise_bound", low=0.0, strict=False)
+    )
+    scale = r.array("scale", (n, 3), low=0.0, strict=False)
+    if np.any(scale[:, 0] <= 0):
+        raise CalibrationError("field `rotor.scale` must have a > 0 in every row (sigma^2 = a + ...)")
+    level = _levels(r._get("level"), "rotor.level", n)
+    if not np.any(np.isfinite(level)):
+        raise CalibrationError("field `rotor.level` is inf on every joint: no joint is monitored")
+    states = r.flag("states_rate")
+    rate = r._get("rate_interval")
+    if not isinstance(rate, list) or len(rate) != 2:
+        raise CalibrationError(f"field `rotor.rate_interval` must be two numbers, got {repr(rate)[:60]}")
+    if states:
+        lo, hi = (_number(x, "rotor.rate_interval", low=0.0, strict=False) for x in rate)
+        if hi < lo:
+            raise CalibrationError("field `rotor.rate_interval` must be (low, high) with low <= high")
+    else:
+        if rate != [None, None]:
+            raise CalibrationError(
+                "field `rotor.rate_interval` must be [null, null] when `states_rate` is false"
+            )
+        lo = hi = math.nan
+    friction = r.mapping_or_none("friction")
+    if friction is not None:
+        try:
+            model = FrictionModel.from_dict(friction)
+        except (InputError, KeyError, TypeError, ValueError) as err:
+            raise CalibrationError(f"field `rotor.friction` is not a friction model: {err}") from None
+        if model.n != n:
+            raise CalibrationError(f"field `rotor.friction` has {model.n} joints, the calibration {n}")
+    L = r.array("L", (n,), low=0.0)
+    out = RotorCalibration(
+        robot=str(top["robot"]),
+        joint_names=names,
+        k=r.number("k", low=0.0),
+        L=L,
+        sample_period=period,
+        alpha=r.number("alpha", low=0.0),
+        noise_bound=noise_bound,
+        torque_timing=r.text("torque_timing", ("after", "before")),
+        false_alarms_per_hour=r.number("false_alarms_per_hour", low=0.0),
+        block=r.number("block", low=0.0),
+        scale=scale,
+        level=level,
+        gev=r.array("gev", (n, 3)),
+        seen=r.number("seen", low=0.0, strict=False),
+        blocks=r.integer("blocks", 0),
+        rate_interval=(lo, hi),
+        method=r.text("method"),
+        version=str(top.get("version", "")),
+        friction=friction,
+        friction_velocity=r.text("friction_velocity", ("estimated", "measured")),
+        states_rate=states,
+        needed_seconds=r.number("needed_seconds", low=0.0, strict=False),
+        margin=r.number("margin", low=1.0, strict=False, high=100.0),
+        J=_array(top.get("J"), "J", (n,), low=0.0),
+        gear_ratio=_array(top.get("gear_ratio"), "gear_ratio", (n,), nonzero=True),
+    )
+    if np.any(out.gev[:, 2] <= 0) and states:
+        raise CalibrationError("field `rotor.gev` must have a scale > 0 in every row")
+    if states and out.needed_seconds != 0:
+        raise CalibrationError("field `rotor.needed_seconds` must be 0 when the rate is stated")
+    if not states and out.needed_seconds == 0:
+        raise CalibrationError("field `rotor.needed_seconds` must be > 0 when the rate is not stated")
+    r.done()
+    return out
+
+
+def _link_dict(c: LinkCalibration) -> dict[str, Any]:
+    bias = None if c.bias is None else dataclasses.asdict(c.bias)
+    return {
+        "threshold": [_json_float(x) for x in c.threshold],
+        "freeze_threshold": [_json_float(x) for x in c.freeze_threshold],
+        "margin": c.margin,
+        "samples": c.samples,
+        "seen": c.seen,
+        "K": c.K,
+        "velocity": c.velocity,
+        "initial": c.initial,
+        "bias": bias,
+        "mahalanobis_joints": None if c.mahalanobis_joints is None else list(c.mahalanobis_joints),
+        "covariance": None if c.covariance is None else c.covariance.tolist(),
+        "mahalanobis_threshold": c.mahalanobis_threshold,
+    }
+
+
+def _link_from(r: _Reader, n: int) -> LinkCalibration:
+    def thresholds(key: str) -> np.ndarray:
+        value = r._get(key)
+        if isinstance(value, list):
+            value = [math.inf if v == "inf" else v for v in value]
+        return _array(value, f"link.{key}", (n,), low=0.0, inf=True)
+
+    threshold = thresholds("threshold")
+    if not np.any(np.isfinite(threshold)):
+        raise CalibrationError("field `link.threshold` is inf on every joint: no joint is monitored")
+    freeze = thresholds("freeze_threshold")
+    bias_data = r.mapping_or_none("bias")
+    bias = None
+    if bias_data is not None:
+        names = {f.name for f in dataclasses.fields(SlowBias)}
+        if set(bias_data) != names:
+            raise CalibrationError(f"field `link.bias` must have the keys {', '.join(sorted(names))}")
+        try:
+            bias = SlowBias(**bias_data)
+        except (InputError, TypeError, ValueError) as err:
+            raise CalibrationError(f"field `link.bias` is not SlowBias settings: {err}") from None
+    joints_value = r._get("mahalanobis_joints")
+    joints = None
+    cov = None
+    mthr = None
+    if joints_value is not None:
+        if (
+            not isinstance(joints_value, list)
+            or not joints_value
+            or not all(isinstance(j, int) and not isinstance(j, bool) and 0 <= j < n for j in joints_value)
+            or len(set(joints_value)) != len(joints_value)
+        ):
+            raise CalibrationError(
+                f"field `link.mahalanobis_joints` must be distinct joint indices 0..{n - 1}"
+            )
+        joints = tuple(joints_value)
+        m = len(joints)
+        cov = r.array("covariance", (m, m))
+        if not np.allclose(cov, cov.T) or not np.all(np.linalg.eigvalsh(0.5 * (cov + cov.T)) > 0):
+            raise CalibrationError("field `link.covariance` must be symmetric positive definite")
+        mthr = r.number("mahalanobis_threshold", low=0.0)
+    else:
+        for key in ("covariance", "mahalanobis_threshold"):
+            if r._get(key) is not None:
+                raise CalibrationError(f"field `link.{key}` must be null without `link.mahalanobis_joints`")
+    out = LinkCalibration(
+        threshold=threshold,
+        freeze_threshold=freeze,
+        margin=r.number("margin", low=1.0, strict=False, high=100.0),
+        samples=r.integer("samples", 1),
+        mahalanobis_joints=joints,
+        covariance=cov,
+        mahalanobis_threshold=mthr,
+        seen=r.number("seen", low=0.0),
+        K=r.number("K", low=0.0),
+        velocity=r.text("velocity", LINK_VELOCITY_SOURCES),
+        initial=r.text("initial", ("zero", "rest", "auto")),
+        bias=bias,
+    )
+    r.done()
+    return out
 
 
 # ----------------------------------------------------------------------------------- the method
@@ -285,124 +792,337 @@ def tail_fit(x: np.ndarray) -> tuple[float, float, float]:
     return 0.0, float(b0 - 0.5772156649015329 * scale), float(scale)
 
 
-def _blocks(mask: np.ndarray, t: np.ndarray, block: float) -> list[np.ndarray]:
-    """Index arrays of whole blocks of `block` seconds inside the True stretches of `mask`."""
-    out: list[np.ndarray] = []
-    idx = np.flatnonzero(mask)
-    if not idx.size:
-        return out
-    breaks = np.flatnonzero(np.diff(idx) > 1) + 1
-    for run in np.split(idx, breaks):
-        start = 0
-        times = t[run]
-        while True:
-            stop = int(np.searchsorted(times, times[start] + block, side="left"))
-            if stop >= run.size:
-                break
-            out.append(run[start:stop])
-            start = stop
-    return out
-
-
+# ----------------------------------------------------------------------------------- the learner
 def calibrate(
     robot: Any,
     logs: Sequence[Any],
     *,
-    exclude: Sequence[np.ndarray | None] | None = None,
+    format: str | None = None,
+    exclude: Sequence[object] | object | None = None,
     false_alarms_per_hour: float = 1.0,
+    margin: float | None = None,
+    guard: float | None = None,
     block: float | None = None,
     seed: int = 0,
     friction: Any = True,
     friction_velocity: str | None = None,
     identify_options: Mapping[str, Any] | None = None,
+    link: bool | None = None,
+    link_velocity: str = "difference",
+    link_gain: float | None = None,
     **detector_options: Any,
 ) -> Calibration:
-    """Learn per-joint thresholds from fault-free logs for a requested false-alarm rate.
+    """Learn what a monitor needs from fault-free logs of any format (module docstring).
 
     Args:
         robot: the robot.
-        logs: fault-free logs of the robot, at one sample period (`jtfdi.Log`).
-        exclude: one boolean (T,) array per log (or None) of samples not to learn from
-            (known contacts, faults); the settling time after each excluded stretch is left
-            out as well.
-        false_alarms_per_hour: requested rate of false alarms of the whole detector [1/h].
+        logs: fault-free logs of the robot at one sample period: `jtfdi.Log` objects or
+            paths (read with `jtfdi.load_log(path, format=format)`).
+        format: the paths' log format (`jtfdi.io.log_formats()`; default jtfdi's own).
+        exclude: samples not to learn from (known contacts, faults), one entry per log (a
+            single entry for a single log): None, a (T,) or (T, n) mask (bool or 0/1), or
+            `(start, stop)` intervals [s] (`samples.exclusion_mask`). The `guard` time around
+            each excluded stretch is left out as well. The readers' stale or repeated samples
+            (`samples.reader_flags`) and missing torque channels are left out always.
+        false_alarms_per_hour: requested rate of false alarms of the rotor side [1/h].
+        margin: factor over the largest value seen, of the link part and of engineering
+            rotor thresholds (too little data for a rate) [-], >= 1; default `MARGIN` (1.2)
+            for the link part, `ROTOR_MARGIN` (1.5) for the rotor part.
+        guard: time left out before and after each excluded stretch [s]; default: the rotor
+            part leaves out its settling time after (`events.settling_time`), the link part
+            `LINK_GUARD` (0.2 s) on both sides.
         block: block length of the extreme-value fit [s] (default: 10 observer time
             constants, at least 0.5 s).
         seed: seed of the bootstrap.
         friction: True (default): identify the rotor-side friction from the same logs
-            (`jtfdi.identify`, with `exclude`) and learn the thresholds on the
-            friction-compensated residual; the model is saved with the calibration.
-            False: no friction model. A `FrictionModel`: use that one.
+            (`jtfdi.identify`, with the exclusions) and learn on the friction-compensated
+            residual; the model is saved with the calibration. False: no friction model. A
+            `FrictionModel`: that one.
         friction_velocity: where the detector evaluates the friction: "measured" (the
             logs' `qd`; the default when every log has it) or "estimated" (the observer's
-            own velocity; the default otherwise). At the estimated velocity the model's
-            smoothing is widened, doubling it until its feedback `Lip_i / J_i` leaves the
-            designed gain stable (`jtfdi.design`); the method text says so.
-        identify_options: keywords of `jtfdi.identify` (`inertia`, `stribeck_velocity`,
-            `smoothing_velocity`, `min_speed`, ...).
-        **detector_options: options of `jtfdi.diagnose` / `Detector` (gains, noise bound,
-            torque timing, ...); without gains they are designed for the logs' period.
+            own velocity; the default otherwise; the model's smoothing is then widened
+            until its feedback leaves the designed gain stable, and the notes say so).
+        identify_options: keywords of `jtfdi.identify` (`inertia`, `min_speed`, ...).
+        link: None (default): a link part when some log has `tau_J`; False: none; True:
+            required (an error without `tau_J`).
+        link_velocity: the link observer's velocity: "difference" (of `q` between fresh
+            samples, the default: on the Franka it finds touches earlier than the
+            measured `dq`) or "measured".
+        link_gain: the link observer's gain K [1/s] (default `diagnose.LINK_GAIN`).
+        **detector_options: options of `jtfdi.diagnose` / `Detector` for the rotor part
+            (`k`, `L`, `noise_bound`, `torque_timing`, `alpha`, `max_delay`, ...). Without
+            `noise_bound`, the largest unmodelled torque of the identification (friction
+            compensated) on each joint; without `alpha`, `ALPHA_MARGIN` times the logs'
+            largest speed; without gains, designed for these.
 
     Returns:
-        The calibration.
+        The calibration; pass it as `Detector(..., calibration=)`, `diagnose(...,
+        calibration=)` or `jtfdi diagnose --calibration FILE`.
+
+    Warns:
+        ModelWarning: the rotor part states no rate (too little data: engineering
+            thresholds; the warning says how much more data would state it).
 
     Raises:
-        CalibrationError: too little fault-free data (the message says how much more), logs
-            of other periods, a friction model whose feedback no gain can take.
+        CalibrationError: no log, nothing to learn from (every sample excluded, no
+            `tau_J` anywhere), logs of other periods, an `alpha` below the logs' speed,
+            a friction model whose feedback no gain can take.
         LogError: a log that does not fit the robot.
     """
     from .. import __version__
-    from .diagnose import diagnose
 
     lam = positive(false_alarms_per_hour, "false_alarms_per_hour")
-    logs = list(logs)
-    if not logs:
-        raise CalibrationError("`logs` must hold at least one fault-free log")
-    if exclude is not None and len(exclude) != len(logs):
-        raise CalibrationError(f"`exclude` must have one entry per log ({len(logs)}), got {len(exclude)}")
+    if margin is not None:
+        margin = positive(margin, "margin")
+        if margin < 1.0:
+            raise CalibrationError(
+                f"`margin` must be >= 1 (a factor over the largest value seen), got {margin!r}"
+            )
+    if guard is not None:
+        guard = positive(guard, "guard", zero=True)
+    if link not in (None, True, False):
+        raise InputError(f"`link` must be None, True or False, got {link!r}")
+    if link_velocity not in LINK_VELOCITY_SOURCES:
+        raise InputError(
+            f"`link_velocity` must be one of {', '.join(LINK_VELOCITY_SOURCES)}, got {link_velocity!r}"
+        )
+    logs = _read_logs(logs, format)
+    n = robot.n
+    users = _user_masks(exclude, logs, n)
     periods = []
-    for idx, log in enumerate(logs):
-        check_log(robot, log)
-        if exclude is not None and exclude[idx] is not None:
-            shape = np.asarray(exclude[idx]).shape
-            if shape != (len(log.t),):
-                raise CalibrationError(f"`exclude[{idx}]` must have shape ({len(log.t)},), got {shape}")
+    for log in logs:
+        check_log(robot, log, tau_m=False)
         periods.append(float(np.median(np.diff(np.asarray(log.t, dtype=float)))))
     period = periods[0]
-    if any(abs(p - period) > 1e-6 * period for p in periods):
+    if any(abs(p - period) > PERIOD_TOLERANCE * period for p in periods):
         raise CalibrationError(
             f"the logs have different sample periods {sorted(set(periods))}: calibrate per rate"
         )
-    options = {"sample_period": period, **detector_options}
-    timing = str(options.get("torque_timing") or logs[0].metadata.get("torque_timing") or "after")
-    n = robot.n
     notes: list[str] = []
-    model, where = _friction(
-        robot, logs, exclude, friction, friction_velocity, identify_options, period, notes, options.get("k")
+    flags = [reader_flags(log, n) for log in logs]
+    missing = [missing_channels(robot, log) for log in logs]
+    flagged = sum(int(f.any(axis=1).sum()) for f in flags)
+    if flagged:
+        notes.append(
+            f"{flagged} samples flagged stale or repeated by the reader (and {STALE_NOTE}) not learned from"
+        )
+    for log, miss in zip(logs, missing, strict=True):
+        if miss.any():
+            names = ", ".join(robot.joint_names[i] for i in np.flatnonzero(miss))
+            notes.append(
+                f"{_log_name(log)}: torque channels of {names} missing, those joints not learned from it"
+            )
+    peak, alpha = _alpha(logs, detector_options.get("alpha"), notes)
+    rotor_idx = [
+        k for k, log in enumerate(logs) if getattr(log, "tau_m", None) is not None and not missing[k].all()
+    ]
+    link_idx = [
+        k for k, log in enumerate(logs) if getattr(log, "tau_J", None) is not None and not missing[k].all()
+    ]
+    rotor = None
+    if rotor_idx:
+        rotor = _learn_rotor(
+            robot,
+            [logs[k] for k in rotor_idx],
+            [users[k] | flags[k] | missing[k][None, :] for k in rotor_idx],
+            [users[k] for k in rotor_idx],
+            [missing[k] for k in rotor_idx],
+            period,
+            alpha,
+            lam,
+            ROTOR_MARGIN if margin is None else margin,
+            guard,
+            block,
+            seed,
+            friction,
+            friction_velocity,
+            identify_options,
+            {key: value for key, value in detector_options.items() if key != "alpha"},
+            notes,
+            __version__,
+        )
+    else:
+        notes.append("no log has tau_m: no rotor part")
+    link_part = None
+    if link is not False and link_idx:
+        link_part = _learn_link(
+            robot,
+            [logs[k] for k in link_idx],
+            [users[k] for k in link_idx],
+            [reader_flags(logs[k], n, hold=0.0, repeated=False) | missing[k][None, :] for k in link_idx],
+            MARGIN if margin is None else margin,
+            guard,
+            link_velocity,
+            link_gain,
+            notes,
+        )
+    elif link is True:
+        raise CalibrationError("`link=True` needs a log with `tau_J`, and none has one")
+    if rotor is None and link_part is None:
+        raise CalibrationError("nothing to learn from: no log has tau_m or tau_J with data")
+    return Calibration(
+        robot=robot.name,
+        joint_names=tuple(robot.joint_names),
+        sample_period=period,
+        rotor=rotor,
+        link=link_part,
+        alpha=alpha,
+        peak_speed=peak,
+        J=np.asarray(robot.J, dtype=float).copy(),
+        gear_ratio=np.asarray(robot.gear_ratio, dtype=float).copy(),
+        notes=tuple(notes),
+        version=__version__,
+    )
+
+
+STALE_NOTE = "the time the residual takes to recover after each"
+
+
+def _log_name(log: Any) -> str:
+    """A log's name for the notes: its file (a reader's `metadata["source"]` or the path given)."""
+    meta = getattr(log, "metadata", None) or {}
+    source = meta.get("path") or meta.get("source")
+    if not source:
+        return "a log"
+    words = [w for w in str(source).split() if "." in w and not w.startswith("(")]
+    return f"log {Path(words[0]).name}" if words else f"log {source}"
+
+
+def _read_logs(logs: Any, format: str | None) -> list[Any]:
+    from ..io.log import load_log
+
+    if isinstance(logs, (str, Path)) or hasattr(logs, "tau_J"):
+        logs = [logs]
+    try:
+        items = list(logs)
+    except TypeError:
+        raise InputError(f"`logs` must be a sequence of logs or paths, got {type(logs).__name__}") from None
+    if not items:
+        raise CalibrationError("`logs` must hold at least one fault-free log")
+    out = []
+    for item in items:
+        if isinstance(item, (str, Path)):
+            log = load_log(item, format=format)
+            meta = dict(log.metadata)
+            meta.setdefault("path", str(item))
+            out.append(dataclasses.replace(log, metadata=meta))
+        elif hasattr(item, "t") and hasattr(item, "q"):
+            if format is not None:
+                raise InputError("`format` applies to paths; these logs are already read")
+            out.append(item)
+        else:
+            raise InputError(f"`logs` entries must be jtfdi.Log objects or paths, got {type(item).__name__}")
+    return out
+
+
+def _user_masks(exclude: Any, logs: list[Any], n: int) -> list[np.ndarray]:
+    if exclude is None:
+        return [np.zeros((len(log.t), n), dtype=bool) for log in logs]
+    items: list[Any]
+    if len(logs) == 1 and (isinstance(exclude, np.ndarray) or not isinstance(exclude, (list, tuple))):
+        items = [exclude]
+    elif isinstance(exclude, (list, tuple)) and len(exclude) == len(logs):
+        items = list(exclude)
+    elif len(logs) == 1:
+        items = [exclude]
+    else:
+        got = len(exclude) if isinstance(exclude, (list, tuple)) else type(exclude).__name__
+        raise CalibrationError(f"`exclude` must have one entry per log ({len(logs)}), got {got}")
+    return [
+        exclusion_mask(log.t, e, n, name=f"exclude[{k}]")
+        for k, (log, e) in enumerate(zip(logs, items, strict=True))
+    ]
+
+
+def _alpha(logs: list[Any], given: Any, notes: list[str]) -> tuple[float, float]:
+    """(largest speed of the logs, alpha): `ALPHA_MARGIN` x the speed, or the given one checked."""
+    speeds = [peak_speed(log) for log in logs]
+    peak = max(s for s, _ in speeds)
+    source = speeds[int(np.argmax([s for s, _ in speeds]))][1]
+    if given is not None:
+        alpha = positive(given, "alpha")
+        if alpha < peak:
+            raise CalibrationError(
+                f"`alpha` = {alpha:g} rad/s is below the logs' largest speed {peak:.3g} rad/s ({source} "
+                f"velocity): give alpha >= {peak:.3g} or leave it out ({ALPHA_MARGIN:g} x the speed)"
+            )
+        return peak, alpha
+    alpha = max(ALPHA_MARGIN * peak, DEFAULT_ALPHA)
+    notes.append(
+        f"alpha = {alpha:.3g} rad/s (the larger of {DEFAULT_ALPHA:g} and {ALPHA_MARGIN:g} x the largest "
+        f"speed, {peak:.3g} rad/s, {source} velocity)"
+    )
+    return peak, alpha
+
+
+def _time_blocks(t: np.ndarray, block: float) -> list[slice]:
+    """Consecutive slices of `block` seconds from the log's start (the last, partial one dropped)."""
+    out = []
+    start = 0
+    while True:
+        stop = int(np.searchsorted(t, t[start] + block, side="left"))
+        if stop >= t.size:
+            break
+        out.append(slice(start, stop))
+        start = stop
+    return out
+
+
+def _learn_rotor(
+    robot: Any,
+    logs: list[Any],
+    skip: list[np.ndarray],
+    users: list[np.ndarray],
+    missing: list[np.ndarray],
+    period: float,
+    alpha: float,
+    lam: float,
+    margin: float,
+    guard: float | None,
+    block: float | None,
+    seed: int,
+    friction: Any,
+    friction_velocity: str | None,
+    identify_options: Mapping[str, Any] | None,
+    detector_options: dict[str, Any],
+    notes: list[str],
+    version: str,
+) -> RotorCalibration:
+    from .diagnose import diagnose
+
+    n = robot.n
+    options: dict[str, Any] = {"sample_period": period, **detector_options, "alpha": alpha}
+    declared = any((getattr(log, "metadata", None) or {}).get("noise_bound") is not None for log in logs)
+    timing = str(options.get("torque_timing") or logs[0].metadata.get("torque_timing") or "after")
+    model, where, ident = _friction(
+        robot, logs, skip, friction, friction_velocity, identify_options, period, notes, options.get("k")
     )
     if model is not None:
         options.update(friction=model, friction_velocity=where)
-    unmonitored = np.zeros(n, dtype=bool)
+    if "noise_bound" not in options and not declared and ident is not None:
+        options["noise_bound"] = _noise_from(robot, ident, logs, skip)
+        notes.append(
+            "noise bound from the data: largest friction-compensated unmodelled torque per joint "
+            f"({', '.join(f'{x:.3g}' for x in options['noise_bound'])} N m)"
+        )
     qt, sp, rt, masks, times = [], [], [], [], []
     first = None
-    for idx, log in enumerate(logs):
-        d = diagnose(robot, log, **options)
-        if d.monitored is not None:
-            unmonitored |= ~d.monitored
+    for log, sk, user, miss in zip(logs, skip, users, missing, strict=True):
+        extra = {"monitored": n} if miss.any() else {}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ModelWarning)  # the notes say it once
+            d = diagnose(robot, log, link=False, **options, **extra)
         if first is None:
             first = d
             options.update(k=d.constants.k, L=d.constants.L)
+            if "noise_bound" not in options:
+                options["noise_bound"] = d.constants.noise_bound
         t = np.asarray(log.t, dtype=float)
-        keep = np.ones(t.size, dtype=bool)
         hold = max(_settle(d.constants))
-        starts = [t[0]] + [r.t for r in d.restarts]
-        for s in starts:
-            keep &= ~((t >= s) & (t < s + hold))
-        if exclude is not None and exclude[idx] is not None:
-            ex = np.asarray(exclude[idx], dtype=bool)
-            if ex.shape != t.shape:
-                raise CalibrationError(f"`exclude[{idx}]` must have shape {t.shape}, got {ex.shape}")
-            keep &= ~_widen(ex, t, hold)
+        keep = ~sk.copy()
+        for s in [t[0]] + [r.t for r in d.restarts]:
+            keep[(t >= s) & (t < s + hold)] = False
+        keep &= ~_widen(user, t, hold if guard is None else guard, before=0.0 if guard is None else guard)
         qt.append(d.q_tilde)
         sp.append(np.sum(d.v**2, axis=1))
         rt.append(_rate2(robot, log, d, timing))
@@ -410,96 +1130,191 @@ def calibrate(
         times.append(t)
     assert first is not None
     c = first.constants
-    # 1. Scale: sigma_i^2 = a + b speed^2 + c rate^2, non-negative least squares on the kept samples.
-    Q = np.concatenate([q[m] for q, m in zip(qt, masks, strict=True)])
-    X = np.column_stack(
-        [
-            np.ones(Q.shape[0]),
-            np.concatenate([s[m] for s, m in zip(sp, masks, strict=True)]),
-            np.concatenate([r[m] for r, m in zip(rt, masks, strict=True)]),
-        ]
-    )
-    if Q.shape[0] < 10:
-        raise CalibrationError("no fault-free samples left to learn from after the start-ups and exclusions")
-    col = np.maximum(np.abs(X).max(axis=0), 1e-300)
+    # 1. Scale: sigma_i^2 = a + b speed^2 + c rate^2, non-negative least squares per joint on its samples.
     scale = np.empty((n, 3))
+    learned = np.zeros(n, dtype=bool)
     for i in range(n):
-        coef, _ = nnls(X / col, Q[:, i] ** 2)
+        Q = np.concatenate([q[m[:, i], i] for q, m in zip(qt, masks, strict=True)])
+        if Q.size < 10:
+            scale[i] = (1.0, 0.0, 0.0)
+            continue
+        learned[i] = True
+        X = np.column_stack(
+            [
+                np.ones(Q.size),
+                np.concatenate([s[m[:, i]] for s, m in zip(sp, masks, strict=True)]),
+                np.concatenate([r[m[:, i]] for r, m in zip(rt, masks, strict=True)]),
+            ]
+        )
+        col = np.maximum(np.abs(X).max(axis=0), 1e-300)
+        coef, _ = nnls(X / col, Q**2)
         coef = coef / col
-        coef[0] = max(coef[0], 1e-6 * float(np.mean(Q[:, i] ** 2)) + 1e-300)
+        coef[0] = max(coef[0], 1e-6 * float(np.mean(Q**2)) + 1e-300)
         scale[i] = coef
-    # 2. Block maxima of z_i = |q_tilde_i| / sigma_i.
+    if not learned.any():
+        raise CalibrationError(
+            "no fault-free rotor-side samples left to learn from after the start-ups, exclusions and "
+            "readers' flags"
+        )
+    # 2. Block maxima of z_i = |q_tilde_i| / sigma_i, per joint over its tested samples.
     block = max(0.5, 10.0 / min(c.k, float(np.min(c.L)))) if block is None else positive(block, "block")
-    maxima: list[np.ndarray] = []
-    seen = 0.0
+    maxima: list[list[float]] = [[] for _ in range(n)]
+    largest = np.zeros(n)
+    seen = np.zeros(n)
+    a, b, cc = scale[:, 0], scale[:, 1], scale[:, 2]
     for q, s, r, m, t in zip(qt, sp, rt, masks, times, strict=True):
-        a, b, cc = scale[:, 0], scale[:, 1], scale[:, 2]
         z = np.abs(q) / np.sqrt(a + b * s[:, None] + cc * r[:, None])
-        for blk in _blocks(m, t, block):
-            maxima.append(z[blk].max(axis=0))
-            seen += block
-    m_blocks = len(maxima)
+        seen += m.sum(axis=0) * period
+        if m.any():
+            largest = np.maximum(largest, np.where(m, z, 0.0).max(axis=0))
+        for blk in _time_blocks(t, block):
+            mb, zb = m[blk], z[blk]
+            share = mb.mean(axis=0)
+            for i in np.flatnonzero(share >= BLOCK_SHARE).tolist():
+                maxima[i].append(float(zb[mb[:, i], i].max()))
     p = lam * block / (3600.0 * n)  # per joint and block
     need_blocks = max(MIN_BLOCKS, math.ceil(MIN_SHARE / p))
-    if m_blocks < need_blocks:
-        raise CalibrationError(
-            f"too little fault-free data for {lam:g} false alarms per hour: {m_blocks} blocks of "
-            f"{block:g} s ({seen:.0f} s) after start-ups and exclusions, {need_blocks} needed "
-            f"({need_blocks * block:.0f} s): record {(need_blocks - m_blocks) * block:.0f} s more, "
-            f"or ask for more false alarms per hour"
-        )
-    M = np.array(maxima)  # (blocks, n)
-    gev = np.array([tail_fit(M[:, i]) for i in range(n)])
-    level = np.array([float(genextreme.isf(p, *gev[i])) for i in range(n)])
-    level = np.maximum(level, M.max(axis=0))  # never below what the data already showed
-    # A joint some log could not monitor (a missing torque channel) learned from rows that
-    # bound nothing: it is never tested with this calibration.
-    level[unmonitored] = math.inf
-    # 3. Bootstrap interval of the total rate at these levels.
+    have = np.array([len(mx) for mx in maxima])
+    states = bool(np.all(have[learned] >= need_blocks))
+    gev = np.zeros((n, 3))
+    level = np.full(n, math.inf)
+    for i in np.flatnonzero(learned).tolist():
+        if have[i] >= 3:
+            gev[i] = tail_fit(np.asarray(maxima[i]))
     rng = np.random.default_rng(seed)
-    rates = np.empty(BOOTSTRAP)
-    for b_ in range(BOOTSTRAP):
-        pick = rng.integers(0, m_blocks, m_blocks)
-        tot = 0.0
-        for i in np.flatnonzero(~unmonitored).tolist():
-            g = tail_fit(M[pick, i])
-            tot += float(genextreme.sf(level[i], *g))
-        rates[b_] = tot * 3600.0 / block
-    lo, hi = np.percentile(rates, [5.0, 95.0])
-    method = (
-        f"scale sigma_i^2 = a + b ||v||^2 + c ||du/dt||^2 (NNLS); block maxima ({block:g} s) of "
-        f"|q_tilde_i|/sigma_i, GEV by probability-weighted moments (xi >= 0); level at exceedance "
-        f"{p:.3g} per block and joint ({lam:g}/h over {n} joints); {BOOTSTRAP}-resample bootstrap"
-    )
-    if unmonitored.any():
-        notes.append(
-            "not monitored (a torque channel missing in some log): "
-            + ", ".join(robot.joint_names[i] for i in np.flatnonzero(unmonitored))
+    if states:
+        for i in np.flatnonzero(learned).tolist():
+            level[i] = max(float(genextreme.isf(p, *gev[i])), largest[i])  # never below what the data showed
+        rates = np.zeros(BOOTSTRAP)
+        for i in np.flatnonzero(learned).tolist():
+            M = np.asarray(maxima[i])
+            for b_ in range(BOOTSTRAP):
+                g = tail_fit(M[rng.integers(0, M.size, M.size)])
+                rates[b_] += float(genextreme.sf(level[i], *g)) * 3600.0 / block
+        lo, hi = (float(x) for x in np.percentile(rates, [5.0, 95.0]))
+        needed = 0.0
+        method = (
+            f"scale sigma_i^2 = a + b ||v||^2 + c ||du/dt||^2 (NNLS); block maxima ({block:g} s) of "
+            f"|q_tilde_i|/sigma_i, GEV by probability-weighted moments (xi >= 0); level at exceedance "
+            f"{p:.3g} per block and joint ({lam:g}/h over {n} joints); {BOOTSTRAP}-resample bootstrap"
         )
-    if notes:
-        method += "; " + "; ".join(notes)
-    return Calibration(
+    else:
+        level[learned] = margin * largest[learned]
+        lo = hi = math.nan
+        short = int(np.max(np.where(learned, need_blocks - have, 0)))
+        needed = float(max(short, 1) * block / BLOCK_SHARE) if short > 0 else block
+        method = (
+            f"scale sigma_i^2 = a + b ||v||^2 + c ||du/dt||^2 (NNLS); engineering levels {margin:g} x the "
+            f"largest |q_tilde_i|/sigma_i seen: {int(have[learned].min())} blocks of {block:g} s, "
+            f"{need_blocks} needed to state {lam:g}/h"
+        )
+        warnings.warn(
+            f"too little fault-free data to state {lam:g} false alarms/h ({int(have[learned].min())} blocks "
+            f"of {block:g} s, {need_blocks} needed): the rotor thresholds are {margin:g} x the largest value "
+            f"seen and state no rate; about {needed:.0f} s more fault-free data would state it",
+            ModelWarning,
+            stacklevel=3,
+        )
+    if not learned.all():
+        names = ", ".join(robot.joint_names[i] for i in np.flatnonzero(~learned))
+        notes.append(f"rotor side: {names} not monitored (no sample with its torque channels)")
+    noise = c.noise_bound
+    return RotorCalibration(
         robot=robot.name,
         joint_names=tuple(robot.joint_names),
         k=float(c.k),
         L=np.asarray(c.L, dtype=float).copy(),
         sample_period=period,
-        alpha=float(c.alpha),
-        noise_bound=c.noise_bound if np.ndim(c.noise_bound) else float(c.noise_bound),
+        alpha=float(alpha),
+        noise_bound=np.asarray(noise, dtype=float).copy() if np.ndim(noise) else float(noise),
         torque_timing=timing,
         false_alarms_per_hour=lam,
         block=block,
         scale=scale,
         level=level,
         gev=gev,
-        seen=seen,
-        blocks=m_blocks,
-        rate_interval=(float(lo), float(hi)),
+        seen=float(seen.max()),
+        blocks=int(have[learned].min()),
+        rate_interval=(lo, hi),
         method=method,
-        version=__version__,
+        version=version,
         friction=None if model is None else model.to_dict(),
         friction_velocity="estimated" if where is None else where,
+        states_rate=states,
+        needed_seconds=needed,
+        margin=margin,
+        J=np.asarray(robot.J, dtype=float).copy(),
+        gear_ratio=np.asarray(robot.gear_ratio, dtype=float).copy(),
     )
+
+
+def _noise_from(robot: Any, ident: Any, logs: list[Any], skip: list[np.ndarray]) -> np.ndarray:
+    """(n,) largest |unmodelled torque| of the identification on the samples learned from [N m]."""
+    n = robot.n
+    edge = int(ident.settings.get("window", 0)) // 2
+    peak = np.zeros(n)
+    seen = np.zeros(n, dtype=bool)
+    for log, sk in zip(logs, skip, strict=True):
+        r = np.abs(np.asarray(ident.residual(robot, log), dtype=float))
+        use = ~sk & np.isfinite(r)
+        if edge:
+            use[:edge] = False
+            use[-edge:] = False
+        seen |= use.any(axis=0)
+        peak = np.maximum(peak, np.where(use, r, 0.0).max(axis=0))
+    if seen.any() and not seen.all():
+        peak[~seen] = peak[seen].max()
+    return peak
+
+
+def _learn_link(
+    robot: Any,
+    logs: list[Any],
+    users: list[np.ndarray],
+    skip: list[np.ndarray],
+    margin: float,
+    guard: float | None,
+    velocity: str,
+    gain: float | None,
+    notes: list[str],
+) -> LinkCalibration:
+    from .diagnose import LINK_GAIN, link_observer
+    from .link import calibrate_residuals
+
+    K = positive(LINK_GAIN if gain is None else gain, "link_gain")
+    bias = SlowBias()
+    template = LinkCalibration(
+        threshold=np.zeros(robot.n),
+        freeze_threshold=np.zeros(robot.n),
+        margin=margin,
+        samples=1,
+        K=K,
+        velocity=velocity,
+        initial="auto",
+        bias=bias,
+    )
+    residuals = []
+    excl = []
+    for log, user, sk in zip(logs, users, skip, strict=True):
+        obs, _ = link_observer(robot, log, template)
+        res = obs.residual(log, velocity=None if velocity == "difference" else "measured")
+        residuals.append(res)
+        t = res.t
+        side = LINK_GUARD if guard is None else guard
+        excl.append(_widen(user, t, side, before=side) | sk)
+    cal = calibrate_residuals(residuals, excl, margin=margin, bias=bias)
+    seen = float(
+        sum(
+            float(np.sum((res.ready[:, None] & ~e).all(axis=1)))
+            for res, e in zip(residuals, excl, strict=True)
+        )
+    )
+    seen *= float(np.median(np.diff(residuals[0].t)))
+    unlearned = ~np.isfinite(cal.threshold)
+    if unlearned.any():
+        names = ", ".join(robot.joint_names[i] for i in np.flatnonzero(unlearned))
+        notes.append(f"link side: {names} not monitored (no sample with its torque channel)")
+    return dataclasses.replace(cal, seen=seen, K=K, velocity=velocity, initial="auto", bias=bias)
 
 
 def _settle(c: Any) -> list[float]:
@@ -508,14 +1323,21 @@ def _settle(c: Any) -> list[float]:
     return [settling_time(c.k, float(Li)) for Li in c.L]
 
 
-def _widen(mask: np.ndarray, t: np.ndarray, after: float) -> np.ndarray:
-    """`mask` extended by `after` seconds past each True stretch (a fault's effect decays)."""
+def _widen(mask: np.ndarray, t: np.ndarray, after: float, before: float = 0.0) -> np.ndarray:
+    """`mask` ((T,) or (T, n)) widened by `after` seconds past and `before` ahead of each True stretch."""
     if not mask.any():
-        return mask
+        return mask.copy()
     out = mask.copy()
-    ends = np.flatnonzero(mask & ~np.r_[mask[1:], False])
-    for e in ends:
-        out |= (t > t[e]) & (t <= t[e] + after)
+    cols = [mask] if mask.ndim == 1 else [mask[:, i] for i in range(mask.shape[1])]
+    for i, m in enumerate(cols):
+        target = out if mask.ndim == 1 else out[:, i]
+        ends = np.flatnonzero(m & ~np.r_[m[1:], False])
+        starts = np.flatnonzero(m & ~np.r_[False, m[:-1]])
+        for e in ends:
+            target |= (t > t[e]) & (t <= t[e] + after)
+        if before > 0:
+            for s in starts:
+                target |= (t < t[s]) & (t >= t[s] - before)
     return out
 
 
@@ -543,13 +1365,13 @@ def _friction(
     period: float,
     notes: list[str],
     k: float | None = None,
-) -> tuple[Any, str | None]:
-    """The friction model `calibrate` compensates, and where the detector evaluates it."""
+) -> tuple[Any, str | None, Any]:
+    """The friction model `calibrate` compensates, where the detector evaluates it, its identification."""
     from .design import MAX_K_DT
     from .friction import SMOOTHING_VELOCITY, FrictionModel, identify
 
     if friction is False or friction is None:
-        return None, None
+        return None, None, None
     if where is None:
         where = "measured" if all(getattr(log, "qd", None) is not None for log in logs) else "estimated"
     if where not in ("measured", "estimated"):
@@ -559,8 +1381,11 @@ def _friction(
     opts = dict(identify_options or {})
     masks = None if exclude is None else list(exclude)
 
+    fits: list[Any] = []
+
     def fit(eps: float) -> Any:
         ident = identify(robot, logs, exclude=masks, **{**opts, "smoothing_velocity": eps})
+        fits.append(ident)
         return ident.friction, ident.joints_fitted
 
     if isinstance(friction, FrictionModel):
@@ -601,4 +1426,4 @@ def _friction(
                 f"{float(np.max(model.smoothing_velocity)):g} rad/s "
                 "for the estimated velocity"
             )
-    return model, where
+    return model, where, fits[-1] if fits else None

@@ -38,7 +38,7 @@ from ..exceptions import InputError, LogError, ModelWarning
 from ..io.log import check_log, missing_channels
 from ..model.kinematics import AxisChain, Tdot_times, solve_T
 from ..model.robot import Robot
-from .calibration import Calibration
+from .calibration import ALPHA_MARGIN, DEFAULT_ALPHA, Calibration, RotorCalibration
 from .design import Design
 from .events import Episode, FaultEvent, episodes_from_arrays, events_from_arrays, settling_time, signature
 from .link import (
@@ -47,10 +47,10 @@ from .link import (
     LinkObserver,
     LinkResidual,
     Sampling,
-    SlowBias,
     difference_velocity,
 )
 from .observer import Detector, Restart, foh_matrices
+from .samples import exclusion_mask, peak_speed, reader_flags, starts_at_rest
 
 
 @dataclass(frozen=True)
@@ -78,7 +78,8 @@ class Diagnosis:
         design: the gain design when the gains were designed, else None.
         declared: the detector settings taken from the log's metadata (noise bound,
             encoder resolution, torque timing).
-        calibration: the calibration in force, or None (the thresholds are the guaranteed ones).
+        calibration: the rotor part of the calibration in force (`Calibration.rotor`), or None
+            (the thresholds are the guaranteed ones).
         guaranteed: (T, n) the guaranteed thresholds beside the calibrated ones (without a
             calibration, `threshold` itself).
         h_guaranteed: (T, n) bool, residual above the guaranteed threshold.
@@ -119,7 +120,7 @@ class Diagnosis:
     restarts: tuple[Restart, ...] = ()
     design: Design | None = None
     declared: Mapping[str, Any] = dataclasses.field(default_factory=dict)
-    calibration: Calibration | None = None
+    calibration: RotorCalibration | None = None
     guaranteed: np.ndarray | None = None
     h_guaranteed: np.ndarray | None = None
     monitored: np.ndarray | None = None
@@ -250,9 +251,11 @@ def diagnose(
     v0: np.ndarray | None = None,
     batch: bool = True,
     max_iterations: int = 60,
-    exclude: np.ndarray | None = None,
+    exclude: object = None,
     link: bool | LinkObserver | LinkCalibration | None = None,
     link_velocity: str = "auto",
+    calibration: Calibration | RotorCalibration | None = None,
+    honour_flags: bool = True,
     **detector_options: Any,
 ) -> Diagnosis:
     """Run the detector over a whole log, and the link-side residual beside it (`link`).
@@ -298,12 +301,20 @@ def diagnose(
         v0: (n,) initial velocity estimate [rad/s] (default 0).
         batch: use the vectorised solve for regularly sampled stretches (False: sample by sample).
         max_iterations: limit of the batch fixed point before falling back to the streaming loop.
-        exclude: (T,) or (T, n) bool, True on samples whose residual is not tested (a (T,)
-            mask applies to every joint): their thresholds are inf, so they raise no flag and
-            no event, as an unmonitored joint. The observer runs through them (no restart),
-            so its residual after them is the same as without the mask. For samples known to
-            be corrupt, e.g. a joint whose position packet was repeated (the Kinova reader's
-            `extra["stale_sample"]`) and the time its residual takes to recover. Default: none.
+        exclude: samples whose residual is not tested: a (T,) or (T, n) mask (bool or 0/1;
+            a (T,) mask applies to every joint) or `(start, stop)` intervals [s]
+            (`samples.exclusion_mask`). Their thresholds are inf, on both sides, so they raise
+            no flag and no event, as an unmonitored joint. The observer runs through them (no
+            restart), so its residual after them is the same as without the mask.
+        honour_flags: also leave untested the samples a reader flagged stale or repeated
+            (the Kinova reader's `extra["stale_sample"]`, the Franka reader's
+            `extra["repeated"]`) and, on the rotor side, `samples.STALE_HOLD` after each
+            (`samples.reader_flags`). Default True.
+        calibration: a `jtfdi.Calibration` (`jtfdi.calibrate`): its rotor part sets the
+            rotor side's thresholds, gains, friction and `alpha` (widened, with a
+            `ModelWarning`, on a log that moves faster than its `alpha`), its link part the
+            link side's observer and thresholds (when the link side runs: `link=True`, or a log
+            without `tau_m`). A rotor part alone (`RotorCalibration`) is taken too.
         link: whether and how the link side runs (above).
         link_velocity: the link side's velocity: `"auto"`, `"measured"`, `"difference"` or
             `"rotor"` (the rotor observer's `v`; needs the rotor side).
@@ -319,12 +330,22 @@ def diagnose(
             `link=False`, or lacks the velocity asked for.
         InputError: bad detector or link options, `qd` or `exclude` of the wrong shape or type.
     """
+    link, rotor_cal = _calibration_parts(robot, log, calibration, link)
+    if rotor_cal is not None:
+        detector_options = {**detector_options, "calibration": rotor_cal}
     sides = diagnosis_sides(log, link)
     qd_given = qd  # the link side may use it whatever the rotor side does with it
+    n_t = len(np.asarray(log.t))
+    skip = exclusion_mask(np.asarray(log.t, dtype=float), exclude, robot.n)
+    link_skip = skip.copy()
+    if honour_flags:
+        skip |= reader_flags(log, robot.n)
+        link_skip |= reader_flags(log, robot.n, hold=0.0, repeated=False)
     if "rotor" not in sides:
-        return _link_only(robot, log, link, link_velocity, qd, detector_options)
+        return _link_only(robot, log, link, link_velocity, qd, detector_options, link_skip)
     check_log(robot, log)
-    skip = _exclude_mask(exclude, len(log.t), robot.n)
+    assert skip.shape == (n_t, robot.n)
+    detector_options = _checked_alpha(log, detector_options)
     declared = {key: value for key, value in declared_options(log).items() if key not in detector_options}
     options = {**declared, **detector_options}
     if "monitored" not in options:
@@ -434,7 +455,7 @@ def diagnose(
     if not det.monitored.all():
         threshold[:, ~det.monitored] = np.inf
         guaranteed[:, ~det.monitored] = np.inf
-    if skip is not None:
+    if skip.any():
         threshold[skip] = np.inf
         guaranteed[skip] = np.inf
     if qd is None:
@@ -474,21 +495,74 @@ def diagnose(
     # The link side and the classification (issue 12).
     if "link" not in sides:
         return d
-    return _with_link(robot, log, d, link, link_velocity, qd_given, detector_options)
+    return _with_link(robot, log, d, link, link_velocity, qd_given, detector_options, link_skip)
 
 
-def _exclude_mask(exclude: object, T: int, n: int) -> np.ndarray | None:
-    """`exclude` of `diagnose` as a (T, n) bool array (None: nothing excluded)."""
-    if exclude is None:
-        return None
-    mask = np.asarray(exclude)
-    if mask.dtype != bool:
-        raise InputError(f"`exclude` must be a bool array (True = not tested), got dtype {mask.dtype}")
-    if mask.shape == (T,):
-        mask = np.repeat(mask[:, None], n, axis=1)
-    if mask.shape != (T, n):
-        raise InputError(f"`exclude` must have shape ({T},) or ({T}, {n}), got {mask.shape}")
-    return mask
+def _calibration_parts(
+    robot: Robot, log: Any, calibration: object, link: bool | LinkObserver | LinkCalibration | None
+) -> tuple[bool | LinkObserver | LinkCalibration | None, RotorCalibration | None]:
+    """`(link, rotor part)` of `diagnose` for its `calibration` argument (see there)."""
+    if calibration is None:
+        return link, None
+    if isinstance(calibration, RotorCalibration):
+        return link, calibration
+    if not isinstance(calibration, Calibration):
+        raise InputError(f"`calibration` must be a jtfdi.Calibration, got {type(calibration).__name__}")
+    calibration.check(robot)
+    has_tau_m = getattr(log, "tau_m", None) is not None
+    if calibration.link is not None and (link is True or (link is None and not has_tau_m)):
+        link = calibration.link  # the link side runs as without a calibration: on request, or alone
+    rotor = calibration.rotor
+    if rotor is None and has_tau_m:
+        warnings.warn(
+            "the calibration has no rotor part: the rotor side runs with guaranteed thresholds",
+            ModelWarning,
+            stacklevel=3,
+        )
+    return link, rotor
+
+
+def _checked_alpha(log: Any, options: dict[str, Any]) -> dict[str, Any]:
+    """`options` with `alpha` checked against the log's largest speed (`samples.peak_speed`).
+
+    A given `alpha` below it is an error; the default (or a calibration's) is widened to
+    `ALPHA_MARGIN` times it, with a `ModelWarning`: the start-up part of the thresholds and
+    the velocity clip of the `Td` term rest on `||qd|| <= alpha`.
+    """
+    speed, source = peak_speed(log)
+    cal = options.get("calibration")
+    if cal is not None:
+        if speed > cal.alpha:
+            widened = ALPHA_MARGIN * speed
+            warnings.warn(
+                f"the log moves at up to {speed:.3g} rad/s ({source} velocity), faster than the "
+                f"calibration's alpha = {cal.alpha:.3g} rad/s: alpha widened to {widened:.3g} rad/s "
+                "(the calibration learned on slower motion states nothing about this)",
+                ModelWarning,
+                stacklevel=3,
+            )
+            return {**options, "calibration": dataclasses.replace(cal, alpha=widened)}
+        return options
+    given = options.get("alpha")
+    if given is not None:
+        if speed > float(given):
+            raise InputError(
+                f"`alpha` = {float(given):g} rad/s is below the log's largest speed {speed:.3g} rad/s "
+                f"({source} velocity): the thresholds would not hold; give alpha >= {speed:.3g} or leave "
+                "it out"
+            )
+        return options
+    default = DEFAULT_ALPHA
+    if speed > default:
+        widened = ALPHA_MARGIN * speed
+        warnings.warn(
+            f"the log moves at up to {speed:.3g} rad/s ({source} velocity), faster than the default "
+            f"alpha = {default:g} rad/s: alpha set to {widened:.3g} rad/s ({ALPHA_MARGIN:g} x that speed)",
+            ModelWarning,
+            stacklevel=3,
+        )
+        return {**options, "alpha": widened}
+    return options
 
 
 def _regular(t: np.ndarray) -> bool:
@@ -769,7 +843,18 @@ def link_observer(
     meta = getattr(log, "metadata", None) or {}
     sampling: Sampling = "held" if meta.get("source") == "jtfdi.simulate" else "continuous"
     if isinstance(link, LinkCalibration):
-        obs = LinkObserver(robot, LINK_GAIN, bias=SlowBias(), threshold=link, sampling=sampling)
+        initial = link.initial
+        if initial == "auto":
+            initial = "rest" if starts_at_rest(log) else "zero"
+        obs = LinkObserver(
+            robot,
+            link.K,
+            velocity=link.velocity,  # type: ignore[arg-type]
+            bias=link.bias,
+            threshold=link,
+            sampling=sampling,
+            initial=initial,  # type: ignore[arg-type]
+        )
         return obs, "calibrated"
     if noise_bound is None:
         with warnings.catch_warnings():
@@ -892,11 +977,19 @@ def _run_link(
     qd: np.ndarray | None,
     rotor_v: np.ndarray | None,
     options: Mapping[str, Any],
+    skip: np.ndarray,
 ) -> tuple[LinkResidual, LinkSetup, tuple[Contact, ...]]:
     noise = options.get("noise_bound")
+    if noise is not None and np.ndim(noise):
+        noise = float(np.max(noise))  # the link bound takes one tau_J error for every joint
     obs, thresholds = link_observer(robot, log, link, None if noise is None else float(noise))
     source, velocity, window = _link_velocity(log, obs, choice, qd, rotor_v)
     res = obs.residual(log, velocity=velocity)
+    missing = missing_channels(robot, log)
+    skip = skip | missing[None, :]  # a joint's missing tau_J: its row of (L) has no data
+    if skip.any():
+        base = _link_threshold(res)
+        res = dataclasses.replace(res, threshold=np.where(skip, np.inf, base))
     setup = LinkSetup(
         velocity=source,
         sampling=obs.sampling,
@@ -916,13 +1009,14 @@ def _link_only(
     choice: str,
     qd: np.ndarray | None,
     options: Mapping[str, Any],
+    skip: np.ndarray,
 ) -> Diagnosis:
     """The diagnosis of a log without `tau_m`: the link side alone, every episode a contact."""
     check_log(robot, log, tau_m=False)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ModelWarning)
         declared = {key: value for key, value in declared_options(log).items() if key not in options}
-    res, setup, found = _run_link(robot, log, True if link is None else link, choice, qd, None, options)
+    res, setup, found = _run_link(robot, log, True if link is None else link, choice, qd, None, options, skip)
     n = robot.n
     empty = np.zeros((0, n))
     _, contacts, incidents = classify(robot.joint_names, (), (), res, found, rotor=False)
@@ -957,9 +1051,10 @@ def _with_link(
     choice: str,
     qd: np.ndarray | None,
     options: Mapping[str, Any],
+    skip: np.ndarray,
 ) -> Diagnosis:
     """`d` with the link side run on the same log and its events classified."""
-    res, setup, found = _run_link(robot, log, link, choice, qd, d.v, options)
+    res, setup, found = _run_link(robot, log, link, choice, qd, d.v, options, skip)
     events, contacts, incidents = classify(robot.joint_names, d.events, d.episodes, res, found)
     return dataclasses.replace(
         d,

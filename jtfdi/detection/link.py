@@ -69,6 +69,7 @@ from .._checks import check_vector, finite, positive
 from ..exceptions import InputError, LogError
 from ..model.dynamics import rotor_model
 from ..model.robot import Robot
+from .samples import exclusion_mask
 
 VelocitySource = Literal["measured", "true", "difference"]
 VELOCITY_SOURCES: tuple[str, ...] = ("measured", "true", "difference")
@@ -313,11 +314,13 @@ def track_bias(t: np.ndarray, r: np.ndarray, threshold: np.ndarray, settings: Sl
 # ----------------------------------------------------------------------- calibration
 @dataclass(frozen=True, eq=False)
 class LinkCalibration:
-    """Thresholds of the link-side residual from data without contacts (`calibrate_link`).
+    """Link part of a `jtfdi.Calibration`: link-side thresholds and the observer they hold for.
+
+    Learned by `jtfdi.calibrate` (or from residuals, `calibrate_residuals`) on data without contacts.
 
     Attributes:
         threshold: (n,) per-joint thresholds on `|r - b|`, `margin` times the largest value
-            seen [N m].
+            seen [N m] (inf: a joint never learned, e.g. its torque channel is missing).
         freeze_threshold: (n,) thresholds the bias freezes on: the same rule with the bias
             held at its initial value (so the two do not depend on each other) [N m].
         margin: the factor over the largest value.
@@ -325,6 +328,12 @@ class LinkCalibration:
         mahalanobis_joints: joints of the Mahalanobis statistic, or None.
         covariance: (m, m) covariance of `r - b` on those joints [N^2 m^2], or None.
         mahalanobis_threshold: `margin` times the largest Mahalanobis distance seen [-], or None.
+        seen: time learned from (every joint tested) [s].
+        K: gain of the observer the thresholds hold for [1/s].
+        velocity: its velocity source (`"difference"` or `"measured"`).
+        initial: its start: `"zero"`, `"rest"` or `"auto"` (`"rest"` on a log that starts at
+            rest, `samples.starts_at_rest`, else `"zero"`).
+        bias: its bias settings (`SlowBias`), or None.
     """
 
     threshold: np.ndarray
@@ -334,6 +343,11 @@ class LinkCalibration:
     mahalanobis_joints: tuple[int, ...] | None = None
     covariance: np.ndarray | None = None
     mahalanobis_threshold: float | None = None
+    seen: float = 0.0
+    K: float = 50.0
+    velocity: str = "difference"
+    initial: str = "auto"
+    bias: SlowBias | None = SlowBias()
 
     def mahalanobis(self, x: np.ndarray) -> np.ndarray:
         """Mahalanobis distance `sqrt(x_J^T S^-1 x_J)` over the joints J, of (n,) or rows of (T, n) [-].
@@ -348,35 +362,6 @@ class LinkCalibration:
         d2 = np.sum(X.T * np.linalg.solve(self.covariance, X.T), axis=0)
         d = np.sqrt(np.maximum(d2, 0.0))
         return d if x.ndim > 1 else d[0]
-
-
-def exclusion_mask(t: np.ndarray, exclude: object) -> np.ndarray:
-    """(T,) True on the samples to leave out of a calibration.
-
-    Args:
-        t: (T,) sample times [s].
-        exclude: None (none), a (T,) boolean mask, or a sequence of `(start, end)`
-            intervals [s] (both ends included).
-
-    Raises:
-        InputError: anything else.
-    """
-    t = np.asarray(t, dtype=float)
-    if exclude is None:
-        return np.zeros(t.size, bool)
-    arr = np.asarray(exclude)
-    if arr.dtype == bool:
-        if arr.shape != t.shape:
-            raise InputError(f"an `exclude` mask must have shape {t.shape}, got {arr.shape}")
-        return arr.copy()
-    if arr.size == 0:
-        return np.zeros(t.size, bool)
-    if arr.ndim != 2 or arr.shape[1] != 2 or not np.all(np.isfinite(arr.astype(float))):
-        raise InputError(f"`exclude` must be a boolean mask or (start, end) intervals [s], got {exclude!r}")
-    out = np.zeros(t.size, bool)
-    for a, b in arr.astype(float):
-        out |= (t >= a) & (t <= b)
-    return out
 
 
 def calibrate_residuals(
@@ -396,7 +381,8 @@ def calibrate_residuals(
 
     Args:
         residuals: residuals of runs without contacts (or with them excluded).
-        exclude: per residual, the samples to leave out (see `exclusion_mask`).
+        exclude: per residual, the samples to leave out: (T,) or (T, n) masks, or intervals
+            (`samples.exclusion_mask`). A joint with no sample left gets an infinite threshold.
         margin: factor over the largest value seen (>= 1 is sensible).
         bias: the bias settings to re-track the residuals with, or None.
         mahalanobis_joints: joints of a Mahalanobis statistic (covariance of the
@@ -416,12 +402,14 @@ def calibrate_residuals(
     if len(excl) != len(residuals):
         raise InputError(f"`exclude` must have one entry per run ({len(residuals)}), got {len(excl)}")
     n = residuals[0].r.shape[1]
-    keep = [res.ready & ~exclusion_mask(res.t, e) for res, e in zip(residuals, excl, strict=True)]
+    keep = [res.ready[:, None] & ~exclusion_mask(res.t, e, n) for res, e in zip(residuals, excl, strict=True)]
     if not any(k.any() for k in keep):
         raise InputError("no sample left to calibrate on (all excluded or in the initial window)")
 
     def largest(corrected: list[np.ndarray]) -> np.ndarray:
-        return np.max([np.abs(c[k]).max(axis=0) for c, k in zip(corrected, keep, strict=True) if k.any()], 0)
+        peaks = [np.where(k, np.abs(c), -np.inf).max(axis=0) for c, k in zip(corrected, keep, strict=True)]
+        out = np.max(peaks, axis=0)
+        return np.where(np.isfinite(out), out, np.inf)  # no sample of that joint: never tested
 
     if bias is None:
         corrected = [res.corrected for res in residuals]
@@ -431,13 +419,14 @@ def calibrate_residuals(
         freeze = margin * largest(fixed)
         corrected = [res.r - _track(res.t, res.r, bias, freeze, res.settle_time)[0] for res in residuals]
     threshold = margin * largest(corrected)
-    samples = int(sum(k.sum() for k in keep))
+    samples = int(sum(k.all(axis=1).sum() for k in keep))
+    rows = [k.all(axis=1) for k in keep]  # the Mahalanobis statistic: rows with every joint kept
     if mahalanobis_joints is None:
         return LinkCalibration(threshold=threshold, freeze_threshold=freeze, margin=margin, samples=samples)
     joints = tuple(int(j) for j in mahalanobis_joints)
     if not joints or len(set(joints)) != len(joints) or not all(0 <= j < n for j in joints):
         raise InputError(f"`mahalanobis_joints` must be distinct joint indices in 0..{n - 1}, got {joints}")
-    X = np.vstack([c[k] for c, k in zip(corrected, keep, strict=True)])
+    X = np.vstack([c[k] for c, k in zip(corrected, rows, strict=True)])
     cov = np.atleast_2d(np.cov(X[:, list(joints)].T))
     if X.shape[0] <= len(joints) or not np.all(np.linalg.eigvalsh(cov) > 0):
         raise InputError("the calibration samples do not span the Mahalanobis joints (singular covariance)")

@@ -41,7 +41,7 @@ from ..model.bounds import Bounds
 from ..model.kinematics import AxisChain
 from ..model.robot import Robot
 from . import _kernel
-from .calibration import Calibration, CalibrationError
+from .calibration import Calibration, CalibrationError, RotorCalibration
 from .design import Design, design
 from .events import Episode, EventTracker, FaultEvent, signature
 from .friction import FrictionModel
@@ -281,10 +281,12 @@ class Detector:
         max_gap: a step longer than this is a gap in the data: the observer restarts at the
             sample after it (`Detector.restarts`) and its thresholds run their start-up
             again [s]. Default 3 sample periods.
-        calibration: thresholds learned from fault-free logs (`jtfdi.calibrate`): the events
-            follow them, and the guaranteed thresholds run beside them (`Step.guaranteed`,
-            `FaultEvent.certified`). It brings its gains, sample period, velocity bound and
-            noise bound; given ones must agree.
+        calibration: thresholds learned from fault-free logs (`jtfdi.calibrate`; its rotor
+            part, `Calibration.rotor`, is used, and one without a rotor part is an error): the
+            events follow them, and the guaranteed thresholds run beside them
+            (`Step.guaranteed`, `FaultEvent.certified`). It brings its gains, sample period,
+            velocity bound, noise bound and friction model; given gains must agree, and it must
+            have been learned on this robot's rotor inertias and gear ratios.
         friction: a rotor-side friction model (`jtfdi.identify`): `f_fric` enters eq. (5)
             as a known input, `u = J^-1 (tau_m - tau_J - f_fric)`. Default: the
             calibration's, else none.
@@ -339,7 +341,7 @@ class Detector:
         thresholds: str = "cascade",
         max_gap: float | None = None,
         kernel: str = "auto",
-        calibration: Calibration | None = None,
+        calibration: Calibration | RotorCalibration | None = None,
         friction: FrictionModel | None = None,
         friction_velocity: str = "estimated",
         monitored: int | None = None,
@@ -348,9 +350,18 @@ class Detector:
     ) -> None:
         self.robot = robot
         n = robot.n
+        if isinstance(calibration, Calibration):
+            # The rotor part drives this detector; the link part is the link side's (`diagnose`).
+            calibration.check(robot, sample_period)
+            if calibration.rotor is None:
+                raise CalibrationError(
+                    "the calibration has no rotor part (it was learned from logs without tau_m): "
+                    "the rotor-side detector cannot use it; the link side can (`jtfdi.diagnose`)"
+                )
+            calibration = calibration.rotor
         self.calibration = calibration
         if calibration is not None:
-            if not isinstance(calibration, Calibration):
+            if not isinstance(calibration, RotorCalibration):
                 raise InputError(
                     f"`calibration` must be a jtfdi.Calibration, got {type(calibration).__name__}"
                 )

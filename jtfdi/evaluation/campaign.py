@@ -153,7 +153,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..detection.calibration import Calibration, calibrate
+from ..detection.calibration import CalibrationError, RotorCalibration, calibrate
 from ..detection.diagnose import diagnose
 from ..detection.events import settling_time
 from ..detection.observer import Detector
@@ -633,7 +633,7 @@ class CalibratedSetup:
     """The calibrated method of one robot and noise level, learned before any scored run.
 
     Attributes:
-        calibration: what `jtfdi.calibrate` learned.
+        calibration: the rotor part of what `jtfdi.calibrate` learned.
         min_detectable: (n,) its minimum detectable step per joint [N m]: the settled residual
             of a step, `f_i / (J_i k L_i)` (ERRATA 5), at the median calibrated threshold of
             its calibration runs after the start-up.
@@ -641,7 +641,7 @@ class CalibratedSetup:
         seconds: wall time of simulating and calibrating [s].
     """
 
-    calibration: Calibration
+    calibration: RotorCalibration
     min_detectable: tuple[float, ...]
     seeds: tuple[int, ...]
     seconds: float
@@ -663,17 +663,28 @@ def calibrate_jtfdi(config: CampaignConfig, robot_name: str, noise: str) -> Cali
     nl = _noise_level(config, noise)
     seeds = calibration_seeds(config, robot_name, noise)
     logs = [_simulate(config, robot, nl, s, (), duration=config.calibrated_run_duration) for s in seeds]
-    cal = calibrate(
-        robot,
-        logs,
-        false_alarms_per_hour=config.false_alarms_per_hour,
-        friction=False,
-        k=config.calibrated_k,
-        L=config.calibrated_k,
-        alpha=config.alpha,
-        noise_bound=nl.detector_bound,
-        sample_period=config.dt,
-    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelWarning)  # too little data: refused below
+        learned = calibrate(
+            robot,
+            logs,
+            false_alarms_per_hour=config.false_alarms_per_hour,
+            friction=False,
+            link=False,  # the campaign scores the rotor side only
+            k=config.calibrated_k,
+            L=config.calibrated_k,
+            alpha=config.alpha,
+            noise_bound=nl.detector_bound,
+            sample_period=config.dt,
+        )
+    cal = learned.rotor
+    assert cal is not None  # simulated logs have tau_m
+    if not cal.states_rate:  # the campaign reports a rate: engineering thresholds would not do
+        raise CalibrationError(
+            f"too little fault-free data for {config.false_alarms_per_hour:g} false alarms per hour "
+            f"({cal.seen:.0f} s): record {cal.needed_seconds:.0f} s more, or ask for more false alarms "
+            "per hour"
+        )
     medians = []
     for log in logs:
         d = diagnose(robot, log, calibration=cal)

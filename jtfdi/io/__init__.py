@@ -3,6 +3,7 @@
 from . import franka as franka  # registers load_log(path, format="franka")
 from . import kinova  # registers load_log(path, format="kinova")
 from . import rosbag as rosbag  # registers load_log(path, format="rosbag")
+from .edit import add_tau_m_step, log_rows
 from .files import (
     atomic_write,
     atomic_write_text,
@@ -15,6 +16,7 @@ from .log import Log, check_log, load_log, log_formats, logs_equal, register_for
 
 __all__ = [
     "Log",
+    "add_tau_m_step",
     "atomic_write",
     "atomic_write_text",
     "atomic_writer",
@@ -26,6 +28,7 @@ __all__ = [
     "load_log",
     "lock_path",
     "log_formats",
+    "log_rows",
     "logs_equal",
     "register_format",
     "rosbag",

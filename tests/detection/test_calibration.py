@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from functools import cache
 
 import numpy as np
@@ -61,9 +62,10 @@ def test_measured_false_alarm_rate_is_consistent_with_the_requested_one() -> Non
     levels are extrapolated, not inflated)."""
     r, train = training("ur5")
     lam = 120.0
-    cal = jtfdi.calibrate(r, train, false_alarms_per_hour=lam)
-    assert cal.seen >= 100 and cal.blocks >= 100
-    lo, hi = cal.rate_interval
+    cal = jtfdi.calibrate(r, train, false_alarms_per_hour=lam, link=False)
+    assert cal.rotor is not None and cal.states_rate
+    assert cal.rotor.seen >= 100 and cal.rotor.blocks >= 100
+    lo, hi = cal.rotor.rate_interval
     assert lo < lam < hi * 2
     count, seconds = 0, 0.0
     for s in range(8):
@@ -81,7 +83,7 @@ def test_small_faults_are_isolated_with_calibrated_thresholds(robot) -> None:
     the last joint of the Panda: isolated with calibrated thresholds, invisible to the guaranteed."""
     r = robot("panda")
     train = [jtfdi.simulate(r, 25.0, 1e-3, noise=NOISE, seed=s) for s in range(2)]
-    cal = jtfdi.calibrate(r, train, false_alarms_per_hour=10.0)
+    cal = jtfdi.calibrate(r, train, false_alarms_per_hour=10.0, link=False)
     md = jtfdi.Detector(r, noise_bound=0.05, sample_period=1e-3).constants.min_detectable
     for j in (0, 3, 6):
         log = jtfdi.simulate(
@@ -96,11 +98,15 @@ def test_small_faults_are_isolated_with_calibrated_thresholds(robot) -> None:
 def test_calibration_round_trips_and_refuses_another_robot_or_rate(robot, tmp_path) -> None:
     r, train = training("ur5")
     cal = jtfdi.calibrate(r, train[:1], false_alarms_per_hour=3600.0)
+    assert cal.rotor is not None and cal.link is not None  # a simulated log has tau_m and tau_J
     path = cal.save(tmp_path / "cal.json")
     back = jtfdi.Calibration.load(path)
     assert back.to_dict() == cal.to_dict()
     data = json.loads(path.read_text())
-    assert {"robot", "joint_names", "k", "L", "sample_period", "method", "version"} <= set(data)
+    assert {"robot", "joint_names", "sample_period", "rotor", "link", "link_parameters", "version"} <= set(
+        data
+    )
+    assert {"k", "L", "level", "scale", "method"} <= set(data["rotor"])
     with pytest.raises(jtfdi.CalibrationError, match=r"calibration is for robot 'ur5'"):
         jtfdi.Detector(robot("panda"), calibration=back)
     with pytest.raises(jtfdi.CalibrationError, match=r"sample period of 0.001 s, the data have 0.002 s"):
@@ -110,6 +116,25 @@ def test_calibration_round_trips_and_refuses_another_robot_or_rate(robot, tmp_pa
         jtfdi.diagnose(r, slow, calibration=back)
     with pytest.raises(jtfdi.CalibrationError, match=r"the calibration was learned with k = "):
         jtfdi.Detector(r, calibration=back, k=3.0)
+    # The same names, other rotor data: refused, with the joint and both values.
+    heavier = jtfdi.from_urdf(
+        r.urdf_path,
+        tip=r.tip,
+        rotor_inertia=2.0 * r.J / r.gear_ratio**2,
+        gear_ratio=r.gear_ratio,
+        name=r.name,
+    )
+    with pytest.raises(jtfdi.CalibrationError, match=r"other rotor inertias J: joint \S+ [\d.e-]+ kg m\^2"):
+        jtfdi.Detector(heavier, calibration=back)
+    geared = jtfdi.from_urdf(
+        r.urdf_path,
+        tip=r.tip,
+        rotor_inertia=r.J / (2.0 * r.gear_ratio) ** 2,
+        gear_ratio=2.0 * r.gear_ratio,
+        name=r.name,
+    )
+    with pytest.raises(jtfdi.CalibrationError, match=r"other gear ratios"):
+        jtfdi.diagnose(geared, train[0], calibration=back)
 
 
 @pytest.mark.parametrize(
@@ -118,9 +143,10 @@ def test_calibration_round_trips_and_refuses_another_robot_or_rate(robot, tmp_pa
         ("not json", r"not a readable JSON calibration"),
         ('{"format": "other"}', r"not a jtfdi-calibration file"),
         ('{"format": "jtfdi-calibration", "format_version": 9}', r"version 9 not supported"),
+        ('{"format": "jtfdi-calibration", "format_version": 1}', r"version 1 not supported.*calibrate again"),
         (
-            '{"format": "jtfdi-calibration", "format_version": 1, "robot": "r"}',
-            r"malformed calibration field",
+            '{"format": "jtfdi-calibration", "format_version": 2, "robot": "r"}',
+            r"field `joint_names` is missing",
         ),
     ],
 )
@@ -132,22 +158,47 @@ def test_bad_calibration_files(tmp_path, text: str, match: str) -> None:
         jtfdi.Calibration.load(tmp_path / "missing.json")
 
 
-def test_too_little_data_says_how_much_more(robot) -> None:
+def test_too_little_data_is_said_not_refused(robot) -> None:
+    """5 s cannot state 1 false alarm/h: engineering levels (margin x the largest seen), a field and
+    a warning that say so and how much more data would; the bad inputs are still refused."""
     r = robot("wrist3")
     log = jtfdi.simulate(r, 5.0, 1e-3, noise=jtfdi.Noise(torque_bound=1e-4), seed=1)
-    with pytest.raises(
-        jtfdi.CalibrationError,
-        match=r"too little fault-free data for 1 false alarms per hour: .* record (\d+) s more",
+    with pytest.warns(
+        jtfdi.ModelWarning, match=r"too little fault-free data to state 1 false alarms/h.* (\d+) s more"
     ):
-        jtfdi.calibrate(r, [log])
+        cal = jtfdi.calibrate(r, [log], link=False)
+    rotor = cal.rotor
+    assert rotor is not None and not cal.states_rate and not rotor.states_rate
+    assert math.isnan(rotor.rate_interval[0]) and "no false-alarm rate" in cal.statement()
+    # 0.5 s blocks, 1/h over 3 joints: 1 % of the return period is 216 blocks; 5 s give 9 after the start-up.
+    assert cal.needed_seconds >= (216 - 10) * rotor.block
+    # The levels are the margin times the largest normalised residual of the samples learned from.
+    d = jtfdi.diagnose(r, log, link=False, calibration=rotor)
+    tested = d.t >= d.t[0] + max(jtfdi.detection.settling_time(rotor.k, float(x)) for x in rotor.L)
+    z = np.abs(d.q_tilde[tested]) / rotor.sigma(np.sum(d.v[tested] ** 2, axis=1), _rate2(r, log, tested))
+    np.testing.assert_allclose(rotor.level, rotor.margin * z.max(axis=0), rtol=1e-9)
     with pytest.raises(jtfdi.CalibrationError, match=r"`logs` must hold at least one"):
         jtfdi.calibrate(r, [])
     with pytest.raises(jtfdi.CalibrationError, match=r"`exclude` must have one entry per log"):
-        jtfdi.calibrate(r, [log], exclude=[None, None])
-    with pytest.raises(jtfdi.CalibrationError, match=r"`exclude\[0\]` must have shape"):
+        jtfdi.calibrate(r, [log, log], exclude=[None, None, None])
+    with pytest.raises(jtfdi.InputError, match=r"`exclude\[0\]` must be a mask of shape"):
         jtfdi.calibrate(r, [log], exclude=[np.zeros(3, bool)], false_alarms_per_hour=1e4)
+    with pytest.raises(jtfdi.InputError, match=r"`exclude\[0\]` as a number mask must hold only 0 and 1"):
+        jtfdi.calibrate(r, [log], exclude=[np.full(len(log.t), 0.5)], false_alarms_per_hour=1e4)
     with pytest.raises(jtfdi.InputError, match=r"`false_alarms_per_hour` must be finite and > 0"):
         jtfdi.calibrate(r, [log], false_alarms_per_hour=0.0)
+    with pytest.raises(
+        jtfdi.CalibrationError, match=r"`alpha` = 0.01 rad/s is below the logs' largest speed"
+    ):
+        jtfdi.calibrate(r, [log], alpha=0.01, false_alarms_per_hour=1e4)
+
+
+def _rate2(robot: jtfdi.Robot, log: jtfdi.Log, rows: np.ndarray) -> np.ndarray:
+    """||du/dt||^2 of u = J^-1 (tau_m - tau_J), by differences (0 at the first sample) [rad^2/s^6]."""
+    u = (log.tau_m - log.tau_J) / robot.J
+    out = np.zeros(len(log.t))
+    out[1:] = np.sum((np.diff(u, axis=0) / np.diff(log.t)[:, None]) ** 2, axis=1)
+    return out[rows]
 
 
 def test_excluded_samples_are_not_learned_from(robot) -> None:
@@ -159,9 +210,20 @@ def test_excluded_samples_are_not_learned_from(robot) -> None:
         r, 30.0, 1e-3, noise=noise, seed=2, faults=[jtfdi.StepFault(1, 5e-3, 10.0, t1=12.0)]
     )
     mask = (faulty.t >= 10.0) & (faulty.t < 12.0)
-    a = jtfdi.calibrate(r, [clean], false_alarms_per_hour=3600.0)
-    b = jtfdi.calibrate(r, [faulty], exclude=[mask], false_alarms_per_hour=3600.0)
-    c = jtfdi.calibrate(r, [faulty], false_alarms_per_hour=3600.0)
+    a = jtfdi.calibrate(r, [clean], false_alarms_per_hour=3600.0, link=False).rotor
+    b = jtfdi.calibrate(r, [faulty], exclude=[mask], false_alarms_per_hour=3600.0, link=False).rotor
+    c = jtfdi.calibrate(r, [faulty], false_alarms_per_hour=3600.0, link=False).rotor
+    # The same mask as 0/1 numbers and as an interval (one normaliser): the same calibration.
+    b_float = jtfdi.calibrate(
+        r, [faulty], exclude=mask.astype(float), false_alarms_per_hour=3600.0, link=False
+    )
+    b_span = jtfdi.calibrate(
+        r, [faulty], exclude=[[(10.0, 11.9995)]], false_alarms_per_hour=3600.0, link=False
+    )
+    assert a is not None and b is not None and c is not None
+    for other in (b_float.rotor, b_span.rotor):
+        assert other is not None
+        np.testing.assert_array_equal(other.level, b.level)
     # The thresholds at the fastest fault-free speed (the scale model may put the fault anywhere).
     level = {name: cal.threshold(0.1**2, 0.0)[1] for name, cal in (("a", a), ("b", b), ("c", c))}
     assert level["b"] < 2 * level["a"]
@@ -185,5 +247,6 @@ def test_cli_calibrate_then_diagnose(tmp_path, capsys: pytest.CaptureFixture[str
     assert main(["diagnose", str(tmp_path / "f.npz"), "--calibration", str(out)]) == 0
     text = capsys.readouterr().out
     assert "calibrated thresholds beside the cascade ones" in text and "fault on joint 2" in text
-    assert main(["calibrate", str(tmp_path / "free0.npz"), "--out", str(out)]) == 2
-    assert "too little fault-free data" in capsys.readouterr().err
+    with pytest.warns(jtfdi.ModelWarning, match="too little fault-free data"):
+        assert main(["calibrate", str(tmp_path / "free0.npz"), "--out", str(out)]) == 0
+    assert "rotor side: no false-alarm rate" in capsys.readouterr().out

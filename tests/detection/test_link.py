@@ -459,7 +459,7 @@ def test_calibration_with_a_slow_bias_freezes_on_the_fixed_bias_pass(robot) -> N
         (lambda r, res: calibrate_residuals([]), "is empty"),
         (lambda r, res: calibrate_residuals([res], [None, None]), "one entry per run"),
         (lambda r, res: calibrate_residuals([res], [np.ones(len(res.t), bool)]), "no sample left"),
-        (lambda r, res: calibrate_residuals([res], [np.ones(3, bool)]), "mask must have shape"),
+        (lambda r, res: calibrate_residuals([res], [np.ones(3, bool)]), "must be a mask of shape"),
         (lambda r, res: calibrate_residuals([res], [[(0.1,)]]), "intervals"),
         (lambda r, res: calibrate_residuals([res], mahalanobis_joints=(0, 9)), "distinct joint indices"),
         (lambda r, res: calibrate_residuals([res], mahalanobis_joints=(5, 6)), "singular covariance"),

@@ -1,0 +1,203 @@
+"""Which samples a detector tests: the one normaliser of `exclude=`, the readers' flags, the speed seen.
+
+`exclude=` of `calibrate`, `diagnose` and the link-side calibration takes one
+family of shapes, normalised here (`exclusion_mask`):
+
+- None: nothing excluded;
+- a (T,) or (T, n) mask, bool or numbers 0/1 (a reader's float flag such as the
+  Kinova reader's `extra["stale_sample"]` is such a mask): True / 1 = not tested;
+- a sequence of `(start, stop)` intervals [s], both ends included (every joint).
+
+An array with T rows is a mask, any other (m, 2) array a list of intervals.
+
+Any other value is an `InputError` that names it. The readers' own flags
+(`reader_flags`) are added by default: a sample a reader marked stale or
+repeated is not tested, and neither are the few samples after it in which the
+residual recovers. Missing torque channels are a per-joint matter and stay with
+`jtfdi.io.log.missing_channels`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from ..exceptions import InputError
+
+#: Time a residual is not tested after a stale or repeated sample of a reader [s]: the
+#: observer's input slips by one sample there and recovers within a few samples (10 rows at
+#: 1 kHz on the Kinova Gen3, `benchmarks` of jtfdi 0.x).
+STALE_HOLD = 0.01
+#: Joint-wise (T, n) flags of a reader, then row-wise (T,) flags: `extra` keys honoured by default.
+JOINT_FLAGS = ("stale_sample",)
+ROW_FLAGS = ("repeated",)
+
+
+def exclusion_mask(
+    t: np.ndarray, exclude: object, n: int | None = None, *, name: str = "exclude"
+) -> np.ndarray:
+    """`exclude` (module docstring) as a bool mask: (T, n) with `n`, else (T,) (any joint).
+
+    Args:
+        t: (T,) sample times [s].
+        exclude: None, a (T,) or (T, n) mask (bool or 0/1 numbers), or `(start, stop)` intervals [s].
+        n: number of joints; None for a (T,) result (a (T, n) mask is then reduced by "any").
+        name: the argument's name, for the error.
+
+    Returns:
+        (T, n) or (T,) bool, True on the samples not to test.
+
+    Raises:
+        InputError: any other shape, a mask with values other than 0 and 1, non-finite
+            or reversed intervals.
+    """
+    t = np.asarray(t, dtype=float)
+    T = t.size
+    shape = (T,) if n is None else (T, n)
+    if exclude is None:
+        return np.zeros(shape, dtype=bool)
+    if isinstance(exclude, (str, bytes)):
+        raise InputError(f"`{name}` must be a mask or (start, stop) intervals [s], got {exclude!r}")
+    try:
+        arr = np.asarray(exclude)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"`{name}` must be a mask or (start, stop) intervals [s], got {exclude!r}") from err
+    if arr.size == 0:
+        return np.zeros(shape, dtype=bool)
+    if arr.ndim in (1, 2) and arr.shape[0] == T:  # T rows: a mask (T intervals would be absurd)
+        mask = _mask(arr, T, n, name)
+    elif arr.ndim == 2 and arr.shape[1] == 2 and arr.dtype != bool:
+        mask = _intervals(t, arr, name)
+        if n is not None:
+            mask = np.repeat(mask[:, None], n, axis=1)
+    else:
+        want = f"({T},)" + ("" if n is None else f" or ({T}, {n})")
+        raise InputError(
+            f"`{name}` must be a mask of shape {want} (bool or 0/1) or (start, stop) intervals [s], "
+            f"got shape {arr.shape}"
+        )
+    if n is None and mask.ndim == 2:
+        return np.asarray(mask.any(axis=1))
+    return mask
+
+
+def _mask(arr: np.ndarray, T: int, n: int | None, name: str) -> np.ndarray:
+    if arr.dtype != bool:
+        if arr.dtype.kind not in "iuf":
+            raise InputError(f"`{name}` as a mask must be bool or numbers 0/1, got dtype {arr.dtype}")
+        values = arr.astype(float)
+        if not np.all((values == 0) | (values == 1)):
+            bad = float(values[(values != 0) & (values != 1)].ravel()[0])
+            raise InputError(f"`{name}` as a number mask must hold only 0 and 1, got {bad!r}")
+        arr = values == 1
+    if arr.ndim == 1:
+        return arr.copy() if n is None else np.repeat(arr[:, None], n, axis=1)
+    if n is not None and arr.shape != (T, n):
+        raise InputError(f"`{name}` must have shape ({T},) or ({T}, {n}), got {arr.shape}")
+    return arr.copy()
+
+
+def _intervals(t: np.ndarray, arr: np.ndarray, name: str) -> np.ndarray:
+    try:
+        pairs = arr.astype(float)
+    except (TypeError, ValueError) as err:
+        raise InputError(f"`{name}` intervals must be numbers [s], got {arr!r}") from err
+    if not np.all(np.isfinite(pairs)):
+        raise InputError(f"`{name}` intervals must be finite [s], got {arr.tolist()!r}")
+    if np.any(pairs[:, 1] < pairs[:, 0]):
+        k = int(np.argmax(pairs[:, 1] < pairs[:, 0]))
+        raise InputError(f"`{name}` interval {pairs[k].tolist()} ends before it starts")
+    out = np.zeros(t.size, dtype=bool)
+    for a, b in pairs:
+        out |= (t >= a) & (t <= b)
+    return out
+
+
+def reader_flags(log: Any, n: int, *, hold: float = STALE_HOLD, repeated: bool = True) -> np.ndarray:
+    """(T, n) True on the samples a reader flagged stale or repeated, and `hold` seconds after each.
+
+    Honoured keys: `extra["stale_sample"]` (T, n) per joint (Kinova reader: a joint's
+    position repeated or skipped while the other signals moved on) and `extra["repeated"]`
+    (T,) for every joint (Franka reader: the whole robot state repeated); any nonzero
+    value flags.
+
+    Args:
+        log: the log.
+        n: number of joints.
+        hold: time after a flagged sample that is not tested either [s].
+        repeated: include the whole-row repeats. The link side leaves them out: its
+            velocity from differences of fresh samples holds `p` and `tau_J` over a repeated
+            row exactly (`link.difference_velocity`), so the row is no error there (and they
+            are half of the Franka rows).
+    """
+    t = np.asarray(log.t, dtype=float)
+    out = np.zeros((t.size, n), dtype=bool)
+    extra = getattr(log, "extra", None) or {}
+    for key in JOINT_FLAGS + (ROW_FLAGS if repeated else ()):
+        if key not in extra:
+            continue
+        flag = np.asarray(extra[key]) != 0
+        out |= flag if flag.ndim == 2 else flag[:, None]
+    if not out.any() or hold <= 0:
+        return out
+    widened = out.copy()
+    for i in range(n):
+        for k in np.flatnonzero(out[:, i]):
+            stop = int(np.searchsorted(t, t[k] + hold, side="right"))
+            widened[k:stop, i] = True
+    return widened
+
+
+def peak_speed(log: Any) -> tuple[float, str]:
+    """Largest joint speed `max ||qd||` of a log and where it comes from [rad/s].
+
+    The log's measured `qd` when it has one, else differences of `q` between fresh
+    samples (`link.difference_velocity`). Samples a reader flagged (`reader_flags`) are
+    left out: a skipped sample doubles a difference.
+
+    Returns:
+        `(speed, source)` with source `"measured"` or `"differenced"`.
+    """
+    from .link import difference_velocity
+
+    q = np.asarray(log.q, dtype=float)
+    n = q.shape[1]
+    qd = getattr(log, "qd", None)
+    if qd is not None:
+        v, source = np.asarray(qd, dtype=float), "measured"
+    else:
+        tau_J = getattr(log, "tau_J", None)
+        tau_J = np.zeros_like(q) if tau_J is None else np.asarray(tau_J, dtype=float)
+        v, source = difference_velocity(np.asarray(log.t, dtype=float), q, tau_J), "differenced"
+    keep = ~reader_flags(log, n).any(axis=1)
+    if not keep.any():
+        return 0.0, source
+    return float(np.max(np.linalg.norm(v[keep], axis=1))), source
+
+
+#: A log starts at rest when its speed over the first `REST_TIME` seconds stays below this [rad/s].
+REST_SPEED = 0.02
+REST_TIME = 0.02
+
+
+def starts_at_rest(log: Any) -> bool:
+    """Whether `||qd||` stays below `REST_SPEED` over the log's first `REST_TIME` seconds.
+
+    The measured `qd` when the log has one, else differences of `q` (`link.difference_velocity`).
+    The link observer may then start from rest (`LinkObserver(initial="rest")`), with no
+    start-up transient to wait out.
+    """
+    from .link import difference_velocity
+
+    t = np.asarray(log.t, dtype=float)
+    q = np.asarray(log.q, dtype=float)
+    stop = max(int(np.searchsorted(t, t[0] + REST_TIME, side="right")), 2)
+    qd = getattr(log, "qd", None)
+    if qd is not None:
+        v = np.asarray(qd, dtype=float)[:stop]
+    else:
+        tau_J = getattr(log, "tau_J", None)
+        tau_J = np.zeros_like(q) if tau_J is None else np.asarray(tau_J, dtype=float)
+        v = difference_velocity(t[:stop], q[:stop], tau_J[:stop])
+    return bool(np.max(np.linalg.norm(v, axis=1)) < REST_SPEED)
