@@ -12,6 +12,7 @@ from .link import (
     LinkResidual,
     LinkStep,
     SlowBias,
+    calibrate_residuals,
     find_contacts,
     residual_from_signal,
 )
@@ -54,6 +55,7 @@ __all__ = [
     "ThresholdSchedule",
     "calibrate",
     "cascade_constants",
+    "calibrate_residuals",
     "classify",
     "declared_options",
     "design",

@@ -681,7 +681,7 @@ def _link_from(r: _Reader, n: int) -> LinkCalibration:
         value = r._get(key)
         if isinstance(value, list):
             value = [math.inf if v == "inf" else v for v in value]
-        return _array(value, f"link.{key}", (n,), low=0.0, inf=True)
+        return _array(value, f"link.{key}", (n,), low=0.0, strict=False, inf=True)
 
     threshold = thresholds("threshold")
     if not np.any(np.isfinite(threshold)):
@@ -1277,7 +1277,7 @@ def _learn_link(
     velocity: str,
     gain: float | None,
     notes: list[str],
-) -> LinkCalibration:
+) -> LinkCalibration | None:
     from .diagnose import LINK_GAIN, link_observer
     from .link import calibrate_residuals
 
@@ -1302,6 +1302,13 @@ def _learn_link(
         t = res.t
         side = LINK_GUARD if guard is None else guard
         excl.append(_widen(user, t, side, before=side) | sk)
+    if not any((res.ready[:, None] & ~e).any() for res, e in zip(residuals, excl, strict=True)):
+        longest = max(float(res.t[-1] - res.t[0]) for res in residuals)
+        notes.append(
+            f"no link part: no sample left after the link observer's start-up ({5.0 / K:g} s, and "
+            f"{bias.init_time:g} s of bias averaging) and the exclusions; the longest log has {longest:.2f} s"
+        )
+        return None
     cal = calibrate_residuals(residuals, excl, margin=margin, bias=bias)
     seen = float(
         sum(

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
+import warnings
 from functools import cache
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -250,3 +253,135 @@ def test_cli_calibrate_then_diagnose(tmp_path, capsys: pytest.CaptureFixture[str
     with pytest.warns(jtfdi.ModelWarning, match="too little fault-free data"):
         assert main(["calibrate", str(tmp_path / "free0.npz"), "--out", str(out)]) == 0
     assert "rotor side: no false-alarm rate" in capsys.readouterr().out
+
+
+# ------------------------------------------------------------------------------ real-data excerpts
+DATA = Path(__file__).resolve().parents[1] / "data"
+KINOVA = [DATA / "kinova" / "opti_traj_testing1.csv.gz", DATA / "kinova" / "RunTrajectory1.csv.gz"]
+
+
+@cache
+def gen3() -> jtfdi.Robot:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)  # the URDF's inertias (shipped as they are)
+        return jtfdi.load("gen3")
+
+
+def fresh(log: jtfdi.Log) -> np.ndarray:
+    """(T,) rows not flagged stale by the reader, nor within 10 ms after one (1 kHz: 10 rows)."""
+    stale = (np.asarray(log.extra["stale_sample"]) != 0).any(axis=1).astype(float)
+    return np.convolve(stale, np.ones(11))[: stale.size] == 0
+
+
+@cache
+def kinova_calibration() -> jtfdi.Calibration:
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", jtfdi.ModelWarning)
+        cal = jtfdi.calibrate(gen3(), KINOVA, format="kinova")
+    assert any("too little fault-free data" in str(w.message) for w in caught)
+    return cal
+
+
+def test_kinova_excerpts_as_they_are_give_a_rotor_part_that_says_what_it_cannot_state() -> None:
+    """0.3 s each, one with joint 1's torque sensor missing: calibrated, not refused; every joint
+    learned from the file that has its channel; the link part needs more than its start-up."""
+    r = gen3()
+    cal = kinova_calibration()
+    assert cal.rotor is not None and cal.link is None and not cal.states_rate
+    assert np.all(np.isfinite(cal.rotor.level)) and np.all(cal.rotor.level > 0)
+    assert cal.needed_seconds > 100 and "no false-alarm rate" in cal.rotor.statement()
+    notes = "\n".join(cal.notes)
+    assert "RunTrajectory1.csv.gz: torque channels of joint_1 missing" in notes and "no link part" in notes
+    # alpha from the measured velocity of the logs (the Gen3 moves far above the default 0.1 rad/s).
+    logs = [jtfdi.load_log(p, format="kinova") for p in KINOVA]
+    speed = max(float(np.max(np.linalg.norm(lg.qd[fresh(lg)], axis=1))) for lg in logs)
+    assert speed > 0.5 and cal.peak_speed == pytest.approx(speed) and cal.alpha == pytest.approx(1.1 * speed)
+    assert cal.rotor.alpha == cal.alpha
+    # A step of 10 % of the rated torque (URDF effort) on joint 1's logged tau_m: isolated to it.
+    opti = logs[0]
+    t0 = float(opti.t[0]) + 0.15
+    faulty = jtfdi.io.add_tau_m_step(opti, 0, 0.1 * float(r.limits.effort[0]), t0)
+    d = jtfdi.diagnose(r, faulty, calibration=cal)
+    assert d.isolated_joint == 0 and t0 <= d.events[0].t <= t0 + 0.05, d.events
+    # The reader's stale samples are not tested by default (both sides); on request they are.
+    flagged = np.asarray(opti.extra["stale_sample"]) != 0
+    clean = jtfdi.diagnose(r, opti, calibration=cal)
+    assert np.all(np.isinf(clean.threshold[flagged]))
+    raw = jtfdi.diagnose(r, opti, calibration=cal, honour_flags=False)
+    assert np.all(np.isfinite(raw.threshold[flagged]))
+
+
+def test_alpha_is_checked_against_the_log() -> None:
+    r = gen3()
+    opti = jtfdi.load_log(KINOVA[0], format="kinova")
+    with pytest.raises(
+        jtfdi.InputError,
+        match=r"`alpha` = 0.1 rad/s is below the log's largest speed [\d.]+ rad/s \(measured velocity\)",
+    ):
+        jtfdi.diagnose(r, opti, alpha=0.1, noise_bound=1.0)
+    with pytest.warns(jtfdi.ModelWarning, match=r"faster than the default alpha = 0.1 rad/s: alpha set to"):
+        d = jtfdi.diagnose(r, opti, noise_bound=1.0)
+    assert d.constants.alpha == pytest.approx(
+        1.1 * float(np.max(np.linalg.norm(opti.qd[fresh(opti)], axis=1)))
+    )
+    slow = dataclasses.replace(kinova_calibration().rotor, alpha=0.2)
+    with pytest.warns(jtfdi.ModelWarning, match=r"faster than the calibration's alpha = 0.2 rad/s"):
+        jtfdi.diagnose(r, opti, calibration=slow)
+
+
+def test_a_log_without_tau_m_gives_the_link_part_alone() -> None:
+    """The Franka excerpt, its touches excluded by the label column (0/1 floats): a link part whose
+    thresholds are the margin times the largest |r - b| outside the touches, as computed directly."""
+    from jtfdi.detection.calibration import LINK_GUARD, MARGIN, _widen
+    from jtfdi.detection.link import LinkObserver, SlowBias, calibrate_residuals
+
+    r = jtfdi.load("panda")
+    log = jtfdi.load_log(DATA / "franka" / "c3_head.csv.gz", format="franka")
+    cal = jtfdi.calibrate(r, [log], exclude=[log.extra["label"]])
+    assert cal.rotor is None and cal.link is not None and not cal.states_rate
+    assert (
+        "rotor side: not calibrated" in cal.statement()
+        and "link side: no false-alarm rate" in cal.statement()
+    )
+    assert (cal.link.K, cal.link.velocity, cal.link.initial) == (50.0, "difference", "auto")
+    # The same rule by hand: the observer the Franka study picked, the labels widened by the guard.
+    res = LinkObserver(r, 50.0, velocity="difference", initial="rest", bias=SlowBias()).residual(log)
+    label = np.asarray(log.extra["label"]) > 0.5
+    by_hand = calibrate_residuals(
+        [res], [_widen(label, log.t, LINK_GUARD, LINK_GUARD)], margin=MARGIN, bias=SlowBias()
+    )
+    np.testing.assert_allclose(cal.link.threshold, by_hand.threshold, rtol=1e-12)
+    # diagnose runs the link side with it (no tau_m): its observer and thresholds.
+    d = jtfdi.diagnose(r, log, calibration=cal)
+    assert d.sides == ("link",) and d.link_setup is not None and d.link_setup.thresholds == "calibrated"
+    assert d.link_setup.velocity == "difference"
+    with pytest.raises(jtfdi.CalibrationError, match=r"no rotor part"):
+        jtfdi.Detector(r, calibration=cal)
+
+
+def test_cli_calibrates_kinova_logs_as_they_are(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from jtfdi.cli import main
+
+    out = tmp_path / "cal.json"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        args = ["calibrate", *map(str, KINOVA), "--format", "kinova", "--robot", "gen3", "--out", str(out)]
+        assert main(args) == 0
+        text = capsys.readouterr().out
+        assert "rotor part" in text and "no false-alarm rate" in text and out.is_file()
+        assert (
+            main(
+                [
+                    "diagnose",
+                    str(KINOVA[0]),
+                    "--format",
+                    "kinova",
+                    "--robot",
+                    "gen3",
+                    "--calibration",
+                    str(out),
+                ]
+            )
+            == 0
+        )
+    assert "calibrated thresholds beside" in capsys.readouterr().out

@@ -506,8 +506,8 @@ def test_difference_velocity_skips_stale_samples() -> None:
 
 
 # ------------------------------------------------------------------------------ real data
-#: Per-joint thresholds [N m]: `calibrate_link` on all 12 franka-touch recordings (K = 50, difference
-#: velocity, slow bias, labels +-0.2 s excluded, margin 1.2), as `benchmarks/real_data_franka.py` prints.
+#: Per-joint thresholds [N m]: `jtfdi.calibrate` on all 12 franka-touch recordings, labels excluded (its
+#: defaults: K = 50, difference velocity, slow bias, labels +-0.2 s out, margin 1.2).
 FRANKA_THRESHOLD = np.array([0.46, 0.51, 0.42, 0.40, 0.76, 0.039, 0.049])
 
 
@@ -571,37 +571,23 @@ def test_bad_logs(robot) -> None:
         SlowBias(time_constant=0.0)
 
 
-def test_real_data_benchmark_runs_on_the_excerpts() -> None:
-    """benchmarks/real_data_franka.py end to end on the two excerpts (a smoke test: 2 files, 4 touches)."""
-    import importlib.util
-    import sys
-
-    path = Path(__file__).resolve().parents[2] / "benchmarks" / "real_data_franka.py"
-    spec = importlib.util.spec_from_file_location("real_data_franka", path)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # its dataclasses look their module up
-    try:
-        spec.loader.exec_module(module)
-        text = module.section(DATA, quick=True)
-    finally:
-        del sys.modules[spec.name]
-    assert "2 recordings, 4 labelled touches" in text
-    assert "| link-side residual, per-joint thresholds |" in text
-
-
-def test_real_data_document_on_the_excerpts(tmp_path) -> None:
-    """benchmarks/real_data.py: the Franka section, and a note for Kinova when its script is absent."""
+def test_real_data_study_on_the_excerpts(tmp_path) -> None:
+    """studies/real_data.py end to end on the test excerpts (2 Franka files, 2 Gen3 files), --quick."""
+    import shutil
     import subprocess
     import sys
 
-    script = Path(__file__).resolve().parents[2] / "benchmarks" / "real_data.py"
+    root = tmp_path / "data"
+    (root / "franka-touch").mkdir(parents=True)
+    for name in ("c3_head", "f2_head"):
+        shutil.copy(DATA / f"{name}.csv.gz", root / "franka-touch" / f"{name}.csv.gz")
+    shutil.copytree(DATA.parent / "kinova", root / "kinova-gen3")
+    script = Path(__file__).resolve().parents[2] / "studies" / "real_data.py"
     out = tmp_path / "REAL_DATA.md"
-    args = [sys.executable, str(script), "--franka", str(DATA), "--kinova", str(tmp_path / "none")]
-    proc = subprocess.run([*args, "--quick", "--out", str(out)], capture_output=True, text=True, timeout=300)
+    args = [sys.executable, str(script), "--data", str(root), "--quick", "--out", str(out)]
+    proc = subprocess.run(args, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     text = out.read_text()
-    assert text.startswith("# Real data") and "| libfranka tau_ext, per-joint thresholds |" in text
-    assert "calibrated on the others" in text and "| c3_head | 2 |" in text
-    kinova = (script.parent / "real_data_kinova.py").is_file()
-    assert "## Kinova Gen3" in text and (kinova or "Skipped:" in text)
+    assert text.startswith("# Real data") and "2 recordings, 4 labelled touches" in text
+    assert "| jtfdi.calibrate + jtfdi.diagnose (link side) |" in text and "| c3_head | 2 |" in text
+    assert "## Kinova Gen3" in text and "no false-alarm rate" in text
