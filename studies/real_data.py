@@ -9,13 +9,14 @@ this script's own reach the detectors.
 
 - Franka Panda touches (no motor torque: the link side alone). Leave one file out:
   `jtfdi.calibrate(panda, the other files, exclude=their label columns)`, then
-  `jtfdi.diagnose(panda, the file, calibration=...)`. A touch is found when a contact
-  (`Diagnosis.contacts`) overlaps its window (0.1 s before the label's onset to 0.3 s after
-  its end: labels lead the torque by 10-35 ms and tails outlast them); its delay is the
-  contact's start minus the label's onset; a false alarm is a contact outside every
-  window. libfranka's own estimate `tau_ext` (sign flipped) is scored with the same rule,
-  bias and kind of threshold (`jtfdi.detection.residual_from_signal`,
-  `jtfdi.detection.calibrate_residuals` on the same training files, labels +-0.2 s out).
+  `jtfdi.diagnose(panda, the file, calibration=...)`. A touch is found when an alarm sample
+  of the link side (`Diagnosis.link_ratio` > 1) falls in its window (0.1 s before the
+  label's onset to 0.3 s after its end: labels lead the torque by 10-35 ms and tails
+  outlast them); its delay is the first such sample minus the label's onset; a false alarm
+  is a run of alarm samples outside every window (runs within 0.1 s are one). libfranka's
+  own estimate `tau_ext` (sign flipped) is scored with the same rule, bias and kind of
+  threshold (`jtfdi.detection.residual_from_signal`, `jtfdi.detection.calibrate_residuals`
+  on the same training files, labels +-0.2 s out).
 - Kinova Gen3 (rotor and link side; only two recordings have a joint torque sensor, and
   one lacks joint 1's). First the two files as they are (`jtfdi calibrate
   opti_traj_testing1.csv.gz RunTrajectory1.csv.gz --format kinova --robot gen3`), then
@@ -46,6 +47,8 @@ import jtfdi.io
 HERE = Path(__file__).resolve().parent
 #: Window of a touch around its label [s]: before the onset, after the end.
 TOLERANCE = (0.1, 0.3)
+#: Alarm samples less than this apart are one false alarm [s] (the contacts' hold).
+HOLD = 0.1
 #: libfranka's tau_ext is calibrated as `jtfdi.calibrate` does the link part: labels widened by this [s].
 EXT_GUARD = 0.2
 #: The Kinova held-out parts, the step's onset in each part [s] and its size (share of the rated torque).
@@ -72,17 +75,25 @@ def touches(log: jtfdi.Log) -> list[tuple[float, float]]:
     return [(float(log.t[a]), float(log.t[b])) for a, b in zip(on, off, strict=True)]
 
 
-def score(contacts: Sequence[jtfdi.Contact], log: jtfdi.Log) -> tuple[int, int, list[float], int]:
-    """(touches found, touches, onset delays [s], false alarms) of contact episodes against the labels."""
-    windows = [(a - TOLERANCE[0], b + TOLERANCE[1]) for a, b in touches(log)]
+def score(alarm: np.ndarray, t: np.ndarray, log: jtfdi.Log) -> tuple[int, int, list[float], int]:
+    """(touches found, touches, onset delays [s], false alarms) of (T,) alarm samples against the labels.
+
+    A touch is found when an alarm sample falls inside its window; its delay is the first such
+    sample minus the label's onset; a false alarm is a run of alarm samples outside every window,
+    runs less than `HOLD` apart counted as one.
+    """
+    inside = np.zeros(t.size, dtype=bool)
     found, delays = 0, []
-    for (lo, hi), (onset, _) in zip(windows, touches(log), strict=True):
-        hits = [c for c in contacts if c.start <= hi and c.end >= lo]
-        if hits:
+    for onset, end in touches(log):
+        window = (t >= onset - TOLERANCE[0]) & (t <= end + TOLERANCE[1])
+        inside |= window
+        hits = np.flatnonzero(alarm & window)
+        if hits.size:
             found += 1
-            delays.append(max(min(c.start for c in hits), lo) - onset)
-    false = sum(1 for c in contacts if not any(c.start <= hi and c.end >= lo for lo, hi in windows))
-    return found, len(windows), delays, false
+            delays.append(float(t[hits[0]] - onset))
+    outside = t[alarm & ~inside]
+    false = 0 if outside.size == 0 else 1 + int(np.sum(np.diff(outside) >= HOLD))
+    return found, len(touches(log)), delays, false
 
 
 def franka(folder: Path, quick: bool) -> list[str]:
@@ -104,7 +115,8 @@ def franka(folder: Path, quick: bool) -> list[str]:
         )
         statement = cal.statement()
         d = jtfdi.diagnose(robot, logs[test], calibration=cal)
-        link = score(d.contacts, logs[test])
+        assert d.link is not None
+        link = score((d.link_ratio.max(axis=1) > 1) & d.link.ready, d.link.t, logs[test])
 
         def ext(log: jtfdi.Log) -> jtfdi.LinkResidual:
             return jtfdi.detection.residual_from_signal(
@@ -117,7 +129,8 @@ def franka(folder: Path, quick: bool) -> list[str]:
             [[(a - guard, b + guard) for a, b in touches(logs[n])] for n in train],
             bias=bias,
         )
-        other = score(ext(logs[test]).with_thresholds(ext_cal, bias).contacts(), logs[test])
+        theirs = ext(logs[test]).with_thresholds(ext_cal, bias)
+        other = score(theirs.alarm(), theirs.t, logs[test])
         for total, part in ((link_all, link), (ext_all, other)):
             total[0] += part[0]
             total[1] += part[1]

@@ -360,6 +360,7 @@ class Calibration:
                 "calibrate again)"
             )
         r = _Reader(data, "")
+        r.used.update(("rotor", "link"))  # either may be null (a part the logs did not allow)
         names = r.names("joint_names")
         n = len(names)
         period = r.number("sample_period", low=0.0)

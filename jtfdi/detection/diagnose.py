@@ -831,8 +831,8 @@ def link_observer(
             raise InputError(f"`link` is a LinkObserver of '{link.robot.name}', not of '{robot.name}'")
         if link.threshold is None and link.model_error is None:
             raise InputError(
-                "`link` observer has no thresholds: give it `threshold=` (e.g. calibrate_link) "
-                "or `model_error=`"
+                "`link` observer has no thresholds: give it `threshold=` (e.g. a `jtfdi.calibrate` "
+                "link part) or `model_error=`"
             )
         kind = (
             "calibrated"

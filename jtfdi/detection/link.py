@@ -51,7 +51,7 @@ Bias (a torque sensor's offset, a model error of `g`): `SlowBias`, a slow
 per-joint integrator frozen while any joint's residual is significant; see
 `BiasTracker`. Thresholds: guaranteed from a stated model error
 (`LinkObserver(model_error=...)`, the bound in `LinkObserver`) or calibrated
-on data without contacts (`calibrate_link`). Contact episodes and the
+on data without contacts (the link part of `jtfdi.calibrate`; `calibrate_residuals`). Contact episodes and the
 touched link: `LinkResidual.contacts`.
 """
 
@@ -623,7 +623,8 @@ class LinkResidual:
         if self.bound is not None:
             return self.bound
         raise InputError(
-            "no thresholds: build the observer with `threshold=` (e.g. from calibrate_link) or `model_error=`"
+            "no thresholds: build the observer with `threshold=` (e.g. a `jtfdi.calibrate` link part) "
+            "or `model_error=`"
         )
 
     def alarm(self, statistic: Statistic = "joint") -> np.ndarray:
@@ -1158,6 +1159,9 @@ def calibrate_link(
     mahalanobis_joints: Sequence[int] | None = None,
 ) -> LinkCalibration:
     """Per-joint thresholds of the link-side residual from runs without contacts (threshold (b)).
+
+    Not public: `jtfdi.calibrate` learns the link part (with the readers' flags, missing
+    channels and the guard around exclusions); this runs one given observer, for tests.
 
     `threshold_i = margin * max |r_i - b_i|` over the samples kept (after the
     start-up and initial windows, outside `exclude`), with the bias of
