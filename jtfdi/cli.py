@@ -148,7 +148,7 @@ def add_detector_options(parser: argparse.ArgumentParser) -> None:
         "--alpha",
         type=float,
         default=None,
-        help="velocity bound [rad/s] (default 0.1, widened to 1.1 x the log's largest speed)",
+        help="velocity bound [rad/s] (default 0.1, or 1.1 x the log's largest speed if that is more)",
     )
     parser.add_argument(
         "--thresholds",
@@ -256,6 +256,16 @@ def _diagnose_from_args(robot: Robot, log: Any, args: argparse.Namespace) -> Any
         if args.alpha is not None:
             raise JtfdiError("--alpha and --calibration: the calibration brings its own alpha")
         options["calibration"] = Calibration.load(args.calibration)
+    elif args.alpha is None and getattr(log, "q", None) is not None:
+        from .detection.calibration import ALPHA_MARGIN, DEFAULT_ALPHA
+        from .detection.samples import peak_speed
+
+        speed, source = peak_speed(log)
+        if ALPHA_MARGIN * speed > DEFAULT_ALPHA:  # the default bound would not hold on this log
+            options["alpha"] = ALPHA_MARGIN * speed
+            print(
+                f"alpha = {options['alpha']:.3g} rad/s ({ALPHA_MARGIN:g} x the log's largest {source} speed)"
+            )
     link = True if getattr(args, "link", False) else None
     return diagnose(robot, log, link=link, **options)
 

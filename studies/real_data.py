@@ -215,8 +215,9 @@ def kinova(folder: Path, quick: bool) -> list[str]:
         *[f"- {line}" for line in whole.statement().splitlines()],
         *[f"- note: {n}" for n in whole.notes],
         "",
-        f"`jtfdi diagnose opti_traj_testing1.csv.gz --robot gen3 --format kinova` without a calibration "
-        f"(alpha widened to {plain.constants.alpha:.3g} rad/s, no noise bound declared): "
+        "`jtfdi.diagnose(gen3, opti_traj_testing1)` without a calibration (alpha "
+        f"{plain.constants.alpha:.3g} rad/s, the default, and a warning that the log moves faster; "
+        f"the two logs reach {whole.peak_speed:.3g} rad/s; no noise bound declared): "
         f"{len(plain.events)} events, the first at {'-' if first is None else f'{first - opti.t[0]:.3f} s'} "
         "after the start (guaranteed thresholds with zero noise on an arm with several N m of friction). "
         f"With the calibration: {len(own.events)} events (the data it learned from).",

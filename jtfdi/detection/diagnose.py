@@ -311,10 +311,10 @@ def diagnose(
             `extra["repeated"]`) and, on the rotor side, `samples.STALE_HOLD` after each
             (`samples.reader_flags`). Default True.
         calibration: a `jtfdi.Calibration` (`jtfdi.calibrate`): its rotor part sets the
-            rotor side's thresholds, gains, friction and `alpha` (widened, with a
-            `ModelWarning`, on a log that moves faster than its `alpha`), its link part the
-            link side's observer and thresholds (when the link side runs: `link=True`, or a log
-            without `tau_m`). A rotor part alone (`RotorCalibration`) is taken too.
+            rotor side's thresholds, gains, friction and `alpha` (a log that moves faster
+            than the alpha in force warns, `_checked_alpha`), its link part the link side's
+            observer and thresholds (when the link side runs:
+            `link=True`, or a log without `tau_m`). A rotor part alone (`RotorCalibration`) is taken too.
         link: whether and how the link side runs (above).
         link_velocity: the link side's velocity: `"auto"`, `"measured"`, `"difference"` or
             `"rotor"` (the rotor observer's `v`; needs the rotor side).
@@ -523,45 +523,32 @@ def _calibration_parts(
 
 
 def _checked_alpha(log: Any, options: dict[str, Any]) -> dict[str, Any]:
-    """`options` with `alpha` checked against the log's largest speed (`samples.peak_speed`).
+    """`options`, after checking `alpha` against the log's largest speed (`samples.peak_speed`).
 
-    A given `alpha` below it is an error; the default (or a calibration's) is widened to
-    `ALPHA_MARGIN` times it, with a `ModelWarning`: the start-up part of the thresholds and
-    the velocity clip of the `Td` term rest on `||qd|| <= alpha`.
+    The start-up part of the thresholds and the velocity clip of the `Td` term rest on
+    `||qd|| <= alpha` for the fault-free motion. A log that moves faster than the alpha in
+    force (given, the default 0.1 rad/s, or a calibration's) gets a `ModelWarning` naming
+    both speeds and the alpha that would cover it. Not an error, and alpha is not changed:
+    after a fault the arm may rightly move faster than the fault-free bound, and the batch
+    result stays the streaming `Detector`'s with the same settings (`jtfdi diagnose` widens
+    the default itself, and `jtfdi.calibrate` takes alpha from the data).
     """
     speed, source = peak_speed(log)
     cal = options.get("calibration")
-    if cal is not None:
-        if speed > cal.alpha:
-            widened = ALPHA_MARGIN * speed
-            warnings.warn(
-                f"the log moves at up to {speed:.3g} rad/s ({source} velocity), faster than the "
-                f"calibration's alpha = {cal.alpha:.3g} rad/s: alpha widened to {widened:.3g} rad/s "
-                "(the calibration learned on slower motion states nothing about this)",
-                ModelWarning,
-                stacklevel=3,
-            )
-            return {**options, "calibration": dataclasses.replace(cal, alpha=widened)}
-        return options
     given = options.get("alpha")
-    if given is not None:
-        if speed > float(given):
-            raise InputError(
-                f"`alpha` = {float(given):g} rad/s is below the log's largest speed {speed:.3g} rad/s "
-                f"({source} velocity): the thresholds would not hold; give alpha >= {speed:.3g} or leave "
-                "it out"
-            )
-        return options
-    default = DEFAULT_ALPHA
-    if speed > default:
-        widened = ALPHA_MARGIN * speed
+    alpha, what = (
+        (cal.alpha, "the calibration's")
+        if cal is not None
+        else ((float(given), "the given") if given is not None else (DEFAULT_ALPHA, "the default"))
+    )
+    if speed > alpha:
         warnings.warn(
-            f"the log moves at up to {speed:.3g} rad/s ({source} velocity), faster than the default "
-            f"alpha = {default:g} rad/s: alpha set to {widened:.3g} rad/s ({ALPHA_MARGIN:g} x that speed)",
+            f"the log moves at up to {speed:.3g} rad/s ({source} velocity), faster than {what} alpha = "
+            f"{alpha:.3g} rad/s: the thresholds hold only while the fault-free motion stays within alpha; "
+            f"pass alpha >= {speed:.3g} (e.g. {ALPHA_MARGIN * speed:.3g}) or calibrate on such motion",
             ModelWarning,
             stacklevel=3,
         )
-        return {**options, "alpha": widened}
     return options
 
 

@@ -311,22 +311,32 @@ def test_kinova_excerpts_as_they_are_give_a_rotor_part_that_says_what_it_cannot_
     assert np.all(np.isfinite(raw.threshold[flagged]))
 
 
-def test_alpha_is_checked_against_the_log() -> None:
+def test_alpha_is_checked_against_the_log(capsys: pytest.CaptureFixture[str]) -> None:
+    """A log faster than the alpha in force warns, naming the speed (measured, stale rows out), and
+    alpha is kept (batch = streaming); the CLI widens the default itself."""
+    from jtfdi.cli import main
+
     r = gen3()
     opti = jtfdi.load_log(KINOVA[0], format="kinova")
-    with pytest.raises(
-        jtfdi.InputError,
-        match=r"`alpha` = 0.1 rad/s is below the log's largest speed [\d.]+ rad/s \(measured velocity\)",
-    ):
-        jtfdi.diagnose(r, opti, alpha=0.1, noise_bound=1.0)
-    with pytest.warns(jtfdi.ModelWarning, match=r"faster than the default alpha = 0.1 rad/s: alpha set to"):
-        d = jtfdi.diagnose(r, opti, noise_bound=1.0)
-    assert d.constants.alpha == pytest.approx(
-        1.1 * float(np.max(np.linalg.norm(opti.qd[fresh(opti)], axis=1)))
-    )
+    speed = float(np.max(np.linalg.norm(opti.qd[fresh(opti)], axis=1)))
+    for options, what in (({"alpha": 0.2}, "the given"), ({}, "the default")):
+        with pytest.warns(
+            jtfdi.ModelWarning, match=rf"up to {speed:.3g} rad/s \(measured velocity\), faster than {what}"
+        ):
+            d = jtfdi.diagnose(r, opti, noise_bound=1.0, **options)
+        assert d.constants.alpha == options.get("alpha", 0.1)
     slow = dataclasses.replace(kinova_calibration().rotor, alpha=0.2)
     with pytest.warns(jtfdi.ModelWarning, match=r"faster than the calibration's alpha = 0.2 rad/s"):
         jtfdi.diagnose(r, opti, calibration=slow)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        assert (
+            main(["diagnose", str(KINOVA[0]), "--format", "kinova", "--robot", "gen3", "--noise-bound", "5"])
+            == 0
+        )
+    assert (
+        f"alpha = {1.1 * speed:.3g} rad/s (1.1 x the log's largest measured speed)" in capsys.readouterr().out
+    )
 
 
 def test_a_log_without_tau_m_gives_the_link_part_alone() -> None:

@@ -362,14 +362,17 @@ def test_a_fault_inside_an_excluded_window_is_found_when_it_ends(wrist: jtfdi.Ro
     d = jtfdi.diagnose(wrist, log, exclude=hidden, **options)
     assert [e.joint for e in d.events] == [2]
     assert d.events[0].t == pytest.approx(1.2) and plain.events[0].t < 1.2
+    # The same samples as 0/1 numbers (a reader's flag column): the same thresholds.
+    as_float = jtfdi.diagnose(wrist, log, exclude=hidden.astype(float), **options)
+    np.testing.assert_array_equal(as_float.threshold, d.threshold)
 
 
 @pytest.mark.parametrize(
     ("exclude", "match"),
     [
-        (np.zeros(5, dtype=bool), r"`exclude` must have shape \(2000,\) or \(2000, 3\)"),
+        (np.zeros(5, dtype=bool), r"`exclude` must be a mask of shape \(2000,\) or \(2000, 3\)"),
         (np.zeros((2000, 2), dtype=bool), r"got \(2000, 2\)"),
-        (np.zeros(2000), "`exclude` must be a bool array"),
+        (np.full(2000, 0.5), r"`exclude` as a number mask must hold only 0 and 1, got 0.5"),
     ],
 )
 def test_bad_exclude(wrist: jtfdi.Robot, exclude: np.ndarray, match: str) -> None:
