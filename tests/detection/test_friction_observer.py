@@ -134,10 +134,14 @@ def test_calibrate_identifies_friction_and_learns_on_the_compensated_residual(
     """By default `calibrate` identifies the friction (measured velocity: the logs have `qd`), saves
     it, and its thresholds are far below those learned on the uncompensated residual."""
     r, f, logs = friction_training
-    cal = jtfdi.calibrate(r, logs, false_alarms_per_hour=10.0, alpha=ALPHA, block=0.5)
-    bare = jtfdi.calibrate(r, logs, false_alarms_per_hour=10.0, friction=False, alpha=ALPHA, block=0.5)
+    full = jtfdi.calibrate(r, logs, false_alarms_per_hour=10.0, alpha=ALPHA, block=0.5, link=False)
+    bare = jtfdi.calibrate(
+        r, logs, false_alarms_per_hour=10.0, friction=False, alpha=ALPHA, block=0.5, link=False
+    ).rotor
+    cal = full.rotor
+    assert cal is not None and bare is not None
     assert bare.friction is None and cal.friction is not None
-    assert cal.friction_velocity == "measured" and "friction identified on" in cal.method
+    assert cal.friction_velocity == "measured" and "friction identified on" in "\n".join(full.notes)
     model = jtfdi.FrictionModel.from_dict(cal.friction)
     moving = np.abs(np.concatenate([log.qd for log in logs])) > 0.05
     v = np.concatenate([log.qd for log in logs])
@@ -153,8 +157,9 @@ def test_calibrate_identifies_friction_and_learns_on_the_compensated_residual(
     typical = np.median(with_f.threshold[500:], axis=0)
     assert np.all(typical < 0.5 * np.median(without.threshold[500:], axis=0)), typical
     settled = cal.threshold(0.0, 0.0)
-    back = jtfdi.Calibration.load(cal.save(tmp_path / "cal.json"))
-    assert back.friction == cal.friction and back.friction_velocity == "measured"
+    back = jtfdi.Calibration.load(full.save(tmp_path / "cal.json"))
+    assert back.rotor is not None
+    assert back.rotor.friction == cal.friction and back.rotor.friction_velocity == "measured"
     # Held-out run with a fault of 3x the settled calibrated level: isolated; no alarm before it.
     j = 2
     amp = 3.0 * float(settled[j] * r.J[j] * cal.k * cal.L[j])  # f ~ J k L q_tilde (ERRATA 5)
@@ -176,18 +181,21 @@ def test_calibrate_identifies_friction_and_learns_on_the_compensated_residual(
 def test_calibrate_at_the_estimated_velocity_widens_a_steep_model(friction_training) -> None:
     r, _, logs = friction_training
     no_qd = [jtfdi.Log(**{**_fields(log), "qd": None}) for log in logs]
-    cal = jtfdi.calibrate(
+    full = jtfdi.calibrate(
         r,
         no_qd,
         false_alarms_per_hour=10.0,
         alpha=ALPHA,
         block=0.5,
         identify_options={"smoothing_velocity": 0.001},  # Lip/J in the thousands
+        link=False,
     )
+    cal = full.rotor
+    assert cal is not None and cal.friction is not None
     assert cal.friction_velocity == "estimated"
     model = jtfdi.FrictionModel.from_dict(cal.friction)
     assert np.all(2.0 * model.lipschitz / r.J < 0.1 / 1e-3)
-    assert "friction smoothing widened from v_eps = 0.001 to" in cal.method
+    assert "friction smoothing widened from v_eps = 0.001 to" in "\n".join(full.notes)
     with pytest.raises(jtfdi.CalibrationError, match=r"friction_velocity='measured' needs every log's `qd`"):
         jtfdi.calibrate(r, no_qd, friction_velocity="measured")
     with pytest.raises(jtfdi.InputError, match=r"`friction` must be True, False or a jtfdi.FrictionModel"):
