@@ -202,7 +202,12 @@ def add_detector_options(parser: argparse.ArgumentParser) -> None:
         "--k", type=float, default=None, help="observer gain k [1/s] (default: designed, see `jtfdi design`)"
     )
     parser.add_argument("--L", type=float, default=None, help="observer gain L [1/s] (default: k)")
-    parser.add_argument("--alpha", type=float, default=0.1, help="velocity bound [rad/s] (default 0.1)")
+    parser.add_argument(
+        "--alpha",
+        type=float,
+        default=None,
+        help="velocity bound [rad/s] (default 0.1, or 1.1 x the log's largest speed if that is more)",
+    )
     parser.add_argument(
         "--thresholds",
         choices=("cascade", "paper"),
@@ -288,8 +293,9 @@ def _simulate_from_args(robot: Robot, args: argparse.Namespace) -> Any:
 def _diagnose_from_args(robot: Robot, log: Any, args: argparse.Namespace) -> Any:
     from .detection.diagnose import diagnose
 
-    options: dict[str, Any] = {"alpha": args.alpha, "thresholds": args.thresholds}
+    options: dict[str, Any] = {"thresholds": args.thresholds}
     for name in (
+        "alpha",
         "k",
         "L",
         "noise_bound",
@@ -305,8 +311,19 @@ def _diagnose_from_args(robot: Robot, log: Any, args: argparse.Namespace) -> Any
     if getattr(args, "calibration", None):
         from .detection.calibration import Calibration
 
+        if args.alpha is not None:
+            raise JtfdiError("--alpha and --calibration: the calibration brings its own alpha")
         options["calibration"] = Calibration.load(args.calibration)
-        options.pop("alpha")  # the calibration's
+    elif args.alpha is None and getattr(log, "q", None) is not None:
+        from .detection.calibration import ALPHA_MARGIN, DEFAULT_ALPHA
+        from .detection.samples import peak_speed
+
+        speed, source = peak_speed(log)
+        if ALPHA_MARGIN * speed > DEFAULT_ALPHA:  # the default bound would not hold on this log
+            options["alpha"] = ALPHA_MARGIN * speed
+            print(
+                f"alpha = {options['alpha']:.3g} rad/s ({ALPHA_MARGIN:g} x the log's largest {source} speed)"
+            )
     link = True if getattr(args, "link", False) else None
     return diagnose(robot, log, link=link, **options)
 
@@ -696,14 +713,18 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     with Progress(f"calibrating {robot.name} on {len(logs)} log(s)", True):
         cal = calibrate(robot, logs, **options)
     path = cal.save(args.out)
-    lo, hi = cal.rate_interval
-    print(
-        f"wrote {path}: {cal.false_alarms_per_hour:g} false alarms/h asked, 90 % interval "
-        f"[{lo:.3g}, {hi:.3g}]/h; learned from {cal.seen:.0f} s ({cal.blocks} blocks of {cal.block:g} s), "
-        f"k = {cal.k:.4g} 1/s"
-    )
-    for i, name in enumerate(robot.joint_names):
-        print(f"  {i:>2} {name:<22} level {cal.level[i]:.3g} sigma")
+    parts = " and ".join(p for p in ("rotor" if cal.rotor else "", "link" if cal.link else "") if p)
+    print(f"wrote {path}: {parts} part{'s' if ' and ' in parts else ''}, alpha = {cal.alpha:.3g} rad/s")
+    print(cal.statement())
+    for note in cal.notes:
+        print(f"note: {note}")
+    if cal.rotor is not None:
+        print(f"rotor side: k = {cal.rotor.k:.4g} 1/s, levels in units of sigma:")
+        for i, name in enumerate(robot.joint_names):
+            print(f"  {i:>2} {name:<22} level {cal.rotor.level[i]:.3g} sigma")
+    if cal.link is not None:
+        thr = ", ".join(f"{x:.3g}" for x in cal.link.threshold)
+        print(f"link side: K = {cal.link.K:g} 1/s, velocity {cal.link.velocity}, thresholds [{thr}] N m")
     return 0
 
 
@@ -930,11 +951,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="learn thresholds from fault-free logs for a false-alarm rate; save them as JSON",
         description="Learn per-joint thresholds from fault-free logs of the robot (NPZ or CSV) "
         "for a requested rate of false alarms, and save them for `diagnose --calibration`.",
-        epilog="example: jtfdi calibrate free1.npz free2.npz --robot panda --out cal.json",
+        epilog="example: jtfdi calibrate free1.npz free2.npz --robot panda --out cal.json\n"
+        "         jtfdi calibrate opti_traj_testing1.csv.gz RunTrajectory1.csv.gz --format kinova "
+        "--robot gen3 --out cal.json",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("logs", nargs="+", help="fault-free logs (.npz, .csv, a ROS bag, or --format's)")
     add_robot_options(p)
+    add_log_options(p)
     p.set_defaults(robot=None)
     add_log_options(p)
     p.add_argument("--out", required=True, help="calibration file to write (.json)")

@@ -1,6 +1,6 @@
 """The detection wing: thresholds, rotor- and link-side observers, friction, events, batch diagnosis."""
 
-from .calibration import Calibration, CalibrationError, calibrate
+from .calibration import Calibration, CalibrationError, RotorCalibration, calibrate
 from .classification import Evidence, Incident, classify
 from .design import Design, GainChoice, calibrated_gain, design
 from .diagnose import Diagnosis, LinkSetup, declared_options, diagnose
@@ -21,7 +21,7 @@ from .link import (
     LinkResidual,
     LinkStep,
     SlowBias,
-    calibrate_link,
+    calibrate_residuals,
     find_contacts,
     residual_from_signal,
 )
@@ -61,6 +61,7 @@ __all__ = [
     "LinkStep",
     "ResidualStats",
     "Restart",
+    "RotorCalibration",
     "SlowBias",
     "Step",
     "ThresholdConstants",
@@ -68,7 +69,7 @@ __all__ = [
     "TorqueLag",
     "align_torque",
     "calibrate",
-    "calibrate_link",
+    "calibrate_residuals",
     "calibrated_gain",
     "cascade_constants",
     "classify",

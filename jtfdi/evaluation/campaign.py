@@ -154,7 +154,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..detection.calibration import Calibration, calibrate
+from ..detection.calibration import CalibrationError, RotorCalibration, calibrate
 from ..detection.design import calibrated_gain
 from ..detection.diagnose import diagnose
 from ..detection.events import settling_time
@@ -646,7 +646,7 @@ class CalibratedSetup:
     """The calibrated method of one robot and noise level, learned before any scored run.
 
     Attributes:
-        calibration: what `jtfdi.calibrate` learned.
+        calibration: the rotor part of what `jtfdi.calibrate` learned.
         min_detectable: (n,) its minimum detectable step per joint [N m]: the settled residual
             of a step, `f_i / (J_i k L_i)` (ERRATA 5), at the median calibrated threshold of
             its calibration runs after the start-up.
@@ -654,7 +654,7 @@ class CalibratedSetup:
         seconds: wall time of simulating and calibrating [s].
     """
 
-    calibration: Calibration
+    calibration: RotorCalibration
     min_detectable: tuple[float, ...]
     seeds: tuple[int, ...]
     seconds: float
@@ -686,17 +686,28 @@ def calibrate_jtfdi(config: CampaignConfig, robot_name: str, noise: str) -> Cali
             q_resolution=0.0 if nl.encoder_counts is None else 2.0 * math.pi / nl.encoder_counts,
             max_delay=config.calibrated_max_delay,
         ).k
-    cal = calibrate(
-        robot,
-        logs,
-        false_alarms_per_hour=config.false_alarms_per_hour,
-        friction=False,
-        k=k,
-        L=k,
-        alpha=config.alpha,
-        noise_bound=nl.detector_bound,
-        sample_period=config.dt,
-    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelWarning)  # too little data: refused below
+        learned = calibrate(
+            robot,
+            logs,
+            false_alarms_per_hour=config.false_alarms_per_hour,
+            friction=False,
+            link=False,  # the campaign scores the rotor side only
+            k=k,
+            L=k,
+            alpha=config.alpha,
+            noise_bound=nl.detector_bound,
+            sample_period=config.dt,
+        )
+    cal = learned.rotor
+    assert cal is not None  # simulated logs have tau_m
+    if not cal.states_rate:  # the campaign reports a rate: engineering thresholds would not do
+        raise CalibrationError(
+            f"too little fault-free data for {config.false_alarms_per_hour:g} false alarms per hour "
+            f"({cal.seen:.0f} s): record {cal.needed_seconds:.0f} s more, or ask for more false alarms "
+            "per hour"
+        )
     medians = []
     for log in logs:
         d = diagnose(robot, log, calibration=cal)
