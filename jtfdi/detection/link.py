@@ -71,8 +71,7 @@ from ..model.dynamics import rotor_model
 from ..model.robot import Robot
 from . import _link_kernel
 from .link_parameters import LinkParameters
-from .observer import absurd_limit, beyond
-from .samples import exclusion_mask
+from .samples import absurd_limit, beyond, exclusion_mask
 
 VelocitySource = Literal["measured", "true", "difference"]
 VELOCITY_SOURCES: tuple[str, ...] = ("measured", "true", "difference")
@@ -874,7 +873,7 @@ class LinkObserver:
             holds its previous value (`LinkStep.absurd`), so that it neither reports a
             phantom contact while the glitch decays nor overflows. The rule and the default
             are the rotor side's (`jtfdi.Detector`'s `absurd_torque`,
-            `detection.observer.default_absurd_torque`); `np.inf` turns it off.
+            `detection.samples.default_absurd_torque`); `np.inf` turns it off.
         kernel: how `p` and `beta` are computed without `model_error`: `"auto"` (the
             compiled pass of `detection/_link_kernel.py` when numba is installed), `"numba"`
             (that, or an error) or `"python"` (Pinocchio's CRBA, Coriolis matrix and

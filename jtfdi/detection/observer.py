@@ -46,6 +46,7 @@ from .calibration import Calibration, CalibrationError, RotorCalibration
 from .design import DEFAULT_MAX_DELAY, Design, design
 from .events import Episode, EventTracker, FaultEvent, signature
 from .friction import FrictionModel
+from .samples import absurd_limit, beyond
 from .thresholds import JumpBound, MonitoredSchedule, constants_for_period
 
 VELOCITY_MODES = (None, "measured")
@@ -207,62 +208,6 @@ def step_map(k: float, L: tuple[float, ...], dt: float) -> np.ndarray:
     M[3 * n :] = -M[n : 2 * n]
     M[3 * n + idx, 3 * n + idx] += 1.0
     return M
-
-
-#: A torque this many times a joint's effort limit is absurd (no drive or sensor gives it).
-ABSURD_FACTOR = 1e3
-#: The absurd torque [N m] of a joint without an effort limit.
-ABSURD_TORQUE = 1e6
-
-
-def default_absurd_torque(effort: np.ndarray | None, n: int) -> np.ndarray:
-    """(n,) the torque [N m] beyond which a sample is absurd.
-
-    `ABSURD_FACTOR` x the effort limit, or `ABSURD_TORQUE` where the URDF gives
-    none (0, negative or not finite).
-
-    A real fault or contact stays far below: drives saturate near their limit and
-    sensors clip. An absurd sample (a glitch of 1e8 or 1e300 N m) would otherwise drive
-    the observer's error to a size that takes seconds to decay, with every joint after
-    it masked; `Detector.update` restarts the observer there instead (`Restart`).
-    """
-    out = np.full(n, ABSURD_TORQUE)
-    if effort is not None:
-        e = np.asarray(effort, dtype=float)
-        ok = np.isfinite(e) & (e > 0)
-        out[ok] = ABSURD_FACTOR * e[ok]
-    return out
-
-
-def absurd_limit(given: float | np.ndarray | None, effort: np.ndarray | None, n: int) -> np.ndarray:
-    """(n,) read-only absurd-torque limit [N m]: `given` checked (> 0, inf allowed), else the default.
-
-    Raises:
-        InputError: not a number or n numbers, or not > 0 on every joint.
-    """
-    if given is None:
-        out = default_absurd_torque(effort, n)
-    else:
-        try:
-            out = np.broadcast_to(np.asarray(given, dtype=float), (n,)).copy()
-        except (TypeError, ValueError) as err:
-            raise InputError(f"`absurd_torque` must be a number or {n} numbers, got {given!r}") from err
-        if not np.all(out > 0):  # NaN fails too; inf turns the check off
-            raise InputError(f"`absurd_torque` must be > 0 on every joint, got {given!r}")
-    out.setflags(write=False)
-    return out
-
-
-def beyond(limit: np.ndarray, tau: np.ndarray, *, rows: bool = False) -> Any:
-    """The absurd-sample rule of both sides: a torque with `|tau_i| > limit_i`.
-
-    Args:
-        limit: (n,) the limit [N m].
-        tau: (n,) one sample, or (T, n) rows [N m].
-        rows: return the (T,) mask of rows instead of one bool for all.
-    """
-    over = np.abs(tau) > limit
-    return over.any(axis=-1) if rows else bool(over.any())
 
 
 @dataclass(frozen=True)
