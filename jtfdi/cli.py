@@ -960,7 +960,6 @@ def build_parser() -> argparse.ArgumentParser:
     add_robot_options(p)
     add_log_options(p)
     p.set_defaults(robot=None)
-    add_log_options(p)
     p.add_argument("--out", required=True, help="calibration file to write (.json)")
     p.add_argument(
         "--false-alarms-per-hour", type=float, default=1.0, help="requested rate [1/h] (default 1)"

@@ -7,7 +7,7 @@ The user's path, with the public API only:
 2. `jtfdi.detection.identify_link` on the clean calibration runs: the links' base
    inertial parameters and the torque sensors' offsets;
 3. thresholds of the link-side observer (`LinkObserver(..., parameters=...)`) from the
-   same runs (`CALIBRATE`, one line: today's `calibrate_link`);
+   same runs (`jtfdi.calibrate`, its link part, with and without the identified links);
 4. `jtfdi.diagnose(robot, log, link=observer)` on held-out clean runs (false alarms), on
    the runs that carry a payload the URDF lacks (`friction_model__joint4__*`,
    `friction_model__joint6__vel_p4`: flagged?), and on held-out runs with steps of
@@ -38,7 +38,6 @@ from jtfdi.detection import (
     LinkObserver,
     LinkParameters,
     SlowBias,
-    calibrate_link,
     identify_link,
 )
 
@@ -141,9 +140,12 @@ def main() -> None:
     print(params.method, flush=True)
 
     cal_logs = [logs[n] for n in calibration]
-    CALIBRATE = lambda obs: calibrate_link(robot, cal_logs, observer=obs)  # noqa: E731  (the lead's switch)
-    cal = CALIBRATE(observer(robot, params))
-    cal_nominal = CALIBRATE(observer(robot, None))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)  # engineering thresholds: said on the page
+        learned = jtfdi.calibrate(robot, cal_logs, link_parameters=params, link_gain=K)
+        learned_nominal = jtfdi.calibrate(robot, cal_logs, link_gain=K)
+    cal, cal_nominal = learned.link, learned_nominal.link
+    assert cal is not None and cal_nominal is not None  # the logs have tau_J
     print("thresholds", np.round(cal.threshold, 3), "nominal", np.round(cal_nominal.threshold, 3), flush=True)
 
     monitor = observer(robot, params, cal)
@@ -216,7 +218,8 @@ def write_page(
         "`jtfdi.load('iiwa14')`. "
         "No motor torque is logged: only the link-side observer runs. Observer: `LinkObserver(robot, "
         "K=25, velocity='difference', bias=SlowBias(), parameters=identified)`; thresholds from "
-        "`calibrate_link` (margin 1.2 over the largest value seen: no false-alarm rate is stated).",
+        "`jtfdi.calibrate`'s link part (margin 1.2 over the largest value seen: "
+        "no false-alarm rate is stated).",
         "",
         f"Refused by the reader (static snapshots): {', '.join(refused) or 'none'}.",
         "",
@@ -236,7 +239,7 @@ def write_page(
         )
     lines += [
         "",
-        "## Thresholds (calibration runs, `calibrate_link`)",
+        "## Thresholds (calibration runs, `jtfdi.calibrate`)",
         "",
         "| joint | identified model [N m] | URDF model [N m] | step tested [N m] |",
         "|---|---:|---:|---:|",

@@ -381,7 +381,29 @@ class Calibration:
             link_parameters=r.mapping_or_none("link_parameters"),
         )
         r.done()
+        if out.link_parameters is not None:
+            out = _with_link_parameters(out)
         return out
+
+
+def _with_link_parameters(cal: Calibration) -> Calibration:
+    """`cal` with its link part running on the identified links its file holds.
+
+    Raises:
+        CalibrationError: the parameters do not read back, are of other joints, or there is
+            no link part for them.
+    """
+    from .link_parameters import LinkParameters
+
+    if cal.link is None:
+        raise CalibrationError("`link_parameters` given but the calibration has no link part")
+    try:
+        params = LinkParameters.from_dict(cal.link_parameters)
+    except (InputError, KeyError, TypeError, ValueError) as err:
+        raise CalibrationError(f"`link_parameters`: {err}") from err
+    if tuple(params.joint_names) != tuple(cal.joint_names) or not np.all(np.isfinite(params.offsets)):
+        raise CalibrationError("`link_parameters` are of other joints than the calibration, or not finite")
+    return dataclasses.replace(cal, link=dataclasses.replace(cal.link, parameters=params))
 
 
 def link_statement(link: LinkCalibration) -> str:
@@ -811,6 +833,7 @@ def calibrate(
     link: bool | None = None,
     link_velocity: str = "difference",
     link_gain: float | None = None,
+    link_parameters: Any = None,
     **detector_options: Any,
 ) -> Calibration:
     """Learn what a monitor needs from fault-free logs of any format (module docstring).
@@ -850,6 +873,9 @@ def calibrate(
             samples, the default: on the Franka it finds touches earlier than the
             measured `dq`) or "measured".
         link_gain: the link observer's gain K [1/s] (default `diagnose.LINK_GAIN`).
+        link_parameters: identified links and torque-sensor offsets
+            (`jtfdi.detection.identify_link`) the link part is learned with and will run
+            with, or None (the URDF's links, no offsets).
         **detector_options: options of `jtfdi.diagnose` / `Detector` for the rotor part
             (`k`, `L`, `noise_bound`, `torque_timing`, `alpha`, `max_delay`, ...). Without
             `noise_bound`, the largest unmodelled torque of the identification (friction
@@ -956,6 +982,7 @@ def calibrate(
             link_velocity,
             link_gain,
             notes,
+            link_parameters,
         )
     elif link is True:
         raise CalibrationError("`link=True` needs a log with `tau_J`, and none has one")
@@ -973,6 +1000,7 @@ def calibrate(
         gear_ratio=np.asarray(robot.gear_ratio, dtype=float).copy(),
         notes=tuple(notes),
         version=__version__,
+        link_parameters=None if link_part is None or link_parameters is None else link_parameters.to_dict(),
     )
 
 
@@ -1278,9 +1306,16 @@ def _learn_link(
     velocity: str,
     gain: float | None,
     notes: list[str],
+    parameters: Any = None,
 ) -> LinkCalibration | None:
     from .diagnose import LINK_GAIN, link_observer
     from .link import calibrate_residuals
+    from .link_parameters import LinkParameters
+
+    if parameters is not None and not isinstance(parameters, LinkParameters):
+        raise CalibrationError(
+            f"`link_parameters` must be LinkParameters (jtfdi.detection.identify_link), got {parameters!r}"
+        )
 
     K = positive(LINK_GAIN if gain is None else gain, "link_gain")
     bias = SlowBias()
@@ -1293,6 +1328,7 @@ def _learn_link(
         velocity=velocity,
         initial="auto",
         bias=bias,
+        parameters=parameters,
     )
     residuals = []
     excl = []
@@ -1322,7 +1358,9 @@ def _learn_link(
     if unlearned.any():
         names = ", ".join(robot.joint_names[i] for i in np.flatnonzero(unlearned))
         notes.append(f"link side: {names} not monitored (no sample with its torque channel)")
-    return dataclasses.replace(cal, seen=seen, K=K, velocity=velocity, initial="auto", bias=bias)
+    return dataclasses.replace(
+        cal, seen=seen, K=K, velocity=velocity, initial="auto", bias=bias, parameters=parameters
+    )
 
 
 def _settle(c: Any) -> list[float]:

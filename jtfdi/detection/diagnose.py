@@ -821,6 +821,7 @@ def link_observer(
             threshold=link,
             sampling=sampling,
             initial=initial,  # type: ignore[arg-type]
+            parameters=link.parameters,
         )
         return obs, "calibrated"
     if noise_bound is None:

@@ -336,6 +336,8 @@ class LinkCalibration:
         initial: its start: `"zero"`, `"rest"` or `"auto"` (`"rest"` on a log that starts at
             rest, `samples.starts_at_rest`, else `"zero"`).
         bias: its bias settings (`SlowBias`), or None.
+        parameters: identified links and torque-sensor offsets its observer runs with
+            (`LinkParameters`, `jtfdi.detection.identify_link`), or None (the URDF's).
     """
 
     threshold: np.ndarray
@@ -350,6 +352,7 @@ class LinkCalibration:
     velocity: str = "difference"
     initial: str = "auto"
     bias: SlowBias | None = SlowBias()
+    parameters: LinkParameters | None = None
 
     def mahalanobis(self, x: np.ndarray) -> np.ndarray:
         """Mahalanobis distance `sqrt(x_J^T S^-1 x_J)` over the joints J, of (n,) or rows of (T, n) [-].

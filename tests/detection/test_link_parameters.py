@@ -158,3 +158,58 @@ def test_bad_input(arms: tuple, tmp_path: Path) -> None:
         identify_link(jtfdi.load("wrist3"), logs)
     with pytest.raises(LinkIdentificationError, match="too little data"):
         identify_link(nominal, logs, exclude=[[(0.0, 4.95)], [(0.0, 4.95)]])
+
+
+def test_calibrate_learns_and_runs_the_link_part_on_identified_links(arms: tuple, tmp_path: Path) -> None:
+    """`jtfdi.calibrate(..., link_parameters=)`: thresholds learned on the identified links are lower
+    than on the URDF's (the heavier links and the offsets are no longer unexplained), the file keeps
+    them, and diagnose runs the link side with them (a far smaller residual on a new run of the true arm)."""
+    nominal, true, logs = arms
+    p = identified(arms)
+    link_only = [
+        jtfdi.Log(
+            robot=log.robot,
+            joint_names=log.joint_names,
+            dt=log.dt,
+            t=log.t,
+            q=log.q,
+            tau_J=log.tau_J,
+            tau_m=None,
+        )
+        for log in logs
+    ]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        plain = jtfdi.calibrate(nominal, link_only)
+        cal = jtfdi.calibrate(nominal, link_only, link_parameters=p)
+    assert plain.link is not None and cal.link is not None and plain.rotor is None
+    assert cal.link.parameters is p and cal.link_parameters is not None
+    assert np.all(cal.link.threshold < plain.link.threshold / 5)
+    back = jtfdi.Calibration.load(cal.save(tmp_path / "cal.json"))
+    assert back.link is not None and back.link.parameters is not None
+    np.testing.assert_array_equal(back.link.parameters.offsets, p.offsets)
+    np.testing.assert_array_equal(back.link.threshold, cal.link.threshold)
+    clean = jtfdi.simulate(
+        true,
+        3.0,
+        1e-3,
+        seed=11,
+        alpha=1.0,
+        faults=[StepFault(i, float(OFFSETS[i]), 0.0, kind="sensor") for i in range(4)],
+    )
+    clean = jtfdi.Log(
+        robot=clean.robot,
+        joint_names=clean.joint_names,
+        dt=clean.dt,
+        t=clean.t,
+        q=clean.q,
+        tau_J=clean.tau_J,
+        tau_m=None,
+    )
+    d = jtfdi.diagnose(nominal, clean, calibration=back)
+    d_plain = jtfdi.diagnose(nominal, clean, calibration=plain)
+    assert d.link is not None and d_plain.link is not None
+    # On another run of the true arm the identified links leave a residual far below the URDF's.
+    assert np.max(np.abs(d.link.corrected)) < np.max(np.abs(d_plain.link.corrected)) / 5
+    with pytest.raises(jtfdi.detection.CalibrationError, match="link_parameters"):
+        jtfdi.calibrate(nominal, link_only, link_parameters={"offsets": [0, 0, 0, 0]})
