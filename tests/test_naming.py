@@ -47,6 +47,15 @@ ALLOWED: set[tuple[str, str, str]] = {
     ("jtfdi.detection.design.Design.__dataclass_init__", "dt", "sample_period"),
     ("jtfdi.detection.calibration.Calibration.__dataclass_init__", "dt", "sample_period"),
     ("jtfdi.detection.calibration.Calibration.check", "dt", "sample_period"),
+    ("jtfdi.detection.calibration.RotorCalibration.__dataclass_init__", "dt", "sample_period"),
+    ("jtfdi.detection.calibration.RotorCalibration.check", "dt", "sample_period"),
+    # The period is checked positionally by `Calibration.check(robot, sample_period)`, as the
+    # rotor part's check is (both renamed with the period, above).
+    ("jtfdi.detection.calibration.Calibration.check", "keyword_only", "sample_period"),
+    # `Calibration` is the one learned object; its two fields are its parts, not a second
+    # spelling of `calibration=` (a user passes the whole as `calibration=`).
+    ("jtfdi.detection.calibration.Calibration.__dataclass_init__", "calibration", "rotor"),
+    ("jtfdi.detection.calibration.Calibration.__dataclass_init__", "calibration", "link"),
     ("jtfdi.detection.thresholds.CascadeConstants.__dataclass_init__", "dt", "sample_period"),
     ("jtfdi.detection.thresholds.ThresholdConstants.__dataclass_init__", "dt", "sample_period"),
     # `calibration=`: the link side's learned thresholds (a LinkCalibration) go by
@@ -59,14 +68,13 @@ ALLOWED: set[tuple[str, str, str]] = {
     # i.e. "estimated" (diagnose: issue 19a's plumbing).
     ("jtfdi.detection.diagnose.diagnose", "velocity", "link_velocity"),
     # keyword-only options: the Detector takes k, L, alpha, noise_bound, velocity
-    # positionally today (issue 21/23 own observer.py); calibrate_link's exclude (19a).
+    # positionally today (issue 21/23 own observer.py); the rest below.
     ("jtfdi.detection.observer.Detector.__init__", "keyword_only", "k"),
     ("jtfdi.detection.observer.Detector.__init__", "keyword_only", "L"),
     ("jtfdi.detection.observer.Detector.__init__", "keyword_only", "alpha"),
     ("jtfdi.detection.observer.Detector.__init__", "keyword_only", "noise_bound"),
     ("jtfdi.detection.observer.Detector.__init__", "keyword_only", "velocity"),
     ("jtfdi.detection.link.LinkObserver.__init__", "keyword_only", "K"),
-    ("jtfdi.detection.link.calibrate_link", "keyword_only", "exclude"),
     # The baselines and the plant: evaluation/ and simulation/plant.py (issue 23's campaign).
     ("jtfdi.evaluation.baselines.direct.DirectResidual.__init__", "keyword_only", "bandwidth"),
     ("jtfdi.evaluation.baselines.momentum.MomentumObserver.__init__", "keyword_only", "K"),

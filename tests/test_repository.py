@@ -205,6 +205,7 @@ UNCHECKED = {"jtfdi/detection/_kernel.py", "jtfdi/detection/_link_kernel.py", "j
 LONG_ALLOWED = {
     # detection/ (issues 19a, 21, 22, 23 change these files this round)
     "jtfdi/detection/calibration.py::calibrate",
+    "jtfdi/detection/calibration.py::_learn_rotor",
     "jtfdi/detection/design.py::design",
     "jtfdi/detection/classification.py::classify",
     "jtfdi/detection/diagnose.py::diagnose",
