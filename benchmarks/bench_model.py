@@ -133,7 +133,7 @@ def scaling(quick: bool) -> list[dict]:
     rows = []
     meds, base_meds, iqrs, base_iqrs = [], [], [], []
     for n in SIZES:
-        robot = jtfdi.random_chain(n, seed=0)
+        robot = jtfdi.model.random_chain(n, seed=0)
         ref_T, ref_Td = reference(robot)
         q, v = _inputs(robot)
         _verify(robot, ref_T, ref_Td, q, v)
@@ -232,7 +232,7 @@ def _bounds_time(n: int, samples: int, direct: bool, refine: int = 4) -> tuple[f
     """Seconds of one `bounds()` on a fresh `random_chain(n, seed=0)`, and its c'."""
     import jtfdi.model.bounds as bounds_module
 
-    robot = jtfdi.random_chain(n, seed=0)
+    robot = jtfdi.model.random_chain(n, seed=0)
     saved = bounds_module.DIRECT_MAX_N
     bounds_module.DIRECT_MAX_N = 10**6 if direct else saved
     try:
@@ -285,10 +285,10 @@ def _rss_mb() -> float:
 
 def robot_memory(quick: bool) -> list[dict]:
     n = 50 if quick else 200
-    jtfdi.random_chain_urdf(n, seed=0)  # imports and first allocations outside the measure
+    jtfdi.model.random_chain_urdf(n, seed=0)  # imports and first allocations outside the measure
     gc.collect()
     base = _rss_mb()
-    robot = jtfdi.random_chain(n, seed=0)
+    robot = jtfdi.model.random_chain(n, seed=0)
     held = _rss_mb() - base
     robot.T(np.zeros(n))
     with_data = _rss_mb() - base

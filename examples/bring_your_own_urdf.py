@@ -30,7 +30,7 @@ def main(argv: list[str] | None = None) -> None:
     if args.urdf is None:
         folder = Path(tempfile.mkdtemp(prefix="jtfdi-byo-"))
         path = folder / "my_arm.urdf"
-        jtfdi.random_chain_urdf(5, seed=3, path=path)
+        jtfdi.model.random_chain_urdf(5, seed=3, path=path)
         # An SRDF with <rotor_params> for two joints; the arguments give the rest.
         srdf = folder / "my_arm.srdf"
         srdf.write_text(

@@ -42,10 +42,10 @@ def main(argv: list[str] | None = None) -> None:
     replay = replay_of(log, d, title=f"UR5, step fault of {amplitude:.2f} N m on the elbow at t = 1 s")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    page = jtfdi.save_html(ur5, replay, out / "ur5.html")
+    page = jtfdi.views.save_html(ur5, replay, out / "ur5.html")
     print(f"wrote {page}")
     if args.open:
-        with jtfdi.Viewer(ur5) as viewer:
+        with jtfdi.views.Viewer(ur5) as viewer:
             viewer.play(replay)
             print(f"MeshCat at {viewer.url}; Ctrl-C to stop")
             try:

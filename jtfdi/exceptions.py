@@ -35,6 +35,10 @@ class LinkIdentificationError(InputError):
     """The links' inertial parameters cannot be identified from the logs, or the fit is not physical."""
 
 
+class CalibrationError(InputError):
+    """A calibration cannot be learned or used: nothing to learn from, another robot or rate, a bad file."""
+
+
 class SimulationError(JtfdiError, RuntimeError):
     """A simulation diverged or could not proceed."""
 

@@ -4,7 +4,7 @@
     python studies/classification.py --summary-only   # tables from an existing CSV
     python studies/classification.py --preset small --csv small.csv
 
-On the Panda, the UR5 and a random 6-joint chain (`jtfdi.random_chain(6, seed=3)`),
+On the Panda, the UR5 and a random 6-joint chain (`jtfdi.model.random_chain(6, seed=3)`),
 every joint, two noise levels: an actuator step, a push on the link the joint
 moves, and a step bias of the measured joint torque, each at twice the minimum
 detectable of the side(s) that must see it, plus fault-free runs (protocol in

@@ -60,7 +60,7 @@ QUARTER = rise_time_k(0.25)
 
 # ------------------------------------------------------------------------------------------- robots
 def erd_path(relative: str) -> Path:
-    return jtfdi.example_robot_data_dir() / relative
+    return jtfdi.model.example_robot_data_dir() / relative
 
 
 BAXTER = "baxter_description/urdf/baxter.urdf"
@@ -89,9 +89,11 @@ def make_robot(key: str) -> jtfdi.Robot:
             )
         if key.startswith("random_chain:"):
             n = int(key.removeprefix("random_chain:"))
-            return jtfdi.random_chain(n, seed=n, rotor_inertia=np.linspace(5e-4, 2e-3, n), gear_ratio=1)
+            return jtfdi.model.random_chain(n, seed=n, rotor_inertia=np.linspace(5e-4, 2e-3, n), gear_ratio=1)
         if key == "random_chain_mixed":
-            return jtfdi.random_chain(6, seed=1, rotor_inertia=3e-5, gear_ratio=[1, 100, 1, 100, 1, 100])
+            return jtfdi.model.random_chain(
+                6, seed=1, rotor_inertia=3e-5, gear_ratio=[1, 100, 1, 100, 1, 100]
+            )
     raise KeyError(key)
 
 

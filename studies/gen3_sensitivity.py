@@ -113,14 +113,14 @@ def missing(log: jtfdi.Log) -> np.ndarray:
 class Setup:
     """What one fold learned on its identification data."""
 
-    fit: jtfdi.Identification
+    fit: jtfdi.detection.Identification
     lag: np.ndarray
     noise: np.ndarray
     alpha: float
     train_ratio: np.ndarray
 
 
-def unmodelled(robot: jtfdi.Robot, fit: jtfdi.Identification, log: jtfdi.Log) -> np.ndarray:
+def unmodelled(robot: jtfdi.Robot, fit: jtfdi.detection.Identification, log: jtfdi.Log) -> np.ndarray:
     """(T, n) |residual| of the friction model, NaN where not tested (stale, edges, missing)."""
     r = np.abs(np.asarray(fit.residual(robot, log), dtype=float))
     r[blank(log)] = np.nan

@@ -105,7 +105,7 @@ def franka(folder: Path, quick: bool) -> list[str]:
     robot = jtfdi.load("panda")
     names = [f.name[: -len(".csv.gz")] for f in files]
     logs = {n: jtfdi.load_log(f, format="franka") for n, f in zip(names, files, strict=True)}
-    bias = jtfdi.SlowBias()
+    bias = jtfdi.detection.SlowBias()
     rows, link_all, ext_all = [], [0, 0, [], 0], [0, 0, [], 0]
     statement = ""
     for test in names:
@@ -118,7 +118,7 @@ def franka(folder: Path, quick: bool) -> list[str]:
         assert d.link is not None
         link = score((d.link_ratio.max(axis=1) > 1) & d.link.ready, d.link.t, logs[test])
 
-        def ext(log: jtfdi.Log) -> jtfdi.LinkResidual:
+        def ext(log: jtfdi.Log) -> jtfdi.detection.LinkResidual:
             return jtfdi.detection.residual_from_signal(
                 log.t, -log.extra["tau_ext"], robot.joint_names, bias=bias
             )

@@ -173,7 +173,7 @@ def test_diagnose_names_every_joint_by_index_and_name(tmp_path, capsys: pytest.C
     crosses first, joint 0 takes the episode): each joint the output names is `joint k (name)`."""
     import jtfdi
 
-    urdf = jtfdi.example_robot_data_dir() / "double_pendulum_description/urdf/double_pendulum.urdf"
+    urdf = jtfdi.model.example_robot_data_dir() / "double_pendulum_description/urdf/double_pendulum.urdf"
     rotor = ["--rotor-inertia", "1e-3", "--gear-ratio", "1"]
     opts = ["--k", "10", "--L", "10", "--thresholds", "paper"]
     with pytest.warns(jtfdi.ModelWarning):

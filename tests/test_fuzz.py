@@ -154,7 +154,7 @@ def test_urdf_reader_on_random_trees(within, text: str) -> None:
     with within(HANG):
         try:
             tree = read_urdf(path)
-        except (jtfdi.RobotModelError, jtfdi.RobotFileError) as err:
+        except (jtfdi.RobotModelError, jtfdi.exceptions.RobotFileError) as err:
             event(f"refused: {str(err).split(':')[0][:40]}")
             return
         event("a tree")
@@ -167,7 +167,7 @@ def test_urdf_reader_on_random_trees(within, text: str) -> None:
 @given(data=st.one_of(st.binary(max_size=300), st.text(max_size=300)))
 def test_urdf_reader_on_random_bytes(within, data: str | bytes) -> None:
     path = write("bytes.urdf", data)
-    with within(HANG), contextlib.suppress(jtfdi.RobotModelError, jtfdi.RobotFileError):
+    with within(HANG), contextlib.suppress(jtfdi.RobotModelError, jtfdi.exceptions.RobotFileError):
         check_tree(read_urdf(path))
 
 
@@ -181,7 +181,7 @@ GARBAGE = st.sampled_from(
 def mutated_chains(draw: st.DrawFn) -> tuple[str, int]:
     """`random_chain_urdf(n)` with a few numeric attributes replaced by garbage."""
     n = draw(st.integers(1, 4))
-    root = ET.fromstring(jtfdi.random_chain_urdf(n, seed=draw(st.integers(0, 3))))
+    root = ET.fromstring(jtfdi.model.random_chain_urdf(n, seed=draw(st.integers(0, 3))))
     slots = [
         (el, attr)
         for el in root.iter()

@@ -70,7 +70,7 @@ from scipy.special import gamma as gamma_fn
 from scipy.stats import genextreme
 
 from .._checks import positive
-from ..exceptions import InputError, ModelWarning
+from ..exceptions import CalibrationError, InputError, ModelWarning
 from ..io.files import atomic_write_text
 from ..io.log import check_log, missing_channels
 from .link import LinkCalibration, SlowBias
@@ -106,10 +106,6 @@ LINK_VELOCITY_SOURCES = ("difference", "measured")
 #: Largest level `Calibration.load` accepts, in units of sigma [-] (a 1/h level over 7 joints
 #: at 1 kHz blocks is about 10; 1e6 is no calibration `calibrate` writes).
 MAX_LEVEL = 1e6
-
-
-class CalibrationError(InputError):
-    """A calibration cannot be learned or used: nothing to learn from, another robot or rate, a bad file."""
 
 
 @dataclass(frozen=True)

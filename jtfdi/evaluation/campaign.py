@@ -515,7 +515,7 @@ _ROBOTS: dict[str, Robot] = {}
 def _robot(name: str) -> Robot:
     """The robot, loaded once per process (curated rotor data; their warnings are known).
 
-    `random_chain_n<N>_seed<S>` (the name `jtfdi.random_chain(N, seed=S)` gives its robot)
+    `random_chain_n<N>_seed<S>` (the name `jtfdi.model.random_chain(N, seed=S)` gives its robot)
     is that random chain.
     """
     if name not in _ROBOTS:
@@ -1153,7 +1153,7 @@ class ClassificationConfig:
 
     Attributes:
         name: label in the CSV.
-        robots: robot names (`jtfdi.load`, or `random_chain_n<N>_seed<S>` for `jtfdi.random_chain`).
+        robots: robot names (`jtfdi.load`, or `random_chain_n<N>_seed<S>` for `jtfdi.model.random_chain`).
         joints: joints of the causes per robot, 0-based (None: all), same length as `robots`.
         noise_levels: noise settings.
         causes: among `actuator`, `contact`, `sensor`.
@@ -1213,7 +1213,7 @@ class ClassificationConfig:
         return hashlib.sha256(text.encode()).hexdigest()[:12]
 
 
-#: The random chain of the classification campaign (6 joints, `jtfdi.random_chain(6, seed=3)`).
+#: The random chain of the classification campaign (6 joints, `jtfdi.model.random_chain(6, seed=3)`).
 RANDOM_CHAIN = "random_chain_n6_seed3"
 
 

@@ -13,7 +13,7 @@ of each subtree with its parent fixed, which is physical (rotor `i` then spins
 at `N qd_i`). `rotor_model="armature"` is Pinocchio's diagonal armature `J`
 instead (`T = I`, the rotor coupling dropped).
 
-Both the ground-truth plant (`jtfdi.Plant`) and the link-side residual
+Both the ground-truth plant (`jtfdi.simulation.Plant`) and the link-side residual
 (`jtfdi.detection.link`) build their dynamics from this one model.
 """
 

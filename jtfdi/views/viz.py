@@ -123,7 +123,7 @@ def _float_array(x: object, name: str) -> np.ndarray:
 
 def _check(robot: Robot, replay: object, speed: float, fps: float) -> Replay:
     if not isinstance(replay, Replay):
-        raise InputError(f"`replay` must be a jtfdi.Replay, got {type(replay).__name__}")
+        raise InputError(f"`replay` must be a jtfdi.views.Replay, got {type(replay).__name__}")
     if replay.n != robot.n:
         raise InputError(
             f"`replay` has {replay.n} joints but robot '{robot.name}' has {robot.n}: "

@@ -14,7 +14,7 @@ OTHERS = ["double_pendulum", "baxter", "baxter_mixed", "chain3_N1", "chain5_N1",
 
 
 def make(name: str) -> jtfdi.Robot:
-    erd = jtfdi.example_robot_data_dir()
+    erd = jtfdi.model.example_robot_data_dir()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jtfdi.ModelWarning)
         if name in KNOWN:
@@ -32,7 +32,7 @@ def make(name: str) -> jtfdi.Robot:
                 gear_ratio=ratio,
             )
         n = int(name[5])
-        return jtfdi.random_chain(n, seed=n, rotor_inertia=np.linspace(5e-4, 2e-3, n), gear_ratio=1)
+        return jtfdi.model.random_chain(n, seed=n, rotor_inertia=np.linspace(5e-4, 2e-3, n), gear_ratio=1)
 
 
 @pytest.mark.slow

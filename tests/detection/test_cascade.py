@@ -143,7 +143,7 @@ def test_schedule_is_the_comparison_system(robot) -> None:
 def test_cascade_holds_where_the_paper_bound_needs_a_huge_gain() -> None:
     """Baxter's arm with N = 100 on four joints and 10 on three: eq. (40) needs k of order 18 and
     then detects only tens of N m; the per-joint bound works at any k, near the noise level."""
-    erd = jtfdi.example_robot_data_dir()
+    erd = jtfdi.model.example_robot_data_dir()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jtfdi.ModelWarning)
         baxter = jtfdi.from_urdf(

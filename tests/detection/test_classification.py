@@ -37,7 +37,7 @@ POINT = (0.02, 0.03, 0.05)
 def arm(name: str) -> jtfdi.Robot:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jtfdi.ModelWarning)
-        return jtfdi.random_chain(6, seed=3) if name == "random" else jtfdi.load(name)
+        return jtfdi.model.random_chain(6, seed=3) if name == "random" else jtfdi.load(name)
 
 
 @cache
@@ -270,7 +270,7 @@ def test_a_log_without_tau_m_runs_the_link_side_only(tmp_path) -> None:
     # Its views cope: the figure has the link column only, the replay the link side's level.
     fig = d.plot(tmp_path / "link.png")
     assert len(fig.axes) == r.n and (tmp_path / "link.png").stat().st_size > 10_000
-    replay = jtfdi.replay_of(log, d)
+    replay = jtfdi.views.replay_of(log, d)
     assert replay.fired.any() and replay.level.shape == (len(log), r.n)
     # Asking for the rotor side on it is an error that says why.
     with pytest.raises(jtfdi.LogError, match="tau_m"):
@@ -316,7 +316,7 @@ def test_link_thresholds_guaranteed_by_default_or_calibrated() -> None:
     assert s is not None and s.thresholds == "guaranteed" and s.model_error == LINK_MODEL_ERROR
     assert s.tau_J_noise == pytest.approx(NOISE.torque_bound + NOISE.motor_bound)  # the declared bound
     # A calibration on the fault-free run: its thresholds, and the touch is still a contact.
-    obs = LinkObserver(r, velocity="difference", sampling="held", bias=jtfdi.SlowBias())
+    obs = LinkObserver(r, velocity="difference", sampling="held", bias=jtfdi.detection.SlowBias())
     cal = calibrate_link(r, [log], observer=obs, margin=3.0)
     _, thr = minimum_detectable("panda")
     touched = touch_run("panda", 3, 2.0 * thr)
@@ -366,7 +366,7 @@ def test_classify_rule_on_a_constructed_case() -> None:
     def event(amplitude: float, settled: bool = True) -> jtfdi.FaultEvent:
         return jtfdi.FaultEvent(1, "b", 1.01, amplitude, math.nan, 0.1, settled, 100)
 
-    episode = jtfdi.Episode(1.01, 1.999, 1, "b", 1, (1,))
+    episode = jtfdi.detection.Episode(1.01, 1.999, 1, "b", 1, (1,))
     cases = [(2.0, "torque_sensor"), (2.55, "torque_sensor"), (2.7, "actuator"), (-2.0, "actuator")]
     for amplitude, kind in cases:
         events, contacts, incidents = classify(names, (event(amplitude),), (episode,), res, found)

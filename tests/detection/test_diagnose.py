@@ -20,7 +20,7 @@ def noise_for(r: jtfdi.Robot) -> float:
     return 0.1 * float(np.max(r.J))
 
 
-def fault_time(c: jtfdi.ThresholdConstants) -> float:
+def fault_time(c: jtfdi.detection.ThresholdConstants) -> float:
     """Onset once the start-up part of l(t) is small next to its settled value."""
     return round(max(1.0, 4.0 / c.gamma), 1)
 
@@ -178,7 +178,7 @@ def test_axes_batch_matches_pinocchio(robot, name: str) -> None:
 
 def test_axes_batch_on_a_random_chain_with_continuous_joints() -> None:
 
-    r = jtfdi.random_chain(8, seed=3, continuous_fraction=0.5)
+    r = jtfdi.model.random_chain(8, seed=3, continuous_fraction=0.5)
     rng = np.random.default_rng(13)
     Q = rng.uniform(-3.0, 3.0, size=(40, r.n))
     np.testing.assert_allclose(r.axes_batch(Q), np.array([r.axes(q) for q in Q]), rtol=0, atol=1e-13)
@@ -262,7 +262,7 @@ def test_quantisation_gain_against_scipy_impulse() -> None:
 
 def _read_before_command(r: jtfdi.Robot, log: jtfdi.Log) -> jtfdi.Log:
     """The same run as a read-then-command loop logs it: tau_J(t_k) under the command of k - 1."""
-    plant = jtfdi.Plant(r)
+    plant = jtfdi.simulation.Plant(r)
     applied = log.tau_m + log.f + log.tau_m_noise
     tau_J = log.tau_J.copy()
     for k in range(1, len(log.t)):
@@ -275,8 +275,10 @@ def test_torque_timing_pairs_each_reading_with_its_command(robot) -> None:
     command, paired as if read after, false-alarms; with torque_timing='before' it gives the
     same small residual as the simulator's own log."""
     r = robot("panda")
-    ref = jtfdi.SineReference.random(r, alpha=ALPHA, rng=1, omega_range=(5.0, 20.0))
-    log = jtfdi.simulate(r, 6.0, 1e-3, controller=jtfdi.ComputedTorque(jtfdi.Plant(r), ref), seed=1)
+    ref = jtfdi.simulation.SineReference.random(r, alpha=ALPHA, rng=1, omega_range=(5.0, 20.0))
+    log = jtfdi.simulate(
+        r, 6.0, 1e-3, controller=jtfdi.simulation.ComputedTorque(jtfdi.simulation.Plant(r), ref), seed=1
+    )
     assert np.linalg.norm(log.v_true, axis=1).max() <= ALPHA
     before = _read_before_command(r, log)
     good = jtfdi.diagnose(r, log, **PAPER)  # "after", from the metadata

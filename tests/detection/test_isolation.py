@@ -11,7 +11,7 @@ import jtfdi
 
 
 def double_pendulum() -> jtfdi.Robot:
-    erd = jtfdi.example_robot_data_dir()
+    erd = jtfdi.model.example_robot_data_dir()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jtfdi.ModelWarning)
         return jtfdi.from_urdf(
@@ -58,7 +58,7 @@ def test_separate_faults_make_separate_episodes(robot) -> None:
 @pytest.mark.parametrize("mult", [1.0, 2.0, 4.0])
 def test_no_wrong_isolation_on_the_double_pendulum_and_a_direct_drive_chain(mult: float) -> None:
     """Every joint, steps at 1x, 2x and 4x min_detectable, paper and per-joint bounds: never wrong."""
-    chain = jtfdi.random_chain(4, seed=4, rotor_inertia=np.linspace(5e-4, 2e-3, 4), gear_ratio=1)
+    chain = jtfdi.model.random_chain(4, seed=4, rotor_inertia=np.linspace(5e-4, 2e-3, 4), gear_ratio=1)
     for r in (double_pendulum(), chain):
         cn = 0.1 * float(np.max(r.J))
         for opts in ({"k": 10.0, "L": 10.0, "thresholds": "paper"}, {}):

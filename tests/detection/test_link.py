@@ -78,7 +78,7 @@ def test_link_side_momentum_identity_against_augmented_model(name: str) -> None:
     """
     r = geared(name)
     obs = LinkObserver(r, velocity="true")
-    aug = jtfdi.AugmentedModel(r)
+    aug = jtfdi.simulation.AugmentedModel(r)
     m, d = aug.model, aug.model.createData()
     rng = np.random.default_rng(5)
     link = [f.name for f in r.model.frames if f.type == pin.FrameType.BODY][-2]
@@ -157,7 +157,7 @@ def test_streaming_update_equals_batch(robot) -> None:
 
 def check_model_error(robot: jtfdi.Robot, obs: LinkObserver, log: jtfdi.Log, eps: float) -> None:
     """The assumption of the guaranteed bound, on the samples: the observer's P, C, g within eps."""
-    true = jtfdi.Plant(robot).model
+    true = jtfdi.simulation.Plant(robot).model
     data = true.createData()
     for k in range(0, len(log), 50):
         q, v = log.q[k], log.v_true[k]
@@ -258,7 +258,7 @@ def test_start_at_rest_has_no_transient(robot) -> None:
     """A static arm with a sensor bias from t = 0: 'rest' starts at -b, 'zero' rises to it."""
     r = robot("panda")
     q0 = r.neutral()
-    hold = jtfdi.Plant(r).inverse_dynamics(q0, np.zeros(r.n), np.zeros(r.n))
+    hold = jtfdi.simulation.Plant(r).inverse_dynamics(q0, np.zeros(r.n), np.zeros(r.n))
     faults = [jtfdi.StepFault(2, 0.5, 0.0, kind="sensor")]
     log = jtfdi.simulate(r, 0.2, 1e-3, controller=lambda t, q, v: hold, faults=faults)
     rest = LinkObserver(r, K, velocity="true", initial="rest").residual(log)

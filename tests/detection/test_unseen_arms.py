@@ -14,12 +14,12 @@ PAPER = {"k": 10.0, "L": 10.0, "thresholds": "paper"}
 
 
 def _arm(name: str) -> jtfdi.Robot:
-    erd = jtfdi.example_robot_data_dir()
+    erd = jtfdi.model.example_robot_data_dir()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jtfdi.ModelWarning)
         if name.startswith("chain"):
             n = int(name[5:])
-            return jtfdi.random_chain(n, seed=n, rotor_inertia=3e-5)
+            return jtfdi.model.random_chain(n, seed=n, rotor_inertia=3e-5)
         if name == "pr2_right":
             return jtfdi.from_urdf(
                 erd / "pr2_description/urdf/pr2.urdf",
@@ -74,7 +74,7 @@ def _baxter() -> jtfdi.Robot:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jtfdi.ModelWarning)
         return jtfdi.from_urdf(
-            jtfdi.example_robot_data_dir() / "baxter_description/urdf/baxter.urdf",
+            jtfdi.model.example_robot_data_dir() / "baxter_description/urdf/baxter.urdf",
             base="right_arm_mount",
             tip="right_hand_link",
             rotor_inertia=5e-5,

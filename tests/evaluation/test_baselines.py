@@ -74,7 +74,9 @@ def test_scaled_model_scales_the_link_inertia_only(robot, scale: float) -> None:
     M_obs = pin.crba(model, model.createData(), q)
     M_links = pin.crba(r.model, r.model.createData(), q)
     sym = lambda M: np.triu(M) + np.triu(M, 1).T  # noqa: E731
-    assert np.allclose(sym(M_obs), jtfdi.Plant(r).mass_matrix(q) + scale * sym(M_links), atol=1e-12)
+    assert np.allclose(
+        sym(M_obs), jtfdi.simulation.Plant(r).mass_matrix(q) + scale * sym(M_links), atol=1e-12
+    )
     masses = [scaled_model(r.model, scale).inertias[i].mass for i in range(1, r.model.njoints)]
     assert np.allclose(masses, [(1 + scale) * r.model.inertias[i].mass for i in range(1, r.model.njoints)])
 

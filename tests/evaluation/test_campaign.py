@@ -178,7 +178,8 @@ def test_a_second_writer_is_refused_naming_the_lock_holder(tmp_path: Path) -> No
     with exclusive_lock(path, what="campaign CSV") as lock:
         assert f"pid {os.getpid()}" in lock.read_text()
         with pytest.raises(
-            jtfdi.LockError, match=rf"held.csv is being written by .*pid {os.getpid()}.*held.csv.lock"
+            jtfdi.exceptions.LockError,
+            match=rf"held.csv is being written by .*pid {os.getpid()}.*held.csv.lock",
         ):
             run_campaign(TINY, path, progress=False)
     assert not path.exists()  # refused before anything was written

@@ -85,7 +85,7 @@ def test_a_second_writer_of_a_classification_csv_is_refused(tmp_path: Path) -> N
     path = tmp_path / "c.csv"
     with (
         exclusive_lock(path, what="classification CSV"),
-        pytest.raises(jtfdi.LockError, match="is being written by another writer"),
+        pytest.raises(jtfdi.exceptions.LockError, match="is being written by another writer"),
     ):
         run_classification(classification_preset("small"), path, progress=False)
     assert not path.exists()

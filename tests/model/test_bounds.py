@@ -76,7 +76,7 @@ def test_direction_norms_equal_the_svd_of_the_stack() -> None:
     from jtfdi.model.bounds import _direction_norms
 
     for n in (3, 9, 14):
-        arm = jtfdi.random_chain(n, seed=2)
+        arm = jtfdi.model.random_chain(n, seed=2)
         Z, T, A = stack_of(arm, 40, n)
         exact = np.linalg.norm(A, ord=2, axis=(2, 3))
         fast = _direction_norms(Z, T, arm.J / arm.gear_ratio)
@@ -104,7 +104,7 @@ def test_c_prime_forms_agree() -> None:
     from jtfdi.model.bounds import _c_prime_batch, _c_prime_direct
 
     for n, seed in ((5, 0), (10, 1), (13, 2), (17, 3)):
-        arm = jtfdi.random_chain(n, seed=seed)
+        arm = jtfdi.model.random_chain(n, seed=seed)
         Z, T, A = stack_of(arm, 48, seed)
         direct = _c_prime_direct(A)
         fast, y = _c_prime_batch(Z, T, arm.J, arm.gear_ratio, direct=False)
@@ -115,7 +115,7 @@ def test_c_prime_forms_agree() -> None:
 
 
 def test_bounds_report_progress_once() -> None:
-    arm = jtfdi.random_chain(5, seed=4)
+    arm = jtfdi.model.random_chain(5, seed=4)
     seen: list[float] = []
     arm.bounds(samples=256, progress=seen.append)
     assert seen[0] == 0.0 and seen[-1] == 1.0 and seen == sorted(seen) and len(seen) > 10
@@ -128,7 +128,7 @@ def test_large_chain_bounds_enclose_random_configurations() -> None:
     """Above DIRECT_MAX_N (the O(n^3) path, warm-started local searches): brute force stays inside."""
     from jtfdi.model.bounds import DIRECT_MAX_N, WARM_REFINE_N
 
-    arm = jtfdi.random_chain(max(DIRECT_MAX_N, WARM_REFINE_N) + 1, seed=5)
+    arm = jtfdi.model.random_chain(max(DIRECT_MAX_N, WARM_REFINE_N) + 1, seed=5)
     b = arm.bounds(samples=512)
     rng = np.random.default_rng(12)
     for _ in range(150):
@@ -143,7 +143,7 @@ def test_large_chain_bounds_enclose_random_configurations() -> None:
 
 def test_one_joint_chain_bounds_closed_form() -> None:
     """T = [[1]]: lam_lo = lam_hi = J, T_max = 1, c' = 0 (its axes once failed: a (6,) Jacobian)."""
-    arm = jtfdi.random_chain(1, seed=0)
+    arm = jtfdi.model.random_chain(1, seed=0)
     b = arm.bounds()
     assert (b.lam_lo, b.lam_hi, b.T_max, b.c_prime) == (arm.J[0], arm.J[0], 1.0, 0.0)
     np.testing.assert_allclose(arm.axes_batch(np.zeros((2, 1)))[:, :, 0], [arm.axes(np.zeros(1))[:, 0]] * 2)

@@ -12,7 +12,7 @@ import pytest
 import jtfdi
 from jtfdi.model.urdf import read_srdf_rotor_params, read_urdf
 
-ERD = jtfdi.example_robot_data_dir()
+ERD = jtfdi.model.example_robot_data_dir()
 PANDA = ERD / "panda_description/urdf/panda.urdf"
 TALOS = ERD / "talos_data/robots/talos_left_arm.urdf"
 TALOS_SRDF = ERD / "talos_data/srdf/talos.srdf"
@@ -58,7 +58,7 @@ def test_talos_differential_transmission(tmp_path: Path) -> None:
     # An unknown robot (renamed copy) whose wrist has only a differential transmission.
     text = TALOS.read_text().replace('<robot name="talos"', '<robot name="talos_copy"', 1)
     copy = write(tmp_path, text, "talos_copy.urdf")
-    with pytest.raises(jtfdi.RotorDataError, match="DifferentialTransmission 'wrist_left_trans'"):
+    with pytest.raises(jtfdi.exceptions.RotorDataError, match="DifferentialTransmission 'wrist_left_trans'"):
         jtfdi.from_urdf(copy, tip="arm_left_7_link", rotor_inertia=1e-5)
     # With the SRDF the one-rotor-per-joint model is used, and the user is told.
     with pytest.warns(jtfdi.ModelWarning, match="coupled transmission 'wrist_left_trans'"):
@@ -117,7 +117,7 @@ BAD_MODEL = [
     (
         "missing file",
         lambda p: jtfdi.from_urdf(p / "nope.urdf", rotor_inertia=1, gear_ratio=1),
-        jtfdi.RobotFileError,
+        jtfdi.exceptions.RobotFileError,
         "URDF file not found",
     ),
     (
@@ -167,37 +167,37 @@ BAD_MODEL = [
     (
         "rotor data wrong length",
         lambda p: jtfdi.from_urdf(WRIST, rotor_inertia=[1e-3, 1e-3]),
-        jtfdi.RotorDataError,
+        jtfdi.exceptions.RotorDataError,
         r"sequence of length 3 or a mapping, got shape \(2,\)",
     ),
     (
         "unknown joint in mapping",
         lambda p: jtfdi.from_urdf(WRIST, gear_ratio={"joint9": 2.0}),
-        jtfdi.RotorDataError,
+        jtfdi.exceptions.RotorDataError,
         "'joint9' not in the chain; joints are joint1, joint2, joint3",
     ),
     (
         "non-positive inertia",
         lambda p: jtfdi.from_urdf(WRIST, rotor_inertia=[1e-3, 0.0, 1e-3]),
-        jtfdi.RotorDataError,
+        jtfdi.exceptions.RotorDataError,
         "rotor inertia of joint 'joint2' must be finite and > 0",
     ),
     (
         "negative inertia",
         lambda p: jtfdi.from_urdf(WRIST, rotor_inertia=-1e-3),
-        jtfdi.RotorDataError,
+        jtfdi.exceptions.RotorDataError,
         "rotor inertia of joint 'joint1'",
     ),
     (
         "NaN inertia",
         lambda p: jtfdi.from_urdf(WRIST, rotor_inertia=float("nan")),
-        jtfdi.RotorDataError,
+        jtfdi.exceptions.RotorDataError,
         "must be finite",
     ),
     (
         "zero gear ratio",
         lambda p: jtfdi.from_urdf(WRIST, gear_ratio={"joint3": 0}),
-        jtfdi.RotorDataError,
+        jtfdi.exceptions.RotorDataError,
         "gear ratio of joint 'joint3' must be finite and non-zero",
     ),
     (
@@ -205,7 +205,7 @@ BAD_MODEL = [
         lambda p: jtfdi.from_urdf(
             write(p, TWO_LINK.format(name="unknown_bot", type2="revolute")), gear_ratio=1
         ),
-        jtfdi.RotorDataError,
+        jtfdi.exceptions.RotorDataError,
         "no rotor inertia for joint 'j1': pass `rotor_inertia=`",
     ),
     (
@@ -213,7 +213,7 @@ BAD_MODEL = [
         lambda p: jtfdi.from_urdf(
             write(p, TWO_LINK.format(name="unknown_bot", type2="revolute")), rotor_inertia=1e-4
         ),
-        jtfdi.RotorDataError,
+        jtfdi.exceptions.RotorDataError,
         "no gear ratio for joint 'j1'",
     ),
     (
@@ -225,7 +225,7 @@ BAD_MODEL = [
     (
         "missing SRDF",
         lambda p: jtfdi.from_urdf(WRIST, srdf=p / "none.srdf"),
-        jtfdi.RobotFileError,
+        jtfdi.exceptions.RobotFileError,
         "SRDF file not found",
     ),
     (
@@ -269,9 +269,9 @@ def test_bad_configuration_inputs(wrist: jtfdi.Robot, case) -> None:
 
 def test_errors_are_builtin_subclasses() -> None:
     assert issubclass(jtfdi.RobotModelError, ValueError)
-    assert issubclass(jtfdi.RobotFileError, FileNotFoundError)
+    assert issubclass(jtfdi.exceptions.RobotFileError, FileNotFoundError)
     assert issubclass(jtfdi.InputError, ValueError)
-    for cls in (jtfdi.RobotModelError, jtfdi.RotorDataError, jtfdi.InputError):
+    for cls in (jtfdi.RobotModelError, jtfdi.exceptions.RotorDataError, jtfdi.InputError):
         assert issubclass(cls, jtfdi.JtfdiError)
 
 

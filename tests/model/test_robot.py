@@ -205,7 +205,7 @@ def test_serial_default_tip_ignores_fixed_branches(robot) -> None:
 
 
 def test_unaligned_axis_finger_edu() -> None:
-    path = jtfdi.example_robot_data_dir() / "finger_edu_description/robots/finger_edu.urdf"
+    path = jtfdi.model.example_robot_data_dir() / "finger_edu_description/robots/finger_edu.urdf"
     finger = jtfdi.from_urdf(path, rotor_inertia=1e-5, gear_ratio=9)
     rng = np.random.default_rng(8)
     q = finger.random_q(rng)
@@ -231,6 +231,6 @@ def test_known_robots_all_load(robot) -> None:
 
 
 def test_example_robot_data_dir_from_metadata() -> None:
-    root = jtfdi.example_robot_data_dir()
+    root = jtfdi.model.example_robot_data_dir()
     assert root.name == "robots" and (root / "panda_description").is_dir()
     assert "cmeel.prefix" in root.parts

@@ -24,7 +24,7 @@ IDS = [f"n{n}-seed{s}" for n, s in CHAINS]
 
 @cache
 def chain(n: int, seed: int, continuous_fraction: float = 0.0) -> jtfdi.Robot:
-    return jtfdi.random_chain(n, seed, continuous_fraction=continuous_fraction)
+    return jtfdi.model.random_chain(n, seed, continuous_fraction=continuous_fraction)
 
 
 # The chains every check runs on: the table above, plus one with continuous joints.
@@ -94,7 +94,7 @@ def text_of(arm: jtfdi.Robot) -> str:
 # ----------------------------------------------------------------------------- the URDF itself
 @pytest.mark.parametrize(("n", "seed"), CHAINS, ids=IDS)
 def test_urdf_valid(tmp_path: Path, n: int, seed: int) -> None:
-    text = jtfdi.random_chain_urdf(n, seed=seed)
+    text = jtfdi.model.random_chain_urdf(n, seed=seed)
     root = ET.fromstring(text)
     assert root.attrib["name"] == f"random_chain_n{n}_seed{seed}"
     links = root.findall("link")
@@ -131,7 +131,7 @@ def test_urdf_valid(tmp_path: Path, n: int, seed: int) -> None:
 
 @pytest.mark.parametrize(("n", "seed"), CHAINS, ids=IDS)
 def test_pinocchio_builds_a_physical_model(n: int, seed: int) -> None:
-    model = pin.buildModelFromXML(jtfdi.random_chain_urdf(n, seed=seed))
+    model = pin.buildModelFromXML(jtfdi.model.random_chain_urdf(n, seed=seed))
     assert model.njoints == n + 1 and model.nq == n and model.nv == n
     for i in range(1, model.njoints):
         assert np.linalg.eigvalsh(model.inertias[i].inertia)[0] > 0.0
@@ -145,14 +145,14 @@ def test_pinocchio_builds_a_physical_model(n: int, seed: int) -> None:
 
 
 def test_same_arguments_same_text(tmp_path: Path) -> None:
-    a = jtfdi.random_chain_urdf(5, seed=3)
-    assert a == jtfdi.random_chain_urdf(5, seed=3)
-    assert a != jtfdi.random_chain_urdf(5, seed=4)
+    a = jtfdi.model.random_chain_urdf(5, seed=3)
+    assert a == jtfdi.model.random_chain_urdf(5, seed=3)
+    assert a != jtfdi.model.random_chain_urdf(5, seed=4)
     out = tmp_path / "chain.urdf"
-    assert jtfdi.random_chain_urdf(5, seed=3, path=out) == a
+    assert jtfdi.model.random_chain_urdf(5, seed=3, path=out) == a
     assert out.read_text() == a
     # random_chain loads that same text, from a file that stays readable.
-    arm = jtfdi.random_chain(5, 3)
+    arm = jtfdi.model.random_chain(5, 3)
     assert Path(arm.urdf_path).read_text() == a and arm.tip == "tool"
 
 
@@ -168,7 +168,7 @@ def test_rotor_data_from_transmissions(arm: jtfdi.Robot) -> None:
 def test_parallel_fraction_controls_parallel_axes() -> None:
     rng = np.random.default_rng(9)
     for frac, expected in ((1.0, True), (0.0, False)):
-        arm = jtfdi.random_chain(8, 11, parallel_fraction=frac)
+        arm = jtfdi.model.random_chain(8, 11, parallel_fraction=frac)
         for _ in range(3):
             Z = arm.axes(arm.random_q(rng))
             dots = np.abs(np.sum(Z[:, 1:] * Z[:, :-1], axis=0))
@@ -191,7 +191,7 @@ def test_continuous_fraction() -> None:
 )
 def test_bad_arguments(kwargs: dict, match: str) -> None:
     with pytest.raises(jtfdi.InputError, match=match):
-        jtfdi.random_chain_urdf(**kwargs)
+        jtfdi.model.random_chain_urdf(**kwargs)
 
 
 # ----------------------------------------------------------------------------- T and Td (ERRATA 1)

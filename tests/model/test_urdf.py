@@ -199,7 +199,7 @@ def test_unreadable_file_is_a_robot_file_error(tmp_path: Path) -> None:
     except PermissionError:
         pass
     try:
-        with pytest.raises(jtfdi.RobotFileError, match="cannot read URDF file"):
+        with pytest.raises(jtfdi.exceptions.RobotFileError, match="cannot read URDF file"):
             read_urdf(path)
     finally:
         path.chmod(0o644)

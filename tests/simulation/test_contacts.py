@@ -85,7 +85,7 @@ def augmented_joint_torque(r: jtfdi.Robot, contact: jtfdi.ExternalForce, q, v, t
     Independent of the plant: the reduced dynamics G^T M_aug G qdd = tau - G^T b_aug(fext), solved
     densely, then the joint rows of the augmented model's RNEA with the same fext.
     """
-    aug = jtfdi.AugmentedModel(r)
+    aug = jtfdi.simulation.AugmentedModel(r)
     m, d = aug.model, aug.model.createData()
     src, sd = r.model, r.model.createData()
     pin.framesForwardKinematics(src, sd, r.configuration(q))

@@ -53,7 +53,7 @@ def test_profiles_closed_form(wrist: jtfdi.Robot) -> None:
         sine, np.where(t >= 1.5, 0.2 * np.sin(4 * math.pi * (t - 1.5) + 0.3), 0.0), rtol=0, atol=1e-15
     )
 
-    custom = jtfdi.CustomFault(lambda s: [s, 0.0, -s], kind="sensor").signal(wrist, t[:5])
+    custom = jtfdi.simulation.CustomFault(lambda s: [s, 0.0, -s], kind="sensor").signal(wrist, t[:5])
     np.testing.assert_array_equal(custom, np.stack([t[:5], 0 * t[:5], -t[:5]], axis=1))
 
 
@@ -129,7 +129,7 @@ BAD = [
     (lambda: jtfdi.IntermittentFault(0, 1.0, period=0.0), r"`period` must be positive"),
     (lambda: jtfdi.IntermittentFault(0, 1.0, duty=1.5), r"`duty` must be in \(0, 1\]"),
     (lambda: jtfdi.SineFault(0, 1.0, -2.0), r"`frequency` must be positive"),
-    (lambda: jtfdi.CustomFault(3.0), r"`function` must be callable"),  # type: ignore[arg-type]
+    (lambda: jtfdi.simulation.CustomFault(3.0), r"`function` must be callable"),  # type: ignore[arg-type]
 ]
 
 
@@ -145,12 +145,16 @@ def test_unknown_joint_and_bad_custom_output_in_simulate(wrist: jtfdi.Robot) -> 
     ):
         jtfdi.simulate(wrist, 0.01, faults=[jtfdi.StepFault("elbow", 1.0)])
     with pytest.raises(jtfdi.InputError, match=r"returned shape \(2,\) at t = 0.0, expected \(3,\)"):
-        jtfdi.simulate(wrist, 0.01, faults=[jtfdi.CustomFault(lambda t: [0.0, 1.0])])
+        jtfdi.simulate(wrist, 0.01, faults=[jtfdi.simulation.CustomFault(lambda t: [0.0, 1.0])])
     with pytest.raises(jtfdi.InputError, match=r"returned a non-finite value at t = 0.005"):
         jtfdi.simulate(
             wrist,
             0.01,
-            faults=[jtfdi.CustomFault(lambda t: [0.0, 0.0, 1 / (t - 0.005) if t != 0.005 else math.nan])],
+            faults=[
+                jtfdi.simulation.CustomFault(
+                    lambda t: [0.0, 0.0, 1 / (t - 0.005) if t != 0.005 else math.nan]
+                )
+            ],
         )
     with pytest.raises(jtfdi.InputError, match=r"`faults\[1\]` is str; expected one of StepFault"):
         jtfdi.simulate(wrist, 0.01, faults=[jtfdi.StepFault(0, 1.0), "step"])  # type: ignore[list-item]

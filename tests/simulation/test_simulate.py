@@ -185,14 +185,15 @@ def test_continuous_joints_integrate_as_angles(robot) -> None:
 
 def test_divergence_stops_with_an_error_not_nans(robot) -> None:
     wrist = robot("wrist3")
-    plant = jtfdi.Plant(wrist)
-    ref = jtfdi.SineReference.random(wrist)
-    stiff = jtfdi.ComputedTorque(plant, ref, kp=1e9, kd=1e6)
+    plant = jtfdi.simulation.Plant(wrist)
+    ref = jtfdi.simulation.SineReference.random(wrist)
+    stiff = jtfdi.simulation.ComputedTorque(plant, ref, kp=1e9, kd=1e6)
     with pytest.raises(
-        jtfdi.SimulationError, match=r"simulation diverged at t = .* s \(sample \d+ of 1000\).*unstable"
+        jtfdi.exceptions.SimulationError,
+        match=r"simulation diverged at t = .* s \(sample \d+ of 1000\).*unstable",
     ):
         jtfdi.simulate(wrist, 1.0, controller=stiff, q0=ref.q0 + 0.01)
-    with pytest.raises(jtfdi.SimulationError, match=r"exceeds max_speed = 5.0 rad/s"):
+    with pytest.raises(jtfdi.exceptions.SimulationError, match=r"exceeds max_speed = 5.0 rad/s"):
         jtfdi.simulate(wrist, 1.0, controller=lambda t, q, v: 1.0 * v, max_speed=5.0, v0=np.full(3, 0.1))
 
 

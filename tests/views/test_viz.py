@@ -117,7 +117,7 @@ def test_replay_must_match_the_robot(robot) -> None:
         jtfdi.InputError, match=r"`replay` has 3 joints but robot 'panda' has 7: panda_joint1"
     ):
         static_html(panda, Replay(**good()))
-    with pytest.raises(jtfdi.InputError, match=r"`replay` must be a jtfdi.Replay, got dict"):
+    with pytest.raises(jtfdi.InputError, match=r"`replay` must be a jtfdi.views.Replay, got dict"):
         static_html(panda, good())  # type: ignore[arg-type]
 
 
