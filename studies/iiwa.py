@@ -70,6 +70,11 @@ STEP = (2.0, 2.0, 2.0, 2.0, 1.0, 1.0, 1.0)
 WITHIN = 0.1
 
 
+def rate_of(log: jtfdi.Log) -> int:
+    """The log's sample rate [Hz], rounded."""
+    return round(1.0 / float(np.median(np.diff(log.t))))
+
+
 def data_folder(given: str | None) -> Path:
     """The kuka-iiwa folder from `--data` or `JTFDI_DATA` (it or its parent)."""
     root = given or os.environ.get("JTFDI_DATA")
@@ -139,28 +144,42 @@ def main() -> None:
         params = identify_link(robot, [logs[n] for n in calibration])
     print(params.method, flush=True)
 
-    cal_logs = [logs[n] for n in calibration]
+    # One calibration per sample rate (a robot runs at one rate; jtfdi.calibrate refuses a mix).
+    groups: dict[int, list[jtfdi.Log]] = {}
+    for n in calibration:
+        groups.setdefault(rate_of(logs[n]), []).append(logs[n])
+    cals: dict[int, tuple[LinkCalibration, LinkCalibration]] = {}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jtfdi.ModelWarning)  # engineering thresholds: said on the page
-        learned = jtfdi.calibrate(robot, cal_logs, link_parameters=params, link_gain=K)
-        learned_nominal = jtfdi.calibrate(robot, cal_logs, link_gain=K)
-    cal, cal_nominal = learned.link, learned_nominal.link
-    assert cal is not None and cal_nominal is not None  # the logs have tau_J
-    print("thresholds", np.round(cal.threshold, 3), "nominal", np.round(cal_nominal.threshold, 3), flush=True)
+        for rate, group in sorted(groups.items()):
+            learned = jtfdi.calibrate(robot, group, link_parameters=params, link_gain=K).link
+            nominal = jtfdi.calibrate(robot, group, link_gain=K).link
+            assert learned is not None and nominal is not None  # the logs have tau_J
+            cals[rate] = (learned, nominal)
+            print(
+                rate,
+                "Hz thresholds",
+                np.round(learned.threshold, 3),
+                "nominal",
+                np.round(nominal.threshold, 3),
+                flush=True,
+            )
 
-    monitor = observer(robot, params, cal)
+    def monitor(log: jtfdi.Log) -> LinkObserver:
+        return observer(robot, params, cals[rate_of(log)][0])
+
     clean_rows = []
     for n in held:
-        found = episodes(robot, logs[n], monitor)
+        found = episodes(robot, logs[n], monitor(logs[n]))
         clean_rows.append((n, logs[n].t[-1] - logs[n].t[0], found))
     loaded_rows = []
     for n in loaded:
-        found = episodes(robot, logs[n], monitor)
+        found = episodes(robot, logs[n], monitor(logs[n]))
         loaded_rows.append((n, found))
     step_rows = []
     for n in (n for n in STEPPED if n in logs):
         stepped, pulses = with_steps(logs[n])
-        d = jtfdi.diagnose(robot, stepped, link=monitor)
+        d = jtfdi.diagnose(robot, stepped, link=monitor(stepped))
         assert d.link is not None
         alarm = (np.abs(d.link.corrected) > d.link.threshold) & d.link.ready[:, None]  # per joint
         t = d.link.t
@@ -181,8 +200,7 @@ def main() -> None:
         refused,
         calibration,
         params,
-        cal,
-        cal_nominal,
+        cals,
         clean_rows,
         loaded_rows,
         step_rows,
@@ -199,8 +217,7 @@ def write_page(
     refused: dict,
     calibration: list,
     params: LinkParameters,
-    cal: LinkCalibration,
-    cal_nominal: LinkCalibration,
+    cals: dict[int, tuple[LinkCalibration, LinkCalibration]],
     clean_rows: list,
     loaded_rows: list,
     step_rows: list,
@@ -239,21 +256,24 @@ def write_page(
         )
     lines += [
         "",
-        "## Thresholds (calibration runs, `jtfdi.calibrate`)",
+        "## Thresholds (calibration runs, `jtfdi.calibrate`, one calibration per sample rate)",
         "",
-        "| joint | identified model [N m] | URDF model [N m] | step tested [N m] |",
-        "|---|---:|---:|---:|",
     ]
-    for i in range(7):
-        lines.append(
-            f"| {names[i]} | {cal.threshold[i]:.3f} | {cal_nominal.threshold[i]:.3f} | {STEP[i]:g} |"
-        )
+    for rate, (cal, cal_nominal) in sorted(cals.items()):
+        learned_s = cal.seen
+        lines += [
+            f"{rate} Hz, learned from {learned_s:.0f} s ({learned_s / 3600:.3f} h): too little for a false-alarm "
+            "rate. A threshold above the step size means that joint cannot see the step.",
+            "",
+            "| joint | identified model [N m] | URDF model [N m] | step tested [N m] |",
+            "|---|---:|---:|---:|",
+        ]
+        for i in range(7):
+            lines.append(
+                f"| {names[i]} | {cal.threshold[i]:.3f} | {cal_nominal.threshold[i]:.3f} | {STEP[i]:g} |"
+            )
+        lines.append("")
     lines += [
-        "",
-        f"Calibrated on {cal.samples} samples ({seen:.0f} s, {seen / 3600:.3f} h)"
-        ": too little for a false-alarm rate. A threshold above the step size means that joint "
-        "cannot see the step.",
-        "",
         "## Held-out clean runs (should raise nothing)",
         "",
         "| run | duration [s] | episodes | joints |",
