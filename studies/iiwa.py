@@ -262,8 +262,9 @@ def write_page(
     for rate, (cal, cal_nominal) in sorted(cals.items()):
         learned_s = cal.seen
         lines += [
-            f"{rate} Hz, learned from {learned_s:.0f} s ({learned_s / 3600:.3f} h): too little for a false-alarm "
-            "rate. A threshold above the step size means that joint cannot see the step.",
+            f"{rate} Hz, learned from {learned_s:.0f} s ({learned_s / 3600:.3f} h): "
+            "too little for a false-alarm rate. A threshold above the step size means that joint "
+            "cannot see the step.",
             "",
             "| joint | identified model [N m] | URDF model [N m] | step tested [N m] |",
             "|---|---:|---:|---:|",
