@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -11,6 +12,7 @@ import numpy as np
 
 from ..detection.diagnose import Diagnosis, diagnose
 from ..detection.events import settling_time
+from ..exceptions import ModelWarning
 from ..io.files import atomic_write_text
 from ..model.registry import load
 from ..model.robot import Robot
@@ -110,7 +112,14 @@ def run_example(
             alpha=s.alpha,
         )
         # The paper's thresholds, eq. (40) corrected (the per-joint ones are jtfdi's default).
-        d = diagnose(robot, log, k=s.k, L=s.L, alpha=s.alpha, noise_bound=s.noise_bound, thresholds="paper")
+        with warnings.catch_warnings():
+            # A step fault speeds the arm up after t_fault (to 0.5 rad/s on joint 3); the paper's
+            # alpha bounds the fault-free motion, and the fault-free run stays within it (no warning).
+            if joint is not None:
+                warnings.filterwarnings("ignore", "the log moves at up to", ModelWarning)
+            d = diagnose(
+                robot, log, k=s.k, L=s.L, alpha=s.alpha, noise_bound=s.noise_bound, thresholds="paper"
+            )
         before = d.t < s.t_fault if joint is not None else np.ones(d.t.size, dtype=bool)
         ratio = float(np.max(d.ratio[before][1:])) if before.sum() > 1 else 0.0
         first = d.events[0] if d.events else None
