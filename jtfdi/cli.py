@@ -920,7 +920,7 @@ def build_parser() -> argparse.ArgumentParser:
         "The source is a log or bag replayed at --speed times real time, or franka://HOST (a Franka "
         "through franky, `pip install jtfdi[franka]`, running a joint motion to --target).",
         epilog="example: jtfdi monitor c3.csv.gz --robot panda --format franka --out alarms/\n"
-        "         jtfdi monitor franka://172.16.0.2 --robot panda --target 0,-0.5,0,-2,0,1.6,0.8",
+        "         jtfdi monitor franka://ROBOT_IP --robot panda --target 0,-0.5,0,-2,0,1.6,0.8",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("source", help="a log (.npz, .csv), a ROS bag, or franka://HOST")

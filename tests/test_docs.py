@@ -48,6 +48,11 @@ REQUIREMENTS = {
         'needs the distributed extra: pip install -e ".[distributed]"',
     ),
     "data": (lambda: _data_folder() is not None, "needs the real recordings: set JTFDI_DATA to their folder"),
+    # A real Franka: its address in JTFDI_FRANKA_HOST (never guessed) and the franka extra.
+    "franka-arm": (
+        lambda: bool(os.environ.get("JTFDI_FRANKA_HOST")) and _has_module("franky"),
+        'needs a Franka: set JTFDI_FRANKA_HOST and pip install -e ".[franka]"',
+    ),
 }
 
 

@@ -1,6 +1,6 @@
 """Live wing: monitor a running robot sample by sample (sources, monitor, flight recorder, status, view).
 
-    source = jtfdi.live.LogSource(log, speed=1.0)  # or FrankaSource(robot, "172.16.0.2", motion)
+    source = jtfdi.live.LogSource(log, speed=1.0)  # or FrankaSource(robot, ROBOT_IP, motion)
     monitor = jtfdi.live.Monitor(robot, dt=1e-3, calibration=cal, on_alarm=lambda a: source.stop())
     report = monitor.run(source)
 
