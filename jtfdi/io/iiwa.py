@@ -37,7 +37,6 @@ data set states none.
 from __future__ import annotations
 
 import gzip
-import io
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -46,7 +45,7 @@ import numpy as np
 
 from .._checks import positive
 from ..exceptions import InputError, LogError
-from .log import Log, register_format
+from .log import Log, numeric_rows, register_format
 
 #: Joint names of `robots/iiwa14.urdf`, base first.
 JOINT_NAMES = tuple(f"iiwa_joint_{i}" for i in range(1, 8))
@@ -86,14 +85,7 @@ def _table(path: Path) -> np.ndarray:
         )
     if not body.strip():
         raise LogError(f"{path}: no data rows")
-    try:
-        values = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2, dtype=np.float64)
-    except ValueError as err:
-        raise LogError(f"{path}: malformed numeric rows: {err}") from err
-    if values.size == 0:
-        raise LogError(f"{path}: no data rows")
-    if values.shape[1] != len(COLUMNS):
-        raise LogError(f"{path}: rows have {values.shape[1]} fields, the header names {len(COLUMNS)}")
+    values = numeric_rows(path, body, len(COLUMNS))
     if not np.all(np.isfinite(values)):
         k = int(np.flatnonzero(~np.all(np.isfinite(values), axis=1))[0])
         raise LogError(f"{path}: non-finite value in data row {k + 1}")

@@ -61,7 +61,6 @@ are in `log.metadata["import"]`.
 from __future__ import annotations
 
 import gzip
-import io
 import re
 import warnings
 from collections.abc import Sequence
@@ -72,7 +71,7 @@ import numpy as np
 
 from .._checks import integer, positive
 from ..exceptions import InputError, LogError, ModelWarning
-from .log import Log, register_format
+from .log import Log, numeric_rows, register_format
 from .plausible import check_time_step
 
 #: Joint names of the Gen3 URDF (`robots/gen3.urdf`), base first.
@@ -128,14 +127,7 @@ def _table(path: Path) -> tuple[list[str], np.ndarray]:
     if len(set(columns)) != len(columns):
         dup = sorted({c for c in columns if columns.count(c) > 1})
         raise LogError(f"{path}: duplicate columns {dup}")
-    try:
-        values = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2, dtype=np.float64)
-    except ValueError as err:
-        raise LogError(f"{path}: malformed numeric rows: {err}") from err
-    if values.size == 0:
-        raise LogError(f"{path}: no data rows")
-    if values.shape[1] != len(columns):
-        raise LogError(f"{path}: rows have {values.shape[1]} fields, the header names {len(columns)}")
+    values = numeric_rows(path, body, len(columns))
     return columns, values
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import inspect
+import io
 import json
 import math
 import zipfile
@@ -448,6 +449,23 @@ def _parse_column(name: str) -> tuple[str, str]:
         raise ValueError(name)
     signal, joint = name[:-1].split("[", 1)
     return signal, joint
+
+
+def numeric_rows(path: Any, body: str, width: int) -> np.ndarray:
+    """(rows, width) floats of a robot CSV's comma-separated body (the readers' one parser).
+
+    Raises:
+        LogError: no rows, a malformed number, or rows of another width than the header's.
+    """
+    try:
+        values = np.loadtxt(io.StringIO(body), delimiter=",", ndmin=2, dtype=np.float64)
+    except ValueError as err:
+        raise LogError(f"{path}: malformed numeric rows: {err}") from err
+    if values.size == 0:
+        raise LogError(f"{path}: no data rows")
+    if values.shape[1] != width:
+        raise LogError(f"{path}: rows have {values.shape[1]} fields, the header names {width}")
+    return values
 
 
 def _read_table(path: Path, skip: int, width: int, first_line: int) -> np.ndarray:
