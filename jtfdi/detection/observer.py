@@ -64,6 +64,10 @@ TORQUE_TIMINGS = ("after", "before")
 _F64 = np.dtype(np.float64)
 
 
+#: How many distinct sample steps keep their FOH map in a Detector (a regular log has a few).
+FOH_KEPT = 64
+
+
 @dataclass(frozen=True)
 class Step:
     """What the detector computed at one sample.
@@ -499,6 +503,9 @@ class Detector:
         self._restart_ws: Any = _kernel.compiled_restart() if self.kernel == "numba" else None
         self._fm = np.zeros((n, 2, 6))
         self._fm_buf = np.zeros((n, 2, 6))
+        #: FOH maps of the steps seen so far (a regular log's step rounds to a few values:
+        #: those are computed once; a jittered one fills the cache, then uses the closed form).
+        self._fm_seen: dict[float, np.ndarray] = {}
         self._fill: Any = _foh.compiled_fill() if self.kernel == "numba" else _foh.fill
         self._cache: dict[tuple, Any] = {}
         first = self.constants_for(self._period)
@@ -1076,12 +1083,19 @@ class Detector:
             if (
                 dt != self._map_dt
             ):  # a regular log comes here once per rounding of its step, a jittered one each sample
-                # Closed form (`_foh`, within 1e-12 of the matrix exponential, well under a
-                # microsecond), else the exponential, cached.
-                if not self._fill(self._fm_buf, self.k, self.L, dt):
-                    self._fm = _foh_cached(self.k, self._L_key, dt)
-                else:
-                    self._fm = self._fm_buf
+                # Closed form (`_foh`, within 1e-12 of the matrix exponential), else the
+                # exponential, cached; the maps of the first steps seen are kept.
+                fm = self._fm_seen.get(dt)
+                if fm is None:
+                    if not self._fill(self._fm_buf, self.k, self.L, dt):
+                        fm = _foh_cached(self.k, self._L_key, dt)
+                    elif len(self._fm_seen) < FOH_KEPT:
+                        fm = self._fm_buf.copy()
+                    else:
+                        fm = self._fm_buf
+                    if len(self._fm_seen) < FOH_KEPT:
+                        self._fm_seen[dt] = fm
+                self._fm = fm
                 self._map_dt = dt
         qf = qd if self._fric_measured else self._zeros
         out, flags, code = self._step(self._ws, self._kc, self._fm, self._table, q, tau_m, tau_J, qf, t)
