@@ -1222,7 +1222,8 @@ def difference_velocity(t: np.ndarray, q: np.ndarray, tau_J: np.ndarray) -> np.n
     A sample is stale when it repeats the previous sample's `q` and `tau_J`
     exactly (a logger that writes faster than the robot refreshes its state).
     At fresh sample `b` after fresh sample `a`, `v_b = (q_b - q_a) / (t_b - t_a)`;
-    stale samples hold the latest value; the first sample gets the first difference.
+    stale samples hold the latest value; the samples before the second fresh one get zero
+    (causal, as a stream has no difference yet: batch equals live, `jtfdi.live.Monitor`).
 
     Args:
         t: (T,) sample times [s].
@@ -1241,7 +1242,7 @@ def difference_velocity(t: np.ndarray, q: np.ndarray, tau_J: np.ndarray) -> np.n
         return v
     vf = np.diff(q[idx], axis=0) / np.diff(t[idx])[:, None]
     seg = np.searchsorted(idx, np.arange(t.size), side="right") - 1  # latest fresh sample at or before k
-    out = np.where(seg[:, None] >= 1, vf[np.maximum(seg - 1, 0)], vf[0])
+    out = np.where(seg[:, None] >= 1, vf[np.maximum(seg - 1, 0)], 0.0)
     return np.asarray(out)
 
 

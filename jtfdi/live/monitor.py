@@ -15,7 +15,7 @@ import numpy as np
 from .._checks import positive
 from ..detection.diagnose import LINK_GAIN, LINK_MODEL_ERROR
 from ..detection.events import FaultEvent, settling_time
-from ..detection.link import Contact, LinkObserver, LinkStep, SlowBias
+from ..detection.link import Contact, LinkObserver, LinkStep
 from ..detection.observer import Detector, Step
 from ..exceptions import InputError
 from ..io.files import check_output_path
@@ -177,9 +177,22 @@ class Monitor:
                 self.detector = Detector(robot, noise_bound=noise_bound, **options)
             self._rotor_hold = max(settling_time(self.detector.k, float(Li)) for Li in self.detector.L)
         self.link: LinkObserver | None = None
+        self._link_velocity = "measured"  # the sample's qd when it has one, else differences
         if link:
             if link_cal is not None:
-                self.link = LinkObserver(robot, LINK_GAIN, bias=SlowBias(), threshold=link_cal)
+                # The observer the thresholds were learned for (its gain, velocity, bias and
+                # links); a start "auto" (rest when the log starts at rest) needs the log's
+                # first REST_TIME seconds, which a live source has not sent yet: "zero".
+                self._link_velocity = link_cal.velocity
+                self.link = LinkObserver(
+                    robot,
+                    link_cal.K,
+                    velocity=link_cal.velocity,  # type: ignore[arg-type]
+                    bias=link_cal.bias,
+                    threshold=link_cal,
+                    initial="zero" if link_cal.initial == "auto" else link_cal.initial,  # type: ignore[arg-type]
+                    parameters=link_cal.parameters,
+                )
             else:
                 self.link = LinkObserver(
                     robot, LINK_GAIN, model_error=LINK_MODEL_ERROR, tau_J_noise=float(noise_bound or 0.0)
@@ -240,7 +253,7 @@ class Monitor:
     # ---------------------------------------------------------------- per sample
     def _velocity(self, sample: Sample) -> np.ndarray:
         """The sample's `qd`, else the difference of `q` since the previous fresh sample (held on repeats)."""
-        if sample.qd is not None:
+        if sample.qd is not None and self._link_velocity != "difference":
             return sample.qd
         q, tau = sample.q, sample.tau_J
         if self._q_fresh is None:

@@ -502,7 +502,8 @@ def test_difference_velocity_skips_stale_samples() -> None:
     q = np.array([[0.0], [0.0], [0.1], [0.1], [0.1], [0.4]])
     tau = np.array([[1.0], [1.0], [2.0], [2.0], [3.0], [3.0]])  # sample 4: q stale, torque fresh
     v = difference_velocity(t, q, tau)
-    np.testing.assert_allclose(v[:, 0], [10.0, 10.0, 10.0, 10.0, 0.0, 60.0])
+    # Causal: no difference before the second fresh sample (as a live stream).
+    np.testing.assert_allclose(v[:, 0], [0.0, 0.0, 10.0, 10.0, 0.0, 60.0])
 
 
 # ------------------------------------------------------------------------------ real data

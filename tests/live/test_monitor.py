@@ -38,10 +38,12 @@ def test_replayed_franka_touches_give_the_batch_contacts(robot, name: str, calib
     """The Franka touches replayed live: the contact episodes of `diagnose` (guaranteed or calibrated)."""
     r = robot("panda")
     log = franka(name)
-    cal = LinkCalibration(FRANKA_THRESHOLD, FRANKA_THRESHOLD, 1.2, 1) if calibrated else None
+    # A live source cannot look ahead (start "auto" needs the first seconds) nor see the reader's
+    # whole-file flags: the batch reference starts from zero and tests every sample, as live.
+    cal = LinkCalibration(FRANKA_THRESHOLD, FRANKA_THRESHOLD, 1.2, 1, initial="zero") if calibrated else None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jtfdi.ModelWarning)
-        batch = jtfdi.diagnose(r, log, link=cal if calibrated else True)
+        batch = jtfdi.diagnose(r, log, link=cal if calibrated else True, honour_flags=False)
     raised: list = []
     monitor = Monitor(r, dt=log.dt, calibration=cal, on_alarm=raised.append, noise_bound=0.0)
     report = monitor.run(LogSource(log))
@@ -62,10 +64,11 @@ def test_the_link_step_matches_the_batch_residual(robot) -> None:
     """The monitor's link side is `LinkObserver.residual` sample for sample (same r, bias, ready)."""
     r = robot("panda")
     log = franka("c3_head")
-    cal = LinkCalibration(FRANKA_THRESHOLD, FRANKA_THRESHOLD, 1.2, 1)
+    cal = LinkCalibration(FRANKA_THRESHOLD, FRANKA_THRESHOLD, 1.2, 1)  # start "auto": zero live
     monitor = Monitor(r, dt=log.dt, calibration=cal, rotor=False)
     steps = [monitor.step(s).link for s in LogSource(log).samples()]
-    res = jtfdi.diagnose(r, log, link=cal).link
+    ref = LinkCalibration(FRANKA_THRESHOLD, FRANKA_THRESHOLD, 1.2, 1, initial="zero")
+    res = jtfdi.diagnose(r, log, link=ref, honour_flags=False).link
     assert res is not None
     np.testing.assert_allclose([s.r for s in steps], res.r, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose([s.bias for s in steps], res.bias, rtol=1e-12, atol=1e-12)
