@@ -35,14 +35,22 @@ def test_small_classification_campaign_names_every_cause(small: tuple) -> None:
     assert result.failures == () and result.completed == result.runs == len(rows)
     assert {r["kind"] for r in rows} == {"actuator", "contact", "sensor", "none"}
     assert {r["config"] for r in rows} == {config.fingerprint}
+    ambiguous = 0
     for r in rows:
-        assert r["classified_kind"] == EXPECTED_KIND[r["kind"]], r["run_id"]
+        # Never confidently wrong (issue 23): an actuator fault or a sensor bias may be called
+        # "actuator_or_torque_sensor" when the link side cannot tell them apart; counted below.
+        if r["classified_kind"] == "actuator_or_torque_sensor" and r["kind"] in ("actuator", "sensor"):
+            ambiguous += 1
+        else:
+            assert r["classified_kind"] == EXPECTED_KIND[r["kind"]], r["run_id"]
         assert r["false_alarms"] == "0", r["run_id"]
         if r["kind"] != "none":
             assert r["detected"] == "true" and 0.0 <= float(r["delay_s"]) < 3.0
             # Twice each side's minimum detectable: the side's residual peaks near 2x its threshold.
             assert float(r["peak_ratio"]) > 1.0
             assert float(r["amplitude_x"]) == config.amplitude_x
+    faults = sum(r["kind"] in ("actuator", "sensor") for r in rows)
+    assert ambiguous <= faults // 2, f"{ambiguous} of {faults} rotor-side causes ambiguous"
     # Resumed: nothing to do.
     again = run_classification(config, path, progress=False)
     assert again.completed == 0 and again.skipped == again.runs
