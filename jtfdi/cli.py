@@ -96,6 +96,11 @@ def add_robot_options(parser: argparse.ArgumentParser, *, positional: bool = Fal
         parser.add_argument(
             "--robot", default="wrist3", help="URDF file, known robot name or one named by `jtfdi robot add`"
         )
+    add_urdf_options(parser)
+
+
+def add_urdf_options(parser: argparse.ArgumentParser) -> None:
+    """Options that build a robot from a URDF file (`URDF_OPTIONS`), shared by `--robot` and `robot add`."""
     parser.add_argument("--tip", help="tip link of the chain (URDF only)")
     parser.add_argument("--base", help="base link of the chain (URDF only)")
     parser.add_argument("--srdf", help="SRDF with <rotor_params> (URDF only)")
@@ -1029,19 +1034,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("action", choices=("add", "list", "remove"), help="what to do")
     p.add_argument("name", nargs="?", help="the robot's name (add, remove)")
     p.add_argument("urdf", nargs="?", help="URDF file (add)")
-    p.add_argument("--tip", help="tip link of the chain")
-    p.add_argument("--base", help="base link of the chain")
-    p.add_argument("--srdf", help="SRDF with <rotor_params>")
-    p.add_argument("--rotor-inertia", type=_float_or_list, help="rotor inertia Jr [kg m^2]")
-    p.add_argument("--gear-ratio", type=_float_or_list, help="gear ratio N [-]")
-    p.add_argument(
-        "--lock",
-        type=_lock_item,
-        action="append",
-        default=None,
-        metavar="JOINT=VALUE",
-        help="lock a joint [rad]",
-    )
+    add_urdf_options(p)
     p.add_argument("--note", help="where the rotor data come from (stored with the robot)")
     p.add_argument("--replace", action="store_true", help="overwrite a robot of that name")
     p.set_defaults(func=_cmd_robot)
