@@ -209,7 +209,6 @@ LONG_ALLOWED = {
     "jtfdi/detection/design.py::design",
     "jtfdi/detection/classification.py::classify",
     "jtfdi/detection/diagnose.py::diagnose",
-    "jtfdi/detection/friction.py::identify",
     "jtfdi/detection/observer.py::Detector.__init__",
     # issues 19a and 23 change observer.py this round (`update` now delegates to `_update`)
     "jtfdi/detection/observer.py::Detector._update",

@@ -782,9 +782,110 @@ def identify(
         raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
     logs_ = _as_logs(logs)
     masks = _as_masks(exclude, logs_)
+    opts = _options(
+        robot.n,
+        inertia=inertia,
+        stribeck_velocity=stribeck_velocity,
+        velocity=velocity,
+        smoothing_velocity=smoothing_velocity,
+        window=window,
+        polyorder=polyorder,
+        min_speed=min_speed,
+        min_direction_samples=min_direction_samples,
+        terms=terms,
+        ripple_harmonics=ripple_harmonics,
+    )
+    settings = opts.settings
+    n = robot.n
+    signals = [_signals(robot, log, settings, f"logs[{k}]") for k, log in enumerate(logs_)]
+    settings["velocity_source"] = [s.source for s in signals]
+    left_out = np.zeros((n, 5), dtype=int)
+    rows = [_rows(s, m, opts.min_speed, left_out) for s, m in zip(signals, masks, strict=True)]
+    settings["left_out"] = {
+        name: dict(
+            zip(("missing_channel", "filter_edge", "stale", "exclude", "slow"), map(int, c), strict=True)
+        )
+        for name, c in zip(robot.joint_names, left_out, strict=True)
+    }
+    acc = _Accumulator.empty(robot, opts)
+    for i, name in enumerate(robot.joint_names):
+        used = [(s, r[:, i]) for s, r in zip(signals, rows, strict=True)]
+        if not any(m.any() for _, m in used):
+            acc.notes.append(
+                f"{name}: not fitted: no usable samples (tau_J or tau_m missing, or all left out)"
+            )
+            continue
+        _identify_joint(robot, i, used, opts, acc)
+    settings["stribeck_velocity"] = (
+        None if opts.stribeck_velocity is None and not np.any(acc.fitted[:, 3]) else acc.chosen_vs.tolist()
+    )
+    friction = FrictionModel.from_parameters(
+        acc.estimate[:, :4],
+        stribeck_velocity=acc.chosen_vs,
+        smoothing_velocity=np.full(n, opts.eps),
+        joint_names=robot.joint_names,
+    )
+    if np.any(acc.load != 0) or np.any(acc.fitted[:, 6]):
+        friction = dataclasses.replace(
+            friction, load=acc.load, load_range=acc.load_range, scale=acc.estimate[:, 6].copy()
+        )
+    J_model = np.where(acc.fitted[:, 4], acc.estimate[:, 4], robot.J)
+    acc.estimate[:, 4] = J_model
+    return Identification(
+        friction=friction,
+        J=J_model.copy(),
+        estimate=acc.estimate,
+        std=acc.std,
+        fitted=acc.fitted,
+        joints_fitted=acc.joints_fitted,
+        effective_samples=acc.n_eff,
+        fit=_stats(robot.joint_names, acc.before, acc.after),
+        settings=settings,
+        notes=tuple(acc.notes),
+        flags=tuple(acc.flags),
+        heldout_mse=acc.heldout,
+        selection=acc.selection,
+        ripple=acc.ripple,
+    )
+
+
+KNOWN_TERMS = ("load", "scale", "stribeck", "ripple")
+
+
+@dataclass(frozen=True)
+class _Options:
+    """`identify`'s validated options (`settings` is what `Identification.settings` records)."""
+
+    inertia: bool
+    eps: float
+    min_speed: float
+    min_dir: int
+    wanted: frozenset[str]
+    forced: frozenset[str]
+    harmonics: tuple[int, ...]
+    vs: np.ndarray
+    stribeck_velocity: object
+    settings: dict[str, Any]
+
+
+def _options(
+    n: int,
+    *,
+    inertia: object,
+    stribeck_velocity: object,
+    velocity: object,
+    smoothing_velocity: float,
+    window: int,
+    polyorder: int,
+    min_speed: float | None,
+    min_direction_samples: int,
+    terms: object,
+    ripple_harmonics: object,
+) -> _Options:
+    """Check `identify`'s options (its Raises) and record them."""
     if not isinstance(inertia, bool):
         raise InputError(f"`inertia` must be True or False, got {inertia!r}")
-    velocity = _check_velocity(velocity)
+    velocity_ = _check_velocity(velocity)
     eps = positive(smoothing_velocity, "smoothing_velocity")
     order = integer(polyorder, "polyorder", 1)
     window = integer(window, "window", order + 2)
@@ -792,14 +893,12 @@ def identify(
         raise InputError(f"`window` must be odd, got {window}")
     min_speed = 5.0 * eps if min_speed is None else nonnegative(min_speed, "min_speed")
     min_dir = integer(min_direction_samples, "min_direction_samples", 1)
-    n = robot.n
-    known_terms = ("load", "scale", "stribeck", "ripple")
     if isinstance(terms, str) and terms == "auto":
-        wanted, forced = set(known_terms), set()
-    elif not isinstance(terms, str) and isinstance(terms, Sequence) and all(t in known_terms for t in terms):
+        wanted, forced = set(KNOWN_TERMS), set()
+    elif not isinstance(terms, str) and isinstance(terms, Sequence) and all(t in KNOWN_TERMS for t in terms):
         wanted, forced = set(terms), set(terms)
     else:
-        raise InputError(f"`terms` must be 'auto' or a sequence of {', '.join(known_terms)}; got {terms!r}")
+        raise InputError(f"`terms` must be 'auto' or a sequence of {', '.join(KNOWN_TERMS)}; got {terms!r}")
     if stribeck_velocity is not None:
         wanted.add("stribeck")
         forced.add("stribeck")
@@ -817,7 +916,7 @@ def identify(
     settings: dict[str, Any] = {
         "window": window,
         "polyorder": order,
-        "velocity": velocity,
+        "velocity": velocity_,
         "smoothing_velocity": eps,
         "stribeck_velocity": None if stribeck_velocity is None else vs.tolist(),
         "inertia": inertia,
@@ -829,244 +928,301 @@ def identify(
         "derivative": f"centred Savitzky-Golay, window {window} samples, order {order}",
         "uncertainty": "sigma^2 (X^T X)^-1 times the residual's integrated autocorrelation time",
     }
-    signals = [_signals(robot, log, settings, f"logs[{k}]") for k, log in enumerate(logs_)]
-    settings["velocity_source"] = [s.source for s in signals]
-    left_out = np.zeros((n, 5), dtype=int)
-    rows = [_rows(s, m, min_speed, left_out) for s, m in zip(signals, masks, strict=True)]
-    settings["left_out"] = {
-        name: dict(
-            zip(("missing_channel", "filter_edge", "stale", "exclude", "slow"), map(int, c), strict=True)
-        )
-        for name, c in zip(robot.joint_names, left_out, strict=True)
-    }
-
-    estimate = np.zeros((n, len(PARAMETERS)))
-    estimate[:, 4] = robot.J
-    std = np.full((n, len(PARAMETERS)), np.nan)
-    fitted = np.zeros((n, len(PARAMETERS)), dtype=bool)
-    joints_fitted = np.zeros(n, dtype=bool)
-    n_eff = np.zeros(n)
-    notes: list[str] = []
-    before: list[list[np.ndarray]] = [[] for _ in range(n)]
-    after: list[list[np.ndarray]] = [[] for _ in range(n)]
-    stribeck_grid = vs[:, None] if stribeck_velocity is not None else np.tile(STRIBECK_GRID, (n, 1))
-    chosen_vs = vs.copy()
-    load = np.zeros(n)
-    load_range = np.zeros(n)
-    selection: dict[str, list[dict[str, Any]]] = {}
-    ripple: dict[str, dict[str, float]] = {}
-    flags: list[str] = []
-    heldout = np.full(n, np.nan)
-    for i, name in enumerate(robot.joint_names):
-        used = [(s, r[:, i]) for s, r in zip(signals, rows, strict=True)]
-        v = np.concatenate([s.v[m, i] for s, m in used])
-        if v.size == 0:
-            notes.append(f"{name}: not fitted: no usable samples (tau_J or tau_m missing, or all left out)")
-            continue
-        y = np.concatenate([s.y[m, i] for s, m in used])
-        pd = np.concatenate([s.pdot[m, i] for s, m in used])
-        tj = np.concatenate([s.tau_J[m, i] for s, m in used])
-        qq = np.concatenate([s.q[m, i] for s, m in used])
-        # Held-out blocks: each log cut into FOLDS contiguous parts in time.
-        folds = np.concatenate([(np.flatnonzero(m) * FOLDS) // max(m.size, 1) for _, m in used])
-        one = FrictionModel(stribeck_velocity=vs[i : i + 1], smoothing_velocity=np.array([eps]))
-        phi = one.regressor(v[:, None])[:, 0, :]  # (K, 4): s+, s-, v, Stribeck shape
-        th = np.tanh(v / eps)
-        pos = int(np.sum(v > 3 * eps))
-        neg = int(np.sum(v < -3 * eps))
-        columns: list[tuple[str, np.ndarray]] = []
-        if pos >= min_dir and neg >= min_dir:
-            columns += [("level_pos", phi[:, 0]), ("level_neg", phi[:, 1])]
-        elif pos >= min_dir:
-            columns.append(("level_pos_sym", phi[:, 0] - phi[:, 1]))
-            notes.append(
-                f"{name}: only {neg} samples with v < -{3 * eps:g} rad/s: level_neg fixed at -level_pos "
-                f"(symmetric Coulomb, no offset), not identified"
-            )
-        elif neg >= min_dir:
-            columns.append(("level_neg_sym", phi[:, 1] - phi[:, 0]))
-            notes.append(
-                f"{name}: only {pos} samples with v > {3 * eps:g} rad/s: level_pos fixed at -level_neg "
-                f"(symmetric Coulomb, no offset), not identified"
-            )
-        else:
-            columns.append(("offset", np.ones_like(v)))
-            notes.append(f"{name}: does not move ({pos} + {neg} moving samples): only an offset is fitted")
-        moving = pos >= min_dir or neg >= min_dir
-        if moving:
-            columns.append(("viscous", phi[:, 2]))
-        if inertia:
-            if moving:
-                columns.append(("J", pd))
-            else:
-                notes.append(f"{name}: J not fitted (the joint does not move); the robot's J is used")
-        # Optional terms, each with its candidate columns.
-        candidates: dict[str, list[list[tuple[str, np.ndarray]]]] = {}
-        if moving and "load" in wanted:
-            candidates["load"] = [[("load", th * np.abs(tj))]]
-        if "scale" in wanted:
-            candidates["scale"] = [[("scale", tj)]]
-        if moving and "stribeck" in wanted:
-            candidates["stribeck"] = [
-                [("stribeck", th * np.exp(-((v / float(g)) ** 2)))] for g in stribeck_grid[i]
-            ]
-        if moving and "ripple" in wanted:
-            candidates["ripple"] = [
-                [
-                    *((f"ripple_cos{h}", np.cos(h * qq)) for h in harmonics),
-                    *((f"ripple_sin{h}", np.sin(h * qq)) for h in harmonics),
-                ]
-            ]
-        chosen: dict[str, int] = {}
-        records: list[dict[str, Any]] = []
-        for term, options in candidates.items():
-            if term in forced and term == "ripple":
-                pick_forced: int | None = 0
-            else:
-                pick_forced = None
-            if term in forced and pick_forced is None:
-                chosen[term] = 0
-                columns = columns + options[0]
-                records.append(
-                    {"term": term, "kept": True, "reason": "asked for (`terms` or `stribeck_velocity`)"}
-                )
-                continue
-            record: dict[str, Any]
-            pick: int | None
-            if pick_forced is not None:  # a ripple asked for: reported beside the model, as below
-                record, pick = {"term": term, "kept": True, "reason": "asked for (`terms`)"}, pick_forced
-            else:
-                record, pick = _select(term, columns, options, y, pd, robot.J[i], folds)
-            if term == "stribeck" and pick is not None:
-                record["stribeck_velocity"] = float(stribeck_grid[i][pick])
-            if term == "load" and pick is not None:
-                trial = _fit(columns + options[pick], y, pd, robot.J[i], used)
-                coefficient = float(trial.theta[trial.names.index("load")])
-                if coefficient < 0:
-                    # Friction that falls as the transmitted torque grows is not a drive's: refused here,
-                    # so that the terms after it are tested without it.
-                    record.update(kept=False, reason=f"{record['reason']}; coefficient {coefficient:.4g} < 0")
-                    flags.append(
-                        f"{name}: load-dependent Coulomb coefficient {coefficient:.4g} < 0 (friction falling "
-                        "with the transmitted torque is non-physical): refused, the term is left out"
-                    )
-                    pick = None
-            records.append(record)
-            if pick is not None and term == "ripple":
-                # Reported, not part of the model: the detectors have no position term, and the
-                # other parameters must be those of the model they compensate.
-                with_ripple = _fit(columns + options[pick], y, pd, robot.J[i], used)
-                ripple[name] = {
-                    c.removeprefix("ripple_"): float(th_)
-                    for c, th_ in zip(with_ripple.names, with_ripple.theta, strict=True)
-                    if c.startswith("ripple_")
-                }
-            elif pick is not None:
-                chosen[term] = pick
-                columns = columns + options[pick]
-        selection[name] = records
-        if "stribeck" in chosen:
-            chosen_vs[i] = float(stribeck_grid[i][chosen["stribeck"]])
-        fit = _fit(columns, y, pd, robot.J[i], used)
-        # Non-physical fits: refused (refitted without the offending parameter) and said.
-        if "J" in fit.names and fit.theta[fit.names.index("J")] <= 0:
-            bad = fit.theta[fit.names.index("J")]
-            columns = [c for c in columns if c[0] != "J"]
-            fit = _fit(columns, y, pd, robot.J[i], used)
-            flags.append(
-                f"{name}: fitted J = {bad:.4g} kg m^2 is not positive (non-physical): refused, the robot's "
-                f"J = {robot.J[i]:.4g} kg m^2 is used"
-            )
-        if "load" in fit.names and fit.theta[fit.names.index("load")] < 0:
-            bad = fit.theta[fit.names.index("load")]
-            columns = [c for c in columns if c[0] != "load"]
-            fit = _fit(columns, y, pd, robot.J[i], used)
-            flags.append(
-                f"{name}: load-dependent Coulomb coefficient {bad:.4g} < 0 (friction falling with the "
-                "transmitted torque is non-physical): refused, the term is left out"
-            )
-        if fit.rank < len(fit.names):
-            notes.append(
-                f"{name}: regressor rank {fit.rank} < {len(fit.names)} (columns {list(fit.names)}); "
-                f"standard errors are not finite"
-            )
-        n_eff[i] = v.size / fit.tau
-        joints_fitted[i] = True
-        blocks = _heldout(
-            np.column_stack([c for _, c in columns]), y if "J" in fit.names else y - robot.J[i] * pd, folds
-        )
-        heldout[i] = float(np.nanmean(blocks)) if np.isfinite(blocks).any() else math.nan
-        idx = {name_: k for k, name_ in enumerate(PARAMETERS)}
-        for k, cname in enumerate(fit.names):
-            if cname == "level_pos_sym":
-                estimate[i, 0], estimate[i, 1] = fit.theta[k], -fit.theta[k]
-                std[i, 0], fitted[i, 0] = fit.se[k], True
-            elif cname == "level_neg_sym":
-                estimate[i, 1], estimate[i, 0] = fit.theta[k], -fit.theta[k]
-                std[i, 1], fitted[i, 1] = fit.se[k], True
-            elif cname == "offset":
-                estimate[i, 0] = estimate[i, 1] = fit.theta[k]
-                std[i, 0] = std[i, 1] = fit.se[k]
-                fitted[i, 0] = fitted[i, 1] = True
-            else:
-                estimate[i, idx[cname]] = fit.theta[k]
-                std[i, idx[cname]] = fit.se[k]
-                fitted[i, idx[cname]] = True
-        if "load" in fit.names:
-            load[i] = estimate[i, 5]
-            load_range[i] = float(np.max(np.abs(tj)))
-        if fitted[i, 2] and estimate[i, 2] < -2 * std[i, 2]:
-            flags.append(
-                f"{name}: viscous coefficient {estimate[i, 2]:.4g} +- {std[i, 2]:.2g} N m s/rad is negative "
-                "(non-physical: friction that feeds energy in); kept, but check the data"
-            )
-        if (
-            fitted[i, 0]
-            and fitted[i, 1]
-            and estimate[i, 0] < estimate[i, 1] - 2 * np.hypot(std[i, 0], std[i, 1])
-        ):
-            flags.append(
-                f"{name}: Coulomb levels L+ = {estimate[i, 0]:.4g} < L- = {estimate[i, 1]:.4g} N m "
-                "(negative Coulomb friction, non-physical); kept, but check the data"
-            )
-        if ripple.get(name):
-            notes.append(
-                f"{name}: a position ripple lowers the held-out residual (`Identification.ripple`); "
-                "the detectors do not compensate it (FrictionModel has no position term)"
-            )
-        before[i].append(y)
-        after[i].append(fit.resid)
-    settings["stribeck_velocity"] = (
-        None if stribeck_velocity is None and not np.any(fitted[:, 3]) else chosen_vs.tolist()
-    )
-    friction = FrictionModel.from_parameters(
-        estimate[:, :4],
-        stribeck_velocity=chosen_vs,
-        smoothing_velocity=np.full(n, eps),
-        joint_names=robot.joint_names,
-    )
-    if np.any(load != 0) or np.any(fitted[:, 6]):
-        friction = dataclasses.replace(
-            friction, load=load, load_range=load_range, scale=estimate[:, 6].copy()
-        )
-    J_model = np.where(fitted[:, 4], estimate[:, 4], robot.J)
-    estimate[:, 4] = J_model
-    return Identification(
-        friction=friction,
-        J=J_model.copy(),
-        estimate=estimate,
-        std=std,
-        fitted=fitted,
-        joints_fitted=joints_fitted,
-        effective_samples=n_eff,
-        fit=_stats(robot.joint_names, before, after),
+    return _Options(
+        inertia=inertia,
+        eps=eps,
+        min_speed=min_speed,
+        min_dir=min_dir,
+        wanted=frozenset(wanted),
+        forced=frozenset(forced),
+        harmonics=harmonics,
+        vs=vs,
+        stribeck_velocity=stribeck_velocity,
         settings=settings,
-        notes=tuple(notes),
-        flags=tuple(flags),
-        heldout_mse=heldout,
-        selection=selection,
-        ripple=ripple,
     )
+
+
+@dataclass
+class _Accumulator:
+    """What `identify` gathers joint by joint (the `Identification`'s arrays and texts)."""
+
+    estimate: np.ndarray
+    std: np.ndarray
+    fitted: np.ndarray
+    joints_fitted: np.ndarray
+    n_eff: np.ndarray
+    before: list[list[np.ndarray]]
+    after: list[list[np.ndarray]]
+    stribeck_grid: np.ndarray
+    chosen_vs: np.ndarray
+    load: np.ndarray
+    load_range: np.ndarray
+    heldout: np.ndarray
+    notes: list[str] = field(default_factory=list)
+    flags: list[str] = field(default_factory=list)
+    selection: dict[str, list[dict[str, Any]]] = field(default_factory=dict)
+    ripple: dict[str, dict[str, float]] = field(default_factory=dict)
+
+    @classmethod
+    def empty(cls, robot: Robot, opts: _Options) -> _Accumulator:
+        n = robot.n
+        estimate = np.zeros((n, len(PARAMETERS)))
+        estimate[:, 4] = robot.J
+        return cls(
+            estimate=estimate,
+            std=np.full((n, len(PARAMETERS)), np.nan),
+            fitted=np.zeros((n, len(PARAMETERS)), dtype=bool),
+            joints_fitted=np.zeros(n, dtype=bool),
+            n_eff=np.zeros(n),
+            before=[[] for _ in range(n)],
+            after=[[] for _ in range(n)],
+            stribeck_grid=opts.vs[:, None]
+            if opts.stribeck_velocity is not None
+            else np.tile(STRIBECK_GRID, (n, 1)),
+            chosen_vs=opts.vs.copy(),
+            load=np.zeros(n),
+            load_range=np.zeros(n),
+            heldout=np.full(n, np.nan),
+        )
+
+
+def _base_columns(
+    name: str, v: np.ndarray, phi: np.ndarray, pd: np.ndarray, opts: _Options, notes: list[str]
+) -> tuple[list[tuple[str, np.ndarray]], bool]:
+    """The Coulomb (or offset), viscous and `J` columns of one joint, and whether it moves."""
+    eps, min_dir = opts.eps, opts.min_dir
+    pos = int(np.sum(v > 3 * eps))
+    neg = int(np.sum(v < -3 * eps))
+    columns: list[tuple[str, np.ndarray]] = []
+    if pos >= min_dir and neg >= min_dir:
+        columns += [("level_pos", phi[:, 0]), ("level_neg", phi[:, 1])]
+    elif pos >= min_dir:
+        columns.append(("level_pos_sym", phi[:, 0] - phi[:, 1]))
+        notes.append(
+            f"{name}: only {neg} samples with v < -{3 * eps:g} rad/s: level_neg fixed at -level_pos "
+            f"(symmetric Coulomb, no offset), not identified"
+        )
+    elif neg >= min_dir:
+        columns.append(("level_neg_sym", phi[:, 1] - phi[:, 0]))
+        notes.append(
+            f"{name}: only {pos} samples with v > {3 * eps:g} rad/s: level_pos fixed at -level_neg "
+            f"(symmetric Coulomb, no offset), not identified"
+        )
+    else:
+        columns.append(("offset", np.ones_like(v)))
+        notes.append(f"{name}: does not move ({pos} + {neg} moving samples): only an offset is fitted")
+    moving = pos >= min_dir or neg >= min_dir
+    if moving:
+        columns.append(("viscous", phi[:, 2]))
+    if opts.inertia:
+        if moving:
+            columns.append(("J", pd))
+        else:
+            notes.append(f"{name}: J not fitted (the joint does not move); the robot's J is used")
+    return columns, moving
+
+
+def _candidates(
+    moving: bool,
+    opts: _Options,
+    grid: np.ndarray,
+    v: np.ndarray,
+    th: np.ndarray,
+    tj: np.ndarray,
+    qq: np.ndarray,
+) -> dict[str, list[list[tuple[str, np.ndarray]]]]:
+    """The optional terms of one joint, each with its candidate columns (one list per option)."""
+    wanted = opts.wanted
+    candidates: dict[str, list[list[tuple[str, np.ndarray]]]] = {}
+    if moving and "load" in wanted:
+        candidates["load"] = [[("load", th * np.abs(tj))]]
+    if "scale" in wanted:
+        candidates["scale"] = [[("scale", tj)]]
+    if moving and "stribeck" in wanted:
+        candidates["stribeck"] = [[("stribeck", th * np.exp(-((v / float(g)) ** 2)))] for g in grid]
+    if moving and "ripple" in wanted:
+        candidates["ripple"] = [
+            [
+                *((f"ripple_cos{h}", np.cos(h * qq)) for h in opts.harmonics),
+                *((f"ripple_sin{h}", np.sin(h * qq)) for h in opts.harmonics),
+            ]
+        ]
+    return candidates
+
+
+def _choose_terms(
+    robot: Robot,
+    i: int,
+    columns: list[tuple[str, np.ndarray]],
+    candidates: dict[str, list[list[tuple[str, np.ndarray]]]],
+    data: tuple[np.ndarray, np.ndarray, np.ndarray, list[Any]],
+    opts: _Options,
+    acc: _Accumulator,
+) -> tuple[list[tuple[str, np.ndarray]], dict[str, int]]:
+    """Test each optional term on held-out blocks (module docstring); the columns kept."""
+    name = robot.joint_names[i]
+    y, pd, folds, used = data
+    grid = acc.stribeck_grid[i]
+    chosen: dict[str, int] = {}
+    records: list[dict[str, Any]] = []
+    for term, options in candidates.items():
+        if term in opts.forced and term == "ripple":
+            pick_forced: int | None = 0
+        else:
+            pick_forced = None
+        if term in opts.forced and pick_forced is None:
+            chosen[term] = 0
+            columns = columns + options[0]
+            records.append(
+                {"term": term, "kept": True, "reason": "asked for (`terms` or `stribeck_velocity`)"}
+            )
+            continue
+        record: dict[str, Any]
+        pick: int | None
+        if pick_forced is not None:  # a ripple asked for: reported beside the model, as below
+            record, pick = {"term": term, "kept": True, "reason": "asked for (`terms`)"}, pick_forced
+        else:
+            record, pick = _select(term, columns, options, y, pd, robot.J[i], folds)
+        if term == "stribeck" and pick is not None:
+            record["stribeck_velocity"] = float(grid[pick])
+        if term == "load" and pick is not None:
+            trial = _fit(columns + options[pick], y, pd, robot.J[i], used)
+            coefficient = float(trial.theta[trial.names.index("load")])
+            if coefficient < 0:
+                # Friction that falls as the transmitted torque grows is not a drive's: refused here,
+                # so that the terms after it are tested without it.
+                record.update(kept=False, reason=f"{record['reason']}; coefficient {coefficient:.4g} < 0")
+                acc.flags.append(
+                    f"{name}: load-dependent Coulomb coefficient {coefficient:.4g} < 0 (friction falling "
+                    "with the transmitted torque is non-physical): refused, the term is left out"
+                )
+                pick = None
+        records.append(record)
+        if pick is not None and term == "ripple":
+            # Reported, not part of the model: the detectors have no position term, and the
+            # other parameters must be those of the model they compensate.
+            with_ripple = _fit(columns + options[pick], y, pd, robot.J[i], used)
+            acc.ripple[name] = {
+                c.removeprefix("ripple_"): float(th_)
+                for c, th_ in zip(with_ripple.names, with_ripple.theta, strict=True)
+                if c.startswith("ripple_")
+            }
+        elif pick is not None:
+            chosen[term] = pick
+            columns = columns + options[pick]
+    acc.selection[name] = records
+    return columns, chosen
+
+
+def _physical_fit(
+    name: str,
+    columns: list[tuple[str, np.ndarray]],
+    y: np.ndarray,
+    pd: np.ndarray,
+    J: float,
+    used: list[Any],
+    flags: list[str],
+) -> tuple[_Fit, list[tuple[str, np.ndarray]]]:
+    """The fit of the kept columns, refitted without a non-physical `J` or load term (flagged)."""
+    fit = _fit(columns, y, pd, J, used)
+    if "J" in fit.names and fit.theta[fit.names.index("J")] <= 0:
+        bad = fit.theta[fit.names.index("J")]
+        columns = [c for c in columns if c[0] != "J"]
+        fit = _fit(columns, y, pd, J, used)
+        flags.append(
+            f"{name}: fitted J = {bad:.4g} kg m^2 is not positive (non-physical): refused, the robot's "
+            f"J = {J:.4g} kg m^2 is used"
+        )
+    if "load" in fit.names and fit.theta[fit.names.index("load")] < 0:
+        bad = fit.theta[fit.names.index("load")]
+        columns = [c for c in columns if c[0] != "load"]
+        fit = _fit(columns, y, pd, J, used)
+        flags.append(
+            f"{name}: load-dependent Coulomb coefficient {bad:.4g} < 0 (friction falling with the "
+            "transmitted torque is non-physical): refused, the term is left out"
+        )
+    return fit, columns
+
+
+def _store(i: int, fit: _Fit, acc: _Accumulator) -> None:
+    """Write one joint's fitted parameters and their standard errors into the accumulator."""
+    estimate, std, fitted = acc.estimate, acc.std, acc.fitted
+    idx = {name_: k for k, name_ in enumerate(PARAMETERS)}
+    for k, cname in enumerate(fit.names):
+        if cname == "level_pos_sym":
+            estimate[i, 0], estimate[i, 1] = fit.theta[k], -fit.theta[k]
+            std[i, 0], fitted[i, 0] = fit.se[k], True
+        elif cname == "level_neg_sym":
+            estimate[i, 1], estimate[i, 0] = fit.theta[k], -fit.theta[k]
+            std[i, 1], fitted[i, 1] = fit.se[k], True
+        elif cname == "offset":
+            estimate[i, 0] = estimate[i, 1] = fit.theta[k]
+            std[i, 0] = std[i, 1] = fit.se[k]
+            fitted[i, 0] = fitted[i, 1] = True
+        else:
+            estimate[i, idx[cname]] = fit.theta[k]
+            std[i, idx[cname]] = fit.se[k]
+            fitted[i, idx[cname]] = True
+
+
+def _flag_signs(name: str, i: int, acc: _Accumulator) -> None:
+    """Flag (keep) a negative viscous coefficient or Coulomb levels in the wrong order."""
+    estimate, std, fitted = acc.estimate, acc.std, acc.fitted
+    if fitted[i, 2] and estimate[i, 2] < -2 * std[i, 2]:
+        acc.flags.append(
+            f"{name}: viscous coefficient {estimate[i, 2]:.4g} +- {std[i, 2]:.2g} N m s/rad is negative "
+            "(non-physical: friction that feeds energy in); kept, but check the data"
+        )
+    if fitted[i, 0] and fitted[i, 1] and estimate[i, 0] < estimate[i, 1] - 2 * np.hypot(std[i, 0], std[i, 1]):
+        acc.flags.append(
+            f"{name}: Coulomb levels L+ = {estimate[i, 0]:.4g} < L- = {estimate[i, 1]:.4g} N m "
+            "(negative Coulomb friction, non-physical); kept, but check the data"
+        )
+
+
+def _identify_joint(robot: Robot, i: int, used: list[Any], opts: _Options, acc: _Accumulator) -> None:
+    """Fit joint `i` on its usable samples `used` ((signals, mask) per log) into `acc`."""
+    name = robot.joint_names[i]
+    eps = opts.eps
+    v = np.concatenate([s.v[m, i] for s, m in used])
+    y = np.concatenate([s.y[m, i] for s, m in used])
+    pd = np.concatenate([s.pdot[m, i] for s, m in used])
+    tj = np.concatenate([s.tau_J[m, i] for s, m in used])
+    qq = np.concatenate([s.q[m, i] for s, m in used])
+    # Held-out blocks: each log cut into FOLDS contiguous parts in time.
+    folds = np.concatenate([(np.flatnonzero(m) * FOLDS) // max(m.size, 1) for _, m in used])
+    one = FrictionModel(stribeck_velocity=opts.vs[i : i + 1], smoothing_velocity=np.array([eps]))
+    phi = one.regressor(v[:, None])[:, 0, :]  # (K, 4): s+, s-, v, Stribeck shape
+    th = np.tanh(v / eps)
+    columns, moving = _base_columns(name, v, phi, pd, opts, acc.notes)
+    candidates = _candidates(moving, opts, acc.stribeck_grid[i], v, th, tj, qq)
+    columns, chosen = _choose_terms(robot, i, columns, candidates, (y, pd, folds, used), opts, acc)
+    if "stribeck" in chosen:
+        acc.chosen_vs[i] = float(acc.stribeck_grid[i][chosen["stribeck"]])
+    fit, columns = _physical_fit(name, columns, y, pd, robot.J[i], used, acc.flags)
+    if fit.rank < len(fit.names):
+        acc.notes.append(
+            f"{name}: regressor rank {fit.rank} < {len(fit.names)} (columns {list(fit.names)}); "
+            f"standard errors are not finite"
+        )
+    acc.n_eff[i] = v.size / fit.tau
+    acc.joints_fitted[i] = True
+    blocks = _heldout(
+        np.column_stack([c for _, c in columns]), y if "J" in fit.names else y - robot.J[i] * pd, folds
+    )
+    acc.heldout[i] = float(np.nanmean(blocks)) if np.isfinite(blocks).any() else math.nan
+    _store(i, fit, acc)
+    if "load" in fit.names:
+        acc.load[i] = acc.estimate[i, 5]
+        acc.load_range[i] = float(np.max(np.abs(tj)))
+    _flag_signs(name, i, acc)
+    if acc.ripple.get(name):
+        acc.notes.append(
+            f"{name}: a position ripple lowers the held-out residual (`Identification.ripple`); "
+            "the detectors do not compensate it (FrictionModel has no position term)"
+        )
+    acc.before[i].append(y)
+    acc.after[i].append(fit.resid)
 
 
 @dataclass(frozen=True)
