@@ -816,37 +816,7 @@ def identify(
             )
             continue
         _identify_joint(robot, i, used, opts, acc)
-    settings["stribeck_velocity"] = (
-        None if opts.stribeck_velocity is None and not np.any(acc.fitted[:, 3]) else acc.chosen_vs.tolist()
-    )
-    friction = FrictionModel.from_parameters(
-        acc.estimate[:, :4],
-        stribeck_velocity=acc.chosen_vs,
-        smoothing_velocity=np.full(n, opts.eps),
-        joint_names=robot.joint_names,
-    )
-    if np.any(acc.load != 0) or np.any(acc.fitted[:, 6]):
-        friction = dataclasses.replace(
-            friction, load=acc.load, load_range=acc.load_range, scale=acc.estimate[:, 6].copy()
-        )
-    J_model = np.where(acc.fitted[:, 4], acc.estimate[:, 4], robot.J)
-    acc.estimate[:, 4] = J_model
-    return Identification(
-        friction=friction,
-        J=J_model.copy(),
-        estimate=acc.estimate,
-        std=acc.std,
-        fitted=acc.fitted,
-        joints_fitted=acc.joints_fitted,
-        effective_samples=acc.n_eff,
-        fit=_stats(robot.joint_names, acc.before, acc.after),
-        settings=settings,
-        notes=tuple(acc.notes),
-        flags=tuple(acc.flags),
-        heldout_mse=acc.heldout,
-        selection=acc.selection,
-        ripple=acc.ripple,
-    )
+    return _result(robot, opts, acc)
 
 
 KNOWN_TERMS = ("load", "scale", "stribeck", "ripple")
@@ -1178,6 +1148,43 @@ def _flag_signs(name: str, i: int, acc: _Accumulator) -> None:
             f"{name}: Coulomb levels L+ = {estimate[i, 0]:.4g} < L- = {estimate[i, 1]:.4g} N m "
             "(negative Coulomb friction, non-physical); kept, but check the data"
         )
+
+
+def _result(robot: Robot, opts: _Options, acc: _Accumulator) -> Identification:
+    """The `Identification` of what `identify` gathered."""
+    n = robot.n
+    settings = opts.settings
+    settings["stribeck_velocity"] = (
+        None if opts.stribeck_velocity is None and not np.any(acc.fitted[:, 3]) else acc.chosen_vs.tolist()
+    )
+    friction = FrictionModel.from_parameters(
+        acc.estimate[:, :4],
+        stribeck_velocity=acc.chosen_vs,
+        smoothing_velocity=np.full(n, opts.eps),
+        joint_names=robot.joint_names,
+    )
+    if np.any(acc.load != 0) or np.any(acc.fitted[:, 6]):
+        friction = dataclasses.replace(
+            friction, load=acc.load, load_range=acc.load_range, scale=acc.estimate[:, 6].copy()
+        )
+    J_model = np.where(acc.fitted[:, 4], acc.estimate[:, 4], robot.J)
+    acc.estimate[:, 4] = J_model
+    return Identification(
+        friction=friction,
+        J=J_model.copy(),
+        estimate=acc.estimate,
+        std=acc.std,
+        fitted=acc.fitted,
+        joints_fitted=acc.joints_fitted,
+        effective_samples=acc.n_eff,
+        fit=_stats(robot.joint_names, acc.before, acc.after),
+        settings=settings,
+        notes=tuple(acc.notes),
+        flags=tuple(acc.flags),
+        heldout_mse=acc.heldout,
+        selection=acc.selection,
+        ripple=acc.ripple,
+    )
 
 
 def _identify_joint(robot: Robot, i: int, used: list[Any], opts: _Options, acc: _Accumulator) -> None:
