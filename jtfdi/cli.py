@@ -319,18 +319,29 @@ def _diagnose_from_args(robot: Robot, log: Any, args: argparse.Namespace) -> Any
         if args.alpha is not None:
             raise JtfdiError("--alpha and --calibration: the calibration brings its own alpha")
         options["calibration"] = Calibration.load(args.calibration)
-    elif args.alpha is None and getattr(log, "q", None) is not None:
-        from .detection.calibration import ALPHA_MARGIN, DEFAULT_ALPHA
-        from .detection.samples import peak_speed
-
-        speed, source = peak_speed(log)
-        if ALPHA_MARGIN * speed > DEFAULT_ALPHA:  # the default bound would not hold on this log
-            options["alpha"] = ALPHA_MARGIN * speed
-            print(
-                f"alpha = {options['alpha']:.3g} rad/s ({ALPHA_MARGIN:g} x the log's largest {source} speed)"
-            )
+    elif args.alpha is None and (alpha := _log_alpha(log)) is not None:
+        options["alpha"] = alpha
     link = True if getattr(args, "link", False) else None
     return diagnose(robot, log, link=link, **options)
+
+
+def _log_alpha(log: Any) -> float | None:
+    """The velocity bound a log needs when the default would not hold on it, printed; else None.
+
+    `ALPHA_MARGIN` x the log's largest speed (`samples.peak_speed`), the rule
+    `jtfdi.calibrate` applies, so that `diagnose` and a replayed `monitor` on a log
+    faster than the default alpha test the same thresholds.
+    """
+    if getattr(log, "q", None) is None:
+        return None
+    from .detection.calibration import ALPHA_MARGIN, DEFAULT_ALPHA
+    from .detection.samples import peak_speed
+
+    speed, source = peak_speed(log)
+    if ALPHA_MARGIN * speed <= DEFAULT_ALPHA:
+        return None
+    print(f"alpha = {ALPHA_MARGIN * speed:.3g} rad/s ({ALPHA_MARGIN:g} x the log's largest {source} speed)")
+    return ALPHA_MARGIN * speed
 
 
 def _print_events(d: Any) -> None:
@@ -786,16 +797,32 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
             robot, args.source.removeprefix("franka://"), motion, relative_dynamics_factor=args.dynamics
         )
         dt = 1e-3
+        sides = {"rotor": True, "link": True}
     else:
         args.log = args.source
         log, robot = _saved_run(args)
         source = LogSource(log, speed=None if args.speed == 0 else args.speed)
         dt = float(np.median(np.diff(log.t)))
+        # A side runs on what the log has: no rotor side (and no warning about its noise
+        # bound) on a log without tau_m, no link side without tau_J.
+        sides = {"rotor": log.tau_m is not None, "link": log.tau_J is not None}
+    detector_options: dict[str, Any] = {}
     calibration = None
     if args.calibration:
         from .detection.calibration import Calibration
 
         calibration = Calibration.load(args.calibration)
+        sides = {
+            "rotor": sides["rotor"] and calibration.rotor is not None,
+            "link": sides["link"] and calibration.link is not None,
+        }
+    elif not args.source.startswith("franka://") and (alpha := _log_alpha(log)) is not None:
+        detector_options["alpha"] = alpha  # as `jtfdi diagnose` takes it on the same log
+    if not any(sides.values()):
+        raise JtfdiError(
+            "nothing to monitor: the log needs tau_m (rotor side) or tau_J (link side)"
+            + (", and the calibration a part for it" if calibration is not None else "")
+        )
 
     def react(alarm: Any) -> None:
         print(f"ALARM {alarm}", flush=True)
@@ -808,6 +835,9 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
         calibration=calibration,
         noise_bound=args.noise_bound,
         on_alarm=react,
+        detector_options=detector_options,
+        rotor=sides["rotor"],
+        link=sides["link"],
         record=args.record,
         save_dir=out,
     )

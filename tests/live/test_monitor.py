@@ -190,3 +190,25 @@ def test_cli_monitor_prints_the_alarms_and_writes_the_recordings(tmp_path: Path,
     assert out.count("ALARM") == 1
     assert main(["monitor", "franka://127.0.0.1"]) == 2  # no --robot: a one-line error
     assert "needs --robot" in capsys.readouterr().err
+
+
+def test_cli_monitor_runs_the_sides_the_log_has_with_the_logs_alpha(capsys) -> None:
+    """A link-only log: no rotor side, so no warning about its noise bound; a log faster
+    than the default alpha: the replay takes the log's alpha, as `jtfdi diagnose` does."""
+    from jtfdi.cli import main
+
+    args = [str(DATA / "c3_head.csv.gz"), "--robot", "panda", "--format", "franka", "--speed", "0"]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main(["monitor", *args, "--stop-on", "none"]) == 0
+    assert not [w for w in caught if "noise bound" in str(w.message)]
+    assert "0 rotor events" in capsys.readouterr().out
+    kinova = Path(__file__).parents[1] / "data" / "kinova" / "opti_traj_testing1.csv.gz"
+    common = [str(kinova), "--robot", "gen3", "--format", "kinova", "--noise-bound", "5"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        assert main(["diagnose", *common]) == 0
+        diagnosed = [line for line in capsys.readouterr().out.splitlines() if line.startswith("alpha")]
+        assert main(["monitor", *common, "--speed", "0", "--stop-on", "none"]) == 0
+        monitored = [line for line in capsys.readouterr().out.splitlines() if line.startswith("alpha")]
+    assert diagnosed == monitored and len(diagnosed) == 1
