@@ -4,7 +4,7 @@ Real time stamps jitter; each distinct step needs its own first-order-hold
 discretisation of the observer. Before issue 21 that was a matrix exponential
 (scipy `expm`, some 100 us) per new step, so any jitter cost 264-995 us per
 sample against 16 us at a constant step. The compiled step now takes the
-closed form (`jtfdi.detection._foh`, within 1e-12 of `expm`, tested against
+closed form (`jtfdi.detection.rotor._foh`, within 1e-12 of `expm`, tested against
 it). Measured here in one run: the Panda's default detector (designed gains,
 1 kHz, numba kernel) fed the fault-free periodic motion of `bench_streaming`
 with stamps `t_i = t_{i-1} + dt (1 + j u_i)`, `u_i` uniform in [-1, 1]
@@ -31,7 +31,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from bench_streaming import NOISE_BOUND, periodic
 
 import jtfdi
-from jtfdi.detection.observer import _foh_cached
+from jtfdi.detection.rotor.detector import _foh_cached
 
 DT = 1e-3
 

@@ -47,7 +47,7 @@ from run import Timing, measure
 
 import jtfdi
 from jtfdi.detection.events import EventTracker, settling_time, signature
-from jtfdi.detection.observer import Detector
+from jtfdi.detection.rotor.detector import Detector
 
 #: Robot and its torque noise bound c_n [N m] (the wrist's is the paper's; about 0.1 max(J) else).
 ROBOTS = (("panda", 0.05), ("ur5", 0.07), ("wrist3", 1e-4))

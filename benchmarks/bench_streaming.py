@@ -43,7 +43,7 @@ import numpy as np
 import pinocchio as pin
 
 import jtfdi
-from jtfdi.detection.observer import Detector
+from jtfdi.detection.rotor.detector import Detector
 
 NOISE_BOUND = 0.05
 PERIOD_S = 10.0

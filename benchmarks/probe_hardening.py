@@ -46,7 +46,7 @@ from jtfdi.cli import main
 from jtfdi.exceptions import JtfdiError
 
 try:  # the probe also runs on a tree from before issue 21
-    from jtfdi.detection.observer import GAP_RUN
+    from jtfdi.detection.rotor.detector import GAP_RUN
 except ImportError:
     GAP_RUN = 20
 

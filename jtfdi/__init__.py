@@ -23,11 +23,11 @@ from typing import Any
 
 from . import exceptions as exceptions
 from .detection.calibration import Calibration, calibrate
-from .detection.design import design
 from .detection.diagnose import Diagnosis, diagnose
 from .detection.events import FaultEvent
 from .detection.friction import FrictionModel, identify
-from .detection.observer import Detector
+from .detection.rotor.design import design
+from .detection.rotor.detector import Detector
 from .exceptions import (
     CalibrationError,
     GainError,

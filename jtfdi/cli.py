@@ -321,7 +321,7 @@ def _diagnose_from_args(robot: Robot, log: Any, args: argparse.Namespace) -> Any
         options["calibration"] = Calibration.load(args.calibration)
     elif args.alpha is None and getattr(log, "q", None) is not None:
         from .detection.calibration import ALPHA_MARGIN, DEFAULT_ALPHA
-        from .detection.samples import peak_speed
+        from .detection.masks import peak_speed
 
         speed, source = peak_speed(log)
         if ALPHA_MARGIN * speed > DEFAULT_ALPHA:  # the default bound would not hold on this log
@@ -690,7 +690,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _design_from_args(robot: Robot, args: argparse.Namespace) -> Any:
-    from .detection.design import design
+    from .detection.rotor.design import design
 
     if args.rate is None or not args.rate > 0:
         raise JtfdiError(f"--rate must be a positive sample rate [Hz], got {args.rate!r}")

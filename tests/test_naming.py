@@ -42,9 +42,9 @@ ALLOWED: set[tuple[str, str, str]] = {
     # `dt`: the detection wing names the period `sample_period` (Detector, diagnose's
     # options, design, and the constants and calibration that record it). Renaming it
     # touches detection/, which issues 19a, 21 and 23 change this round.
-    ("jtfdi.detection.observer.Detector.__init__", "dt", "sample_period"),
-    ("jtfdi.detection.design.design", "dt", "sample_period"),
-    ("jtfdi.detection.design.Design.__dataclass_init__", "dt", "sample_period"),
+    ("jtfdi.detection.rotor.detector.Detector.__init__", "dt", "sample_period"),
+    ("jtfdi.detection.rotor.design.design", "dt", "sample_period"),
+    ("jtfdi.detection.rotor.design.Design.__dataclass_init__", "dt", "sample_period"),
     ("jtfdi.detection.calibration.Calibration.__dataclass_init__", "dt", "sample_period"),
     ("jtfdi.detection.calibration.Calibration.check", "dt", "sample_period"),
     ("jtfdi.detection.calibration.RotorCalibration.__dataclass_init__", "dt", "sample_period"),
@@ -56,25 +56,25 @@ ALLOWED: set[tuple[str, str, str]] = {
     # spelling of `calibration=` (a user passes the whole as `calibration=`).
     ("jtfdi.detection.calibration.Calibration.__dataclass_init__", "calibration", "rotor"),
     ("jtfdi.detection.calibration.Calibration.__dataclass_init__", "calibration", "link"),
-    ("jtfdi.detection.thresholds.CascadeConstants.__dataclass_init__", "dt", "sample_period"),
-    ("jtfdi.detection.thresholds.ThresholdConstants.__dataclass_init__", "dt", "sample_period"),
+    ("jtfdi.detection.rotor.thresholds.CascadeConstants.__dataclass_init__", "dt", "sample_period"),
+    ("jtfdi.detection.rotor.thresholds.ThresholdConstants.__dataclass_init__", "dt", "sample_period"),
     # `calibration=`: the link side's learned thresholds (a LinkCalibration) go by
     # `link=` and `threshold=`; issue 19a unifies the learner.
     ("jtfdi.detection.diagnose.diagnose", "calibration", "link"),
-    ("jtfdi.detection.link.LinkObserver.__init__", "calibration", "threshold"),
-    ("jtfdi.detection.link.LinkResidual.with_thresholds", "calibration", "threshold"),
-    ("jtfdi.detection.link.residual_from_signal", "calibration", "threshold"),
+    ("jtfdi.detection.link.observer.LinkObserver.__init__", "calibration", "threshold"),
+    ("jtfdi.detection.link.observer.LinkResidual.with_thresholds", "calibration", "threshold"),
+    ("jtfdi.detection.link.observer.residual_from_signal", "calibration", "threshold"),
     # velocity vocabulary: the link side's "rotor" is the rotor observer's estimate,
     # i.e. "estimated" (diagnose: issue 19a's plumbing).
     ("jtfdi.detection.diagnose.diagnose", "velocity", "link_velocity"),
     # keyword-only options: the Detector takes k, L, alpha, noise_bound, velocity
     # positionally today (issue 21/23 own observer.py); the rest below.
-    ("jtfdi.detection.observer.Detector.__init__", "keyword_only", "k"),
-    ("jtfdi.detection.observer.Detector.__init__", "keyword_only", "L"),
-    ("jtfdi.detection.observer.Detector.__init__", "keyword_only", "alpha"),
-    ("jtfdi.detection.observer.Detector.__init__", "keyword_only", "noise_bound"),
-    ("jtfdi.detection.observer.Detector.__init__", "keyword_only", "velocity"),
-    ("jtfdi.detection.link.LinkObserver.__init__", "keyword_only", "K"),
+    ("jtfdi.detection.rotor.detector.Detector.__init__", "keyword_only", "k"),
+    ("jtfdi.detection.rotor.detector.Detector.__init__", "keyword_only", "L"),
+    ("jtfdi.detection.rotor.detector.Detector.__init__", "keyword_only", "alpha"),
+    ("jtfdi.detection.rotor.detector.Detector.__init__", "keyword_only", "noise_bound"),
+    ("jtfdi.detection.rotor.detector.Detector.__init__", "keyword_only", "velocity"),
+    ("jtfdi.detection.link.observer.LinkObserver.__init__", "keyword_only", "K"),
     # The baselines and the plant: evaluation/ and simulation/plant.py (issue 23's campaign).
     ("jtfdi.evaluation.baselines.direct.DirectResidual.__init__", "keyword_only", "bandwidth"),
     ("jtfdi.evaluation.baselines.momentum.MomentumObserver.__init__", "keyword_only", "K"),
@@ -179,10 +179,10 @@ def test_the_walk_sees_the_public_face() -> None:
     names = {q for q, _ in public_callables()}
     for expected in (
         "jtfdi.detection.diagnose.diagnose",
-        "jtfdi.detection.observer.Detector.__init__",
+        "jtfdi.detection.rotor.detector.Detector.__init__",
         "jtfdi.detection.calibration.calibrate",
         "jtfdi.simulation.simulate.simulate",
-        "jtfdi.detection.design.design",
+        "jtfdi.detection.rotor.design.design",
     ):
         assert expected in names
     assert len(names) > 60

@@ -199,20 +199,24 @@ def test_find_cycle_finds_one() -> None:
 MAX_LINES = 120
 #: The compiled kernel keeps its loops whole (numba), so it is not checked.
 #: Compiled (numba) kernels: one loop each, kept whole so that numba compiles one function.
-UNCHECKED = {"jtfdi/detection/_kernel.py", "jtfdi/detection/_link_kernel.py", "jtfdi/detection/_foh.py"}
+UNCHECKED = {
+    "jtfdi/detection/rotor/_kernel.py",
+    "jtfdi/detection/link/_kernel.py",
+    "jtfdi/detection/rotor/_foh.py",
+}
 #: Functions over the limit today, in files other engineers change this round; the
 #: lead shrinks this list as those branches merge (a stale entry fails the test).
 LONG_ALLOWED = {
     # detection/ (issues 19a, 21, 22, 23 change these files this round)
     "jtfdi/detection/calibration.py::calibrate",
     "jtfdi/detection/calibration.py::_learn_rotor",
-    "jtfdi/detection/design.py::design",
+    "jtfdi/detection/rotor/design.py::design",
     "jtfdi/detection/classification.py::classify",
     "jtfdi/detection/diagnose.py::diagnose",
     "jtfdi/detection/friction.py::identify",
-    "jtfdi/detection/observer.py::Detector.__init__",
-    # issues 19a and 23 change observer.py this round (`update` now delegates to `_update`)
-    "jtfdi/detection/observer.py::Detector._update",
+    "jtfdi/detection/rotor/detector.py::Detector.__init__",
+    # issues 19a and 23 change rotor/detector.py this round (`update` now delegates to `_update`)
+    "jtfdi/detection/rotor/detector.py::Detector._update",
     # io/ readers and the CLI (issues 19b, 21)
     "jtfdi/cli.py::build_parser",
     # evaluation/campaign.py: issue 23 changes the campaign this round (126 lines; split after it)

@@ -2,7 +2,6 @@
 
 from .calibration import Calibration, CalibrationError, RotorCalibration, calibrate
 from .classification import Evidence, Incident, classify
-from .design import Design, GainChoice, calibrated_gain, design
 from .diagnose import Diagnosis, LinkSetup, declared_options, diagnose
 from .events import Episode, FaultEvent, settling_time, signature
 from .friction import (
@@ -14,7 +13,7 @@ from .friction import (
     estimate_lag,
     identify,
 )
-from .link import (
+from .link.observer import (
     Contact,
     LinkCalibration,
     LinkObserver,
@@ -25,9 +24,10 @@ from .link import (
     find_contacts,
     residual_from_signal,
 )
-from .link_parameters import LinkFit, LinkParameters, identify_link
-from .observer import Detector, Restart, Step
-from .thresholds import (
+from .link.parameters import LinkFit, LinkParameters, identify_link
+from .rotor.design import Design, GainChoice, calibrated_gain, design
+from .rotor.detector import Detector, Restart, Step
+from .rotor.thresholds import (
     CascadeConstants,
     CascadeSchedule,
     ThresholdConstants,

@@ -73,8 +73,8 @@ from .._checks import positive
 from ..exceptions import CalibrationError, InputError, ModelWarning
 from ..io.files import atomic_write_text
 from ..io.log import check_log, missing_channels
-from .link import LinkCalibration, SlowBias
-from .samples import exclusion_mask, peak_speed, reader_flags
+from .link.observer import LinkCalibration, SlowBias
+from .masks import exclusion_mask, peak_speed, reader_flags
 
 FORMAT = "jtfdi-calibration"
 VERSION = 2
@@ -389,7 +389,7 @@ def _with_link_parameters(cal: Calibration) -> Calibration:
         CalibrationError: the parameters do not read back, are of other joints, or there is
             no link part for them.
     """
-    from .link_parameters import LinkParameters
+    from .link.parameters import LinkParameters
 
     if cal.link is None:
         raise CalibrationError("`link_parameters` given but the calibration has no link part")
@@ -1305,8 +1305,8 @@ def _learn_link(
     parameters: Any = None,
 ) -> LinkCalibration | None:
     from .diagnose import LINK_GAIN, link_observer
-    from .link import calibrate_residuals
-    from .link_parameters import LinkParameters
+    from .link.observer import calibrate_residuals
+    from .link.parameters import LinkParameters
 
     if parameters is not None and not isinstance(parameters, LinkParameters):
         raise CalibrationError(
@@ -1409,8 +1409,8 @@ def _friction(
     k: float | None = None,
 ) -> tuple[Any, str | None, Any]:
     """The friction model `calibrate` compensates, where the detector evaluates it, its identification."""
-    from .design import MAX_K_DT
     from .friction import SMOOTHING_VELOCITY, FrictionModel, identify
+    from .rotor.design import MAX_K_DT
 
     if friction is False or friction is None:
         return None, None, None

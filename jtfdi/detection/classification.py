@@ -17,7 +17,7 @@ import numpy as np
 
 from ..exceptions import InputError
 from .events import Episode, FaultEvent
-from .link import Contact, LinkResidual
+from .link.observer import Contact, LinkResidual
 
 #: Kinds of `Incident` (and of `FaultEvent.kind`).
 KINDS = ("actuator", "contact", "torque_sensor", "actuator_or_torque_sensor")

@@ -41,9 +41,8 @@ from ..model.robot import Robot
 from .calibration import ALPHA_MARGIN, DEFAULT_ALPHA, Calibration, RotorCalibration
 from .classification import Incident, classify
 from .classification import link_threshold as _link_threshold
-from .design import Design
 from .events import Episode, FaultEvent, episodes_from_arrays, events_from_arrays, settling_time, signature
-from .link import (
+from .link.observer import (
     Contact,
     LinkCalibration,
     LinkObserver,
@@ -51,8 +50,9 @@ from .link import (
     Sampling,
     difference_velocity,
 )
-from .observer import Detector, Restart, foh_matrices
-from .samples import exclusion_mask, peak_speed, reader_flags, starts_at_rest
+from .masks import exclusion_mask, peak_speed, reader_flags, starts_at_rest
+from .rotor.design import Design
+from .rotor.detector import Detector, Restart, foh_matrices
 
 
 @dataclass(frozen=True)

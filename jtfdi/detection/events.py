@@ -28,11 +28,12 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .thresholds import ThresholdConstants
+if TYPE_CHECKING:  # an annotation only: events sit below the rotor side
+    from .rotor.thresholds import ThresholdConstants
 
 
 @dataclass(frozen=True)

@@ -155,10 +155,10 @@ import numpy as np
 import pinocchio as pin
 
 from ..detection.calibration import CalibrationError, RotorCalibration, calibrate
-from ..detection.design import calibrated_gain
 from ..detection.diagnose import diagnose
 from ..detection.events import settling_time
-from ..detection.observer import Detector
+from ..detection.rotor.design import calibrated_gain
+from ..detection.rotor.detector import Detector
 from ..exceptions import GainError, InputError, ModelWarning
 from ..io.files import atomic_write_text, exclusive_lock
 from ..model.bounds import Bounds
@@ -272,7 +272,7 @@ class CampaignConfig:
         calibrated_amplitudes: fault amplitudes as multiples of the calibrated method's own
             minimum detectable step (runs besides those of `amplitudes`).
         calibrated_k: gain k = L of the calibrated method [1/s]; None (default): chosen per
-            robot, noise level and encoder by `jtfdi.detection.design.calibrated_gain` for
+            robot, noise level and encoder by `jtfdi.detection.rotor.design.calibrated_gain` for
             the delay target `calibrated_max_delay`.
         calibrated_max_delay: that delay target [s].
         false_alarms_per_hour: the rate its calibration is asked for [1/h].

@@ -15,8 +15,8 @@ import numpy as np
 from .._checks import positive
 from ..detection.diagnose import LINK_GAIN, LINK_MODEL_ERROR
 from ..detection.events import FaultEvent, settling_time
-from ..detection.link import Contact, LinkObserver, LinkStep
-from ..detection.observer import Detector, Step
+from ..detection.link.observer import Contact, LinkObserver, LinkStep
+from ..detection.rotor.detector import Detector, Step
 from ..exceptions import InputError
 from ..io.files import check_output_path
 from ..io.log import Log

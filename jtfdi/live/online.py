@@ -1,6 +1,6 @@
 """Online classification: link-side contact episodes as they open and close, and each alarm's kind.
 
-The batch rule (`jtfdi.detection.diagnose.classify`) reads the two sides over
+The batch rule (`jtfdi.detection.classification.classify`) reads the two sides over
 whole episodes. Online, an alarm must be raised when it happens, so the rule
 is decided at the first sample of each side's alarm with what is known then
 (the physics of `jtfdi.detection.link`: an actuator fault shows on the rotor
@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..detection.events import FaultEvent
-from ..detection.link import Contact
+from ..detection.link.observer import Contact
 
 
 @dataclass(frozen=True)

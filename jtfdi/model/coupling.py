@@ -1,6 +1,6 @@
 """Workspace bounds of the entries of T and Td, joint by joint: the couplings the cascade bound uses.
 
-The per-joint (cascade) thresholds of `jtfdi.detection.thresholds` bound the
+The per-joint (cascade) thresholds of `jtfdi.detection.rotor.thresholds` bound the
 observer error row by row of the unit lower-triangular structure. They need,
 over the joint range, the largest
 

@@ -14,7 +14,7 @@ at `N qd_i`). `rotor_model="armature"` is Pinocchio's diagonal armature `J`
 instead (`T = I`, the rotor coupling dropped).
 
 Both the ground-truth plant (`jtfdi.simulation.Plant`) and the link-side residual
-(`jtfdi.detection.link`) build their dynamics from this one model.
+(`jtfdi.detection.link.observer`) build their dynamics from this one model.
 """
 
 from __future__ import annotations

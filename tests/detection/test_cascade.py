@@ -9,7 +9,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import jtfdi
-from jtfdi.detection.thresholds import cascade_constants
+from jtfdi.detection.rotor.thresholds import cascade_constants
 
 
 def analytic_motion(r: jtfdi.Robot, seed: int, q0: np.ndarray, speed: float = 0.08):

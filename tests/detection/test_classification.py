@@ -22,7 +22,7 @@ from scipy.signal import lsim
 import jtfdi
 from jtfdi.detection.classification import AMBIGUOUS
 from jtfdi.detection.diagnose import LINK_MODEL_ERROR, centred_difference_velocity, classify
-from jtfdi.detection.link import LinkObserver, calibrate_link, residual_from_signal
+from jtfdi.detection.link.observer import LinkObserver, calibrate_link, residual_from_signal
 from jtfdi.simulation.contacts import link_joint
 
 NOISE = jtfdi.Noise(torque_bound=1e-3, motor_bound=1e-3)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import jtfdi
-from jtfdi.detection import _kernel
+from jtfdi.detection.rotor import _kernel
 from jtfdi.io.log import missing_channels
 
 NOISE = jtfdi.Noise(torque_bound=0.02)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import jtfdi
-from jtfdi.detection.design import HALF_RISE, MAX_K_DT, MIN_K, TOLERANCE
+from jtfdi.detection.rotor.design import HALF_RISE, MAX_K_DT, MIN_K, TOLERANCE
 
 
 def test_design_rule_noise_limit(robot) -> None:

@@ -252,7 +252,7 @@ def test_encoder_quantisation_enters_the_threshold(robot) -> None:
 def test_quantisation_gain_against_scipy_impulse() -> None:
     from scipy import signal
 
-    from jtfdi.detection.thresholds import quantisation_gain
+    from jtfdi.detection.rotor.thresholds import quantisation_gain
 
     for k, L in [(10.0, 10.0), (10.0, 3.0), (5.0, 40.0)]:
         t = np.linspace(0, 60 / min(k, L), 200_001)

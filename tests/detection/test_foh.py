@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from jtfdi.detection import _foh
-from jtfdi.detection.observer import foh_matrices
+from jtfdi.detection.rotor import _foh
+from jtfdi.detection.rotor.detector import foh_matrices
 
 #: The stated tolerance: each (2, 2) block within this of its largest entry, relative ...
 TOL = 1e-12

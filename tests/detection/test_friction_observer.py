@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jtfdi
-from jtfdi.detection import _kernel
+from jtfdi.detection.rotor import _kernel
 
 
 def friction(r: jtfdi.Robot) -> jtfdi.FrictionModel:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jtfdi
-from jtfdi.detection.thresholds import JumpBound
+from jtfdi.detection.rotor.thresholds import JumpBound
 
 
 def test_streaming_and_batch_forms_agree_and_noise_alone_adds_nothing(robot) -> None:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import jtfdi
-from jtfdi.detection import _kernel
+from jtfdi.detection.rotor import _kernel
 
 pytestmark = pytest.mark.skipif(not _kernel.AVAILABLE, reason="numba is not installed")
 

@@ -14,7 +14,7 @@ import pytest
 from scipy.signal import lsim
 
 import jtfdi
-from jtfdi.detection.link import (
+from jtfdi.detection.link.observer import (
     BiasTracker,
     LinkObserver,
     SlowBias,

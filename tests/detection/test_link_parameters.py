@@ -17,7 +17,7 @@ import pytest
 
 import jtfdi
 from jtfdi.detection import LinkObserver, LinkParameters, identify_link
-from jtfdi.detection.link_parameters import consistency_problems
+from jtfdi.detection.link.parameters import consistency_problems
 from jtfdi.exceptions import LinkIdentificationError
 from jtfdi.model.dynamics import rotor_model
 from jtfdi.model.synthetic import random_chain_urdf

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import jtfdi
-from jtfdi.detection.samples import STALE_HOLD, exclusion_mask, peak_speed, reader_flags, starts_at_rest
+from jtfdi.detection.masks import STALE_HOLD, exclusion_mask, peak_speed, reader_flags, starts_at_rest
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 

@@ -7,7 +7,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import jtfdi
-from jtfdi.detection.thresholds import threshold_constants
+from jtfdi.detection.rotor.thresholds import threshold_constants
 
 
 def constants(w: jtfdi.Robot, noise: float, k: float = 10.0, L: float | np.ndarray = 10.0, cd: float = 0.0):

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import jtfdi
-from jtfdi.detection.observer import GAP_RUN
+from jtfdi.detection.rotor.detector import GAP_RUN
 from jtfdi.exceptions import ConcurrentUseError, InputError, ModelWarning
 
 

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import jtfdi
-from jtfdi.detection.design import HALF_RISE
+from jtfdi.detection.rotor.design import HALF_RISE
 from jtfdi.evaluation import campaign
 from jtfdi.evaluation.campaign import (
     COLUMNS_V2,

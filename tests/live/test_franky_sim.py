@@ -5,7 +5,7 @@ damping and friction loss) and reports the applied torque as `tau_J`. The test
 bed puts the joint torque sensor where a real one is, between the drive and the
 link: `tau_J = applied + f + passive + constraint - armature * qacc` (MuJoCo's
 own terms of the step), plus seeded noise (franky-sim's signals are noise-free).
-Then the link side obeys (L) of `jtfdi.detection.link` with the arm's links (the
+Then the link side obeys (L) of `jtfdi.detection.link.observer` with the arm's links (the
 URDF franky-sim compensates gravity with, and MuJoCo's hand, which it does not),
 and the drive obeys eq. (5) with `J` = the armature, friction being an unmodelled
 rotor-side torque. A push is a force in MuJoCo's `xfrc_applied` on the hand; an
@@ -25,7 +25,7 @@ import pinocchio as pin
 import pytest
 
 import jtfdi
-from jtfdi.detection.link import LinkCalibration, calibrate_link
+from jtfdi.detection.link.observer import LinkCalibration, calibrate_link
 from jtfdi.live import Alarm, Monitor
 from jtfdi.live.franka import FrankaSource
 
@@ -273,7 +273,7 @@ def test_an_actuator_fault_is_told_from_a_push(
     """An offset on the applied torque of joint 3: the rotor side names it, the link side stays quiet.
 
     The torque sensor sits between the drive and the link, so it measures the offset: the link
-    side is blind to it (module docstring of `jtfdi.detection.link`), the rotor side is not.
+    side is blind to it (module docstring of `jtfdi.detection.link.observer`), the rotor side is not.
     """
     robot, cal = setup
     with Bed(fault=(3, 8.0)) as bed:

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 import pinocchio as pin
 
-from ..model.kinematics import local_axes
+from ...model.kinematics import local_axes
 
 AVAILABLE = importlib.util.find_spec("numba") is not None
 

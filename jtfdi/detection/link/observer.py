@@ -65,13 +65,13 @@ from typing import Any, Literal
 import numpy as np
 import pinocchio as pin
 
-from .._checks import check_vector, finite, positive
-from ..exceptions import InputError, LogError
-from ..model.dynamics import rotor_model
-from ..model.robot import Robot
-from . import _link_kernel
-from .link_parameters import LinkParameters
-from .samples import absurd_limit, beyond, exclusion_mask
+from ..._checks import check_vector, finite, positive
+from ...exceptions import InputError, LogError
+from ...model.dynamics import rotor_model
+from ...model.robot import Robot
+from ..masks import absurd_limit, beyond, exclusion_mask
+from . import _kernel as _link_kernel
+from .parameters import LinkParameters
 
 VelocitySource = Literal["measured", "true", "difference"]
 VELOCITY_SOURCES: tuple[str, ...] = ("measured", "true", "difference")

@@ -159,7 +159,7 @@ def peak_speed(log: Any) -> tuple[float, str]:
     Returns:
         `(speed, source)` with source `"measured"` or `"differenced"`.
     """
-    from .link import difference_velocity
+    from .link.observer import difference_velocity
 
     q = np.asarray(log.q, dtype=float)
     n = q.shape[1]
@@ -188,7 +188,7 @@ def starts_at_rest(log: Any) -> bool:
     The link observer may then start from rest (`LinkObserver(initial="rest")`), with no
     start-up transient to wait out.
     """
-    from .link import difference_velocity
+    from .link.observer import difference_velocity
 
     t = np.asarray(log.t, dtype=float)
     q = np.asarray(log.q, dtype=float)

@@ -38,9 +38,9 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import describe_bound, per_joint, positive
-from ..exceptions import GainError, InputError
-from ..model.robot import Robot
+from ..._checks import describe_bound, per_joint, positive
+from ...exceptions import GainError, InputError
+from ...model.robot import Robot
 from .thresholds import CascadeConstants, ThresholdConstants, constants_for_period
 
 #: `k dt` at most this: the observer's time constant spans at least 10 samples.

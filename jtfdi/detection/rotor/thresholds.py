@@ -30,9 +30,9 @@ from typing import Any
 import numpy as np
 from scipy.signal import lfilter
 
-from .._checks import positive
-from ..exceptions import GainError, InputError
-from ..model.bounds import Bounds
+from ..._checks import positive
+from ...exceptions import GainError, InputError
+from ...model.bounds import Bounds
 
 
 @dataclass(frozen=True)

@@ -59,10 +59,10 @@ import numpy as np
 import pinocchio as pin
 from scipy.signal import savgol_filter
 
-from .._checks import integer, positive
-from ..exceptions import InputError, LinkIdentificationError, ModelWarning
-from ..model.dynamics import rotor_model
-from ..model.robot import Robot
+from ..._checks import integer, positive
+from ...exceptions import InputError, LinkIdentificationError, ModelWarning
+from ...model.dynamics import rotor_model
+from ...model.robot import Robot
 
 Physical = Literal["shrink", "report", "refuse"]
 PHYSICAL: tuple[str, ...] = ("shrink", "report", "refuse")
@@ -436,8 +436,8 @@ def prior_scale(model: pin.Model, n: int, length: float = 0.1) -> np.ndarray:
 
 def _skip_masks(robot: Robot, logs: list[Any], exclude: Sequence[object] | None) -> list[np.ndarray]:
     """Return per log the (T,) bool mask of the samples left out: `exclude` and stale rows."""
-    from ..io.log import check_log
-    from .link import exclusion_mask
+    from ...io.log import check_log
+    from ..masks import exclusion_mask
 
     excl = [None] * len(logs) if exclude is None else list(exclude)
     if len(excl) != len(logs):

@@ -36,17 +36,17 @@ from typing import Any
 import numpy as np
 from scipy.linalg import expm
 
-from .._checks import check_vector, finite, integer, nonnegative, per_joint, positive
-from ..exceptions import ConcurrentUseError, InputError, ModelWarning
-from ..model.bounds import Bounds
-from ..model.kinematics import AxisChain
-from ..model.robot import Robot
+from ..._checks import check_vector, finite, integer, nonnegative, per_joint, positive
+from ...exceptions import ConcurrentUseError, InputError, ModelWarning
+from ...model.bounds import Bounds
+from ...model.kinematics import AxisChain
+from ...model.robot import Robot
+from ..calibration import Calibration, CalibrationError, RotorCalibration
+from ..events import Episode, EventTracker, FaultEvent, signature
+from ..friction import FrictionModel
+from ..masks import absurd_limit, beyond
 from . import _foh, _kernel
-from .calibration import Calibration, CalibrationError, RotorCalibration
 from .design import DEFAULT_MAX_DELAY, Design, design
-from .events import Episode, EventTracker, FaultEvent, signature
-from .friction import FrictionModel
-from .samples import absurd_limit, beyond
 from .thresholds import JumpBound, MonitoredSchedule, constants_for_period
 
 VELOCITY_MODES = (None, "measured")
