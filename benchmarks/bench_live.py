@@ -25,7 +25,7 @@ import numpy as np
 import pinocchio as pin
 
 import jtfdi
-from jtfdi.detection.link.observer import LinkObserver, calibrate_link
+from jtfdi.detection.link import LinkObserver, calibrate_link
 from jtfdi.live import LogSource, Monitor
 
 

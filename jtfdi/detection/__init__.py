@@ -1,8 +1,12 @@
-"""The detection wing: thresholds, rotor- and link-side observers, friction, events, batch diagnosis."""
+"""The detection wing: fault detection and isolation from a robot's logs or samples.
+
+By concept, lowest first (docs/ARCHITECTURE.md): masks and metadata, events, friction,
+`link/`, classification, calibration, `rotor/`, diagnose.
+"""
 
 from .calibration import Calibration, CalibrationError, RotorCalibration, calibrate
 from .classification import Evidence, Incident, classify
-from .diagnose import Diagnosis, LinkSetup, declared_options, diagnose
+from .diagnose import Diagnosis, diagnose
 from .events import Episode, FaultEvent, settling_time, signature
 from .friction import (
     FrictionModel,
@@ -13,18 +17,13 @@ from .friction import (
     estimate_lag,
     identify,
 )
-from .link.observer import (
-    Contact,
-    LinkCalibration,
-    LinkObserver,
-    LinkResidual,
-    LinkStep,
-    SlowBias,
-    calibrate_residuals,
-    find_contacts,
-    residual_from_signal,
-)
+from .link.bias import SlowBias
+from .link.contacts import Contact, find_contacts
+from .link.observer import LinkObserver, LinkResidual, LinkStep, residual_from_signal
 from .link.parameters import LinkFit, LinkParameters, identify_link
+from .link.setup import LinkSetup
+from .link.thresholds import LinkCalibration, calibrate_residuals
+from .metadata import declared_options
 from .rotor.design import Design, GainChoice, calibrated_gain, design
 from .rotor.detector import Detector, Restart, Step
 from .rotor.thresholds import (

@@ -73,7 +73,8 @@ from .._checks import positive
 from ..exceptions import CalibrationError, InputError, ModelWarning
 from ..io.files import atomic_write_text
 from ..io.log import check_log, missing_channels
-from .link.observer import LinkCalibration, SlowBias
+from .link.bias import SlowBias
+from .link.thresholds import LinkCalibration
 from .masks import exclusion_mask, peak_speed, reader_flags
 
 FORMAT = "jtfdi-calibration"
@@ -1304,9 +1305,9 @@ def _learn_link(
     notes: list[str],
     parameters: Any = None,
 ) -> LinkCalibration | None:
-    from .diagnose import LINK_GAIN, link_observer
-    from .link.observer import calibrate_residuals
     from .link.parameters import LinkParameters
+    from .link.setup import LINK_GAIN, link_observer
+    from .link.thresholds import calibrate_residuals
 
     if parameters is not None and not isinstance(parameters, LinkParameters):
         raise CalibrationError(

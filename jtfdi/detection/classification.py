@@ -17,7 +17,8 @@ import numpy as np
 
 from ..exceptions import InputError
 from .events import Episode, FaultEvent
-from .link.observer import Contact, LinkResidual
+from .link.contacts import Contact
+from .link.observer import LinkResidual
 
 #: Kinds of `Incident` (and of `FaultEvent.kind`).
 KINDS = ("actuator", "contact", "torque_sensor", "actuator_or_torque_sensor")

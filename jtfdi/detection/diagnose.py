@@ -1,21 +1,15 @@
-"""Batch diagnosis of a log: the same observer, thresholds and signatures as `Detector`, vectorised.
+"""Batch diagnosis of a log: `diagnose`, the driver, and `Diagnosis`, what it returns.
 
-For a regularly sampled log the observer's recursion is linear per joint
-except for the small `Td(q, v) v` term. The batch form takes the log in
-blocks of `BLOCK` samples: the joint axes of every sample by vectorised
-forward kinematics, then the recursion as a fixed point: filter
-(scipy.signal.lfilter, exact FOH coefficients), recompute the `Td` term from
-the new velocity estimates, repeat until they stop changing (to 1e-13 of
-their scale); the block's last state starts the next. `Td v` and the solve
-with `T` are O(n) per sample (ERRATA section 1's closed form), and memory
-beyond the (T, n) results is per block. The result is the streaming
-detector's, sample for sample, to rounding. An irregularly sampled log runs
-through `Detector.update` sample by sample.
+The driver reads the log's declared settings (`metadata.declared_options`), the samples
+not to test (`masks`), builds the rotor-side `Detector` and runs it over the log: the
+vectorised solve of `rotor.batch` on each regularly sampled stretch between gaps, else
+`Detector.update` sample by sample; the result is the streaming detector's, sample for
+sample, to rounding. Its events and episodes follow the one rule of `events`.
 
 Beside it, on request or when the log has no motor torque, the link-side
-residual (`link.LinkObserver`, driven by the measured `tau_J`) runs on the
-same log, and the two are read together (`classify`): an event of the rotor
-side alone is an actuator fault, an episode of the link side alone is a
+residual (`link.setup`: a `link.observer.LinkObserver`, driven by the measured `tau_J`)
+runs on the same log, and the two are read together (`classification.classify`): an event
+of the rotor side alone is an actuator fault, an episode of the link side alone is a
 contact, and both on the same joint with opposite signs and amplitudes that
 agree within their error bounds are a bias of the torque sensor.
 """
@@ -23,7 +17,6 @@ agree within their error bounds are a bias of the torque sensor.
 from __future__ import annotations
 
 import dataclasses
-import math
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -31,28 +24,22 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.signal import lfilter
 
-from .._checks import describe_bound
 from ..exceptions import InputError, LogError, ModelWarning
 from ..io.log import check_log, missing_channels
-from ..model.kinematics import AxisChain, Tdot_times, solve_T
 from ..model.robot import Robot
 from .calibration import ALPHA_MARGIN, DEFAULT_ALPHA, Calibration, RotorCalibration
-from .classification import Incident, classify
-from .classification import link_threshold as _link_threshold
+from .classification import Incident
 from .events import Episode, FaultEvent, episodes_from_arrays, events_from_arrays, settling_time, signature
-from .link.observer import (
-    Contact,
-    LinkCalibration,
-    LinkObserver,
-    LinkResidual,
-    Sampling,
-    difference_velocity,
-)
-from .masks import exclusion_mask, peak_speed, reader_flags, starts_at_rest
+from .link.contacts import Contact
+from .link.observer import LinkObserver, LinkResidual
+from .link.setup import LinkSetup, _link_only, _with_link, diagnosis_sides, link_ratio
+from .link.thresholds import LinkCalibration
+from .masks import exclusion_mask, peak_speed, reader_flags
+from .metadata import declared_options
+from .rotor.batch import _batch, _regular, _streaming
 from .rotor.design import Design
-from .rotor.detector import Detector, Restart, foh_matrices
+from .rotor.detector import Detector, Restart
 
 
 @dataclass(frozen=True)
@@ -209,72 +196,6 @@ class Diagnosis:
         return plot_diagnosis(self, path=path, title=title, fault_time=fault_time)
 
 
-def declared_options(log: Any) -> dict[str, Any]:
-    """Detector settings a log declares in its metadata: noise bound, encoder resolution, timing.
-
-    `jtfdi.simulate` records them (`noise_bound` = bounds of the torque-sensor and
-    motor noise, `q_resolution` = 2 pi / encoder counts, `torque_timing`); a recorded
-    log may carry the same keys. Gaussian noise has no bound: its log declares the
-    bounded part only, and this warns.
-
-    Raises:
-        LogError: a declared value is not a number (or list of numbers), e.g. `noise_bound: "lots"`.
-    """
-    try:
-        return _declared_options(log)
-    except (TypeError, ValueError) as err:
-        if isinstance(err, LogError):
-            raise
-        raise LogError(f"the log's metadata is malformed: {err}") from err
-
-
-def _number(meta: Mapping, key: str, *, scalar: bool = False) -> Any:
-    """`meta[key]` as a float, or a float array when a list (a per-joint value)."""
-    value = meta[key]
-    if isinstance(value, (list, tuple)) and not scalar:
-        try:
-            return np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            pass
-    elif isinstance(value, (int, float)) and not isinstance(value, bool):
-        return float(value)
-    raise LogError(f"the log's metadata `{key}` must be a number or a list of numbers, got {value!r}")
-
-
-def _declared_options(log: Any) -> dict[str, Any]:
-    meta = getattr(log, "metadata", None) or {}
-    out: dict[str, Any] = {}
-    if meta.get("torque_timing") is not None:
-        out["torque_timing"] = meta["torque_timing"]
-    noise = meta.get("noise") if isinstance(meta.get("noise"), Mapping) else {}
-    if meta.get("noise_bound") is not None:
-        out["noise_bound"] = _number(meta, "noise_bound")
-    elif noise:
-        out["noise_bound"] = _number({"torque_bound": 0.0, **noise}, "torque_bound", scalar=True) + _number(
-            {"motor_bound": 0.0, **noise}, "motor_bound", scalar=True
-        )
-    if noise and (
-        _number({"torque_std": 0.0, **noise}, "torque_std", scalar=True) > 0
-        or _number({"motor_std": 0.0, **noise}, "motor_std", scalar=True) > 0
-    ):
-        warnings.warn(
-            "the log's noise is partly Gaussian, which no bound covers: the declared noise bound is "
-            f"its bounded part ({describe_bound(out.get('noise_bound', 0.0), 'N m')}); "
-            "pass `noise_bound=` or calibrate",
-            ModelWarning,
-            stacklevel=4,
-        )
-    if meta.get("q_resolution") is not None:
-        resolution = _number(meta, "q_resolution")  # a list stays a list, as the metadata had it
-        out["q_resolution"] = resolution.tolist() if isinstance(resolution, np.ndarray) else resolution
-    elif noise and noise.get("encoder_counts") is not None:
-        counts = _number(noise, "encoder_counts")
-        out["q_resolution"] = (
-            (2.0 * math.pi / counts).tolist() if np.ndim(counts) else 2.0 * math.pi / float(counts)
-        )
-    return out
-
-
 def diagnose(
     robot: Robot,
     log: Any,
@@ -335,13 +256,13 @@ def diagnose(
         max_iterations: limit of the batch fixed point before falling back to the streaming loop.
         exclude: samples whose residual is not tested: a (T,) or (T, n) mask (bool or 0/1;
             a (T,) mask applies to every joint) or `(start, stop)` intervals [s]
-            (`samples.exclusion_mask`). Their thresholds are inf, on both sides, so they raise
+            (`masks.exclusion_mask`). Their thresholds are inf, on both sides, so they raise
             no flag and no event, as an unmonitored joint. The observer runs through them (no
             restart), so its residual after them is the same as without the mask.
         honour_flags: also leave untested the samples a reader flagged stale or repeated
             (the Kinova reader's `extra["stale_sample"]`, the Franka reader's
-            `extra["repeated"]`) and, on the rotor side, `samples.STALE_HOLD` after each
-            (`samples.reader_flags`). Default True.
+            `extra["repeated"]`) and, on the rotor side, `masks.STALE_HOLD` after each
+            (`masks.reader_flags`). Default True.
         calibration: a `jtfdi.Calibration` (`jtfdi.calibrate`): its rotor part sets the
             rotor side's thresholds, gains, friction and `alpha` (a log that moves faster
             than the alpha in force warns, `_checked_alpha`), its link part the link side's
@@ -374,7 +295,8 @@ def diagnose(
         skip |= reader_flags(log, robot.n)
         link_skip |= reader_flags(log, robot.n, hold=0.0, repeated=False)
     if "rotor" not in sides:
-        return _link_only(robot, log, link, link_velocity, qd, detector_options, link_skip)
+        empty = _rotorless(robot, log, detector_options)
+        return _link_only(robot, log, empty, link, link_velocity, qd, detector_options, link_skip)
     check_log(robot, log)
     assert skip.shape == (n_t, robot.n)
     detector_options = _checked_alpha(log, detector_options)
@@ -555,7 +477,7 @@ def _calibration_parts(
 
 
 def _checked_alpha(log: Any, options: dict[str, Any]) -> dict[str, Any]:
-    """`options`, after checking `alpha` against the log's largest speed (`samples.peak_speed`).
+    """`options`, after checking `alpha` against the log's largest speed (`masks.peak_speed`).
 
     The start-up part of the thresholds and the velocity clip of the `Td` term rest on
     `||qd|| <= alpha` for the fault-free motion. A log that moves faster than the alpha in
@@ -584,401 +506,14 @@ def _checked_alpha(log: Any, options: dict[str, Any]) -> dict[str, Any]:
     return options
 
 
-def _regular(t: np.ndarray) -> bool:
-    """Every step is the mean step to 1e-12 of it, plus the rounding of the times themselves.
-
-    (t = t0 + j dt rounded to doubles: steps jitter by an ulp of |t|.)
-    """
-    K = t.size
-    h = float((t[-1] - t[0]) / (K - 1))
-    tol = 1e-12 * h + 4.0 * float(np.spacing(max(abs(t[0]), abs(t[-1]))))
-    return bool(np.all(np.abs(np.diff(t) - h) <= tol))
-
-
-def _streaming(
-    det: Detector, t: np.ndarray, Q: np.ndarray, tau_m: np.ndarray, tau_J: np.ndarray, qd: np.ndarray | None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """(q_tilde, v, threshold, guaranteed), each (K, n), of `Detector.update` (reset done)."""
-    steps = [
-        det.update(float(t[j]), Q[j], tau_m[j], tau_J[j], None if qd is None else qd[j])
-        for j in range(t.size)
-    ]
-    return (
-        np.array([s.q_tilde for s in steps]),
-        np.array([s.v for s in steps]),
-        np.array([s.threshold for s in steps]),
-        np.array([s.guaranteed for s in steps]),
-    )
-
-
-#: Samples per block of the batch solve: its (3, n, block) temporaries stay in cache, and
-#: memory does not grow with the log.
-BLOCK = 4096
-
-
-def _groups(coefficients: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Joints sharing the same row of coefficients, as `(joints, row)` (one filter call each)."""
-    rows, joint = np.unique(coefficients, axis=0, return_inverse=True)
-    return [(np.flatnonzero(joint.reshape(-1) == g), rows[g]) for g in range(rows.shape[0])]
-
-
-def _batch(
-    det: Detector, t: np.ndarray, Q: np.ndarray, U: np.ndarray, max_iterations: int, TJ: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, int] | None:
-    """The observer over a regularly sampled log, block by block, each block a fixed point.
-
-    In a block of samples the recursion of `Detector.update` is linear once the
-    `Td(q_j, v_{j-1}) v_{j-1}` term is known: the velocity estimates are
-    iterated (term from the latest estimates, solve, FOH filter of w) until they
-    change by at most 1e-13 of their scale; q_hat is filtered once at the end.
-    The block's last state starts the next block, as the next sample would. `TJ` (K, n) is
-    the measured `tau_J` a friction model's load term needs [N m].
-
-    Returns:
-        (q_tilde, v, iterations), or None if a block does not converge in `max_iterations`
-        or the state becomes non-finite (the streaming loop then restarts where it must).
-    """
-    robot = det.robot
-    K, n = Q.shape
-    k = det.k
-    k2 = k * k
-    h = float((t[-1] - t[0]) / (K - 1))
-    inv_N = 1.0 / robot.gear_ratio
-    chain = AxisChain(robot.model)
-    F = foh_matrices(k, det.L, h)  # (n, 2, 6): rows w, q_hat; columns w, q_hat, e0, q0, e1, q1
-    w_filters = _groups(F[:, 0, [0, 2, 4]])
-    q_filters = _groups(F[:, 1, [1]])
-    cw, ce0, cq0, ce1, cq1 = (F[:, 1, c][:, None] for c in (0, 2, 3, 4, 5))
-    state = det.state
-    w_prev, qh_prev, v_prev = state["w"], state["q_hat"], state["v"]
-    V_out = np.empty((K, n))
-    QT_out = np.empty((K, n))
-    # Sample 0, the reset: it only sets the input e.
-    q_prev = Q[0].copy()
-    Z = chain.axes(q_prev[:, None])
-    vmax = det.velocity_clip[:, None]
-    v_td = np.clip(v_prev[:, None], -vmax, vmax)
-    # Friction at the estimated velocity is part of the fixed point (at the measured one, U has it).
-    fric = det.friction if det.friction is not None and det.friction_velocity == "estimated" else None
-    Jinv = (1.0 / robot.J)[:, None]
-    u0 = U[:1].T if fric is None else U[:1].T - fric.torque(v_td.T, TJ[:1]).T * Jinv
-    e_prev = solve_T(Z, u0 - Tdot_times(Z, v_td, inv_N), inv_N)[:, 0] - k2 * q_prev
-    V_out[0] = v_prev
-    QT_out[0] = q_prev - qh_prev
-    iterations = 0
-    for start in range(1, K, BLOCK):
-        stop = min(start + BLOCK, K)
-        m = stop - start
-        Qb = np.ascontiguousarray(Q[start:stop].T)
-        Ub = np.ascontiguousarray(U[start:stop].T)
-        Z = chain.axes(Qb)
-        V = np.zeros((n, m))  # the estimate of the first pass
-        Vp = np.empty((n, m))
-        Vp[:, 0] = v_prev
-        W = np.empty((n, m))
-        for it in range(1, max_iterations + 1):
-            # The first pass leaves out the small Td term (V = 0 but for v_prev): the same
-            # start as V = 0, without its cost.
-            if it == 1 and fric is None:
-                E = solve_T(Z, Ub, inv_N)
-            else:
-                Vp[:, 1:] = V[:, :-1]
-                # The clip of `Detector.update` (it never acts while the thresholds hold).
-                np.clip(Vp, -vmax, vmax, out=Vp)
-                Ue = Ub if fric is None else Ub - fric.torque(Vp.T, TJ[start:stop]).T * Jinv
-                E = solve_T(Z, Ue - Tdot_times(Z, Vp, inv_N), inv_N)
-            E -= k2 * Qb
-            # w_j = phi w_{j-1} + g0 e_{j-1} + g1 e_j, one call per distinct (phi, g0, g1).
-            for rows, (phi, g0, g1) in w_filters:
-                zi = (g0 * e_prev[rows] + phi * w_prev[rows])[:, None]
-                W[rows] = lfilter([g1, g0], [1.0, -phi], E[rows], axis=1, zi=zi)[0]
-            V_new = W + k * Qb
-            change = float(np.max(np.abs(V_new - V)))
-            V = V_new
-            if change <= 1e-13 * max(1.0, float(np.max(np.abs(V)))):
-                break
-        else:
-            return None
-        iterations = max(iterations, it)
-        # q_hat_j = phi_q q_hat_{j-1} + (cw w + ce0 e + cq0 q)_{j-1} + (ce1 e + cq1 q)_j
-        x = ce1 * E + cq1 * Qb
-        x[:, 0] += cw[:, 0] * w_prev + ce0[:, 0] * e_prev + cq0[:, 0] * q_prev
-        x[:, 1:] += cw * W[:, :-1] + ce0 * E[:, :-1] + cq0 * Qb[:, :-1]
-        QH = np.empty((n, m))
-        for rows, (phi_q,) in q_filters:
-            QH[rows] = lfilter([1.0], [1.0, -phi_q], x[rows], axis=1, zi=(phi_q * qh_prev[rows])[:, None])[0]
-        V_out[start:stop] = V.T
-        QT_out[start:stop] = (Qb - QH).T
-        w_prev, e_prev, v_prev, qh_prev, q_prev = W[:, -1], E[:, -1], V[:, -1], QH[:, -1], Qb[:, -1]
-    if not (np.all(np.isfinite(QT_out)) and np.all(np.isfinite(V_out))):
-        return None
-    return QT_out, V_out, iterations
-
-
-# ------------------------------------------------------------------ link side and classification
-#: Gain of the link-side observer `diagnose` builds [1/s] (the Franka study's choice: 1/K = 20 ms).
-LINK_GAIN = 50.0
-#: Relative model error of `P = M - J T`, `C` and `g` that `diagnose`'s guaranteed link thresholds
-#: assume when no calibration is given (`LinkObserver`'s bound) [-].
-LINK_MODEL_ERROR = 0.05
-#: The link side's velocity sources `diagnose` takes (`link_velocity`).
-LINK_VELOCITIES = ("auto", "measured", "difference", "rotor")
-
-
-@dataclass(frozen=True)
-class LinkSetup:
-    """How `diagnose` set up the link side.
-
-    Attributes:
-        velocity: its velocity: `"measured"` (qd), `"difference"` (of q), `"rotor"` (the
-            rotor observer's v), `"true"` (a simulation's `v_true`) or `"given"` (an array
-            of the observer).
-        sampling: `"held"` or `"continuous"` (`LinkObserver`).
-        thresholds: `"guaranteed"` (the bound, `model_error`), `"calibrated"` (a
-            `LinkCalibration`) or `"given"` (the observer's per-joint thresholds).
-        model_error: relative model error of the guaranteed bound, or None.
-        tau_J_noise: torque-sensor error bound in the guaranteed bound [N m].
-        K: (n,) observer gains [1/s].
-        velocity_window: half width of the centred differences of quantised angles
-            (`velocity_window`) [s]; 0: one sample, or not a difference.
-    """
-
-    velocity: str
-    sampling: str
-    thresholds: str
-    model_error: float | None
-    tau_J_noise: float
-    K: tuple[float, ...]
-    velocity_window: float = 0.0
-
-
-def diagnosis_sides(log: Any, link: object) -> tuple[str, ...]:
-    """Which sides `diagnose` runs on `log` for its `link` argument (see there).
-
-    Raises:
-        InputError: `link` is not None, a bool, a `LinkObserver` or a `LinkCalibration`.
-        LogError: `link=False` and the log has no `tau_m`.
-    """
-    if link is not None and not isinstance(link, (bool, LinkObserver, LinkCalibration)):
-        raise InputError(
-            "`link` must be None, True, False, a LinkObserver or a LinkCalibration, "
-            f"got {type(link).__name__}"
-        )
-    has_tau_m = getattr(log, "tau_m", None) is not None
-    if link is False or (link is None and has_tau_m):
-        if not has_tau_m:
-            raise LogError(
-                "log has no `tau_m`; the rotor-side observer needs the motor torque (pass link=None or "
-                "link=True to run the link side alone)"
-            )
-        return ("rotor",)
-    return ("rotor", "link") if has_tau_m else ("link",)
-
-
-def link_observer(
-    robot: Robot, log: Any, link: object, noise_bound: float | None = None
-) -> tuple[LinkObserver, str]:
-    """The link-side observer `diagnose` runs for its `link` argument, and what its thresholds are.
-
-    Args:
-        robot: the robot.
-        log: the log (its metadata decide the sampling and the noise bound).
-        link: True (or None), a `LinkObserver` (used as it is) or a `LinkCalibration`.
-        noise_bound: the torque-sensor error bound of the guaranteed thresholds [N m]
-            (default: the log's declared noise bound, else 0).
-
-    Returns:
-        `(observer, thresholds)` with thresholds `"guaranteed"`, `"calibrated"` or `"given"`.
-
-    Raises:
-        InputError: an observer of another robot, or one without thresholds.
-    """
-    if isinstance(link, LinkObserver):
-        if link.robot is not robot and link.robot.joint_names != robot.joint_names:
-            raise InputError(f"`link` is a LinkObserver of '{link.robot.name}', not of '{robot.name}'")
-        if link.threshold is None and link.model_error is None:
-            raise InputError(
-                "`link` observer has no thresholds: give it `threshold=` (e.g. a `jtfdi.calibrate` "
-                "link part) or `model_error=`"
-            )
-        kind = (
-            "calibrated"
-            if isinstance(link.threshold, LinkCalibration)
-            else ("guaranteed" if link.threshold is None else "given")
-        )
-        return link, kind
-    meta = getattr(log, "metadata", None) or {}
-    sampling: Sampling = "held" if meta.get("source") == "jtfdi.simulate" else "continuous"
-    if isinstance(link, LinkCalibration):
-        initial = link.initial
-        if initial == "auto":
-            initial = "rest" if starts_at_rest(log) else "zero"
-        obs = LinkObserver(
-            robot,
-            link.K,
-            velocity=link.velocity,  # type: ignore[arg-type]
-            bias=link.bias,
-            threshold=link,
-            sampling=sampling,
-            initial=initial,  # type: ignore[arg-type]
-            parameters=link.parameters,
-        )
-        return obs, "calibrated"
-    if noise_bound is None:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", ModelWarning)  # the rotor side warns about it already
-            noise_bound = float(declared_options(log).get("noise_bound", 0.0))
-    obs = LinkObserver(
-        robot, LINK_GAIN, model_error=LINK_MODEL_ERROR, tau_J_noise=float(noise_bound), sampling=sampling
-    )
-    return obs, "guaranteed"
-
-
-def _link_velocity(
-    log: Any, obs: LinkObserver, choice: str, qd: np.ndarray | None, rotor_v: np.ndarray | None
-) -> tuple[str, np.ndarray | None, float]:
-    """`(source, velocity, window)` for `LinkObserver.residual` (velocity None: the observer's own)."""
-    if choice not in LINK_VELOCITIES:
-        raise InputError(f"`link_velocity` must be one of {', '.join(LINK_VELOCITIES)}; got {choice!r}")
-    t = np.asarray(log.t, dtype=float)
-    measured = qd if qd is not None else getattr(log, "qd", None)
-    if choice == "auto" and not (isinstance(obs.velocity, str) and obs.velocity == "measured"):
-        return ("given" if not isinstance(obs.velocity, str) else obs.velocity), None, 0.0
-    if choice == "rotor":
-        if rotor_v is None:
-            raise InputError("`link_velocity='rotor'` needs the rotor side, which did not run (no `tau_m`)")
-        return "rotor", rotor_v, 0.0
-    if choice == "measured" or (choice == "auto" and measured is not None):
-        if measured is None:
-            raise LogError("`link_velocity='measured'` needs the log's `qd`, which it lacks")
-        return "measured", np.asarray(measured, dtype=float), 0.0
-    q, tau_J = np.asarray(log.q, dtype=float), np.asarray(log.tau_J, dtype=float)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ModelWarning)
-        resolution = np.asarray(declared_options(log).get("q_resolution") or 0.0, dtype=float)
-    if np.any(resolution > 0):
-        window = velocity_window(obs)
-        return "difference", centred_difference_velocity(t, q, tau_J, window), window
-    return "difference", difference_velocity(t, q, tau_J), 0.0
-
-
-def velocity_window(obs: LinkObserver) -> float:
-    """Half width of the centred differences of quantised angles for a link observer: `1 / (4 min K)` [s].
-
-    Why: a difference of angles quantised to `dq` over one sample `h` is off by up
-    to `dq / h` (6 mrad/s for 2^20 counts at 1 kHz), and the residual takes the
-    momentum `(M - J T) v` through `K`: about `K ||M|| dq / h`, 1-2 N m on the UR5
-    and the Panda, above the guaranteed threshold at rest (which assumes the velocity
-    exact). Over `+-1 / (4 K)` (10 ms in all at K = 50 1/s, half the residual's time
-    constant) the error is ten times smaller and the residual's response barely moves.
-    """
-    return 0.25 / float(np.min(obs.K))
-
-
-def centred_difference_velocity(
-    t: np.ndarray, q: np.ndarray, tau_J: np.ndarray, half_width: float
-) -> np.ndarray:
-    """Joint velocity from centred differences of `q` over `+-half_width` seconds of fresh samples [rad/s].
-
-    `v_k = (q_b - q_a) / (t_b - t_a)` with `a` the first fresh sample at or after
-    `t_k - half_width` and `b` the last at or before `t_k + half_width` (clipped at the
-    ends of the log; fresh as in `difference_velocity`: not a repeat of the previous
-    `q` and `tau_J`). Exact for a motion linear in time; for a smooth one the error is
-    `O(half_width^2 |d^3 q / dt^3|)`, and a quantisation `dq` of the angles costs at
-    most `dq / (t_b - t_a)`. Not causal: for batch diagnosis.
-
-    Args:
-        t: (T,) sample times [s].
-        q: (T, n) joint angles [rad].
-        tau_J: (T, n) joint torques [N m].
-        half_width: half the window [s] (0: the next fresh sample after the previous one).
-
-    Returns:
-        (T, n) velocities [rad/s].
-    """
-    t = np.asarray(t, dtype=float)
-    q = np.asarray(q, dtype=float)
-    tau_J = np.asarray(tau_J, dtype=float)
-    fresh = np.concatenate(
-        [[True], np.any(np.diff(q, axis=0) != 0, axis=1) | np.any(np.diff(tau_J, axis=0) != 0, axis=1)]
-    )
-    idx = np.flatnonzero(fresh)
-    if idx.size < 2:
-        return np.zeros_like(q)
-    tf = t[idx]
-    last = idx.size - 1
-    # Sample times are rounded (t = k h): a relative slack keeps the window symmetric.
-    slack = 1e-6 * half_width + 4.0 * float(np.spacing(np.abs(t).max()))
-    a = np.clip(np.searchsorted(tf, t - half_width - slack, side="left"), 0, last)
-    b = np.clip(np.searchsorted(tf, t + half_width + slack, side="right") - 1, 0, last)
-    # Too narrow a window (or an end of the log): widen to two fresh samples.
-    narrow = b <= a
-    b = np.where(narrow, np.minimum(a + 1, last), b)
-    a = np.where(narrow & (b == a), a - 1, a)
-    lo, hi = idx[a], idx[b]
-    return np.asarray((q[hi] - q[lo]) / (t[hi] - t[lo])[:, None])
-
-
-def link_ratio(res: LinkResidual) -> np.ndarray:
-    """(T, n) `|r_i - b_i| / threshold_i` of a link residual (0 on samples not `ready`) [-]."""
-    x = np.abs(res.corrected)
-    thr = _link_threshold(res)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        out = np.where(thr > 0, x / np.where(thr > 0, thr, 1.0), np.where(x > 0, np.inf, 0.0))
-    return np.where(res.ready[:, None], out, 0.0)
-
-
-def _run_link(
-    robot: Robot,
-    log: Any,
-    link: object,
-    choice: str,
-    qd: np.ndarray | None,
-    rotor_v: np.ndarray | None,
-    options: Mapping[str, Any],
-    skip: np.ndarray,
-) -> tuple[LinkResidual, LinkSetup, tuple[Contact, ...]]:
-    noise = options.get("noise_bound")
-    if noise is not None and np.ndim(noise):
-        noise = float(np.max(noise))  # the link bound takes one tau_J error for every joint
-    obs, thresholds = link_observer(robot, log, link, None if noise is None else float(noise))
-    source, velocity, window = _link_velocity(log, obs, choice, qd, rotor_v)
-    res = obs.residual(log, velocity=velocity)
-    missing = missing_channels(robot, log)
-    skip = skip | missing[None, :]  # a joint's missing tau_J: its row of (L) has no data
-    if skip.any():
-        base = _link_threshold(res)
-        res = dataclasses.replace(res, threshold=np.where(skip, np.inf, base))
-    setup = LinkSetup(
-        velocity=source,
-        sampling=obs.sampling,
-        thresholds=thresholds,
-        model_error=obs.model_error,
-        tau_J_noise=obs.tau_J_noise,
-        K=tuple(float(k) for k in obs.K),
-        velocity_window=window,
-    )
-    return res, setup, tuple(res.contacts())
-
-
-def _link_only(
-    robot: Robot,
-    log: Any,
-    link: object,
-    choice: str,
-    qd: np.ndarray | None,
-    options: Mapping[str, Any],
-    skip: np.ndarray,
-) -> Diagnosis:
-    """The diagnosis of a log without `tau_m`: the link side alone, every episode a contact."""
+def _rotorless(robot: Robot, log: Any, options: Mapping[str, Any]) -> Diagnosis:
+    """The diagnosis of a log without `tau_m` before its link side runs: no rotor part (`Diagnosis.sides`)."""
     check_log(robot, log, tau_m=False)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ModelWarning)
         declared = {key: value for key, value in declared_options(log).items() if key not in options}
-    res, setup, found = _run_link(robot, log, True if link is None else link, choice, qd, None, options, skip)
     n = robot.n
     empty = np.zeros((0, n))
-    _, contacts, incidents = classify(robot.joint_names, (), (), res, found, rotor=False)
     return Diagnosis(
         robot=robot.name,
         joint_names=robot.joint_names,
@@ -994,34 +529,4 @@ def _link_only(
         iterations=0,
         declared=declared,
         sides=("link",),
-        link=res,
-        link_setup=setup,
-        link_episodes=found,
-        contacts=contacts,
-        incidents=incidents,
-    )
-
-
-def _with_link(
-    robot: Robot,
-    log: Any,
-    d: Diagnosis,
-    link: object,
-    choice: str,
-    qd: np.ndarray | None,
-    options: Mapping[str, Any],
-    skip: np.ndarray,
-) -> Diagnosis:
-    """`d` with the link side run on the same log and its events classified."""
-    res, setup, found = _run_link(robot, log, link, choice, qd, d.v, options, skip)
-    events, contacts, incidents = classify(robot.joint_names, d.events, d.episodes, res, found)
-    return dataclasses.replace(
-        d,
-        events=events,
-        sides=("rotor", "link"),
-        link=res,
-        link_setup=setup,
-        link_episodes=found,
-        contacts=contacts,
-        incidents=incidents,
     )

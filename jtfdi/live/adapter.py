@@ -6,7 +6,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from ..detection.calibration import Calibration
-from ..detection.link.observer import LinkCalibration
+from ..detection.link.thresholds import LinkCalibration
 from ..exceptions import InputError
 
 

@@ -13,9 +13,10 @@ from typing import Any
 import numpy as np
 
 from .._checks import positive
-from ..detection.diagnose import LINK_GAIN, LINK_MODEL_ERROR
 from ..detection.events import FaultEvent, settling_time
-from ..detection.link.observer import Contact, LinkObserver, LinkStep
+from ..detection.link.contacts import Contact
+from ..detection.link.observer import LinkObserver, LinkStep
+from ..detection.link.setup import LINK_GAIN, LINK_MODEL_ERROR
 from ..detection.rotor.detector import Detector, Step
 from ..exceptions import InputError
 from ..io.files import check_output_path

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..detection.events import FaultEvent
-from ..detection.link.observer import Contact
+from ..detection.link.contacts import Contact
 
 
 @dataclass(frozen=True)

@@ -343,7 +343,7 @@ def test_a_log_without_tau_m_gives_the_link_part_alone() -> None:
     """The Franka excerpt, its touches excluded by the label column (0/1 floats): a link part whose
     thresholds are the margin times the largest |r - b| outside the touches, as computed directly."""
     from jtfdi.detection.calibration import LINK_GUARD, MARGIN, _widen
-    from jtfdi.detection.link.observer import LinkObserver, SlowBias, calibrate_residuals
+    from jtfdi.detection.link import LinkObserver, SlowBias, calibrate_residuals
 
     r = jtfdi.load("panda")
     log = jtfdi.load_log(DATA / "franka" / "c3_head.csv.gz", format="franka")

@@ -20,9 +20,9 @@ import pytest
 from scipy.signal import lsim
 
 import jtfdi
-from jtfdi.detection.classification import AMBIGUOUS
-from jtfdi.detection.diagnose import LINK_MODEL_ERROR, centred_difference_velocity, classify
-from jtfdi.detection.link.observer import LinkObserver, calibrate_link, residual_from_signal
+from jtfdi.detection.classification import AMBIGUOUS, classify
+from jtfdi.detection.link import LinkObserver, calibrate_link, residual_from_signal
+from jtfdi.detection.link.setup import LINK_MODEL_ERROR, centred_difference_velocity
 from jtfdi.simulation.contacts import link_joint
 
 NOISE = jtfdi.Noise(torque_bound=1e-3, motor_bound=1e-3)

@@ -195,7 +195,7 @@ def test_axes_batch_on_a_random_chain_with_continuous_joints() -> None:
 )
 def test_batch_in_blocks_agrees_with_streaming(robot, name: str, options: dict, t0: float) -> None:
     """Logs longer than a block of the batch solve, per-joint gains, measured velocity, late t."""
-    from jtfdi.detection.diagnose import BLOCK
+    from jtfdi.detection.rotor.batch import BLOCK
 
     r = robot(name)
     cn = noise_for(r)

@@ -14,19 +14,18 @@ import pytest
 from scipy.signal import lsim
 
 import jtfdi
-from jtfdi.detection.link.observer import (
-    BiasTracker,
+from jtfdi.detection.link import (
     LinkObserver,
     SlowBias,
     calibrate_link,
     calibrate_residuals,
     difference_velocity,
-    episodes,
-    exclusion_mask,
     find_contacts,
     residual_from_signal,
-    track_bias,
 )
+from jtfdi.detection.link.bias import BiasTracker, track_bias
+from jtfdi.detection.link.contacts import episodes
+from jtfdi.detection.masks import exclusion_mask
 from jtfdi.evaluation.baselines.momentum import observer_model, scaled_model
 from jtfdi.simulation.contacts import link_joint
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import jtfdi
-from jtfdi.detection.diagnose import declared_options
+from jtfdi.detection.metadata import declared_options
 from jtfdi.io.log import MAX_DEPTH
 from jtfdi.io.rosbag import BagMapping, Source, load_mapping, mapping_from_dict, read_rosbag
 

@@ -25,7 +25,7 @@ import pinocchio as pin
 import pytest
 
 import jtfdi
-from jtfdi.detection.link.observer import LinkCalibration, calibrate_link
+from jtfdi.detection.link import LinkCalibration, calibrate_link
 from jtfdi.live import Alarm, Monitor
 from jtfdi.live.franka import FrankaSource
 

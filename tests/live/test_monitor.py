@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import jtfdi
-from jtfdi.detection.link.observer import LinkCalibration
+from jtfdi.detection.link import LinkCalibration
 from jtfdi.live import FlightRecorder, Level, LogSource, Monitor, Sample, split_calibration
 
 DATA = Path(__file__).resolve().parent.parent / "data" / "franka"
