@@ -73,6 +73,7 @@ from ..exceptions import InputError, LogError
 from ..io.log import Log, check_log
 from ..model.kinematics import T_from_axes, lower_mask
 from ..model.robot import Robot
+from .masks import exclusion_masks
 
 #: Default width of the smooth sign `tanh(v / v_eps)` [rad/s] (notes on the Gen3 logs: 0.01).
 SMOOTHING_VELOCITY = 0.01
@@ -565,29 +566,11 @@ def _as_logs(logs: object) -> list[Log]:
 
 
 def _as_masks(exclude: object, logs: list[Log]) -> list[np.ndarray | None]:
+    """Per log, the (T, n) samples `exclude` leaves out (`masks.exclusion_masks`), or None (none)."""
     if exclude is None:
         return [None] * len(logs)
-    items = [exclude] if isinstance(exclude, np.ndarray) and len(logs) == 1 else exclude
-    if not isinstance(items, Sequence) or len(items) != len(logs):
-        raise InputError(
-            f"`exclude` must be None or one mask per log ({len(logs)}), each (T,) or (T, n) bool or None"
-        )
-    out: list[np.ndarray | None] = []
-    for k, (m, log) in enumerate(zip(items, logs, strict=True)):
-        if m is None:
-            out.append(None)
-            continue
-        arr = np.asarray(m)
-        if arr.dtype != bool:
-            raise InputError(f"`exclude[{k}]` must be a bool array (True = leave out), got dtype {arr.dtype}")
-        if arr.shape == (len(log),):
-            arr = np.repeat(arr[:, None], log.n, axis=1)
-        if arr.shape != (len(log), log.n):
-            raise InputError(
-                f"`exclude[{k}]` must have shape ({len(log)},) or ({len(log)}, {log.n}), got {arr.shape}"
-            )
-        out.append(arr)
-    return out
+    n = logs[0].n
+    return list(exclusion_masks(exclude, [log.t for log in logs], n))
 
 
 def _signals(robot: Robot, log: Log, settings: Mapping[str, Any], what: str) -> _Signals:

@@ -1,24 +1,37 @@
-"""Which samples a detector tests: the one normaliser of `exclude=`, the readers' flags, the speed seen.
+"""Which samples a detector tests: `exclude=`, the readers' flags, stale samples, episodes.
 
-`exclude=` of `calibrate`, `diagnose` and the link-side calibration takes one
-family of shapes, normalised here (`exclusion_mask`):
+The lowest concept of the detection wing: every rule here is written once, and every
+side (rotor, link, batch, live) uses it from here.
 
-- None: nothing excluded;
-- a (T,) or (T, n) mask, bool or numbers 0/1 (a reader's float flag such as the
-  Kinova reader's `extra["stale_sample"]` is such a mask): True / 1 = not tested;
-- a sequence of `(start, stop)` intervals [s], both ends included (every joint).
+- `exclude=` of `diagnose`, `calibrate`, `identify`, the link-side calibration and
+  identification takes one family of shapes, normalised here: for one log
+  (`exclusion_mask`)
 
-An array with T rows is a mask, any other (m, 2) array a list of intervals.
+  - None: nothing excluded;
+  - a (T,) or (T, n) mask, bool or numbers 0/1 (a reader's float flag such as the
+    Kinova reader's `extra["stale_sample"]` is such a mask): True / 1 = not tested;
+  - a sequence of `(start, stop)` intervals [s], both ends included (every joint).
 
-Any other value is an `InputError` that names it. The readers' own flags
-(`reader_flags`) are added by default: a sample a reader marked stale or
-repeated is not tested, and neither are the few samples after it in which the
-residual recovers. Missing torque channels are a per-joint matter and stay with
-`jtfdi.io.log.missing_channels`.
+  An array with T rows is a mask, any other (m, 2) array a list of intervals. Any other
+  value is an `InputError` that names it. A call on several logs takes one such entry
+  per log, or, with a single log, that log's entry itself (`exclusion_masks`).
+  `mask_intervals` turns a (T,) mask back into the intervals that give it.
+- The readers' own flags (`reader_flags`) are added by default: a sample a reader marked
+  stale or repeated is not tested, and neither are the few samples after it in which
+  the residual recovers. Missing torque channels are a per-joint matter and stay with
+  `jtfdi.io.log.missing_channels`.
+- Fresh and stale samples (`fresh`, `is_fresh` for a stream): a sample is stale when it
+  repeats the previous sample's `q` and `tau_J` exactly (a logger that writes faster than
+  the robot refreshes its state); differences of `q` are taken between fresh samples
+  (`difference_velocity`, and the link side's centred differences).
+- The one hysteresis of an alarm's episodes (`Hysteresis`, and `episodes` over a whole
+  alarm): the link side's contacts, batch and live.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -114,6 +127,73 @@ def _intervals(t: np.ndarray, arr: np.ndarray, name: str) -> np.ndarray:
     return out
 
 
+def exclusion_masks(
+    exclude: object,
+    times: Sequence[np.ndarray],
+    n: int | None = None,
+    *,
+    count_error: type[InputError] = InputError,
+    what: str = "log",
+) -> list[np.ndarray]:
+    """`exclude` of a call on several logs as one mask per log (each entry by `exclusion_mask`).
+
+    None: nothing excluded. Else one entry per log: a list or tuple as long as the logs,
+    or holding a None or an array (entries, then, of the wrong number). With a single
+    log, `exclude` may also be that log's entry itself: an array, or a list of
+    `(start, stop)` intervals.
+
+    Args:
+        exclude: as above.
+        times: per log, its (T_k,) sample times [s].
+        n: number of joints: masks (T_k, n); None: (T_k,) (any joint).
+        count_error: the error of a wrong number of entries (`CalibrationError` for `calibrate`).
+        what: what the entries are of, for the error (`"log"`, `"run"`).
+
+    Returns:
+        One bool mask per log, True on the samples not to test (nor learn from).
+
+    Raises:
+        InputError: not one entry per log (as `count_error`), or an entry `exclusion_mask`
+            refuses (named `exclude[k]`).
+    """
+    count = len(times)
+    seq: list[Any] | None = list(exclude) if isinstance(exclude, (list, tuple)) else None
+    items: list[Any]
+    if exclude is None:
+        items = [None] * count
+    elif seq is not None and len(seq) == count:
+        items = seq
+    elif count == 1 and not (seq is not None and any(e is None or isinstance(e, np.ndarray) for e in seq)):
+        items = [exclude]  # the one log's own mask or intervals
+    else:
+        got = len(seq) if seq is not None else type(exclude).__name__
+        raise count_error(f"`exclude` must have one entry per {what} ({count}), got {got}")
+    return [
+        exclusion_mask(t, e, n, name=f"exclude[{k}]")
+        for k, (t, e) in enumerate(zip(times, items, strict=True))
+    ]
+
+
+def mask_intervals(t: np.ndarray, mask: np.ndarray) -> list[tuple[float, float]]:
+    """The `(start, stop)` intervals [s] of the runs of a (T,) mask: `exclusion_mask`'s inverse.
+
+    Each run of True samples gives the times of its first and last sample (both ends
+    included, as `exclusion_mask` reads them), so `exclusion_mask(t, mask_intervals(t, m))`
+    is `m` for increasing times.
+
+    Raises:
+        InputError: `mask` is not (T,) bool.
+    """
+    t = np.asarray(t, dtype=float)
+    m = np.asarray(mask)
+    if m.dtype != bool or m.shape != t.shape:
+        raise InputError(f"`mask` must be a bool array of shape {t.shape}, got {m.dtype} {m.shape}")
+    edges = np.diff(np.concatenate([[False], m, [False]]).astype(np.int8))
+    starts = np.flatnonzero(edges == 1)
+    stops = np.flatnonzero(edges == -1) - 1
+    return [(float(t[a]), float(t[b])) for a, b in zip(starts.tolist(), stops.tolist(), strict=True)]
+
+
 def reader_flags(log: Any, n: int, *, hold: float = STALE_HOLD, repeated: bool = True) -> np.ndarray:
     """(T, n) True on the samples a reader flagged stale or repeated, and `hold` seconds after each.
 
@@ -128,7 +208,7 @@ def reader_flags(log: Any, n: int, *, hold: float = STALE_HOLD, repeated: bool =
         hold: time after a flagged sample that is not tested either [s].
         repeated: include the whole-row repeats. The link side leaves them out: its
             velocity from differences of fresh samples holds `p` and `tau_J` over a repeated
-            row exactly (`link.difference_velocity`), so the row is no error there (and they
+            row exactly (`difference_velocity`), so the row is no error there (and they
             are half of the Franka rows).
     """
     t = np.asarray(log.t, dtype=float)
@@ -149,18 +229,73 @@ def reader_flags(log: Any, n: int, *, hold: float = STALE_HOLD, repeated: bool =
     return widened
 
 
+# ------------------------------------------------------------------ fresh samples
+def fresh(q: np.ndarray, tau_J: np.ndarray) -> np.ndarray:
+    """(T,) True on the fresh samples: the first, and each whose `q` or `tau_J` differs from the one before.
+
+    A stale sample repeats the previous sample's `q` and `tau_J` exactly; it then repeats
+    the latest fresh sample too, which is how a stream tests it (`is_fresh`).
+
+    Args:
+        q: (T, n) joint angles [rad].
+        tau_J: (T, n) joint torques [N m].
+    """
+    q = np.asarray(q)
+    tau_J = np.asarray(tau_J)
+    return np.concatenate(
+        [[True], np.any(np.diff(q, axis=0) != 0, axis=1) | np.any(np.diff(tau_J, axis=0) != 0, axis=1)]
+    )
+
+
+def is_fresh(
+    q: np.ndarray, tau_J: np.ndarray, q_fresh: np.ndarray | None, tau_fresh: np.ndarray | None
+) -> bool:
+    """`fresh` for one sample of a stream: whether `(q, tau_J)` differs from the latest fresh sample's.
+
+    `q_fresh` None: the stream's first sample, which is fresh.
+    """
+    if q_fresh is None or tau_fresh is None:
+        return True
+    return not (np.array_equal(q, q_fresh) and np.array_equal(tau_J, tau_fresh))
+
+
+def difference_velocity(t: np.ndarray, q: np.ndarray, tau_J: np.ndarray) -> np.ndarray:
+    """Joint velocity from differences of `q` between fresh samples, held on stale ones [rad/s].
+
+    A sample is stale when it repeats the previous sample's `q` and `tau_J`
+    exactly (`fresh`: a logger that writes faster than the robot refreshes its state).
+    At fresh sample `b` after fresh sample `a`, `v_b = (q_b - q_a) / (t_b - t_a)`;
+    stale samples hold the latest value; the samples before the second fresh one get zero
+    (causal, as a stream has no difference yet: batch equals live, `jtfdi.live.Monitor`).
+
+    Args:
+        t: (T,) sample times [s].
+        q: (T, n) joint angles [rad].
+        tau_J: (T, n) joint torques [N m].
+
+    Returns:
+        (T, n) velocities [rad/s].
+    """
+    idx = np.flatnonzero(fresh(q, tau_J))
+    v = np.zeros_like(q)
+    if idx.size < 2:
+        return v
+    vf = np.diff(q[idx], axis=0) / np.diff(t[idx])[:, None]
+    seg = np.searchsorted(idx, np.arange(t.size), side="right") - 1  # latest fresh sample at or before k
+    out = np.where(seg[:, None] >= 1, vf[np.maximum(seg - 1, 0)], 0.0)
+    return np.asarray(out)
+
+
 def peak_speed(log: Any) -> tuple[float, str]:
     """Largest joint speed `max ||qd||` of a log and where it comes from [rad/s].
 
     The log's measured `qd` when it has one, else differences of `q` between fresh
-    samples (`link.difference_velocity`). Samples a reader flagged (`reader_flags`) are
+    samples (`difference_velocity`). Samples a reader flagged (`reader_flags`) are
     left out: a skipped sample doubles a difference.
 
     Returns:
         `(speed, source)` with source `"measured"` or `"differenced"`.
     """
-    from .link.observer import difference_velocity
-
     q = np.asarray(log.q, dtype=float)
     n = q.shape[1]
     qd = getattr(log, "qd", None)
@@ -184,12 +319,10 @@ REST_TIME = 0.02
 def starts_at_rest(log: Any) -> bool:
     """Whether `||qd||` stays below `REST_SPEED` over the log's first `REST_TIME` seconds.
 
-    The measured `qd` when the log has one, else differences of `q` (`link.difference_velocity`).
+    The measured `qd` when the log has one, else differences of `q` (`difference_velocity`).
     The link observer may then start from rest (`LinkObserver(initial="rest")`), with no
     start-up transient to wait out.
     """
-    from .link.observer import difference_velocity
-
     t = np.asarray(log.t, dtype=float)
     q = np.asarray(log.q, dtype=float)
     stop = max(int(np.searchsorted(t, t[0] + REST_TIME, side="right")), 2)
@@ -258,3 +391,84 @@ def beyond(limit: np.ndarray, tau: np.ndarray, *, rows: bool = False) -> Any:
     """
     over = np.abs(tau) > limit
     return over.any(axis=-1) if rows else bool(over.any())
+
+
+# ------------------------------------------------------------------ episodes
+class Hysteresis:
+    """The one episode rule of an alarm: it opens at an alarm and closes after `hold` seconds without one.
+
+    An alarm less than `hold` seconds after the episode's last alarm extends it; once the
+    alarm has been off for `hold` seconds or more the episode has ended (so an alarm
+    exactly `hold` after the last one starts the next episode). Streaming (`update`, one
+    sample at a time: the live `ContactTracker`); `episodes` runs the same object over a
+    whole alarm (the batch `find_contacts`), so batch and live give the same episodes
+    (tests/live/test_monitor.py). (The rotor side's episodes of events are a different
+    rule, in `events.py` and its compiled kernel: events within `hold` of each other,
+    `hold` included, form one episode.)
+
+    Args:
+        hold: the time without alarm that ends an episode [s] (>= 0).
+
+    Attributes:
+        is_open: whether an episode is open.
+        start: its first alarm [s] (NaN when none is open).
+        last: its latest alarm [s].
+    """
+
+    def __init__(self, hold: float) -> None:
+        self.hold = float(hold)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget any open episode."""
+        self.is_open = False
+        self.start = math.nan
+        self.last = -math.inf
+
+    def ended(self, t: float) -> bool:
+        """Whether the open episode has been without alarm for `hold` seconds at time `t` [s]."""
+        return self.is_open and t - self.last >= self.hold
+
+    def update(self, t: float, alarm: bool) -> tuple[bool, bool]:
+        """Take one sample: `(opened, ended)`, whether an episode opened at it, and whether one ended.
+
+        `ended`: the episode open before this sample ended first (it ran from `start` to
+        `last` as they were before the call).
+        """
+        ended = self.ended(t)
+        if ended:
+            self.is_open = False
+        opened = bool(alarm) and not self.is_open
+        if opened:
+            self.is_open, self.start = True, t
+        if alarm:
+            self.last = t
+        return opened, ended
+
+
+def episodes(t: np.ndarray, alarm: np.ndarray, hold: float) -> list[tuple[int, int, bool]]:
+    """`Hysteresis` over a whole alarm: `(first, last, closed)` sample indices of its episodes.
+
+    `last` is an episode's last alarm sample; `closed` is False when the log ends before
+    the hold has passed (`t[-1] - t[last] < hold`).
+
+    Args:
+        t: (T,) sample times [s], increasing.
+        alarm: (T,) bool.
+        hold: the time without alarm that ends an episode [s].
+    """
+    t = np.asarray(t, dtype=float)
+    idx = np.flatnonzero(np.asarray(alarm, dtype=bool))
+    rule = Hysteresis(hold)
+    out = []
+    first = last = -1
+    for k in idx.tolist():  # the rule changes state at alarm samples only
+        opened, ended = rule.update(float(t[k]), True)
+        if ended:
+            out.append((first, last, True))
+        if opened:
+            first = k
+        last = k
+    if rule.is_open:
+        out.append((first, last, rule.ended(float(t[-1]))))
+    return out

@@ -17,6 +17,7 @@ from ..detection.events import FaultEvent, settling_time
 from ..detection.link.contacts import Contact
 from ..detection.link.observer import LinkObserver, LinkStep
 from ..detection.link.setup import LINK_GAIN, LINK_MODEL_ERROR
+from ..detection.masks import is_fresh
 from ..detection.rotor.detector import Detector, Step
 from ..exceptions import InputError
 from ..io.files import check_output_path
@@ -260,8 +261,8 @@ class Monitor:
         if self._q_fresh is None:
             self._q_fresh, self._tau_fresh, self._t_fresh = q.copy(), tau.copy(), sample.t
             return self._v
-        if np.array_equal(q, self._q_fresh) and np.array_equal(tau, np.asarray(self._tau_fresh)):
-            return self._v  # a repeated sample: hold the latest velocity
+        if not is_fresh(q, tau, self._q_fresh, np.asarray(self._tau_fresh)):
+            return self._v  # a repeated sample (`masks.fresh`): hold the latest velocity
         self._v = (q - self._q_fresh) / (sample.t - self._t_fresh)
         self._q_fresh, self._tau_fresh, self._t_fresh = q.copy(), tau.copy(), sample.t
         return self._v

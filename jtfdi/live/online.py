@@ -29,6 +29,7 @@ import numpy as np
 
 from ..detection.events import FaultEvent
 from ..detection.link.contacts import Contact
+from ..detection.masks import Hysteresis
 
 
 @dataclass(frozen=True)
@@ -66,6 +67,8 @@ class Alarm:
 class ContactTracker:
     """Streaming form of `find_contacts` on one alarm rule: the same episodes, peaks and localisation.
 
+    The episodes are `masks.Hysteresis`'s, the one rule `find_contacts` runs too.
+
     Args:
         joint_names: (n,) joint names.
         hold: an episode closes after `hold` seconds without alarm [s] (as `find_contacts`).
@@ -74,24 +77,42 @@ class ContactTracker:
     def __init__(self, joint_names: tuple[str, ...], hold: float = 0.1) -> None:
         self.joint_names = tuple(joint_names)
         self.hold = float(hold)
+        self._rule = Hysteresis(self.hold)
         self.reset()
+
+    @property
+    def is_open(self) -> bool:
+        """Whether an episode is open."""
+        return self._rule.is_open
+
+    @property
+    def start(self) -> float:
+        """First alarm of the open episode [s] (NaN when none is)."""
+        return self._rule.start
+
+    @property
+    def last(self) -> float:
+        """Latest alarm of the open episode [s]."""
+        return self._rule.last
 
     def reset(self) -> None:
         """Forget any open episode."""
-        self.is_open = False
-        self.start = math.nan
-        self.last = -math.inf
+        self._rule.reset()
+        self._latest = -math.inf
+        self._clear_peak()
+
+    def _clear_peak(self) -> None:
         self._peak = -math.inf
         self._peak_t = math.nan
         self._peak_x = np.zeros(len(self.joint_names))
         self._peak_ratio = np.zeros(len(self.joint_names))
 
-    def _close(self, closed: bool) -> Contact:
+    def _contact(self, start: float, end: float, closed: bool) -> Contact:
         sig = tuple(int(j) for j in np.flatnonzero(self._peak_ratio > 1))
         joint = sig[-1] if sig else None
         out = Contact(
-            start=self.start,
-            end=self.last,
+            start=start,
+            end=end,
             closed=closed,
             peak_time=self._peak_t,
             strength=float(self._peak),
@@ -100,7 +121,7 @@ class ContactTracker:
             joint=joint,
             joint_name=self.joint_names[joint] if joint is not None else None,
         )
-        self.reset()
+        self._clear_peak()
         return out
 
     def update(
@@ -114,14 +135,11 @@ class ContactTracker:
             ratio: (n,) `|r_i - b_i| / threshold_i` (0 where not tested) [-].
             alarm: whether this sample alarms.
         """
-        closed = None
-        if self.is_open and t - self.last >= self.hold:
-            closed = self._close(True)
-        opened = False
+        start, last = self._rule.start, self._rule.last
+        opened, ended = self._rule.update(t, alarm)
+        closed = self._contact(start, last, True) if ended else None
+        self._latest = t
         if alarm:
-            if not self.is_open:
-                self.is_open, self.start, opened = True, t, True
-            self.last = t
             top = float(ratio.max())
             if top > self._peak:  # the first of equal maxima, as numpy's argmax
                 self._peak, self._peak_t = top, t
@@ -130,8 +148,16 @@ class ContactTracker:
         return opened, closed
 
     def finish(self) -> Contact | None:
-        """Close the open episode at the end of the stream (`closed=False`), if any."""
-        return self._close(False) if self.is_open else None
+        """Close the open episode at the end of the stream, if any.
+
+        Its `closed` is whether the hold had passed by the last sample, as `find_contacts`
+        says at the end of a log (False but for `hold = 0`).
+        """
+        if not self._rule.is_open:
+            return None
+        out = self._contact(self._rule.start, self._rule.last, self._rule.ended(self._latest))
+        self._rule.reset()
+        return out
 
 
 def rotor_alarm_kind(event: FaultEvent, link_open: bool, corrected: np.ndarray, ratio: np.ndarray) -> str:

@@ -304,9 +304,11 @@ def test_autocorrelation_time() -> None:
         ({"min_speed": -1.0}, "`min_speed` must be finite and >= 0"),
         ({"stribeck_velocity": 0.0}, "`stribeck_velocity` must be > 0"),
         ({"inertia": 1}, "`inertia` must be True or False"),
-        ({"exclude": [None, None]}, "one mask per log"),
-        ({"exclude": np.zeros(5, dtype=bool)}, r"`exclude\[0\]` must have shape"),
-        ({"exclude": np.zeros(3000)}, "bool array"),
+        # `exclude` goes through `masks.exclusion_masks`, as for diagnose and calibrate (a 0/1 mask
+        # or intervals are taken; a number mask must hold only 0 and 1).
+        ({"exclude": [None, None]}, r"`exclude` must have one entry per log \(1\), got 2"),
+        ({"exclude": np.zeros(5, dtype=bool)}, r"`exclude\[0\]` must be a mask of shape"),
+        ({"exclude": np.full(3000, 0.5)}, r"`exclude\[0\]` as a number mask must hold only 0 and 1"),
     ],
 )
 def test_bad_arguments(robot, kwargs: dict, match: str) -> None:

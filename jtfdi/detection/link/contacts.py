@@ -1,6 +1,6 @@
 """Contact episodes of the link-side residual and the link each one bounds (`find_contacts`).
 
-An episode of the alarm (the hysteresis `episodes`), its peak (the largest per-joint
+An episode of the alarm (the one hysteresis, `masks.episodes`), its peak (the largest per-joint
 ratio `|r_i - b_i| / threshold_i`) and the localisation at that peak (`Contact`).
 """
 
@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..._checks import positive
+from ..masks import episodes
 
 
 @dataclass(frozen=True, eq=False)
@@ -49,30 +50,6 @@ class Contact:
     significant: tuple[int, ...]
     joint: int | None
     joint_name: str | None
-
-
-def episodes(t: np.ndarray, alarm: np.ndarray, hold: float) -> list[tuple[int, int, bool]]:
-    """Hysteresis: `(first, last, closed)` sample indices of runs of `alarm` merged over gaps < `hold`.
-
-    An episode opens at a sample with `alarm` and closes once `alarm` has been
-    off for `hold` seconds; `last` is its last alarm sample. `closed` is False
-    when the log ends before the hold has passed.
-    """
-    t = np.asarray(t, dtype=float)
-    idx = np.flatnonzero(np.asarray(alarm, dtype=bool))
-    if idx.size == 0:
-        return []
-    out = []
-    first = last = int(idx[0])
-    for k in idx[1:]:
-        k = int(k)
-        if t[k] - t[last] < hold:  # the episode had not closed yet: the next alarm extends it
-            last = k
-            continue
-        out.append((first, last, True))
-        first = last = k
-    out.append((first, last, bool(t[-1] - t[last] >= hold)))
-    return out
 
 
 def find_contacts(

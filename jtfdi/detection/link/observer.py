@@ -69,7 +69,7 @@ from ..._checks import check_vector, finite, positive
 from ...exceptions import InputError, LogError
 from ...model.dynamics import rotor_model
 from ...model.robot import Robot
-from ..masks import absurd_limit, beyond
+from ..masks import absurd_limit, beyond, difference_velocity
 from . import _kernel as _link_kernel
 from .bias import BiasTracker, SlowBias, _track
 from .contacts import Contact, find_contacts
@@ -740,36 +740,6 @@ class LinkObserver:
         finally:
             self._prev, self._t0, self._r, self._Fm, self._Fs, self._start = saved
         return _finish(t, r, V, robot.joint_names, self.K, self.bias, self.threshold, bound, self.settle_time)
-
-
-def difference_velocity(t: np.ndarray, q: np.ndarray, tau_J: np.ndarray) -> np.ndarray:
-    """Joint velocity from differences of `q` between fresh samples, held on stale ones [rad/s].
-
-    A sample is stale when it repeats the previous sample's `q` and `tau_J`
-    exactly (a logger that writes faster than the robot refreshes its state).
-    At fresh sample `b` after fresh sample `a`, `v_b = (q_b - q_a) / (t_b - t_a)`;
-    stale samples hold the latest value; the samples before the second fresh one get zero
-    (causal, as a stream has no difference yet: batch equals live, `jtfdi.live.Monitor`).
-
-    Args:
-        t: (T,) sample times [s].
-        q: (T, n) joint angles [rad].
-        tau_J: (T, n) joint torques [N m].
-
-    Returns:
-        (T, n) velocities [rad/s].
-    """
-    fresh = np.concatenate(
-        [[True], np.any(np.diff(q, axis=0) != 0, axis=1) | np.any(np.diff(tau_J, axis=0) != 0, axis=1)]
-    )
-    idx = np.flatnonzero(fresh)
-    v = np.zeros_like(q)
-    if idx.size < 2:
-        return v
-    vf = np.diff(q[idx], axis=0) / np.diff(t[idx])[:, None]
-    seg = np.searchsorted(idx, np.arange(t.size), side="right") - 1  # latest fresh sample at or before k
-    out = np.where(seg[:, None] >= 1, vf[np.maximum(seg - 1, 0)], 0.0)
-    return np.asarray(out)
 
 
 def calibrate_link(

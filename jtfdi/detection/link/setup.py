@@ -22,10 +22,10 @@ from ...io.log import missing_channels
 from ...model.robot import Robot
 from ..classification import classify
 from ..classification import link_threshold as _link_threshold
-from ..masks import starts_at_rest
+from ..masks import difference_velocity, fresh, starts_at_rest
 from ..metadata import declared_options
 from .contacts import Contact
-from .observer import LinkObserver, LinkResidual, Sampling, difference_velocity
+from .observer import LinkObserver, LinkResidual, Sampling
 from .thresholds import LinkCalibration
 
 if TYPE_CHECKING:  # annotations only: `diagnose` sits above the link side
@@ -214,10 +214,7 @@ def centred_difference_velocity(
     t = np.asarray(t, dtype=float)
     q = np.asarray(q, dtype=float)
     tau_J = np.asarray(tau_J, dtype=float)
-    fresh = np.concatenate(
-        [[True], np.any(np.diff(q, axis=0) != 0, axis=1) | np.any(np.diff(tau_J, axis=0) != 0, axis=1)]
-    )
-    idx = np.flatnonzero(fresh)
+    idx = np.flatnonzero(fresh(q, tau_J))
     if idx.size < 2:
         return np.zeros_like(q)
     tf = t[idx]

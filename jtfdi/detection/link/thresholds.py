@@ -15,7 +15,7 @@ import numpy as np
 
 from ..._checks import positive
 from ...exceptions import InputError
-from ..masks import exclusion_mask
+from ..masks import exclusion_masks
 from .bias import SlowBias, _track
 from .parameters import LinkParameters
 
@@ -96,7 +96,8 @@ def calibrate_residuals(
     Args:
         residuals: residuals of runs without contacts (or with them excluded).
         exclude: per residual, the samples to leave out: (T,) or (T, n) masks, or intervals
-            (`masks.exclusion_mask`). A joint with no sample left gets an infinite threshold.
+            (`masks.exclusion_masks`: a single residual's own entry too). A joint with no
+            sample left gets an infinite threshold.
         margin: factor over the largest value seen (>= 1 is sensible).
         bias: the bias settings to re-track the residuals with, or None.
         mahalanobis_joints: joints of a Mahalanobis statistic (covariance of the
@@ -112,11 +113,9 @@ def calibrate_residuals(
     if not residuals:
         raise InputError("`residuals` is empty: calibrate on at least one run")
     margin = positive(margin, "margin")
-    excl = [None] * len(residuals) if exclude is None else list(exclude)
-    if len(excl) != len(residuals):
-        raise InputError(f"`exclude` must have one entry per run ({len(residuals)}), got {len(excl)}")
     n = residuals[0].r.shape[1]
-    keep = [res.ready[:, None] & ~exclusion_mask(res.t, e, n) for res, e in zip(residuals, excl, strict=True)]
+    excluded = exclusion_masks(exclude, [res.t for res in residuals], n, what="run")
+    keep = [res.ready[:, None] & ~e for res, e in zip(residuals, excluded, strict=True)]
     if not any(k.any() for k in keep):
         raise InputError("no sample left to calibrate on (all excluded or in the initial window)")
 
