@@ -120,6 +120,146 @@ def test_layering_test_sees_the_package() -> None:
     assert set(RANK) <= found | {"cli"} and len(modules()) > 25
 
 
+# ---------------------------------------------------------------- inside the detection wing
+
+#: The detection wing by concept, lowest first (docs/ARCHITECTURE.md). A module imports only
+#: modules of its own layer or a lower one; a package's `__init__` loads only the lowest
+#: layer of its modules at module level (the rest on first use, `__getattr__`), so that
+#: importing any module of the package never loads a higher layer.
+LAYERS: tuple[frozenset[str], ...] = tuple(
+    frozenset(layer)
+    for layer in (
+        {"masks", "metadata"},  # which samples are tested; what a log declares
+        {"rotor.thresholds", "rotor.design", "rotor._foh", "rotor._kernel"},  # rotor-side arithmetic
+        {"events"},  # the rotor side's event and episode rule
+        {"friction"},
+        {"link.parameters", "link.bias", "link.contacts", "link.thresholds", "link._kernel", "link.observer"},
+        {"classification"},  # reads both sides
+        {"link.setup"},  # how `diagnose` runs the link side and classifies its episodes
+        {"calibration"},  # the `Calibration` type (the detector checks it) and `calibrate`
+        {"rotor.detector", "rotor.batch"},
+        {"diagnose"},
+    )
+)
+#: Function-level imports that point up, each with its reason; the list only shrinks.
+#: `calibrate` runs `diagnose`, while `Calibration`, in the same file, sits below the detector
+#: that checks it: splitting calibration.py (others change it this round) removes both.
+UPWARD = {("calibration", "diagnose"), ("calibration", "rotor.design")}
+WING = PACKAGE / "detection"
+
+
+def detection_layer(name: str) -> int:
+    for k, layer in enumerate(LAYERS):
+        if name in layer:
+            return k
+    raise AssertionError(f"detection/{name.replace('.', '/')}.py is in no layer of LAYERS: add it")
+
+
+def wing_sources() -> list[tuple[str, bool, str]]:
+    """(name relative to the wing, is a package `__init__`, source) of every module of the wing."""
+    out = []
+    for path in sorted(WING.rglob("*.py")):
+        rel = path.relative_to(WING).with_suffix("")
+        package = rel.name == "__init__"
+        parts = rel.parts[:-1] if package else rel.parts
+        out.append((".".join(parts), package, path.read_text()))
+    return out
+
+
+def wing_imports(name: str, package: bool, source: str) -> list[tuple[str, list[str], bool]]:
+    """(target relative to the wing, names, at module level) of each `from` import of the wing in
+    a module; those under `if TYPE_CHECKING:` (annotations, which load nothing) are left out."""
+    tree = ast.parse(source)
+    typing_only = {
+        id(n)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test)
+        for n in ast.walk(node)
+    }
+    top = set(map(id, tree.body))
+    current = ("detection", *name.split("."), *(("__init__",) if package else ()))
+    out = []
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.ImportFrom) or id(node) in typing_only:
+            continue
+        if node.level:
+            target = resolve(tuple(p for p in current if p), node)
+        elif node.module and node.module.split(".")[:2] == ["jtfdi", "detection"]:
+            target = tuple(node.module.split(".")[1:])
+        else:
+            continue
+        if target[:1] == ("detection",):
+            out.append((".".join(target[1:]), [a.name for a in node.names], id(node) in top))
+    return out
+
+
+def is_wing_package(name: str) -> bool:
+    return (WING / Path(*name.split(".")) / "__init__.py").is_file() if name else True
+
+
+def layer_violations(sources: list[tuple[str, bool, str]]) -> list[str]:
+    """Imports of the wing against `LAYERS` (see there)."""
+    bad = []
+    for name, package, source in sources:
+        if not name:
+            continue  # detection/__init__.py: the wing's public face, above every layer
+        for target, names, top in wing_imports(name, package, source):
+            if is_wing_package(target):
+                subs = [f"{target}.{n}" if target else n for n in names]
+                if not all((WING / Path(*s.split("."))).with_suffix(".py").is_file() for s in subs):
+                    bad.append(
+                        f"{name} imports names of the package {target or 'detection'} (import its modules)"
+                    )
+                    continue
+                targets = subs
+            else:
+                targets = [target]
+            for t in targets:
+                if package:
+                    own = min(detection_layer(m) for m, p, _ in sources if not p and m.startswith(name + "."))
+                    if top and detection_layer(t) != own:
+                        bad.append(f"{name}/__init__ loads {t} at module level, above its lowest layer")
+                elif detection_layer(t) > detection_layer(name) and (top or (name, t) not in UPWARD):
+                    bad.append(f"{name} imports {t}{'' if top else ' (in a function)'}, a higher layer")
+    return bad
+
+
+def test_detection_layers_point_one_way() -> None:
+    sources = wing_sources()
+    assert len(sources) > 20 and {"rotor.detector", "link.observer", "masks"} <= {n for n, _, _ in sources}
+    bad = layer_violations(sources)
+    assert not bad, "imports against the layers of detection/ (LAYERS):\n" + "\n".join(bad)
+    used = {
+        (name, t)
+        for name, package, source in sources
+        for t, _, top in wing_imports(name, package, source)
+        if not top and name and not package
+    }
+    assert used >= UPWARD, f"stale UPWARD entries (remove them): {sorted(UPWARD - used)}"
+
+
+def test_the_layer_check_catches_an_import_the_wrong_way() -> None:
+    wrong = [
+        ("masks", False, "from .diagnose import diagnose\n"),
+        ("events", False, "def f():\n    from .rotor.detector import Detector\n"),
+        ("classification", False, "from .link import Contact\n"),
+        ("link", True, "from .setup import LinkSetup\n"),
+        (
+            "friction",
+            False,
+            "from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from .diagnose import Diagnosis\n",
+        ),
+        ("link.setup", False, "from ..classification import classify\nfrom .observer import LinkObserver\n"),
+    ]
+    real = [s for s in wing_sources() if s[0] not in {w[0] for w in wrong}]
+    bad = layer_violations(wrong + real)
+    assert len(bad) == 4, bad
+    assert any("masks imports diagnose" in b for b in bad) and any("(in a function)" in b for b in bad)
+    assert any("names of the package link" in b for b in bad) and any(
+        "link/__init__ loads link.setup" in b for b in bad
+    )
+
+
 def test_import_jtfdi_loads_no_viewer_or_plotting_library() -> None:
     code = (
         "import sys, jtfdi; "
