@@ -335,7 +335,7 @@ def _log_alpha(log: Any) -> float | None:
     if getattr(log, "q", None) is None:
         return None
     from .detection.calibration import ALPHA_MARGIN, DEFAULT_ALPHA
-    from .detection.samples import peak_speed
+    from .detection.masks import peak_speed
 
     speed, source = peak_speed(log)
     if ALPHA_MARGIN * speed <= DEFAULT_ALPHA:
@@ -701,7 +701,7 @@ def _cmd_info(args: argparse.Namespace) -> int:
 
 
 def _design_from_args(robot: Robot, args: argparse.Namespace) -> Any:
-    from .detection.design import design
+    from .detection.rotor.design import design
 
     if args.rate is None or not args.rate > 0:
         raise JtfdiError(f"--rate must be a positive sample rate [Hz], got {args.rate!r}")
