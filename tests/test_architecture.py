@@ -129,7 +129,7 @@ def test_layering_test_sees_the_package() -> None:
 LAYERS: tuple[frozenset[str], ...] = tuple(
     frozenset(layer)
     for layer in (
-        {"masks", "metadata"},  # which samples are tested; what a log declares
+        {"masks", "hysteresis", "metadata"},  # which samples are tested; episodes; what a log declares
         {"rotor.thresholds", "rotor.design", "rotor._foh", "rotor._kernel"},  # rotor-side arithmetic
         {"events"},  # the rotor side's event and episode rule
         {"friction"},

@@ -1,36 +1,30 @@
-"""Which samples a detector tests: `exclude=`, the readers' flags, stale samples, episodes.
+"""Which samples a detector tests: the one normaliser of `exclude=`, the readers' flags, the speed seen.
 
-The lowest concept of the detection wing: every rule here is written once, and every
-side (rotor, link, batch, live) uses it from here.
+`exclude=` of `calibrate`, `diagnose` and the link-side calibration takes one
+family of shapes, normalised here (`exclusion_mask`):
 
-- `exclude=` of `diagnose`, `calibrate`, `identify`, the link-side calibration and
-  identification takes one family of shapes, normalised here: for one log
-  (`exclusion_mask`)
+- None: nothing excluded;
+- a (T,) or (T, n) mask, bool or numbers 0/1 (a reader's float flag such as the
+  Kinova reader's `extra["stale_sample"]` is such a mask): True / 1 = not tested;
+- a sequence of `(start, stop)` intervals [s], both ends included (every joint).
 
-  - None: nothing excluded;
-  - a (T,) or (T, n) mask, bool or numbers 0/1 (a reader's float flag such as the
-    Kinova reader's `extra["stale_sample"]` is such a mask): True / 1 = not tested;
-  - a sequence of `(start, stop)` intervals [s], both ends included (every joint).
+An array with T rows is a mask, any other (m, 2) array a list of intervals.
 
-  An array with T rows is a mask, any other (m, 2) array a list of intervals. Any other
-  value is an `InputError` that names it. A call on several logs takes one such entry
-  per log, or, with a single log, that log's entry itself (`exclusion_masks`).
-  `mask_intervals` turns a (T,) mask back into the intervals that give it.
-- The readers' own flags (`reader_flags`) are added by default: a sample a reader marked
-  stale or repeated is not tested, and neither are the few samples after it in which
-  the residual recovers. Missing torque channels are a per-joint matter and stay with
-  `jtfdi.io.log.missing_channels`.
-- Fresh and stale samples (`fresh`, `is_fresh` for a stream): a sample is stale when it
-  repeats the previous sample's `q` and `tau_J` exactly (a logger that writes faster than
-  the robot refreshes its state); differences of `q` are taken between fresh samples
-  (`difference_velocity`, and the link side's centred differences).
-- The one hysteresis of an alarm's episodes (`Hysteresis`, and `episodes` over a whole
-  alarm): the link side's contacts, batch and live.
+Any other value is an `InputError` that names it. The readers' own flags
+(`reader_flags`) are added by default: a sample a reader marked stale or
+repeated is not tested, and neither are the few samples after it in which the
+residual recovers. Missing torque channels are a per-joint matter and stay with
+`jtfdi.io.log.missing_channels`.
+
+A call on several logs (`calibrate`, `identify`, `calibrate_residuals`) takes one such
+entry per log, or with a single log its own (`exclusion_masks`); `mask_intervals` gives a
+mask's intervals back. A sample is stale when it repeats the previous one's `q` and
+`tau_J` (`fresh`, `is_fresh` for a stream); differences of `q` are taken between fresh
+samples (`difference_velocity`). The one hysteresis of alarm episodes is `hysteresis.py`.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -391,84 +385,3 @@ def beyond(limit: np.ndarray, tau: np.ndarray, *, rows: bool = False) -> Any:
     """
     over = np.abs(tau) > limit
     return over.any(axis=-1) if rows else bool(over.any())
-
-
-# ------------------------------------------------------------------ episodes
-class Hysteresis:
-    """The one episode rule of an alarm: it opens at an alarm and closes after `hold` seconds without one.
-
-    An alarm less than `hold` seconds after the episode's last alarm extends it; once the
-    alarm has been off for `hold` seconds or more the episode has ended (so an alarm
-    exactly `hold` after the last one starts the next episode). Streaming (`update`, one
-    sample at a time: the live `ContactTracker`); `episodes` runs the same object over a
-    whole alarm (the batch `find_contacts`), so batch and live give the same episodes
-    (tests/live/test_monitor.py). (The rotor side's episodes of events are a different
-    rule, in `events.py` and its compiled kernel: events within `hold` of each other,
-    `hold` included, form one episode.)
-
-    Args:
-        hold: the time without alarm that ends an episode [s] (>= 0).
-
-    Attributes:
-        is_open: whether an episode is open.
-        start: its first alarm [s] (NaN when none is open).
-        last: its latest alarm [s].
-    """
-
-    def __init__(self, hold: float) -> None:
-        self.hold = float(hold)
-        self.reset()
-
-    def reset(self) -> None:
-        """Forget any open episode."""
-        self.is_open = False
-        self.start = math.nan
-        self.last = -math.inf
-
-    def ended(self, t: float) -> bool:
-        """Whether the open episode has been without alarm for `hold` seconds at time `t` [s]."""
-        return self.is_open and t - self.last >= self.hold
-
-    def update(self, t: float, alarm: bool) -> tuple[bool, bool]:
-        """Take one sample: `(opened, ended)`, whether an episode opened at it, and whether one ended.
-
-        `ended`: the episode open before this sample ended first (it ran from `start` to
-        `last` as they were before the call).
-        """
-        ended = self.ended(t)
-        if ended:
-            self.is_open = False
-        opened = bool(alarm) and not self.is_open
-        if opened:
-            self.is_open, self.start = True, t
-        if alarm:
-            self.last = t
-        return opened, ended
-
-
-def episodes(t: np.ndarray, alarm: np.ndarray, hold: float) -> list[tuple[int, int, bool]]:
-    """`Hysteresis` over a whole alarm: `(first, last, closed)` sample indices of its episodes.
-
-    `last` is an episode's last alarm sample; `closed` is False when the log ends before
-    the hold has passed (`t[-1] - t[last] < hold`).
-
-    Args:
-        t: (T,) sample times [s], increasing.
-        alarm: (T,) bool.
-        hold: the time without alarm that ends an episode [s].
-    """
-    t = np.asarray(t, dtype=float)
-    idx = np.flatnonzero(np.asarray(alarm, dtype=bool))
-    rule = Hysteresis(hold)
-    out = []
-    first = last = -1
-    for k in idx.tolist():  # the rule changes state at alarm samples only
-        opened, ended = rule.update(float(t[k]), True)
-        if ended:
-            out.append((first, last, True))
-        if opened:
-            first = k
-        last = k
-    if rule.is_open:
-        out.append((first, last, rule.ended(float(t[-1]))))
-    return out

@@ -28,8 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..detection.events import FaultEvent
+from ..detection.hysteresis import Hysteresis
 from ..detection.link.contacts import Contact
-from ..detection.masks import Hysteresis
 
 
 @dataclass(frozen=True)
@@ -67,7 +67,7 @@ class Alarm:
 class ContactTracker:
     """Streaming form of `find_contacts` on one alarm rule: the same episodes, peaks and localisation.
 
-    The episodes are `masks.Hysteresis`'s, the one rule `find_contacts` runs too.
+    The episodes are `hysteresis.Hysteresis`'s, the one rule `find_contacts` runs too.
 
     Args:
         joint_names: (n,) joint names.

@@ -14,6 +14,7 @@ import pytest
 from scipy.signal import lsim
 
 import jtfdi
+from jtfdi.detection.hysteresis import episodes
 from jtfdi.detection.link import (
     LinkObserver,
     SlowBias,
@@ -24,7 +25,6 @@ from jtfdi.detection.link import (
     residual_from_signal,
 )
 from jtfdi.detection.link.bias import BiasTracker, track_bias
-from jtfdi.detection.link.contacts import episodes
 from jtfdi.detection.masks import exclusion_mask
 from jtfdi.evaluation.baselines.momentum import observer_model, scaled_model
 from jtfdi.simulation.contacts import link_joint

@@ -9,11 +9,10 @@ import pytest
 
 import jtfdi
 from jtfdi.detection.friction import _as_masks
+from jtfdi.detection.hysteresis import Hysteresis, episodes
 from jtfdi.detection.link import calibrate_residuals, residual_from_signal
 from jtfdi.detection.masks import (
-    Hysteresis,
     difference_velocity,
-    episodes,
     exclusion_mask,
     exclusion_masks,
     fresh,

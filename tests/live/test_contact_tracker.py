@@ -1,4 +1,4 @@
-"""The live `ContactTracker` against the batch `find_contacts`: the one hysteresis (`masks.Hysteresis`)."""
+"""The live `ContactTracker` against the batch `find_contacts`: one hysteresis (`hysteresis.Hysteresis`)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Contact episodes of the link-side residual and the link each one bounds (`find_contacts`).
 
-An episode of the alarm (the one hysteresis, `masks.episodes`), its peak (the largest per-joint
+An episode of the alarm (the one hysteresis, `hysteresis.episodes`), its peak (the largest per-joint
 ratio `|r_i - b_i| / threshold_i`) and the localisation at that peak (`Contact`).
 """
 
@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..._checks import positive
-from ..masks import episodes
+from ..hysteresis import episodes
 
 
 @dataclass(frozen=True, eq=False)
