@@ -39,12 +39,10 @@ DATA_ARGS = ("robot", "log", "logs", "duration", "dt")
 
 # (qualified name, rule, parameter): a violation of today, kept until its owner renames it.
 ALLOWED: set[tuple[str, str, str]] = {
-    # `dt`: the detection wing names the period `sample_period` (Detector, diagnose's
-    # options, design, and the constants and calibration that record it). Renaming it
-    # touches detection/, which issues 19a, 21 and 23 change this round.
+    # `dt`: the detector and the calibration still name the period `sample_period` (and
+    # diagnose's options, which are the Detector's); issues 19a, 21 and 23 change
+    # rotor/detector.py and calibration.py this round. (`design` and the constants say `dt`.)
     ("jtfdi.detection.rotor.detector.Detector.__init__", "dt", "sample_period"),
-    ("jtfdi.detection.rotor.design.design", "dt", "sample_period"),
-    ("jtfdi.detection.rotor.design.Design.__dataclass_init__", "dt", "sample_period"),
     ("jtfdi.detection.calibration.Calibration.__dataclass_init__", "dt", "sample_period"),
     ("jtfdi.detection.calibration.Calibration.check", "dt", "sample_period"),
     ("jtfdi.detection.calibration.RotorCalibration.__dataclass_init__", "dt", "sample_period"),
@@ -56,8 +54,6 @@ ALLOWED: set[tuple[str, str, str]] = {
     # spelling of `calibration=` (a user passes the whole as `calibration=`).
     ("jtfdi.detection.calibration.Calibration.__dataclass_init__", "calibration", "rotor"),
     ("jtfdi.detection.calibration.Calibration.__dataclass_init__", "calibration", "link"),
-    ("jtfdi.detection.rotor.thresholds.CascadeConstants.__dataclass_init__", "dt", "sample_period"),
-    ("jtfdi.detection.rotor.thresholds.ThresholdConstants.__dataclass_init__", "dt", "sample_period"),
     # `calibration=`: the link side's learned thresholds (a LinkCalibration) go by
     # `link=` and `threshold=`; issue 19a unifies the learner.
     ("jtfdi.detection.diagnose.diagnose", "calibration", "link"),

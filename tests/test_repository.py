@@ -210,7 +210,6 @@ LONG_ALLOWED = {
     # detection/ (issues 19a, 21, 22, 23 change these files this round)
     "jtfdi/detection/calibration.py::calibrate",
     "jtfdi/detection/calibration.py::_learn_rotor",
-    "jtfdi/detection/rotor/design.py::design",
     "jtfdi/detection/classification.py::classify",
     "jtfdi/detection/diagnose.py::diagnose",
     "jtfdi/detection/friction.py::identify",

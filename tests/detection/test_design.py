@@ -62,10 +62,10 @@ def test_detector_uses_the_design_when_no_gains_are_given(robot) -> None:
 def test_constants_complete_at_construction_or_say_so(robot) -> None:
     r = robot("wrist3")
     known = jtfdi.Detector(r, k=10.0, noise_bound=1e-4, sample_period=1e-3)
-    assert known.constants.complete and known.constants.sample_period == 1e-3
+    assert known.constants.complete and known.constants.dt == 1e-3
     assert np.all(known.constants.min_detectable > 0) and np.all(known.constants.settled > 0)
     unknown = jtfdi.Detector(r, k=10.0, noise_bound=0.0)
-    assert not unknown.constants.complete and unknown.constants.sample_period is None
+    assert not unknown.constants.complete and unknown.constants.dt is None
     z = np.zeros(3)
     unknown.update(0.0, z, z, z)
     unknown.update(1e-3, z, z, z)

@@ -64,7 +64,7 @@ class Design:
         k: observer gain [1/s].
         L: (n,) observer gains L_i [1/s].
         constants: the thresholds' constants with these gains.
-        sample_period: the sample period designed for [s].
+        dt: the sample period designed for [s].
         noise_bound: c_n [N m], one for all joints or (n,) per joint.
         limit: which rule set k: "noise" (c_d <= tolerance c_n), "sampling" (k dt <= 0.1),
             "slowest" (k >= 1 1/s), "friction" (twice the feedback of a friction model at the
@@ -81,7 +81,7 @@ class Design:
     k: float
     L: np.ndarray
     constants: CascadeConstants | ThresholdConstants
-    sample_period: float
+    dt: float
     noise_bound: float | np.ndarray
     limit: str
     delay: float
@@ -94,7 +94,7 @@ class Design:
         c = self.constants
         lines = [
             f"designed gains: k = {self.k:.4g} 1/s, L = {self.L[0]:.4g} 1/s (limit: {self.limit}); "
-            f"sample period {self.sample_period:g} s, noise bound {describe_bound(self.noise_bound, 'N m')}, "
+            f"sample period {self.dt:g} s, noise bound {describe_bound(self.noise_bound, 'N m')}, "
             f"delay at 2x min_detectable {self.delay:.3g} s",
             f"  {'#':>2} {'joint':<22} {'L [1/s]':>8} {'J [kg m^2]':>11} {'threshold [rad]':>16} "
             f"{'min_detectable [N m]':>21}",
@@ -112,7 +112,7 @@ class Design:
 
 def design(
     robot: Robot,
-    sample_period: float,
+    dt: float,
     *,
     noise_bound: float | np.ndarray,
     q_resolution: float | np.ndarray = 0.0,
@@ -127,7 +127,7 @@ def design(
 
     Args:
         robot: the robot.
-        sample_period: the sample period of the data [s].
+        dt: the sample period of the data [s].
         noise_bound: c_n, bound of every unmodelled rotor-side torque [N m]: one for all
             joints, or (n,) per joint (cascade thresholds).
         q_resolution: encoder resolution, scalar or (n,) [rad].
@@ -150,7 +150,7 @@ def design(
             delay target given explicitly (not the default) or a friction feedback that
             needs k beyond the sampling limit.
     """
-    dt = positive(sample_period, "sample_period")
+    dt = positive(dt, "dt")
     cn = per_joint(noise_bound, robot.n, "noise_bound")
     alpha = positive(alpha, "alpha")
     tol = positive(tolerance, "tolerance")
@@ -159,6 +159,57 @@ def design(
     bounds = robot.bounds() if bounds is None else bounds
     n = robot.n
     k_sampling = MAX_K_DT / dt
+    k, limit, rule = _gain_rules_1_to_3(robot, bounds, cn, alpha, dt, tol, k_sampling, friction_lipschitz)
+    k_free = k
+    if max_delay is not None:
+        k, limit, delay_rule = _delay_target(k, limit, max_delay, k_sampling)
+        rule += delay_rule
+
+    def constants(k_: float) -> CascadeConstants | ThresholdConstants:
+        lip = friction_lipschitz if thresholds == "cascade" else None
+        return constants_for_period(
+            bounds,
+            robot.J,
+            k=k_,
+            L=np.full(n, k_),
+            alpha=alpha,
+            noise_bound=cn,
+            dt=dt,
+            q_resolution=q_resolution,
+            method=thresholds,
+            coupling=robot.coupling() if thresholds == "cascade" else None,
+            gear_ratio=robot.gear_ratio,
+            friction_lipschitz=lip,
+        )
+
+    c, k, limit = _meeting_the_region(constants, k, limit, k_sampling)
+    traded = _traded(constants, c, k, k_free) if limit in ("delay", "sampling") and k != k_free else ""
+    return Design(
+        k=float(k),
+        L=np.full(n, float(k)),
+        constants=c,
+        dt=dt,
+        noise_bound=cn,
+        limit=limit,
+        delay=HALF_RISE / k,
+        rule=rule,
+        k_without_target=float(k_free),
+        traded=traded,
+    )
+
+
+def _gain_rules_1_to_3(
+    robot: Robot,
+    bounds: Any,
+    cn: float | np.ndarray,
+    alpha: float,
+    dt: float,
+    tol: float,
+    k_sampling: float,
+    friction_lipschitz: np.ndarray | None,
+) -> tuple[float, str, str]:
+    """`(k, limit, rule)` of rules 1-3 (noise, sampling, slowest) and the friction feedback."""
+    n = robot.n
     # c_d,i = J_i T_max alpha (k + L_i) dt with L_i = k, at most tol c_n,i on every joint.
     per_k = 2.0 * np.asarray(robot.J, dtype=float) * bounds.T_max * alpha * dt
     cn_i = np.broadcast_to(np.asarray(cn, dtype=float), (n,))
@@ -180,80 +231,69 @@ def design(
         f"L = k; k the largest value with c_d,i <= {tol:g} c_n on every joint (k = {k_noise:.4g}), "
         f"k dt <= {MAX_K_DT:g} (k = {k_sampling:.4g}) and k >= {MIN_K:g} 1/s"
     )
-    k_free = k
+    return k, limit, rule
+
+
+def _delay_target(k: float, limit: str, max_delay: float, k_sampling: float) -> tuple[float, str, str]:
+    """`(k, limit, rule added)` of rule 4: k at least `HALF_RISE / max_delay`, within the sampling limit.
+
+    The default target beyond the sampling limit is capped there (and said in the rule); a
+    target given explicitly beyond it is a `GainError`.
+    """
+    target = positive(max_delay, "max_delay")
+    k_delay = HALF_RISE / target
     capped = ""
-    if max_delay is not None:
-        target = positive(max_delay, "max_delay")
-        k_delay = HALF_RISE / target
-        if k_delay > k_sampling * (1.0 + 1e-12) and max_delay is DEFAULT_MAX_DELAY:
-            capped = (
-                f"the default delay target {target:g} s needs k = {k_delay:.4g} 1/s, beyond the sampling "
-                f"limit {k_sampling:.4g} 1/s: k at that limit, delay {HALF_RISE / k_sampling:.3g} s"
-            )
-            k_delay = k_sampling
-        elif k_delay > k_sampling * (1.0 + 1e-12):
-            raise GainError(
-                f"a delay of {target:g} s needs k >= {k_delay:.4g} 1/s, beyond the sampling limit "
-                f"{k_sampling:.4g} 1/s (k dt <= {MAX_K_DT:g}): the fastest delay at this rate is "
-                f"{HALF_RISE / k_sampling:.3g} s"
-            )
-        rule += f"; at least {HALF_RISE:.3g} / max_delay = {k_delay:.4g} 1/s (delay target {target:g} s)"
-        if k < k_delay:
-            k, limit = min(k_delay, k_sampling), ("sampling" if capped else "delay")
-        if capped:
-            rule += f" ({capped})"
-
-    def constants(k_: float) -> CascadeConstants | ThresholdConstants:
-        lip = friction_lipschitz if thresholds == "cascade" else None
-        return constants_for_period(
-            bounds,
-            robot.J,
-            k=k_,
-            L=np.full(n, k_),
-            alpha=alpha,
-            noise_bound=cn,
-            dt=dt,
-            q_resolution=q_resolution,
-            method=thresholds,
-            coupling=robot.coupling() if thresholds == "cascade" else None,
-            gear_ratio=robot.gear_ratio,
-            friction_lipschitz=lip,
+    if k_delay > k_sampling * (1.0 + 1e-12) and max_delay is DEFAULT_MAX_DELAY:
+        capped = (
+            f"the default delay target {target:g} s needs k = {k_delay:.4g} 1/s, beyond the sampling "
+            f"limit {k_sampling:.4g} 1/s: k at that limit, delay {HALF_RISE / k_sampling:.3g} s"
         )
+        k_delay = k_sampling
+    elif k_delay > k_sampling * (1.0 + 1e-12):
+        raise GainError(
+            f"a delay of {target:g} s needs k >= {k_delay:.4g} 1/s, beyond the sampling limit "
+            f"{k_sampling:.4g} 1/s (k dt <= {MAX_K_DT:g}): the fastest delay at this rate is "
+            f"{HALF_RISE / k_sampling:.3g} s"
+        )
+    rule = f"; at least {HALF_RISE:.3g} / max_delay = {k_delay:.4g} 1/s (delay target {target:g} s)"
+    if k < k_delay:
+        k, limit = min(k_delay, k_sampling), ("sampling" if capped else "delay")
+    if capped:
+        rule += f" ({capped})"
+    return k, limit, rule
 
+
+def _meeting_the_region(
+    constants: Any, k: float, limit: str, k_sampling: float
+) -> tuple[CascadeConstants | ThresholdConstants, float, str]:
+    """`(constants, k, limit)` at k, or at the smallest k meeting the paper's region condition.
+
+    When eq. (21) fails at k: the smallest k of a fine grid up to ten times the sampling
+    limit that meets it (limit "region").
+
+    Raises:
+        GainError: no k of the grid meets it.
+    """
     try:
-        c = constants(k)
+        return constants(k), k, limit
     except GainError:
-        # The paper's region condition: the smallest k on a fine grid up to the sampling limit.
         for k_try in np.geomspace(k, max(k_sampling, k) * 10, 200)[1:].tolist():
             try:
-                c = constants(k_try)
+                return constants(k_try), k_try, "region"
             except GainError:
                 continue
-            k, limit = k_try, "region"
-            break
-        else:
-            raise
-    traded = ""
-    if limit in ("delay", "sampling") and k != k_free:
-        free = constants(k_free).min_detectable
-        worst = int(np.argmax(c.min_detectable / np.maximum(free, 1e-300)))
-        traded = (
-            f"the delay target raised k from {k_free:.4g} to {k:.4g} 1/s (delay {HALF_RISE / k_free:.3g} s "
-            f"-> {HALF_RISE / k:.3g} s); the minimum detectable step grew from {_range(free)} to "
-            f"{_range(c.min_detectable)} N m (at most x{c.min_detectable[worst] / free[worst]:.3g}, "
-            f"joint {worst}); max_delay=None keeps the slower, more sensitive gains"
-        )
-    return Design(
-        k=float(k),
-        L=np.full(n, float(k)),
-        constants=c,
-        sample_period=dt,
-        noise_bound=cn,
-        limit=limit,
-        delay=HALF_RISE / k,
-        rule=rule,
-        k_without_target=float(k_free),
-        traded=traded,
+        raise
+
+
+def _traded(constants: Any, c: CascadeConstants | ThresholdConstants, k: float, k_free: float) -> str:
+    """What the delay target cost, in words: the minimum detectable step at k and at `k_free`."""
+    free = constants(k_free).min_detectable
+    worst = int(np.argmax(c.min_detectable / np.maximum(free, 1e-300)))
+    return (
+        f"the delay target raised k from {k_free:.4g} to {k:.4g} 1/s (delay {HALF_RISE / k_free:.3g} s "
+        f"-> {HALF_RISE / k:.3g} s); the minimum detectable step grew from {_range(free)} to "
+        f"{_range(c.min_detectable)} N m (at most x{c.min_detectable[worst] / free[worst]:.3g}, "
+        f"joint {worst}); max_delay=None keeps the slower, more sensitive gains"
     )
 
 

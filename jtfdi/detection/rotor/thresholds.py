@@ -77,14 +77,14 @@ class ThresholdConstants:
     J: np.ndarray
     q_resolution: np.ndarray
     q_gain: np.ndarray
-    sample_period: float | None = None
+    dt: float | None = None
 
     kind = "paper"
 
     @property
     def complete(self) -> bool:
         """Whether c_d is known (the sample period was, or c_d was given)."""
-        return self.sample_period is not None or self.sample_torque_bound > 0
+        return self.dt is not None or self.sample_torque_bound > 0
 
     @property
     def quantisation_term(self) -> np.ndarray:
@@ -426,7 +426,7 @@ def constants_for_period(
     }
     try:
         c = threshold_constants(bounds, J, k=k, L=L, sample_torque_bound=cd, **options)
-        object.__setattr__(c, "sample_period", float(dt) if dt else None)
+        object.__setattr__(c, "dt", float(dt) if dt else None)
         return c
     except GainError as err:
         if c_d is not None or not dt:
@@ -513,7 +513,7 @@ class CascadeConstants:
         P_settled: (n,) limit of P_i, the bound of |(T s)_i| [rad/s].
         S_settled: (n,) limit of S_i, the bound of |s_i| [rad/s].
         Q_settled: (n,) limit of Q_i, the bound of |q_tilde_i| without quantisation [rad].
-        sample_period: the period c_d was computed for [s] (None: c_d = 0, not known yet).
+        dt: the period c_d was computed for [s] (None: c_d = 0, not known yet).
         friction_lipschitz: (n,) Lipschitz constant of a friction model the observer
             evaluates at its own velocity estimate [N m s/rad], or None.
     """
@@ -534,7 +534,7 @@ class CascadeConstants:
     P_settled: np.ndarray
     S_settled: np.ndarray
     Q_settled: np.ndarray
-    sample_period: float | None
+    dt: float | None
     friction_lipschitz: np.ndarray | None = None
 
     kind = "cascade"
@@ -553,7 +553,7 @@ class CascadeConstants:
     @property
     def complete(self) -> bool:
         """Whether c_d is known (the sample period was)."""
-        return self.sample_period is not None or bool(np.any(self.sample_torque_bound > 0))
+        return self.dt is not None or bool(np.any(self.sample_torque_bound > 0))
 
     @property
     def torque_bound(self) -> np.ndarray:
@@ -701,7 +701,7 @@ def cascade_constants(
         P_settled=np.zeros(n),
         S_settled=np.zeros(n),
         Q_settled=np.zeros(n),
-        sample_period=float(dt) if dt else None,
+        dt=float(dt) if dt else None,
         friction_lipschitz=None
         if friction_lipschitz is None
         else np.asarray(friction_lipschitz, dtype=float),
@@ -747,8 +747,8 @@ class CascadeSchedule:
         n = c.J.size
         fast = max(c.k, float(np.max(c.L)))
         h = 1.0 / (50.0 * fast)
-        if c.sample_period:
-            h = c.sample_period / math.ceil(c.sample_period / h)
+        if c.dt:
+            h = c.dt / math.ceil(c.dt / h)
         self.h = h
         self.horizon = 30.0 / min(c.k - float(np.max(c.friction_gain)), float(np.min(c.L)))
         M = math.ceil(self.horizon / h) + 1
