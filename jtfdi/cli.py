@@ -842,15 +842,8 @@ def _add_design_options(p: argparse.ArgumentParser, *, required: bool) -> None:
     p.add_argument("--max-delay", type=float, default=None, help="delay target [s]: k >= 1.68 / max-delay")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of `jtfdi`."""
-    parser = _Parser(
-        prog="jtfdi",
-        description="Fault detection and isolation for manipulators with joint torque sensors.",
-    )
-    parser.add_argument("--verbose", action="store_true", help="show tracebacks of errors")
-    sub = parser.add_subparsers(dest="command", required=True)
-
+def _add_info_command(sub: Any) -> None:
+    """The `jtfdi info` subcommand."""
     p = sub.add_parser(
         "info",
         help="print a robot's chain, axes, rotor data, T(q) pattern and bounds",
@@ -865,6 +858,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_design_options(p, required=False)
     p.set_defaults(func=_cmd_info)
 
+
+def _add_design_command(sub: Any) -> None:
+    """The `jtfdi design` subcommand."""
     p = sub.add_parser(
         "design",
         help="design the observer gains for a robot and a sample rate, and print the thresholds",
@@ -878,6 +874,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_design_options(p, required=True)
     p.set_defaults(func=_cmd_design)
 
+
+def _add_simulate_command(sub: Any) -> None:
+    """The `jtfdi simulate` subcommand."""
     p = sub.add_parser(
         "simulate",
         help="simulate a robot with exact rotor dynamics, faults and noise; save the log",
@@ -892,6 +891,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="run.npz", help="log file, .npz or .csv (default run.npz)")
     p.set_defaults(func=_cmd_simulate)
 
+
+def _add_diagnose_command(sub: Any) -> None:
+    """The `jtfdi diagnose` subcommand."""
     p = sub.add_parser(
         "diagnose",
         help="run the detector over a saved log and print the events, contacts and their kinds",
@@ -917,6 +919,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", help="folder for the diagnosis figure")
     p.set_defaults(func=_cmd_diagnose)
 
+
+def _add_monitor_command(sub: Any) -> None:
+    """The `jtfdi monitor` subcommand."""
     p = sub.add_parser(
         "monitor",
         help="monitor a running robot (a Franka, or a log or bag replayed) and print alarms as they happen",
@@ -951,6 +956,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--dynamics", type=float, default=0.1, help="franka://: relative dynamics factor (0.1)")
     p.set_defaults(func=_cmd_monitor)
 
+
+def _add_calibrate_command(sub: Any) -> None:
+    """The `jtfdi calibrate` subcommand."""
     p = sub.add_parser(
         "calibrate",
         help="learn thresholds from fault-free logs for a false-alarm rate; save them as JSON",
@@ -977,6 +985,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--torque-timing", choices=("after", "before"), default=None, help="see diagnose")
     p.set_defaults(func=_cmd_calibrate)
 
+
+def _add_view_command(sub: Any) -> None:
+    """The `jtfdi view` subcommand."""
     p = sub.add_parser(
         "view",
         help="show a run in MeshCat: the arm replays, the faulty link turns red",
@@ -1003,6 +1014,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hold", type=float, default=None, help=argparse.SUPPRESS)
     p.set_defaults(func=_cmd_view)
 
+
+def _add_convert_command(sub: Any) -> None:
+    """The `jtfdi convert` subcommand."""
     p = sub.add_parser(
         "convert",
         help="read a log of any format (a ROS bag, ...) and save it as jtfdi's NPZ or CSV",
@@ -1019,6 +1033,9 @@ def build_parser() -> argparse.ArgumentParser:
     add_robot_options(p)
     p.set_defaults(robot=None, func=_cmd_convert)
 
+
+def _add_robot_command(sub: Any) -> None:
+    """The `jtfdi robot` subcommand."""
     p = sub.add_parser(
         "robot",
         help="name a robot given by a URDF and rotor options once, then use --robot NAME",
@@ -1039,6 +1056,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--replace", action="store_true", help="overwrite a robot of that name")
     p.set_defaults(func=_cmd_robot)
 
+
+def _add_reproduce_command(sub: Any) -> None:
+    """The `jtfdi reproduce` subcommand."""
     p = sub.add_parser(
         "reproduce",
         help="the paper's example: wrist, three step faults and a fault-free run",
@@ -1049,6 +1069,30 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--out", default="jtfdi-out", help="output folder (default jtfdi-out)")
     p.set_defaults(func=_cmd_reproduce)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of `jtfdi`."""
+    parser = _Parser(
+        prog="jtfdi",
+        description="Fault detection and isolation for manipulators with joint torque sensors.",
+    )
+    parser.add_argument("--verbose", action="store_true", help="show tracebacks of errors")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    for add in (
+        _add_info_command,
+        _add_design_command,
+        _add_simulate_command,
+        _add_diagnose_command,
+        _add_monitor_command,
+        _add_calibrate_command,
+        _add_view_command,
+        _add_convert_command,
+        _add_robot_command,
+        _add_reproduce_command,
+    ):
+        add(sub)
     return parser
 
 

@@ -210,16 +210,10 @@ LONG_ALLOWED = {
     # detection/ (issues 19a, 21, 22, 23 change these files this round)
     "jtfdi/detection/calibration.py::calibrate",
     "jtfdi/detection/calibration.py::_learn_rotor",
-    "jtfdi/detection/classification.py::classify",
-    "jtfdi/detection/diagnose.py::diagnose",
     "jtfdi/detection/friction.py::identify",
     "jtfdi/detection/rotor/detector.py::Detector.__init__",
     # issues 19a and 23 change rotor/detector.py this round (`update` now delegates to `_update`)
     "jtfdi/detection/rotor/detector.py::Detector._update",
-    # io/ readers and the CLI (issues 19b, 21)
-    "jtfdi/cli.py::build_parser",
-    # evaluation/campaign.py: issue 23 changes the campaign this round (126 lines; split after it)
-    "jtfdi/evaluation/campaign.py::evaluate_run",
 }
 
 

@@ -161,84 +161,125 @@ def classify(
         episodes that are contacts, and every incident in time order.
     """
     t = link.t
-    x = link.corrected
     thr = link_threshold(link)
     settle = 5.0 / np.asarray(link.K, dtype=float)
     explained: dict[int, int] = {}  # link episode -> rotor event that explains it
     out_events: list[FaultEvent] = []
     event_evidence: dict[int, tuple[Evidence, Contact | None]] = {}
     for k, ev in enumerate(events):
-        i = ev.joint
         ep = _episode_of(ev, episodes)
         end = ep.t_end if ep is not None else ev.t
-        best: tuple[Evidence, int] | None = None
-        near: Evidence | None = None
-        near_hidden = False  # the nearest link episode failed only for being below its threshold
-        for c_idx, c in enumerate(found):
-            lo, hi = max(ev.t, c.start), min(end, c.end)
-            if lo > hi:
-                continue
-            window = (t >= lo) & (t <= hi) & link.ready
-            if not window.any():
-                continue
-            steady = window & (t >= c.start + settle[i])
-            use = steady if steady.any() else window
-            medians = np.median(x[use], axis=0)
-            bounds = thr[use].max(axis=0)
-            a_l, e_l = float(medians[i]), float(bounds[i])
-            others = np.delete(np.abs(medians) / np.where(bounds > 0, bounds, np.inf), i)
-            worst = float(others.max()) if others.size else 0.0
-            tolerance = ev.amplitude_bound + e_l
-            agree = (
-                abs(ev.amplitude + a_l) <= tolerance
-                if ev.settled
-                else abs(ev.amplitude) <= abs(a_l) + tolerance  # still rising towards b
-            )
-            checks = (abs(a_l) > e_l, a_l * ev.amplitude < 0, agree, worst <= 1.0)
-            numbers = (
-                f"rotor {ev.amplitude:+.4g} +- {ev.amplitude_bound:.3g} N m"
-                f"{'' if ev.settled else ' (not settled)'}, "
-                f"link {a_l:+.4g} +- {e_l:.3g} N m on joint {i} over {lo:.3f}-{hi:.3f} s"
-            )
-            if all(checks):
-                evidence = Evidence(
-                    ev.amplitude,
-                    ev.amplitude_bound,
-                    a_l,
-                    e_l,
-                    c.strength,
-                    f"torque sensor: {numbers}: opposite signs, "
-                    + (
-                        f"|sum| {abs(ev.amplitude + a_l):.3g} <= {tolerance:.3g} N m"
-                        if ev.settled
-                        else f"rotor {abs(ev.amplitude):.3g} <= link {abs(a_l):.3g} + {tolerance:.3g} N m"
-                    )
-                    + f", other joints at most {worst:.2f} x their thresholds",
-                )
-                best = (evidence, c_idx)
-                break
-            why = ("link side below its threshold", "same sign", "sizes disagree", "other joints significant")
-            failed = ", ".join(w for w, ok in zip(why, checks, strict=True) if not ok)
-            near = Evidence(
-                ev.amplitude, ev.amplitude_bound, a_l, e_l, c.strength, f"actuator: {numbers}: {failed}"
-            )
-            near_hidden = not checks[0] and all(checks[1:])
-        if best is not None:
-            evidence, c_idx = best
+        evidence, c_idx = _read_event(ev, end, found, link, thr, float(settle[ev.joint]))
+        if c_idx is not None:
             explained[c_idx] = k
             event_evidence[k] = (evidence, found[c_idx])
             out_events.append(dataclasses.replace(ev, kind="torque_sensor", evidence=evidence.summary))
             continue
-        if near is None or near_hidden:
-            near = _visibility(ev, end, t, x, thr, link.ready, float(settle[i]), near)
-        event_evidence[k] = (near, None)
-        kind = AMBIGUOUS if near.summary.startswith(AMBIGUOUS) else "actuator"
-        out_events.append(dataclasses.replace(ev, kind=kind, evidence=near.summary))
+        event_evidence[k] = (evidence, None)
+        kind = AMBIGUOUS if evidence.summary.startswith(AMBIGUOUS) else "actuator"
+        out_events.append(dataclasses.replace(ev, kind=kind, evidence=evidence.summary))
+    incidents = _rotor_incidents(episodes, out_events, event_evidence)
+    contacts = tuple(c for c_idx, c in enumerate(found) if c_idx not in explained)
+    incidents += [_contact_incident(c, t, thr, rotor) for c in contacts]
+    incidents.sort(key=lambda inc: (inc.start, inc.kind))
+    return tuple(out_events), contacts, tuple(incidents)
 
+
+def _read_event(
+    ev: FaultEvent, end: float, found: tuple[Contact, ...], link: LinkResidual, thr: np.ndarray, settle: float
+) -> tuple[Evidence, int | None]:
+    """One rotor event against the link episodes (`classify`): `(evidence, episode)`.
+
+    The first link episode that passes rules 1-4 explains the event as a torque-sensor
+    bias (its index is returned); else the evidence is the actuator's, or rules 5 and 6
+    (`_visibility`) decide between actuator and ambiguous (index None).
+    """
+    t, x = link.t, link.corrected
+    near: Evidence | None = None
+    near_hidden = False  # the nearest link episode failed only for being below its threshold
+    for c_idx, c in enumerate(found):
+        lo, hi = max(ev.t, c.start), min(end, c.end)
+        if lo > hi:
+            continue
+        window = (t >= lo) & (t <= hi) & link.ready
+        if not window.any():
+            continue
+        evidence, checks = _against_episode(ev, c, window, t, x, thr, settle, (lo, hi))
+        if all(checks):
+            return evidence, c_idx
+        near = evidence
+        near_hidden = not checks[0] and all(checks[1:])
+    if near is None or near_hidden:
+        near = _visibility(ev, end, t, x, thr, link.ready, settle, near)
+    return near, None
+
+
+def _against_episode(
+    ev: FaultEvent,
+    c: Contact,
+    window: np.ndarray,
+    t: np.ndarray,
+    x: np.ndarray,
+    thr: np.ndarray,
+    settle: float,
+    span: tuple[float, float],
+) -> tuple[Evidence, tuple[bool, bool, bool, bool]]:
+    """Rules 1-4 of `classify` for a rotor event and a link episode that overlaps it over `span` [s].
+
+    Returns:
+        The evidence (a torque sensor's when every check passes, else an actuator's that
+        names the checks that failed) and the four checks.
+    """
+    i = ev.joint
+    lo, hi = span
+    steady = window & (t >= c.start + settle)
+    use = steady if steady.any() else window
+    medians = np.median(x[use], axis=0)
+    bounds = thr[use].max(axis=0)
+    a_l, e_l = float(medians[i]), float(bounds[i])
+    others = np.delete(np.abs(medians) / np.where(bounds > 0, bounds, np.inf), i)
+    worst = float(others.max()) if others.size else 0.0
+    tolerance = ev.amplitude_bound + e_l
+    agree = (
+        abs(ev.amplitude + a_l) <= tolerance
+        if ev.settled
+        else abs(ev.amplitude) <= abs(a_l) + tolerance  # still rising towards b
+    )
+    checks = (abs(a_l) > e_l, a_l * ev.amplitude < 0, agree, worst <= 1.0)
+    numbers = (
+        f"rotor {ev.amplitude:+.4g} +- {ev.amplitude_bound:.3g} N m"
+        f"{'' if ev.settled else ' (not settled)'}, "
+        f"link {a_l:+.4g} +- {e_l:.3g} N m on joint {i} over {lo:.3f}-{hi:.3f} s"
+    )
+    if all(checks):
+        summary = (
+            f"torque sensor: {numbers}: opposite signs, "
+            + (
+                f"|sum| {abs(ev.amplitude + a_l):.3g} <= {tolerance:.3g} N m"
+                if ev.settled
+                else f"rotor {abs(ev.amplitude):.3g} <= link {abs(a_l):.3g} + {tolerance:.3g} N m"
+            )
+            + f", other joints at most {worst:.2f} x their thresholds"
+        )
+        return Evidence(ev.amplitude, ev.amplitude_bound, a_l, e_l, c.strength, summary), checks
+    why = ("link side below its threshold", "same sign", "sizes disagree", "other joints significant")
+    failed = ", ".join(w for w, ok in zip(why, checks, strict=True) if not ok)
+    evidence = Evidence(
+        ev.amplitude, ev.amplitude_bound, a_l, e_l, c.strength, f"actuator: {numbers}: {failed}"
+    )
+    return evidence, checks
+
+
+def _rotor_incidents(
+    episodes: tuple[Episode, ...],
+    events: list[FaultEvent],
+    event_evidence: dict[int, tuple[Evidence, Contact | None]],
+) -> list[Incident]:
+    """One incident per rotor episode, of the kind of the event that isolates it (and its link episode)."""
     incidents: list[Incident] = []
     for ep in episodes:
         isolating = next(
-            (m for m, e in enumerate(out_events) if e.joint == ep.joint and ep.t_start <= e.t <= ep.t_end),
+            (m for m, e in enumerate(events) if e.joint == ep.joint and ep.t_start <= e.t <= ep.t_end),
             None,
         )
         if isolating is None:
@@ -247,29 +288,29 @@ def classify(
         start, end = ep.t_start, ep.t_end
         if matched is not None:
             start, end = min(start, matched.start), max(end, matched.end)
-        kind = out_events[isolating].kind
-        incidents.append(Incident(kind, ep.joint, ep.joint_name, start, end, evidence))
-    contacts = tuple(c for c_idx, c in enumerate(found) if c_idx not in explained)
-    for c in contacts:
-        joints = ", ".join(f"{j} ({c.peak[j]:+.3g} N m)" for j in c.significant) or "none"
-        rotor_note = (
-            "rotor side quiet or not consistent with a sensor bias"
-            if rotor
-            else "rotor side did not run (no tau_m): a torque-sensor bias would look the same"
-        )
-        j = c.joint
-        evidence = Evidence(
-            None,
-            None,
-            None if j is None else float(c.peak[j]),
-            None if j is None else float(thr[np.searchsorted(t, c.peak_time), j]),
-            c.strength,
-            f"contact: link side {c.strength:.3g} x its threshold at {c.peak_time:.3f} s, significant joints "
-            f"{joints}; {rotor_note}",
-        )
-        incidents.append(Incident("contact", j, c.joint_name, c.start, c.end, evidence))
-    incidents.sort(key=lambda inc: (inc.start, inc.kind))
-    return tuple(out_events), contacts, tuple(incidents)
+        incidents.append(Incident(events[isolating].kind, ep.joint, ep.joint_name, start, end, evidence))
+    return incidents
+
+
+def _contact_incident(c: Contact, t: np.ndarray, thr: np.ndarray, rotor: bool) -> Incident:
+    """The incident of a link episode no rotor event explains: a contact."""
+    joints = ", ".join(f"{j} ({c.peak[j]:+.3g} N m)" for j in c.significant) or "none"
+    rotor_note = (
+        "rotor side quiet or not consistent with a sensor bias"
+        if rotor
+        else "rotor side did not run (no tau_m): a torque-sensor bias would look the same"
+    )
+    j = c.joint
+    evidence = Evidence(
+        None,
+        None,
+        None if j is None else float(c.peak[j]),
+        None if j is None else float(thr[np.searchsorted(t, c.peak_time), j]),
+        c.strength,
+        f"contact: link side {c.strength:.3g} x its threshold at {c.peak_time:.3f} s, significant joints "
+        f"{joints}; {rotor_note}",
+    )
+    return Incident("contact", j, c.joint_name, c.start, c.end, evidence)
 
 
 def _visibility(

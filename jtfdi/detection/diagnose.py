@@ -301,34 +301,127 @@ def diagnose(
     assert skip.shape == (n_t, robot.n)
     detector_options = _checked_alpha(log, detector_options)
     declared = {key: value for key, value in declared_options(log).items() if key not in detector_options}
-    options = {**declared, **detector_options}
+    det = _detector(robot, log, {**declared, **detector_options})
+    qd, fric_qd = _velocities(det, log, qd)
+    arrays = _rotor_side(det, log, qd, fric_qd, v0, batch, max_iterations)
+    d = _rotor_diagnosis(det, log, arrays, qd, skip, declared)
+    # The link side and the classification (issue 12).
+    if "link" not in sides:
+        return d
+    return _with_link(robot, log, d, link, link_velocity, qd_given, detector_options, link_skip)
+
+
+def _detector(robot: Robot, log: Any, options: dict[str, Any]) -> Detector:
+    """The rotor side's `Detector` for a log: the options, its monitored joints and its period."""
     if "monitored" not in options:
-        missing = missing_channels(robot, log)
-        if missing.any():
-            m = int(np.argmax(missing))
-            names = ", ".join(robot.joint_names[i] for i in np.flatnonzero(missing))
-            if m == 0:
-                raise LogError(
-                    f"no joint can be monitored: the torque channels of {names} are missing, among them "
-                    f"the first joint's ({robot.joint_names[0]}), and every row of the observer needs it"
-                )
-            warnings.warn(
-                f"missing torque channels on {names}: joints 0-{m - 1} "
-                f"({', '.join(robot.joint_names[:m])}) are monitored, the others are not (their rows "
-                "of the observer need the first missing channel)",
-                ModelWarning,
-                stacklevel=2,
-            )
-            options["monitored"] = m
-    t = np.asarray(log.t, dtype=float)
-    steps = np.diff(t)
+        monitored = _monitored_joints(robot, log)
+        if monitored is not None:
+            options["monitored"] = monitored
     if "sample_period" not in options:
-        options["sample_period"] = float(np.median(steps))
-    det = Detector(robot, **options)
-    Q = np.asarray(log.q, dtype=float)
-    tau_m = np.asarray(log.tau_m, dtype=float)
-    tau_J = np.asarray(log.tau_J, dtype=float)
-    K, n = Q.shape
+        options["sample_period"] = float(np.median(np.diff(np.asarray(log.t, dtype=float))))
+    return Detector(robot, **options)
+
+
+def _rotor_diagnosis(
+    det: Detector,
+    log: Any,
+    arrays: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int],
+    qd: np.ndarray | None,
+    skip: np.ndarray,
+    declared: Mapping[str, Any],
+) -> Diagnosis:
+    """The diagnosis of the rotor side from its arrays (`_rotor_side`): thresholds, signatures, events.
+
+    Joints not monitored and samples `skip`ped get infinite thresholds; the events and
+    episodes follow the one rule of `events`.
+    """
+    robot = det.robot
+    q_tilde, V, threshold, guaranteed, iterations = arrays
+    t = np.asarray(log.t, dtype=float)
+    c = det.constants
+    if not det.monitored.all():
+        threshold[:, ~det.monitored] = np.inf
+        guaranteed[:, ~det.monitored] = np.inf
+    if skip.any():
+        threshold[skip] = np.inf
+        guaranteed[skip] = np.inf
+    if qd is None:
+        s = None
+        level = np.abs(q_tilde)
+    else:
+        s = qd - V
+        level = np.abs(s)
+    hmat = level > threshold
+    h_g = hmat if det.calibration is None else level > guaranteed
+    r = signature(hmat)
+    hold = max(settling_time(det.k, float(Li)) for Li in det.L)
+    found = events_from_arrays(robot.joint_names, c, t, r, hmat, q_tilde, hold, h_g)
+    events, episodes = episodes_from_arrays(robot.joint_names, hold, t, hmat, found)
+    return Diagnosis(
+        robot=robot.name,
+        joint_names=robot.joint_names,
+        t=t.copy(),
+        q_tilde=q_tilde,
+        threshold=threshold,
+        h=hmat,
+        r=r,
+        v=V,
+        s=s,
+        events=events,
+        constants=c,
+        iterations=iterations,
+        episodes=episodes,
+        restarts=tuple(det.restarts),
+        design=det.design,
+        calibration=det.calibration,
+        guaranteed=guaranteed if det.calibration is not None else threshold,
+        h_guaranteed=h_g,
+        declared=declared,
+        monitored=None if det.monitored.all() else det.monitored.copy(),
+    )
+
+
+def _monitored_joints(robot: Robot, log: Any) -> int | None:
+    """The leading joints the rotor side can monitor when torque channels are missing (None: all).
+
+    A missing channel on joint m leaves joints 0..m-1 (every row of the observer needs the
+    first missing channel): a `ModelWarning` names them.
+
+    Raises:
+        LogError: the first joint's channel is missing (no joint can be monitored).
+    """
+    missing = missing_channels(robot, log)
+    if not missing.any():
+        return None
+    m = int(np.argmax(missing))
+    names = ", ".join(robot.joint_names[i] for i in np.flatnonzero(missing))
+    if m == 0:
+        raise LogError(
+            f"no joint can be monitored: the torque channels of {names} are missing, among them "
+            f"the first joint's ({robot.joint_names[0]}), and every row of the observer needs it"
+        )
+    warnings.warn(
+        f"missing torque channels on {names}: joints 0-{m - 1} "
+        f"({', '.join(robot.joint_names[:m])}) are monitored, the others are not (their rows "
+        "of the observer need the first missing channel)",
+        ModelWarning,
+        stacklevel=3,
+    )
+    return m
+
+
+def _velocities(
+    det: Detector, log: Any, qd: np.ndarray | None
+) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """`(qd, fric_qd)`: the measured velocities of the residual and of the friction [rad/s].
+
+    `qd` is the one the residual uses (velocity "measured", else None), `fric_qd` the one
+    friction is evaluated at (friction_velocity "measured", else None).
+
+    Raises:
+        InputError: a velocity needed and missing, of the wrong shape, or given and not needed.
+    """
+    K, n = np.shape(log.q)
     if det.velocity == "measured":
         if qd is None:
             qd = getattr(log, "qd", None)
@@ -350,6 +443,31 @@ def diagnose(
         if qd is not None and not fric_measured:
             raise InputError("`qd` given but neither velocity nor friction_velocity is 'measured'")
         qd = None  # the residual is q_tilde: a `qd` given serves the friction only
+    return qd, fric_qd
+
+
+def _rotor_side(
+    det: Detector,
+    log: Any,
+    qd: np.ndarray | None,
+    fric_qd: np.ndarray | None,
+    v0: np.ndarray | None,
+    batch: bool,
+    max_iterations: int,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, int]:
+    """The rotor-side observer over the log: `(q_tilde, v, threshold, guaranteed, iterations)`.
+
+    Each stretch between gaps restarts the observer (as `Detector.update` does, with a
+    `Restart` in `det.restarts`) and runs by the batch solve (`rotor.batch`) when it is
+    regular, else sample by sample; `iterations` is 0 when every stretch ran sample by sample.
+    """
+    robot = det.robot
+    t = np.asarray(log.t, dtype=float)
+    steps = np.diff(t)
+    Q = np.asarray(log.q, dtype=float)
+    tau_m = np.asarray(log.tau_m, dtype=float)
+    tau_J = np.asarray(log.tau_J, dtype=float)
+    K, n = Q.shape
     # Segments between gaps; each starts the observer afresh (v = 0 after a gap).
     cuts = (np.flatnonzero(steps > det.max_gap) + 1).tolist()
     bounds = list(zip([0, *cuts], [*cuts, K], strict=True))
@@ -405,51 +523,7 @@ def diagnose(
                 rate2[1:] = np.sum((np.diff(U, axis=0) / np.diff(t[seg])[:, None]) ** 2, axis=1)
                 thr = cal.threshold(np.sum(v**2, axis=1), rate2) + det.startup_part(t[seg] - t[a]) + jump
         q_tilde[seg], V[seg], threshold[seg], guaranteed[seg] = qt, v, thr, gthr
-    c = det.constants
-    if not det.monitored.all():
-        threshold[:, ~det.monitored] = np.inf
-        guaranteed[:, ~det.monitored] = np.inf
-    if skip.any():
-        threshold[skip] = np.inf
-        guaranteed[skip] = np.inf
-    if qd is None:
-        s = None
-        level = np.abs(q_tilde)
-    else:
-        s = qd - V
-        level = np.abs(s)
-    hmat = level > threshold
-    h_g = hmat if det.calibration is None else level > guaranteed
-    r = signature(hmat)
-    hold = max(settling_time(det.k, float(Li)) for Li in det.L)
-    found = events_from_arrays(robot.joint_names, c, t, r, hmat, q_tilde, hold, h_g)
-    events, episodes = episodes_from_arrays(robot.joint_names, hold, t, hmat, found)
-    d = Diagnosis(
-        robot=robot.name,
-        joint_names=robot.joint_names,
-        t=t.copy(),
-        q_tilde=q_tilde,
-        threshold=threshold,
-        h=hmat,
-        r=r,
-        v=V,
-        s=s,
-        events=events,
-        constants=c,
-        iterations=0 if streamed and not iterations else iterations,
-        episodes=episodes,
-        restarts=tuple(det.restarts),
-        design=det.design,
-        calibration=det.calibration,
-        guaranteed=guaranteed if det.calibration is not None else threshold,
-        h_guaranteed=h_g,
-        declared=declared,
-        monitored=None if det.monitored.all() else det.monitored.copy(),
-    )
-    # The link side and the classification (issue 12).
-    if "link" not in sides:
-        return d
-    return _with_link(robot, log, d, link, link_velocity, qd_given, detector_options, link_skip)
+    return q_tilde, V, threshold, guaranteed, 0 if streamed and not iterations else iterations
 
 
 def _calibration_parts(

@@ -145,7 +145,7 @@ import re
 import sys
 import time
 import warnings
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from concurrent.futures import Executor, Future, ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -839,6 +839,29 @@ def evaluate_run(
             t, mom.h, None if a is None else (a.t, a.joint), mom.ratio, t_fault, spec.joint, mom.threshold
         )
 
+    return _run_rows(
+        config, spec, robot.n, nl, seed, amplitude, t_fault, float(t[-1] - t[0]), k, calibrated, outcomes
+    )
+
+
+def _run_rows(
+    config: CampaignConfig,
+    spec: RunSpec,
+    n: int,
+    nl: NoiseLevel,
+    seed: int,
+    amplitude: float,
+    t_fault: float | None,
+    span: float,
+    k: float,
+    calibrated: CalibratedSetup,
+    outcomes: Mapping[tuple[str, str], _Outcome],
+) -> list[dict[str, Any]]:
+    """The CSV rows of one run (`evaluate_run`): one per method and model error, from their outcomes.
+
+    `span` is the log's length [s] (the time monitored by a fault-free run).
+    """
+    faulty = spec.kind != "none"
     rows = []
     for me in config.model_errors:
         for method in METHODS:
@@ -851,7 +874,7 @@ def evaluate_run(
                     "run_id": spec.run_id,
                     "seed": seed,
                     "robot": spec.robot,
-                    "n": robot.n,
+                    "n": n,
                     "noise": nl.name,
                     "torque_bound": nl.torque_bound,
                     "motor_bound": nl.motor_bound,
@@ -865,7 +888,7 @@ def evaluate_run(
                     "model_error": me,
                     "method": method,
                     "jtfdi_k": calibrated.calibration.k if method == "jtfdi_calibrated" else k,
-                    "monitored_s": (config.t_fault if faulty else float(t[-1] - t[0])),
+                    "monitored_s": (config.t_fault if faulty else span),
                     "false_alarms": o.false_alarms,
                     "alarm_t": o.alarm_t,
                     "alarm_joint": o.alarm_joint,
