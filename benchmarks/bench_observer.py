@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import copy
 import math
+import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -73,16 +74,23 @@ def _rate(dt: float) -> str:
 
 # ------------------------------------------------------------------------------------------ baselines
 class PlainEulerObserver:
-    """The plainest correct observer: eq. (10) in w form, one explicit Euler step per sample.
+    """The plainest correct observer, written from ERRATA section 3 alone: one explicit Euler step per sample.
+
+    Independent of jtfdi's detection code: it takes from the robot only its data (the
+    Pinocchio model, the rotor inertias `J`, the gear ratios `N`) and uses numpy and
+    Pinocchio directly. Eq. (10) in w form,
+
+        J T(q) wd + J Td(q, v) v + J T k w + J T k^2 q = tau_m - tau_J,   v = w + k q
+        d(q_hat)/dt = L q_tilde + v,                                       q_tilde = q - q_hat
 
     Per sample: `pin.computeJointJacobiansTimeVariation(model, data, q, v)`, which computes
     the Jacobians and their time variation in one pass (`data.J` and `data.dJ`; a separate
     `computeJointJacobians` first would compute J twice); the axes `Z = J[3:6]`,
     `Zd = dJ[3:6]`; `T = I + tril(Z^T Z, -1) / N` and `Td = tril(Zd^T Z + Z^T Zd, -1) / N`
-    dense; one `np.linalg.solve`; the Euler step; `q_tilde = q - q_hat` against a constant
-    per-joint threshold (the detector's settled guaranteed one) and the signature (eq. 27).
-    No input checks. A step longer than `max_gap` restarts it (q_hat = q, v = 0): an Euler
-    step over a gap would be meaningless.
+    dense; one `np.linalg.solve`; the Euler step; the threshold test `h = |q_tilde| > l`
+    against a constant per-joint threshold `l` (the detector's settled guaranteed one) and
+    the signature (eq. 27: the lowest joint with `h`). No input checks. A step longer than
+    `max_gap` restarts it (q_hat = q, v = 0): an Euler step over a gap would be meaningless.
     """
 
     def __init__(
@@ -90,8 +98,11 @@ class PlainEulerObserver:
     ) -> None:
         self.model = robot.model
         self.data = robot.model.createData()
-        self.configuration = robot.kinematics.configuration  # the identity without continuous joints
         self.n = robot.n
+        if self.model.nq == self.model.nv:
+            self.configuration: Callable[[np.ndarray], np.ndarray] = _identity
+        else:  # continuous joints: (cos, sin) in the configuration
+            self.configuration = partial(_continuous_configuration, self.model)
         self.eye = np.eye(robot.n)
         self.inv_N = (1.0 / robot.gear_ratio)[:, None]
         self.Jinv = 1.0 / robot.J
@@ -126,7 +137,26 @@ class PlainEulerObserver:
         q_tilde = q - self.qh
         self.qhd = self.L * q_tilde + self.v  # q_hat' = L q_tilde + v
         h_ = np.abs(q_tilde) > self.threshold
-        return q_tilde, h_, signature(h_)
+        r = np.zeros(self.n, dtype=bool)
+        if h_.any():
+            r[int(np.argmax(h_))] = True  # eq. (27): h_i and no h_j, j < i
+        return q_tilde, h_, r
+
+
+def _identity(q: np.ndarray) -> np.ndarray:
+    return q
+
+
+def _continuous_configuration(model: Any, q: np.ndarray) -> np.ndarray:
+    """Pinocchio's configuration of joint angles: (cos, sin) for a continuous joint."""
+    out = np.empty(model.nq)
+    for j in range(1, model.njoints):
+        iq, iv, nq = model.idx_qs[j], model.idx_vs[j], model.nqs[j]
+        if nq == 2:
+            out[iq], out[iq + 1] = math.cos(q[iv]), math.sin(q[iv])
+        else:
+            out[iq] = q[iv]
+    return out
 
 
 def _check(x: object, n: int) -> np.ndarray:
@@ -634,9 +664,9 @@ class _Noop:
         return None
 
 
-def _goal(case: str, value: float, ok: bool, goal: str) -> dict:
+def _goal(case: str, value: float, ok: bool, goal: str, bench: str = "goals (Panda, default kernel numba)") -> dict:
     return {
-        "benchmark": "goals (Panda, default kernel numba)",
+        "benchmark": bench,
         "case": case,
         "value": round(value, 3),
         "note": f"{'met' if ok else 'NOT met'}: {goal}",
@@ -676,6 +706,127 @@ def _goals(label: str, t: dict[str, Timing], r1: dict[str, Timing], calibrated: 
             us = t[f"calibrated numba|{state}"].median_us
             out.append(_goal(f"{label}, calibrated, {name} [us]", us, us <= 15.0, "<= 15 us (issue 11)"))
     return out
+
+
+# --------------------------------------------------------------------- per-call median and p99 (issue 22)
+#: Robots of the per-call table (the Panda and one 6-dof arm), at 1 kHz.
+PERCALL_ROBOTS = (("panda", 0.05), ("ur5", 0.07))
+#: The gappy stream: after every `GAP_EVERY` samples kept, `GAP_SAMPLES` are missing.
+GAP_EVERY = 50
+PERCALL_STATES = (
+    ("fault-free", "typical running (fault-free)"),
+    ("all", "every joint latched"),
+    ("restart", "the restart sample right after a gap (all latched)"),
+    ("after gap", "the samples after a restart (all latched)"),
+)
+
+
+def _gappy(sc: Scenario) -> Samples:
+    """The every-joint-latched log up to the window, then `GAP_SAMPLES` missing after every `GAP_EVERY`."""
+    s = sc.logs["all"]
+    tail = [j for j in range(sc.start, len(s)) if (j - sc.start) % (GAP_EVERY + GAP_SAMPLES) < GAP_EVERY]
+    keep = list(range(sc.start)) + tail
+    return Samples([s.t[j] for j in keep], [s.q[j] for j in keep], [s.tau_m[j] for j in keep], [s.tau_J[j] for j in keep])
+
+
+def _timed(rp: Replay) -> list[int]:
+    """Per-call times [ns] of one replay of the window, from its snapshot (the GC left on, as live)."""
+    rp.rewind()
+    clock = time.perf_counter_ns
+    step = rp.step
+    out = []
+    for _ in range(rp.size):
+        a = clock()
+        step()
+        out.append(clock() - a)
+    return out
+
+
+def _percall_case(robot: jtfdi.Robot, cn: float, dt: float, quick: bool) -> tuple[list[dict], list[dict]]:
+    window = 600 if quick else 3000
+    repeats = 3 if quick else 15
+    sc = _scenario(robot, cn, dt, window)
+    gappy = _gappy(sc)
+    label = f"{robot.name} (n={robot.n}) {_rate(dt)}"
+    makers: dict[str, Callable[[], Any]] = {
+        "detector": partial(_detector, sc, "numba"),
+        "plain": partial(_plain, robot, _detector(sc, "numba")),
+        "noop": _Noop,
+    }
+    replays: dict[tuple[str, str], Replay] = {}
+    restart_at: list[int] = []
+    for impl, make in makers.items():
+        for key, samples in (("fault-free", sc.logs["fault-free"]), ("all", sc.logs["all"]), ("gappy", gappy)):
+            obj = make()
+            samples.feed(obj.update, 0, sc.start)
+            rp = Replay(obj, samples, sc.start, min(sc.start + window, len(samples)))
+            replays[impl, key] = rp
+            if impl == "detector":
+                if key in ("fault-free", "all"):
+                    _expect(obj, key, robot.n, f"{label} {key}, window start")
+                outs = rp.outputs()
+                if key == "gappy":
+                    restart_at = [i for i, o in enumerate(outs) if o.restarted]
+                    if not restart_at or any(r.reason != "gap" for r in obj.restarts):
+                        raise AssertionError(f"{label}: the gappy stream must restart at its gaps only")
+                elif key == "all":
+                    _expect(obj, "all", robot.n, f"{label} all, window end")
+    # Interleaved: every repeat replays each window once per implementation, in turn.
+    times: dict[tuple[str, str], list[int]] = {k: [] for k in replays}
+    for _ in range(repeats):
+        for k, rp in replays.items():
+            times[k].append(_timed(rp))
+    after = sorted(set(range(len(times["detector", "gappy"][0]))) - set(restart_at))
+    per_state: dict[tuple[str, str], np.ndarray] = {}
+    for impl in makers:
+        for state in ("fault-free", "all"):
+            per_state[impl, state] = np.concatenate([np.asarray(x) for x in times[impl, state]]) / 1e3
+        g = [np.asarray(x) for x in times[impl, "gappy"]]
+        per_state[impl, "restart"] = np.concatenate([x[restart_at] for x in g]) / 1e3
+        per_state[impl, "after gap"] = np.concatenate([x[after] for x in g]) / 1e3
+    rows, goals = [], []
+    bench = "Detector.update per call by state: median and p99 (issue 22)"
+    for state, name in PERCALL_STATES:
+        d, b, z = per_state["detector", state], per_state["plain", state], per_state["noop", state]
+        med, p99 = float(np.median(d)), float(np.percentile(d, 99))
+        bmed, bp99 = float(np.median(b)), float(np.percentile(b, 99))
+        rows.append(
+            {
+                "benchmark": bench,
+                "case": f"{label}, {name}",
+                "median_us": med,
+                "p99_us": round(p99, 3),
+                "baseline": "independent plain Euler observer, same samples",
+                "baseline_median_us": bmed,
+                "baseline_p99_us": round(bp99, 3),
+                "x_faster_median": round(bmed / med, 2),
+                "x_faster_p99": round(bp99 / p99, 2),
+                "calls": d.size,
+                "unit": "call",
+                "note": f"harness alone {float(np.median(z)):.2f} us (included)",
+            }
+        )
+        for what, x in (("median", bmed / med), ("p99", bp99 / p99)):
+            goals.append(
+                _goal(
+                    f"{label}, {name}: plain Euler / Detector.update, {what}",
+                    x,
+                    x >= 3.0,
+                    ">= 3 (issue 22)",
+                    bench="goals: issue 22 (default detector, numba)",
+                )
+            )
+    return rows, goals
+
+
+def percall_speed(quick: bool) -> list[dict]:
+    """Per-call median and p99 of `Detector.update` by state beside the plain Euler observer."""
+    rows, goals = [], []
+    for name, cn in PERCALL_ROBOTS:
+        r, g = _percall_case(_quiet_load(name), cn, 1e-3, quick)
+        rows += r
+        goals += g
+    return rows + goals
 
 
 # -------------------------------------------------------------------------------------- diagnose rows
@@ -749,5 +900,6 @@ def _rows(log: jtfdi.Log) -> Sequence[tuple]:
 
 def run(quick: bool) -> list[dict]:
     """Rows of the harness protocol (benchmarks/README.md)."""
+    per_call = percall_speed(quick)
     rows, goals = update_speed(quick)
-    return rows + goals + diagnose_speed(quick)
+    return per_call + rows + goals + diagnose_speed(quick)

@@ -196,8 +196,12 @@ def step(
     tau_J: np.ndarray,
     qf: np.ndarray,
     t: float,
+    fresh: bool = False,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """One sample: (out, flags, code) with out (4n,) and flags (3n,).
+
+    `fresh`: the observer restarts at this sample first (`restart(ws, q, 0, k, t)`, after a
+    gap): one compiled call for the sample that restarts, the real-time worst case.
 
     `out` holds q_tilde, v, the threshold in force and the guaranteed threshold;
     `flags` holds h, the signature r and h of the guaranteed threshold.
@@ -212,6 +216,21 @@ def step(
     n = q.shape[0]
     k = kc[K_K]
     k2 = kc[K_K2]
+    if fresh:
+        # `restart` with v0 = 0, inline (numba compiles `step` alone).
+        for i in range(n):
+            ws[i] = 0.0 - k * q[i]  # as `restart` computes v0 - k q
+            ws[n + i] = q[i]
+            ws[2 * n + i] = 0.0
+            ws[3 * n + i] = 0.0
+            ws[4 * n + i] = q[i]
+            ws[5 * n + i] = 0.0
+        for j in range(W_JUMP * n, W_BLOCKS * n):
+            ws[j] = 0.0
+        ws[W_BLOCKS * n + S_TPREV] = t
+        ws[W_BLOCKS * n + S_T0] = t
+        ws[W_BLOCKS * n + S_HASA] = 0.0
+        ws[W_BLOCKS * n + S_HASU] = 0.0
     base = K_HEAD
     inv_N = kc[base + K_INVN * n : base + (K_INVN + 1) * n]
     Jinv = kc[base + K_JINV * n : base + (K_JINV + 1) * n]

@@ -479,7 +479,14 @@ class Detector:
         self._L_key = tuple(self.L.tolist())
         self._vbuf = np.empty(n)
         self._zeros = np.zeros(n)
-        self.restarts: list[Restart] = []
+        self._restarts: list[Restart] = []
+        #: Gaps not yet written as `Restart`s, (t, step, t before): the sample that restarts
+        #: after a gap appends a tuple; `restarts` formats them when read.
+        self._gaps: list[tuple[float, float, float]] = []
+        #: The observer restarts at the next compiled step (`_restart`, numba kernel).
+        self._fresh = False
+        #: Constants and period in force after the last in-place restart (`_restart`).
+        self._fresh_in_force: tuple[Any, float | None] | None = None
         if kernel not in KERNELS:
             raise InputError(f"`kernel` must be one of {', '.join(KERNELS)}, got {kernel!r}")
         compiled = thresholds == "cascade" and velocity is None
@@ -515,6 +522,10 @@ class Detector:
         self._schedule: Any = None
         self._in_force: Any = None
         self._use(first)
+        #: The initial error bound of an in-place restart (v0 = 0), one array for every restart.
+        self._s0_fresh: float | np.ndarray = (
+            np.full(n, self.alpha) if thresholds == "cascade" else 2.0 * self.alpha
+        )
         self._t0: float | None = None
         self.reset_pending = True
         if self.kernel == "numba":
@@ -522,7 +533,7 @@ class Detector:
             # copies: neither the first sample nor the first gap pays for it in the loop.
             zeros = np.zeros(n)
             step, restart = _kernel.compiled_step(), _kernel.compiled_restart()
-            step(self._ws.copy(), self._kc, self._fm, self._table, zeros, zeros, zeros, zeros, 0.0)
+            step(self._ws.copy(), self._kc, self._fm, self._table, zeros, zeros, zeros, zeros, 0.0, False)
             restart(self._ws.copy(), zeros, zeros, self.k, 0.0)
             self._fill(np.zeros((n, 2, 6)), self.k, self.L, 1e-3)  # the closed-form FOH step too
 
@@ -758,6 +769,7 @@ class Detector:
         self._s0 = s0
         restart = _kernel.restart if self._restart_ws is None else self._restart_ws
         restart(self._ws, q0, v0, self.k, t0)  # the workspace of the compiled step
+        self._fresh = False
         self._constants_cached(self._period, s0)
         self.reset_pending = False
 
@@ -765,7 +777,9 @@ class Detector:
         """`reset(t, q)` in place, for a restart inside `update` (checked inputs, v0 = 0).
 
         The same state as `reset` (tested), without building the state vector and its
-        views again, the workspace set by one compiled call (`_kernel.restart`): the
+        views again: with the compiled step the workspace is restarted by the step of
+        this sample itself (`_kernel.step(..., fresh=True)`), and the constants in force
+        after the previous restart are those of this one (checked by identity): the
         sample that restarts after a gap is the real-time worst case.
         """
         self._t0 = t
@@ -777,15 +791,19 @@ class Detector:
             np.multiply(q, -self.k, out=self._x_state[:n])
             self._x_qh[...] = q
             _kernel.restart(self._ws, q, self._zeros, self.k, t)
+            if self._jump is not None:
+                self._jump.reset()
         else:
-            self._restart_ws(self._ws, q, self._zeros, self.k, t)
+            # The compiled path never steps `self._jump` (its state lives in the workspace).
+            self._fresh = True
         self._has_a = False
         self._tau_prev = None
         self._u_prev = None
-        if self._jump is not None:
-            self._jump.reset()
-        self._s0 = np.full(self._n, self.alpha) if self.thresholds == "cascade" else 2.0 * self.alpha
-        self._constants_cached(self._period, self._s0)
+        self._s0 = self._s0_fresh
+        kept = self._fresh_in_force
+        if kept is None or kept[0] is not self._in_force or kept[1] != self._period:
+            self._constants_cached(self._period, self._s0)
+            self._fresh_in_force = (self._in_force, self._period)
         self.reset_pending = False
 
     def _check(
@@ -932,10 +950,8 @@ class Detector:
                     self._period = dt
                     self._constants_cached(dt, self._s0)
                 if dt > self.max_gap and self._is_gap(dt):
-                    self.restarts.append(
-                        Restart(t=t, reason="gap", detail=f"{dt:.6g} s without samples after t = {self._t!r}")
-                    )
                     before = self._t
+                    self._gaps.append((t, dt, before))  # a `Restart` when `restarts` is read
                     self._restart(t, q)
                     self._before_gap = before
                     self._gap_run += 1
@@ -1009,6 +1025,20 @@ class Detector:
         self._x_state[...] = out[: 3 * n]
         self._t = t
         return self._result(t, out[3 * n :], out[2 * n : 3 * n], qd, restarted, u, dt)
+
+    @property
+    def restarts(self) -> list[Restart]:
+        """The (re)starts of the observer after the first one, in time order (`Restart`)."""
+        gaps = self._gaps
+        if gaps:
+            for t, dt, before in gaps:
+                restart = object.__new__(Restart)  # frozen: no per-field `object.__setattr__`
+                restart.__dict__.update(
+                    t=t, reason="gap", detail=f"{dt:.6g} s without samples after t = {before!r}"
+                )
+                self._restarts.append(restart)
+            gaps.clear()
+        return self._restarts
 
     def _is_gap(self, dt: float) -> bool:
         """Whether a step beyond `max_gap` is a gap, or a run of them says the period is wrong.
@@ -1098,7 +1128,10 @@ class Detector:
                 self._fm = fm
                 self._map_dt = dt
         qf = qd if self._fric_measured else self._zeros
-        out, flags, code = self._step(self._ws, self._kc, self._fm, self._table, q, tau_m, tau_J, qf, t)
+        fresh = self._fresh
+        if fresh:
+            self._fresh = False
+        out, flags, code = self._step(self._ws, self._kc, self._fm, self._table, q, tau_m, tau_J, qf, t, fresh)
         n = self._n
         if code <= -2:
             if code == -3:
