@@ -41,7 +41,7 @@ def _times(jitter: float, samples: int, *, closed_form: bool = True) -> np.ndarr
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jtfdi.ModelWarning)
         robot = jtfdi.load("panda")
-        det = jtfdi.Detector(robot, sample_period=DT, noise_bound=NOISE_BOUND)
+        det = jtfdi.Detector(robot, dt=DT, noise_bound=NOISE_BOUND)
     if not closed_form:
         det._fill = lambda *args: False  # the old path: expm (lru-cached) for every new step
         _foh_cached.cache_clear()

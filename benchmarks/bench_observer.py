@@ -1,5 +1,10 @@
 """Detector speed: `Detector.update` per sample by state, beside the plainest correct observer; `diagnose`.
 
+Issue 22's table first: each call timed alone, median and p99 per state (typical running,
+every joint latched, the restart sample right after a gap, the samples after it) on the
+Panda and the UR5 at 1 kHz, beside the plain Euler observer fed the same samples, the
+repeats of the two interleaved (`percall_speed`).
+
 States (ERRATA's observer, the cascade thresholds, gains designed for the rate):
 
 - fault-free: past the thresholds' start-up, no event;
@@ -330,7 +335,7 @@ class Scenario:
 
 
 def _scenario(robot: jtfdi.Robot, cn: float, dt: float, window: int, seed: int = 1) -> Scenario:
-    det = Detector(robot, noise_bound=cn, sample_period=dt)
+    det = Detector(robot, noise_bound=cn, dt=dt)
     n = robot.n
     c = det.constants
     settle = settling_time(det.k, float(np.min(det.L)))
@@ -378,7 +383,7 @@ def _expect(det: Any, state: str, n: int, where: str) -> None:
 def _detector(sc: Scenario, kernel: str, calibration: Any = None) -> Detector:
     if calibration is not None:
         return Detector(sc.robot, kernel=kernel, calibration=calibration)
-    return Detector(sc.robot, noise_bound=sc.cn, sample_period=sc.dt, kernel=kernel)
+    return Detector(sc.robot, noise_bound=sc.cn, dt=sc.dt, kernel=kernel)
 
 
 def _plain(robot: jtfdi.Robot, det: Detector) -> PlainEulerObserver:
@@ -444,8 +449,8 @@ def _verify(robot: jtfdi.Robot, cn: float, dt: float) -> dict[str, float]:
     (Euler holds each sample, the FOH interpolates), on smooth inputs at O(k dt).
     Returns the largest residual gap (relative), the kernels' gap and the detection delays.
     """
-    det = Detector(robot, noise_bound=cn, sample_period=dt)
-    py = Detector(robot, noise_bound=cn, sample_period=dt, kernel="python")
+    det = Detector(robot, noise_bound=cn, dt=dt)
+    py = Detector(robot, noise_bound=cn, dt=dt, kernel="python")
     c = det.constants
     t_f = c.schedule.horizon + 0.2
     amp = 3.0 * float(c.min_detectable[1])
@@ -664,7 +669,9 @@ class _Noop:
         return None
 
 
-def _goal(case: str, value: float, ok: bool, goal: str, bench: str = "goals (Panda, default kernel numba)") -> dict:
+def _goal(
+    case: str, value: float, ok: bool, goal: str, bench: str = "goals (Panda, default kernel numba)"
+) -> dict:
     return {
         "benchmark": bench,
         "case": case,
@@ -726,7 +733,9 @@ def _gappy(sc: Scenario) -> Samples:
     s = sc.logs["all"]
     tail = [j for j in range(sc.start, len(s)) if (j - sc.start) % (GAP_EVERY + GAP_SAMPLES) < GAP_EVERY]
     keep = list(range(sc.start)) + tail
-    return Samples([s.t[j] for j in keep], [s.q[j] for j in keep], [s.tau_m[j] for j in keep], [s.tau_J[j] for j in keep])
+    return Samples(
+        [s.t[j] for j in keep], [s.q[j] for j in keep], [s.tau_m[j] for j in keep], [s.tau_J[j] for j in keep]
+    )
 
 
 def _timed(rp: Replay) -> list[int]:
@@ -756,7 +765,11 @@ def _percall_case(robot: jtfdi.Robot, cn: float, dt: float, quick: bool) -> tupl
     replays: dict[tuple[str, str], Replay] = {}
     restart_at: list[int] = []
     for impl, make in makers.items():
-        for key, samples in (("fault-free", sc.logs["fault-free"]), ("all", sc.logs["all"]), ("gappy", gappy)):
+        for key, samples in (
+            ("fault-free", sc.logs["fault-free"]),
+            ("all", sc.logs["all"]),
+            ("gappy", gappy),
+        ):
             obj = make()
             samples.feed(obj.update, 0, sc.start)
             rp = Replay(obj, samples, sc.start, min(sc.start + window, len(samples)))
@@ -839,7 +852,7 @@ def diagnose_speed(quick: bool) -> list[dict]:
         noise = jtfdi.Noise(torque_bound=cn)
         long_log = jtfdi.simulate(robot, long_s, dt, noise=noise, seed=3)
         short_log = jtfdi.simulate(robot, short_s, dt, noise=noise, seed=4)
-        opts = {"noise_bound": cn, "sample_period": dt}
+        opts = {"noise_bound": cn, "dt": dt}
         d = jtfdi.diagnose(robot, long_log, **opts)
         det = Detector(robot, **opts)
         streamed = [det.update(float(t), q, tm, tJ) for t, q, tm, tJ in _rows(long_log)]

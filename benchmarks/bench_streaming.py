@@ -132,7 +132,7 @@ def streaming_rows(quick: bool) -> list[dict]:
     robot = _panda()
     dt = 1e-3
     table = periodic(robot, dt)
-    det = Detector(robot, noise_bound=NOISE_BOUND, sample_period=dt)
+    det = Detector(robot, noise_bound=NOISE_BOUND, dt=dt)
     minute = round(60.0 / dt)
     seconds = 60.0 if quick else 3600.0
     every = round(10.0 / dt) if quick else minute

@@ -279,10 +279,10 @@ def _feed(det: jtfdi.Detector, t: np.ndarray, log: jtfdi.Log) -> None:
 
 for _period in (1e-3, 2e-3, 1.2e-3):
 
-    @case("silent wrong", f"Detector(sample_period={_period:g}) on 4 ms data")
+    @case("silent wrong", f"Detector(dt={_period:g}) on 4 ms data")
     def _(tmp: Path, period: float = _period) -> None:
         log = _slow_log()
-        det = jtfdi.Detector(jtfdi.load("wrist3"), k=10.0, noise_bound=1e-4, sample_period=period)
+        det = jtfdi.Detector(jtfdi.load("wrist3"), k=10.0, noise_bound=1e-4, dt=period)
         try:
             _feed(det, log.t, log)
         except JtfdiError:
@@ -311,7 +311,7 @@ for _far in (1e9, 1e4, 50.0):
         log = _slow_log()
         t = log.t.copy()
         t[100] = far
-        det = jtfdi.Detector(jtfdi.load("wrist3"), k=10.0, noise_bound=1e-4, sample_period=4e-3)
+        det = jtfdi.Detector(jtfdi.load("wrist3"), k=10.0, noise_bound=1e-4, dt=4e-3)
         refused = 0
         for j in range(len(t)):
             try:
@@ -403,8 +403,8 @@ def _(tmp: Path) -> None:
     log = _slow_log()
     rng = np.random.default_rng(7)
     t = np.r_[0.0, np.cumsum(4e-3 * (1 + 0.1 * rng.uniform(-1, 1, len(log.t) - 1)))]
-    a = jtfdi.Detector(jtfdi.load("wrist3"), k=10.0, noise_bound=1e-4, sample_period=4e-3, kernel="numba")
-    b = jtfdi.Detector(jtfdi.load("wrist3"), k=10.0, noise_bound=1e-4, sample_period=4e-3, kernel="python")
+    a = jtfdi.Detector(jtfdi.load("wrist3"), k=10.0, noise_bound=1e-4, dt=4e-3, kernel="numba")
+    b = jtfdi.Detector(jtfdi.load("wrist3"), k=10.0, noise_bound=1e-4, dt=4e-3, kernel="python")
     worst = 0.0
     for j in range(len(t)):
         sa = a.update(float(t[j]), log.q[j], log.tau_m[j], log.tau_J[j])
@@ -563,7 +563,7 @@ def _(tmp: Path) -> None:
     robot = jtfdi.load("panda")
 
     def median(jitter: float) -> float:
-        det = jtfdi.Detector(robot, sample_period=1e-3, noise_bound=0.05)
+        det = jtfdi.Detector(robot, dt=1e-3, noise_bound=0.05)
         rng = np.random.default_rng(0)
         q, z = robot.neutral(), np.zeros(robot.n)
         t, out = 0.0, []
@@ -582,7 +582,7 @@ def _(tmp: Path) -> None:
 @case("timing", "a Detector fed from two threads at once")
 def _(tmp: Path) -> None:
     robot = jtfdi.load("wrist3")
-    det = jtfdi.Detector(robot, k=10.0, noise_bound=1e-4, sample_period=1e-3)
+    det = jtfdi.Detector(robot, k=10.0, noise_bound=1e-4, dt=1e-3)
     errors: list[BaseException] = []
     clash = threading.Event()
 

@@ -52,7 +52,7 @@ def main(argv: list[str] | None = None) -> None:
     print(info_text(robot))
 
     noise = 0.05 * float(robot.J.max())
-    constants = jtfdi.Detector(robot, noise_bound=noise, sample_period=1e-3).constants
+    constants = jtfdi.Detector(robot, noise_bound=noise, dt=1e-3).constants
     f = 3.0 * float(constants.min_detectable[robot.n - 1])
     log = jtfdi.simulate(
         robot,

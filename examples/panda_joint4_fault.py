@@ -23,7 +23,7 @@ def main(argv: list[str] | None = None) -> None:
 
     panda = jtfdi.load("panda")
     noise = 0.05  # torque-sensor noise bound c_n [N m]
-    detector = jtfdi.Detector(panda, k=10, L=10, alpha=0.1, noise_bound=noise, sample_period=1e-3)
+    detector = jtfdi.Detector(panda, k=10, L=10, alpha=0.1, noise_bound=noise, dt=1e-3)
     c = detector.constants
     joint = 3  # 0-based: panda_joint4
     amplitude = 2.0 * float(c.min_detectable[joint])

@@ -26,7 +26,7 @@ def main(argv: list[str] | None = None) -> None:
 
     ur5 = jtfdi.load("ur5")
     noise = 0.05
-    c = jtfdi.Detector(ur5, noise_bound=noise, sample_period=1e-3).constants
+    c = jtfdi.Detector(ur5, noise_bound=noise, dt=1e-3).constants
     amplitude = 3.0 * float(c.min_detectable[2])
     log = jtfdi.simulate(
         ur5,

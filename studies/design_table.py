@@ -245,7 +245,7 @@ def compare(key: str, rate: float) -> Comparison:
     robot = make_robot(key)
     cn = 0.1 * float(np.max(robot.J))
     period = 1.0 / rate
-    k10 = {"k": K_PAPER, "L": K_PAPER, "noise_bound": cn, "sample_period": period}
+    k10 = {"k": K_PAPER, "L": K_PAPER, "noise_bound": cn, "dt": period}
     err = asks = md10 = None
     try:
         md10 = jtfdi.Detector(robot, **k10, thresholds="paper").constants.min_detectable.tolist()

@@ -64,7 +64,7 @@ def study(quick: bool = False) -> list[dict]:
     rows = []
     for k in gains:
         opts = {"k": k, "noise_bound": 0.05}
-        c = jtfdi.Detector(r, sample_period=DT, **opts).constants
+        c = jtfdi.Detector(r, dt=DT, **opts).constants
         md = c.min_detectable
         g_delay = [_delay(r, j, 2.0 * float(md[j]), 10 + j, **opts) for j in JOINTS]
         t0 = time.perf_counter()

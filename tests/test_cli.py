@@ -179,7 +179,7 @@ def test_diagnose_names_every_joint_by_index_and_name(tmp_path, capsys: pytest.C
     with pytest.warns(jtfdi.ModelWarning):
         robot = jtfdi.from_urdf(urdf, rotor_inertia=1e-3, gear_ratio=1)
     md = jtfdi.Detector(
-        robot, k=10.0, L=10.0, thresholds="paper", noise_bound=1e-4, sample_period=1e-3
+        robot, k=10.0, L=10.0, thresholds="paper", noise_bound=1e-4, dt=1e-3
     ).constants.min_detectable
     log = tmp_path / "dp.npz"
     fault = f"0:{float(md[0])!r}@2.0"

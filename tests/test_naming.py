@@ -35,14 +35,15 @@ EXCLUDE_NAMES = {"mask", "skip", "ignore", "exclude_mask", "excluded", "drop"}
 VELOCITY_WORDS = {"auto", "estimated", "measured", "difference", "true"}
 #: The data arguments (robot, log, and a simulation's duration and period) after which
 #: every option, i.e. every parameter with a default, is keyword-only.
-DATA_ARGS = ("robot", "log", "logs", "duration", "dt")
+#: A settings object (`Detector(robot, settings)`, as qpsolvers' `solve_problem(problem)`)
+#: is the data of the call: its fields are the options, keyword-only in the convenience form.
+DATA_ARGS = ("robot", "log", "logs", "duration", "dt", "settings")
 
 # (qualified name, rule, parameter): a violation of today, kept until its owner renames it.
 ALLOWED: set[tuple[str, str, str]] = {
-    # `dt`: the detection wing names the period `sample_period` (Detector, diagnose's
+    # `dt`: the detection wing names the period `sample_period` (diagnose's
     # options, design, and the constants and calibration that record it). Renaming it
     # touches detection/, which issues 19a, 21 and 23 change this round.
-    ("jtfdi.detection.observer.Detector.__init__", "dt", "sample_period"),
     ("jtfdi.detection.design.design", "dt", "sample_period"),
     ("jtfdi.detection.design.Design.__dataclass_init__", "dt", "sample_period"),
     ("jtfdi.detection.calibration.Calibration.__dataclass_init__", "dt", "sample_period"),
@@ -67,13 +68,7 @@ ALLOWED: set[tuple[str, str, str]] = {
     # velocity vocabulary: the link side's "rotor" is the rotor observer's estimate,
     # i.e. "estimated" (diagnose: issue 19a's plumbing).
     ("jtfdi.detection.diagnose.diagnose", "velocity", "link_velocity"),
-    # keyword-only options: the Detector takes k, L, alpha, noise_bound, velocity
-    # positionally today (issue 21/23 own observer.py); the rest below.
-    ("jtfdi.detection.observer.Detector.__init__", "keyword_only", "k"),
-    ("jtfdi.detection.observer.Detector.__init__", "keyword_only", "L"),
-    ("jtfdi.detection.observer.Detector.__init__", "keyword_only", "alpha"),
-    ("jtfdi.detection.observer.Detector.__init__", "keyword_only", "noise_bound"),
-    ("jtfdi.detection.observer.Detector.__init__", "keyword_only", "velocity"),
+    # keyword-only options: the baselines, the plant and the link observer.
     ("jtfdi.detection.link.LinkObserver.__init__", "keyword_only", "K"),
     # The baselines and the plant: evaluation/ and simulation/plant.py (issue 23's campaign).
     ("jtfdi.evaluation.baselines.direct.DirectResidual.__init__", "keyword_only", "bandwidth"),

@@ -210,9 +210,6 @@ LONG_ALLOWED = {
     "jtfdi/detection/classification.py::classify",
     "jtfdi/detection/diagnose.py::diagnose",
     "jtfdi/detection/friction.py::identify",
-    "jtfdi/detection/observer.py::Detector.__init__",
-    # issues 19a and 23 change observer.py this round (`update` now delegates to `_update`)
-    "jtfdi/detection/observer.py::Detector._update",
     # io/ readers and the CLI (issues 19b, 21)
     "jtfdi/cli.py::build_parser",
     # evaluation/campaign.py: issue 23 changes the campaign this round (126 lines; split after it)

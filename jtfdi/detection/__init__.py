@@ -27,6 +27,7 @@ from .link import (
 )
 from .link_parameters import LinkFit, LinkParameters, identify_link
 from .observer import Detector, Restart, Step
+from .settings import DetectorSettings
 from .thresholds import (
     CascadeConstants,
     CascadeSchedule,
@@ -44,6 +45,7 @@ __all__ = [
     "Contact",
     "Design",
     "Detector",
+    "DetectorSettings",
     "Diagnosis",
     "Episode",
     "Evidence",

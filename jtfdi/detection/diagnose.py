@@ -351,7 +351,7 @@ def diagnose(
         link_velocity: the link side's velocity: `"auto"`, `"measured"`, `"difference"` or
             `"rotor"` (the rotor observer's `v`; needs the rotor side).
         **detector_options: `k`, `L`, `alpha`, `noise_bound`, `velocity`, `q_resolution`,
-            `torque_timing`, `thresholds`, `max_gap`, `sample_period`, ... of `Detector`
+            `torque_timing`, `thresholds`, `max_gap`, `dt` (or `sample_period`), ... of `Detector`
             (without the rotor side only `noise_bound` is read).
 
     Returns:
@@ -400,8 +400,10 @@ def diagnose(
             options["monitored"] = m
     t = np.asarray(log.t, dtype=float)
     steps = np.diff(t)
-    if "sample_period" not in options:
-        options["sample_period"] = float(np.median(steps))
+    if "sample_period" in options:  # diagnose's older name of the period, the Detector's `dt`
+        options["dt"] = options.pop("sample_period")
+    if "dt" not in options:
+        options["dt"] = float(np.median(steps))
     det = Detector(robot, **options)
     Q = np.asarray(log.q, dtype=float)
     tau_m = np.asarray(log.tau_m, dtype=float)

@@ -25,6 +25,7 @@ strict, because at the reset `l(0) = 0 = |q_tilde(0)|`.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import warnings
@@ -38,29 +39,22 @@ from scipy.linalg import expm
 
 from .._checks import check_vector, finite, integer, nonnegative, per_joint, positive
 from ..exceptions import ConcurrentUseError, InputError, ModelWarning
-from ..model.bounds import Bounds
 from ..model.kinematics import AxisChain
 from ..model.robot import Robot
 from . import _foh, _kernel
 from .calibration import Calibration, CalibrationError, RotorCalibration
-from .design import DEFAULT_MAX_DELAY, Design, design
+from .design import Design, design
 from .events import Episode, EventTracker, FaultEvent, signature
 from .friction import FrictionModel
 from .samples import absurd_limit, beyond
+from .settings import DetectorSettings
 from .thresholds import JumpBound, MonitoredSchedule, constants_for_period
 
-VELOCITY_MODES = (None, "measured")
-#: Guaranteed thresholds a detector can use (`jtfdi.detection.thresholds`).
-THRESHOLD_KINDS = ("cascade", "paper")
-#: Implementations of the per-sample step (`_kernel` is the compiled one).
-KERNELS = ("auto", "numba", "python")
 #: Default `max_gap`, in sample periods.
 GAP_PERIODS = 3.0
 #: This many gaps in a row (each right after the previous restart) say the sample period is wrong
 #: (a few in a row happen in real logs: a publisher that stalls and sends stray messages).
 GAP_RUN = 20
-#: When the torque sensor of a sample is read relative to that sample's command.
-TORQUE_TIMINGS = ("after", "before")
 _F64 = np.dtype(np.float64)
 
 
@@ -237,225 +231,171 @@ class Restart:
 class Detector:
     """Streaming fault detector: observer (10), residuals, thresholds and signatures (27).
 
+    `Detector(robot, settings)` with a `DetectorSettings` (`jtfdi.detection.settings`:
+    every option, validated, with its units), or `Detector(robot, k=..., L=..., dt=...)`
+    with the same options as keywords (they build the settings), or both: the keywords
+    replace those fields of `settings`. `Detector.settings` is the object in force as
+    given (a calibration's gains, period and friction are applied on top of it).
+
     Args:
         robot: the robot model.
-        k: observer gain k > 0 [1/s]; None (with `L` None): designed by `jtfdi.design`
-            for `sample_period` and `noise_bound` (the design is `Detector.design`).
-        L: observer gains L_i > 0, scalar or (n,) [1/s]; None: `L = k`.
-        alpha: joint velocity bound of the fault-free motion, ||qd|| <= alpha [rad/s].
-        noise_bound: c_n >= 0, bound of every unmodelled rotor-side torque on each joint
-            (sensor noise, friction left after compensation) [N m]: one number for all
-            joints, or (n,) per joint (cascade thresholds). None: not declared; zero is
-            assumed, with a `ModelWarning`.
-        velocity: None (velocity not measured: residual q_tilde) or "measured" (`update`
-            takes `qd`; residual s = qd - v).
-        sample_period: nominal sample period [s]: the discretisation bound c_d, the gain
-            design and `max_gap` use it. Default: the first step seen (the constants are
-            then incomplete until the second sample: `constants.complete` is False).
-        sample_torque_bound: c_d [N m], overriding the default bound from the period.
-        q_resolution: encoder resolution of the measured angles, scalar or (n,) [rad]
-            (e.g. 2 pi / counts); its effect on q_tilde is added to the thresholds.
-        torque_timing: "after": `tau_J` of a sample is read with that sample's command
-            `tau_m` already applied (`jtfdi.simulate`'s logs); "before": it is read before
-            the command is applied (the usual read-compute-command loop), so it pairs with
-            the previous sample's command. The torque is held over a sample and
-            `tau_m - tau_J` jumps when it changes: pairing a reading with the command it
-            was measured under keeps the discretisation error within `c_d`.
-        bounds: workspace bounds (default `robot.bounds()`).
-        thresholds: "cascade" (per-joint bounds of the triangular error dynamics, any k > 0,
-            `jtfdi.detection.thresholds`) or "paper" (eq. (40) corrected, one norm bound).
-        max_gap: a step longer than this is a gap in the data: the observer restarts at the
-            sample after it (`Detector.restarts`) and its thresholds run their start-up
-            again [s]. Default 3 sample periods.
-        calibration: thresholds learned from fault-free logs (`jtfdi.calibrate`; its rotor
-            part, `Calibration.rotor`, is used, and one without a rotor part is an error): the
-            events follow them, and the guaranteed thresholds run beside them
-            (`Step.guaranteed`, `FaultEvent.certified`). It brings its gains, sample period,
-            velocity bound, noise bound and friction model; given gains must agree, and it must
-            have been learned on this robot's rotor inertias and gear ratios.
-        friction: a rotor-side friction model (`jtfdi.identify`): `f_fric` enters eq. (5)
-            as a known input, `u = J^-1 (tau_m - tau_J - f_fric)`. Default: the
-            calibration's, else none.
-        friction_velocity: where `f_fric` is evaluated: "estimated" (the observer's own
-            velocity estimate, clipped as in the Td term: no velocity is needed, and the
-            cascade bound adds the feedback `Lip_i / J_i` this brings, see
-            `CascadeConstants.friction_gain`) or "measured" (`update` takes `qd`).
-        monitored: how many leading joints are tested (default all): with a missing
-            torque channel on joint m (a sensor reading zero), rows 0..m-1 keep their
-            guaranteed bounds (the lower-triangular `T` keeps joint m out of them) and
-            the rows from m on run but are never flagged (thresholds inf). Needs the
-            cascade thresholds. `jtfdi.diagnose` sets it from the log's missing channels.
-        kernel: "auto" (the compiled step when numba is installed and the detector uses
-            the cascade thresholds without measured velocity, else the reference),
-            "numba" (that step, or an error if it cannot run) or "python" (the reference:
-            Pinocchio kinematics and numpy, which the compiled step is tested against).
-        absurd_torque: scalar or (n,) [N m]: a sample with `|tau_m_i|` or `|tau_J_i|`
-            beyond it is absurd (a glitch no drive or sensor gives): the observer restarts
-            at it without its input (`Restart(reason="absurd")`), so that it does not drive
-            the residuals to sizes that take seconds to decay and mask every joint after
-            it. Default (`default_absurd_torque`): 1000 x the URDF's effort limit, 1e6 N m
-            where there is none; `np.inf` turns the check off.
-        max_delay: delay target of the designed gains [s] (`jtfdi.design`'s rule 4: k at
-            least 1.68 / max_delay; default 50 ms, `design.DEFAULT_MAX_DELAY`; None: no
-            target); only without `k`.
+        settings: the detector's settings (default `DetectorSettings()`: designed gains,
+            cascade thresholds, the sample period from the first step).
+        **options: fields of `DetectorSettings` (`k`, `L`, `alpha`, `noise_bound`,
+            `velocity`, `dt`, `sample_torque_bound`, `q_resolution`, `torque_timing`,
+            `bounds`, `thresholds`, `max_gap`, `kernel`, `calibration`, `friction`,
+            `friction_velocity`, `monitored`, `absurd_torque`, `max_delay`), keyword-only.
 
     Attributes:
+        settings: the `DetectorSettings` given (with the keyword options applied).
         kinematics: the detector's own `Kinematics` (a Pinocchio Data of its own, so
             detectors of one robot may run in different threads).
         design: the gain design when the gains were designed, else None.
         monitored: (n,) True on the joints that are tested.
 
     Raises:
-        InputError: non-positive gains, negative noise bound, wrong shapes; designed gains
-            without a sample period.
+        InputError: an unknown option, non-positive gains, negative noise bound, wrong
+            shapes; designed gains without a sample period (`dt`).
         GainError: paper thresholds with gains too low for any beta > 0 (ERRATA section 4).
+        CalibrationError: a calibration of another robot, rate or gains, or without a rotor part.
     """
 
-    def __init__(
-        self,
-        robot: Robot,
-        k: float | None = None,
-        L: float | np.ndarray | None = None,
-        alpha: float = 0.1,
-        noise_bound: float | np.ndarray | None = None,
-        velocity: str | None = None,
-        *,
-        sample_period: float | None = None,
-        sample_torque_bound: float | None = None,
-        q_resolution: float | np.ndarray = 0.0,
-        torque_timing: str = "after",
-        bounds: Bounds | None = None,
-        thresholds: str = "cascade",
-        max_gap: float | None = None,
-        kernel: str = "auto",
-        calibration: Calibration | RotorCalibration | None = None,
-        friction: FrictionModel | None = None,
-        friction_velocity: str = "estimated",
-        monitored: int | None = None,
-        absurd_torque: float | np.ndarray | None = None,
-        max_delay: float | None = DEFAULT_MAX_DELAY,
-    ) -> None:
+    def __init__(self, robot: Robot, settings: DetectorSettings | None = None, **options: Any) -> None:
+        settings = DetectorSettings.from_options(options, settings)
+        self.settings = settings
         self.robot = robot
-        n = robot.n
+        s = self._calibrated(robot, settings)
+        self._options(robot, s)
+        self._gains(robot, s)
+        self._buffers(robot, s)
+
+    @staticmethod
+    def _calibrated(robot: Robot, s: DetectorSettings) -> DetectorSettings:
+        """`s` with a calibration's gains, period, velocity bound, noise bound and friction in force."""
+        calibration = s.calibration
         if isinstance(calibration, Calibration):
             # The rotor part drives this detector; the link part is the link side's (`diagnose`).
-            calibration.check(robot, sample_period)
+            calibration.check(robot, s.dt)
             if calibration.rotor is None:
                 raise CalibrationError(
                     "the calibration has no rotor part (it was learned from logs without tau_m): "
                     "the rotor-side detector cannot use it; the link side can (`jtfdi.diagnose`)"
                 )
             calibration = calibration.rotor
-        self.calibration = calibration
-        if calibration is not None:
-            if not isinstance(calibration, RotorCalibration):
-                raise InputError(
-                    f"`calibration` must be a jtfdi.Calibration, got {type(calibration).__name__}"
-                )
-            calibration.check(robot, sample_period)
-            if velocity is not None or thresholds != "cascade":
-                raise InputError("a calibration works with the cascade thresholds and velocity=None")
-            if k is not None and (
-                k != calibration.k or (L is not None and np.any(np.asarray(L) != calibration.L))
-            ):
-                raise CalibrationError(
-                    f"the calibration was learned with k = {calibration.k:g} and L = "
-                    f"{calibration.L.tolist()}: give no gains, or those"
-                )
-            k, L = calibration.k, calibration.L
-            sample_period = calibration.sample_period
-            alpha = calibration.alpha
-            noise_bound = calibration.noise_bound if noise_bound is None else noise_bound
-            torque_timing = calibration.torque_timing if torque_timing == "after" else torque_timing
-            if friction is None and calibration.friction is not None:
-                friction = FrictionModel.from_dict(calibration.friction)
-                friction_velocity = calibration.friction_velocity
-        if velocity not in VELOCITY_MODES:
-            raise InputError(f"`velocity` must be None or 'measured', got {velocity!r}")
+        if calibration is None:
+            return s
+        if not isinstance(calibration, RotorCalibration):
+            raise InputError(f"`calibration` must be a jtfdi.Calibration, got {type(calibration).__name__}")
+        calibration.check(robot, s.dt)
+        if s.k is not None and (
+            s.k != calibration.k or (s.L is not None and np.any(np.asarray(s.L) != calibration.L))
+        ):
+            raise CalibrationError(
+                f"the calibration was learned with k = {calibration.k:g} and L = "
+                f"{calibration.L.tolist()}: give no gains, or those"
+            )
+        friction, friction_velocity = s.friction, s.friction_velocity
+        if friction is None and calibration.friction is not None:
+            friction = FrictionModel.from_dict(calibration.friction)
+            friction_velocity = calibration.friction_velocity
+        return dataclasses.replace(
+            s,
+            calibration=calibration,
+            k=calibration.k,
+            L=calibration.L,
+            dt=calibration.sample_period,
+            alpha=calibration.alpha,
+            noise_bound=calibration.noise_bound if s.noise_bound is None else s.noise_bound,
+            torque_timing=calibration.torque_timing if s.torque_timing == "after" else s.torque_timing,
+            friction=friction,
+            friction_velocity=friction_velocity,
+        )
+
+    def _options(self, robot: Robot, s: DetectorSettings) -> None:
+        """The options that need the robot (shapes, the friction's joints), and the period."""
+        n = robot.n
+        self.calibration = s.calibration
+        friction = s.friction
         if friction is not None and not isinstance(friction, FrictionModel):
             raise InputError(f"`friction` must be a jtfdi.FrictionModel, got {type(friction).__name__}")
         if friction is not None and friction.n != n:
             raise InputError(f"`friction` has {friction.n} joints, the robot {n}")
-        if friction_velocity not in ("estimated", "measured"):
-            raise InputError(
-                f"`friction_velocity` must be 'estimated' or 'measured', got {friction_velocity!r}"
-            )
         self.friction = friction
-        self.friction_velocity = friction_velocity
-        self._fric_measured = friction is not None and friction_velocity == "measured"
-        self.velocity = velocity
-        if torque_timing not in TORQUE_TIMINGS:
-            raise InputError(f"`torque_timing` must be 'after' or 'before', got {torque_timing!r}")
-        if thresholds not in THRESHOLD_KINDS:
-            raise InputError(f"`thresholds` must be one of {', '.join(THRESHOLD_KINDS)}, got {thresholds!r}")
-        self.thresholds = thresholds
-        if monitored is None:
+        self.friction_velocity = s.friction_velocity
+        self._fric_measured = friction is not None and s.friction_velocity == "measured"
+        self.velocity = s.velocity
+        self.thresholds = s.thresholds
+        if s.monitored is None:
             self.monitored = np.ones(n, dtype=bool)
         else:
-            m = integer(monitored, "monitored", 1)
+            m = integer(s.monitored, "monitored", 1)
             if m > n:
                 raise InputError(f"`monitored` must be at most the {n} joints, got {m}")
-            if m < n and thresholds != "cascade":
-                raise InputError(
-                    "monitoring the leading joints only needs the cascade thresholds (the paper's "
-                    "norm bound covers every joint at once)"
-                )
             self.monitored = np.arange(n) < m
         self._all_monitored = bool(self.monitored.all())
         self._unmonitored = np.where(self.monitored, 0.0, math.inf)
-        self.torque_timing = torque_timing
-        self._before = torque_timing == "before"
+        self.torque_timing = s.torque_timing
+        self._before = s.torque_timing == "before"
+        noise_bound = s.noise_bound
         if noise_bound is None:
             warnings.warn(
                 "no noise bound declared: the guaranteed thresholds assume zero unmodelled "
                 "rotor-side torque (sensor noise, friction); pass `noise_bound=` [N m]",
                 ModelWarning,
-                stacklevel=2,
+                stacklevel=3,
             )
             noise_bound = 0.0
         self.noise_bound = per_joint(noise_bound, n, "noise_bound")
-        self.alpha = positive(alpha, "alpha")
-        self._period = None if sample_period is None else positive(sample_period, "sample_period")
-        self._period_inferred = sample_period is None
+        self.alpha = positive(s.alpha, "alpha")
+        self._period = None if s.dt is None else positive(s.dt, "dt")
+        self._period_inferred = s.dt is None
         self._busy = threading.Lock()  # `update` from two threads at once raises
         self._gap_run = 0  # gaps in a row, each right after the previous restart
         self._before_gap: float | None = None  # the time before the gap the observer restarted after
         self._fixed_cd = (
-            None if sample_torque_bound is None else nonnegative(sample_torque_bound, "sample_torque_bound")
+            None
+            if s.sample_torque_bound is None
+            else nonnegative(s.sample_torque_bound, "sample_torque_bound")
         )
-        self._max_gap = None if max_gap is None else positive(max_gap, "max_gap")
-        q_res = np.broadcast_to(np.asarray(q_resolution, dtype=float), (n,)).copy()
+        self._max_gap = None if s.max_gap is None else positive(s.max_gap, "max_gap")
+        #: Steps up to this are regular [s] (`max_gap`; -1 until the period is known: the first
+        #: step sets it).
+        self._gap_limit = -1.0 if self._period is None else self.max_gap
+        q_res = np.broadcast_to(np.asarray(s.q_resolution, dtype=float), (n,)).copy()
         if not np.all(np.isfinite(q_res) & (q_res >= 0)):
             raise InputError(
-                f"`q_resolution` must be finite and >= 0, scalar or ({n},), got {q_resolution!r}"
+                f"`q_resolution` must be finite and >= 0, scalar or ({n},), got {s.q_resolution!r}"
             )
         self.q_resolution = q_res
-        self.bounds = bounds if bounds is not None else robot.bounds()
+        self.bounds = s.bounds if s.bounds is not None else robot.bounds()
+
+    def _gains(self, robot: Robot, s: DetectorSettings) -> None:
+        """The gains `k`, `L`: given, or designed for the period and the noise bound (`jtfdi.design`)."""
+        n = robot.n
         self.design: Design | None = None
+        k, L = s.k, s.L
         if k is None:
-            if L is not None:
-                raise InputError("`L` given without `k`: give both, `k` alone (L = k), or neither (designed)")
             if self._period is None:
                 raise InputError(
-                    "the gains are designed for the sample period: pass `sample_period=` [s], "
-                    "or the gains `k=` and `L=`"
+                    "the gains are designed for the sample period: pass `dt=` [s], or the gains `k=` and `L=`"
                 )
+            friction = self.friction
             self.design = design(
                 robot,
                 self._period,
                 noise_bound=self.noise_bound,
                 q_resolution=self.q_resolution,
                 alpha=self.alpha,
-                thresholds=thresholds,
+                thresholds=self.thresholds,
                 bounds=self.bounds,
                 friction_lipschitz=(
-                    friction.lipschitz if friction is not None and friction_velocity == "estimated" else None
+                    friction.lipschitz
+                    if friction is not None and self.friction_velocity == "estimated"
+                    else None
                 ),
-                max_delay=max_delay,
+                max_delay=s.max_delay,
             )
             k, L = self.design.k, self.design.L
-        elif max_delay is not None and max_delay is not DEFAULT_MAX_DELAY:
-            raise InputError("`max_delay` is a target of the designed gains: give it without `k`")
         self.k = positive(k, "k")
         L = self.k if L is None else L
         L_arr = (
@@ -468,6 +408,10 @@ class Detector:
         if not np.all(np.isfinite(L_arr) & (L_arr > 0)):
             raise InputError(f"`L` must be finite and > 0, got {L_arr}")
         self.L = L_arr
+
+    def _buffers(self, robot: Robot, s: DetectorSettings) -> None:
+        """The per-sample machinery: kernel, workspace, events, FOH maps, constants in force."""
+        n = robot.n
         self.kinematics = robot.new_kinematics()
         self._Jinv = 1.0 / robot.J
         self._k2 = self.k**2
@@ -487,15 +431,13 @@ class Detector:
         self._fresh = False
         #: Constants and period in force after the last in-place restart (`_restart`).
         self._fresh_in_force: tuple[Any, float | None] | None = None
-        if kernel not in KERNELS:
-            raise InputError(f"`kernel` must be one of {', '.join(KERNELS)}, got {kernel!r}")
-        compiled = thresholds == "cascade" and velocity is None
-        if kernel == "numba" and not (compiled and _kernel.AVAILABLE):
+        compiled = self.thresholds == "cascade" and self.velocity is None
+        if s.kernel == "numba" and not (compiled and _kernel.AVAILABLE):
             raise InputError(
                 "kernel='numba' needs numba installed (`pip install numba`), the cascade thresholds "
                 "and velocity=None; use kernel='python' or 'auto'"
             )
-        self.kernel = "numba" if kernel != "python" and compiled and _kernel.AVAILABLE else "python"
+        self.kernel = "numba" if s.kernel != "python" and compiled and _kernel.AVAILABLE else "python"
         # One workspace for the compiled step; the event state lives in it for both paths.
         self._ws = _kernel.workspace(n)
         self._sc = _kernel.W_BLOCKS * n  # offset of its scalars
@@ -505,30 +447,31 @@ class Detector:
             state=self._ws[_kernel.W_EVENTS * n : _kernel.W_PREV * n].reshape(_kernel.EV_ROWS, n),
             chain_end=self._ws[self._sc + _kernel.S_CHAIN : self._sc + _kernel.S_CHAIN + 1],
         )
-        self._chain = AxisChain(robot.model).matrices() if self.kernel == "numba" else None
-        self._step: Any = _kernel.compiled_step() if self.kernel == "numba" else None
-        self._restart_ws: Any = _kernel.compiled_restart() if self.kernel == "numba" else None
+        numba = self.kernel == "numba"
+        self._chain = AxisChain(robot.model).matrices() if numba else None
+        self._step: Any = _kernel.compiled_step() if numba else None
+        self._restart_ws: Any = _kernel.compiled_restart() if numba else None
         self._fm = np.zeros((n, 2, 6))
         self._fm_buf = np.zeros((n, 2, 6))
         #: FOH maps of the steps seen so far (a regular log's step rounds to a few values:
         #: those are computed once; a jittered one fills the cache, then uses the closed form).
         self._fm_seen: dict[float, np.ndarray] = {}
-        self._fill: Any = _foh.compiled_fill() if self.kernel == "numba" else _foh.fill
+        self._fill: Any = _foh.compiled_fill() if numba else _foh.fill
         self._cache: dict[tuple, Any] = {}
         first = self.constants_for(self._period)
         limit = np.asarray(robot.model.effortLimit, dtype=float)[:n] if robot.model.nv == n else None
         self._jump = JumpBound(first, limit) if first.kind == "cascade" else None
-        self.absurd_torque = absurd_limit(absurd_torque, limit, n)
+        self.absurd_torque = absurd_limit(s.absurd_torque, limit, n)
         self._schedule: Any = None
         self._in_force: Any = None
         self._use(first)
         #: The initial error bound of an in-place restart (v0 = 0), one array for every restart.
         self._s0_fresh: float | np.ndarray = (
-            np.full(n, self.alpha) if thresholds == "cascade" else 2.0 * self.alpha
+            np.full(n, self.alpha) if self.thresholds == "cascade" else 2.0 * self.alpha
         )
         self._t0: float | None = None
         self.reset_pending = True
-        if self.kernel == "numba":
+        if numba:
             # Compile (or load from numba's cache) the step and the restart now, on scratch
             # copies: neither the first sample nor the first gap pays for it in the loop.
             zeros = np.zeros(n)
@@ -651,7 +594,7 @@ class Detector:
     def constants(self) -> Any:
         """The threshold constants in force (`CascadeConstants` or `ThresholdConstants`).
 
-        Before the sample period is known (no `sample_period`, fewer than two samples)
+        Before the sample period is known (no `dt`, fewer than two samples)
         they hold c_d = 0 and `constants.complete` is False.
         """
         return self._constants
@@ -676,7 +619,7 @@ class Detector:
         return self._vmax
 
     @property
-    def sample_period(self) -> float | None:
+    def dt(self) -> float | None:
         """The nominal sample period [s]: given, or the first step seen (None before it)."""
         return self._period
 
@@ -839,7 +782,7 @@ class Detector:
 
         Raises:
             InputError: wrong shapes or types, non-finite values, non-increasing time, or
-                every step a gap (a wrong `sample_period`).
+                every step a gap (a wrong `dt`).
             ConcurrentUseError: another thread is inside `update` of this detector.
         """
         if not self._busy.acquire(False):
@@ -924,49 +867,80 @@ class Detector:
             self.reset(t, q)
         restarted = False
         if self._has_a or t != self._t:
-            if not t > self._t:
-                before = self._before_gap
-                if before is None or not t > before:
-                    raise InputError(f"`t` must increase: got {t!r} after {self._t!r}")
-                # The stream went on before the stamp of the sample that opened a gap: that
-                # stamp was wrong (far in the future). Restart here rather than refuse every
-                # later sample.
-                self.restarts.append(
-                    Restart(
-                        t=t,
-                        reason="time",
-                        detail=f"the sample at t = {self._t!r} was {self._t - t:.6g} s ahead of the "
-                        f"stream, which went on at t = {t!r} (after {before!r}): its time stamp is wrong",
-                    )
-                )
-                self._restart(t, q)
-                self._gap_run = 0
+            if t > self._t and t - self._t <= self._gap_limit:  # a regular step
                 self._before_gap = None
-                restarted = True
+                self._gap_run = 0
             else:
-                dt = t - self._t
-                if self._period is None:
-                    # The first step is the nominal period: c_d and max_gap follow it.
-                    self._period = dt
-                    self._constants_cached(dt, self._s0)
-                if dt > self.max_gap and self._is_gap(dt):
-                    before = self._t
-                    self._gaps.append((t, dt, before))  # a `Restart` when `restarts` is read
-                    self._restart(t, q)
-                    self._before_gap = before
-                    self._gap_run += 1
-                    restarted = True
-                else:
-                    self._before_gap = None
-                    self._gap_run = 0
+                restarted = self._irregular(t, q)
+        latest = tau_m
         if self._before:
             # The reading was taken under the previous command (the first one: its own); the
             # latest command is kept once the sample is accepted.
-            latest = tau_m
             tau_m = tau_m if self._tau_prev is None else self._tau_prev
             self._tau_prev = latest.copy()
         if self.kernel == "numba":
             return self._step_compiled(t, q, tau_m, tau_J, restarted, qd)
+        return self._step_reference(t, q, tau_m, tau_J, qd, restarted, latest)
+
+    def _irregular(self, t: float, q: np.ndarray) -> bool:
+        """The time logic of a step that is not a regular one; True if the observer restarted here.
+
+        The first step (it sets the period when none was given), a gap (a step beyond
+        `max_gap`: restart here), or a time that does not increase: refused, unless the
+        sample that opened the last gap had a wrong stamp (far in the future) and this one
+        follows the sample before that gap (restart here).
+        """
+        if not t > self._t:
+            before = self._before_gap
+            if before is None or not t > before:
+                raise InputError(f"`t` must increase: got {t!r} after {self._t!r}")
+            # The stream went on before the stamp of the sample that opened a gap: that
+            # stamp was wrong (far in the future). Restart here rather than refuse every
+            # later sample.
+            self.restarts.append(
+                Restart(
+                    t=t,
+                    reason="time",
+                    detail=f"the sample at t = {self._t!r} was {self._t - t:.6g} s ahead of the "
+                    f"stream, which went on at t = {t!r} (after {before!r}): its time stamp is wrong",
+                )
+            )
+            self._restart(t, q)
+            self._gap_run = 0
+            self._before_gap = None
+            return True
+        dt = t - self._t
+        if self._period is None:
+            # The first step is the nominal period: c_d and max_gap follow it.
+            self._set_period(dt)
+        if dt > self.max_gap and self._is_gap(dt):
+            before = self._t
+            self._gaps.append((t, dt, before))  # a `Restart` when `restarts` is read
+            self._restart(t, q)
+            self._before_gap = before
+            self._gap_run += 1
+            return True
+        self._before_gap = None
+        self._gap_run = 0
+        return False
+
+    def _set_period(self, dt: float) -> None:
+        """Put the nominal period `dt` [s] in force: c_d, `max_gap` and the regular-step test follow it."""
+        self._period = dt
+        self._gap_limit = self.max_gap
+        self._constants_cached(dt, self._s0)
+
+    def _step_reference(
+        self,
+        t: float,
+        q: np.ndarray,
+        tau_m: np.ndarray,
+        tau_J: np.ndarray,
+        qd: np.ndarray | None,
+        restarted: bool,
+        latest: np.ndarray,
+    ) -> Step:
+        """`update` through the reference step (Pinocchio kinematics, numpy), after the time logic."""
         if self.is_absurd(tau_m, tau_J):
             # As the compiled step: restart here without this sample's input.
             self.restarts.append(Restart(t=t, reason="absurd", detail=self._absurd_detail(tau_m, tau_J)))
@@ -1055,16 +1029,15 @@ class Detector:
             warnings.warn(
                 f"the sample period inferred from the first step ({self._period:.6g} s) is too short: "
                 f"{GAP_RUN} steps in a row of about {dt:.6g} s were gaps; the period is now {dt:.6g} s "
-                "(pass `sample_period=` [s] to fix it)",
+                "(pass `dt=` [s] to fix it)",
                 ModelWarning,
                 stacklevel=3,
             )
-            self._period = dt
-            self._constants_cached(dt, self._s0)
+            self._set_period(dt)
             return False
         raise InputError(
             f"every step is a gap: {GAP_RUN} steps in a row of about {dt:.6g} s, beyond `max_gap` = "
-            f"{self.max_gap:.6g} s (sample_period {self._period:.6g} s): is `sample_period` right? "
+            f"{self.max_gap:.6g} s (dt {self._period:.6g} s): is `dt` right? "
             f"The data's step is about {dt:.6g} s"
         )
 
@@ -1131,7 +1104,9 @@ class Detector:
         fresh = self._fresh
         if fresh:
             self._fresh = False
-        out, flags, code = self._step(self._ws, self._kc, self._fm, self._table, q, tau_m, tau_J, qf, t, fresh)
+        out, flags, code = self._step(
+            self._ws, self._kc, self._fm, self._table, q, tau_m, tau_J, qf, t, fresh
+        )
         n = self._n
         if code <= -2:
             if code == -3:
@@ -1154,19 +1129,21 @@ class Detector:
                 events.archive(prev.reshape(_kernel.EV_ROWS, n))
             events.place(code, t)
             new = (events.event(code),)
-        return _new_step(
-            t,
-            out[:n],
-            out[2 * n : 3 * n],
-            flags[:n],
-            flags[n : 2 * n],
-            out[n : 2 * n],
-            None,
-            new,
-            restarted,
-            out[3 * n :],
-            flags[2 * n :],
+        step = object.__new__(Step)  # as `_new_step`, inline: the hot path
+        step.__dict__.update(
+            t=t,
+            q_tilde=out[:n],
+            threshold=out[2 * n : 3 * n],
+            h=flags[:n],
+            r=flags[n : 2 * n],
+            v=out[n : 2 * n],
+            s=None,
+            events=new,
+            restarted=restarted,
+            guaranteed=out[3 * n :],
+            h_guaranteed=flags[2 * n :],
         )
+        return step
 
     def _result(
         self,

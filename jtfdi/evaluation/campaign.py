@@ -590,7 +590,7 @@ def prepare_robot(
                     L=config.L,
                     alpha=config.alpha,
                     noise_bound=nl.detector_bound,
-                    sample_period=config.dt,
+                    dt=config.dt,
                     bounds=bounds,
                     thresholds="paper",
                 )
@@ -1287,7 +1287,7 @@ def prepare_classification(config: ClassificationConfig, robot_name: str) -> dic
         det = Detector(
             robot,
             noise_bound=nl.detector_bound,
-            sample_period=config.dt,
+            dt=config.dt,
             alpha=config.alpha,
             torque_timing="after",
             q_resolution=0.0 if nl.encoder_counts is None else 2.0 * math.pi / nl.encoder_counts,

@@ -173,7 +173,7 @@ class Monitor:
             if rotor_cal is not None:
                 self.detector = Detector(robot, calibration=rotor_cal, **options)
             else:
-                options.setdefault("sample_period", self.dt)
+                options.setdefault("dt", self.dt)
                 self.detector = Detector(robot, noise_bound=noise_bound, **options)
             self._rotor_hold = max(settling_time(self.detector.k, float(Li)) for Li in self.detector.L)
         self.link: LinkObserver | None = None

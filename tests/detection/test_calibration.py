@@ -87,7 +87,7 @@ def test_small_faults_are_isolated_with_calibrated_thresholds(robot) -> None:
     r = robot("panda")
     train = [jtfdi.simulate(r, 25.0, 1e-3, noise=NOISE, seed=s) for s in range(2)]
     cal = jtfdi.calibrate(r, train, false_alarms_per_hour=10.0, link=False)
-    md = jtfdi.Detector(r, noise_bound=0.05, sample_period=1e-3).constants.min_detectable
+    md = jtfdi.Detector(r, noise_bound=0.05, dt=1e-3).constants.min_detectable
     for j in (0, 3, 6):
         log = jtfdi.simulate(
             r, 2.0, 1e-3, noise=NOISE, faults=[jtfdi.StepFault(j, 0.1 * md[j], 1.0)], seed=50 + j
@@ -113,7 +113,7 @@ def test_calibration_round_trips_and_refuses_another_robot_or_rate(robot, tmp_pa
     with pytest.raises(jtfdi.CalibrationError, match=r"calibration is for robot 'ur5'"):
         jtfdi.Detector(robot("panda"), calibration=back)
     with pytest.raises(jtfdi.CalibrationError, match=r"sample period of 0.001 s, the data have 0.002 s"):
-        jtfdi.Detector(r, calibration=back, sample_period=2e-3)
+        jtfdi.Detector(r, calibration=back, dt=2e-3)
     slow = jtfdi.simulate(r, 1.0, 2e-3, noise=NOISE, seed=3)
     with pytest.raises(jtfdi.CalibrationError, match=r"sample period of 0.001 s"):
         jtfdi.diagnose(r, slow, calibration=back)

@@ -155,8 +155,8 @@ def test_cascade_holds_where_the_paper_bound_needs_a_huge_gain() -> None:
         )
     cn = 0.05
     with pytest.raises(jtfdi.GainError):
-        jtfdi.Detector(baxter, k=10.0, L=10.0, noise_bound=cn, sample_period=1e-3, thresholds="paper")
+        jtfdi.Detector(baxter, k=10.0, L=10.0, noise_bound=cn, dt=1e-3, thresholds="paper")
     paper = jtfdi.design(baxter, 1e-3, noise_bound=cn, thresholds="paper").constants
-    cascade = jtfdi.Detector(baxter, k=10.0, L=10.0, noise_bound=cn, sample_period=1e-3).constants
+    cascade = jtfdi.Detector(baxter, k=10.0, L=10.0, noise_bound=cn, dt=1e-3).constants
     assert np.all(cascade.min_detectable < 0.15)
     assert np.all(paper.min_detectable > 50 * cascade.min_detectable)

@@ -86,7 +86,7 @@ def test_streaming_with_monitored_joints_equals_the_batch(panda_run, kernel: str
     log = _silence(log, 5)
     with pytest.warns(jtfdi.ModelWarning):
         d = jtfdi.diagnose(r, log)
-    det = jtfdi.Detector(r, noise_bound=0.02, sample_period=1e-3, monitored=5, kernel=kernel)
+    det = jtfdi.Detector(r, noise_bound=0.02, dt=1e-3, monitored=5, kernel=kernel)
     steps = [
         det.update(float(t), q, tm, tj)
         for t, q, tm, tj in zip(log.t, log.q, log.tau_m, log.tau_J, strict=True)

@@ -40,28 +40,28 @@ def test_design_minimises_detectable_step_up_to_the_rule(robot) -> None:
     r = robot("ur5")
     d = jtfdi.design(r, 1e-3, noise_bound=0.05)
     md = d.constants.min_detectable
-    slower = jtfdi.Detector(r, k=d.k / 4, noise_bound=0.05, sample_period=1e-3).constants.min_detectable
-    faster = jtfdi.Detector(r, k=d.k * 4, noise_bound=0.05, sample_period=1e-3).constants.min_detectable
+    slower = jtfdi.Detector(r, k=d.k / 4, noise_bound=0.05, dt=1e-3).constants.min_detectable
+    faster = jtfdi.Detector(r, k=d.k * 4, noise_bound=0.05, dt=1e-3).constants.min_detectable
     assert np.all(slower >= md / (1 + TOLERANCE) - 1e-12)
     assert np.all(faster > md)
 
 
 def test_detector_uses_the_design_when_no_gains_are_given(robot) -> None:
     r = robot("panda")
-    det = jtfdi.Detector(r, noise_bound=0.05, sample_period=1e-3)
+    det = jtfdi.Detector(r, noise_bound=0.05, dt=1e-3)
     assert det.design is not None and det.k == det.design.k
     assert det.constants.complete and np.all(det.constants.min_detectable > 0)
-    explicit = jtfdi.Detector(r, k=12.0, noise_bound=0.05, sample_period=1e-3)
+    explicit = jtfdi.Detector(r, k=12.0, noise_bound=0.05, dt=1e-3)
     assert explicit.design is None and explicit.k == 12.0 and np.all(explicit.L == 12.0)
-    with pytest.raises(jtfdi.InputError, match=r"designed for the sample period: pass `sample_period="):
+    with pytest.raises(jtfdi.InputError, match=r"designed for the sample period: pass `dt="):
         jtfdi.Detector(r, noise_bound=0.05)
     with pytest.raises(jtfdi.InputError, match=r"`L` given without `k`"):
-        jtfdi.Detector(r, L=5.0, noise_bound=0.05, sample_period=1e-3)
+        jtfdi.Detector(r, L=5.0, noise_bound=0.05, dt=1e-3)
 
 
 def test_constants_complete_at_construction_or_say_so(robot) -> None:
     r = robot("wrist3")
-    known = jtfdi.Detector(r, k=10.0, noise_bound=1e-4, sample_period=1e-3)
+    known = jtfdi.Detector(r, k=10.0, noise_bound=1e-4, dt=1e-3)
     assert known.constants.complete and known.constants.sample_period == 1e-3
     assert np.all(known.constants.min_detectable > 0) and np.all(known.constants.settled > 0)
     unknown = jtfdi.Detector(r, k=10.0, noise_bound=0.0)
@@ -69,7 +69,7 @@ def test_constants_complete_at_construction_or_say_so(robot) -> None:
     z = np.zeros(3)
     unknown.update(0.0, z, z, z)
     unknown.update(1e-3, z, z, z)
-    assert unknown.constants.complete and unknown.sample_period == 1e-3
+    assert unknown.constants.complete and unknown.dt == 1e-3
     assert unknown.max_gap == pytest.approx(3e-3)
 
 
@@ -104,7 +104,7 @@ def test_undeclared_noise_is_warned_about_and_shows_as_input_jumps(robot) -> Non
     with pytest.warns(jtfdi.ModelWarning, match=r"no noise bound declared"):
         quiet = jtfdi.diagnose(r, dataclasses.replace(log, metadata={}))
     assert not quiet.events
-    time_part = jtfdi.Detector(r, noise_bound=0.0, sample_period=1e-3).threshold_schedule(log.t)
+    time_part = jtfdi.Detector(r, noise_bound=0.0, dt=1e-3).threshold_schedule(log.t)
     assert np.all(np.median(quiet.threshold[500:] / time_part[500:], axis=0) > 1.5)
 
 

@@ -55,7 +55,7 @@ def test_wrist_each_joint_isolated_and_settles(wrist: jtfdi.Robot, joint: int) -
 def test_arms_isolate_twice_min_detectable_and_no_false_alarm(robot, arm_name: str) -> None:
     r = robot(arm_name)
     cn = noise_for(r)
-    det = Detector(r, k=K, L=L, alpha=ALPHA, noise_bound=cn, sample_period=1e-3, thresholds="paper")
+    det = Detector(r, k=K, L=L, alpha=ALPHA, noise_bound=cn, dt=1e-3, thresholds="paper")
     t0 = fault_time(det.constants)
     rng = np.random.default_rng(abs(hash(arm_name)) % 2**32)
     v0 = rng.normal(size=r.n)
@@ -190,7 +190,7 @@ def test_axes_batch_on_a_random_chain_with_continuous_joints() -> None:
         ("wrist3", {}, 1000.0),  # steps jitter by an ulp of t: still a regular log
         ("ur5", {"L": [8.0, 9.0, 10.0, 11.0, 12.0, 10.0]}, 0.0),
         ("wrist3", {"velocity": "measured"}, 0.0),
-        ("wrist3", {"sample_period": 2e-3}, 0.0),  # c_d from the period, not the step
+        ("wrist3", {"dt": 2e-3}, 0.0),  # c_d from the period, not the step
     ],
 )
 def test_batch_in_blocks_agrees_with_streaming(robot, name: str, options: dict, t0: float) -> None:
@@ -199,7 +199,7 @@ def test_batch_in_blocks_agrees_with_streaming(robot, name: str, options: dict, 
 
     r = robot(name)
     cn = noise_for(r)
-    amp = 3.0 * float(Detector(r, **PAPER, noise_bound=cn, sample_period=1e-3).constants.min_detectable[1])
+    amp = 3.0 * float(Detector(r, **PAPER, noise_bound=cn, dt=1e-3).constants.min_detectable[1])
     log = jtfdi.simulate(
         r,
         (BLOCK + 900) * 1e-3,

@@ -76,9 +76,7 @@ def test_batch_streaming_and_compiled_agree_with_friction(setting, where: str) -
     assert d.iterations > 0
     kernels = ["python", "numba"] if _kernel.AVAILABLE else ["python"]
     for kernel in kernels:
-        det = jtfdi.Detector(
-            r, friction=f, friction_velocity=where, noise_bound=0.02, sample_period=1e-3, kernel=kernel
-        )
+        det = jtfdi.Detector(r, friction=f, friction_velocity=where, noise_bound=0.02, dt=1e-3, kernel=kernel)
         steps = [
             det.update(
                 float(log.t[j]),
@@ -101,10 +99,8 @@ def test_friction_feedback_too_strong_for_the_gain_is_a_clear_error(robot) -> No
         coulomb_pos=np.full(r.n, 5.0), coulomb_neg=np.full(r.n, 5.0), viscous=np.zeros(r.n)
     )
     with pytest.raises(jtfdi.GainError, match=r"friction evaluated at the estimated velocity feeds back"):
-        jtfdi.Detector(r, k=10.0, noise_bound=0.0, sample_period=1e-3, friction=steep)
-    det = jtfdi.Detector(
-        r, k=10.0, noise_bound=0.0, sample_period=1e-3, friction=steep, friction_velocity="measured"
-    )
+        jtfdi.Detector(r, k=10.0, noise_bound=0.0, dt=1e-3, friction=steep)
+    det = jtfdi.Detector(r, k=10.0, noise_bound=0.0, dt=1e-3, friction=steep, friction_velocity="measured")
     with pytest.raises(jtfdi.InputError, match=r"`qd` is required with friction_velocity='measured'"):
         det.update(0.0, np.zeros(r.n), np.zeros(r.n), np.zeros(r.n))
     with pytest.raises(jtfdi.InputError, match=r"`friction` has 3 joints, the robot 7"):

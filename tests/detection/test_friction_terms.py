@@ -227,7 +227,7 @@ def test_detectors_compensate_the_load_term_as_a_known_input(kernel: str, where:
     plain = dataclasses.replace(model, load=np.zeros(robot.n))
     t = np.tanh(log.qd / model.smoothing_velocity)
     by_hand = dataclasses.replace(log, tau_m=log.tau_m - model.load * np.abs(log.tau_J) * t)
-    options = {"noise_bound": 0.1, "sample_period": 1e-3, "k": 100.0, "friction_velocity": "measured"}
+    options = {"noise_bound": 0.1, "dt": 1e-3, "k": 100.0, "friction_velocity": "measured"}
     if where == "measured":
         a = jtfdi.diagnose(robot, log, friction=model, **options)
         b = jtfdi.diagnose(robot, by_hand, friction=plain, **options)

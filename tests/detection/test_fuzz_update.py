@@ -66,8 +66,8 @@ def test_any_sample_is_refused_cleanly_or_gives_finite_results(wrist_robot, kern
     robot = wrist_robot
     n = robot.n
     rng = np.random.default_rng(0)
-    det = jtfdi.Detector(robot, noise_bound=1e-4, sample_period=1e-3, kernel=kernel)
-    twin = jtfdi.Detector(robot, noise_bound=1e-4, sample_period=1e-3, kernel=kernel)
+    det = jtfdi.Detector(robot, noise_bound=1e-4, dt=1e-3, kernel=kernel)
+    twin = jtfdi.Detector(robot, noise_bound=1e-4, dt=1e-3, kernel=kernel)
     t = 0.0
     accepted = []
     for dt, q, tau_m, tau_J, valid in data.draw(st.lists(sample_strategy(n), min_size=1, max_size=12)):
@@ -115,7 +115,7 @@ def test_absurd_but_finite_spikes_never_blind_the_detector(
     tau_J = log.tau_J.copy()
     for row, joint, value in spikes:
         tau_J[row, joint] = value
-    det = jtfdi.Detector(wrist_robot, noise_bound=1e-4, sample_period=1e-3, kernel=kernel)
+    det = jtfdi.Detector(wrist_robot, noise_bound=1e-4, dt=1e-3, kernel=kernel)
     for j in range(len(log.t)):
         step = det.update(float(log.t[j]), log.q[j], log.tau_m[j], tau_J[j])
         assert np.all(np.isfinite(step.q_tilde)) and np.all(np.isfinite(step.v))
@@ -131,7 +131,7 @@ def wrist_robot() -> jtfdi.Robot:
 
 @pytest.fixture(scope="module")
 def wrist_log(wrist_robot: jtfdi.Robot) -> jtfdi.Log:
-    md = jtfdi.Detector(wrist_robot, noise_bound=1e-4, sample_period=1e-3).constants.min_detectable
+    md = jtfdi.Detector(wrist_robot, noise_bound=1e-4, dt=1e-3).constants.min_detectable
     fault = jtfdi.StepFault(1, 3.0 * float(md[1]), 2.0)
     return jtfdi.simulate(
         wrist_robot, 3.0, 1e-3, faults=[fault], noise=jtfdi.Noise(torque_bound=1e-4), seed=3

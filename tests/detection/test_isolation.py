@@ -24,7 +24,7 @@ def test_double_pendulum_fault_on_joint_0_is_not_isolated_to_joint_1() -> None:
     k = L = 10, a step at its minimum detectable amplitude); the episode ends on joint 0."""
     r = double_pendulum()
     opts = {"k": 10.0, "L": 10.0, "thresholds": "paper"}
-    md = jtfdi.Detector(r, **opts, noise_bound=1e-4, sample_period=1e-3).constants.min_detectable
+    md = jtfdi.Detector(r, **opts, noise_bound=1e-4, dt=1e-3).constants.min_detectable
     log = jtfdi.simulate(
         r, 4.0, 1e-3, faults=[jtfdi.StepFault(0, md[0], 2.0)], noise=jtfdi.Noise(torque_bound=1e-4), seed=3
     )
@@ -34,7 +34,7 @@ def test_double_pendulum_fault_on_joint_0_is_not_isolated_to_joint_1() -> None:
     (ep,) = d.episodes
     assert ep.revised and (ep.first_joint, ep.joint) == (1, 0) and ep.joints == (1, 0)
     assert d.events[1].supersedes == (1,)
-    det = jtfdi.Detector(r, **opts, noise_bound=1e-4, sample_period=1e-3)
+    det = jtfdi.Detector(r, **opts, noise_bound=1e-4, dt=1e-3)
     new = []
     for j in range(len(log.t)):
         new += det.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j]).events
@@ -63,7 +63,7 @@ def test_no_wrong_isolation_on_the_double_pendulum_and_a_direct_drive_chain(mult
         cn = 0.1 * float(np.max(r.J))
         for opts in ({"k": 10.0, "L": 10.0, "thresholds": "paper"}, {}):
             try:
-                det = jtfdi.Detector(r, **opts, noise_bound=cn, sample_period=1e-3)
+                det = jtfdi.Detector(r, **opts, noise_bound=cn, dt=1e-3)
             except jtfdi.GainError:
                 continue  # the paper's bound needs more gain on this chain
             for j in range(r.n):
@@ -92,7 +92,7 @@ def test_a_joint_that_faults_again_gets_a_new_event(robot) -> None:
     assert [ep.joint for ep in d.episodes] == [1, 1]
     assert d.events[1].amplitude == pytest.approx(0.02, rel=0.02) and d.events[1].settled
     for kernel in ("python", "numba"):
-        det = jtfdi.Detector(r, k=10.0, noise_bound=1e-4, sample_period=1e-3, kernel=kernel)
+        det = jtfdi.Detector(r, k=10.0, noise_bound=1e-4, dt=1e-3, kernel=kernel)
         for j in range(len(log.t)):
             det.update(log.t[j], log.q[j], log.tau_m[j], log.tau_J[j])
         assert [(e.joint, e.t, e.samples) for e in det.events] == [

@@ -11,7 +11,7 @@ from jtfdi.detection.thresholds import JumpBound
 
 def test_streaming_and_batch_forms_agree_and_noise_alone_adds_nothing(robot) -> None:
     r = robot("panda")
-    c = jtfdi.Detector(r, k=50.0, noise_bound=0.05, sample_period=1e-3).constants
+    c = jtfdi.Detector(r, k=50.0, noise_bound=0.05, dt=1e-3).constants
     rng = np.random.default_rng(0)
     T = 400
     smooth = np.sin(np.linspace(0, 3, T))[:, None] * np.ones(r.n)
@@ -53,7 +53,7 @@ def test_measured_velocity_isolates_a_step_whose_reaction_jumps_a_lower_joint(ro
     assert abs(u[i, 0] - u[i - 1, 0]) > 40 * np.median(np.abs(np.diff(u[:, 0]))), "the jump is there"
     d = jtfdi.diagnose(r, log, velocity="measured", qd=log.v_true)
     assert d.isolated_joint == 2 and [e.joint for e in d.events] == [2], d.events
-    det = jtfdi.Detector(r, noise_bound=1e-4, sample_period=1e-3, velocity="measured", kernel="python")
+    det = jtfdi.Detector(r, noise_bound=1e-4, dt=1e-3, velocity="measured", kernel="python")
     steps = [
         det.update(float(t), q, tm, tj, qd)
         for t, q, tm, tj, qd in zip(log.t, log.q, log.tau_m, log.tau_J, log.v_true, strict=True)

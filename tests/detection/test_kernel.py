@@ -15,7 +15,7 @@ pytestmark = pytest.mark.skipif(not _kernel.AVAILABLE, reason="numba is not inst
 
 def states_log(r: jtfdi.Robot, state: str) -> jtfdi.Log:
     cn = 0.1 * float(np.max(r.J))
-    md = jtfdi.Detector(r, k=10.0, noise_bound=cn, sample_period=1e-3).constants.min_detectable
+    md = jtfdi.Detector(r, k=10.0, noise_bound=cn, dt=1e-3).constants.min_detectable
     if state == "fault-free":
         faults = []
     elif state == "one latched":
@@ -58,7 +58,7 @@ def compare(r: jtfdi.Robot, log: jtfdi.Log, rows: np.ndarray | None = None, **op
 def test_compiled_step_equals_the_reference(robot, name: str, state: str) -> None:
     r = robot(name)
     log = states_log(r, state)
-    fast, _ = compare(r, log, sample_period=1e-3)
+    fast, _ = compare(r, log, dt=1e-3)
     if state == "every joint latched":
         assert sorted(e.joint for e in fast.events) == list(range(r.n))
 
@@ -70,7 +70,7 @@ def test_compiled_step_on_irregular_sampling_gaps_and_overflow(robot) -> None:
     keep = np.sort(np.r_[0, rng.choice(np.arange(1, len(log.t)), len(log.t) // 2, replace=False)])
     compare(r, log, keep, max_gap=0.1)  # irregular steps, no gap
     gap = np.r_[np.arange(0, 300), np.arange(420, len(log.t))]
-    fast, _ = compare(r, log, gap, sample_period=1e-3)
+    fast, _ = compare(r, log, gap, dt=1e-3)
     assert [x.reason for x in fast.restarts] == ["gap"]
     at = np.arange(len(log.t))[:, None] == 250  # tau_m - tau_J overflows there
     spiked = jtfdi.Log(
@@ -82,10 +82,10 @@ def test_compiled_step_on_irregular_sampling_gaps_and_overflow(robot) -> None:
         joint_names=log.joint_names,
         dt=log.dt,
     )
-    fast, _ = compare(r, spiked, sample_period=1e-3)
+    fast, _ = compare(r, spiked, dt=1e-3)
     assert [x.reason for x in fast.restarts] == ["absurd"]
     with np.errstate(over="ignore", invalid="ignore"):  # the overflow guard behind the check
-        fast, _ = compare(r, spiked, sample_period=1e-3, absurd_torque=np.inf)
+        fast, _ = compare(r, spiked, dt=1e-3, absurd_torque=np.inf)
     assert [x.reason for x in fast.restarts] == ["non-finite"]
 
 
@@ -148,8 +148,8 @@ def test_the_in_place_restart_of_a_gap_equals_a_full_reset(robot, kernel: str) -
     keep[cut - 20 : cut] = False  # 20 ms without samples: longer than max_gap
     rows = np.flatnonzero(keep)
     cn = 0.1 * float(np.max(r.J))
-    gap = jtfdi.Detector(r, k=10.0, noise_bound=cn, kernel=kernel, sample_period=1e-3)
-    hand = jtfdi.Detector(r, k=10.0, noise_bound=cn, kernel=kernel, sample_period=1e-3)
+    gap = jtfdi.Detector(r, k=10.0, noise_bound=cn, kernel=kernel, dt=1e-3)
+    hand = jtfdi.Detector(r, k=10.0, noise_bound=cn, kernel=kernel, dt=1e-3)
     a, b = [], []
     for j in rows:
         t = float(log.t[j])

@@ -17,10 +17,10 @@ def test_row_i_depends_on_its_own_bound_and_the_rows_before(robot) -> None:
     r = robot("panda")
     a, b = 0.05, 0.4
     nb = np.array([a, a, a, b, b, b, b])
-    per = jtfdi.Detector(r, k=60.0, noise_bound=nb, sample_period=1e-3).constants
-    lo = jtfdi.Detector(r, k=60.0, noise_bound=a, sample_period=1e-3).constants
-    hi = jtfdi.Detector(r, k=60.0, noise_bound=b, sample_period=1e-3).constants
-    same = jtfdi.Detector(r, k=60.0, noise_bound=np.full(r.n, a), sample_period=1e-3).constants
+    per = jtfdi.Detector(r, k=60.0, noise_bound=nb, dt=1e-3).constants
+    lo = jtfdi.Detector(r, k=60.0, noise_bound=a, dt=1e-3).constants
+    hi = jtfdi.Detector(r, k=60.0, noise_bound=b, dt=1e-3).constants
+    same = jtfdi.Detector(r, k=60.0, noise_bound=np.full(r.n, a), dt=1e-3).constants
     np.testing.assert_array_equal(same.settled, lo.settled)
     np.testing.assert_array_equal(per.settled[:3], lo.settled[:3])
     np.testing.assert_array_equal(per.torque_bound, nb + per.sample_torque_bound)

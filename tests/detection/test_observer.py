@@ -279,8 +279,8 @@ def test_one_step_matches_its_definition(wrist: jtfdi.Robot) -> None:
 def test_gain_error_hint_accounts_for_the_sample_period(wrist: jtfdi.Robot) -> None:
     """c_d grows with k: the k the message proposes must work, and a little less must not."""
     with pytest.raises(jtfdi.GainError, match=r"raise `k` to about ([0-9.e+]+)") as info:
-        Detector(wrist, k=0.5, noise_bound=1e-4, sample_period=1e-3, thresholds="paper")
+        Detector(wrist, k=0.5, noise_bound=1e-4, dt=1e-3, thresholds="paper")
     k_ok = float(info.value.args[0].split("raise `k` to about ")[1].split()[0])
-    Detector(wrist, k=k_ok * 1.01, noise_bound=1e-4, sample_period=1e-3, thresholds="paper")
+    Detector(wrist, k=k_ok * 1.01, noise_bound=1e-4, dt=1e-3, thresholds="paper")
     with pytest.raises(jtfdi.GainError):
-        Detector(wrist, k=k_ok * 0.9, noise_bound=1e-4, sample_period=1e-3, thresholds="paper")
+        Detector(wrist, k=k_ok * 0.9, noise_bound=1e-4, dt=1e-3, thresholds="paper")

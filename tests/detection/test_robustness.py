@@ -62,7 +62,7 @@ def test_batch_gap_reported_and_same_events(wrist: jtfdi.Robot, fault_log: jtfdi
     assert d.iterations > 0, "both segments through the batch solve"
     assert d.isolated_joint == 1 and d.events[0].t > 2.5
     s = d.restarts[0]
-    streamed = jtfdi.Detector(wrist, k=10.0, sample_period=1e-3, noise_bound=1e-4)
+    streamed = jtfdi.Detector(wrist, k=10.0, dt=1e-3, noise_bound=1e-4)
     steps = run(streamed, gapped)
     assert streamed.restarts == [s]
     np.testing.assert_allclose(np.array([x.q_tilde for x in steps]), d.q_tilde, atol=1e-12)
@@ -78,7 +78,7 @@ def test_one_absurd_sample_while_moving_does_not_blind_the_detector(
     restarts the observer there and says so; the fault on joint 1 a second later is still
     isolated, and the state stays finite. Before `absurd_torque`, 1e300 left the residuals
     of joints 0 and 2 near 1e242 for seconds, masking joint 1's fault (no event at all)."""
-    det = jtfdi.Detector(wrist, k=10.0, noise_bound=1e-4, sample_period=1e-3, kernel=kernel)
+    det = jtfdi.Detector(wrist, k=10.0, noise_bound=1e-4, dt=1e-3, kernel=kernel)
     assert det.absurd_torque.tolist() == [5e3] * 3  # 1000 x the URDF's effort limit
     steps = run(det, fault_log, tau_J={1000: np.array([0.0, 0.0, spike])})
     assert np.all(np.isfinite([s.q_tilde for s in steps]))
@@ -102,7 +102,7 @@ def spiked(log: jtfdi.Log, row: int, joint: int, value: float) -> jtfdi.Log:
 )
 def test_overflowing_sample_restarts_the_observer_and_says_so(wrist: jtfdi.Robot, fault_log) -> None:
     # With the absurd-torque check off, the overflow guard behind it restarts the observer.
-    det = jtfdi.Detector(wrist, k=10.0, noise_bound=1e-4, sample_period=1e-3, absurd_torque=np.inf)
+    det = jtfdi.Detector(wrist, k=10.0, noise_bound=1e-4, dt=1e-3, absurd_torque=np.inf)
     steps = run(det, fault_log, tau_J={1000: np.array([0.0, 1e306, 0.0])})
     (r,) = det.restarts
     assert r.reason == "non-finite" and r.t == pytest.approx(1.0) and "1e+306" in r.detail
@@ -129,7 +129,7 @@ def test_absurd_torque_must_be_positive_per_joint(wrist: jtfdi.Robot, bad) -> No
     ],
 )
 def test_bad_samples_are_refused_with_input_errors(wrist: jtfdi.Robot, t, q, match) -> None:
-    det = jtfdi.Detector(wrist, k=10.0, noise_bound=0.0, sample_period=1e-3)
+    det = jtfdi.Detector(wrist, k=10.0, noise_bound=0.0, dt=1e-3)
     with pytest.raises(jtfdi.InputError, match=match):
         det.update(t, q, np.zeros(3), np.zeros(3))
     # Refused samples leave the detector as it was: the next good sample carries on.

@@ -49,7 +49,7 @@ def _arm(name: str) -> jtfdi.Robot:
 def test_unseen_arm_isolates_and_raises_no_false_alarm(name: str) -> None:
     r = _arm(name)
     cn = 0.1 * float(np.max(r.J))
-    c = jtfdi.Detector(r, **PAPER, noise_bound=cn, sample_period=1e-3).constants
+    c = jtfdi.Detector(r, **PAPER, noise_bound=cn, dt=1e-3).constants
     t0 = round(max(1.0, 4.0 / c.gamma), 1)
     v0 = np.full(r.n, 0.01 / np.sqrt(r.n))
     free = jtfdi.simulate(r, t0 + 1.2, 1e-3, noise=jtfdi.Noise(torque_bound=cn), v0=v0, seed=1)
@@ -109,7 +109,7 @@ def test_default_gains_answer_within_50_ms_at_twice_the_printed_minimum(name: st
     onset, simulated, and the fault-free run raises nothing."""
     r = _default_arm(name)
     cn = 1e-3
-    det = jtfdi.Detector(r, noise_bound=cn, sample_period=1e-3)
+    det = jtfdi.Detector(r, noise_bound=cn, dt=1e-3)
     assert det.design is not None and det.design.delay <= 0.05 + 1e-12
     free_design = jtfdi.design(r, 1e-3, noise_bound=cn, max_delay=None)
     if free_design.k < det.design.k:
