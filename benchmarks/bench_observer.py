@@ -752,8 +752,8 @@ def _timed(rp: Replay) -> list[int]:
 
 
 def _percall_case(robot: jtfdi.Robot, cn: float, dt: float, quick: bool) -> tuple[list[dict], list[dict]]:
-    window = 600 if quick else 3000
-    repeats = 3 if quick else 15
+    window = 1200 if quick else 3000
+    repeats = 5 if quick else 15
     sc = _scenario(robot, cn, dt, window)
     gappy = _gappy(sc)
     label = f"{robot.name} (n={robot.n}) {_rate(dt)}"
@@ -790,36 +790,56 @@ def _percall_case(robot: jtfdi.Robot, cn: float, dt: float, quick: bool) -> tupl
         for k, rp in replays.items():
             times[k].append(_timed(rp))
     after = sorted(set(range(len(times["detector", "gappy"][0]))) - set(restart_at))
-    per_state: dict[tuple[str, str], np.ndarray] = {}
+    # Per state: every call (R repeats x W samples), and each sample's fastest repeat (the
+    # repeats replay the same samples: the minimum drops the calls the scheduler preempted).
+    calls: dict[tuple[str, str], np.ndarray] = {}
+    fastest: dict[tuple[str, str], np.ndarray] = {}
     for impl in makers:
-        for state in ("fault-free", "all"):
-            per_state[impl, state] = np.concatenate([np.asarray(x) for x in times[impl, state]]) / 1e3
-        g = [np.asarray(x) for x in times[impl, "gappy"]]
-        per_state[impl, "restart"] = np.concatenate([x[restart_at] for x in g]) / 1e3
-        per_state[impl, "after gap"] = np.concatenate([x[after] for x in g]) / 1e3
+        for state, key, cols in (
+            ("fault-free", "fault-free", None),
+            ("all", "all", None),
+            ("restart", "gappy", restart_at),
+            ("after gap", "gappy", after),
+        ):
+            x = np.asarray(times[impl, key], dtype=float) / 1e3  # (R, W) [us]
+            if cols is not None:
+                x = x[:, cols]
+            calls[impl, state] = x.ravel()
+            fastest[impl, state] = x.min(axis=0)
     rows, goals = [], []
     bench = "Detector.update per call by state: median and p99 (issue 22)"
     for state, name in PERCALL_STATES:
-        d, b, z = per_state["detector", state], per_state["plain", state], per_state["noop", state]
-        med, p99 = float(np.median(d)), float(np.percentile(d, 99))
-        bmed, bp99 = float(np.median(b)), float(np.percentile(b, 99))
+        d, b, z = calls["detector", state], calls["plain", state], calls["noop", state]
+        med, bmed = float(np.median(d)), float(np.median(b))
+        p99, bp99 = float(np.percentile(d, 99)), float(np.percentile(b, 99))
+        q99 = float(np.percentile(fastest["detector", state], 99))
+        bq99 = float(np.percentile(fastest["plain", state], 99))
         rows.append(
             {
                 "benchmark": bench,
                 "case": f"{label}, {name}",
                 "median_us": med,
-                "p99_us": round(p99, 3),
                 "baseline": "independent plain Euler observer, same samples",
                 "baseline_median_us": bmed,
-                "baseline_p99_us": round(bp99, 3),
                 "x_faster_median": round(bmed / med, 2),
+                "p99_us": round(p99, 2),
+                "baseline_p99_us": round(bp99, 2),
                 "x_faster_p99": round(bp99 / p99, 2),
+                "p99_fastest_us": round(q99, 2),
+                "baseline_p99_fastest_us": round(bq99, 2),
+                "x_faster_p99_fastest": round(bq99 / q99, 2),
                 "calls": d.size,
                 "unit": "call",
-                "note": f"harness alone {float(np.median(z)):.2f} us (included)",
+                "note": f"{repeats} repeats x {d.size // repeats} calls; harness alone "
+                f"{float(np.median(z)):.2f} us (included); p99: of every call; p99_fastest: of each "
+                "sample's fastest repeat",
             }
         )
-        for what, x in (("median", bmed / med), ("p99", bp99 / p99)):
+        for what, x in (
+            ("median", bmed / med),
+            ("p99 of every call", bp99 / p99),
+            ("p99 of each sample's fastest repeat", bq99 / q99),
+        ):
             goals.append(
                 _goal(
                     f"{label}, {name}: plain Euler / Detector.update, {what}",

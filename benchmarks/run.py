@@ -42,6 +42,8 @@ COLUMNS = (
     ("note", "note"),
 )
 SPECIAL = {"benchmark", "figure", *(k for k, _ in COLUMNS)}
+#: How a section begins whose module is a script (no `run`): skipped, not failed.
+SKIPPED = "Skipped:"
 
 
 # --------------------------------------------------------------------------------------------- timing
@@ -299,6 +301,9 @@ def render(
     for path, module, rows, error, seconds in sections:
         title = (module.__doc__ or path.stem).strip().splitlines()[0] if module else path.stem
         lines += [f"## {path.name}: {title}", ""]
+        if error is not None and error.startswith(SKIPPED):
+            lines += [f"{error} (not part of this run).", ""]
+            continue
         if error is not None:
             lines += ["**Failed:**", "", "```", error.rstrip(), "```", ""]
             continue
@@ -345,7 +350,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             module = import_module(path)
             run = getattr(module, "run", None)
             if not callable(run):
-                raise TypeError(f"{path.name} has no run(quick: bool) -> list[dict]")
+                # A script of its own (it prints its numbers): named on the page, not run here.
+                note = f"{SKIPPED} it has no `run(quick)`; it is a script: `python benchmarks/{path.name}`"
+                print(f"   {note}", flush=True)
+                sections.append((path, module, [], note, time.perf_counter() - t0))
+                continue
             rows = check_rows(run(quick=args.quick), path.name)
             error = None
             for r in rows:
