@@ -219,17 +219,27 @@ def snapshot(obj: object) -> Callable[[], None]:
 
     Every attribute is rebound to the object it holds now; arrays get their current values
     written back into them (so views into a detector's workspace stay views), lists, dicts
-    and sets are deep-copied, and an `EventTracker` is snapshotted likewise. Attributes
+    and sets are deep-copied (the caches of `CACHES` shallow-copied: their values are
+    immutable and shared), and an `EventTracker` is snapshotted likewise. Attributes
     added later are removed. Read-only arrays (cached, shared) are left alone.
     """
     saved = _save(obj)
     return partial(_restore, obj, saved)
 
 
+#: A detector's caches of immutable values (constants in force per period and initial error,
+#: FOH maps per step): restored as shallow copies, so the snapshot's entries stay the same
+#: objects, as in a real stream (deep copies would make the first restart after every rewind
+#: put freshly copied constants in force, which a stream never does: measured 0.4-38 ms).
+CACHES = {"_cache", "_fm_seen"}
+
+
 def _save(obj: object) -> dict[str, tuple[Any, Any]]:
     out: dict[str, tuple[Any, Any]] = {}
     for name, value in vars(obj).items():
-        if isinstance(value, np.ndarray):
+        if name in CACHES and isinstance(value, dict):
+            out[name] = (value, ("cache", dict(value)))
+        elif isinstance(value, np.ndarray):
             out[name] = (value, value.copy())
         elif isinstance(value, (list, dict, set)):
             out[name] = (value, copy.deepcopy(value))
@@ -245,7 +255,9 @@ def _restore(obj: object, saved: dict[str, tuple[Any, Any]]) -> None:
     for name in [name for name in attrs if name not in saved]:
         del attrs[name]
     for name, (ref, kept) in saved.items():
-        if isinstance(ref, np.ndarray):
+        if isinstance(kept, tuple) and len(kept) == 2 and kept[0] == "cache":
+            ref = dict(kept[1])
+        elif isinstance(ref, np.ndarray):
             if ref.flags.writeable:
                 ref[...] = kept
         elif isinstance(ref, (list, dict, set)):

@@ -714,6 +714,8 @@ class Detector:
         restart(self._ws, q0, v0, self.k, t0)  # the workspace of the compiled step
         self._fresh = False
         self._constants_cached(self._period, s0)
+        if not v0.any():  # the constants an in-place restart (v0 = 0) puts in force
+            self._fresh_in_force = (self._in_force, self._period)
         self.reset_pending = False
 
     def _restart(self, t: float, q: np.ndarray) -> None:
