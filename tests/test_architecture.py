@@ -131,6 +131,7 @@ LAYERS: tuple[frozenset[str], ...] = tuple(
     for layer in (
         {"masks", "hysteresis", "metadata"},  # which samples are tested; episodes; what a log declares
         {"rotor.thresholds", "rotor.design", "rotor._foh", "rotor._kernel"},  # rotor-side arithmetic
+        {"settings"},  # the Detector's one validated settings object (defaults from rotor.design)
         {"events"},  # the rotor side's event and episode rule
         {"friction"},
         {"link.parameters", "link.bias", "link.contacts", "link.thresholds", "link._kernel", "link.observer"},

@@ -35,14 +35,12 @@ EXCLUDE_NAMES = {"mask", "skip", "ignore", "exclude_mask", "excluded", "drop"}
 VELOCITY_WORDS = {"auto", "estimated", "measured", "difference", "true"}
 #: The data arguments (robot, log, and a simulation's duration and period) after which
 #: every option, i.e. every parameter with a default, is keyword-only.
-DATA_ARGS = ("robot", "log", "logs", "duration", "dt")
+#: A settings object (`Detector(robot, settings)`, as qpsolvers' `solve_problem(problem)`)
+#: is the data of the call: its fields are the options, keyword-only in the convenience form.
+DATA_ARGS = ("robot", "log", "logs", "duration", "dt", "settings")
 
 # (qualified name, rule, parameter): a violation of today, kept until its owner renames it.
 ALLOWED: set[tuple[str, str, str]] = {
-    # `dt`: the detector and the calibration still name the period `sample_period` (and
-    # diagnose's options, which are the Detector's); issues 19a, 21 and 23 change
-    # rotor/detector.py and calibration.py this round. (`design` and the constants say `dt`.)
-    ("jtfdi.detection.rotor.detector.Detector.__init__", "dt", "sample_period"),
     ("jtfdi.detection.calibration.Calibration.__dataclass_init__", "dt", "sample_period"),
     ("jtfdi.detection.calibration.Calibration.check", "dt", "sample_period"),
     ("jtfdi.detection.calibration.RotorCalibration.__dataclass_init__", "dt", "sample_period"),
@@ -63,13 +61,7 @@ ALLOWED: set[tuple[str, str, str]] = {
     # velocity vocabulary: the link side's "rotor" is the rotor observer's estimate,
     # i.e. "estimated" (diagnose: issue 19a's plumbing).
     ("jtfdi.detection.diagnose.diagnose", "velocity", "link_velocity"),
-    # keyword-only options: the Detector takes k, L, alpha, noise_bound, velocity
-    # positionally today (issue 21/23 own observer.py); the rest below.
-    ("jtfdi.detection.rotor.detector.Detector.__init__", "keyword_only", "k"),
-    ("jtfdi.detection.rotor.detector.Detector.__init__", "keyword_only", "L"),
-    ("jtfdi.detection.rotor.detector.Detector.__init__", "keyword_only", "alpha"),
-    ("jtfdi.detection.rotor.detector.Detector.__init__", "keyword_only", "noise_bound"),
-    ("jtfdi.detection.rotor.detector.Detector.__init__", "keyword_only", "velocity"),
+    # keyword-only options: the baselines, the plant and the link observer.
     ("jtfdi.detection.link.observer.LinkObserver.__init__", "keyword_only", "K"),
     # The baselines and the plant: evaluation/ and simulation/plant.py (issue 23's campaign).
     ("jtfdi.evaluation.baselines.direct.DirectResidual.__init__", "keyword_only", "bandwidth"),

@@ -210,9 +210,6 @@ LONG_ALLOWED = {
     # detection/ (issues 19a, 21, 22, 23 change these files this round)
     "jtfdi/detection/calibration.py::calibrate",
     "jtfdi/detection/calibration.py::_learn_rotor",
-    "jtfdi/detection/rotor/detector.py::Detector.__init__",
-    # issues 19a and 23 change rotor/detector.py this round (`update` now delegates to `_update`)
-    "jtfdi/detection/rotor/detector.py::Detector._update",
 }
 
 

@@ -34,6 +34,7 @@ from .rotor.thresholds import (
     cascade_constants,
     threshold_constants,
 )
+from .settings import DetectorSettings
 
 __all__ = [
     "Calibration",
@@ -43,6 +44,7 @@ __all__ = [
     "Contact",
     "Design",
     "Detector",
+    "DetectorSettings",
     "Diagnosis",
     "Episode",
     "Evidence",

@@ -272,7 +272,7 @@ def diagnose(
         link_velocity: the link side's velocity: `"auto"`, `"measured"`, `"difference"` or
             `"rotor"` (the rotor observer's `v`; needs the rotor side).
         **detector_options: `k`, `L`, `alpha`, `noise_bound`, `velocity`, `q_resolution`,
-            `torque_timing`, `thresholds`, `max_gap`, `sample_period`, ... of `Detector`
+            `torque_timing`, `thresholds`, `max_gap`, `dt` (or `sample_period`), ... of `Detector`
             (without the rotor side only `noise_bound` is read).
 
     Returns:
@@ -317,8 +317,10 @@ def _detector(robot: Robot, log: Any, options: dict[str, Any]) -> Detector:
         monitored = _monitored_joints(robot, log)
         if monitored is not None:
             options["monitored"] = monitored
-    if "sample_period" not in options:
-        options["sample_period"] = float(np.median(np.diff(np.asarray(log.t, dtype=float))))
+    if "sample_period" in options:  # diagnose's older name of the period, the Detector's `dt`
+        options["dt"] = options.pop("sample_period")
+    if "dt" not in options:
+        options["dt"] = float(np.median(np.diff(np.asarray(log.t, dtype=float))))
     return Detector(robot, **options)
 
 
