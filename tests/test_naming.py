@@ -45,13 +45,6 @@ ALLOWED: set[tuple[str, str, str]] = {
     ("jtfdi.detection.observer.Detector.__init__", "dt", "sample_period"),
     ("jtfdi.detection.design.design", "dt", "sample_period"),
     ("jtfdi.detection.design.Design.__dataclass_init__", "dt", "sample_period"),
-    ("jtfdi.detection.calibration.Calibration.__dataclass_init__", "dt", "sample_period"),
-    ("jtfdi.detection.calibration.Calibration.check", "dt", "sample_period"),
-    ("jtfdi.detection.calibration.RotorCalibration.__dataclass_init__", "dt", "sample_period"),
-    ("jtfdi.detection.calibration.RotorCalibration.check", "dt", "sample_period"),
-    # The period is checked positionally by `Calibration.check(robot, sample_period)`, as the
-    # rotor part's check is (both renamed with the period, above).
-    ("jtfdi.detection.calibration.Calibration.check", "keyword_only", "sample_period"),
     # `Calibration` is the one learned object; its two fields are its parts, not a second
     # spelling of `calibration=` (a user passes the whole as `calibration=`).
     ("jtfdi.detection.calibration.Calibration.__dataclass_init__", "calibration", "rotor"),

@@ -204,8 +204,6 @@ UNCHECKED = {"jtfdi/detection/_kernel.py", "jtfdi/detection/_link_kernel.py", "j
 #: lead shrinks this list as those branches merge (a stale entry fails the test).
 LONG_ALLOWED = {
     # detection/ (issues 19a, 21, 22, 23 change these files this round)
-    "jtfdi/detection/calibration.py::calibrate",
-    "jtfdi/detection/calibration.py::_learn_rotor",
     "jtfdi/detection/design.py::design",
     "jtfdi/detection/classification.py::classify",
     "jtfdi/detection/diagnose.py::diagnose",

@@ -74,6 +74,7 @@ from ..exceptions import CalibrationError, InputError, ModelWarning
 from ..io.files import atomic_write_text
 from ..io.log import check_log, missing_channels
 from .link import LinkCalibration, SlowBias
+from .link_parameters import DT_REF
 from .samples import exclusion_mask, peak_speed, reader_flags
 
 FORMAT = "jtfdi-calibration"
@@ -117,7 +118,7 @@ class RotorCalibration:
         joint_names: (n,) joint names.
         k: observer gain the residuals were computed with [1/s].
         L: (n,) observer gains [1/s].
-        sample_period: sample period of the data [s].
+        dt: sample period of the data [s].
         alpha: velocity bound of the guaranteed start-up part [rad/s] (from the data).
         noise_bound: c_n of the guaranteed thresholds beside it [N m] (float, or (n,) per joint).
         torque_timing: pairing of the torque readings ("after" or "before").
@@ -147,7 +148,7 @@ class RotorCalibration:
     joint_names: tuple[str, ...]
     k: float
     L: np.ndarray
-    sample_period: float
+    dt: float
     alpha: float
     noise_bound: float | np.ndarray
     torque_timing: str
@@ -182,17 +183,15 @@ class RotorCalibration:
         """(n,) or (T, n) calibrated threshold x_i sigma_i (without the start-up part) [rad]."""
         return self.level * self.sigma(speed2, rate2)
 
-    def check(self, robot: Any, sample_period: float | None) -> None:
-        """Raise `CalibrationError` unless it fits this robot (names, rotor data) and sample period."""
+    @property
+    def sample_period(self) -> float:
+        """The sample period [s]: `dt` (its name in files and code before jtfdi 0.x; read-only)."""
+        return self.dt
+
+    def check(self, robot: Any, dt: float | None) -> None:
+        """Raise `CalibrationError` unless it fits this robot (names, rotor data) and period `dt` [s]."""
         _check_robot(self.robot, self.joint_names, self.J, self.gear_ratio, robot)
-        if (
-            sample_period is not None
-            and abs(sample_period - self.sample_period) > PERIOD_TOLERANCE * self.sample_period
-        ):
-            raise CalibrationError(
-                f"calibration is for a sample period of {self.sample_period:g} s, the data have "
-                f"{sample_period:g} s: calibrate at this rate"
-            )
+        _check_period(self.dt, dt)
 
     def statement(self) -> str:
         """The false-alarm statement these levels can make, and the one they cannot, in one line."""
@@ -207,6 +206,14 @@ class RotorCalibration:
             f"rotor side: no false-alarm rate (engineering thresholds, {self.margin:g} x the largest "
             f"residual seen in {self.seen:.1f} s); {self.false_alarms_per_hour:g}/h would need "
             f"{self.needed_seconds:.0f} s more fault-free data"
+        )
+
+
+def _check_period(mine: float, dt: float | None) -> None:
+    if dt is not None and abs(dt - mine) > PERIOD_TOLERANCE * mine:
+        raise CalibrationError(
+            f"calibration is for a sample period of {mine:g} s, the data have {dt:g} s: "
+            "calibrate at this rate"
         )
 
 
@@ -239,7 +246,7 @@ class Calibration:
     Attributes:
         robot: robot name.
         joint_names: (n,) joint names.
-        sample_period: sample period of the logs [s].
+        dt: sample period of the logs [s] (the rotor part's; without one, the link logs' shortest).
         rotor: the rotor part, or None (no log with `tau_m`).
         link: the link part (`LinkCalibration`: thresholds, observer settings), or None.
         link_parameters: identified inertial parameters and torque-sensor offsets of the
@@ -255,7 +262,7 @@ class Calibration:
 
     robot: str
     joint_names: tuple[str, ...]
-    sample_period: float
+    dt: float
     rotor: RotorCalibration | None
     link: LinkCalibration | None
     alpha: float
@@ -288,17 +295,19 @@ class Calibration:
             lines.append(link_statement(self.link))
         return "\n".join(lines)
 
-    def check(self, robot: Any, sample_period: float | None = None) -> None:
-        """Raise `CalibrationError` unless it fits this robot (names, rotor data) and sample period."""
+    @property
+    def sample_period(self) -> float:
+        """The sample period [s]: `dt` (its name in files and code before jtfdi 0.x; read-only)."""
+        return self.dt
+
+    def check(self, robot: Any, dt: float | None = None) -> None:
+        """Raise `CalibrationError` unless it fits this robot (names, rotor data) and sample period `dt` [s].
+
+        The period is checked for the rotor part only: the link part holds at any rate.
+        """
         _check_robot(self.robot, self.joint_names, self.J, self.gear_ratio, robot)
-        if (
-            sample_period is not None
-            and abs(sample_period - self.sample_period) > PERIOD_TOLERANCE * self.sample_period
-        ):
-            raise CalibrationError(
-                f"calibration is for a sample period of {self.sample_period:g} s, the data have "
-                f"{sample_period:g} s: calibrate at this rate"
-            )
+        if self.rotor is not None:
+            _check_period(self.dt, dt)
 
     # ------------------------------------------------------------------- files
     def to_dict(self) -> dict[str, Any]:
@@ -308,7 +317,7 @@ class Calibration:
             "format_version": VERSION,
             "robot": self.robot,
             "joint_names": list(self.joint_names),
-            "sample_period": self.sample_period,
+            "dt": self.dt,
             "alpha": self.alpha,
             "peak_speed": self.peak_speed,
             "J": np.asarray(self.J, dtype=float).tolist(),
@@ -359,11 +368,11 @@ class Calibration:
         r.used.update(("rotor", "link"))  # either may be null (a part the logs did not allow)
         names = r.names("joint_names")
         n = len(names)
-        period = r.number("sample_period", low=0.0)
+        period = r.number("dt" if "dt" in data or "sample_period" not in data else "sample_period", low=0.0)
         out = cls(
             robot=r.text("robot"),
             joint_names=names,
-            sample_period=period,
+            dt=period,
             alpha=r.number("alpha", low=0.0),
             peak_speed=r.number("peak_speed", low=0.0, strict=False),
             J=r.array("J", (n,), low=0.0),
@@ -645,7 +654,7 @@ def _rotor_from(r: _Reader, top: dict, names: tuple[str, ...], period: float) ->
         joint_names=names,
         k=r.number("k", low=0.0),
         L=L,
-        sample_period=period,
+        dt=period,
         alpha=r.number("alpha", low=0.0),
         noise_bound=noise_bound,
         torque_timing=r.text("torque_timing", ("after", "before")),
@@ -692,6 +701,10 @@ def _link_dict(c: LinkCalibration) -> dict[str, Any]:
         "mahalanobis_joints": None if c.mahalanobis_joints is None else list(c.mahalanobis_joints),
         "covariance": None if c.covariance is None else c.covariance.tolist(),
         "mahalanobis_threshold": c.mahalanobis_threshold,
+        "scale": None if c.scale is None else c.scale.tolist(),
+        "level": None if c.level is None else [_json_float(x) for x in c.level],
+        "freeze_level": None if c.freeze_level is None else [_json_float(x) for x in c.freeze_level],
+        "dt": c.dt,
     }
 
 
@@ -740,9 +753,14 @@ def _link_from(r: _Reader, n: int) -> LinkCalibration:
         for key in ("covariance", "mahalanobis_threshold"):
             if r._get(key) is not None:
                 raise CalibrationError(f"field `link.{key}` must be null without `link.mahalanobis_joints`")
+    scale, level, freeze_level = _link_scale(r, n)
     out = LinkCalibration(
         threshold=threshold,
         freeze_threshold=freeze,
+        scale=scale,
+        level=level,
+        freeze_level=freeze_level,
+        dt=r.number("dt", low=0.0, strict=False) if "dt" in r.data else 0.0,
         margin=r.number("margin", low=1.0, strict=False, high=100.0),
         samples=r.integer("samples", 1),
         mahalanobis_joints=joints,
@@ -756,6 +774,21 @@ def _link_from(r: _Reader, n: int) -> LinkCalibration:
     )
     r.done()
     return out
+
+
+def _link_scale(r: _Reader, n: int) -> tuple[np.ndarray | None, np.ndarray | None, np.ndarray | None]:
+    """`(scale, level, freeze_level)` of a link part: all three or none (files before them have none)."""
+    scale = r.array_or_none("scale", (n, 2 + 4 * n), low=0.0, strict=False)
+    levels = []
+    for key in ("level", "freeze_level"):
+        value = r.data.get(key)
+        r.used.add(key)
+        levels.append(None if value is None else _levels(value, f"link.{key}", n))
+    if (scale is None) != (levels[0] is None) or (scale is None) != (levels[1] is None):
+        raise CalibrationError("fields `link.scale`, `link.level` and `link.freeze_level` go together")
+    if scale is not None and np.any(scale[:, 0] <= 0):
+        raise CalibrationError("field `link.scale` must have s_0 > 0 in every row (sigma^2 = s_0 + ...)")
+    return scale, levels[0], levels[1]
 
 
 # ----------------------------------------------------------------------------------- the method
@@ -830,71 +863,115 @@ def calibrate(
     link_velocity: str = "difference",
     link_gain: float | None = None,
     link_parameters: Any = None,
+    link_scale: bool = True,
     **detector_options: Any,
 ) -> Calibration:
     """Learn what a monitor needs from fault-free logs of any format (module docstring).
 
     Args:
         robot: the robot.
-        logs: fault-free logs of the robot at one sample period: `jtfdi.Log` objects or
-            paths (read with `jtfdi.load_log(path, format=format)`).
+        logs: fault-free logs: `jtfdi.Log` objects or paths (`jtfdi.load_log(path, format=)`).
+            The logs with `tau_m` share one sample period (the rotor part holds at one);
+            the link part learns from logs of any periods.
         format: the paths' log format (`jtfdi.io.log_formats()`; default jtfdi's own).
-        exclude: samples not to learn from (known contacts, faults), one entry per log (a
-            single entry for a single log): None, a (T,) or (T, n) mask (bool or 0/1), or
-            `(start, stop)` intervals [s] (`samples.exclusion_mask`). The `guard` time around
-            each excluded stretch is left out as well. The readers' stale or repeated samples
-            (`samples.reader_flags`) and missing torque channels are left out always.
+        exclude: samples not to learn from (contacts, faults), one entry per log: None, a (T,)
+            or (T, n) mask, or `(start, stop)` intervals [s] (`samples.exclusion_mask`), and
+            `guard` around each; the readers' flags and missing channels always.
         false_alarms_per_hour: requested rate of false alarms of the rotor side [1/h].
-        margin: factor over the largest value seen, of the link part and of engineering
-            rotor thresholds (too little data for a rate) [-], >= 1; default `MARGIN` (1.2)
-            for the link part, `ROTOR_MARGIN` (1.5) for the rotor part.
-        guard: time left out before and after each excluded stretch [s]; default: the rotor
-            part leaves out its settling time after (`events.settling_time`), the link part
-            `LINK_GUARD` (0.2 s) on both sides.
-        block: block length of the extreme-value fit [s] (default: 10 observer time
-            constants, at least 0.5 s).
+        margin: factor over the largest value seen [-], >= 1, of the link part (default
+            `MARGIN`, 1.2) and of engineering rotor thresholds (`ROTOR_MARGIN`, 1.5).
+        guard: time left out around each excluded stretch [s] (default: the rotor part's
+            settling time after it; `LINK_GUARD`, 0.2 s, on both sides for the link part).
+        block: block of the extreme-value fit [s] (default: 10 time constants, >= 0.5 s).
         seed: seed of the bootstrap.
-        friction: True (default): identify the rotor-side friction from the same logs
-            (`jtfdi.identify`, with the exclusions) and learn on the friction-compensated
-            residual; the model is saved with the calibration. False: no friction model. A
-            `FrictionModel`: that one.
-        friction_velocity: where the detector evaluates the friction: "measured" (the
-            logs' `qd`; the default when every log has it) or "estimated" (the observer's
-            own velocity; the default otherwise; the model's smoothing is then widened
-            until its feedback leaves the designed gain stable, and the notes say so).
+        friction: True (default): identify the rotor-side friction on the same logs
+            (`jtfdi.identify`) and learn on the compensated residual; False: none; or a
+            `FrictionModel`.
+        friction_velocity: where the detector evaluates the friction: "measured" (`qd`;
+            the default when every log has it) or "estimated" (its smoothing is widened
+            until the designed gain stays stable; the notes say so).
         identify_options: keywords of `jtfdi.identify` (`inertia`, `min_speed`, ...).
-        link: None (default): a link part when some log has `tau_J`; False: none; True:
-            required (an error without `tau_J`).
-        link_velocity: the link observer's velocity: "difference" (of `q` between fresh
-            samples, the default: on the Franka it finds touches earlier than the
-            measured `dq`) or "measured".
+        link: None (default): a link part when a log has `tau_J`; False: none; True: required.
+        link_velocity: the link observer's velocity: "difference" (of `q`, the default) or
+            "measured".
         link_gain: the link observer's gain K [1/s] (default `diagnose.LINK_GAIN`).
-        link_parameters: identified links and torque-sensor offsets
-            (`jtfdi.detection.identify_link`) the link part is learned with and will run
-            with, or None (the URDF's links, no offsets).
+        link_parameters: identified links and torque-sensor offsets (`identify_link`) the
+            link part is learned and run with, or None (the URDF's).
+        link_scale: True (default): the link thresholds follow the motion, `level_i *
+            sigma_i(t)` with the scale of `link_parameters.motion_features` fitted on the
+            logs; False: constant thresholds, `margin` times the largest `|r_i|` seen.
         **detector_options: options of `jtfdi.diagnose` / `Detector` for the rotor part
             (`k`, `L`, `noise_bound`, `torque_timing`, `alpha`, `max_delay`, ...). Without
-            `noise_bound`, the largest unmodelled torque of the identification (friction
-            compensated) on each joint; without `alpha`, `ALPHA_MARGIN` times the logs'
-            largest speed; without gains, designed for these.
+            `noise_bound`, the largest unmodelled torque of the friction identification per
+            joint; without `alpha`, `ALPHA_MARGIN` times the logs' largest speed.
 
     Returns:
-        The calibration; pass it as `Detector(..., calibration=)`, `diagnose(...,
-        calibration=)` or `jtfdi diagnose --calibration FILE`.
+        The calibration (`Detector(..., calibration=)`, `diagnose(..., calibration=)`,
+        `jtfdi diagnose --calibration FILE`).
 
     Warns:
-        ModelWarning: the rotor part states no rate (too little data: engineering
-            thresholds; the warning says how much more data would state it).
+        ModelWarning: the rotor part states no rate (too little data; it says how much more).
 
     Raises:
-        CalibrationError: no log, nothing to learn from (every sample excluded, no
-            `tau_J` anywhere), logs of other periods, an `alpha` below the logs' speed,
-            a friction model whose feedback no gain can take.
+        CalibrationError: no log, nothing to learn from, logs with `tau_m` of several periods,
+            an `alpha` below the logs' speed, a friction feedback no gain can take.
         LogError: a log that does not fit the robot.
     """
     from .. import __version__
 
-    lam = positive(false_alarms_per_hour, "false_alarms_per_hour")
+    lam, margin, guard = _checked_options(false_alarms_per_hour, margin, guard, link, link_velocity)
+    notes: list[str] = []
+    logs, users, flags, missing, periods = _prepared(robot, logs, format, exclude, notes)
+    peak, alpha = _alpha(logs, detector_options.get("alpha"), notes)
+    rotor_idx, link_idx = (
+        [k for k, log in enumerate(logs) if getattr(log, key, None) is not None and not missing[k].all()]
+        for key in ("tau_m", "tau_J")
+    )
+    period = _one_period(periods, rotor_idx, link_idx, notes)
+    if link is True and not link_idx:
+        raise CalibrationError("`link=True` needs a log with `tau_J`, and none has one")
+    rotor = None
+    if rotor_idx:
+        options = {key: value for key, value in detector_options.items() if key != "alpha"}
+        settings = _RotorSettings(
+            period, alpha, lam, ROTOR_MARGIN if margin is None else margin, guard, block, seed,
+            friction, friction_velocity, identify_options, options, __version__,
+        )  # fmt: skip
+        lg, us, fl, mi = ([x[k] for k in rotor_idx] for x in (logs, users, flags, missing))
+        skip = [u | f | m[None, :] for u, f, m in zip(us, fl, mi, strict=True)]
+        rotor = _learn_rotor(robot, lg, skip, us, mi, settings, notes)
+    else:
+        notes.append("no log has tau_m: no rotor part")
+    link_part = None
+    if link is not False and link_idx:
+        link_part = _learn_link(
+            robot, [logs[k] for k in link_idx], [users[k] for k in link_idx], [missing[k] for k in link_idx],
+            MARGIN if margin is None else margin, guard, link_velocity, link_gain, notes, link_parameters,
+            link_scale,
+        )  # fmt: skip
+    if rotor is None and link_part is None:
+        raise CalibrationError("nothing to learn from: no log has tau_m or tau_J with data")
+    return Calibration(
+        robot=robot.name,
+        joint_names=tuple(robot.joint_names),
+        dt=period,
+        rotor=rotor,
+        link=link_part,
+        alpha=alpha,
+        peak_speed=peak,
+        J=np.asarray(robot.J, dtype=float).copy(),
+        gear_ratio=np.asarray(robot.gear_ratio, dtype=float).copy(),
+        notes=tuple(notes),
+        version=__version__,
+        link_parameters=None if link_part is None or link_parameters is None else link_parameters.to_dict(),
+    )
+
+
+def _checked_options(
+    lam: float, margin: float | None, guard: float | None, link: object, link_velocity: str
+) -> tuple[float, float | None, float | None]:
+    """`(false_alarms_per_hour, margin, guard)` of `calibrate`, checked (the others raise if bad)."""
+    lam = positive(lam, "false_alarms_per_hour")
     if margin is not None:
         margin = positive(margin, "margin")
         if margin < 1.0:
@@ -909,6 +986,13 @@ def calibrate(
         raise InputError(
             f"`link_velocity` must be one of {', '.join(LINK_VELOCITY_SOURCES)}, got {link_velocity!r}"
         )
+    return lam, margin, guard
+
+
+def _prepared(
+    robot: Any, logs: Any, format: str | None, exclude: Any, notes: list[str]
+) -> tuple[list[Any], list[np.ndarray], list[np.ndarray], list[np.ndarray], list[float]]:
+    """`(logs, user masks, reader flags, missing channels, periods)` of `calibrate`'s logs, checked."""
     logs = _read_logs(logs, format)
     n = robot.n
     users = _user_masks(exclude, logs, n)
@@ -916,12 +1000,6 @@ def calibrate(
     for log in logs:
         check_log(robot, log, tau_m=False)
         periods.append(float(np.median(np.diff(np.asarray(log.t, dtype=float)))))
-    period = periods[0]
-    if any(abs(p - period) > PERIOD_TOLERANCE * period for p in periods):
-        raise CalibrationError(
-            f"the logs have different sample periods {sorted(set(periods))}: calibrate per rate"
-        )
-    notes: list[str] = []
     flags = [reader_flags(log, n) for log in logs]
     missing = [missing_channels(robot, log) for log in logs]
     flagged = sum(int(f.any(axis=1).sum()) for f in flags)
@@ -935,72 +1013,40 @@ def calibrate(
             notes.append(
                 f"{_log_name(log)}: torque channels of {names} missing, those joints not learned from it"
             )
-    peak, alpha = _alpha(logs, detector_options.get("alpha"), notes)
-    rotor_idx = [
-        k for k, log in enumerate(logs) if getattr(log, "tau_m", None) is not None and not missing[k].all()
-    ]
-    link_idx = [
-        k for k, log in enumerate(logs) if getattr(log, "tau_J", None) is not None and not missing[k].all()
-    ]
-    rotor = None
-    if rotor_idx:
-        rotor = _learn_rotor(
-            robot,
-            [logs[k] for k in rotor_idx],
-            [users[k] | flags[k] | missing[k][None, :] for k in rotor_idx],
-            [users[k] for k in rotor_idx],
-            [missing[k] for k in rotor_idx],
-            period,
-            alpha,
-            lam,
-            ROTOR_MARGIN if margin is None else margin,
-            guard,
-            block,
-            seed,
-            friction,
-            friction_velocity,
-            identify_options,
-            {key: value for key, value in detector_options.items() if key != "alpha"},
-            notes,
-            __version__,
-        )
-    else:
-        notes.append("no log has tau_m: no rotor part")
-    link_part = None
-    if link is not False and link_idx:
-        link_part = _learn_link(
-            robot,
-            [logs[k] for k in link_idx],
-            [users[k] for k in link_idx],
-            [reader_flags(logs[k], n, hold=0.0, repeated=False) | missing[k][None, :] for k in link_idx],
-            MARGIN if margin is None else margin,
-            guard,
-            link_velocity,
-            link_gain,
-            notes,
-            link_parameters,
-        )
-    elif link is True:
-        raise CalibrationError("`link=True` needs a log with `tau_J`, and none has one")
-    if rotor is None and link_part is None:
-        raise CalibrationError("nothing to learn from: no log has tau_m or tau_J with data")
-    return Calibration(
-        robot=robot.name,
-        joint_names=tuple(robot.joint_names),
-        sample_period=period,
-        rotor=rotor,
-        link=link_part,
-        alpha=alpha,
-        peak_speed=peak,
-        J=np.asarray(robot.J, dtype=float).copy(),
-        gear_ratio=np.asarray(robot.gear_ratio, dtype=float).copy(),
-        notes=tuple(notes),
-        version=__version__,
-        link_parameters=None if link_part is None or link_parameters is None else link_parameters.to_dict(),
-    )
+    return logs, users, flags, missing, periods
 
 
 STALE_NOTE = "the time the residual takes to recover after each"
+
+
+def _one_period(periods: list[float], rotor_idx: list[int], link_idx: list[int], notes: list[str]) -> float:
+    """The calibration's sample period: the rotor logs' one period, else the link logs' shortest.
+
+    The rotor part's levels hold at one period (its thresholds depend on the discretisation),
+    so its logs must share one; the link part's thresholds are torques whose scale states the
+    period (`link_parameters.motion_features`), so its logs may mix rates.
+
+    Raises:
+        CalibrationError: rotor logs of different periods.
+    """
+    rotor = [periods[k] for k in rotor_idx]
+    if rotor:
+        period = rotor[0]
+        if any(abs(p - period) > PERIOD_TOLERANCE * period for p in rotor):
+            raise CalibrationError(
+                f"the logs with tau_m have different sample periods {sorted(set(rotor))}: the rotor part "
+                "holds at one period, calibrate per rate"
+            )
+        return period
+    link = sorted({round(periods[k], 9) for k in link_idx}) or sorted(set(periods))
+    distinct = [p for k, p in enumerate(link) if k == 0 or p > link[k - 1] * (1 + PERIOD_TOLERANCE)]
+    if len(distinct) > 1:
+        notes.append(
+            "link part learned at several sample periods ("
+            + ", ".join(f"{p:g} s" for p in distinct)
+            + "): its scale has a term in 1/dt^2 (the differenced velocity's quantisation)"
+        )
+    return distinct[0]
 
 
 def _log_name(log: Any) -> str:
@@ -1093,34 +1139,117 @@ def _time_blocks(t: np.ndarray, block: float) -> list[slice]:
     return out
 
 
+@dataclass(frozen=True)
+class _RotorSettings:
+    """What `calibrate` passes to `_learn_rotor` besides the logs (its arguments, checked)."""
+
+    period: float
+    alpha: float
+    lam: float
+    margin: float
+    guard: float | None
+    block: float | None
+    seed: int
+    friction: Any
+    friction_velocity: str | None
+    identify_options: Mapping[str, Any] | None
+    detector_options: dict[str, Any]
+    version: str
+
+
+@dataclass
+class _RotorData:
+    """The rotor-side residuals `_learn_rotor` learns from, per log, and the setting they ran with."""
+
+    qt: list[np.ndarray]  # (T, n) q_tilde
+    sp: list[np.ndarray]  # (T,) ||v||^2
+    rt: list[np.ndarray]  # (T,) ||du/dt||^2
+    masks: list[np.ndarray]  # (T, n) learned from
+    times: list[np.ndarray]  # (T,)
+    constants: Any
+    model: Any
+    where: str | None
+    timing: str
+
+
 def _learn_rotor(
     robot: Any,
     logs: list[Any],
     skip: list[np.ndarray],
     users: list[np.ndarray],
     missing: list[np.ndarray],
-    period: float,
-    alpha: float,
-    lam: float,
-    margin: float,
-    guard: float | None,
-    block: float | None,
-    seed: int,
-    friction: Any,
-    friction_velocity: str | None,
-    identify_options: Mapping[str, Any] | None,
-    detector_options: dict[str, Any],
+    settings: _RotorSettings,
     notes: list[str],
-    version: str,
 ) -> RotorCalibration:
+    """The rotor part (module docstring, steps 1-4) from the logs with `tau_m`."""
+    n = robot.n
+    data = _rotor_residuals(robot, logs, skip, users, missing, settings, notes)
+    c = data.constants
+    scale, learned = _rotor_scale(data, n)
+    block = settings.block
+    block = max(0.5, 10.0 / min(c.k, float(np.min(c.L)))) if block is None else positive(block, "block")
+    maxima, largest, seen = _block_maxima(data, scale, block, settings.period, n)
+    levels = _rotor_levels(maxima, largest, learned, block, settings, n)
+    if not learned.all():
+        names = ", ".join(robot.joint_names[i] for i in np.flatnonzero(~learned))
+        notes.append(f"rotor side: {names} not monitored (no sample with its torque channels)")
+    noise = c.noise_bound
+    return RotorCalibration(
+        robot=robot.name,
+        joint_names=tuple(robot.joint_names),
+        k=float(c.k),
+        L=np.asarray(c.L, dtype=float).copy(),
+        dt=settings.period,
+        alpha=float(settings.alpha),
+        noise_bound=np.asarray(noise, dtype=float).copy() if np.ndim(noise) else float(noise),
+        torque_timing=data.timing,
+        false_alarms_per_hour=settings.lam,
+        block=block,
+        scale=scale,
+        level=levels.level,
+        gev=levels.gev,
+        seen=float(seen.max()),
+        blocks=levels.blocks,
+        rate_interval=levels.rate_interval,
+        method=levels.method,
+        version=settings.version,
+        friction=None if data.model is None else data.model.to_dict(),
+        friction_velocity="estimated" if data.where is None else data.where,
+        states_rate=levels.states,
+        needed_seconds=levels.needed,
+        margin=settings.margin,
+        J=np.asarray(robot.J, dtype=float).copy(),
+        gear_ratio=np.asarray(robot.gear_ratio, dtype=float).copy(),
+    )
+
+
+def _rotor_residuals(
+    robot: Any,
+    logs: list[Any],
+    skip: list[np.ndarray],
+    users: list[np.ndarray],
+    missing: list[np.ndarray],
+    settings: _RotorSettings,
+    notes: list[str],
+) -> _RotorData:
+    """The rotor-side observer over each log (friction and noise bound from the data), and what to learn."""
     from .diagnose import diagnose
 
     n = robot.n
-    options: dict[str, Any] = {"sample_period": period, **detector_options, "alpha": alpha}
+    period, guard = settings.period, settings.guard
+    options: dict[str, Any] = {"sample_period": period, **settings.detector_options, "alpha": settings.alpha}
     declared = any((getattr(log, "metadata", None) or {}).get("noise_bound") is not None for log in logs)
     timing = str(options.get("torque_timing") or logs[0].metadata.get("torque_timing") or "after")
     model, where, ident = _friction(
-        robot, logs, skip, friction, friction_velocity, identify_options, period, notes, options.get("k")
+        robot,
+        logs,
+        skip,
+        settings.friction,
+        settings.friction_velocity,
+        settings.identify_options,
+        period,
+        notes,
+        options.get("k"),
     )
     if model is not None:
         options.update(friction=model, friction_velocity=where)
@@ -1130,15 +1259,14 @@ def _learn_rotor(
             "noise bound from the data: largest friction-compensated unmodelled torque per joint "
             f"({', '.join(f'{x:.3g}' for x in options['noise_bound'])} N m)"
         )
-    qt, sp, rt, masks, times = [], [], [], [], []
-    first = None
+    out = _RotorData([], [], [], [], [], None, model, where, timing)
     for log, sk, user, miss in zip(logs, skip, users, missing, strict=True):
         extra = {"monitored": n} if miss.any() else {}
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", ModelWarning)  # the notes say it once
             d = diagnose(robot, log, link=False, **options, **extra)
-        if first is None:
-            first = d
+        if out.constants is None:
+            out.constants = d.constants
             options.update(k=d.constants.k, L=d.constants.L)
             if "noise_bound" not in options:
                 options["noise_bound"] = d.constants.noise_bound
@@ -1148,18 +1276,24 @@ def _learn_rotor(
         for s in [t[0]] + [r.t for r in d.restarts]:
             keep[(t >= s) & (t < s + hold)] = False
         keep &= ~_widen(user, t, hold if guard is None else guard, before=0.0 if guard is None else guard)
-        qt.append(d.q_tilde)
-        sp.append(np.sum(d.v**2, axis=1))
-        rt.append(_rate2(robot, log, d, timing))
-        masks.append(keep)
-        times.append(t)
-    assert first is not None
-    c = first.constants
-    # 1. Scale: sigma_i^2 = a + b speed^2 + c rate^2, non-negative least squares per joint on its samples.
+        out.qt.append(d.q_tilde)
+        out.sp.append(np.sum(d.v**2, axis=1))
+        out.rt.append(_rate2(robot, log, d, timing))
+        out.masks.append(keep)
+        out.times.append(t)
+    return out
+
+
+def _rotor_scale(data: _RotorData, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Step 1: `(scale, learned)`, sigma_i^2 = a + b speed^2 + c rate^2 by NNLS per joint on its samples.
+
+    Raises:
+        CalibrationError: no joint has a sample left to learn from.
+    """
     scale = np.empty((n, 3))
     learned = np.zeros(n, dtype=bool)
     for i in range(n):
-        Q = np.concatenate([q[m[:, i], i] for q, m in zip(qt, masks, strict=True)])
+        Q = np.concatenate([q[m[:, i], i] for q, m in zip(data.qt, data.masks, strict=True)])
         if Q.size < 10:
             scale[i] = (1.0, 0.0, 0.0)
             continue
@@ -1167,8 +1301,8 @@ def _learn_rotor(
         X = np.column_stack(
             [
                 np.ones(Q.size),
-                np.concatenate([s[m[:, i]] for s, m in zip(sp, masks, strict=True)]),
-                np.concatenate([r[m[:, i]] for r, m in zip(rt, masks, strict=True)]),
+                np.concatenate([s[m[:, i]] for s, m in zip(data.sp, data.masks, strict=True)]),
+                np.concatenate([r[m[:, i]] for r, m in zip(data.rt, data.masks, strict=True)]),
             ]
         )
         col = np.maximum(np.abs(X).max(axis=0), 1e-300)
@@ -1181,13 +1315,21 @@ def _learn_rotor(
             "no fault-free rotor-side samples left to learn from after the start-ups, exclusions and "
             "readers' flags"
         )
-    # 2. Block maxima of z_i = |q_tilde_i| / sigma_i, per joint over its tested samples.
-    block = max(0.5, 10.0 / min(c.k, float(np.min(c.L)))) if block is None else positive(block, "block")
+    return scale, learned
+
+
+def _block_maxima(
+    data: _RotorData, scale: np.ndarray, block: float, period: float, n: int
+) -> tuple[list[list[float]], np.ndarray, np.ndarray]:
+    """Step 2: `(maxima, largest, seen)`, the block maxima of z_i = |q_tilde_i| / sigma_i.
+
+    Per joint: the maxima of the blocks it counts in, the largest z_i, and the time learned from [s].
+    """
     maxima: list[list[float]] = [[] for _ in range(n)]
     largest = np.zeros(n)
     seen = np.zeros(n)
     a, b, cc = scale[:, 0], scale[:, 1], scale[:, 2]
-    for q, s, r, m, t in zip(qt, sp, rt, masks, times, strict=True):
+    for q, s, r, m, t in zip(data.qt, data.sp, data.rt, data.masks, data.times, strict=True):
         z = np.abs(q) / np.sqrt(a + b * s[:, None] + cc * r[:, None])
         seen += m.sum(axis=0) * period
         if m.any():
@@ -1197,6 +1339,32 @@ def _learn_rotor(
             share = mb.mean(axis=0)
             for i in np.flatnonzero(share >= BLOCK_SHARE).tolist():
                 maxima[i].append(float(zb[mb[:, i], i].max()))
+    return maxima, largest, seen
+
+
+@dataclass(frozen=True)
+class _Levels:
+    """The rotor part's levels and what they state (steps 2-4)."""
+
+    level: np.ndarray
+    gev: np.ndarray
+    states: bool
+    rate_interval: tuple[float, float]
+    needed: float
+    blocks: int
+    method: str
+
+
+def _rotor_levels(
+    maxima: list[list[float]],
+    largest: np.ndarray,
+    learned: np.ndarray,
+    block: float,
+    settings: _RotorSettings,
+    n: int,
+) -> _Levels:
+    """Steps 2-4: GEV levels for the rate with a bootstrap interval, or engineering levels (and a warning)."""
+    lam, margin = settings.lam, settings.margin
     p = lam * block / (3600.0 * n)  # per joint and block
     need_blocks = max(MIN_BLOCKS, math.ceil(MIN_SHARE / p))
     have = np.array([len(mx) for mx in maxima])
@@ -1206,7 +1374,7 @@ def _learn_rotor(
     for i in np.flatnonzero(learned).tolist():
         if have[i] >= 3:
             gev[i] = tail_fit(np.asarray(maxima[i]))
-    rng = np.random.default_rng(seed)
+    rng = np.random.default_rng(settings.seed)
     if states:
         for i in np.flatnonzero(learned).tolist():
             level[i] = max(float(genextreme.isf(p, *gev[i])), largest[i])  # never below what the data showed
@@ -1238,39 +1406,9 @@ def _learn_rotor(
             f"of {block:g} s, {need_blocks} needed): the rotor thresholds are {margin:g} x the largest value "
             f"seen and state no rate; about {needed:.0f} s more fault-free data would state it",
             ModelWarning,
-            stacklevel=3,
+            stacklevel=4,
         )
-    if not learned.all():
-        names = ", ".join(robot.joint_names[i] for i in np.flatnonzero(~learned))
-        notes.append(f"rotor side: {names} not monitored (no sample with its torque channels)")
-    noise = c.noise_bound
-    return RotorCalibration(
-        robot=robot.name,
-        joint_names=tuple(robot.joint_names),
-        k=float(c.k),
-        L=np.asarray(c.L, dtype=float).copy(),
-        sample_period=period,
-        alpha=float(alpha),
-        noise_bound=np.asarray(noise, dtype=float).copy() if np.ndim(noise) else float(noise),
-        torque_timing=timing,
-        false_alarms_per_hour=lam,
-        block=block,
-        scale=scale,
-        level=level,
-        gev=gev,
-        seen=float(seen.max()),
-        blocks=int(have[learned].min()),
-        rate_interval=(lo, hi),
-        method=method,
-        version=version,
-        friction=None if model is None else model.to_dict(),
-        friction_velocity="estimated" if where is None else where,
-        states_rate=states,
-        needed_seconds=needed,
-        margin=margin,
-        J=np.asarray(robot.J, dtype=float).copy(),
-        gear_ratio=np.asarray(robot.gear_ratio, dtype=float).copy(),
-    )
+    return _Levels(level, gev, states, (lo, hi), needed, int(have[learned].min()), method)
 
 
 def _noise_from(robot: Any, ident: Any, logs: list[Any], skip: list[np.ndarray]) -> np.ndarray:
@@ -1296,13 +1434,14 @@ def _learn_link(
     robot: Any,
     logs: list[Any],
     users: list[np.ndarray],
-    skip: list[np.ndarray],
+    missing: list[np.ndarray],
     margin: float,
     guard: float | None,
     velocity: str,
     gain: float | None,
     notes: list[str],
     parameters: Any = None,
+    motion_scale: bool = True,
 ) -> LinkCalibration | None:
     from .diagnose import LINK_GAIN, link_observer
     from .link import calibrate_residuals
@@ -1314,6 +1453,8 @@ def _learn_link(
         )
 
     K = positive(LINK_GAIN if gain is None else gain, "link_gain")
+    flags = [reader_flags(log, robot.n, hold=0.0, repeated=False) for log in logs]
+    skip = [f | m[None, :] for f, m in zip(flags, missing, strict=True)]
     bias = SlowBias()
     template = LinkCalibration(
         threshold=np.zeros(robot.n),
@@ -1334,7 +1475,8 @@ def _learn_link(
         residuals.append(res)
         t = res.t
         side = LINK_GUARD if guard is None else guard
-        excl.append(_widen(user, t, side, before=side) | sk)
+        # The observer's start-up after each gap or plan reset is no model error (it restarts there).
+        excl.append(_widen(user, t, side, before=side) | sk | _after_breaks(t, 5.0 / K)[:, None])
     if not any((res.ready[:, None] & ~e).any() for res, e in zip(residuals, excl, strict=True)):
         longest = max(float(res.t[-1] - res.t[0]) for res in residuals)
         notes.append(
@@ -1343,13 +1485,14 @@ def _learn_link(
         )
         return None
     cal = calibrate_residuals(residuals, excl, margin=margin, bias=bias)
+    if motion_scale:
+        cal = _motion_scaled(residuals, excl, cal, bias, margin, K)
     seen = float(
         sum(
-            float(np.sum((res.ready[:, None] & ~e).all(axis=1)))
+            float(np.sum((res.ready[:, None] & ~e).all(axis=1))) * float(np.median(np.diff(res.t)))
             for res, e in zip(residuals, excl, strict=True)
         )
     )
-    seen *= float(np.median(np.diff(residuals[0].t)))
     unlearned = ~np.isfinite(cal.threshold)
     if unlearned.any():
         names = ", ".join(robot.joint_names[i] for i in np.flatnonzero(unlearned))
@@ -1357,6 +1500,90 @@ def _learn_link(
     return dataclasses.replace(
         cal, seen=seen, K=K, velocity=velocity, initial="auto", bias=bias, parameters=parameters
     )
+
+
+def _motion_scaled(
+    residuals: list[Any],
+    excl: list[np.ndarray],
+    cal: LinkCalibration,
+    bias: SlowBias,
+    margin: float,
+    K: float,
+) -> LinkCalibration:
+    """`cal` with thresholds that follow the motion: `level * sigma(t)` (`link_parameters.motion_features`).
+
+    The scale is fitted per joint by non-negative least squares to `r_i^2` of the residual
+    corrected with `cal`'s constant thresholds, reweighted twice by the inverse of the fitted
+    variance (so that the samples at rest count as much as the fast ones); the levels are
+    `margin` times the largest `|r_i| / sigma_i` seen, in two passes as `calibrate_residuals`
+    does (the bias held at its initial value for the freeze level, then tracked on it).
+    """
+    from .link_parameters import motion_features, motion_sigma
+
+    n = cal.threshold.shape[0]
+    feats = [motion_features(res.t, res.velocity, K) for res in residuals]
+    keep = [res.ready[:, None] & ~e for res, e in zip(residuals, excl, strict=True)]
+    base = [res.with_thresholds(cal, bias).corrected for res in residuals]
+    m = feats[0].shape[1]
+    scale = np.zeros((n, m))
+    for i in range(n):
+        X = np.concatenate([f[k[:, i]] for f, k in zip(feats, keep, strict=True)])
+        y = np.concatenate([c[k[:, i], i] for c, k in zip(base, keep, strict=True)]) ** 2
+        if y.size < 10:
+            scale[i, 0] = max(float(cal.threshold[i]) if np.isfinite(cal.threshold[i]) else 1.0, 1e-12) ** 2
+            continue
+        stride = max(1, y.size // 200_000)
+        X, y = X[::stride], y[::stride]
+        col = np.maximum(np.abs(X).max(axis=0), 1e-300)
+        w = np.ones(y.size)
+        floor = 1e-6 * float(np.mean(y)) + 1e-12
+        for _ in range(3):  # iteratively reweighted: variance model, weights 1 / sigma^2
+            coef, _res = nnls((X / col) * w[:, None], y * w)
+            coef = coef / col
+            coef[0] = max(coef[0], floor)
+            w = 1.0 / np.maximum(X @ coef, floor)
+        scale[i] = coef
+    sigmas = [motion_sigma(scale, f) for f in feats]
+
+    def largest(corrected: list[np.ndarray]) -> np.ndarray:
+        peaks = [
+            np.where(k, np.abs(c) / s, -np.inf).max(axis=0)
+            for c, s, k in zip(corrected, sigmas, keep, strict=True)
+        ]
+        out = np.max(peaks, axis=0)
+        return np.where(np.isfinite(out), out, np.inf)
+
+    fixed = [res.with_thresholds(None, bias).corrected for res in residuals]
+    freeze_level = margin * largest(fixed)
+    trial = dataclasses.replace(cal, scale=scale, level=freeze_level, freeze_level=freeze_level)
+    level = margin * largest([res.with_thresholds(trial, bias).corrected for res in residuals])
+    dt = min(float(np.median(np.diff(res.t))) for res in residuals)
+    rest = np.sqrt(scale[:, 0] + scale[:, 1] * (DT_REF / dt) ** 2)
+    return dataclasses.replace(
+        cal,
+        threshold=level * rest,
+        freeze_threshold=freeze_level * rest,
+        scale=scale,
+        level=level,
+        freeze_level=freeze_level,
+        dt=dt,
+    )
+
+
+def _after_breaks(t: np.ndarray, hold: float) -> np.ndarray:
+    """(T,) True within `hold` seconds from each gap in time (a step over 3 median periods).
+
+    Why: after a gap the momentum difference spans the gap and the residual starts again
+    (the observer's start-up), which is no model error; the readers place a reset across
+    which the arm moved as such a gap (`io.iiwa`), a continuous one is no break.
+    """
+    steps = np.diff(t)
+    start = np.zeros(t.size, dtype=bool)
+    start[1:] = steps > 3.0 * float(np.median(steps))
+    out = np.zeros(t.size, dtype=bool)
+    for k in np.flatnonzero(start):
+        out[k : int(np.searchsorted(t, t[k] + hold, side="right"))] = True
+    return out
 
 
 def _settle(c: Any) -> list[float]:

@@ -70,7 +70,7 @@ from ..exceptions import InputError, LogError
 from ..model.dynamics import rotor_model
 from ..model.robot import Robot
 from . import _link_kernel
-from .link_parameters import LinkParameters
+from .link_parameters import LinkParameters, MotionScale
 from .samples import absurd_limit, beyond, exclusion_mask
 
 VelocitySource = Literal["measured", "true", "difference"]
@@ -338,6 +338,13 @@ class LinkCalibration:
         bias: its bias settings (`SlowBias`), or None.
         parameters: identified links and torque-sensor offsets its observer runs with
             (`LinkParameters`, `jtfdi.detection.identify_link`), or None (the URDF's).
+        scale: (n, 2 + 4n) coefficients of the residual's scale along the motion
+            (`link_parameters.motion_features`), or None: constant thresholds. With it the
+            thresholds along a log are `level * sigma(t)` and `freeze_level * sigma(t)`;
+            `threshold` and `freeze_threshold` are then their values at rest at `dt`.
+        level: (n,) detection thresholds in units of sigma [-], or None.
+        freeze_level: (n,) freeze thresholds in units of sigma [-], or None.
+        dt: the sample period `threshold` is given at [s] (0: any).
     """
 
     threshold: np.ndarray
@@ -353,6 +360,21 @@ class LinkCalibration:
     initial: str = "auto"
     bias: SlowBias | None = SlowBias()
     parameters: LinkParameters | None = None
+    scale: np.ndarray | None = None
+    level: np.ndarray | None = None
+    freeze_level: np.ndarray | None = None
+    dt: float = 0.0
+
+    def along(self, t: np.ndarray, velocity: np.ndarray, K: float) -> tuple[np.ndarray, np.ndarray]:
+        """(T, n) detection and freeze thresholds along a log: the constant ones without `scale` [N m]."""
+        n = self.threshold.shape[0]
+        if self.scale is None or self.level is None or self.freeze_level is None:
+            shape = (np.shape(t)[0], n)
+            return np.broadcast_to(self.threshold, shape), np.broadcast_to(self.freeze_threshold, shape)
+        from .link_parameters import motion_features, motion_sigma
+
+        sigma = motion_sigma(self.scale, motion_features(np.asarray(t, dtype=float), velocity, K))
+        return self.level * sigma, self.freeze_level * sigma
 
     def mahalanobis(self, x: np.ndarray) -> np.ndarray:
         """Mahalanobis distance `sqrt(x_J^T S^-1 x_J)` over the joints J, of (n,) or rows of (T, n) [-].
@@ -746,8 +768,10 @@ def _finish(
     """The residual with its bias, freeze flags and thresholds (the batch path of `update`)."""
     cal = threshold if isinstance(threshold, LinkCalibration) else None
     detect = cal.threshold if cal is not None else threshold
-    if cal is not None:
-        freeze: np.ndarray = cal.freeze_threshold
+    if cal is not None and cal.scale is not None and velocity is not None:
+        detect, freeze = cal.along(t, velocity, float(np.min(K)))  # thresholds that follow the motion
+    elif cal is not None:
+        freeze = cal.freeze_threshold
     elif threshold is not None:
         freeze = np.asarray(threshold, dtype=float)
     elif bound is not None:
@@ -1029,6 +1053,10 @@ class LinkObserver:
         self._last_bound: np.ndarray | None = None if self.model_error is None else np.zeros(n)
         self._h, self._a = math.nan, np.ones(n)
         self._tracker = BiasTracker(n, self.bias) if isinstance(self.bias, SlowBias) else None
+        cal = self.threshold
+        scale = cal.scale if isinstance(cal, LinkCalibration) else None
+        self._motion = None if scale is None else MotionScale(scale, float(np.min(self.K)))
+        self._sigma = np.ones(n)
 
     def _advance(
         self, t: float, p: np.ndarray, tau_J: np.ndarray, beta: np.ndarray, m: float, s: float
@@ -1096,6 +1124,8 @@ class LinkObserver:
             p, beta, m, c, g = self.terms(q, qd)
             bound = self._last_bound = self._advance(t, p, tau_J, beta, m, c + g)
         r = self._r.copy()
+        if self._motion is not None:  # thresholds that follow the motion (LinkCalibration.scale)
+            self._sigma = self._motion.step(t, qd)
         settled = t - self._t0 >= self.settle_time
         if isinstance(self.bias, SlowBias):
             assert self._tracker is not None
@@ -1123,6 +1153,8 @@ class LinkObserver:
 
     def _freeze_threshold(self, bound: np.ndarray | None) -> np.ndarray:
         if isinstance(self.threshold, LinkCalibration):
+            if self._motion is not None:
+                return self.threshold.freeze_level * self._sigma  # type: ignore[operator]
             return self.threshold.freeze_threshold
         if self.threshold is not None:
             return self.threshold
@@ -1130,6 +1162,8 @@ class LinkObserver:
 
     def _detect_threshold(self, bound: np.ndarray | None) -> np.ndarray | None:
         if isinstance(self.threshold, LinkCalibration):
+            if self._motion is not None:
+                return self.threshold.level * self._sigma  # type: ignore[operator]
             return self.threshold.threshold
         return self.threshold if self.threshold is not None else bound
 

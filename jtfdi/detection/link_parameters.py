@@ -57,7 +57,7 @@ from typing import Any, Literal
 
 import numpy as np
 import pinocchio as pin
-from scipy.signal import savgol_filter
+from scipy.signal import lfilter, savgol_filter
 
 from .._checks import integer, positive
 from ..exceptions import InputError, LinkIdentificationError, ModelWarning
@@ -677,3 +677,112 @@ def identify_link(
         shrinkage=shrinkage,
         method=method,
     )
+
+
+# --------------------------------------------------------------------------- motion scale
+#: Reference period of the quantisation feature of `motion_features` [s].
+DT_REF = 1e-3
+#: Time constant of the slow features of `motion_features` [s]: longer than the torque's lag
+#: behind `q` (on the iiwa, `tau_J` settles for 0.1-0.2 s after a joint stops; 40 ms at 1 kHz).
+SLOW_MEMORY = 0.25
+
+
+def _low_pass(t: np.ndarray, x: np.ndarray, K: float) -> np.ndarray:
+    """`f_k = a_k f_{k-1} + (1 - a_k) x_k`, `a_k = exp(-K h_k)`, `f_0 = 0`: the residual's own filter."""
+    h = np.diff(t)
+    a = np.exp(-K * h)
+    f = np.zeros_like(x)
+    # lfilter over each run of equal steps (one run on a regular log, a few more at gaps).
+    change = np.flatnonzero(np.abs(np.diff(h)) > 1e-9 * np.maximum(h[1:], 1e-300)) + 1
+    state = np.zeros(x.shape[1])
+    for lo, hi in zip(np.r_[0, change], np.r_[change, h.size], strict=True):
+        if hi <= lo:
+            continue
+        ak = float(a[lo])
+        out, _ = lfilter([1.0 - ak], [1.0, -ak], x[lo + 1 : hi + 1], axis=0, zi=(ak * state)[None, :])
+        f[lo + 1 : hi + 1] = out
+        state = out[-1]
+    return f
+
+
+def motion_features(t: np.ndarray, velocity: np.ndarray, K: float) -> np.ndarray:
+    """(T, 2 + 4n) features the link-side model error's variance grows with (`LinkCalibration.scale`).
+
+    Why these: what the identified model misses is a torque that grows with the
+    motion (on the iiwa the measured torque lags `q` by 40-150 ms, an error of about
+    the lag times `dtau/dt`, and unmodelled inertia times `qdd`), joint by joint, and the
+    differenced velocity's quantisation noise grows as `1/h`. So the variance of joint
+    i's residual is modelled as
+
+        sigma_i^2 = s_i0 + s_i1 (DT_REF / h)^2 + sum_j sum_F (b_ijF F[v_j^2] + c_ijF F[a_j^2])
+
+    with `h` the sample's step, `a_j` the difference of `v_j` between samples and `F` two
+    causal first-order low-passes: the residual's own (`K / (s + K)`) and a slower one
+    (`SLOW_MEMORY`), which holds the motion's memory while the lagging torque settles after
+    a stop. `MotionScale` computes the same sample by sample.
+
+    Args:
+        t: (T,) sample times [s].
+        velocity: (T, n) the velocity the observer used [rad/s].
+        K: the observer's gain (the smallest, if per joint) [1/s].
+
+    Returns:
+        (T, 2 + 4n) columns `1, (DT_REF/h)^2`, then `F[v_j^2]`, `F[a_j^2]` (j = 1..n) through
+        the fast filter, then the same through the slow one [-, -, rad^2/s^2, rad^2/s^4, ...].
+    """
+    t = np.asarray(t, dtype=float)
+    v = np.asarray(velocity, dtype=float)
+    T = v.shape[0]
+    h = np.diff(t)
+    acc = np.zeros_like(v)
+    acc[1:] = np.diff(v, axis=0) / h[:, None]
+    x = np.concatenate([v**2, acc**2], axis=1)
+    quant = np.empty(T)
+    quant[1:] = (DT_REF / h) ** 2
+    quant[0] = 1.0  # the first sample has no step (never tested); as `MotionScale`
+    head = np.column_stack([np.ones(T), quant])
+    fast = _low_pass(t, x, K)
+    slow = _low_pass(t, x, 1.0 / SLOW_MEMORY)
+    return np.concatenate([head, fast, slow], axis=1)
+
+
+class MotionScale:
+    """`motion_sigma` of `motion_features`, sample by sample (the streaming observer's).
+
+    Args:
+        scale: (n, 2 + 4n) coefficients (`LinkCalibration.scale`).
+        K: the observer's gain (the smallest) [1/s].
+    """
+
+    def __init__(self, scale: np.ndarray, K: float) -> None:
+        self.scale = np.asarray(scale, dtype=float)
+        self.K = float(K)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the stream."""
+        self._prev: tuple[float, np.ndarray] | None = None
+        self._fast = np.zeros((self.scale.shape[1] - 2) // 2)
+        self._slow = np.zeros_like(self._fast)
+
+    def step(self, t: float, v: np.ndarray) -> np.ndarray:
+        """(n,) sigma at this sample [N m] (the first sample: at rest, with a 1 ms step)."""
+        v = np.asarray(v, dtype=float)
+        if self._prev is None:
+            quant = 1.0
+        else:
+            t0, v0 = self._prev
+            h = t - t0
+            x = np.concatenate([v**2, ((v - v0) / h) ** 2])
+            a, b = math.exp(-self.K * h), math.exp(-h / SLOW_MEMORY)
+            self._fast = a * self._fast + (1.0 - a) * x
+            self._slow = b * self._slow + (1.0 - b) * x
+            quant = (DT_REF / h) ** 2
+        self._prev = (t, v.copy())
+        feats = np.concatenate([[1.0, quant], self._fast, self._slow])
+        return np.sqrt(np.maximum(self.scale @ feats, 0.0))
+
+
+def motion_sigma(scale: np.ndarray, features: np.ndarray) -> np.ndarray:
+    """(T, n) `sigma_i = sqrt(scale_i . features)` of `motion_features` [N m]."""
+    return np.sqrt(np.maximum(features @ np.asarray(scale, dtype=float).T, 0.0))

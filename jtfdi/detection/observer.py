@@ -363,7 +363,7 @@ class Detector:
                     f"{calibration.L.tolist()}: give no gains, or those"
                 )
             k, L = calibration.k, calibration.L
-            sample_period = calibration.sample_period
+            sample_period = calibration.dt
             alpha = calibration.alpha
             noise_bound = calibration.noise_bound if noise_bound is None else noise_bound
             torque_timing = calibration.torque_timing if torque_timing == "after" else torque_timing

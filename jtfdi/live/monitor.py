@@ -150,7 +150,7 @@ class Monitor:
                 raise InputError(
                     "`dt` (the nominal sample period [s]) is required without a rotor calibration"
                 )
-            dt = rotor_cal.sample_period
+            dt = rotor_cal.dt
         self.robot = robot
         self.dt = positive(dt, "dt")
         self.rotor_calibration = rotor_cal

@@ -106,9 +106,7 @@ def test_calibration_round_trips_and_refuses_another_robot_or_rate(robot, tmp_pa
     back = jtfdi.Calibration.load(path)
     assert back.to_dict() == cal.to_dict()
     data = json.loads(path.read_text())
-    assert {"robot", "joint_names", "sample_period", "rotor", "link", "link_parameters", "version"} <= set(
-        data
-    )
+    assert {"robot", "joint_names", "dt", "rotor", "link", "link_parameters", "version"} <= set(data)
     assert {"k", "L", "level", "scale", "method"} <= set(data["rotor"])
     with pytest.raises(jtfdi.CalibrationError, match=r"calibration is for robot 'ur5'"):
         jtfdi.Detector(robot("panda"), calibration=back)
@@ -341,7 +339,8 @@ def test_alpha_is_checked_against_the_log(capsys: pytest.CaptureFixture[str]) ->
 
 def test_a_log_without_tau_m_gives_the_link_part_alone() -> None:
     """The Franka excerpt, its touches excluded by the label column (0/1 floats): a link part whose
-    thresholds are the margin times the largest |r - b| outside the touches, as computed directly."""
+    thresholds are the margin times the largest |r - b| outside the touches, as computed directly
+    (constant thresholds, `link_scale=False`), or in units of the motion's scale (the default)."""
     from jtfdi.detection.calibration import LINK_GUARD, MARGIN, _widen
     from jtfdi.detection.link import LinkObserver, SlowBias, calibrate_residuals
 
@@ -360,9 +359,16 @@ def test_a_log_without_tau_m_gives_the_link_part_alone() -> None:
     by_hand = calibrate_residuals(
         [res], [_widen(label, log.t, LINK_GUARD, LINK_GUARD)], margin=MARGIN, bias=SlowBias()
     )
-    np.testing.assert_allclose(cal.link.threshold, by_hand.threshold, rtol=1e-12)
+    flat = jtfdi.calibrate(r, [log], exclude=[log.extra["label"]], link_scale=False)
+    assert flat.link is not None and flat.link.scale is None and cal.link.scale is not None
+    np.testing.assert_allclose(flat.link.threshold, by_hand.threshold, rtol=1e-12)
     # diagnose runs the link side with it (no tau_m): its observer and thresholds.
     d = jtfdi.diagnose(r, log, calibration=cal)
+    assert d.link is not None and d.link.threshold is not None
+    # The same rule along the motion: outside the touches, the largest |r - b| / threshold is 1 / margin.
+    keep = d.link.ready[:, None] & ~_widen(label, log.t, LINK_GUARD, LINK_GUARD)[:, None]
+    ratio = np.where(keep, np.abs(d.link.corrected) / np.asarray(d.link.threshold), 0.0)
+    np.testing.assert_allclose(ratio.max(axis=0), 1.0 / MARGIN, rtol=1e-9)
     assert d.sides == ("link",) and d.link_setup is not None and d.link_setup.thresholds == "calibrated"
     assert d.link_setup.velocity == "difference"
     with pytest.raises(jtfdi.CalibrationError, match=r"no rotor part"):

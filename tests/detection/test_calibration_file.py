@@ -73,7 +73,8 @@ def _set(data: dict, where: tuple, value: Any) -> dict:
         (("J",), [0.0] * 3, r"field `J` must be > 0"),
         (("gear_ratio",), [0.0] * 3, r"field `gear_ratio` must be nonzero"),
         (("joint_names",), ["a", "a"], r"field `joint_names` must be distinct joint names"),
-        (("sample_period",), True, r"field `sample_period` must be a finite number"),
+        (("dt",), True, r"field `dt` must be a finite number"),
+        (("sample_period",), 1e-3, r"unknown field `sample_period`"),  # the old key beside the new one
         (("surprise",), 1, r"unknown field `surprise`"),
     ],
 )
@@ -150,7 +151,7 @@ def test_fuzzed_files_load_or_fail_with_a_calibration_error(tmp_path: Path, data
         assert "\n" not in str(err) and str(err).startswith(str(path))
         return
     # What loads is what `calibrate` could write: finite numbers where they must be, and it round-trips.
-    assert cal.sample_period > 0 and cal.alpha > 0 and np.all(cal.J > 0)
+    assert cal.dt > 0 and cal.alpha > 0 and np.all(cal.J > 0)
     if cal.rotor is not None:
         assert np.all(cal.rotor.scale >= 0) and np.all(cal.rotor.scale[:, 0] > 0)
         assert np.all(cal.rotor.level > 0) and np.any(np.isfinite(cal.rotor.level))
@@ -160,3 +161,24 @@ def test_fuzzed_files_load_or_fail_with_a_calibration_error(tmp_path: Path, data
     again = tmp_path / "again.json"
     cal.save(again)
     assert jtfdi.Calibration.load(again).to_dict() == cal.to_dict()
+
+
+def test_link_scale_round_trips_and_old_files_still_read(tmp_path: Path) -> None:
+    """The link part's motion scale and levels are written and read back exactly; a file of before
+    (the period under its old key `sample_period`, a link part without a scale) reads as it did."""
+    data = learned()
+    assert data["link"]["scale"] is not None and "dt" in data and "sample_period" not in data
+    cal = _load(tmp_path, data)
+    assert cal.link is not None and cal.link.scale is not None and cal.link.level is not None
+    np.testing.assert_array_equal(cal.link.scale, np.asarray(data["link"]["scale"]))
+    np.testing.assert_array_equal(cal.link.level, np.asarray(data["link"]["level"]))
+    assert cal.to_dict() == data
+    old = copy.deepcopy(data)
+    old["sample_period"] = old.pop("dt")
+    for key in ("scale", "level", "freeze_level", "dt"):
+        del old["link"][key]
+    back = _load(tmp_path, old)
+    assert back.dt == cal.dt and back.link is not None and back.link.scale is None
+    np.testing.assert_array_equal(back.link.threshold, cal.link.threshold)
+    with pytest.raises(jtfdi.CalibrationError, match=r"`link.scale`, `link.level` and `link.freeze_level`"):
+        _load(tmp_path, _set(data, ("link", "level"), None))

@@ -7,6 +7,8 @@ model at states of another run, and the offsets against the ones injected.
 
 from __future__ import annotations
 
+import dataclasses
+import math
 import re
 import warnings
 from pathlib import Path
@@ -213,3 +215,92 @@ def test_calibrate_learns_and_runs_the_link_part_on_identified_links(arms: tuple
     assert np.max(np.abs(d.link.corrected)) < np.max(np.abs(d_plain.link.corrected)) / 5
     with pytest.raises(jtfdi.detection.CalibrationError, match="link_parameters"):
         jtfdi.calibrate(nominal, link_only, link_parameters={"offsets": [0, 0, 0, 0]})
+
+
+def test_motion_features_are_the_residuals_filter_written_out() -> None:
+    """`motion_features` (lfilter over runs of equal steps) against the recursion sample by sample,
+    across a gap and a change of rate, and `MotionScale` (the streaming path) against both."""
+    from jtfdi.detection.link_parameters import (
+        DT_REF,
+        SLOW_MEMORY,
+        MotionScale,
+        motion_features,
+        motion_sigma,
+    )
+
+    rng = np.random.default_rng(5)
+    steps = np.r_[np.full(400, 1e-3), 0.05, np.full(300, 1e-3), np.full(200, 2e-3)]
+    t = np.concatenate([[0.0], np.cumsum(steps)])
+    v = rng.normal(size=(t.size, 2))
+    K = 25.0
+    f = motion_features(t, v, K)
+    fast = np.zeros(4)
+    slow = np.zeros(4)
+    assert np.allclose(f[0], [1.0, 1.0, *fast, *slow])
+    for k in range(1, t.size):
+        h = t[k] - t[k - 1]
+        x = np.r_[v[k] ** 2, ((v[k] - v[k - 1]) / h) ** 2]
+        a, b = math.exp(-K * h), math.exp(-h / SLOW_MEMORY)
+        fast = a * fast + (1 - a) * x
+        slow = b * slow + (1 - b) * x
+        np.testing.assert_allclose(f[k], [1.0, (DT_REF / h) ** 2, *fast, *slow], rtol=1e-9, atol=1e-12)
+    scale = rng.uniform(size=(2, f.shape[1]))
+    stream = MotionScale(scale, K)
+    live = np.array([stream.step(float(t[k]), v[k]) for k in range(t.size)])
+    np.testing.assert_allclose(live, motion_sigma(scale, f), rtol=1e-9)
+
+
+def test_link_thresholds_follow_the_motion_across_rates(arms: tuple) -> None:
+    """The URDF's links miss 30 % of the mass: the link residual's error grows with the motion
+    (M qdd, C qd), so the learned thresholds do too (`link_scale`, the default): larger where the
+    held-out run moves fast than where it is slow, no false alarm on it, the same thresholds
+    live (`LinkObserver.update`) as in batch; and one calibration learns from 1 ms and 2 ms logs."""
+    nominal, true, logs = arms
+
+    def link_only(log: jtfdi.Log, every: int = 1) -> jtfdi.Log:
+        return jtfdi.Log(
+            robot=log.robot,
+            joint_names=log.joint_names,
+            dt=log.dt * every,
+            t=log.t[::every],
+            q=log.q[::every],
+            tau_J=log.tau_J[::every],
+            tau_m=None,
+        )
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        cal = jtfdi.calibrate(nominal, [link_only(logs[0]), link_only(logs[1], 2)])
+        flat = jtfdi.calibrate(nominal, [link_only(logs[0]), link_only(logs[1], 2)], link_scale=False)
+    assert cal.link is not None and cal.link.scale is not None and flat.link is not None
+    assert flat.link.scale is None and cal.dt == pytest.approx(1e-3)
+    assert any("several sample periods" in note for note in cal.notes)
+    with pytest.raises(jtfdi.CalibrationError, match="calibrate per rate"):
+        jtfdi.calibrate(nominal, [logs[0], dataclasses.replace(logs[1], t=logs[1].t * 2, dt=2e-3)])
+    held = link_only(
+        jtfdi.simulate(
+            true,
+            3.0,
+            1e-3,
+            seed=11,
+            alpha=1.0,
+            faults=[StepFault(i, float(OFFSETS[i]), 0.0, kind="sensor") for i in range(4)],
+        )
+    )
+    d = jtfdi.diagnose(nominal, held, calibration=cal)
+    assert d.link is not None and d.link.threshold is not None and not d.link_episodes
+    thr = np.asarray(d.link.threshold)
+    assert thr.shape == d.link.r.shape
+    speed = np.linalg.norm(d.link.velocity, axis=1)
+    fast, slow = speed > np.quantile(speed, 0.9), speed < np.quantile(speed, 0.1)
+    assert np.all(thr[fast].mean(axis=0) > thr[slow].mean(axis=0))
+    obs = LinkObserver(
+        nominal, cal.link.K, velocity="difference", bias=cal.link.bias, threshold=cal.link, initial="zero"
+    )
+    res = obs.residual(held)
+    v = res.velocity
+    assert v is not None
+    live = np.array(
+        [obs.update(held.t[k], held.q[k], v[k], held.tau_J[k]).threshold for k in range(len(held))]
+    )
+    np.testing.assert_allclose(live, np.broadcast_to(res.threshold, live.shape), rtol=1e-9)
