@@ -6,9 +6,10 @@ The user's path, with the public API only:
    refused by the reader and listed);
 2. `jtfdi.detection.identify_link` on the clean calibration runs: the links' base
    inertial parameters and the torque sensors' offsets;
-3. thresholds of the link-side observer (`LinkObserver(..., parameters=...)`) from the
-   same runs (`jtfdi.calibrate`, its link part, with and without the identified links);
-4. `jtfdi.diagnose(robot, log, link=observer)` on held-out clean runs (false alarms), on
+3. `jtfdi.calibrate(robot, logs, link_parameters=...)` on the same runs, one call for the
+   1 kHz and the 200 Hz runs: the link part's thresholds follow the motion (the default;
+   `link_scale=False`, constant thresholds, is shown beside it);
+4. `jtfdi.diagnose(robot, log, calibration=cal)` on held-out clean runs (false alarms), on
    the runs that carry a payload the URDF lacks (`friction_model__joint4__*`,
    `friction_model__joint6__vel_p4`: flagged?), and on held-out runs with steps of
    external torque added to `tau_J` (2 N m on joints 1-4, 1 N m on the wrist joints 5-7):
@@ -33,13 +34,7 @@ from pathlib import Path
 import numpy as np
 
 import jtfdi
-from jtfdi.detection import (
-    LinkCalibration,
-    LinkObserver,
-    LinkParameters,
-    SlowBias,
-    identify_link,
-)
+from jtfdi.detection import LinkCalibration, LinkParameters, identify_link
 
 #: Runs that carry an extra distal payload (README of the data set), not in the URDF.
 LOADED = (
@@ -84,21 +79,6 @@ def data_folder(given: str | None) -> Path:
     return path / "kuka-iiwa" if (path / "kuka-iiwa").is_dir() else path
 
 
-def observer(
-    robot: jtfdi.Robot, parameters: LinkParameters | None, threshold: LinkCalibration | None = None
-) -> LinkObserver:
-    """The study's link-side observer: gain K, differenced velocity, slow bias."""
-    return LinkObserver(
-        robot, K, velocity="difference", bias=SlowBias(), parameters=parameters, threshold=threshold
-    )
-
-
-def episodes(robot: jtfdi.Robot, log: jtfdi.Log, obs: LinkObserver) -> list[jtfdi.detection.Contact]:
-    """The link-side episodes `diagnose` finds on a log."""
-    d = jtfdi.diagnose(robot, log, link=obs)
-    return list(d.link_episodes)
-
-
 def with_steps(log: jtfdi.Log) -> tuple[jtfdi.Log, list[tuple[int, float, float]]]:
     """The log with one pulse of external torque per joint, in turn: (joint, onset, end)."""
     t = log.t
@@ -112,6 +92,32 @@ def with_steps(log: jtfdi.Log) -> tuple[jtfdi.Log, list[tuple[int, float, float]
         tau[on, j] += amplitude  # tau_J = link torque - tau_ext: a contact pushing back
         pulses.append((j, float(t[np.argmax(on)]), end))
     return dataclasses.replace(log, tau_J=tau), pulses
+
+
+def rest_threshold(cal: LinkCalibration, rate: int) -> np.ndarray:
+    """(n,) the link thresholds at rest at `rate` [N m] (`level sigma` with no motion)."""
+    if cal.scale is None or cal.level is None:
+        return np.asarray(cal.threshold)
+    quant = (1e-3 * rate) ** 2  # (DT_REF / dt)^2 of `link_parameters.motion_features`, DT_REF = 1 ms
+    return cal.level * np.sqrt(cal.scale[:, 0] + cal.scale[:, 1] * quant)
+
+
+def step_rows_of(robot: jtfdi.Robot, log: jtfdi.Log, name: str, cal: jtfdi.Calibration) -> list[tuple]:
+    """One row per pulse: (run, joint, step, delay or None, joints of the first alarm in the pulse)."""
+    stepped, pulses = with_steps(log)
+    d = jtfdi.diagnose(robot, stepped, calibration=cal)
+    assert d.link is not None
+    alarm = (np.abs(d.link.corrected) > d.link.threshold) & d.link.ready[:, None]  # per joint
+    t = d.link.t
+    rows = []
+    for j, onset, end in pulses:
+        window = (t >= onset) & (t < end)
+        hit = np.flatnonzero(window & alarm[:, j])
+        delay = float(t[hit[0]] - onset) if hit.size else None
+        first_any = np.flatnonzero(window & alarm.any(axis=1))
+        first = tuple(int(i) for i in np.flatnonzero(alarm[first_any[0]])) if first_any.size else ()
+        rows.append((name, j, STEP[j], delay, first))
+    return rows
 
 
 def main() -> None:
@@ -144,54 +150,33 @@ def main() -> None:
         params = identify_link(robot, [logs[n] for n in calibration])
     print(params.method, flush=True)
 
-    # One calibration per sample rate (a robot runs at one rate; jtfdi.calibrate refuses a mix).
-    groups: dict[int, list[jtfdi.Log]] = {}
-    for n in calibration:
-        groups.setdefault(rate_of(logs[n]), []).append(logs[n])
-    cals: dict[int, tuple[LinkCalibration, LinkCalibration]] = {}
+    # One calibration for both rates: the link part's scale states the period (1/dt^2 term).
+    train = [logs[n] for n in calibration]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jtfdi.ModelWarning)  # engineering thresholds: said on the page
-        for rate, group in sorted(groups.items()):
-            learned = jtfdi.calibrate(robot, group, link_parameters=params, link_gain=K).link
-            nominal = jtfdi.calibrate(robot, group, link_gain=K).link
-            assert learned is not None and nominal is not None  # the logs have tau_J
-            cals[rate] = (learned, nominal)
-            print(
-                rate,
-                "Hz thresholds",
-                np.round(learned.threshold, 3),
-                "nominal",
-                np.round(nominal.threshold, 3),
-                flush=True,
-            )
-
-    def monitor(log: jtfdi.Log) -> LinkObserver:
-        return observer(robot, params, cals[rate_of(log)][0])
+        cal = jtfdi.calibrate(robot, train, link_parameters=params, link_gain=K)
+        flat = jtfdi.calibrate(robot, train, link_parameters=params, link_gain=K, link_scale=False)
+    assert cal.link is not None and flat.link is not None  # the logs have tau_J
+    print("levels", np.round(cal.link.level, 2), "flat", np.round(flat.link.threshold, 3), flush=True)
 
     clean_rows = []
     for n in held:
-        found = episodes(robot, logs[n], monitor(logs[n]))
-        clean_rows.append((n, logs[n].t[-1] - logs[n].t[0], found))
+        d = jtfdi.diagnose(robot, logs[n], calibration=cal)
+        d_flat = jtfdi.diagnose(robot, logs[n], calibration=flat)
+        assert d.link is not None
+        peak = np.max(
+            np.where(d.link.ready[:, None], np.broadcast_to(d.link.threshold, d.link.r.shape), 0), axis=0
+        )
+        clean_rows.append((n, logs[n].t[-1] - logs[n].t[0], d.link_episodes, d_flat.link_episodes, peak))
+        print(n, len(d.link_episodes), len(d_flat.link_episodes), flush=True)
     loaded_rows = []
     for n in loaded:
-        found = episodes(robot, logs[n], monitor(logs[n]))
-        loaded_rows.append((n, found))
+        loaded_rows.append((n, jtfdi.diagnose(robot, logs[n], calibration=cal).link_episodes))
     step_rows = []
+    flat_rows = []
     for n in (n for n in STEPPED if n in logs):
-        stepped, pulses = with_steps(logs[n])
-        d = jtfdi.diagnose(robot, stepped, link=monitor(stepped))
-        assert d.link is not None
-        alarm = (np.abs(d.link.corrected) > d.link.threshold) & d.link.ready[:, None]  # per joint
-        t = d.link.t
-        for j, onset, end in pulses:
-            window = (t >= onset) & (t < end)
-            hit = np.flatnonzero(window & alarm[:, j])
-            delay = float(t[hit[0]] - onset) if hit.size else None
-            first_any = np.flatnonzero(window & alarm.any(axis=1))
-            first_joints = (
-                tuple(int(i) for i in np.flatnonzero(alarm[first_any[0]])) if first_any.size else ()
-            )
-            step_rows.append((n, j, STEP[j], delay, first_joints))
+        step_rows += step_rows_of(robot, logs[n], n, cal)
+        flat_rows += step_rows_of(robot, logs[n], n, flat)
     elapsed = time.time() - started
     write_page(
         Path(args.out),
@@ -200,10 +185,10 @@ def main() -> None:
         refused,
         calibration,
         params,
-        cals,
+        (cal, flat),
         clean_rows,
         loaded_rows,
-        step_rows,
+        (step_rows, flat_rows),
         elapsed,
         args.tau_lag,
     )
@@ -217,26 +202,34 @@ def write_page(
     refused: dict,
     calibration: list,
     params: LinkParameters,
-    cals: dict[int, tuple[LinkCalibration, LinkCalibration]],
+    cals: tuple[jtfdi.Calibration, jtfdi.Calibration],
     clean_rows: list,
     loaded_rows: list,
-    step_rows: list,
+    steps: tuple[list, list],
     elapsed: float,
     tau_lag: float,
 ) -> None:
     names = [f"J{i + 1}" for i in range(7)]
+    cal, flat = cals
+    link, link_flat = cal.link, flat.link
+    assert link is not None and link_flat is not None
+    step_rows, flat_rows = steps
     seen = sum(logs[n].t[-1] - logs[n].t[0] for n in calibration)
+    rates = sorted({rate_of(logs[n]) for n in calibration})
     lines = [
         "# KUKA LBR iiwa 14: the link side on real recordings",
         "",
-        f"Generated by `python studies/iiwa.py --data DATA --tau-lag {tau_lag:g}` (public API only; "
-        f"{elapsed:.0f} s on this machine). Data: `{folder.name}/` (Harvard Agile Robotics Lab, "
-        f"BSD 3-Clause), read with `jtfdi.load_log(path, format='iiwa', tau_lag={tau_lag:g})`; robot "
-        "`jtfdi.load('iiwa14')`. "
-        "No motor torque is logged: only the link-side observer runs. Observer: `LinkObserver(robot, "
-        "K=25, velocity='difference', bias=SlowBias(), parameters=identified)`; thresholds from "
-        "`jtfdi.calibrate`'s link part (margin 1.2 over the largest value seen: "
-        "no false-alarm rate is stated).",
+        f"Generated by `python studies/iiwa.py --data DATA{f' --tau-lag {tau_lag:g}' if tau_lag else ''}` "
+        f"(public API only; {elapsed:.0f} s on this machine). Data: `{folder.name}/` (Harvard Agile "
+        "Robotics Lab, BSD 3-Clause), read with `jtfdi.load_log(path, format='iiwa'"
+        f"{f', tau_lag={tau_lag:g}' if tau_lag else ''})`; robot `jtfdi.load('iiwa14')`. No motor torque is "
+        "logged: only the link side runs. The user's path: `params = identify_link(robot, logs)`, "
+        f"`cal = jtfdi.calibrate(robot, logs, link_parameters=params, link_gain={K:g})` (one call for "
+        "both rates), then `jtfdi.diagnose(robot, log, calibration=cal)`. Its link thresholds follow "
+        "the motion (`link_scale=True`, the default): `level_i * sigma_i(t)`, with `sigma_i^2` a "
+        "non-negative fit of the residual's variance to the joints' filtered `v_j^2` and `a_j^2` "
+        "and to `1/dt^2` (`link_parameters.motion_features`). Beside it, the constant thresholds "
+        "(`link_scale=False`: 1.2 x the largest `|r_i|` seen), the rule of before.",
         "",
         f"Refused by the reader (static snapshots): {', '.join(refused) or 'none'}.",
         "",
@@ -256,68 +249,86 @@ def write_page(
         )
     lines += [
         "",
-        "## Thresholds (calibration runs, `jtfdi.calibrate`, one calibration per sample rate)",
+        "## Thresholds (calibration runs, one `jtfdi.calibrate` for both rates)",
         "",
+        f"Learned from {link.seen:.0f} s ({link.seen / 3600:.3f} h) at "
+        + " and ".join(f"{r} Hz" for r in rates)
+        + ": no false-alarm rate is stated (a margin over the largest value seen). Calibration "
+        f"notes: {'; '.join(cal.notes)}.",
+        "",
+        "| joint | level [sigma] | at rest, "
+        + " | at rest, ".join(f"{r} Hz [N m]" for r in rates)
+        + " | largest on the held-out runs [N m] | constant [N m] | step tested [N m] |",
+        "|---|---:|" + "---:|" * len(rates) + "---:|---:|---:|",
     ]
-    for rate, (cal, cal_nominal) in sorted(cals.items()):
-        learned_s = cal.seen
-        lines += [
-            f"{rate} Hz, learned from {learned_s:.0f} s ({learned_s / 3600:.3f} h): "
-            "too little for a false-alarm rate. A threshold above the step size means that joint "
-            "cannot see the step.",
-            "",
-            "| joint | identified model [N m] | URDF model [N m] | step tested [N m] |",
-            "|---|---:|---:|---:|",
-        ]
-        for i in range(7):
-            lines.append(
-                f"| {names[i]} | {cal.threshold[i]:.3f} | {cal_nominal.threshold[i]:.3f} | {STEP[i]:g} |"
-            )
-        lines.append("")
+    largest = np.max([row[4] for row in clean_rows], axis=0)
+    for i in range(7):
+        rest = " | ".join(f"{rest_threshold(link, r)[i]:.3f}" for r in rates)
+        lines.append(
+            f"| {names[i]} | {link.level[i]:.1f} | {rest} | {largest[i]:.2f} | "  # type: ignore[index]
+            f"{link_flat.threshold[i]:.3f} | {STEP[i]:g} |"
+        )
     lines += [
+        "",
         "## Held-out clean runs (should raise nothing)",
         "",
-        "| run | duration [s] | episodes | joints |",
-        "|---|---:|---:|---|",
+        "| run | duration [s] | episodes | joints | episodes, constant thresholds | joints |",
+        "|---|---:|---:|---|---:|---|",
     ]
-    for n, dur, found in clean_rows:
+    for n, dur, found, found_flat, _ in clean_rows:
         joints = sorted({j for c in found for j in c.significant})
-        lines.append(f"| {n} | {dur:.0f} | {len(found)} | {', '.join(names[j] for j in joints) or '-'} |")
-    false = sum(len(f) for _, _, f in clean_rows)
-    total = sum(d for _, d, _ in clean_rows)
+        joints_flat = sorted({j for c in found_flat for j in c.significant})
+        lines.append(
+            f"| {n} | {dur:.0f} | {len(found)} | {', '.join(names[j] for j in joints) or '-'} | "
+            f"{len(found_flat)} | {', '.join(names[j] for j in joints_flat) or '-'} |"
+        )
+    false = sum(len(r[2]) for r in clean_rows)
+    false_flat = sum(len(r[3]) for r in clean_rows)
+    total = sum(r[1] for r in clean_rows)
     lines += [
         "",
-        f"{false} episode(s) in {total:.0f} s of held-out clean data.",
+        f"{false} episode(s) in {total:.0f} s of held-out clean data ({false_flat} with constant "
+        "thresholds).",
         "",
         "## Runs with a payload the URDF lacks (should be flagged)",
         "",
-        "| run | episodes | joints at the peaks |",
-        "|---|---:|---|",
     ]
+    if loaded_rows:
+        lines += ["| run | episodes | joints at the peaks |", "|---|---:|---|"]
     for n, found in loaded_rows:
         joints = sorted({j for c in found for j in c.significant})
         lines.append(f"| {n} | {len(found)} | {', '.join(names[j] for j in joints) or '-'} |")
     absent = [n for n in LOADED if n not in logs]
     if absent:
-        lines += ["", f"Not in the data folder (kept back by the data set): {', '.join(absent)}."]
+        lines += [
+            f"Not in the data folder, so not tested: {', '.join(absent)} (the README lists them as the "
+            "runs with an extra distal load; the shared copy does not ship them)."
+        ]
     lines += [
         "",
         "## Steps of external torque added to `tau_J` (held-out runs)",
         "",
         f"One pulse per joint in turn; found = an alarm on that joint within {WITHIN:g} s of the onset.",
         "",
-        "| run | joint | step [N m] | delay [s] | found | first alarm on |",
-        "|---|---|---:|---:|---|---|",
+        "| run | joint | step [N m] | delay [s] | found | first alarm on | delay, constant thresholds [s] |",
+        "|---|---|---:|---:|---|---|---:|",
     ]
-    for n, j, amplitude, delay, first in step_rows:
+    for (n, j, amplitude, delay, first), row_flat in zip(step_rows, flat_rows, strict=True):
         ok = delay is not None and delay <= WITHIN
         shown = "-" if delay is None else f"{delay:.3f}"
+        shown_flat = "-" if row_flat[3] is None else f"{row_flat[3]:.3f}"
         lines.append(
             f"| {n} | {names[j]} | {amplitude:g} | {shown} | {'yes' if ok else 'no'} | "
-            f"{', '.join(names[i] for i in first) or '-'} |"
+            f"{', '.join(names[i] for i in first) or '-'} | {shown_flat} |"
         )
     found = sum(1 for *_, d, _ in step_rows if d is not None and d <= WITHIN)
-    lines += ["", f"{found} of {len(step_rows)} steps found within {WITHIN:g} s on their joint.", ""]
+    found_flat = sum(1 for *_, d, _ in flat_rows if d is not None and d <= WITHIN)
+    lines += [
+        "",
+        f"{found} of {len(step_rows)} steps found within {WITHIN:g} s on their joint "
+        f"({found_flat} with constant thresholds).",
+        "",
+    ]
     out.write_text("\n".join(lines))
 
 
