@@ -252,8 +252,8 @@ def test_motion_features_are_the_residuals_filter_written_out() -> None:
 
 def test_link_thresholds_follow_the_motion_across_rates(arms: tuple) -> None:
     """The URDF's links miss 30 % of the mass: the link residual's error grows with the motion
-    (M qdd, C qd), so the learned thresholds do too (`link_scale`, the default): larger where the
-    held-out run moves fast than where it is slow, no false alarm on it, the same thresholds
+    (M qdd, C qd), so the learned thresholds do too (`link_scale`, the default): higher where the
+    held-out run's error is large than where it is small, no false alarm on it, the same thresholds
     live (`LinkObserver.update`) as in batch; and one calibration learns from 1 ms and 2 ms logs."""
     nominal, true, logs = arms
 
@@ -291,9 +291,14 @@ def test_link_thresholds_follow_the_motion_across_rates(arms: tuple) -> None:
     assert d.link is not None and d.link.threshold is not None and not d.link_episodes
     thr = np.asarray(d.link.threshold)
     assert thr.shape == d.link.r.shape
-    speed = np.linalg.norm(d.link.velocity, axis=1)
-    fast, slow = speed > np.quantile(speed, 0.9), speed < np.quantile(speed, 0.1)
-    assert np.all(thr[fast].mean(axis=0) > thr[slow].mean(axis=0))
+    # Where the held-out run's residual (the model error: it has no contact) is largest, the
+    # thresholds are higher than where it is smallest, joint by joint.
+    err = np.abs(d.link.corrected)
+    ready = d.link.ready
+    for i in range(nominal.n):
+        e, th = err[ready, i], thr[ready, i]
+        big, small = e > np.quantile(e, 0.9), e < np.quantile(e, 0.1)
+        assert th[big].mean() > 1.1 * th[small].mean()
     obs = LinkObserver(
         nominal, cal.link.K, velocity="difference", bias=cal.link.bias, threshold=cal.link, initial="zero"
     )
