@@ -6,9 +6,9 @@ The user's path, with the public API only:
    refused by the reader and listed);
 2. `jtfdi.detection.identify_link` on the clean calibration runs: the links' base
    inertial parameters and the torque sensors' offsets;
-3. `jtfdi.calibrate(robot, logs, link_parameters=...)` on the same runs, one call for the
-   1 kHz and the 200 Hz runs: the link part's thresholds follow the motion (the default;
-   `link_scale=False`, constant thresholds, is shown beside it);
+3. `jtfdi.calibrate(robot, logs, link_parameters=..., link_scale=True)` on the same runs, one
+   call for the 1 kHz and the 200 Hz runs: the link part's thresholds follow the motion
+   (`link_scale=False`, the default, constant thresholds, is shown beside it);
 4. `jtfdi.diagnose(robot, log, calibration=cal)` on held-out clean runs (false alarms), on
    the runs that carry a payload the URDF lacks (`friction_model__joint4__*`,
    `friction_model__joint6__vel_p4`: flagged?), and on held-out runs with steps of
@@ -154,7 +154,7 @@ def main() -> None:
     train = [logs[n] for n in calibration]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jtfdi.ModelWarning)  # engineering thresholds: said on the page
-        cal = jtfdi.calibrate(robot, train, link_parameters=params, link_gain=K)
+        cal = jtfdi.calibrate(robot, train, link_parameters=params, link_gain=K, link_scale=True)
         flat = jtfdi.calibrate(robot, train, link_parameters=params, link_gain=K, link_scale=False)
     assert cal.link is not None and flat.link is not None  # the logs have tau_J
     print("levels", np.round(cal.link.level, 2), "flat", np.round(flat.link.threshold, 3), flush=True)
@@ -224,12 +224,13 @@ def write_page(
         "Robotics Lab, BSD 3-Clause), read with `jtfdi.load_log(path, format='iiwa'"
         f"{f', tau_lag={tau_lag:g}' if tau_lag else ''})`; robot `jtfdi.load('iiwa14')`. No motor torque is "
         "logged: only the link side runs. The user's path: `params = identify_link(robot, logs)`, "
-        f"`cal = jtfdi.calibrate(robot, logs, link_parameters=params, link_gain={K:g})` (one call for "
-        "both rates), then `jtfdi.diagnose(robot, log, calibration=cal)`. Its link thresholds follow "
-        "the motion (`link_scale=True`, the default): `level_i * sigma_i(t)`, with `sigma_i^2` a "
+        f"`cal = jtfdi.calibrate(robot, logs, link_parameters=params, link_gain={K:g}, link_scale=True)` "
+        "(one call for both rates), then `jtfdi.diagnose(robot, log, calibration=cal)`. Its link "
+        "thresholds follow the motion (the documented option `link_scale=True`): "
+        "`level_i * sigma_i(t)`, with `sigma_i^2` a "
         "non-negative fit of the residual's variance to the joints' filtered `v_j^2` and `a_j^2` "
         "and to `1/dt^2` (`link_parameters.motion_features`). Beside it, the constant thresholds "
-        "(`link_scale=False`: 1.2 x the largest `|r_i|` seen), the rule of before.",
+        "(`link_scale=False`, the default: 1.2 x the largest `|r_i|` seen), the rule of before.",
         "",
         f"Refused by the reader (static snapshots): {', '.join(refused) or 'none'}.",
         "",

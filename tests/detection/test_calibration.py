@@ -340,7 +340,7 @@ def test_alpha_is_checked_against_the_log(capsys: pytest.CaptureFixture[str]) ->
 def test_a_log_without_tau_m_gives_the_link_part_alone() -> None:
     """The Franka excerpt, its touches excluded by the label column (0/1 floats): a link part whose
     thresholds are the margin times the largest |r - b| outside the touches, as computed directly
-    (constant thresholds, `link_scale=False`), or in units of the motion's scale (the default)."""
+    (constant thresholds, the default), or in units of the motion's scale (`link_scale=True`)."""
     from jtfdi.detection.calibration import LINK_GUARD, MARGIN, _widen
     from jtfdi.detection.link import LinkObserver, SlowBias, calibrate_residuals
 
@@ -359,15 +359,17 @@ def test_a_log_without_tau_m_gives_the_link_part_alone() -> None:
     by_hand = calibrate_residuals(
         [res], [_widen(label, log.t, LINK_GUARD, LINK_GUARD)], margin=MARGIN, bias=SlowBias()
     )
-    flat = jtfdi.calibrate(r, [log], exclude=[log.extra["label"]], link_scale=False)
-    assert flat.link is not None and flat.link.scale is None and cal.link.scale is not None
-    np.testing.assert_allclose(flat.link.threshold, by_hand.threshold, rtol=1e-12)
+    assert cal.link.scale is None  # constant thresholds by default
+    np.testing.assert_allclose(cal.link.threshold, by_hand.threshold, rtol=1e-12)
     # diagnose runs the link side with it (no tau_m): its observer and thresholds.
     d = jtfdi.diagnose(r, log, calibration=cal)
-    assert d.link is not None and d.link.threshold is not None
+    scaled = jtfdi.calibrate(r, [log], exclude=[log.extra["label"]], link_scale=True)
+    assert scaled.link is not None and scaled.link.scale is not None
+    ds = jtfdi.diagnose(r, log, calibration=scaled)
+    assert ds.link is not None and ds.link.threshold is not None
     # The same rule along the motion: outside the touches, the largest |r - b| / threshold is 1 / margin.
-    keep = d.link.ready[:, None] & ~_widen(label, log.t, LINK_GUARD, LINK_GUARD)[:, None]
-    ratio = np.where(keep, np.abs(d.link.corrected) / np.asarray(d.link.threshold), 0.0)
+    keep = ds.link.ready[:, None] & ~_widen(label, log.t, LINK_GUARD, LINK_GUARD)[:, None]
+    ratio = np.where(keep, np.abs(ds.link.corrected) / np.asarray(ds.link.threshold), 0.0)
     np.testing.assert_allclose(ratio.max(axis=0), 1.0 / MARGIN, rtol=1e-9)
     assert d.sides == ("link",) and d.link_setup is not None and d.link_setup.thresholds == "calibrated"
     assert d.link_setup.velocity == "difference"

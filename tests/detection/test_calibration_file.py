@@ -166,7 +166,12 @@ def test_fuzzed_files_load_or_fail_with_a_calibration_error(tmp_path: Path, data
 def test_link_scale_round_trips_and_old_files_still_read(tmp_path: Path) -> None:
     """The link part's motion scale and levels are written and read back exactly; a file of before
     (the period under its old key `sample_period`, a link part without a scale) reads as it did."""
-    data = learned()
+    robot = robot3()
+    log = jtfdi.simulate(robot, 3.0, 1e-3, noise=jtfdi.Noise(torque_bound=1e-4), seed=4)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        made = jtfdi.calibrate(robot, [log], friction=jtfdi.FrictionModel.zeros(3), link_scale=True)
+    data = json.loads(json.dumps(made.to_dict()))
     assert data["link"]["scale"] is not None and "dt" in data and "sample_period" not in data
     cal = _load(tmp_path, data)
     assert cal.link is not None and cal.link.scale is not None and cal.link.level is not None

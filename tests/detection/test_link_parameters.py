@@ -252,7 +252,7 @@ def test_motion_features_are_the_residuals_filter_written_out() -> None:
 
 def test_link_thresholds_follow_the_motion_across_rates(arms: tuple) -> None:
     """The URDF's links miss 30 % of the mass: the link residual's error grows with the motion
-    (M qdd, C qd), so the learned thresholds do too (`link_scale`, the default): higher where the
+    (M qdd, C qd), so the learned thresholds do too (`link_scale=True`): higher where the
     held-out run's error is large than where it is small, no false alarm on it, the same thresholds
     live (`LinkObserver.update`) as in batch; and one calibration learns from 1 ms and 2 ms logs."""
     nominal, true, logs = arms
@@ -270,8 +270,8 @@ def test_link_thresholds_follow_the_motion_across_rates(arms: tuple) -> None:
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jtfdi.ModelWarning)
-        cal = jtfdi.calibrate(nominal, [link_only(logs[0]), link_only(logs[1], 2)])
-        flat = jtfdi.calibrate(nominal, [link_only(logs[0]), link_only(logs[1], 2)], link_scale=False)
+        cal = jtfdi.calibrate(nominal, [link_only(logs[0]), link_only(logs[1], 2)], link_scale=True)
+        flat = jtfdi.calibrate(nominal, [link_only(logs[0]), link_only(logs[1], 2)])
     assert cal.link is not None and cal.link.scale is not None and flat.link is not None
     assert flat.link.scale is None and cal.dt == pytest.approx(1e-3)
     assert any("several sample periods" in note for note in cal.notes)
