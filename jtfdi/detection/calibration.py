@@ -897,10 +897,9 @@ def calibrate(
         link_gain: the link observer's gain K [1/s] (default `diagnose.LINK_GAIN`).
         link_parameters: identified links and torque-sensor offsets (`identify_link`) the
             link part is learned and run with, or None (the URDF's).
-        link_scale: True: the link thresholds follow the motion, `level_i * sigma_i(t)` with
-            the scale of `link_parameters.motion_features` fitted on the logs (long logs whose
-            error grows with the motion: the iiwa); False (default): constant, `margin` x the
-            largest `|r_i|` seen (the Franka's few seconds cannot fit the scale's 2 + 4n terms).
+        link_scale: True: link thresholds that follow the motion, `level_i * sigma_i(t)`
+            (`link_parameters.motion_features`; for long logs, e.g. the iiwa); False (default):
+            `margin` x the largest `|r_i|` seen (a few seconds cannot fit 2 + 4n terms).
         **detector_options: options of `jtfdi.diagnose` / `Detector` for the rotor part
             (`k`, `L`, `noise_bound`, `torque_timing`, `alpha`, `max_delay`, ...). Without
             `noise_bound`, the largest unmodelled torque of the friction identification per
