@@ -204,13 +204,9 @@ UNCHECKED = {
     "jtfdi/detection/link/_kernel.py",
     "jtfdi/detection/rotor/_foh.py",
 }
-#: Functions over the limit today, in files other engineers change this round; the
-#: lead shrinks this list as those branches merge (a stale entry fails the test).
-LONG_ALLOWED = {
-    # detection/ (issues 19a, 21, 22, 23 change these files this round)
-    "jtfdi/detection/calibration.py::calibrate",
-    "jtfdi/detection/calibration.py::_learn_rotor",
-}
+#: Functions over the limit, each with its reason (a stale entry fails the test). Empty:
+#: every function outside the compiled kernels (UNCHECKED) is within the limit.
+LONG_ALLOWED: set[str] = set()
 
 
 def long_functions() -> dict[str, int]:

@@ -73,7 +73,7 @@ from ..masks import absurd_limit, beyond, difference_velocity
 from . import _kernel as _link_kernel
 from .bias import BiasTracker, SlowBias, _track
 from .contacts import Contact, find_contacts
-from .parameters import LinkParameters
+from .parameters import LinkParameters, MotionScale
 from .thresholds import LinkCalibration, calibrate_residuals
 
 VelocitySource = Literal["measured", "true", "difference"]
@@ -272,8 +272,10 @@ def _finish(
     """The residual with its bias, freeze flags and thresholds (the batch path of `update`)."""
     cal = threshold if isinstance(threshold, LinkCalibration) else None
     detect = cal.threshold if cal is not None else threshold
-    if cal is not None:
-        freeze: np.ndarray = cal.freeze_threshold
+    if cal is not None and cal.scale is not None and velocity is not None:
+        detect, freeze = cal.along(t, velocity, float(np.min(K)))  # thresholds that follow the motion
+    elif cal is not None:
+        freeze = cal.freeze_threshold
     elif threshold is not None:
         freeze = np.asarray(threshold, dtype=float)
     elif bound is not None:
@@ -555,6 +557,10 @@ class LinkObserver:
         self._last_bound: np.ndarray | None = None if self.model_error is None else np.zeros(n)
         self._h, self._a = math.nan, np.ones(n)
         self._tracker = BiasTracker(n, self.bias) if isinstance(self.bias, SlowBias) else None
+        cal = self.threshold
+        scale = cal.scale if isinstance(cal, LinkCalibration) else None
+        self._motion = None if scale is None else MotionScale(scale, float(np.min(self.K)))
+        self._sigma = np.ones(n)
 
     def _advance(
         self, t: float, p: np.ndarray, tau_J: np.ndarray, beta: np.ndarray, m: float, s: float
@@ -622,6 +628,8 @@ class LinkObserver:
             p, beta, m, c, g = self.terms(q, qd)
             bound = self._last_bound = self._advance(t, p, tau_J, beta, m, c + g)
         r = self._r.copy()
+        if self._motion is not None:  # thresholds that follow the motion (LinkCalibration.scale)
+            self._sigma = self._motion.step(t, qd)
         settled = t - self._t0 >= self.settle_time
         if isinstance(self.bias, SlowBias):
             assert self._tracker is not None
@@ -649,6 +657,8 @@ class LinkObserver:
 
     def _freeze_threshold(self, bound: np.ndarray | None) -> np.ndarray:
         if isinstance(self.threshold, LinkCalibration):
+            if self._motion is not None:
+                return self.threshold.freeze_level * self._sigma  # type: ignore[operator]
             return self.threshold.freeze_threshold
         if self.threshold is not None:
             return self.threshold
@@ -656,6 +666,8 @@ class LinkObserver:
 
     def _detect_threshold(self, bound: np.ndarray | None) -> np.ndarray | None:
         if isinstance(self.threshold, LinkCalibration):
+            if self._motion is not None:
+                return self.threshold.level * self._sigma  # type: ignore[operator]
             return self.threshold.threshold
         return self.threshold if self.threshold is not None else bound
 

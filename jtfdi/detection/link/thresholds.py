@@ -47,6 +47,13 @@ class LinkCalibration:
         bias: its bias settings (`SlowBias`), or None.
         parameters: identified links and torque-sensor offsets its observer runs with
             (`LinkParameters`, `jtfdi.detection.identify_link`), or None (the URDF's).
+        scale: (n, 2 + 4n) coefficients of the residual's scale along the motion
+            (`link.parameters.motion_features`), or None: constant thresholds. With it the
+            thresholds along a log are `level * sigma(t)` and `freeze_level * sigma(t)`;
+            `threshold` and `freeze_threshold` are then their values at rest at `dt`.
+        level: (n,) detection thresholds in units of sigma [-], or None.
+        freeze_level: (n,) freeze thresholds in units of sigma [-], or None.
+        dt: the sample period `threshold` is given at [s] (0: any).
     """
 
     threshold: np.ndarray
@@ -62,6 +69,21 @@ class LinkCalibration:
     initial: str = "auto"
     bias: SlowBias | None = SlowBias()  # noqa: RUF009 (a frozen dataclass, as in bias.py)
     parameters: LinkParameters | None = None
+    scale: np.ndarray | None = None
+    level: np.ndarray | None = None
+    freeze_level: np.ndarray | None = None
+    dt: float = 0.0
+
+    def along(self, t: np.ndarray, velocity: np.ndarray, K: float) -> tuple[np.ndarray, np.ndarray]:
+        """(T, n) detection and freeze thresholds along a log: the constant ones without `scale` [N m]."""
+        n = self.threshold.shape[0]
+        if self.scale is None or self.level is None or self.freeze_level is None:
+            shape = (np.shape(t)[0], n)
+            return np.broadcast_to(self.threshold, shape), np.broadcast_to(self.freeze_threshold, shape)
+        from .parameters import motion_features, motion_sigma
+
+        sigma = motion_sigma(self.scale, motion_features(np.asarray(t, dtype=float), velocity, K))
+        return self.level * sigma, self.freeze_level * sigma
 
     def mahalanobis(self, x: np.ndarray) -> np.ndarray:
         """Mahalanobis distance `sqrt(x_J^T S^-1 x_J)` over the joints J, of (n,) or rows of (T, n) [-].

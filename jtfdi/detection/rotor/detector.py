@@ -303,7 +303,7 @@ class Detector:
             calibration=calibration,
             k=calibration.k,
             L=calibration.L,
-            dt=calibration.sample_period,
+            dt=calibration.dt,
             alpha=calibration.alpha,
             noise_bound=calibration.noise_bound if s.noise_bound is None else s.noise_bound,
             torque_timing=calibration.torque_timing if s.torque_timing == "after" else s.torque_timing,
