@@ -51,7 +51,7 @@ from .link import (
     Sampling,
     difference_velocity,
 )
-from .observer import Detector, Restart, foh_matrices
+from .observer import GAP_PERIODS, Detector, Restart, foh_matrices
 from .samples import exclusion_mask, peak_speed, reader_flags, starts_at_rest
 
 
@@ -943,7 +943,14 @@ def _run_link(
         noise = float(np.max(noise))  # the link bound takes one tau_J error for every joint
     obs, thresholds = link_observer(robot, log, link, None if noise is None else float(noise))
     source, velocity, window = _link_velocity(log, obs, choice, qd, rotor_v)
-    res = obs.residual(log, velocity=velocity)
+    # The rotor side's gap rule (its `max_gap`, GAP_PERIODS median steps): both sides restart there.
+    max_gap = options.get("max_gap")
+    if max_gap is None:
+        period = options.get("sample_period")
+        max_gap = GAP_PERIODS * float(
+            np.median(np.diff(np.asarray(log.t, dtype=float))) if period is None else period
+        )
+    res = obs.residual(log, velocity=velocity, max_gap=float(max_gap))
     missing = missing_channels(robot, log)
     skip = skip | missing[None, :]  # a joint's missing tau_J: its row of (L) has no data
     if skip.any():
@@ -979,6 +986,13 @@ def _link_only(
     n = robot.n
     empty = np.zeros((0, n))
     _, contacts, incidents = classify(robot.joint_names, (), (), res, found, rotor=False)
+    t = np.asarray(log.t, dtype=float)
+    gaps = tuple(
+        Restart(
+            t=x, reason="gap", detail=f"{x - t[k - 1]:.6g} s without samples after t = {float(t[k - 1])!r}"
+        )
+        for x, k in zip(res.restarts, np.searchsorted(t, res.restarts), strict=True)
+    )
     return Diagnosis(
         robot=robot.name,
         joint_names=robot.joint_names,
@@ -992,6 +1006,7 @@ def _link_only(
         events=(),
         constants=None,
         iterations=0,
+        restarts=gaps,
         declared=declared,
         sides=("link",),
         link=res,

@@ -69,7 +69,7 @@ from .._checks import check_vector, finite, positive
 from ..exceptions import InputError, LogError
 from ..model.dynamics import rotor_model
 from ..model.robot import Robot
-from . import _link_kernel
+from . import _link_kernel, _link_pass
 from .link_parameters import LinkParameters
 from .samples import absurd_limit, beyond, exclusion_mask
 
@@ -582,6 +582,10 @@ class LinkResidual:
         bound: (T, n) guaranteed bound of `|r - F[tau_ext]|` (`LinkObserver`), or None.
         settle_time: start-up time during which nothing is tested and the bias is not fed [s].
         releases: re-anchorings of the bias by the steady-residual rule (`SlowBias`).
+        restarts: times of the samples the observer restarted at after a gap in the data [s]
+            (`LinkObserver`, `max_gap`).
+        settled: (T,) samples past the start-up window of the start or of the latest restart
+            (the bias is fed from them), or None (every sample from `settle_time` on).
     """
 
     t: np.ndarray
@@ -597,6 +601,8 @@ class LinkResidual:
     bound: np.ndarray | None = None
     settle_time: float = 0.0
     releases: int = 0
+    restarts: tuple[float, ...] = ()
+    settled: np.ndarray | None = None
 
     @property
     def corrected(self) -> np.ndarray:
@@ -658,6 +664,8 @@ class LinkResidual:
             threshold,
             self.bound,
             self.settle_time,
+            settled=self.settled,
+            restarts=self.restarts,
         )
 
     def contacts(self, *, statistic: Statistic = "joint", hold: float = 0.1) -> list[Contact]:
@@ -713,22 +721,31 @@ def residual_from_signal(
     return _finish(t, r, None, tuple(joint_names), np.full(n, np.inf), bias, threshold, None, 0.0)
 
 
-def _track(
-    t: np.ndarray, r: np.ndarray, bias: SlowBias, freeze: np.ndarray, settle: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """`(bias, frozen, ready, releases)` of a `SlowBias` fed from the first settled sample on.
+def _settled(t: np.ndarray, settle: float | np.ndarray) -> np.ndarray:
+    """(T,) samples past the start-up window: a given mask, or those `settle` seconds after `t[0]`."""
+    if isinstance(settle, np.ndarray):
+        return settle
+    return np.asarray(t - t[0] >= settle)
 
-    Before `settle` seconds the bias follows `r` (nothing is tested), as `LinkObserver.update` does.
+
+def _track(
+    t: np.ndarray, r: np.ndarray, bias: SlowBias, freeze: np.ndarray, settle: float | np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """`(bias, frozen, ready, releases)` of a `SlowBias` fed with the settled samples.
+
+    `settle`: the start-up time [s] (the samples from `settle` seconds after `t[0]` are
+    settled), or a (T,) mask of the settled samples (`LinkResidual.settled`: the start-up
+    windows after restarts too). On the others the bias follows `r` (nothing is tested)
+    and the tracker is not fed, as `LinkObserver.update` does.
     """
     b = r.copy()
     frozen = np.zeros(t.size, bool)
     ready = np.zeros(t.size, bool)
-    settled = t - t[0] >= settle
-    if not settled.any():
+    rows = np.flatnonzero(_settled(t, settle))
+    if not rows.size:
         return b, frozen, ready, 0
-    start = int(np.argmax(settled))
-    track = track_bias(t[start:], r[start:], np.broadcast_to(freeze, r.shape)[start:], bias)
-    b[start:], frozen[start:], ready[start:] = track.bias, track.frozen, track.ready
+    track = track_bias(t[rows], r[rows], np.broadcast_to(freeze, r.shape)[rows], bias)
+    b[rows], frozen[rows], ready[rows] = track.bias, track.frozen, track.ready
     return b, frozen, ready, track.releases
 
 
@@ -742,8 +759,15 @@ def _finish(
     threshold: np.ndarray | LinkCalibration | None,
     bound: np.ndarray | None,
     settle: float,
+    *,
+    settled: np.ndarray | None = None,
+    restarts: tuple[float, ...] = (),
 ) -> LinkResidual:
-    """The residual with its bias, freeze flags and thresholds (the batch path of `update`)."""
+    """The residual with its bias, freeze flags and thresholds (the batch path of `update`).
+
+    `settled`: (T,) the samples past the start-up windows (`LinkResidual.settled`), or None
+    (those `settle` seconds after the first); `restarts`: the restart times after gaps [s].
+    """
     cal = threshold if isinstance(threshold, LinkCalibration) else None
     detect = cal.threshold if cal is not None else threshold
     if cal is not None:
@@ -756,7 +780,7 @@ def _finish(
         freeze = np.zeros(r.shape[1])  # uncalibrated: the bias stays at its initial mean
     releases = 0
     if isinstance(bias, SlowBias):
-        b, frozen, ready, releases = _track(t, r, bias, freeze, settle)
+        b, frozen, ready, releases = _track(t, r, bias, freeze, settle if settled is None else settled)
     else:
         b = (
             np.zeros_like(r)
@@ -764,7 +788,7 @@ def _finish(
             else np.broadcast_to(np.asarray(bias, dtype=float), r.shape).copy()
         )
         frozen = np.zeros(t.size, bool)
-        ready = t - t[0] >= settle
+        ready = _settled(t, settle if settled is None else settled).copy()
     return LinkResidual(
         t=t,
         r=r,
@@ -779,6 +803,8 @@ def _finish(
         bound=bound,
         settle_time=settle,
         releases=releases,
+        restarts=restarts,
+        settled=settled,
     )
 
 
@@ -799,6 +825,7 @@ class LinkStep:
             calibrated ones, else the bound), or None without any.
         absurd: the sample's `tau_J` was beyond `LinkObserver.absurd_torque`: its input was
             not used (the residual holds its previous value).
+        restarted: the observer restarted at this sample, after a gap in the data (`max_gap`).
     """
 
     t: float
@@ -810,6 +837,7 @@ class LinkStep:
     bound: np.ndarray | None = None
     threshold: np.ndarray | None = None
     absurd: bool = False
+    restarted: bool = False
 
 
 class LinkObserver:
@@ -877,11 +905,17 @@ class LinkObserver:
             phantom contact while the glitch decays nor overflows. The rule and the default
             are the rotor side's (`jtfdi.Detector`'s `absurd_torque`,
             `detection.samples.default_absurd_torque`); `np.inf` turns it off.
-        kernel: how `p` and `beta` are computed without `model_error`: `"auto"` (the
-            compiled pass of `detection/_link_kernel.py` when numba is installed), `"numba"`
-            (that, or an error) or `"python"` (Pinocchio's CRBA, Coriolis matrix and
-            gravity, which the compiled pass is tested against). With `model_error` the
-            bound needs the matrices' norms: always Pinocchio.
+        kernel: how the per-sample loop runs: `"auto"` (compiled, `detection/_link_pass.py`
+            and `_link_kernel.py`, when numba is installed), `"numba"` (that, or an error) or
+            `"python"` (Pinocchio's CRBA, Coriolis matrix and gravity, numpy and `BiasTracker`:
+            the reference the compiled loop is tested against). With `model_error` the
+            bound's matrix norms come from Pinocchio on either path.
+        sample_period: nominal sample period [s] (the gap rule); default: the first step seen.
+        max_gap: a step longer than this is a gap in the data [s]: the residual restarts at
+            the sample after it, from zero, with a new start-up window (`settle_time` with
+            `initial="zero"`, else `5 / min(K)`), the bias kept (`LinkStep.restarted`,
+            `LinkResidual.restarts`). Default: the rotor side's rule (`jtfdi.Detector`),
+            `GAP_PERIODS` sample periods.
 
     Raises:
         InputError: bad gains, velocity source, bias, thresholds or model.
@@ -904,6 +938,8 @@ class LinkObserver:
         parameters: LinkParameters | None = None,
         absurd_torque: float | np.ndarray | None = None,
         kernel: str = "auto",
+        sample_period: float | None = None,
+        max_gap: float | None = None,
     ) -> None:
         if not isinstance(robot, Robot):
             raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
@@ -940,6 +976,15 @@ class LinkObserver:
         if settle_time is None:
             settle_time = 5.0 / float(self.K.min()) if initial == "zero" else 0.0
         self.settle_time = positive(settle_time, "settle_time", zero=True)
+        # After a gap the start is "zero" (the arm may be moving): its start-up window.
+        self.restart_settle = self.settle_time if initial == "zero" else 5.0 / float(self.K.min())
+        self.sample_period = None if sample_period is None else positive(sample_period, "sample_period")
+        self._max_gap = None if max_gap is None else positive(max_gap, "max_gap")
+        # The rotor side's gap rule (`jtfdi.Detector`); imported here: observer.py imports this module's
+        # wing siblings (calibration) at module level.
+        from .observer import GAP_PERIODS
+
+        self.gap_periods = GAP_PERIODS
         self._offsets = np.zeros(n)
         if parameters is not None:
             if not isinstance(parameters, LinkParameters):
@@ -971,7 +1016,9 @@ class LinkObserver:
             self._chain = (*_link_kernel.chain_arrays(model), self._J, 1.0 / robot.gear_ratio)
             self._P1, self._B1 = np.empty((1, n)), np.empty((1, n))
             self._terms = _link_kernel.compiled()
-            self._advance_rows = _link_kernel.compiled_advance()
+            self._pass = _link_pass.compiled()
+            self._step_fn = _link_pass.compiled_step()
+            self._cfg, self._jc = self._pass_constants()
             zeros = np.zeros((1, n))
             self._terms(*self._chain, zeros, zeros, self._P1, self._B1)  # compile (or load) now
         self.reset()
@@ -1017,6 +1064,14 @@ class LinkObserver:
             float(np.linalg.norm(g)),
         )
 
+    @property
+    def max_gap(self) -> float:
+        """Steps longer than this restart the residual [s] (inf until the period is known)."""
+        if self._max_gap is not None:
+            return self._max_gap
+        period = self.sample_period if self.sample_period is not None else self._period
+        return self.gap_periods * period if period is not None else math.inf
+
     def reset(self) -> None:
         """Forget the stream (the next `update` is the first sample)."""
         n = self.robot.n
@@ -1029,6 +1084,38 @@ class LinkObserver:
         self._last_bound: np.ndarray | None = None if self.model_error is None else np.zeros(n)
         self._h, self._a = math.nan, np.ones(n)
         self._tracker = BiasTracker(n, self.bias) if isinstance(self.bias, SlowBias) else None
+        self._t_last: float | None = None  # the latest sample (absurd or not)
+        self._t_start = 0.0  # the first sample, or the one the observer restarted at
+        self._settle = self.settle_time
+        self._rest = self.initial == "rest"
+        self._period: float | None = None  # inferred from the first step without `sample_period`
+        if self.kernel == "numba":
+            # One workspace array for the compiled step (`_link_pass.link_step`), and views of it.
+            self._ws, views = _link_pass.new_workspace(n)
+            for name, value in zip(_link_pass.BLOCKS, self._chain, strict=False):
+                views[name][...] = value
+            st, js = _link_pass.new_state(n, self.initial == "rest")
+            views["cfg"][...], views["jc"][...] = self._cfg, self._jc
+            views["st"][...], views["js"][...] = st, js
+            self._w_t, self._w_q, self._w_v = views["t"], views["Q"][0], views["V"][0]
+            self._w_tau, self._w_norms = views["TJ"][0], views["norms"]
+            self._w_out, self._w_flags = views["out"][0], views["flags"][0]
+            self._wt, self._wx = np.empty(256), np.empty((256, n))
+
+    def _gap(self, t: float) -> bool:
+        """The gap rule at sample `t` (reference path): whether the residual restarts here."""
+        if self._t_last is None:
+            self._t_last, self._t_start, self._settle = t, t, self.settle_time
+            return False
+        dt = t - self._t_last
+        self._t_last = t
+        if self._max_gap is None and self.sample_period is None and self._period is None:
+            self._period = dt  # the first step is the nominal period, as on the rotor side
+        if not dt > self.max_gap:
+            return False
+        self._prev, self._rest = None, False
+        self._t_start, self._settle = t, self.restart_settle
+        return True
 
     def _advance(
         self, t: float, p: np.ndarray, tau_J: np.ndarray, beta: np.ndarray, m: float, s: float
@@ -1040,16 +1127,14 @@ class LinkObserver:
         K = self.K
         if self._prev is None:
             self._t0 = t
-            self._r = -(tau_J + beta) if self.initial == "rest" else np.zeros(self.robot.n)
+            self._r = -(tau_J + beta) if self._rest else np.zeros(self.robot.n)
             self._Fm = np.zeros(self.robot.n)
             self._Fs = np.zeros(self.robot.n)
             # Initial terms of the bound: K m(0), plus ||g(0)|| when started at rest (s(0) = ||g(0)||).
-            self._start = K * m + (s if self.initial == "rest" else 0.0)
+            self._start = K * m + (s if self._rest else 0.0)
         else:
             t_prev, p_prev, tau_prev, beta_prev, m_prev, s_prev = self._prev
             h = t - t_prev
-            if not h > 0:
-                raise InputError(f"`t` must increase: got {t!r} after {t_prev!r}")
             if h != self._h:  # a regular stream computes the factors once per rounding of its step
                 self._h, self._a = h, np.exp(-K * h)
             a = self._a
@@ -1081,22 +1166,33 @@ class LinkObserver:
             InputError: bad shapes, non-finite values, or `t` not after the previous sample.
         """
         n = self.robot.n
-        t = finite(t, "t")
-        q = check_vector(q, n, "q")
-        qd = check_vector(qd, n, "qd")
-        tau_J = check_vector(tau_J, n, "tau_J")
+        if not (
+            type(t) is float
+            and type(q) is np.ndarray
+            and type(qd) is np.ndarray
+            and type(tau_J) is np.ndarray
+            and q.shape == qd.shape == tau_J.shape == (n,)
+            and q.dtype == qd.dtype == tau_J.dtype == np.float64
+            and math.isfinite(t + sum(q.tolist()) + sum(qd.tolist()) + sum(tau_J.tolist()))
+        ):
+            t = finite(t, "t")
+            q = check_vector(q, n, "q")
+            qd = check_vector(qd, n, "qd")
+            tau_J = check_vector(tau_J, n, "tau_J")
+        if self._t_last is not None and not t > self._t_last:
+            raise InputError(f"`t` must increase: got {t!r} after {self._t_last!r}")
+        if self.kernel == "numba":
+            return self._update_compiled(t, q, qd, tau_J)
+        restarted = self._gap(t)
         absurd = beyond(self.absurd_torque, tau_J)
         if absurd:
-            # Its input is not used: the residual (and the bound) hold their previous values.
-            if self._prev is not None and not t > self._prev[0]:
-                raise InputError(f"`t` must increase: got {t!r} after {self._prev[0]!r}")
-            bound = self._last_bound
+            bound = self._last_bound  # its input is not used: the residual and the bound hold
         else:
             tau_J = tau_J - self._offsets
             p, beta, m, c, g = self.terms(q, qd)
             bound = self._last_bound = self._advance(t, p, tau_J, beta, m, c + g)
         r = self._r.copy()
-        settled = t - self._t0 >= self.settle_time
+        settled = t - self._t_start >= self._settle
         if isinstance(self.bias, SlowBias):
             assert self._tracker is not None
             if settled:
@@ -1119,7 +1215,75 @@ class LinkObserver:
             bound=bound,
             threshold=detect,
             absurd=absurd,
+            restarted=restarted,
         )
+
+    def _update_compiled(self, t: float, q: np.ndarray, qd: np.ndarray, tau_J: np.ndarray) -> LinkStep:
+        """`update` by the compiled pass over one row (its state kept in the arrays of `reset`)."""
+        self._w_t[0] = self._t_last = t
+        if self.model_error is not None:
+            self._w_norms[...] = self._norms_of(q.reshape(1, -1), qd.reshape(1, -1))
+        self._w_q[...] = q
+        self._w_v[...] = qd
+        self._w_tau[...] = tau_J
+        while self._step_fn(self._ws, self._wt, self._wx) == 0:
+            self._wt, self._wx = _grown(self._wt, self._wx)
+        o, f = self._w_out, self._w_flags
+        bound = None if self.model_error is None else o[1].copy()
+        return LinkStep(
+            t=t,
+            r=o[0].copy(),
+            bias=o[2].copy(),
+            frozen=bool(f[0]),
+            ready=bool(f[1]),
+            alarm=o[3] != 0.0,
+            bound=bound,
+            threshold=self._detect_threshold(bound),
+            absurd=bool(f[2]),
+            restarted=bool(f[3]),
+        )
+
+    def _pass_constants(self) -> tuple[np.ndarray, np.ndarray]:
+        """`(cfg, jc)` of the compiled pass (`_link_pass`) for this observer's settings."""
+        P = _link_pass
+        n = self.robot.n
+        cfg = np.zeros(P.CFG_SIZE)
+        jc = np.zeros((P.JC_ROWS, n))
+        cfg[P.G_HELD] = 1.0 if self.sampling == "held" else 0.0
+        cfg[P.G_SETTLE] = self.settle_time
+        cfg[P.G_SETTLE_GAP] = self.restart_settle
+        period = self.sample_period
+        cfg[P.G_MAX_GAP] = (
+            self._max_gap
+            if self._max_gap is not None
+            else (math.nan if period is None else self.gap_periods * period)
+        )
+        cfg[P.G_GAP_PERIODS] = self.gap_periods
+        cfg[P.G_MODEL_ERROR] = math.nan if self.model_error is None else self.model_error
+        cfg[P.G_NOISE] = self.tau_J_noise
+        jc[P.C_K] = self.K
+        jc[P.C_OFFSET] = self._offsets
+        jc[P.C_ABSURD] = self.absurd_torque
+        if isinstance(self.threshold, LinkCalibration):
+            cfg[P.G_DETECT], cfg[P.G_FREEZE] = P.FIXED, P.FIXED
+            jc[P.C_DETECT] = self.threshold.threshold
+            jc[P.C_FREEZE] = self.threshold.freeze_threshold
+        elif self.threshold is not None:
+            cfg[P.G_DETECT], cfg[P.G_FREEZE] = P.FIXED, P.FIXED
+            jc[P.C_DETECT] = jc[P.C_FREEZE] = self.threshold
+        elif self.model_error is not None:
+            cfg[P.G_DETECT], cfg[P.G_FREEZE] = P.BOUND, P.BOUND
+        else:
+            cfg[P.G_DETECT], cfg[P.G_FREEZE] = P.NONE, P.NONE
+        if isinstance(self.bias, SlowBias):
+            b = self.bias
+            cfg[P.G_BIAS] = P.SLOW
+            cfg[P.G_TB], cfg[P.G_HOLD], cfg[P.G_INIT] = b.time_constant, b.hold, b.init_time
+            cfg[P.G_STEADY] = math.nan if b.steady_time is None else b.steady_time
+            cfg[P.G_BAND] = b.steady_band
+        elif self.bias is not None:
+            jc[P.C_BIAS] = self.bias
+        return cfg, jc
 
     def _freeze_threshold(self, bound: np.ndarray | None) -> np.ndarray:
         if isinstance(self.threshold, LinkCalibration):
@@ -1155,14 +1319,23 @@ class LinkObserver:
             raise LogError(f"log `{name}` must be finite with shape ({t.size}, {n})")
         return v
 
-    def residual(self, log: Any, velocity: VelocitySource | np.ndarray | None = None) -> LinkResidual:
+    def residual(
+        self,
+        log: Any,
+        velocity: VelocitySource | np.ndarray | None = None,
+        *,
+        max_gap: float | None = None,
+    ) -> LinkResidual:
         """The residual along a log: `r`, the bias, the thresholds and the guaranteed bound.
 
-        The same arithmetic as `update` sample by sample (the stream is not touched).
+        The same arithmetic as `update` sample by sample (the stream is not touched): with
+        the compiled kernel, the same pass over all rows in one call.
 
         Args:
             log: a `jtfdi.Log` of this robot (`q`, `tau_J`; `tau_m` is not needed).
             velocity: overrides the observer's velocity source for this log.
+            max_gap: overrides the observer's gap rule for this log [s] (`jtfdi.diagnose` gives
+                its rotor side's, so that both sides restart at the same samples).
 
         Returns:
             The residual.
@@ -1170,7 +1343,7 @@ class LinkObserver:
         Raises:
             LogError: another robot's log, non-increasing time, or a missing velocity.
         """
-        robot, n = self.robot, self.robot.n
+        robot = self.robot
         names = tuple(getattr(log, "joint_names", ()))
         if names != robot.joint_names:
             raise LogError(
@@ -1182,38 +1355,134 @@ class LinkObserver:
             raise LogError("log `t` must be (T,) with T >= 2, strictly increasing")
         Q = np.asarray(log.q, dtype=float)
         raw = np.asarray(log.tau_J, dtype=float)
-        TJ = raw - self._offsets  # absurd samples are judged on the raw reading, as per sample
         V = self._velocity(log, self.velocity if velocity is None else velocity, t)
-        saved = (self._prev, self._t0, self._r, self._Fm, self._Fs, self._start)
-        self._prev = None
+        gap = None if max_gap is None else positive(max_gap, "max_gap")
+        if self.kernel == "numba":
+            return self._residual_compiled(t, Q, V, raw, gap)
+        saved = self._max_gap
+        self._max_gap = gap if gap is not None else saved
+        try:
+            return self._residual_reference(t, Q, V, raw)
+        finally:
+            self._max_gap = saved
+
+    def _norms_of(self, Q: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """(T, 2) `m = ||P|| ||qd||` and `s = ||C|| ||qd|| + ||g||` per row (zeros without `model_error`)."""
+        norms = np.zeros((Q.shape[0], 2))
+        if self.model_error is None:
+            return norms
+        kernel, self.kernel = self.kernel, "python"  # the norms need Pinocchio's matrices
+        try:
+            for k in range(Q.shape[0]):
+                _, _, m, c, g = self.terms(Q[k], V[k])
+                norms[k] = m, c + g
+        finally:
+            self.kernel = kernel
+        return norms
+
+    def _residual_compiled(
+        self, t: np.ndarray, Q: np.ndarray, V: np.ndarray, raw: np.ndarray, max_gap: float | None
+    ) -> LinkResidual:
+        """`residual` by one call of the compiled pass over the whole log (`_link_pass`)."""
+        n = self.robot.n
+        cfg = self._cfg.copy()
+        if max_gap is not None:
+            cfg[_link_pass.G_MAX_GAP] = max_gap
+        st, js = _link_pass.new_state(n, self.initial == "rest")
+        wt, wx = np.empty(256), np.empty((256, n))
+        out, flags = np.empty((t.size, 4, n)), np.empty((t.size, 5))
+        Qc, Vc, TJc = (np.ascontiguousarray(x, dtype=float) for x in (Q, V, raw))
+        norms = self._norms_of(Qc, Vc)
+        done = 0
+        while done < t.size:
+            done += self._pass(
+                *self._chain,
+                t[done:],
+                Qc[done:],
+                Vc[done:],
+                TJc[done:],
+                norms[done:],
+                cfg,
+                self._jc,
+                st,
+                js,
+                wt,
+                wx,
+                out[done:],
+                flags[done:],
+            )
+            if done < t.size:
+                wt, wx = _grown(wt, wx)
+        cal = self.threshold if isinstance(self.threshold, LinkCalibration) else None
+        detect = cal.threshold if cal is not None else self.threshold
+        bound = out[:, 1].copy() if self.model_error is not None else None
+        return LinkResidual(
+            t=t,
+            r=out[:, 0].copy(),
+            bias=out[:, 2].copy(),
+            velocity=V,
+            frozen=flags[:, 0] != 0.0,
+            ready=flags[:, 1] != 0.0,
+            joint_names=self.robot.joint_names,
+            K=self.K,
+            threshold=None if detect is None else np.asarray(detect, dtype=float),
+            calibration=cal,
+            bound=bound,
+            settle_time=self.settle_time,
+            releases=int(st[_link_pass.S_B_RELEASES]),
+            restarts=tuple(float(x) for x in t[flags[:, 3] != 0.0]),
+            settled=flags[:, 4] != 0.0,
+        )
+
+    def _residual_reference(
+        self, t: np.ndarray, Q: np.ndarray, V: np.ndarray, raw: np.ndarray
+    ) -> LinkResidual:
+        """`residual` by the reference path: Pinocchio per sample, then `_finish` (numpy, `track_bias`)."""
+        n = self.robot.n
+        TJ = raw - self._offsets  # absurd samples are judged on the raw reading, as per sample
+        names = ("_prev", "_t0", "_r", "_Fm", "_Fs", "_start", "_h", "_a", "_t_last", "_t_start")
+        saved = {name: getattr(self, name) for name in (*names, "_settle", "_rest", "_period")}
+        self._prev, self._t_last, self._rest, self._period = None, None, self.initial == "rest", None
         self._r = np.zeros(n)
         r = np.empty((t.size, n))
+        settled = np.zeros(t.size, bool)
+        restarts = []
         bound = None if self.model_error is None else np.empty((t.size, n))
         absurd = beyond(self.absurd_torque, raw, rows=True)
-        if bound is None and self.kernel == "numba":
-            # One compiled pass for p and beta of every sample, one for the recursion.
-            Qc, Vc, TJc = (np.ascontiguousarray(x, dtype=float) for x in (Q, V, TJ))
-            P, B = np.empty((t.size, n)), np.empty((t.size, n))
-            self._terms(*self._chain, Qc, Vc, P, B)
-            self._advance_rows(
-                t, P, TJc, B, self.K, self.sampling == "held", self.initial == "rest", absurd, r
-            )
-            self._prev, self._t0, self._r, self._Fm, self._Fs, self._start = saved
-            return _finish(
-                t, r, V, robot.joint_names, self.K, self.bias, self.threshold, None, self.settle_time
-            )
         last = None if bound is None else np.zeros(n)
         try:
             for k in range(t.size):
+                tk = float(t[k])
+                if self._gap(tk):
+                    restarts.append(tk)
                 if not absurd[k]:  # an absurd sample's input is not used: r and the bound hold
                     p, beta, m, c, g = self.terms(Q[k], V[k])
-                    last = self._advance(float(t[k]), p, TJ[k], beta, m, c + g)
+                    last = self._advance(tk, p, TJ[k], beta, m, c + g)
                 r[k] = self._r
+                settled[k] = tk - self._t_start >= self._settle
                 if bound is not None:
                     bound[k] = last
         finally:
-            self._prev, self._t0, self._r, self._Fm, self._Fs, self._start = saved
-        return _finish(t, r, V, robot.joint_names, self.K, self.bias, self.threshold, bound, self.settle_time)
+            for name, value in saved.items():
+                setattr(self, name, value)
+        return _finish(
+            t,
+            r,
+            V,
+            self.robot.joint_names,
+            self.K,
+            self.bias,
+            self.threshold,
+            bound,
+            self.settle_time,
+            settled=settled,
+            restarts=tuple(restarts),
+        )
+
+
+def _grown(wt: np.ndarray, wx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The bias window's buffers, twice as long (the live samples kept where they were)."""
+    return np.concatenate([wt, np.empty(wt.size)]), np.concatenate([wx, np.empty(wx.shape)])
 
 
 def difference_velocity(t: np.ndarray, q: np.ndarray, tau_J: np.ndarray) -> np.ndarray:

@@ -178,6 +178,8 @@ class Monitor:
             self._rotor_hold = max(settling_time(self.detector.k, float(Li)) for Li in self.detector.L)
         self.link: LinkObserver | None = None
         self._link_velocity = "measured"  # the sample's qd when it has one, else differences
+        # The rotor side's gap rule (`Detector.max_gap`), so that both sides restart at the same samples.
+        gap = {"sample_period": self.dt, "max_gap": options.get("max_gap")}
         if link:
             if link_cal is not None:
                 # The observer the thresholds were learned for (its gain, velocity, bias and
@@ -192,10 +194,15 @@ class Monitor:
                     threshold=link_cal,
                     initial="zero" if link_cal.initial == "auto" else link_cal.initial,  # type: ignore[arg-type]
                     parameters=link_cal.parameters,
+                    **gap,
                 )
             else:
                 self.link = LinkObserver(
-                    robot, LINK_GAIN, model_error=LINK_MODEL_ERROR, tau_J_noise=float(noise_bound or 0.0)
+                    robot,
+                    LINK_GAIN,
+                    model_error=LINK_MODEL_ERROR,
+                    tau_J_noise=float(noise_bound or 0.0),
+                    **gap,
                 )
         self.recorder = (
             FlightRecorder(

@@ -1,0 +1,427 @@
+"""Compiled link-side pass: the whole per-sample loop of `LinkObserver`, over many rows or one, in one call.
+
+One call runs, per row: the absurd-sample rule, the gap rule (a step longer than
+`max_gap` restarts the residual, as on the rotor side), `p = (M - J T) qd` and
+`beta = C^T qd - g` (`_link_kernel.terms_batch`), the residual recursion and the
+guaranteed bound's filters (`LinkObserver._advance`), the start-up window, the slow
+bias (`BiasTracker.update`) and the alarm test. The batch path (`LinkObserver.residual`)
+calls it once over the whole log, the streaming path (`LinkObserver.update`) once per
+sample with the same state arrays, so the two are the same arithmetic by construction;
+the reference is the Pinocchio and numpy path (`kernel="python"`), which the tests hold
+this one to.
+
+State (`st`, float64 scalars, `S_*` indices; `js`, (JS_ROWS, n) per-joint rows, `J_*`),
+constants (`cfg`, `G_*`; `jc`, (JC_ROWS, n), `C_*`), the bias tracker's window
+(`wt` (W,), `wx` (W, n)), and the outputs (`out` (T, 4, n): r, bound, bias, alarm as
+0/1; `flags` (T, 5): frozen, ready, absurd, restarted, settled). "None" is NaN.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from . import _link_kernel
+
+AVAILABLE = _link_kernel.AVAILABLE
+
+# scalar state
+S_HAS_PREV, S_T_PREV, S_M_PREV, S_S_PREV, S_T0, S_T_START, S_SETTLE, S_H = range(8)
+S_T_LAST, S_PERIOD, S_REST = 8, 9, 10
+S_B_T0, S_B_TPREV, S_B_COUNT, S_B_LAST_ALARM, S_B_FROZEN_SINCE = 11, 12, 13, 14, 15
+S_B_FROZEN, S_B_READY, S_B_RELEASES, S_W_HEAD, S_W_TAIL, S_STARTED = 16, 17, 18, 19, 20, 21
+STATE_SIZE = 22
+# per-joint state rows
+J_R, J_FM, J_FS, J_START, J_PPREV, J_TPREV, J_BPREV, J_A, J_LASTBOUND, J_BIAS = range(10)
+JS_ROWS = 10
+# scalar constants
+G_HELD, G_SETTLE, G_SETTLE_GAP, G_MAX_GAP, G_GAP_PERIODS, G_MODEL_ERROR, G_NOISE = range(7)
+G_DETECT, G_FREEZE, G_BIAS, G_TB, G_HOLD, G_INIT, G_STEADY, G_BAND = range(7, 15)
+CFG_SIZE = 15
+# per-joint constant rows
+C_K, C_DETECT, C_FREEZE, C_BIAS, C_OFFSET, C_ABSURD = range(6)
+JC_ROWS = 6
+# modes: thresholds (G_DETECT, G_FREEZE) and bias (G_BIAS)
+NONE, FIXED, BOUND = 0.0, 1.0, 2.0
+SLOW = 1.0
+
+
+def new_state(n: int, rest: bool) -> tuple[np.ndarray, np.ndarray]:
+    """A fresh `(st, js)`: no sample seen (`LinkObserver.reset`)."""
+    st = np.zeros(STATE_SIZE)
+    st[S_H] = math.nan
+    st[S_PERIOD] = math.nan
+    st[S_T_LAST] = math.nan
+    st[S_REST] = 1.0 if rest else 0.0
+    st[S_B_T0] = math.nan
+    st[S_B_TPREV] = -math.inf
+    st[S_B_LAST_ALARM] = -math.inf
+    st[S_B_FROZEN_SINCE] = math.nan
+    js = np.zeros((JS_ROWS, n))
+    js[J_A] = 1.0
+    return st, js
+
+
+def link_pass(
+    R0: np.ndarray,
+    p0: np.ndarray,
+    axis: np.ndarray,
+    mass: np.ndarray,
+    com: np.ndarray,
+    inertia: np.ndarray,
+    armature: np.ndarray,
+    gravity: np.ndarray,
+    J: np.ndarray,
+    Ninv: np.ndarray,
+    t: np.ndarray,
+    Q: np.ndarray,
+    V: np.ndarray,
+    TJ: np.ndarray,
+    norms: np.ndarray,
+    cfg: np.ndarray,
+    jc: np.ndarray,
+    st: np.ndarray,
+    js: np.ndarray,
+    wt: np.ndarray,
+    wx: np.ndarray,
+    out: np.ndarray,
+    flags: np.ndarray,
+) -> int:
+    """Run the rows of `t`, `Q`, `V`, `TJ` (raw `tau_J`); returns the rows done.
+
+    `norms` (T, 2): `m = ||P|| ||qd||` and `s = ||C|| ||qd|| + ||g||` per row (used with a
+    model error only). Fewer rows than given are done when the bias window is full: the
+    caller grows `wt`, `wx` and calls again from there (the state is that of the row not done).
+    """
+    T, n = Q.shape
+    P = np.empty((T, n))
+    B = np.empty((T, n))
+    _terms(R0, p0, axis, mass, com, inertia, armature, gravity, J, Ninv, Q, V, P, B)
+    held = cfg[G_HELD] != 0.0
+    bounded = not math.isnan(cfg[G_MODEL_ERROR])
+    slow = cfg[G_BIAS] == SLOW
+    steady = cfg[G_STEADY]
+    W = wt.shape[0]
+    K = jc[C_K]
+    r = js[J_R]
+    bias = js[J_BIAS]
+    tau = np.empty(n)
+    thr = np.empty(n)
+    for k in range(T):
+        if slow and st[S_W_TAIL] == W and st[S_W_TAIL] - st[S_W_HEAD] > W // 2:
+            return k  # the window may need to grow at this row
+        tk = t[k]
+        restarted = False
+        if st[S_STARTED] == 0.0:
+            st[S_STARTED] = 1.0
+            st[S_T_START] = tk
+            st[S_SETTLE] = cfg[G_SETTLE]
+        else:
+            dt = tk - st[S_T_LAST]
+            max_gap = cfg[G_MAX_GAP]
+            if math.isnan(max_gap):
+                if math.isnan(st[S_PERIOD]):
+                    st[S_PERIOD] = dt  # the first step is the nominal period, as on the rotor side
+                max_gap = cfg[G_GAP_PERIODS] * st[S_PERIOD]
+            if dt > max_gap:
+                # Restart: the residual from zero (nothing says the arm is at rest here), the
+                # start-up window again; the bias (a property of the sensors) is kept.
+                restarted = True
+                st[S_HAS_PREV] = 0.0
+                st[S_REST] = 0.0
+                st[S_T_START] = tk
+                st[S_SETTLE] = cfg[G_SETTLE_GAP]
+        st[S_T_LAST] = tk
+        absurd = False
+        for i in range(n):
+            if abs(TJ[k, i]) > jc[C_ABSURD, i]:
+                absurd = True
+        if not absurd:
+            for i in range(n):
+                tau[i] = TJ[k, i] - jc[C_OFFSET, i]
+            m = norms[k, 0]
+            s = norms[k, 1]
+            if st[S_HAS_PREV] == 0.0:
+                rest = st[S_REST] != 0.0
+                st[S_T0] = tk
+                for i in range(n):
+                    r[i] = -(tau[i] + B[k, i]) if rest else 0.0
+                    js[J_FM, i] = 0.0
+                    js[J_FS, i] = 0.0
+                    js[J_START, i] = K[i] * m + (s if rest else 0.0)
+            else:
+                h = tk - st[S_T_PREV]
+                if h != st[S_H]:
+                    st[S_H] = h
+                    for i in range(n):
+                        js[J_A, i] = math.exp(-K[i] * h)
+                mm = max(m, st[S_M_PREV])
+                ss = max(s, st[S_S_PREV])
+                for i in range(n):
+                    a = js[J_A, i]
+                    tp = js[J_TPREV, i]
+                    torque = tp if held else 0.5 * (tau[i] + tp)
+                    r[i] = a * r[i] + (1.0 - a) * (
+                        (P[k, i] - js[J_PPREV, i]) / h - torque - 0.5 * (B[k, i] + js[J_BPREV, i])
+                    )
+                    if bounded:
+                        js[J_FM, i] = a * js[J_FM, i] + (1.0 - a) * mm
+                        js[J_FS, i] = a * js[J_FS, i] + (1.0 - a) * ss
+            st[S_HAS_PREV] = 1.0
+            st[S_T_PREV] = tk
+            st[S_M_PREV] = m
+            st[S_S_PREV] = s
+            for i in range(n):
+                js[J_PPREV, i] = P[k, i]
+                js[J_TPREV, i] = tau[i]
+                js[J_BPREV, i] = B[k, i]
+            if bounded:
+                me, noise = cfg[G_MODEL_ERROR], cfg[G_NOISE]
+                for i in range(n):
+                    decay = math.exp(-K[i] * (tk - st[S_T0]))
+                    js[J_LASTBOUND, i] = (
+                        me * (K[i] * (m + js[J_FM, i]) + js[J_FS, i] + decay * js[J_START, i]) + noise
+                    )
+        settled = tk - st[S_T_START] >= st[S_SETTLE]
+        frozen = False
+        ready = False
+        if slow:
+            if settled:
+                for i in range(n):
+                    if cfg[G_FREEZE] == FIXED:
+                        thr[i] = jc[C_FREEZE, i]
+                    elif cfg[G_FREEZE] == BOUND:
+                        thr[i] = js[J_LASTBOUND, i]
+                    else:
+                        thr[i] = 0.0
+                _bias(tk, r, thr, cfg, st, bias, wt, wx, steady)
+                frozen = st[S_B_FROZEN] != 0.0
+                ready = st[S_B_READY] != 0.0
+                for i in range(n):
+                    out[k, 2, i] = bias[i]
+            else:
+                for i in range(n):
+                    out[k, 2, i] = r[i]
+        else:
+            ready = settled
+            for i in range(n):
+                out[k, 2, i] = jc[C_BIAS, i]
+        for i in range(n):
+            out[k, 0, i] = r[i]
+            out[k, 1, i] = js[J_LASTBOUND, i]
+            alarm = 0.0
+            if ready and cfg[G_DETECT] != NONE:
+                limit = jc[C_DETECT, i] if cfg[G_DETECT] == FIXED else js[J_LASTBOUND, i]
+                if abs(r[i] - out[k, 2, i]) > limit:
+                    alarm = 1.0
+            out[k, 3, i] = alarm
+        flags[k, 0] = 1.0 if frozen else 0.0
+        flags[k, 1] = 1.0 if ready else 0.0
+        flags[k, 2] = 1.0 if absurd else 0.0
+        flags[k, 3] = 1.0 if restarted else 0.0
+        flags[k, 4] = 1.0 if settled else 0.0
+    return T
+
+
+# The one-sample workspace (`link_step`): its blocks, in order, and their sizes for n joints.
+BLOCKS = ("R0", "p0", "axis", "mass", "com", "inertia", "armature", "gravity", "J", "Ninv")
+BLOCKS += ("t", "Q", "V", "TJ", "norms", "cfg", "jc", "st", "js", "out", "flags")
+HEADER = 1 + len(BLOCKS)  # n, then each block's offset
+
+
+def block_sizes(n: int) -> tuple[int, ...]:
+    """Sizes of `BLOCKS` for n joints."""
+    chain = (9 * n, 3 * n, 3 * n, n, 3 * n, 9 * n, n, 3, n, n)
+    rows = (1, n, n, n, 2, CFG_SIZE, JC_ROWS * n, STATE_SIZE, JS_ROWS * n, 4 * n, 5)
+    return chain + rows
+
+
+def new_workspace(n: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """A zeroed workspace of `link_step` and the views of its blocks (shaped as `link_pass` takes them)."""
+    sizes = block_sizes(n)
+    ws = np.zeros(HEADER + sum(sizes))
+    ws[0] = n
+    shapes = {
+        "R0": (n, 3, 3),
+        "p0": (n, 3),
+        "axis": (n, 3),
+        "com": (n, 3),
+        "inertia": (n, 3, 3),
+        "t": (1,),
+        "Q": (1, n),
+        "V": (1, n),
+        "TJ": (1, n),
+        "norms": (1, 2),
+        "jc": (JC_ROWS, n),
+        "js": (JS_ROWS, n),
+        "out": (1, 4, n),
+        "flags": (1, 5),
+    }
+    views = {}
+    at = HEADER
+    for i, (name, size) in enumerate(zip(BLOCKS, sizes, strict=True)):
+        ws[1 + i] = at
+        views[name] = ws[at : at + size].reshape(shapes.get(name, (size,)))
+        at += size
+    return ws, views
+
+
+def link_step(ws: np.ndarray, wt: np.ndarray, wx: np.ndarray) -> int:
+    """`link_pass` over the one row held in the workspace `ws` (`new_workspace`); returns the rows done.
+
+    One array for everything (the dispatch of a compiled call costs per argument).
+    """
+    n = int(ws[0])
+    o = np.empty(len(BLOCKS) + 1, np.int64)
+    for i in range(len(BLOCKS)):
+        o[i] = int(ws[1 + i])
+    o[len(BLOCKS)] = ws.shape[0]
+    return link_pass(
+        ws[o[0] : o[1]].reshape((n, 3, 3)),
+        ws[o[1] : o[2]].reshape((n, 3)),
+        ws[o[2] : o[3]].reshape((n, 3)),
+        ws[o[3] : o[4]],
+        ws[o[4] : o[5]].reshape((n, 3)),
+        ws[o[5] : o[6]].reshape((n, 3, 3)),
+        ws[o[6] : o[7]],
+        ws[o[7] : o[8]],
+        ws[o[8] : o[9]],
+        ws[o[9] : o[10]],
+        ws[o[10] : o[11]],
+        ws[o[11] : o[12]].reshape((1, n)),
+        ws[o[12] : o[13]].reshape((1, n)),
+        ws[o[13] : o[14]].reshape((1, n)),
+        ws[o[14] : o[15]].reshape((1, 2)),
+        ws[o[15] : o[16]],
+        ws[o[16] : o[17]].reshape((JC_ROWS, n)),
+        ws[o[17] : o[18]],
+        ws[o[18] : o[19]].reshape((JS_ROWS, n)),
+        wt,
+        wx,
+        ws[o[19] : o[20]].reshape((1, 4, n)),
+        ws[o[20] : o[21]].reshape((1, 5)),
+    )
+
+
+def _bias(
+    t: float,
+    r: np.ndarray,
+    thr: np.ndarray,
+    cfg: np.ndarray,
+    st: np.ndarray,
+    bias: np.ndarray,
+    wt: np.ndarray,
+    wx: np.ndarray,
+    steady: float,
+) -> None:
+    """`BiasTracker.update` on the state arrays (the window has room: checked by the caller)."""
+    n = r.shape[0]
+    if math.isnan(st[S_B_T0]):
+        st[S_B_T0] = t
+    if t - st[S_B_T0] < cfg[G_INIT] or st[S_B_COUNT] == 0.0:
+        st[S_B_COUNT] += 1.0
+        count = st[S_B_COUNT]
+        for i in range(n):
+            bias[i] = bias[i] + (r[i] - bias[i]) / count
+        st[S_B_TPREV] = t
+        st[S_B_READY] = 0.0
+        return
+    st[S_B_READY] = 1.0
+    h = t - st[S_B_TPREV]
+    st[S_B_TPREV] = t
+    for i in range(n):
+        if abs(r[i] - bias[i]) > thr[i]:
+            st[S_B_LAST_ALARM] = t
+            break
+    frozen = t - st[S_B_LAST_ALARM] < cfg[G_HOLD]
+    st[S_B_FROZEN] = 1.0 if frozen else 0.0
+    if not frozen:
+        st[S_B_FROZEN_SINCE] = math.nan
+        st[S_W_HEAD] = 0.0
+        st[S_W_TAIL] = 0.0
+        gain = -math.expm1(-h / cfg[G_TB])
+        for i in range(n):
+            bias[i] = bias[i] + gain * (r[i] - bias[i])
+        return
+    if math.isnan(st[S_B_FROZEN_SINCE]):
+        st[S_B_FROZEN_SINCE] = t
+    positive = False
+    for i in range(n):
+        if thr[i] > 0:
+            positive = True
+    if math.isnan(steady) or not positive:
+        return
+    # The window of the last `steady` seconds (`_Window.append`).
+    head, tail = int(st[S_W_HEAD]), int(st[S_W_TAIL])
+    W = wt.shape[0]
+    if tail == W:
+        count = tail - head
+        for w in range(count):
+            wt[w] = wt[head + w]
+            for i in range(n):
+                wx[w, i] = wx[head + w, i]
+        head, tail = 0, count
+    wt[tail] = t
+    for i in range(n):
+        wx[tail, i] = r[i]
+    tail += 1
+    while wt[head] < t - steady:
+        head += 1
+    st[S_W_HEAD] = head
+    st[S_W_TAIL] = tail
+    if t - st[S_B_FROZEN_SINCE] < steady:
+        return
+    band = cfg[G_BAND]
+    for i in range(n):  # peak-to-peak of each joint within its band (stops at the first that is not)
+        lo = hi = wx[head, i]
+        limit = band * thr[i]
+        for w in range(head + 1, tail):
+            x = wx[w, i]
+            if x < lo:
+                lo = x
+            elif x > hi:
+                hi = x
+            if hi - lo > limit:
+                return
+        if not hi - lo <= limit:
+            return
+    count = tail - head
+    for i in range(n):
+        total = 0.0
+        for w in range(head, tail):
+            total += wx[w, i]
+        bias[i] = total / count
+    st[S_B_RELEASES] += 1.0
+    st[S_B_LAST_ALARM] = -math.inf
+    st[S_B_FROZEN_SINCE] = math.nan
+    st[S_B_FROZEN] = 0.0
+    st[S_W_HEAD] = 0.0
+    st[S_W_TAIL] = 0.0
+
+
+def _terms(*args: Any) -> None:  # replaced by the compiled `terms_batch` when compiled
+    _link_kernel.terms_batch(*args)
+
+
+_COMPILED: list[Any] = []
+
+
+def compiled() -> Any:
+    """The numba-compiled `link_pass` (compiled on first use, cached on disk)."""
+    if not _COMPILED:
+        from numba import njit
+
+        globals()["_terms"] = _link_kernel.compiled()
+        globals()["_bias"] = njit(cache=True, nogil=True)(_bias)
+        _COMPILED.append(njit(cache=True, nogil=True)(link_pass))
+        globals()["link_pass"] = _COMPILED[0]  # resolved when link_step compiles
+        _COMPILED.append(njit(cache=True, nogil=True)(link_step))
+    return _COMPILED[0]
+
+
+def compiled_step() -> Any:
+    """The numba-compiled `link_step`."""
+    compiled()
+    return _COMPILED[1]
