@@ -915,7 +915,7 @@ class LinkObserver:
             the sample after it, from zero, with a new start-up window (`settle_time` with
             `initial="zero"`, else `5 / min(K)`), the bias kept (`LinkStep.restarted`,
             `LinkResidual.restarts`). Default: the rotor side's rule (`jtfdi.Detector`),
-            `GAP_PERIODS` sample periods.
+            `GAP_PERIODS` sample periods; `inf` turns the rule off.
 
     Raises:
         InputError: bad gains, velocity source, bias, thresholds or model.
@@ -979,7 +979,7 @@ class LinkObserver:
         # After a gap the start is "zero" (the arm may be moving): its start-up window.
         self.restart_settle = self.settle_time if initial == "zero" else 5.0 / float(self.K.min())
         self.sample_period = None if sample_period is None else positive(sample_period, "sample_period")
-        self._max_gap = None if max_gap is None else positive(max_gap, "max_gap")
+        self._max_gap = None if max_gap is None else _gap_length(max_gap)
         # The rotor side's gap rule (`jtfdi.Detector`); imported here: observer.py imports this module's
         # wing siblings (calibration) at module level.
         from .observer import GAP_PERIODS
@@ -1070,6 +1070,9 @@ class LinkObserver:
         if self._max_gap is not None:
             return self._max_gap
         period = self.sample_period if self.sample_period is not None else self._period
+        if period is None and self.kernel == "numba":
+            seen = float(self._w_st[_link_pass.S_PERIOD])  # the compiled stream's first step
+            period = None if math.isnan(seen) else seen
         return self.gap_periods * period if period is not None else math.inf
 
     def reset(self) -> None:
@@ -1099,7 +1102,7 @@ class LinkObserver:
             views["st"][...], views["js"][...] = st, js
             self._w_t, self._w_q, self._w_v = views["t"], views["Q"][0], views["V"][0]
             self._w_tau, self._w_norms = views["TJ"][0], views["norms"]
-            self._w_out, self._w_flags = views["out"][0], views["flags"][0]
+            self._w_out, self._w_flags, self._w_st = views["out"][0], views["flags"][0], views["st"]
             self._wt, self._wx = np.empty(256), np.empty((256, n))
 
     def _gap(self, t: float) -> bool:
@@ -1356,7 +1359,7 @@ class LinkObserver:
         Q = np.asarray(log.q, dtype=float)
         raw = np.asarray(log.tau_J, dtype=float)
         V = self._velocity(log, self.velocity if velocity is None else velocity, t)
-        gap = None if max_gap is None else positive(max_gap, "max_gap")
+        gap = None if max_gap is None else _gap_length(max_gap)
         if self.kernel == "numba":
             return self._residual_compiled(t, Q, V, raw, gap)
         saved = self._max_gap
@@ -1478,6 +1481,13 @@ class LinkObserver:
             settled=settled,
             restarts=tuple(restarts),
         )
+
+
+def _gap_length(value: object) -> float:
+    """`max_gap` checked: a number > 0 [s], `inf` allowed (no gap rule)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and value == math.inf:
+        return math.inf
+    return positive(value, "max_gap")
 
 
 def _grown(wt: np.ndarray, wx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -1,0 +1,170 @@
+"""The compiled link-side pass against the reference path, and the restart after a gap."""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import replace
+from functools import cache
+
+import numpy as np
+import pytest
+
+import jtfdi
+from jtfdi.detection.link import LinkObserver, LinkResidual, SlowBias
+
+K = 50.0
+#: A bias that freezes on touches, re-anchors on a steady step within the log, starts quickly.
+BIAS = SlowBias(time_constant=1.0, hold=0.05, init_time=0.05, steady_time=0.15, steady_band=1.0)
+
+
+@cache
+def arm(name: str) -> jtfdi.Robot:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        return jtfdi.model.random_chain(6, seed=3) if name == "random" else jtfdi.load(name)
+
+
+def hard_log(robot: jtfdi.Robot, seed: int = 1) -> tuple[jtfdi.Log, int]:
+    """A log with all that the loop must survive; returns it and the index of the sample after the gap.
+
+    A touch (a bump of `tau_J` on the last joint but one, 0.35-0.55 s), a steady offset step
+    (0.8 s on), stale samples (rows repeating the previous `q` and `tau_J`), an absurd sample,
+    and a gap of 60 ms at 1.1 s.
+    """
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        log = jtfdi.simulate(robot, 1.6, 1e-3, noise=jtfdi.Noise(torque_std=0.01), seed=seed)
+    t, q, tau, v = log.t.copy(), log.q.copy(), log.tau_J.copy(), log.v_true.copy()
+    j = robot.n - 2
+    tau[:, j] += 3.0 * np.clip(np.sin(math.pi * (t - 0.35) / 0.2), 0.0, None) * ((t > 0.35) & (t < 0.55))
+    tau[t >= 0.8, 1] += 0.8
+    for k in (300, 301, 302, 700, 701):  # stale: the logger wrote the previous state again
+        q[k], tau[k] = q[k - 1], tau[k - 1]
+    tau[650, 0] = 3.4e38
+    keep = (t < 1.1) | (t >= 1.16)
+    gap = int(np.flatnonzero(t >= 1.16)[0] - np.count_nonzero(~keep))
+    fields = {"t": t[keep], "q": q[keep], "tau_m": log.tau_m[keep], "tau_J": tau[keep], "v_true": v[keep]}
+    return jtfdi.Log(robot=log.robot, joint_names=log.joint_names, dt=log.dt, **fields), gap
+
+
+def assert_same(a: LinkResidual, b: LinkResidual, tol: float) -> None:
+    for name in ("r", "bias"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=tol, atol=tol, err_msg=name)
+    if a.bound is None or b.bound is None:
+        assert a.bound is None and b.bound is None
+    else:
+        np.testing.assert_allclose(a.bound, b.bound, rtol=tol, atol=tol, err_msg="bound")
+    for name in ("frozen", "ready", "settled"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+    assert a.restarts == b.restarts and a.releases == b.releases
+
+
+SETTINGS = {
+    "fixed thresholds, slow bias, difference velocity": dict(velocity="difference", bias=BIAS, threshold=0.4),
+    "guaranteed bound, slow bias frozen on it": dict(velocity="true", bias=BIAS, model_error=0.05),
+    "known bias, held sampling, start at rest": dict(
+        velocity="true", bias=0.1, threshold=0.4, sampling="held", initial="rest"
+    ),
+}
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5", "random"])
+@pytest.mark.parametrize("label", list(SETTINGS))
+def test_compiled_pass_is_the_reference_batch_and_streaming(name: str, label: str) -> None:
+    """Compiled == reference to 1e-9 (batch and streaming); compiled streaming == compiled batch exactly."""
+    robot = arm(name)
+    log, gap = hard_log(robot)
+    settings = SETTINGS[label]
+    fast = LinkObserver(robot, K, kernel="numba", **settings)
+    ref = LinkObserver(robot, K, kernel="python", **settings)
+    batch = fast.residual(log)
+    reference = ref.residual(log)
+    assert_same(batch, reference, 1e-9)
+    assert batch.restarts == (float(log.t[gap]),)
+    if settings.get("threshold") is not None:  # the touch is seen, nothing right after the gap
+        assert batch.alarm().any() and not batch.alarm()[gap : gap + 50].any()
+        assert batch.frozen.any() or not isinstance(settings["bias"], SlowBias)
+    v = batch.velocity
+    assert v is not None
+    for obs, want, exact in ((fast, batch, True), (ref, reference, False)):
+        steps = [
+            obs.update(float(t), q, w, tj) for t, q, w, tj in zip(log.t, log.q, v, log.tau_J, strict=True)
+        ]
+        check = np.testing.assert_array_equal if exact else np.testing.assert_allclose
+        check(np.array([s.r for s in steps]), want.r)
+        check(np.array([s.bias for s in steps]), want.bias)
+        np.testing.assert_array_equal([s.frozen for s in steps], want.frozen)
+        np.testing.assert_array_equal([s.ready for s in steps], want.ready)
+        np.testing.assert_array_equal(np.flatnonzero([s.restarted for s in steps]), [gap])
+        np.testing.assert_array_equal(np.flatnonzero([s.absurd for s in steps]), [650])
+        if want.bound is not None:
+            check(np.array([s.bound for s in steps]), want.bound)
+        alarm = np.array([s.alarm for s in steps])
+        if want.threshold is not None or want.bound is not None:
+            np.testing.assert_array_equal(alarm.any(axis=1), want.alarm())
+
+
+def test_the_window_of_a_long_freeze_grows_alike() -> None:
+    """A residual frozen far longer than the window's first buffer (256 samples): both paths agree."""
+    robot = arm("panda")
+    log, _ = hard_log(robot, seed=2)
+    tau = log.tau_J.copy()
+    tau[(log.t > 0.2) & (log.t < 0.9), 3] += 2.0 * np.sin(40 * log.t[(log.t > 0.2) & (log.t < 0.9)])
+    log = replace(log, tau_J=tau)
+    bias = SlowBias(hold=0.05, init_time=0.05, steady_time=0.5)
+    fast = LinkObserver(robot, K, velocity="true", bias=bias, threshold=0.4, kernel="numba").residual(log)
+    ref = LinkObserver(robot, K, velocity="true", bias=bias, threshold=0.4, kernel="python").residual(log)
+    assert fast.frozen.sum() > 600
+    assert_same(fast, ref, 1e-9)
+
+
+# ------------------------------------------------------------------------------ gaps
+def test_after_a_gap_the_residual_is_that_of_a_fresh_observer() -> None:
+    """Second formulation: after the gap, the residual is a new observer's on the rest of the log.
+
+    And without the restart (`max_gap=inf`) the integral across the gap makes a phantom contact.
+    """
+    robot = arm("panda")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        full = jtfdi.simulate(robot, 1.2, 1e-3, seed=6)
+    keep = (full.t < 0.6) | (full.t >= 0.69)
+    fields = {f: getattr(full, f)[keep] for f in ("t", "q", "tau_m", "tau_J", "v_true")}
+    log = jtfdi.Log(robot=full.robot, joint_names=full.joint_names, dt=full.dt, **fields)
+    gap = int(np.flatnonzero(log.t >= 0.69)[0])
+    for kernel in ("numba", "python"):
+        settings = dict(velocity="true", sampling="held", threshold=0.02, kernel=kernel)
+        res = LinkObserver(robot, K, **settings).residual(log)
+        tail = {f: getattr(log, f)[gap:] for f in ("t", "q", "tau_m", "tau_J", "v_true")}
+        fresh = LinkObserver(robot, K, **settings).residual(
+            jtfdi.Log(robot=log.robot, joint_names=log.joint_names, dt=log.dt, **tail)
+        )
+        np.testing.assert_allclose(res.r[gap:], fresh.r, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(res.ready[gap:], fresh.ready)
+        assert res.restarts == (float(log.t[gap]),) and res.contacts() == []
+        unbroken = LinkObserver(robot, K, max_gap=math.inf, **settings).residual(log)
+        assert unbroken.restarts == () and unbroken.alarm()[gap:].any()
+    # The rule is the rotor side's: GAP_PERIODS nominal periods (the first step without one).
+    obs = LinkObserver(robot, K)
+    assert obs.max_gap == math.inf
+    obs.update(0.0, log.q[0], log.v_true[0], log.tau_J[0])
+    obs.update(0.002, log.q[1], log.v_true[1], log.tau_J[1])
+    assert obs.max_gap == pytest.approx(jtfdi.detection.observer.GAP_PERIODS * 0.002)
+    assert LinkObserver(robot, K, sample_period=0.01).max_gap == pytest.approx(0.03)
+
+
+def test_diagnose_restarts_both_sides_at_the_same_gaps() -> None:
+    """diagnose: the link side restarts where the rotor side does; alone, it reports the gaps too."""
+    robot = arm("panda")
+    log, gap = hard_log(robot, seed=3)
+    log = replace(log, tau_J=np.where(np.abs(log.tau_J) > 1e30, 0.0, log.tau_J))
+    link = LinkObserver(robot, K, velocity="true", threshold=0.4, bias=BIAS)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        both = jtfdi.diagnose(robot, log, link=link, noise_bound=0.05)
+        alone = jtfdi.diagnose(robot, replace(log, tau_m=None), link=link)
+    assert both.link is not None and alone.link is not None
+    assert both.link.restarts == tuple(r.t for r in both.gaps) == (float(log.t[gap]),)
+    assert tuple(r.t for r in alone.gaps) == alone.link.restarts == both.link.restarts
+    np.testing.assert_array_equal(alone.link.r, both.link.r)
