@@ -9,8 +9,12 @@ Numbers printed (run: `python benchmarks/bench_live.py`, about a minute; `--quic
 - the same for the plainest momentum observer in the callback: per sample Pinocchio's CRBA,
   Coriolis matrix and gravity, `p = M qd`, an explicit Euler step of `r` (issue 22's 129 us
   median, 347 us p99 was such an observer);
-- `LinkObserver.update` alone, compiled pass and Pinocchio path (`kernel="python"`);
+- `LinkObserver.update` alone, compiled step (`detection/_link_pass.py`) and the reference
+  path (`kernel="python"`: Pinocchio, numpy, `BiasTracker`), calibrated thresholds and slow
+  bias, and with the guaranteed bound; ratios against the plainest observer of the same run;
 - a 1 kHz replay at real time (`speed=1`): samples whose cost exceeded 1 ms, and gaps;
+- batch, the link side alone: `LinkObserver.residual` on the long log, the compiled pass (one
+  call over the log) against the reference path, calibrated and guaranteed, in M samples/s;
 - batch: `diagnose` on a 60 s log (10 s with `--quick`), rotor side alone, both sides with
   calibrated link thresholds, both with the guaranteed bound, in M samples/s.
 """
@@ -85,15 +89,22 @@ def main(quick: bool) -> None:
     monitor = Monitor(robot, dt=dt, noise_bound=0.05, record=5.0)
     report = monitor.run(LogSource(log))
     print(f"Monitor.step, both sides (link guaranteed): {stats(report.costs[warm:])}")
-    print(f"plainest momentum observer (link side only): {stats(plain_momentum(robot, log)[warm:])}")
-    for kernel in ("numba", "python"):
-        obs = LinkObserver(robot, 50.0, kernel=kernel, threshold=cal)
-        costs = []
-        for k in range(len(log.t)):
-            start = time.perf_counter()
-            obs.update(float(log.t[k]), log.q[k], log.v_true[k], log.tau_J[k])
-            costs.append(time.perf_counter() - start)
-        print(f"LinkObserver.update ({kernel}): {stats(np.array(costs[warm:]))}")
+    plain = plain_momentum(robot, log)[warm:]
+    print(f"plainest momentum observer (link side only): {stats(plain)}")
+    for label, kwargs in (
+        ("calibrated, slow bias", dict(threshold=cal, bias=jtfdi.detection.link.SlowBias())),
+        ("guaranteed bound", dict(model_error=0.05, tau_J_noise=0.05)),
+    ):
+        for kernel in ("numba", "python"):
+            obs = LinkObserver(robot, 50.0, kernel=kernel, **kwargs)  # type: ignore[arg-type]
+            costs = []
+            for k in range(len(log.t)):
+                start = time.perf_counter()
+                obs.update(float(log.t[k]), log.q[k], log.v_true[k], log.tau_J[k])
+                costs.append(time.perf_counter() - start)
+            c = np.array(costs[warm:])
+            ratio = np.median(c) / np.median(plain)
+            print(f"LinkObserver.update ({kernel}, {label}): {stats(c)}, {ratio:.2f} x the plainest")
     short = quiet(jtfdi.simulate, robot, 2.0 if quick else 3.0, dt, seed=4)
     monitor = Monitor(robot, dt=dt, calibration=cal, noise_bound=0.05)
     report = monitor.run(LogSource(short, speed=1.0))
@@ -103,6 +114,21 @@ def main(quick: bool) -> None:
     )
     long = quiet(jtfdi.simulate, robot, 10.0 if quick else 60.0, dt, seed=5)
     quiet(jtfdi.diagnose, robot, short, noise_bound=0.05, link=cal)  # warm-up: compile, caches
+    for label, kwargs in (
+        ("calibrated, slow bias", dict(threshold=cal, bias=jtfdi.detection.link.SlowBias())),
+        ("guaranteed bound", dict(model_error=0.05, tau_J_noise=0.05)),
+    ):
+        rates = {}
+        for kernel in ("numba", "python"):
+            obs = LinkObserver(robot, 50.0, velocity="true", kernel=kernel, **kwargs)  # type: ignore[arg-type]
+            start = time.perf_counter()
+            obs.residual(long)
+            took = time.perf_counter() - start
+            rates[kernel] = len(long.t) / took / 1e6
+        print(
+            f"LinkObserver.residual ({label}): compiled {rates['numba']:.3f} M samples/s, reference "
+            f"{rates['python']:.3f} M samples/s ({rates['numba'] / rates['python']:.1f} x)"
+        )
     for label, link in (
         ("rotor side alone", False),
         ("both, link calibrated", cal),

@@ -82,35 +82,68 @@ def terms_batch(
 
     Written out in scalars into preallocated buffers: no allocation inside the loop.
     """
+    work = np.empty(93 + 21 * Q.shape[1])  # work_size(n)
+    terms_into(R0, p0, axis, mass, com, inertia, armature, gravity, J, Ninv, Q, V, P, B, work)
+
+
+def work_size(n: int) -> int:
+    """Length of the scratch array of `terms_into` for n joints."""
+    return 93 + 21 * n  # 5 (3, 3), 7 (n, 3) and 16 (3,) arrays
+
+
+def terms_into(
+    R0: np.ndarray,
+    p0: np.ndarray,
+    axis: np.ndarray,
+    mass: np.ndarray,
+    com: np.ndarray,
+    inertia: np.ndarray,
+    armature: np.ndarray,
+    gravity: np.ndarray,
+    J: np.ndarray,
+    Ninv: np.ndarray,
+    Q: np.ndarray,
+    V: np.ndarray,
+    P: np.ndarray,
+    B: np.ndarray,
+    work: np.ndarray,
+) -> None:
+    """`terms_batch` with its scratch arrays carved from `work` (`work_size`): no allocation.
+
+    The streaming step calls it once per sample.
+    """
     T, n = Q.shape
-    R = np.empty((3, 3))
-    Bm = np.empty((3, 3))
-    Rn = np.empty((3, 3))
-    Rot = np.empty((3, 3))
-    tmp = np.empty((3, 3))
-    o = np.empty((n, 3))
-    z = np.empty((n, 3))
-    w = np.empty((n, 3))
-    vo = np.empty((n, 3))  # velocity of the point of body i at the world origin
-    hw = np.empty((n, 3))  # angular momentum of body i about the origin
-    hl = np.empty((n, 3))  # linear momentum of body i
-    mx = np.empty((n, 3))  # m_i x_i
-    po = np.empty(3)
-    wp = np.empty(3)
-    vp = np.empty(3)
-    d = np.empty(3)
-    xc = np.empty(3)
-    r = np.empty(3)
-    c3 = np.empty(3)
-    vc = np.empty(3)
-    Iw = np.empty(3)
-    Hw = np.empty(3)
-    Hl = np.empty(3)
-    MX = np.empty(3)
-    sv = np.empty(3)
-    ang = np.empty(3)
-    lin = np.empty(3)
-    e = np.empty(3)
+    R = work[0:9].reshape((3, 3))
+    Bm = work[9:18].reshape((3, 3))
+    Rn = work[18:27].reshape((3, 3))
+    Rot = work[27:36].reshape((3, 3))
+    tmp = work[36:45].reshape((3, 3))
+    at = 45
+    step = 3 * n
+    o = work[at : at + step].reshape((n, 3))
+    z = work[at + step : at + 2 * step].reshape((n, 3))
+    w = work[at + 2 * step : at + 3 * step].reshape((n, 3))
+    vo = work[at + 3 * step : at + 4 * step].reshape((n, 3))  # velocity of the point of body i at the origin
+    hw = work[at + 4 * step : at + 5 * step].reshape((n, 3))  # angular momentum of body i about the origin
+    hl = work[at + 5 * step : at + 6 * step].reshape((n, 3))  # linear momentum of body i
+    mx = work[at + 6 * step : at + 7 * step].reshape((n, 3))  # m_i x_i
+    at += 7 * step
+    po = work[at : at + 3]
+    wp = work[at + 3 : at + 6]
+    vp = work[at + 6 : at + 9]
+    d = work[at + 9 : at + 12]
+    xc = work[at + 12 : at + 15]
+    r = work[at + 15 : at + 18]
+    c3 = work[at + 18 : at + 21]
+    vc = work[at + 21 : at + 24]
+    Iw = work[at + 24 : at + 27]
+    Hw = work[at + 27 : at + 30]
+    Hl = work[at + 30 : at + 33]
+    MX = work[at + 33 : at + 36]
+    sv = work[at + 36 : at + 39]
+    ang = work[at + 39 : at + 42]
+    lin = work[at + 42 : at + 45]
+    e = work[at + 45 : at + 48]
     for k in range(T):
         for a in range(3):
             po[a] = 0.0
@@ -253,10 +286,19 @@ def compiled() -> Any:
         from numba import njit
 
         cross = njit(cache=True, nogil=True, inline="always")(_cross)
-        globals()["_cross"] = cross  # resolved when terms_batch compiles: the compiled helper
+        globals()["_cross"] = cross  # resolved when terms_into compiles: the compiled helper
+        into = njit(cache=True, nogil=True)(terms_into)
+        globals()["terms_into"] = into
         _COMPILED.append(njit(cache=True, nogil=True)(terms_batch))
         _COMPILED.append(njit(cache=True, nogil=True)(advance_batch))
+        _COMPILED.append(into)
     return _COMPILED[0]
+
+
+def compiled_into() -> Any:
+    """The numba-compiled `terms_into`."""
+    compiled()
+    return _COMPILED[2]
 
 
 def compiled_advance() -> Any:

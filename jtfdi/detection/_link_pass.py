@@ -23,7 +23,7 @@ from typing import Any
 
 import numpy as np
 
-from . import _link_kernel
+from . import _link_kernel, _link_norms
 
 AVAILABLE = _link_kernel.AVAILABLE
 
@@ -35,7 +35,8 @@ S_B_FROZEN, S_B_READY, S_B_RELEASES, S_W_HEAD, S_W_TAIL, S_STARTED = 16, 17, 18,
 STATE_SIZE = 22
 # per-joint state rows
 J_R, J_FM, J_FS, J_START, J_PPREV, J_TPREV, J_BPREV, J_A, J_LASTBOUND, J_BIAS = range(10)
-JS_ROWS = 10
+J_XP, J_XC = 10, 11  # start vectors of the power iterations of ||P||, ||C|| (`_link_norms.norm2`)
+JS_ROWS = 12
 # scalar constants
 G_HELD, G_SETTLE, G_SETTLE_GAP, G_MAX_GAP, G_GAP_PERIODS, G_MODEL_ERROR, G_NOISE = range(7)
 G_DETECT, G_FREEZE, G_BIAS, G_TB, G_HOLD, G_INIT, G_STEADY, G_BAND = range(7, 15)
@@ -88,17 +89,24 @@ def link_pass(
     wx: np.ndarray,
     out: np.ndarray,
     flags: np.ndarray,
+    work: np.ndarray,
 ) -> int:
     """Run the rows of `t`, `Q`, `V`, `TJ` (raw `tau_J`); returns the rows done.
 
-    `norms` (T, 2): `m = ||P|| ||qd||` and `s = ||C|| ||qd|| + ||g||` per row (used with a
-    model error only). Fewer rows than given are done when the bias window is full: the
-    caller grows `wt`, `wx` and calls again from there (the state is that of the row not done).
+    `norms` (T, 2): filled with `m = ||P|| ||qd||` and `s = ||C|| ||qd|| + ||g||` per row
+    (`_link_norms.bound_norms`; zeros without a model error). Fewer rows than given are done
+    when the bias window is full: the caller grows `wt`, `wx` and calls again from there (the
+    state is that of the row not done).
+    `work`: scratch of `work_size(T, n)` (no allocation here: the streaming step runs it per sample).
     """
     T, n = Q.shape
-    P = np.empty((T, n))
-    B = np.empty((T, n))
-    _terms(R0, p0, axis, mass, com, inertia, armature, gravity, J, Ninv, Q, V, P, B)
+    P = work[: T * n].reshape((T, n))
+    B = work[T * n : 2 * T * n].reshape((T, n))
+    tau = work[2 * T * n : 2 * T * n + n]
+    thr = work[2 * T * n + n : 2 * T * n + 2 * n]
+    _terms(
+        R0, p0, axis, mass, com, inertia, armature, gravity, J, Ninv, Q, V, P, B, work[2 * T * n + 2 * n :]
+    )
     held = cfg[G_HELD] != 0.0
     bounded = not math.isnan(cfg[G_MODEL_ERROR])
     slow = cfg[G_BIAS] == SLOW
@@ -107,8 +115,6 @@ def link_pass(
     K = jc[C_K]
     r = js[J_R]
     bias = js[J_BIAS]
-    tau = np.empty(n)
-    thr = np.empty(n)
     for k in range(T):
         if slow and st[S_W_TAIL] == W and st[S_W_TAIL] - st[S_W_HEAD] > W // 2:
             return k  # the window may need to grow at this row
@@ -141,8 +147,27 @@ def link_pass(
         if not absurd:
             for i in range(n):
                 tau[i] = TJ[k, i] - jc[C_OFFSET, i]
-            m = norms[k, 0]
-            s = norms[k, 1]
+            m = 0.0
+            s = 0.0
+            if bounded:
+                m, s = _norms(
+                    R0,
+                    p0,
+                    axis,
+                    mass,
+                    com,
+                    inertia,
+                    armature,
+                    gravity,
+                    J,
+                    Ninv,
+                    Q[k],
+                    V[k],
+                    js[J_XP],
+                    js[J_XC],
+                )
+            norms[k, 0] = m
+            norms[k, 1] = s
             if st[S_HAS_PREV] == 0.0:
                 rest = st[S_REST] != 0.0
                 st[S_T0] = tk
@@ -227,14 +252,14 @@ def link_pass(
 
 # The one-sample workspace (`link_step`): its blocks, in order, and their sizes for n joints.
 BLOCKS = ("R0", "p0", "axis", "mass", "com", "inertia", "armature", "gravity", "J", "Ninv")
-BLOCKS += ("t", "Q", "V", "TJ", "norms", "cfg", "jc", "st", "js", "out", "flags")
+BLOCKS += ("t", "Q", "V", "TJ", "norms", "cfg", "jc", "st", "js", "out", "flags", "work")
 HEADER = 1 + len(BLOCKS)  # n, then each block's offset
 
 
 def block_sizes(n: int) -> tuple[int, ...]:
     """Sizes of `BLOCKS` for n joints."""
     chain = (9 * n, 3 * n, 3 * n, n, 3 * n, 9 * n, n, 3, n, n)
-    rows = (1, n, n, n, 2, CFG_SIZE, JC_ROWS * n, STATE_SIZE, JS_ROWS * n, 4 * n, 5)
+    rows = (1, n, n, n, 2, CFG_SIZE, JC_ROWS * n, STATE_SIZE, JS_ROWS * n, 4 * n, 5, work_size(1, n))
     return chain + rows
 
 
@@ -274,34 +299,43 @@ def link_step(ws: np.ndarray, wt: np.ndarray, wx: np.ndarray) -> int:
     One array for everything (the dispatch of a compiled call costs per argument).
     """
     n = int(ws[0])
-    o = np.empty(len(BLOCKS) + 1, np.int64)
-    for i in range(len(BLOCKS)):
-        o[i] = int(ws[1 + i])
-    o[len(BLOCKS)] = ws.shape[0]
+    o0, o1, o2, o3, o4, o5, o6 = (
+        int(ws[1]),
+        int(ws[2]),
+        int(ws[3]),
+        int(ws[4]),
+        int(ws[5]),
+        int(ws[6]),
+        int(ws[7]),
+    )
+    o7, o8, o9, o10, o11, o12 = int(ws[8]), int(ws[9]), int(ws[10]), int(ws[11]), int(ws[12]), int(ws[13])
+    o13, o14, o15, o16, o17 = int(ws[14]), int(ws[15]), int(ws[16]), int(ws[17]), int(ws[18])
+    o18, o19, o20, o21 = int(ws[19]), int(ws[20]), int(ws[21]), int(ws[22])
     return link_pass(
-        ws[o[0] : o[1]].reshape((n, 3, 3)),
-        ws[o[1] : o[2]].reshape((n, 3)),
-        ws[o[2] : o[3]].reshape((n, 3)),
-        ws[o[3] : o[4]],
-        ws[o[4] : o[5]].reshape((n, 3)),
-        ws[o[5] : o[6]].reshape((n, 3, 3)),
-        ws[o[6] : o[7]],
-        ws[o[7] : o[8]],
-        ws[o[8] : o[9]],
-        ws[o[9] : o[10]],
-        ws[o[10] : o[11]],
-        ws[o[11] : o[12]].reshape((1, n)),
-        ws[o[12] : o[13]].reshape((1, n)),
-        ws[o[13] : o[14]].reshape((1, n)),
-        ws[o[14] : o[15]].reshape((1, 2)),
-        ws[o[15] : o[16]],
-        ws[o[16] : o[17]].reshape((JC_ROWS, n)),
-        ws[o[17] : o[18]],
-        ws[o[18] : o[19]].reshape((JS_ROWS, n)),
+        ws[o0:o1].reshape((n, 3, 3)),
+        ws[o1:o2].reshape((n, 3)),
+        ws[o2:o3].reshape((n, 3)),
+        ws[o3:o4],
+        ws[o4:o5].reshape((n, 3)),
+        ws[o5:o6].reshape((n, 3, 3)),
+        ws[o6:o7],
+        ws[o7:o8],
+        ws[o8:o9],
+        ws[o9:o10],
+        ws[o10:o11],
+        ws[o11:o12].reshape((1, n)),
+        ws[o12:o13].reshape((1, n)),
+        ws[o13:o14].reshape((1, n)),
+        ws[o14:o15].reshape((1, 2)),
+        ws[o15:o16],
+        ws[o16:o17].reshape((JC_ROWS, n)),
+        ws[o17:o18],
+        ws[o18:o19].reshape((JS_ROWS, n)),
         wt,
         wx,
-        ws[o[19] : o[20]].reshape((1, 4, n)),
-        ws[o[20] : o[21]].reshape((1, 5)),
+        ws[o19:o20].reshape((1, 4, n)),
+        ws[o20:o21].reshape((1, 5)),
+        ws[o21:],
     )
 
 
@@ -401,8 +435,17 @@ def _bias(
     st[S_W_TAIL] = 0.0
 
 
-def _terms(*args: Any) -> None:  # replaced by the compiled `terms_batch` when compiled
-    _link_kernel.terms_batch(*args)
+def work_size(T: int, n: int) -> int:
+    """Length of the scratch array of `link_pass` over T rows of n joints."""
+    return 2 * T * n + 2 * n + _link_kernel.work_size(n)
+
+
+def _terms(*args: Any) -> None:  # replaced by the compiled `terms_into` when compiled
+    _link_kernel.terms_into(*args)
+
+
+def _norms(*args: Any) -> tuple[float, float]:  # replaced by the compiled `bound_norms` when compiled
+    return _link_norms.bound_norms(*args)  # type: ignore[arg-type]
 
 
 _COMPILED: list[Any] = []
@@ -413,7 +456,8 @@ def compiled() -> Any:
     if not _COMPILED:
         from numba import njit
 
-        globals()["_terms"] = _link_kernel.compiled()
+        globals()["_terms"] = _link_kernel.compiled_into()
+        globals()["_norms"] = _link_norms.compiled()
         globals()["_bias"] = njit(cache=True, nogil=True)(_bias)
         _COMPILED.append(njit(cache=True, nogil=True)(link_pass))
         globals()["link_pass"] = _COMPILED[0]  # resolved when link_step compiles

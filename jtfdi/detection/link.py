@@ -908,8 +908,8 @@ class LinkObserver:
         kernel: how the per-sample loop runs: `"auto"` (compiled, `detection/_link_pass.py`
             and `_link_kernel.py`, when numba is installed), `"numba"` (that, or an error) or
             `"python"` (Pinocchio's CRBA, Coriolis matrix and gravity, numpy and `BiasTracker`:
-            the reference the compiled loop is tested against). With `model_error` the
-            bound's matrix norms come from Pinocchio on either path.
+            the reference the compiled loop is tested against; with `model_error` the bound's
+            norms by `numpy.linalg.norm`, compiled by `detection/_link_norms.py`).
         sample_period: nominal sample period [s] (the gap rule); default: the first step seen.
         max_gap: a step longer than this is a gap in the data [s]: the residual restarts at
             the sample after it, from zero, with a new start-up window (`settle_time` with
@@ -1224,8 +1224,6 @@ class LinkObserver:
     def _update_compiled(self, t: float, q: np.ndarray, qd: np.ndarray, tau_J: np.ndarray) -> LinkStep:
         """`update` by the compiled pass over one row (its state kept in the arrays of `reset`)."""
         self._w_t[0] = self._t_last = t
-        if self.model_error is not None:
-            self._w_norms[...] = self._norms_of(q.reshape(1, -1), qd.reshape(1, -1))
         self._w_q[...] = q
         self._w_v[...] = qd
         self._w_tau[...] = tau_J
@@ -1369,20 +1367,6 @@ class LinkObserver:
         finally:
             self._max_gap = saved
 
-    def _norms_of(self, Q: np.ndarray, V: np.ndarray) -> np.ndarray:
-        """(T, 2) `m = ||P|| ||qd||` and `s = ||C|| ||qd|| + ||g||` per row (zeros without `model_error`)."""
-        norms = np.zeros((Q.shape[0], 2))
-        if self.model_error is None:
-            return norms
-        kernel, self.kernel = self.kernel, "python"  # the norms need Pinocchio's matrices
-        try:
-            for k in range(Q.shape[0]):
-                _, _, m, c, g = self.terms(Q[k], V[k])
-                norms[k] = m, c + g
-        finally:
-            self.kernel = kernel
-        return norms
-
     def _residual_compiled(
         self, t: np.ndarray, Q: np.ndarray, V: np.ndarray, raw: np.ndarray, max_gap: float | None
     ) -> LinkResidual:
@@ -1395,7 +1379,8 @@ class LinkObserver:
         wt, wx = np.empty(256), np.empty((256, n))
         out, flags = np.empty((t.size, 4, n)), np.empty((t.size, 5))
         Qc, Vc, TJc = (np.ascontiguousarray(x, dtype=float) for x in (Q, V, raw))
-        norms = self._norms_of(Qc, Vc)
+        norms = np.zeros((t.size, 2))
+        work = np.empty(_link_pass.work_size(t.size, n))
         done = 0
         while done < t.size:
             done += self._pass(
@@ -1413,6 +1398,7 @@ class LinkObserver:
                 wx,
                 out[done:],
                 flags[done:],
+                work,
             )
             if done < t.size:
                 wt, wx = _grown(wt, wx)

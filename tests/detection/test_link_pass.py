@@ -168,3 +168,36 @@ def test_diagnose_restarts_both_sides_at_the_same_gaps() -> None:
     assert both.link.restarts == tuple(r.t for r in both.gaps) == (float(log.t[gap]),)
     assert tuple(r.t for r in alone.gaps) == alone.link.restarts == both.link.restarts
     np.testing.assert_array_equal(alone.link.r, both.link.r)
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5", "random"])
+def test_compiled_bound_matrices_and_norms_are_pinocchios(name: str) -> None:
+    """P = M - J T, Pinocchio's Coriolis matrix C and g, and the certified spectral norms, per sample."""
+    import pinocchio as pin
+
+    from jtfdi.detection import _link_norms
+
+    robot = arm(name)
+    obs = LinkObserver(robot, kernel="python", model_error=0.05)
+    chain = LinkObserver(robot, kernel="numba")._chain
+    rng = np.random.default_rng(11)
+    n = robot.n
+    xP, xC = np.zeros(n), np.zeros(n)
+    bound_norms = _link_norms.compiled()
+    for _ in range(30):
+        q, v = rng.uniform(-3, 3, n), rng.uniform(-2, 2, n)
+        cfg = obs._kin.configuration(q)
+        M = pin.crba(obs.model, obs.data, cfg).copy()
+        M = np.triu(M) + np.triu(M, 1).T
+        P, C, g = np.empty((n, n)), np.empty((n, n)), np.empty(n)
+        _link_norms.matrices(*chain, q, v, P, C, g)
+        np.testing.assert_allclose(P, M - robot.J[:, None] * robot.T(q), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(
+            C, pin.computeCoriolisMatrix(obs.model, obs.data, cfg, v), rtol=0, atol=1e-12
+        )
+        np.testing.assert_allclose(
+            g, pin.computeGeneralizedGravity(obs.model, obs.data, cfg), rtol=0, atol=1e-11
+        )
+        _, _, m, c, gn = obs.terms(q, v)
+        m2, s2 = bound_norms(*chain, q, v, xP, xC)
+        np.testing.assert_allclose([m2, s2], [m, c + gn], rtol=1e-10)
