@@ -28,6 +28,11 @@ POWER_STEPS = 40
 SLACK = 1e-11
 
 
+def work_size(n: int) -> int:
+    """Length of the scratch of `bound_norms` (and of `matrices`, its first `156 + 99 n`) for n joints."""
+    return 156 + 99 * n + 5 * n * n + 2 * n
+
+
 def _skew_add(A: np.ndarray, r0: int, c0: int, x0: float, x1: float, x2: float) -> None:
     """A[r0:r0+3, c0:c0+3] += skew(x) (skew(x) y = x cross y)."""
     A[r0 + 0, c0 + 1] -= x2
@@ -64,27 +69,49 @@ def matrices(
     P: np.ndarray,
     C: np.ndarray,
     g: np.ndarray,
+    work: np.ndarray,
 ) -> None:
-    """Fill `P = M - J T` (n, n), Pinocchio's `C` (n, n) and `g` (n,) at one sample (module docstring)."""
+    """Fill `P = M - J T` (n, n), Pinocchio's `C` (n, n) and `g` (n,) at one sample (module docstring).
+
+    `work`: scratch of `work_size(n)`.
+    """
     n = q.shape[0]
-    R = np.eye(3)
-    Rn = np.empty((3, 3))
-    Bm = np.empty((3, 3))
-    Rot = np.empty((3, 3))
-    Ic = np.empty((3, 3))
-    o = np.zeros(3)
-    S = np.empty((n, 6))
-    dS = np.empty((n, 6))
-    Y = np.zeros((n, 6, 6))
-    Bb = np.zeros((n, 6, 6))
-    ov = np.zeros(6)
-    X = np.empty((6, 6))
-    Xs = np.empty((6, 6))
-    h = np.empty(6)
-    half = np.empty(6)
-    z = np.empty((n, 3))
-    cms = np.empty((n, 3))
-    oo = np.empty((n, 3))
+    # Scratch from `work` (`work_size`): no allocation per sample.
+    R = work[0:9].reshape((3, 3))
+    Rn = work[9:18].reshape((3, 3))
+    Bm = work[18:27].reshape((3, 3))
+    Rot = work[27:36].reshape((3, 3))
+    Ic = work[36:45].reshape((3, 3))
+    X = work[45:81].reshape((6, 6))
+    Xs = work[81:117].reshape((6, 6))
+    o = work[117:120]
+    on = work[120:123]
+    ov = work[123:129]
+    h = work[129:135]
+    half = work[135:141]
+    Ag = work[141:147]
+    SB = work[147:153]
+    MXc = work[153:156]
+    at = 156
+    S = work[at : at + 6 * n].reshape((n, 6))
+    dS = work[at + 6 * n : at + 12 * n].reshape((n, 6))
+    F = work[at + 12 * n : at + 18 * n].reshape((n, 6))
+    z = work[at + 18 * n : at + 21 * n].reshape((n, 3))
+    cms = work[at + 21 * n : at + 24 * n].reshape((n, 3))
+    oo = work[at + 24 * n : at + 27 * n].reshape((n, 3))
+    Y = work[at + 27 * n : at + 63 * n].reshape((n, 6, 6))
+    Bb = work[at + 63 * n : at + 99 * n].reshape((n, 6, 6))
+    for a in range(3):
+        o[a] = 0.0
+        MXc[a] = 0.0
+        for b in range(3):
+            R[a, b] = 1.0 if a == b else 0.0
+    for a in range(6):
+        ov[a] = 0.0
+    for i in range(n):
+        for a in range(6):
+            for b in range(6):
+                Y[i, a, b] = 0.0
     for i in range(n):
         x, y, zz = axis[i, 0], axis[i, 1], axis[i, 2]
         c, s = np.cos(q[i]), np.sin(q[i])
@@ -98,7 +125,6 @@ def matrices(
         Rot[2, 0] = zz * x * t - y * s
         Rot[2, 1] = zz * y * t + x * s
         Rot[2, 2] = c + zz * zz * t
-        on = np.empty(3)
         for a in range(3):
             on[a] = o[a] + R[a, 0] * p0[i, 0] + R[a, 1] * p0[i, 1] + R[a, 2] * p0[i, 2]
             for b in range(3):
@@ -173,11 +199,7 @@ def matrices(
             for b in range(3):
                 R[a, b] = Rn[a, b]
     # Backward pass: composites, C and M (P), g.
-    F = np.empty((n, 6))
-    Ag = np.empty(6)
-    SB = np.empty(6)
     Mt = 0.0
-    MXc = np.zeros(3)
     for i in range(n - 1, -1, -1):
         Yi, Bi = Y[i], Bb[i]
         for a in range(6):
@@ -359,20 +381,23 @@ def bound_norms(
     v: np.ndarray,
     xP: np.ndarray,
     xC: np.ndarray,
+    work: np.ndarray,
 ) -> tuple[float, float]:
     """`(m, s) = (||P|| ||qd||, ||C|| ||qd|| + ||g||)` at one sample (`LinkObserver.terms`'s norms).
 
-    `xP`, `xC` (n,): the power iterations' start vectors, updated.
+    `xP`, `xC` (n,): the power iterations' start vectors, updated; `work`: scratch of `work_size(n)`.
     """
     n = q.shape[0]
-    P = np.empty((n, n))
-    C = np.empty((n, n))
-    g = np.empty(n)
-    matrices(R0, p0, axis, mass, com, inertia, armature, gravity, J, Ninv, q, v, P, C, g)
-    G = np.empty((n, n))
-    W = np.empty((n, n))
-    L = np.empty((n, n))
-    y = np.empty(n)
+    at = 156 + 99 * n
+    nn = n * n
+    P = work[at : at + nn].reshape((n, n))
+    C = work[at + nn : at + 2 * nn].reshape((n, n))
+    G = work[at + 2 * nn : at + 3 * nn].reshape((n, n))
+    W = work[at + 3 * nn : at + 4 * nn].reshape((n, n))
+    L = work[at + 4 * nn : at + 5 * nn].reshape((n, n))
+    g = work[at + 5 * nn : at + 5 * nn + n]
+    y = work[at + 5 * nn + n : at + 5 * nn + 2 * n]
+    matrices(R0, p0, axis, mass, com, inertia, armature, gravity, J, Ninv, q, v, P, C, g, work)
     speed = 0.0
     gg = 0.0
     for i in range(n):

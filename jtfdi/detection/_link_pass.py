@@ -104,9 +104,9 @@ def link_pass(
     B = work[T * n : 2 * T * n].reshape((T, n))
     tau = work[2 * T * n : 2 * T * n + n]
     thr = work[2 * T * n + n : 2 * T * n + 2 * n]
-    _terms(
-        R0, p0, axis, mass, com, inertia, armature, gravity, J, Ninv, Q, V, P, B, work[2 * T * n + 2 * n :]
-    )
+    start = 2 * T * n + 2 * n
+    _terms(R0, p0, axis, mass, com, inertia, armature, gravity, J, Ninv, Q, V, P, B, work[start:])
+    nwork = work[start + 93 + 21 * n :]  # after the terms scratch (`_link_kernel.work_size`)
     held = cfg[G_HELD] != 0.0
     bounded = not math.isnan(cfg[G_MODEL_ERROR])
     slow = cfg[G_BIAS] == SLOW
@@ -165,6 +165,7 @@ def link_pass(
                     V[k],
                     js[J_XP],
                     js[J_XC],
+                    nwork,
                 )
             norms[k, 0] = m
             norms[k, 1] = s
@@ -437,7 +438,7 @@ def _bias(
 
 def work_size(T: int, n: int) -> int:
     """Length of the scratch array of `link_pass` over T rows of n joints."""
-    return 2 * T * n + 2 * n + _link_kernel.work_size(n)
+    return 2 * T * n + 2 * n + _link_kernel.work_size(n) + _link_norms.work_size(n)
 
 
 def _terms(*args: Any) -> None:  # replaced by the compiled `terms_into` when compiled

@@ -182,7 +182,7 @@ def test_compiled_bound_matrices_and_norms_are_pinocchios(name: str) -> None:
     chain = LinkObserver(robot, kernel="numba")._chain
     rng = np.random.default_rng(11)
     n = robot.n
-    xP, xC = np.zeros(n), np.zeros(n)
+    xP, xC, work = np.zeros(n), np.zeros(n), np.empty(_link_norms.work_size(n))
     bound_norms = _link_norms.compiled()
     for _ in range(30):
         q, v = rng.uniform(-3, 3, n), rng.uniform(-2, 2, n)
@@ -190,7 +190,7 @@ def test_compiled_bound_matrices_and_norms_are_pinocchios(name: str) -> None:
         M = pin.crba(obs.model, obs.data, cfg).copy()
         M = np.triu(M) + np.triu(M, 1).T
         P, C, g = np.empty((n, n)), np.empty((n, n)), np.empty(n)
-        _link_norms.matrices(*chain, q, v, P, C, g)
+        _link_norms.matrices(*chain, q, v, P, C, g, work)
         np.testing.assert_allclose(P, M - robot.J[:, None] * robot.T(q), rtol=0, atol=1e-12)
         np.testing.assert_allclose(
             C, pin.computeCoriolisMatrix(obs.model, obs.data, cfg, v), rtol=0, atol=1e-12
@@ -199,5 +199,5 @@ def test_compiled_bound_matrices_and_norms_are_pinocchios(name: str) -> None:
             g, pin.computeGeneralizedGravity(obs.model, obs.data, cfg), rtol=0, atol=1e-11
         )
         _, _, m, c, gn = obs.terms(q, v)
-        m2, s2 = bound_norms(*chain, q, v, xP, xC)
+        m2, s2 = bound_norms(*chain, q, v, xP, xC, work)
         np.testing.assert_allclose([m2, s2], [m, c + gn], rtol=1e-10)
