@@ -53,30 +53,41 @@ def _motion_cross(m: np.ndarray, X: np.ndarray) -> None:
     _skew_add(X, 3, 3, m[3], m[4], m[5])
 
 
-def matrices(
+def _rotation(x: float, y: float, zz: float, angle: float, Rot: np.ndarray) -> None:
+    """Rot = the rotation by `angle` about the unit axis (x, y, zz) (Rodrigues), as `_link_kernel`."""
+    c, s = np.cos(angle), np.sin(angle)
+    t = 1.0 - c
+    Rot[0, 0] = c + x * x * t
+    Rot[0, 1] = x * y * t - zz * s
+    Rot[0, 2] = x * zz * t + y * s
+    Rot[1, 0] = y * x * t + zz * s
+    Rot[1, 1] = c + y * y * t
+    Rot[1, 2] = y * zz * t - x * s
+    Rot[2, 0] = zz * x * t - y * s
+    Rot[2, 1] = zz * y * t + x * s
+    Rot[2, 2] = c + zz * zz * t
+
+
+def _forward(
     R0: np.ndarray,
     p0: np.ndarray,
     axis: np.ndarray,
     mass: np.ndarray,
     com: np.ndarray,
     inertia: np.ndarray,
-    armature: np.ndarray,
-    gravity: np.ndarray,
-    J: np.ndarray,
-    Ninv: np.ndarray,
     q: np.ndarray,
     v: np.ndarray,
-    P: np.ndarray,
-    C: np.ndarray,
-    g: np.ndarray,
     work: np.ndarray,
+    S: np.ndarray,
+    dS: np.ndarray,
+    z: np.ndarray,
+    cms: np.ndarray,
+    oo: np.ndarray,
+    Y: np.ndarray,
+    Bb: np.ndarray,
 ) -> None:
-    """Fill `P = M - J T` (n, n), Pinocchio's `C` (n, n) and `g` (n,) at one sample (module docstring).
-
-    `work`: scratch of `work_size(n)`.
-    """
+    """Forward pass of `matrices`: per body `S`, `dS`, `Y`, `B` (world frame), the axes, centres, origins."""
     n = q.shape[0]
-    # Scratch from `work` (`work_size`): no allocation per sample.
     R = work[0:9].reshape((3, 3))
     Rn = work[9:18].reshape((3, 3))
     Bm = work[18:27].reshape((3, 3))
@@ -89,21 +100,8 @@ def matrices(
     ov = work[123:129]
     h = work[129:135]
     half = work[135:141]
-    Ag = work[141:147]
-    SB = work[147:153]
-    MXc = work[153:156]
-    at = 156
-    S = work[at : at + 6 * n].reshape((n, 6))
-    dS = work[at + 6 * n : at + 12 * n].reshape((n, 6))
-    F = work[at + 12 * n : at + 18 * n].reshape((n, 6))
-    z = work[at + 18 * n : at + 21 * n].reshape((n, 3))
-    cms = work[at + 21 * n : at + 24 * n].reshape((n, 3))
-    oo = work[at + 24 * n : at + 27 * n].reshape((n, 3))
-    Y = work[at + 27 * n : at + 63 * n].reshape((n, 6, 6))
-    Bb = work[at + 63 * n : at + 99 * n].reshape((n, 6, 6))
     for a in range(3):
         o[a] = 0.0
-        MXc[a] = 0.0
         for b in range(3):
             R[a, b] = 1.0 if a == b else 0.0
     for a in range(6):
@@ -114,17 +112,7 @@ def matrices(
                 Y[i, a, b] = 0.0
     for i in range(n):
         x, y, zz = axis[i, 0], axis[i, 1], axis[i, 2]
-        c, s = np.cos(q[i]), np.sin(q[i])
-        t = 1.0 - c
-        Rot[0, 0] = c + x * x * t
-        Rot[0, 1] = x * y * t - zz * s
-        Rot[0, 2] = x * zz * t + y * s
-        Rot[1, 0] = y * x * t + zz * s
-        Rot[1, 1] = c + y * y * t
-        Rot[1, 2] = y * zz * t - x * s
-        Rot[2, 0] = zz * x * t - y * s
-        Rot[2, 1] = zz * y * t + x * s
-        Rot[2, 2] = c + zz * zz * t
+        _rotation(x, y, zz, q[i], Rot)
         for a in range(3):
             on[a] = o[a] + R[a, 0] * p0[i, 0] + R[a, 1] * p0[i, 1] + R[a, 2] * p0[i, 2]
             for b in range(3):
@@ -198,6 +186,47 @@ def matrices(
             o[a] = on[a]
             for b in range(3):
                 R[a, b] = Rn[a, b]
+
+
+def matrices(
+    R0: np.ndarray,
+    p0: np.ndarray,
+    axis: np.ndarray,
+    mass: np.ndarray,
+    com: np.ndarray,
+    inertia: np.ndarray,
+    armature: np.ndarray,
+    gravity: np.ndarray,
+    J: np.ndarray,
+    Ninv: np.ndarray,
+    q: np.ndarray,
+    v: np.ndarray,
+    P: np.ndarray,
+    C: np.ndarray,
+    g: np.ndarray,
+    work: np.ndarray,
+) -> None:
+    """Fill `P = M - J T` (n, n), Pinocchio's `C` (n, n) and `g` (n,) at one sample (module docstring).
+
+    `work`: scratch of `work_size(n)`.
+    """
+    n = q.shape[0]
+    # Scratch from `work` (`work_size`): no allocation per sample.
+    Ag = work[141:147]
+    SB = work[147:153]
+    MXc = work[153:156]
+    at = 156
+    S = work[at : at + 6 * n].reshape((n, 6))
+    dS = work[at + 6 * n : at + 12 * n].reshape((n, 6))
+    F = work[at + 12 * n : at + 18 * n].reshape((n, 6))
+    z = work[at + 18 * n : at + 21 * n].reshape((n, 3))
+    cms = work[at + 21 * n : at + 24 * n].reshape((n, 3))
+    oo = work[at + 24 * n : at + 27 * n].reshape((n, 3))
+    Y = work[at + 27 * n : at + 63 * n].reshape((n, 6, 6))
+    Bb = work[at + 63 * n : at + 99 * n].reshape((n, 6, 6))
+    for a in range(3):
+        MXc[a] = 0.0
+    _forward(R0, p0, axis, mass, com, inertia, q, v, work, S, dS, z, cms, oo, Y, Bb)
     # Backward pass: composites, C and M (P), g.
     Mt = 0.0
     for i in range(n - 1, -1, -1):
@@ -417,7 +446,17 @@ def compiled() -> Any:
     if not _COMPILED:
         from numba import njit
 
-        for name in ("_skew_add", "_motion_cross", "matrices", "_positive_definite", "_jacobi_max", "norm2"):
+        names = (
+            "_skew_add",
+            "_motion_cross",
+            "_rotation",
+            "_forward",
+            "matrices",
+            "_positive_definite",
+            "_jacobi_max",
+            "norm2",
+        )
+        for name in names:
             globals()[name] = njit(cache=True, nogil=True)(globals()[name])
         _COMPILED.append(njit(cache=True, nogil=True)(bound_norms))
     return _COMPILED[0]

@@ -119,27 +119,7 @@ def link_pass(
         if slow and st[S_W_TAIL] == W and st[S_W_TAIL] - st[S_W_HEAD] > W // 2:
             return k  # the window may need to grow at this row
         tk = t[k]
-        restarted = False
-        if st[S_STARTED] == 0.0:
-            st[S_STARTED] = 1.0
-            st[S_T_START] = tk
-            st[S_SETTLE] = cfg[G_SETTLE]
-        else:
-            dt = tk - st[S_T_LAST]
-            max_gap = cfg[G_MAX_GAP]
-            if math.isnan(max_gap):
-                if math.isnan(st[S_PERIOD]):
-                    st[S_PERIOD] = dt  # the first step is the nominal period, as on the rotor side
-                max_gap = cfg[G_GAP_PERIODS] * st[S_PERIOD]
-            if dt > max_gap:
-                # Restart: the residual from zero (nothing says the arm is at rest here), the
-                # start-up window again; the bias (a property of the sensors) is kept.
-                restarted = True
-                st[S_HAS_PREV] = 0.0
-                st[S_REST] = 0.0
-                st[S_T_START] = tk
-                st[S_SETTLE] = cfg[G_SETTLE_GAP]
-        st[S_T_LAST] = tk
+        restarted = _gap_rule(tk, cfg, st)
         absurd = False
         for i in range(n):
             if abs(TJ[k, i]) > jc[C_ABSURD, i]:
@@ -169,47 +149,7 @@ def link_pass(
                 )
             norms[k, 0] = m
             norms[k, 1] = s
-            if st[S_HAS_PREV] == 0.0:
-                rest = st[S_REST] != 0.0
-                st[S_T0] = tk
-                for i in range(n):
-                    r[i] = -(tau[i] + B[k, i]) if rest else 0.0
-                    js[J_FM, i] = 0.0
-                    js[J_FS, i] = 0.0
-                    js[J_START, i] = K[i] * m + (s if rest else 0.0)
-            else:
-                h = tk - st[S_T_PREV]
-                if h != st[S_H]:
-                    st[S_H] = h
-                    for i in range(n):
-                        js[J_A, i] = math.exp(-K[i] * h)
-                mm = max(m, st[S_M_PREV])
-                ss = max(s, st[S_S_PREV])
-                for i in range(n):
-                    a = js[J_A, i]
-                    tp = js[J_TPREV, i]
-                    torque = tp if held else 0.5 * (tau[i] + tp)
-                    r[i] = a * r[i] + (1.0 - a) * (
-                        (P[k, i] - js[J_PPREV, i]) / h - torque - 0.5 * (B[k, i] + js[J_BPREV, i])
-                    )
-                    if bounded:
-                        js[J_FM, i] = a * js[J_FM, i] + (1.0 - a) * mm
-                        js[J_FS, i] = a * js[J_FS, i] + (1.0 - a) * ss
-            st[S_HAS_PREV] = 1.0
-            st[S_T_PREV] = tk
-            st[S_M_PREV] = m
-            st[S_S_PREV] = s
-            for i in range(n):
-                js[J_PPREV, i] = P[k, i]
-                js[J_TPREV, i] = tau[i]
-                js[J_BPREV, i] = B[k, i]
-            if bounded:
-                me, noise = cfg[G_MODEL_ERROR], cfg[G_NOISE]
-                for i in range(n):
-                    decay = math.exp(-K[i] * (tk - st[S_T0]))
-                    js[J_LASTBOUND, i] = (
-                        me * (K[i] * (m + js[J_FM, i]) + js[J_FS, i] + decay * js[J_START, i]) + noise
-                    )
+            _observe(k, tk, P, B, tau, m, s, held, bounded, K, cfg, st, js)
         settled = tk - st[S_T_START] >= st[S_SETTLE]
         frozen = False
         ready = False
@@ -234,21 +174,114 @@ def link_pass(
             ready = settled
             for i in range(n):
                 out[k, 2, i] = jc[C_BIAS, i]
-        for i in range(n):
-            out[k, 0, i] = r[i]
-            out[k, 1, i] = js[J_LASTBOUND, i]
-            alarm = 0.0
-            if ready and cfg[G_DETECT] != NONE:
-                limit = jc[C_DETECT, i] if cfg[G_DETECT] == FIXED else js[J_LASTBOUND, i]
-                if abs(r[i] - out[k, 2, i]) > limit:
-                    alarm = 1.0
-            out[k, 3, i] = alarm
+        _emit(out[k], js, jc, cfg, ready)
         flags[k, 0] = 1.0 if frozen else 0.0
         flags[k, 1] = 1.0 if ready else 0.0
         flags[k, 2] = 1.0 if absurd else 0.0
         flags[k, 3] = 1.0 if restarted else 0.0
         flags[k, 4] = 1.0 if settled else 0.0
     return T
+
+
+def _emit(row: np.ndarray, js: np.ndarray, jc: np.ndarray, cfg: np.ndarray, ready: bool) -> None:
+    """The output row (4, n): r, the bound, (the bias, already there) and the alarm test."""
+    n = row.shape[1]
+    for i in range(n):
+        row[0, i] = js[J_R, i]
+        row[1, i] = js[J_LASTBOUND, i]
+        alarm = 0.0
+        if ready and cfg[G_DETECT] != NONE:
+            limit = jc[C_DETECT, i] if cfg[G_DETECT] == FIXED else js[J_LASTBOUND, i]
+            if abs(row[0, i] - row[2, i]) > limit:
+                alarm = 1.0
+        row[3, i] = alarm
+
+
+def _gap_rule(tk: float, cfg: np.ndarray, st: np.ndarray) -> bool:
+    """The gap rule at the sample at `tk` (`LinkObserver._gap`): whether the residual restarts there."""
+    restarted = False
+    if st[S_STARTED] == 0.0:
+        st[S_STARTED] = 1.0
+        st[S_T_START] = tk
+        st[S_SETTLE] = cfg[G_SETTLE]
+    else:
+        dt = tk - st[S_T_LAST]
+        max_gap = cfg[G_MAX_GAP]
+        if math.isnan(max_gap):
+            if math.isnan(st[S_PERIOD]):
+                st[S_PERIOD] = dt  # the first step is the nominal period, as on the rotor side
+            max_gap = cfg[G_GAP_PERIODS] * st[S_PERIOD]
+        if dt > max_gap:
+            # Restart: the residual from zero (nothing says the arm is at rest here), the
+            # start-up window again; the bias (a property of the sensors) is kept.
+            restarted = True
+            st[S_HAS_PREV] = 0.0
+            st[S_REST] = 0.0
+            st[S_T_START] = tk
+            st[S_SETTLE] = cfg[G_SETTLE_GAP]
+    st[S_T_LAST] = tk
+    return restarted
+
+
+def _observe(
+    k: int,
+    tk: float,
+    P: np.ndarray,
+    B: np.ndarray,
+    tau: np.ndarray,
+    m: float,
+    s: float,
+    held: bool,
+    bounded: bool,
+    K: np.ndarray,
+    cfg: np.ndarray,
+    st: np.ndarray,
+    js: np.ndarray,
+) -> None:
+    """One step of the residual recursion and of the bound's filters (`LinkObserver._advance`), row k."""
+    n = tau.shape[0]
+    r = js[J_R]
+    if st[S_HAS_PREV] == 0.0:
+        rest = st[S_REST] != 0.0
+        st[S_T0] = tk
+        for i in range(n):
+            r[i] = -(tau[i] + B[k, i]) if rest else 0.0
+            js[J_FM, i] = 0.0
+            js[J_FS, i] = 0.0
+            js[J_START, i] = K[i] * m + (s if rest else 0.0)
+    else:
+        h = tk - st[S_T_PREV]
+        if h != st[S_H]:
+            st[S_H] = h
+            for i in range(n):
+                js[J_A, i] = math.exp(-K[i] * h)
+        mm = max(m, st[S_M_PREV])
+        ss = max(s, st[S_S_PREV])
+        for i in range(n):
+            a = js[J_A, i]
+            tp = js[J_TPREV, i]
+            torque = tp if held else 0.5 * (tau[i] + tp)
+            r[i] = a * r[i] + (1.0 - a) * (
+                (P[k, i] - js[J_PPREV, i]) / h - torque - 0.5 * (B[k, i] + js[J_BPREV, i])
+            )
+            if bounded:
+                js[J_FM, i] = a * js[J_FM, i] + (1.0 - a) * mm
+                js[J_FS, i] = a * js[J_FS, i] + (1.0 - a) * ss
+    st[S_HAS_PREV] = 1.0
+    st[S_T_PREV] = tk
+    st[S_M_PREV] = m
+    st[S_S_PREV] = s
+    for i in range(n):
+        js[J_PPREV, i] = P[k, i]
+        js[J_TPREV, i] = tau[i]
+        js[J_BPREV, i] = B[k, i]
+    if bounded:
+        me, noise = cfg[G_MODEL_ERROR], cfg[G_NOISE]
+        for i in range(n):
+            decay = math.exp(-K[i] * (tk - st[S_T0]))
+            js[J_LASTBOUND, i] = (
+                me * (K[i] * (m + js[J_FM, i]) + js[J_FS, i] + decay * js[J_START, i]) + noise
+            )
 
 
 # The one-sample workspace (`link_step`): its blocks, in order, and their sizes for n joints.
@@ -459,7 +492,8 @@ def compiled() -> Any:
 
         globals()["_terms"] = _link_kernel.compiled_into()
         globals()["_norms"] = _link_norms.compiled()
-        globals()["_bias"] = njit(cache=True, nogil=True)(_bias)
+        for name in ("_bias", "_gap_rule", "_observe", "_emit"):
+            globals()[name] = njit(cache=True, nogil=True)(globals()[name])
         _COMPILED.append(njit(cache=True, nogil=True)(link_pass))
         globals()["link_pass"] = _COMPILED[0]  # resolved when link_step compiles
         _COMPILED.append(njit(cache=True, nogil=True)(link_step))

@@ -910,7 +910,7 @@ class LinkObserver:
             `"python"` (Pinocchio's CRBA, Coriolis matrix and gravity, numpy and `BiasTracker`:
             the reference the compiled loop is tested against; with `model_error` the bound's
             norms by `numpy.linalg.norm`, compiled by `detection/_link_norms.py`).
-        sample_period: nominal sample period [s] (the gap rule); default: the first step seen.
+        dt: nominal sample period [s] (the gap rule); default: the first step seen.
         max_gap: a step longer than this is a gap in the data [s]: the residual restarts at
             the sample after it, from zero, with a new start-up window (`settle_time` with
             `initial="zero"`, else `5 / min(K)`), the bias kept (`LinkStep.restarted`,
@@ -938,7 +938,7 @@ class LinkObserver:
         parameters: LinkParameters | None = None,
         absurd_torque: float | np.ndarray | None = None,
         kernel: str = "auto",
-        sample_period: float | None = None,
+        dt: float | None = None,
         max_gap: float | None = None,
     ) -> None:
         if not isinstance(robot, Robot):
@@ -978,7 +978,7 @@ class LinkObserver:
         self.settle_time = positive(settle_time, "settle_time", zero=True)
         # After a gap the start is "zero" (the arm may be moving): its start-up window.
         self.restart_settle = self.settle_time if initial == "zero" else 5.0 / float(self.K.min())
-        self.sample_period = None if sample_period is None else positive(sample_period, "sample_period")
+        self.dt = None if dt is None else positive(dt, "dt")
         self._max_gap = None if max_gap is None else _gap_length(max_gap)
         # The rotor side's gap rule (`jtfdi.Detector`); imported here: observer.py imports this module's
         # wing siblings (calibration) at module level.
@@ -1069,7 +1069,7 @@ class LinkObserver:
         """Steps longer than this restart the residual [s] (inf until the period is known)."""
         if self._max_gap is not None:
             return self._max_gap
-        period = self.sample_period if self.sample_period is not None else self._period
+        period = self.dt if self.dt is not None else self._period
         if period is None and self.kernel == "numba":
             seen = float(self._w_st[_link_pass.S_PERIOD])  # the compiled stream's first step
             period = None if math.isnan(seen) else seen
@@ -1091,7 +1091,7 @@ class LinkObserver:
         self._t_start = 0.0  # the first sample, or the one the observer restarted at
         self._settle = self.settle_time
         self._rest = self.initial == "rest"
-        self._period: float | None = None  # inferred from the first step without `sample_period`
+        self._period: float | None = None  # inferred from the first step without `dt`
         if self.kernel == "numba":
             # One workspace array for the compiled step (`_link_pass.link_step`), and views of it.
             self._ws, views = _link_pass.new_workspace(n)
@@ -1112,7 +1112,7 @@ class LinkObserver:
             return False
         dt = t - self._t_last
         self._t_last = t
-        if self._max_gap is None and self.sample_period is None and self._period is None:
+        if self._max_gap is None and self.dt is None and self._period is None:
             self._period = dt  # the first step is the nominal period, as on the rotor side
         if not dt > self.max_gap:
             return False
@@ -1253,7 +1253,7 @@ class LinkObserver:
         cfg[P.G_HELD] = 1.0 if self.sampling == "held" else 0.0
         cfg[P.G_SETTLE] = self.settle_time
         cfg[P.G_SETTLE_GAP] = self.restart_settle
-        period = self.sample_period
+        period = self.dt
         cfg[P.G_MAX_GAP] = (
             self._max_gap
             if self._max_gap is not None

@@ -179,7 +179,7 @@ class Monitor:
         self.link: LinkObserver | None = None
         self._link_velocity = "measured"  # the sample's qd when it has one, else differences
         # The rotor side's gap rule (`Detector.max_gap`), so that both sides restart at the same samples.
-        gap = {"sample_period": self.dt, "max_gap": options.get("max_gap")}
+        gap = {"dt": self.dt, "max_gap": options.get("max_gap")}
         if link:
             if link_cal is not None:
                 # The observer the thresholds were learned for (its gain, velocity, bias and

@@ -151,7 +151,7 @@ def test_after_a_gap_the_residual_is_that_of_a_fresh_observer() -> None:
     obs.update(0.0, log.q[0], log.v_true[0], log.tau_J[0])
     obs.update(0.002, log.q[1], log.v_true[1], log.tau_J[1])
     assert obs.max_gap == pytest.approx(jtfdi.detection.observer.GAP_PERIODS * 0.002)
-    assert LinkObserver(robot, K, sample_period=0.01).max_gap == pytest.approx(0.03)
+    assert LinkObserver(robot, K, dt=0.01).max_gap == pytest.approx(0.03)
 
 
 def test_diagnose_restarts_both_sides_at_the_same_gaps() -> None:
