@@ -285,7 +285,7 @@ def _observe(
 
 
 # The one-sample workspace (`link_step`): its blocks, in order, and their sizes for n joints.
-BLOCKS = ("R0", "p0", "axis", "mass", "com", "inertia", "armature", "gravity", "J", "Ninv")
+BLOCKS: tuple[str, ...] = ("R0", "p0", "axis", "mass", "com", "inertia", "armature", "gravity", "J", "Ninv")
 BLOCKS += ("t", "Q", "V", "TJ", "norms", "cfg", "jc", "st", "js", "out", "flags", "work")
 HEADER = 1 + len(BLOCKS)  # n, then each block's offset
 
@@ -327,10 +327,13 @@ def new_workspace(n: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
     return ws, views
 
 
-def link_step(ws: np.ndarray, wt: np.ndarray, wx: np.ndarray) -> int:
-    """`link_pass` over the one row held in the workspace `ws` (`new_workspace`); returns the rows done.
+def link_step(
+    ws: np.ndarray, wt: np.ndarray, wx: np.ndarray, q: np.ndarray, v: np.ndarray, tau: np.ndarray, t: float
+) -> int:
+    """`link_pass` over one sample `(t, q, v, tau)`, the rest in the workspace `ws` (`new_workspace`).
 
-    One array for everything (the dispatch of a compiled call costs per argument).
+    Returns the rows done (0: grow the window and call again). One array for the rest (the
+    dispatch of a compiled call costs per argument), the sample copied into it here.
     """
     n = int(ws[0])
     o0, o1, o2, o3, o4, o5, o6 = (
@@ -345,6 +348,11 @@ def link_step(ws: np.ndarray, wt: np.ndarray, wx: np.ndarray) -> int:
     o7, o8, o9, o10, o11, o12 = int(ws[8]), int(ws[9]), int(ws[10]), int(ws[11]), int(ws[12]), int(ws[13])
     o13, o14, o15, o16, o17 = int(ws[14]), int(ws[15]), int(ws[16]), int(ws[17]), int(ws[18])
     o18, o19, o20, o21 = int(ws[19]), int(ws[20]), int(ws[21]), int(ws[22])
+    ws[o10] = t
+    for i in range(n):
+        ws[o11 + i] = q[i]
+        ws[o12 + i] = v[i]
+        ws[o13 + i] = tau[i]
     return link_pass(
         ws[o0:o1].reshape((n, 3, 3)),
         ws[o1:o2].reshape((n, 3)),
@@ -479,7 +487,7 @@ def _terms(*args: Any) -> None:  # replaced by the compiled `terms_into` when co
 
 
 def _norms(*args: Any) -> tuple[float, float]:  # replaced by the compiled `bound_norms` when compiled
-    return _link_norms.bound_norms(*args)  # type: ignore[arg-type]
+    return _link_norms.bound_norms(*args)
 
 
 _COMPILED: list[Any] = []

@@ -840,6 +840,35 @@ class LinkStep:
     restarted: bool = False
 
 
+def _new_link_step(
+    t: float,
+    r: np.ndarray,
+    bias: np.ndarray,
+    frozen: bool,
+    ready: bool,
+    alarm: np.ndarray,
+    bound: np.ndarray | None,
+    threshold: np.ndarray | None,
+    absurd: bool,
+    restarted: bool,
+) -> LinkStep:
+    """`LinkStep(...)` without the frozen dataclass's per-field `object.__setattr__` (as for `Step`)."""
+    step = object.__new__(LinkStep)
+    step.__dict__.update(
+        t=t,
+        r=r,
+        bias=bias,
+        frozen=frozen,
+        ready=ready,
+        alarm=alarm,
+        bound=bound,
+        threshold=threshold,
+        absurd=absurd,
+        restarted=restarted,
+    )
+    return step
+
+
 class LinkObserver:
     """Generalized-momentum observer on the link side, driven by the measured `tau_J` (module docstring).
 
@@ -1223,25 +1252,22 @@ class LinkObserver:
 
     def _update_compiled(self, t: float, q: np.ndarray, qd: np.ndarray, tau_J: np.ndarray) -> LinkStep:
         """`update` by the compiled pass over one row (its state kept in the arrays of `reset`)."""
-        self._w_t[0] = self._t_last = t
-        self._w_q[...] = q
-        self._w_v[...] = qd
-        self._w_tau[...] = tau_J
-        while self._step_fn(self._ws, self._wt, self._wx) == 0:
+        self._t_last = t
+        while self._step_fn(self._ws, self._wt, self._wx, q, qd, tau_J, t) == 0:
             self._wt, self._wx = _grown(self._wt, self._wx)
         o, f = self._w_out, self._w_flags
         bound = None if self.model_error is None else o[1].copy()
-        return LinkStep(
-            t=t,
-            r=o[0].copy(),
-            bias=o[2].copy(),
-            frozen=bool(f[0]),
-            ready=bool(f[1]),
-            alarm=o[3] != 0.0,
-            bound=bound,
-            threshold=self._detect_threshold(bound),
-            absurd=bool(f[2]),
-            restarted=bool(f[3]),
+        return _new_link_step(
+            t,
+            o[0].copy(),
+            o[2].copy(),
+            bool(f[0]),
+            bool(f[1]),
+            o[3] != 0.0,
+            bound,
+            self._detect_threshold(bound),
+            bool(f[2]),
+            bool(f[3]),
         )
 
     def _pass_constants(self) -> tuple[np.ndarray, np.ndarray]:

@@ -179,7 +179,7 @@ class Monitor:
         self.link: LinkObserver | None = None
         self._link_velocity = "measured"  # the sample's qd when it has one, else differences
         # The rotor side's gap rule (`Detector.max_gap`), so that both sides restart at the same samples.
-        gap = {"dt": self.dt, "max_gap": options.get("max_gap")}
+        max_gap = options.get("max_gap")
         if link:
             if link_cal is not None:
                 # The observer the thresholds were learned for (its gain, velocity, bias and
@@ -194,7 +194,8 @@ class Monitor:
                     threshold=link_cal,
                     initial="zero" if link_cal.initial == "auto" else link_cal.initial,  # type: ignore[arg-type]
                     parameters=link_cal.parameters,
-                    **gap,
+                    dt=self.dt,
+                    max_gap=max_gap,
                 )
             else:
                 self.link = LinkObserver(
@@ -202,7 +203,8 @@ class Monitor:
                     LINK_GAIN,
                     model_error=LINK_MODEL_ERROR,
                     tau_J_noise=float(noise_bound or 0.0),
-                    **gap,
+                    dt=self.dt,
+                    max_gap=max_gap,
                 )
         self.recorder = (
             FlightRecorder(
