@@ -97,16 +97,15 @@ def link_pass(
     (`_link_norms.bound_norms`; zeros without a model error). Fewer rows than given are done
     when the bias window is full: the caller grows `wt`, `wx` and calls again from there (the
     state is that of the row not done).
-    `work`: scratch of `work_size(T, n)` (no allocation here: the streaming step runs it per sample).
+    `work`: scratch of `work_size(n)` (no allocation here: the streaming step runs it per sample).
     """
     T, n = Q.shape
-    P = work[: T * n].reshape((T, n))
-    B = work[T * n : 2 * T * n].reshape((T, n))
-    tau = work[2 * T * n : 2 * T * n + n]
-    thr = work[2 * T * n + n : 2 * T * n + 2 * n]
-    start = 2 * T * n + 2 * n
-    _terms(R0, p0, axis, mass, com, inertia, armature, gravity, J, Ninv, Q, V, P, B, work[start:])
-    nwork = work[start + 93 + 21 * n :]  # after the terms scratch (`_link_kernel.work_size`)
+    P = work[:n].reshape((1, n))  # p and beta of the row (the previous row's are in `js`)
+    B = work[n : 2 * n].reshape((1, n))
+    tau = work[2 * n : 3 * n]
+    thr = work[3 * n : 4 * n]
+    twork = work[4 * n : 4 * n + 93 + 21 * n]  # the terms' scratch (`_link_kernel.work_size`)
+    nwork = work[4 * n + 93 + 21 * n :]
     held = cfg[G_HELD] != 0.0
     bounded = not math.isnan(cfg[G_MODEL_ERROR])
     slow = cfg[G_BIAS] == SLOW
@@ -149,7 +148,24 @@ def link_pass(
                 )
             norms[k, 0] = m
             norms[k, 1] = s
-            _observe(k, tk, P, B, tau, m, s, held, bounded, K, cfg, st, js)
+            _terms(
+                R0,
+                p0,
+                axis,
+                mass,
+                com,
+                inertia,
+                armature,
+                gravity,
+                J,
+                Ninv,
+                Q[k : k + 1],
+                V[k : k + 1],
+                P,
+                B,
+                twork,
+            )
+            _observe(0, tk, P, B, tau, m, s, held, bounded, K, cfg, st, js)
         settled = tk - st[S_T_START] >= st[S_SETTLE]
         frozen = False
         ready = False
@@ -293,7 +309,7 @@ HEADER = 1 + len(BLOCKS)  # n, then each block's offset
 def block_sizes(n: int) -> tuple[int, ...]:
     """Sizes of `BLOCKS` for n joints."""
     chain = (9 * n, 3 * n, 3 * n, n, 3 * n, 9 * n, n, 3, n, n)
-    rows = (1, n, n, n, 2, CFG_SIZE, JC_ROWS * n, STATE_SIZE, JS_ROWS * n, 4 * n, 5, work_size(1, n))
+    rows = (1, n, n, n, 2, CFG_SIZE, JC_ROWS * n, STATE_SIZE, JS_ROWS * n, 4 * n, 5, work_size(n))
     return chain + rows
 
 
@@ -477,9 +493,9 @@ def _bias(
     st[S_W_TAIL] = 0.0
 
 
-def work_size(T: int, n: int) -> int:
-    """Length of the scratch array of `link_pass` over T rows of n joints."""
-    return 2 * T * n + 2 * n + _link_kernel.work_size(n) + _link_norms.work_size(n)
+def work_size(n: int) -> int:
+    """Length of the scratch array of `link_pass` for n joints (any number of rows)."""
+    return 4 * n + _link_kernel.work_size(n) + _link_norms.work_size(n)
 
 
 def _terms(*args: Any) -> None:  # replaced by the compiled `terms_into` when compiled

@@ -1406,7 +1406,7 @@ class LinkObserver:
         out, flags = np.empty((t.size, 4, n)), np.empty((t.size, 5))
         Qc, Vc, TJc = (np.ascontiguousarray(x, dtype=float) for x in (Q, V, raw))
         norms = np.zeros((t.size, 2))
-        work = np.empty(_link_pass.work_size(t.size, n))
+        work = np.empty(_link_pass.work_size(n))
         done = 0
         while done < t.size:
             done += self._pass(
