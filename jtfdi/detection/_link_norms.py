@@ -172,13 +172,20 @@ def _forward(
             for b in range(6):
                 acc += Yi[a, b] * half[b]
             h[a] = acc
+        # Y symmetric and Xs = -X^T: Y X = -(Xs Y)^T, so Xs Y - Y X = A + A^T with A = Xs Y.
         Bi = Bb[i]
         for a in range(6):
             for b in range(6):
                 acc = 0.0
                 for k in range(6):
-                    acc += Xs[a, k] * Yi[k, b] - Yi[a, k] * X[k, b]
+                    acc += Xs[a, k] * Yi[k, b]
                 Bi[a, b] = acc
+        for a in range(6):
+            Bi[a, a] *= 2.0
+            for b in range(a + 1, 6):
+                sym = Bi[a, b] + Bi[b, a]
+                Bi[a, b] = sym
+                Bi[b, a] = sym
         _skew_add(Bi, 0, 3, -h[0], -h[1], -h[2])
         _skew_add(Bi, 3, 0, -h[0], -h[1], -h[2])
         _skew_add(Bi, 3, 3, -h[3], -h[4], -h[5])
