@@ -68,6 +68,22 @@ def _rotation(x: float, y: float, zz: float, angle: float, Rot: np.ndarray) -> N
     Rot[2, 2] = c + zz * zz * t
 
 
+def _variation(Xs: np.ndarray, Y: np.ndarray, B: np.ndarray) -> None:
+    """B = Xs Y - Y X, Pinocchio's `Inertia.variation`, with Xs = -X^T: as A + A^T, A = Xs Y (Y symmetric)."""
+    for a in range(6):
+        for b in range(6):
+            acc = 0.0
+            for k in range(6):
+                acc += Xs[a, k] * Y[k, b]
+            B[a, b] = acc
+    for a in range(6):
+        B[a, a] *= 2.0
+        for b in range(a + 1, 6):
+            sym = B[a, b] + B[b, a]
+            B[a, b] = sym
+            B[b, a] = sym
+
+
 def _forward(
     R0: np.ndarray,
     p0: np.ndarray,
@@ -172,20 +188,8 @@ def _forward(
             for b in range(6):
                 acc += Yi[a, b] * half[b]
             h[a] = acc
-        # Y symmetric and Xs = -X^T: Y X = -(Xs Y)^T, so Xs Y - Y X = A + A^T with A = Xs Y.
+        _variation(Xs, Yi, Bb[i])
         Bi = Bb[i]
-        for a in range(6):
-            for b in range(6):
-                acc = 0.0
-                for k in range(6):
-                    acc += Xs[a, k] * Yi[k, b]
-                Bi[a, b] = acc
-        for a in range(6):
-            Bi[a, a] *= 2.0
-            for b in range(a + 1, 6):
-                sym = Bi[a, b] + Bi[b, a]
-                Bi[a, b] = sym
-                Bi[b, a] = sym
         _skew_add(Bi, 0, 3, -h[0], -h[1], -h[2])
         _skew_add(Bi, 3, 0, -h[0], -h[1], -h[2])
         _skew_add(Bi, 3, 3, -h[3], -h[4], -h[5])
@@ -457,6 +461,7 @@ def compiled() -> Any:
             "_skew_add",
             "_motion_cross",
             "_rotation",
+            "_variation",
             "_forward",
             "matrices",
             "_positive_definite",

@@ -106,6 +106,7 @@ def link_pass(
     thr = work[3 * n : 4 * n]
     twork = work[4 * n : 4 * n + 93 + 21 * n]  # the terms' scratch (`_link_kernel.work_size`)
     nwork = work[4 * n + 93 + 21 * n :]
+    chain = (R0, p0, axis, mass, com, inertia, armature, gravity, J, Ninv)
     held = cfg[G_HELD] != 0.0
     bounded = not math.isnan(cfg[G_MODEL_ERROR])
     slow = cfg[G_BIAS] == SLOW
@@ -129,42 +130,10 @@ def link_pass(
             m = 0.0
             s = 0.0
             if bounded:
-                m, s = _norms(
-                    R0,
-                    p0,
-                    axis,
-                    mass,
-                    com,
-                    inertia,
-                    armature,
-                    gravity,
-                    J,
-                    Ninv,
-                    Q[k],
-                    V[k],
-                    js[J_XP],
-                    js[J_XC],
-                    nwork,
-                )
+                m, s = _norms(*chain, Q[k], V[k], js[J_XP], js[J_XC], nwork)
             norms[k, 0] = m
             norms[k, 1] = s
-            _terms(
-                R0,
-                p0,
-                axis,
-                mass,
-                com,
-                inertia,
-                armature,
-                gravity,
-                J,
-                Ninv,
-                Q[k : k + 1],
-                V[k : k + 1],
-                P,
-                B,
-                twork,
-            )
+            _terms(*chain, Q[k : k + 1], V[k : k + 1], P, B, twork)
             _observe(0, tk, P, B, tau, m, s, held, bounded, K, cfg, st, js)
         settled = tk - st[S_T_START] >= st[S_SETTLE]
         frozen = False
