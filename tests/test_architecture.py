@@ -134,7 +134,16 @@ LAYERS: tuple[frozenset[str], ...] = tuple(
         {"settings"},  # the Detector's one validated settings object (defaults from rotor.design)
         {"events"},  # the rotor side's event and episode rule
         {"friction"},
-        {"link.parameters", "link.bias", "link.contacts", "link.thresholds", "link._kernel", "link.observer"},
+        {
+            "link.parameters",
+            "link.bias",
+            "link.contacts",
+            "link.thresholds",
+            "link._kernel",
+            "link._norms",
+            "link._pass",
+            "link.observer",
+        },
         {"classification"},  # reads both sides
         {"link.setup"},  # how `diagnose` runs the link side and classifies its episodes
         {"calibration"},  # the `Calibration` type (the detector checks it) and `calibrate`

@@ -26,6 +26,7 @@ samples (`difference_velocity`). The one hysteresis of alarm episodes is `hyster
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -385,3 +386,28 @@ def beyond(limit: np.ndarray, tau: np.ndarray, *, rows: bool = False) -> Any:
     """
     over = np.abs(tau) > limit
     return over.any(axis=-1) if rows else bool(over.any())
+
+
+#: Default `max_gap` of both sides, in sample periods: a longer step is a gap, after which
+#: the observers restart (`Restart`).
+GAP_PERIODS = 3.0
+
+
+@dataclass(frozen=True)
+class Restart:
+    """A (re)start of the observer after the first one: why and when.
+
+    Attributes:
+        t: time of the sample the observer restarted at [s].
+        reason: `"gap"` (a step longer than `max_gap` before this sample),
+            `"absurd"` (a torque of this sample beyond `Detector.absurd_torque`: no drive
+            or sensor gives it; the sample's input is not used), `"non-finite"` (the
+            state overflowed) or `"time"` (this sample came before the one that opened the
+            last gap, but after the sample before that gap: that stamp was wrong, far in
+            the future, and the stream goes on from here instead of being refused).
+        detail: a one-line description (the gap's length, the offending values).
+    """
+
+    t: float
+    reason: str
+    detail: str

@@ -224,20 +224,29 @@ def track_bias(t: np.ndarray, r: np.ndarray, threshold: np.ndarray, settings: Sl
     return BiasTrack(bias=bias, frozen=frozen, ready=ready, releases=tracker.releases)
 
 
-def _track(
-    t: np.ndarray, r: np.ndarray, bias: SlowBias, freeze: np.ndarray, settle: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
-    """`(bias, frozen, ready, releases)` of a `SlowBias` fed from the first settled sample on.
+def _settled(t: np.ndarray, settle: float | np.ndarray) -> np.ndarray:
+    """(T,) samples past the start-up window: a given mask, or those `settle` seconds after `t[0]`."""
+    if isinstance(settle, np.ndarray):
+        return settle
+    return np.asarray(t - t[0] >= settle)
 
-    Before `settle` seconds the bias follows `r` (nothing is tested), as `LinkObserver.update` does.
+
+def _track(
+    t: np.ndarray, r: np.ndarray, bias: SlowBias, freeze: np.ndarray, settle: float | np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """`(bias, frozen, ready, releases)` of a `SlowBias` fed with the settled samples.
+
+    `settle`: the start-up time [s] (the samples from `settle` seconds after `t[0]` are
+    settled), or a (T,) mask of the settled samples (`LinkResidual.settled`: the start-up
+    windows after restarts too). On the others the bias follows `r` (nothing is tested)
+    and the tracker is not fed, as `LinkObserver.update` does.
     """
     b = r.copy()
     frozen = np.zeros(t.size, bool)
     ready = np.zeros(t.size, bool)
-    settled = t - t[0] >= settle
-    if not settled.any():
+    rows = np.flatnonzero(_settled(t, settle))
+    if not rows.size:
         return b, frozen, ready, 0
-    start = int(np.argmax(settled))
-    track = track_bias(t[start:], r[start:], np.broadcast_to(freeze, r.shape)[start:], bias)
-    b[start:], frozen[start:], ready[start:] = track.bias, track.frozen, track.ready
+    track = track_bias(t[rows], r[rows], np.broadcast_to(freeze, r.shape)[rows], bias)
+    b[rows], frozen[rows], ready[rows] = track.bias, track.frozen, track.ready
     return b, frozen, ready, track.releases

@@ -71,7 +71,8 @@ from ...model.dynamics import rotor_model
 from ...model.robot import Robot
 from ..masks import absurd_limit, beyond, difference_velocity
 from . import _kernel as _link_kernel
-from .bias import BiasTracker, SlowBias, _track
+from . import _pass as _link_pass
+from .bias import BiasTracker, SlowBias, _settled, _track
 from .contacts import Contact, find_contacts
 from .parameters import LinkParameters, MotionScale
 from .thresholds import LinkCalibration, calibrate_residuals
@@ -127,6 +128,10 @@ class LinkResidual:
         bound: (T, n) guaranteed bound of `|r - F[tau_ext]|` (`LinkObserver`), or None.
         settle_time: start-up time during which nothing is tested and the bias is not fed [s].
         releases: re-anchorings of the bias by the steady-residual rule (`SlowBias`).
+        restarts: times of the samples the observer restarted at after a gap in the data [s]
+            (`LinkObserver`, `max_gap`).
+        settled: (T,) samples past the start-up window of the start or of the latest restart
+            (the bias is fed from them), or None (every sample from `settle_time` on).
     """
 
     t: np.ndarray
@@ -142,6 +147,8 @@ class LinkResidual:
     bound: np.ndarray | None = None
     settle_time: float = 0.0
     releases: int = 0
+    restarts: tuple[float, ...] = ()
+    settled: np.ndarray | None = None
 
     @property
     def corrected(self) -> np.ndarray:
@@ -203,6 +210,8 @@ class LinkResidual:
             threshold,
             self.bound,
             self.settle_time,
+            settled=self.settled,
+            restarts=self.restarts,
         )
 
     def contacts(self, *, statistic: Statistic = "joint", hold: float = 0.1) -> list[Contact]:
@@ -268,8 +277,15 @@ def _finish(
     threshold: np.ndarray | LinkCalibration | None,
     bound: np.ndarray | None,
     settle: float,
+    *,
+    settled: np.ndarray | None = None,
+    restarts: tuple[float, ...] = (),
 ) -> LinkResidual:
-    """The residual with its bias, freeze flags and thresholds (the batch path of `update`)."""
+    """The residual with its bias, freeze flags and thresholds (the batch path of `update`).
+
+    `settled`: (T,) the samples past the start-up windows (`LinkResidual.settled`), or None
+    (those `settle` seconds after the first); `restarts`: the restart times after gaps [s].
+    """
     cal = threshold if isinstance(threshold, LinkCalibration) else None
     detect = cal.threshold if cal is not None else threshold
     if cal is not None and cal.scale is not None and velocity is not None:
@@ -284,7 +300,7 @@ def _finish(
         freeze = np.zeros(r.shape[1])  # uncalibrated: the bias stays at its initial mean
     releases = 0
     if isinstance(bias, SlowBias):
-        b, frozen, ready, releases = _track(t, r, bias, freeze, settle)
+        b, frozen, ready, releases = _track(t, r, bias, freeze, settle if settled is None else settled)
     else:
         b = (
             np.zeros_like(r)
@@ -292,7 +308,7 @@ def _finish(
             else np.broadcast_to(np.asarray(bias, dtype=float), r.shape).copy()
         )
         frozen = np.zeros(t.size, bool)
-        ready = t - t[0] >= settle
+        ready = _settled(t, settle if settled is None else settled).copy()
     return LinkResidual(
         t=t,
         r=r,
@@ -307,6 +323,8 @@ def _finish(
         bound=bound,
         settle_time=settle,
         releases=releases,
+        restarts=restarts,
+        settled=settled,
     )
 
 
@@ -327,6 +345,7 @@ class LinkStep:
             calibrated ones, else the bound), or None without any.
         absurd: the sample's `tau_J` was beyond `LinkObserver.absurd_torque`: its input was
             not used (the residual holds its previous value).
+        restarted: the observer restarted at this sample, after a gap in the data (`max_gap`).
     """
 
     t: float
@@ -338,6 +357,36 @@ class LinkStep:
     bound: np.ndarray | None = None
     threshold: np.ndarray | None = None
     absurd: bool = False
+    restarted: bool = False
+
+
+def _new_link_step(
+    t: float,
+    r: np.ndarray,
+    bias: np.ndarray,
+    frozen: bool,
+    ready: bool,
+    alarm: np.ndarray,
+    bound: np.ndarray | None,
+    threshold: np.ndarray | None,
+    absurd: bool,
+    restarted: bool,
+) -> LinkStep:
+    """`LinkStep(...)` without the frozen dataclass's per-field `object.__setattr__` (as for `Step`)."""
+    step = object.__new__(LinkStep)
+    step.__dict__.update(
+        t=t,
+        r=r,
+        bias=bias,
+        frozen=frozen,
+        ready=ready,
+        alarm=alarm,
+        bound=bound,
+        threshold=threshold,
+        absurd=absurd,
+        restarted=restarted,
+    )
+    return step
 
 
 class LinkObserver:
@@ -405,11 +454,20 @@ class LinkObserver:
             phantom contact while the glitch decays nor overflows. The rule and the default
             are the rotor side's (`jtfdi.Detector`'s `absurd_torque`,
             `detection.masks.default_absurd_torque`); `np.inf` turns it off.
-        kernel: how `p` and `beta` are computed without `model_error`: `"auto"` (the
-            compiled pass of `detection/_link_kernel.py` when numba is installed), `"numba"`
-            (that, or an error) or `"python"` (Pinocchio's CRBA, Coriolis matrix and
-            gravity, which the compiled pass is tested against). With `model_error` the
-            bound needs the matrices' norms: always Pinocchio.
+        kernel: how the per-sample loop runs: `"auto"` (compiled, `detection/link/_pass.py`
+            and `link/_kernel.py`, when numba is installed), `"numba"` (that, or an error) or
+            `"python"` (Pinocchio's CRBA, Coriolis matrix and gravity, numpy and `BiasTracker`:
+            the reference the compiled loop is tested against; with `model_error` the bound's
+            norms by `numpy.linalg.norm`, compiled by `detection/link/_norms.py`). A
+            calibration with thresholds that follow the motion (`LinkCalibration.scale`) runs
+            on the reference path ("auto"; "numba" is an error): the compiled pass holds
+            constant thresholds.
+        dt: nominal sample period [s] (the gap rule); default: the first step seen.
+        max_gap: a step longer than this is a gap in the data [s]: the residual restarts at
+            the sample after it, from zero, with a new start-up window (`settle_time` with
+            `initial="zero"`, else `5 / min(K)`), the bias kept (`LinkStep.restarted`,
+            `LinkResidual.restarts`). Default: the rotor side's rule (`jtfdi.Detector`),
+            `GAP_PERIODS` sample periods; `inf` turns the rule off.
 
     Raises:
         InputError: bad gains, velocity source, bias, thresholds or model.
@@ -432,6 +490,8 @@ class LinkObserver:
         parameters: LinkParameters | None = None,
         absurd_torque: float | np.ndarray | None = None,
         kernel: str = "auto",
+        dt: float | None = None,
+        max_gap: float | None = None,
     ) -> None:
         if not isinstance(robot, Robot):
             raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
@@ -468,6 +528,15 @@ class LinkObserver:
         if settle_time is None:
             settle_time = 5.0 / float(self.K.min()) if initial == "zero" else 0.0
         self.settle_time = positive(settle_time, "settle_time", zero=True)
+        # After a gap the start is "zero" (the arm may be moving): its start-up window.
+        self.restart_settle = self.settle_time if initial == "zero" else 5.0 / float(self.K.min())
+        self.dt = None if dt is None else positive(dt, "dt")
+        self._max_gap = None if max_gap is None else _gap_length(max_gap)
+        # The rotor side's gap rule (`jtfdi.Detector`); imported here: observer.py imports this module's
+        # wing siblings (calibration) at module level.
+        from ..masks import GAP_PERIODS
+
+        self.gap_periods = GAP_PERIODS
         self._offsets = np.zeros(n)
         if parameters is not None:
             if not isinstance(parameters, LinkParameters):
@@ -493,13 +562,23 @@ class LinkObserver:
             raise InputError(
                 "kernel='numba' needs numba installed (`pip install numba`); use 'auto' or 'python'"
             )
-        self.kernel = "numba" if kernel != "python" and _link_kernel.AVAILABLE else "python"
+        scaled = isinstance(threshold, LinkCalibration) and threshold.scale is not None
+        if kernel == "numba" and scaled:
+            raise InputError(
+                "kernel='numba' runs constant link thresholds; a calibration whose thresholds follow "
+                "the motion (`calibrate(link_scale=True)`) runs on kernel 'auto' or 'python'"
+            )
+        # Thresholds that follow the motion (LinkCalibration.scale) run on the reference path:
+        # the compiled pass holds constant ones.
+        self.kernel = "numba" if kernel != "python" and _link_kernel.AVAILABLE and not scaled else "python"
         self._chain: tuple[np.ndarray, ...] = ()
         if self.kernel == "numba":
             self._chain = (*_link_kernel.chain_arrays(model), self._J, 1.0 / robot.gear_ratio)
             self._P1, self._B1 = np.empty((1, n)), np.empty((1, n))
             self._terms = _link_kernel.compiled()
-            self._advance_rows = _link_kernel.compiled_advance()
+            self._pass = _link_pass.compiled()
+            self._step_fn = _link_pass.compiled_step()
+            self._cfg, self._jc = self._pass_constants()
             zeros = np.zeros((1, n))
             self._terms(*self._chain, zeros, zeros, self._P1, self._B1)  # compile (or load) now
         self.reset()
@@ -545,6 +624,17 @@ class LinkObserver:
             float(np.linalg.norm(g)),
         )
 
+    @property
+    def max_gap(self) -> float:
+        """Steps longer than this restart the residual [s] (inf until the period is known)."""
+        if self._max_gap is not None:
+            return self._max_gap
+        period = self.dt if self.dt is not None else self._period
+        if period is None and self.kernel == "numba":
+            seen = float(self._w_st[_link_pass.S_PERIOD])  # the compiled stream's first step
+            period = None if math.isnan(seen) else seen
+        return self.gap_periods * period if period is not None else math.inf
+
     def reset(self) -> None:
         """Forget the stream (the next `update` is the first sample)."""
         n = self.robot.n
@@ -561,6 +651,38 @@ class LinkObserver:
         scale = cal.scale if isinstance(cal, LinkCalibration) else None
         self._motion = None if scale is None else MotionScale(scale, float(np.min(self.K)))
         self._sigma = np.ones(n)
+        self._t_last: float | None = None  # the latest sample (absurd or not)
+        self._t_start = 0.0  # the first sample, or the one the observer restarted at
+        self._settle = self.settle_time
+        self._rest = self.initial == "rest"
+        self._period: float | None = None  # inferred from the first step without `dt`
+        if self.kernel == "numba":
+            # One workspace array for the compiled step (`_link_pass.link_step`), and views of it.
+            self._ws, views = _link_pass.new_workspace(n)
+            for name, value in zip(_link_pass.BLOCKS, self._chain, strict=False):
+                views[name][...] = value
+            st, js = _link_pass.new_state(n, self.initial == "rest")
+            views["cfg"][...], views["jc"][...] = self._cfg, self._jc
+            views["st"][...], views["js"][...] = st, js
+            self._w_t, self._w_q, self._w_v = views["t"], views["Q"][0], views["V"][0]
+            self._w_tau, self._w_norms = views["TJ"][0], views["norms"]
+            self._w_out, self._w_flags, self._w_st = views["out"][0], views["flags"][0], views["st"]
+            self._wt, self._wx = np.empty(256), np.empty((256, n))
+
+    def _gap(self, t: float) -> bool:
+        """The gap rule at sample `t` (reference path): whether the residual restarts here."""
+        if self._t_last is None:
+            self._t_last, self._t_start, self._settle = t, t, self.settle_time
+            return False
+        dt = t - self._t_last
+        self._t_last = t
+        if self._max_gap is None and self.dt is None and self._period is None:
+            self._period = dt  # the first step is the nominal period, as on the rotor side
+        if not dt > self.max_gap:
+            return False
+        self._prev, self._rest = None, False
+        self._t_start, self._settle = t, self.restart_settle
+        return True
 
     def _advance(
         self, t: float, p: np.ndarray, tau_J: np.ndarray, beta: np.ndarray, m: float, s: float
@@ -572,16 +694,14 @@ class LinkObserver:
         K = self.K
         if self._prev is None:
             self._t0 = t
-            self._r = -(tau_J + beta) if self.initial == "rest" else np.zeros(self.robot.n)
+            self._r = -(tau_J + beta) if self._rest else np.zeros(self.robot.n)
             self._Fm = np.zeros(self.robot.n)
             self._Fs = np.zeros(self.robot.n)
             # Initial terms of the bound: K m(0), plus ||g(0)|| when started at rest (s(0) = ||g(0)||).
-            self._start = K * m + (s if self.initial == "rest" else 0.0)
+            self._start = K * m + (s if self._rest else 0.0)
         else:
             t_prev, p_prev, tau_prev, beta_prev, m_prev, s_prev = self._prev
             h = t - t_prev
-            if not h > 0:
-                raise InputError(f"`t` must increase: got {t!r} after {t_prev!r}")
             if h != self._h:  # a regular stream computes the factors once per rounding of its step
                 self._h, self._a = h, np.exp(-K * h)
             a = self._a
@@ -613,16 +733,27 @@ class LinkObserver:
             InputError: bad shapes, non-finite values, or `t` not after the previous sample.
         """
         n = self.robot.n
-        t = finite(t, "t")
-        q = check_vector(q, n, "q")
-        qd = check_vector(qd, n, "qd")
-        tau_J = check_vector(tau_J, n, "tau_J")
+        if not (
+            type(t) is float
+            and type(q) is np.ndarray
+            and type(qd) is np.ndarray
+            and type(tau_J) is np.ndarray
+            and q.shape == qd.shape == tau_J.shape == (n,)
+            and q.dtype == qd.dtype == tau_J.dtype == np.float64
+            and math.isfinite(t + sum(q.tolist()) + sum(qd.tolist()) + sum(tau_J.tolist()))
+        ):
+            t = finite(t, "t")
+            q = check_vector(q, n, "q")
+            qd = check_vector(qd, n, "qd")
+            tau_J = check_vector(tau_J, n, "tau_J")
+        if self._t_last is not None and not t > self._t_last:
+            raise InputError(f"`t` must increase: got {t!r} after {self._t_last!r}")
+        if self.kernel == "numba":
+            return self._update_compiled(t, q, qd, tau_J)
+        restarted = self._gap(t)
         absurd = beyond(self.absurd_torque, tau_J)
         if absurd:
-            # Its input is not used: the residual (and the bound) hold their previous values.
-            if self._prev is not None and not t > self._prev[0]:
-                raise InputError(f"`t` must increase: got {t!r} after {self._prev[0]!r}")
-            bound = self._last_bound
+            bound = self._last_bound  # its input is not used: the residual and the bound hold
         else:
             tau_J = tau_J - self._offsets
             p, beta, m, c, g = self.terms(q, qd)
@@ -630,7 +761,7 @@ class LinkObserver:
         r = self._r.copy()
         if self._motion is not None:  # thresholds that follow the motion (LinkCalibration.scale)
             self._sigma = self._motion.step(t, qd)
-        settled = t - self._t0 >= self.settle_time
+        settled = t - self._t_start >= self._settle
         if isinstance(self.bias, SlowBias):
             assert self._tracker is not None
             if settled:
@@ -653,7 +784,70 @@ class LinkObserver:
             bound=bound,
             threshold=detect,
             absurd=absurd,
+            restarted=restarted,
         )
+
+    def _update_compiled(self, t: float, q: np.ndarray, qd: np.ndarray, tau_J: np.ndarray) -> LinkStep:
+        """`update` by the compiled pass over one row (its state kept in the arrays of `reset`)."""
+        self._t_last = t
+        while self._step_fn(self._ws, self._wt, self._wx, q, qd, tau_J, t) == 0:
+            self._wt, self._wx = _grown(self._wt, self._wx)
+        o, f = self._w_out, self._w_flags
+        bound = None if self.model_error is None else o[1].copy()
+        return _new_link_step(
+            t,
+            o[0].copy(),
+            o[2].copy(),
+            bool(f[0]),
+            bool(f[1]),
+            o[3] != 0.0,
+            bound,
+            self._detect_threshold(bound),
+            bool(f[2]),
+            bool(f[3]),
+        )
+
+    def _pass_constants(self) -> tuple[np.ndarray, np.ndarray]:
+        """`(cfg, jc)` of the compiled pass (`_link_pass`) for this observer's settings."""
+        P = _link_pass
+        n = self.robot.n
+        cfg = np.zeros(P.CFG_SIZE)
+        jc = np.zeros((P.JC_ROWS, n))
+        cfg[P.G_HELD] = 1.0 if self.sampling == "held" else 0.0
+        cfg[P.G_SETTLE] = self.settle_time
+        cfg[P.G_SETTLE_GAP] = self.restart_settle
+        period = self.dt
+        cfg[P.G_MAX_GAP] = (
+            self._max_gap
+            if self._max_gap is not None
+            else (math.nan if period is None else self.gap_periods * period)
+        )
+        cfg[P.G_GAP_PERIODS] = self.gap_periods
+        cfg[P.G_MODEL_ERROR] = math.nan if self.model_error is None else self.model_error
+        cfg[P.G_NOISE] = self.tau_J_noise
+        jc[P.C_K] = self.K
+        jc[P.C_OFFSET] = self._offsets
+        jc[P.C_ABSURD] = self.absurd_torque
+        if isinstance(self.threshold, LinkCalibration):
+            cfg[P.G_DETECT], cfg[P.G_FREEZE] = P.FIXED, P.FIXED
+            jc[P.C_DETECT] = self.threshold.threshold
+            jc[P.C_FREEZE] = self.threshold.freeze_threshold
+        elif self.threshold is not None:
+            cfg[P.G_DETECT], cfg[P.G_FREEZE] = P.FIXED, P.FIXED
+            jc[P.C_DETECT] = jc[P.C_FREEZE] = self.threshold
+        elif self.model_error is not None:
+            cfg[P.G_DETECT], cfg[P.G_FREEZE] = P.BOUND, P.BOUND
+        else:
+            cfg[P.G_DETECT], cfg[P.G_FREEZE] = P.NONE, P.NONE
+        if isinstance(self.bias, SlowBias):
+            b = self.bias
+            cfg[P.G_BIAS] = P.SLOW
+            cfg[P.G_TB], cfg[P.G_HOLD], cfg[P.G_INIT] = b.time_constant, b.hold, b.init_time
+            cfg[P.G_STEADY] = math.nan if b.steady_time is None else b.steady_time
+            cfg[P.G_BAND] = b.steady_band
+        elif self.bias is not None:
+            jc[P.C_BIAS] = self.bias
+        return cfg, jc
 
     def _freeze_threshold(self, bound: np.ndarray | None) -> np.ndarray:
         if isinstance(self.threshold, LinkCalibration):
@@ -693,14 +887,23 @@ class LinkObserver:
             raise LogError(f"log `{name}` must be finite with shape ({t.size}, {n})")
         return v
 
-    def residual(self, log: Any, velocity: VelocitySource | np.ndarray | None = None) -> LinkResidual:
+    def residual(
+        self,
+        log: Any,
+        velocity: VelocitySource | np.ndarray | None = None,
+        *,
+        max_gap: float | None = None,
+    ) -> LinkResidual:
         """The residual along a log: `r`, the bias, the thresholds and the guaranteed bound.
 
-        The same arithmetic as `update` sample by sample (the stream is not touched).
+        The same arithmetic as `update` sample by sample (the stream is not touched): with
+        the compiled kernel, the same pass over all rows in one call.
 
         Args:
             log: a `jtfdi.Log` of this robot (`q`, `tau_J`; `tau_m` is not needed).
             velocity: overrides the observer's velocity source for this log.
+            max_gap: overrides the observer's gap rule for this log [s] (`jtfdi.diagnose` gives
+                its rotor side's, so that both sides restart at the same samples).
 
         Returns:
             The residual.
@@ -708,7 +911,7 @@ class LinkObserver:
         Raises:
             LogError: another robot's log, non-increasing time, or a missing velocity.
         """
-        robot, n = self.robot, self.robot.n
+        robot = self.robot
         names = tuple(getattr(log, "joint_names", ()))
         if names != robot.joint_names:
             raise LogError(
@@ -720,38 +923,129 @@ class LinkObserver:
             raise LogError("log `t` must be (T,) with T >= 2, strictly increasing")
         Q = np.asarray(log.q, dtype=float)
         raw = np.asarray(log.tau_J, dtype=float)
-        TJ = raw - self._offsets  # absurd samples are judged on the raw reading, as per sample
         V = self._velocity(log, self.velocity if velocity is None else velocity, t)
-        saved = (self._prev, self._t0, self._r, self._Fm, self._Fs, self._start)
-        self._prev = None
+        gap = None if max_gap is None else _gap_length(max_gap)
+        if self.kernel == "numba":
+            return self._residual_compiled(t, Q, V, raw, gap)
+        saved = self._max_gap
+        self._max_gap = gap if gap is not None else saved
+        try:
+            return self._residual_reference(t, Q, V, raw)
+        finally:
+            self._max_gap = saved
+
+    def _residual_compiled(
+        self, t: np.ndarray, Q: np.ndarray, V: np.ndarray, raw: np.ndarray, max_gap: float | None
+    ) -> LinkResidual:
+        """`residual` by one call of the compiled pass over the whole log (`_link_pass`)."""
+        n = self.robot.n
+        cfg = self._cfg.copy()
+        if max_gap is not None:
+            cfg[_link_pass.G_MAX_GAP] = max_gap
+        st, js = _link_pass.new_state(n, self.initial == "rest")
+        wt, wx = np.empty(256), np.empty((256, n))
+        out, flags = np.empty((t.size, 4, n)), np.empty((t.size, 5))
+        Qc, Vc, TJc = (np.ascontiguousarray(x, dtype=float) for x in (Q, V, raw))
+        norms = np.zeros((t.size, 2))
+        work = np.empty(_link_pass.work_size(n))
+        done = 0
+        while done < t.size:
+            done += self._pass(
+                *self._chain,
+                t[done:],
+                Qc[done:],
+                Vc[done:],
+                TJc[done:],
+                norms[done:],
+                cfg,
+                self._jc,
+                st,
+                js,
+                wt,
+                wx,
+                out[done:],
+                flags[done:],
+                work,
+            )
+            if done < t.size:
+                wt, wx = _grown(wt, wx)
+        cal = self.threshold if isinstance(self.threshold, LinkCalibration) else None
+        detect = cal.threshold if cal is not None else self.threshold
+        bound = out[:, 1].copy() if self.model_error is not None else None
+        return LinkResidual(
+            t=t,
+            r=out[:, 0].copy(),
+            bias=out[:, 2].copy(),
+            velocity=V,
+            frozen=flags[:, 0] != 0.0,
+            ready=flags[:, 1] != 0.0,
+            joint_names=self.robot.joint_names,
+            K=self.K,
+            threshold=None if detect is None else np.asarray(detect, dtype=float),
+            calibration=cal,
+            bound=bound,
+            settle_time=self.settle_time,
+            releases=int(st[_link_pass.S_B_RELEASES]),
+            restarts=tuple(float(x) for x in t[flags[:, 3] != 0.0]),
+            settled=flags[:, 4] != 0.0,
+        )
+
+    def _residual_reference(
+        self, t: np.ndarray, Q: np.ndarray, V: np.ndarray, raw: np.ndarray
+    ) -> LinkResidual:
+        """`residual` by the reference path: Pinocchio per sample, then `_finish` (numpy, `track_bias`)."""
+        n = self.robot.n
+        TJ = raw - self._offsets  # absurd samples are judged on the raw reading, as per sample
+        names = ("_prev", "_t0", "_r", "_Fm", "_Fs", "_start", "_h", "_a", "_t_last", "_t_start")
+        saved = {name: getattr(self, name) for name in (*names, "_settle", "_rest", "_period")}
+        self._prev, self._t_last, self._rest, self._period = None, None, self.initial == "rest", None
         self._r = np.zeros(n)
         r = np.empty((t.size, n))
+        settled = np.zeros(t.size, bool)
+        restarts = []
         bound = None if self.model_error is None else np.empty((t.size, n))
         absurd = beyond(self.absurd_torque, raw, rows=True)
-        if bound is None and self.kernel == "numba":
-            # One compiled pass for p and beta of every sample, one for the recursion.
-            Qc, Vc, TJc = (np.ascontiguousarray(x, dtype=float) for x in (Q, V, TJ))
-            P, B = np.empty((t.size, n)), np.empty((t.size, n))
-            self._terms(*self._chain, Qc, Vc, P, B)
-            self._advance_rows(
-                t, P, TJc, B, self.K, self.sampling == "held", self.initial == "rest", absurd, r
-            )
-            self._prev, self._t0, self._r, self._Fm, self._Fs, self._start = saved
-            return _finish(
-                t, r, V, robot.joint_names, self.K, self.bias, self.threshold, None, self.settle_time
-            )
         last = None if bound is None else np.zeros(n)
         try:
             for k in range(t.size):
+                tk = float(t[k])
+                if self._gap(tk):
+                    restarts.append(tk)
                 if not absurd[k]:  # an absurd sample's input is not used: r and the bound hold
                     p, beta, m, c, g = self.terms(Q[k], V[k])
-                    last = self._advance(float(t[k]), p, TJ[k], beta, m, c + g)
+                    last = self._advance(tk, p, TJ[k], beta, m, c + g)
                 r[k] = self._r
+                settled[k] = tk - self._t_start >= self._settle
                 if bound is not None:
                     bound[k] = last
         finally:
-            self._prev, self._t0, self._r, self._Fm, self._Fs, self._start = saved
-        return _finish(t, r, V, robot.joint_names, self.K, self.bias, self.threshold, bound, self.settle_time)
+            for name, value in saved.items():
+                setattr(self, name, value)
+        return _finish(
+            t,
+            r,
+            V,
+            self.robot.joint_names,
+            self.K,
+            self.bias,
+            self.threshold,
+            bound,
+            self.settle_time,
+            settled=settled,
+            restarts=tuple(restarts),
+        )
+
+
+def _gap_length(value: object) -> float:
+    """`max_gap` checked: a number > 0 [s], `inf` allowed (no gap rule)."""
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and value == math.inf:
+        return math.inf
+    return positive(value, "max_gap")
+
+
+def _grown(wt: np.ndarray, wx: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The bias window's buffers, twice as long (the live samples kept where they were)."""
+    return np.concatenate([wt, np.empty(wt.size)]), np.concatenate([wx, np.empty(wx.shape)])
 
 
 def calibrate_link(

@@ -22,7 +22,7 @@ from ...io.log import missing_channels
 from ...model.robot import Robot
 from ..classification import classify
 from ..classification import link_threshold as _link_threshold
-from ..masks import difference_velocity, fresh, starts_at_rest
+from ..masks import GAP_PERIODS, Restart, difference_velocity, fresh, starts_at_rest
 from ..metadata import declared_options
 from .contacts import Contact
 from .observer import LinkObserver, LinkResidual, Sampling
@@ -255,7 +255,14 @@ def _run_link(
         noise = float(np.max(noise))  # the link bound takes one tau_J error for every joint
     obs, thresholds = link_observer(robot, log, link, None if noise is None else float(noise))
     source, velocity, window = _link_velocity(log, obs, choice, qd, rotor_v)
-    res = obs.residual(log, velocity=velocity)
+    # The rotor side's gap rule (its `max_gap`, GAP_PERIODS median steps): both sides restart there.
+    max_gap = options.get("max_gap")
+    if max_gap is None:
+        period = options.get("dt", options.get("sample_period"))
+        max_gap = GAP_PERIODS * float(
+            np.median(np.diff(np.asarray(log.t, dtype=float))) if period is None else period
+        )
+    res = obs.residual(log, velocity=velocity, max_gap=float(max_gap))
     missing = missing_channels(robot, log)
     skip = skip | missing[None, :]  # a joint's missing tau_J: its row of (L) has no data
     if skip.any():
@@ -289,8 +296,16 @@ def _link_only(
     """
     res, setup, found = _run_link(robot, log, True if link is None else link, choice, qd, None, options, skip)
     _, contacts, incidents = classify(robot.joint_names, (), (), res, found, rotor=False)
+    t = np.asarray(log.t, dtype=float)
+    gaps = tuple(
+        Restart(
+            t=x, reason="gap", detail=f"{x - t[k - 1]:.6g} s without samples after t = {float(t[k - 1])!r}"
+        )
+        for x, k in zip(res.restarts, np.searchsorted(t, res.restarts), strict=True)
+    )
     return dataclasses.replace(
         d,
+        restarts=gaps,
         sides=("link",),
         link=res,
         link_setup=setup,

@@ -150,9 +150,16 @@ def calibrate_residuals(
         corrected = [res.corrected for res in residuals]
         freeze = margin * largest(corrected)
     else:
-        fixed = [res.r - _track(res.t, res.r, bias, np.zeros(n), res.settle_time)[0] for res in residuals]
+        # The settled samples: after the start-up and after each restart at a gap (`LinkResidual.settled`).
+        settle = [res.settle_time if res.settled is None else res.settled for res in residuals]
+        fixed = [
+            res.r - _track(res.t, res.r, bias, np.zeros(n), s)[0]
+            for res, s in zip(residuals, settle, strict=True)
+        ]
         freeze = margin * largest(fixed)
-        corrected = [res.r - _track(res.t, res.r, bias, freeze, res.settle_time)[0] for res in residuals]
+        corrected = [
+            res.r - _track(res.t, res.r, bias, freeze, s)[0] for res, s in zip(residuals, settle, strict=True)
+        ]
     threshold = margin * largest(corrected)
     samples = int(sum(k.all(axis=1).sum() for k in keep))
     rows = [k.all(axis=1) for k in keep]  # the Mahalanobis statistic: rows with every joint kept

@@ -44,14 +44,12 @@ from ...model.robot import Robot
 from ..calibration import Calibration, CalibrationError, RotorCalibration
 from ..events import Episode, EventTracker, FaultEvent, signature
 from ..friction import FrictionModel
-from ..masks import absurd_limit, beyond
+from ..masks import GAP_PERIODS, Restart, absurd_limit, beyond
 from ..settings import DetectorSettings
 from . import _foh, _kernel
 from .design import Design, design
 from .thresholds import JumpBound, MonitoredSchedule, constants_for_period
 
-#: Default `max_gap`, in sample periods.
-GAP_PERIODS = 3.0
 #: This many gaps in a row (each right after the previous restart) say the sample period is wrong
 #: (a few in a row happen in real logs: a publisher that stalls and sends stray messages).
 GAP_RUN = 20
@@ -206,26 +204,6 @@ def step_map(k: float, L: tuple[float, ...], dt: float) -> np.ndarray:
     M[3 * n :] = -M[n : 2 * n]
     M[3 * n + idx, 3 * n + idx] += 1.0
     return M
-
-
-@dataclass(frozen=True)
-class Restart:
-    """A (re)start of the observer after the first one: why and when.
-
-    Attributes:
-        t: time of the sample the observer restarted at [s].
-        reason: `"gap"` (a step longer than `max_gap` before this sample),
-            `"absurd"` (a torque of this sample beyond `Detector.absurd_torque`: no drive
-            or sensor gives it; the sample's input is not used), `"non-finite"` (the
-            state overflowed) or `"time"` (this sample came before the one that opened the
-            last gap, but after the sample before that gap: that stamp was wrong, far in
-            the future, and the stream goes on from here instead of being refused).
-        detail: a one-line description (the gap's length, the offending values).
-    """
-
-    t: float
-    reason: str
-    detail: str
 
 
 class Detector:
