@@ -722,6 +722,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
     _output_file(args.out, "calibration file", args.logs, suffixes=(".json",))
     logs, robot = _saved_runs(args, args.logs)
     options: dict[str, Any] = {"false_alarms_per_hour": args.false_alarms_per_hour}
+    if args.link_scale:
+        options["link_scale"] = True
     for name in ("k", "L", "noise_bound", "torque_timing"):
         value = getattr(args, name)
         if value is not None:
@@ -740,7 +742,8 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
             print(f"  {i:>2} {name:<22} level {cal.rotor.level[i]:.3g} sigma")
     if cal.link is not None:
         thr = ", ".join(f"{x:.3g}" for x in cal.link.threshold)
-        print(f"link side: K = {cal.link.K:g} 1/s, velocity {cal.link.velocity}, thresholds [{thr}] N m")
+        at = " at rest (they follow the motion)" if cal.link.scale is not None else ""
+        print(f"link side: K = {cal.link.K:g} 1/s, velocity {cal.link.velocity}, thresholds [{thr}] N m{at}")
     return 0
 
 
@@ -1013,6 +1016,11 @@ def _add_calibrate_command(sub: Any) -> None:
         "--noise-bound", type=_float_or_list, default=None, help="c_n [N m], one or per joint (default: logs)"
     )
     p.add_argument("--torque-timing", choices=("after", "before"), default=None, help="see diagnose")
+    p.add_argument(
+        "--link-scale",
+        action="store_true",
+        help="link thresholds that follow the motion (for long logs, e.g. an iiwa; docs/calibration.md)",
+    )
     p.set_defaults(func=_cmd_calibrate)
 
 

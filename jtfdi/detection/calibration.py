@@ -951,7 +951,10 @@ def calibrate(
             link_scale,
         )  # fmt: skip
     if rotor is None and link_part is None:
-        raise CalibrationError("nothing to learn from: no log has tau_m or tau_J with data")
+        why = [note for note in notes if note.startswith("no link part")]  # the logs were too short
+        raise CalibrationError(
+            "nothing to learn from: " + ("; ".join(why) if why else "no log has tau_m or tau_J with data")
+        )
     return Calibration(
         robot=robot.name,
         joint_names=tuple(robot.joint_names),
