@@ -76,7 +76,7 @@ from ..io.log import check_log, missing_channels
 from .link.bias import SlowBias
 from .link.parameters import DT_REF
 from .link.thresholds import LinkCalibration
-from .masks import exclusion_mask, peak_speed, reader_flags
+from .masks import exclusion_masks, peak_speed, reader_flags
 
 FORMAT = "jtfdi-calibration"
 VERSION = 2
@@ -1091,22 +1091,8 @@ def _read_logs(logs: Any, format: str | None) -> list[Any]:
 
 
 def _user_masks(exclude: Any, logs: list[Any], n: int) -> list[np.ndarray]:
-    if exclude is None:
-        return [np.zeros((len(log.t), n), dtype=bool) for log in logs]
-    items: list[Any]
-    if len(logs) == 1 and (isinstance(exclude, np.ndarray) or not isinstance(exclude, (list, tuple))):
-        items = [exclude]
-    elif isinstance(exclude, (list, tuple)) and len(exclude) == len(logs):
-        items = list(exclude)
-    elif len(logs) == 1:
-        items = [exclude]
-    else:
-        got = len(exclude) if isinstance(exclude, (list, tuple)) else type(exclude).__name__
-        raise CalibrationError(f"`exclude` must have one entry per log ({len(logs)}), got {got}")
-    return [
-        exclusion_mask(log.t, e, n, name=f"exclude[{k}]")
-        for k, (log, e) in enumerate(zip(logs, items, strict=True))
-    ]
+    """One (T_k, n) mask per log of the samples the user excludes (`masks.exclusion_masks`)."""
+    return exclusion_masks(exclude, [log.t for log in logs], n, count_error=CalibrationError)
 
 
 def _alpha(logs: list[Any], given: Any, notes: list[str]) -> tuple[float, float]:
