@@ -706,6 +706,7 @@ def _link_dict(c: LinkCalibration) -> dict[str, Any]:
         "level": None if c.level is None else [_json_float(x) for x in c.level],
         "freeze_level": None if c.freeze_level is None else [_json_float(x) for x in c.freeze_level],
         "dt": c.dt,
+        "speed": None if c.speed is None else [_json_float(x) for x in c.speed],
     }
 
 
@@ -762,6 +763,7 @@ def _link_from(r: _Reader, n: int) -> LinkCalibration:
         level=level,
         freeze_level=freeze_level,
         dt=r.number("dt", low=0.0, strict=False) if "dt" in r.data else 0.0,
+        speed=r.array_or_none("speed", (n,), low=0.0, strict=False),
         margin=r.number("margin", low=1.0, strict=False, high=100.0),
         samples=r.integer("samples", 1),
         mahalanobis_joints=joints,
@@ -1487,8 +1489,14 @@ def _learn_link(
     if unlearned.any():
         names = ", ".join(robot.joint_names[i] for i in np.flatnonzero(unlearned))
         notes.append(f"link side: {names} not monitored (no sample with its torque channel)")
+    speed = np.zeros(robot.n)
+    for res, e in zip(residuals, excl, strict=True):
+        kept = res.ready[:, None] & ~e
+        speed = np.maximum(
+            speed, np.where(kept, np.abs(np.asarray(res.velocity, dtype=float)), 0.0).max(axis=0)
+        )
     return dataclasses.replace(
-        cal, seen=seen, K=K, velocity=velocity, initial="auto", bias=bias, parameters=parameters
+        cal, seen=seen, K=K, velocity=velocity, initial="auto", bias=bias, parameters=parameters, speed=speed
     )
 
 

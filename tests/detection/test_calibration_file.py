@@ -187,3 +187,38 @@ def test_link_scale_round_trips_and_old_files_still_read(tmp_path: Path) -> None
     np.testing.assert_array_equal(back.link.threshold, cal.link.threshold)
     with pytest.raises(jtfdi.CalibrationError, match=r"`link.scale`, `link.level` and `link.freeze_level`"):
         _load(tmp_path, _set(data, ("link", "level"), None))
+
+
+def test_diagnose_warns_where_a_log_moves_faster_than_the_link_calibration(tmp_path: Path) -> None:
+    """The link part records the speeds it learned from (and the file keeps them); a log that
+    moves a joint faster gets a warning naming it, a log like the calibration's does not."""
+    robot = robot3()
+    sim = jtfdi.simulate(robot, 3.0, 1e-3, noise=jtfdi.Noise(torque_bound=1e-4), seed=4)
+    # Link side only (no tau_m); the same samples stretched 4x in time: every velocity a quarter.
+    fast, slow = (
+        jtfdi.Log(
+            t=stretch * sim.t, q=sim.q, tau_m=None, tau_J=sim.tau_J, robot=sim.robot,
+            joint_names=sim.joint_names,
+            dt=stretch * 1e-3,
+        )
+        for stretch in (1.0, 4.0)
+    )  # fmt: skip
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        cal = jtfdi.calibrate(robot, [slow], link=True)
+    assert cal.link is not None and cal.link.speed is not None
+    v = np.abs(np.diff(slow.q, axis=0) / np.diff(slow.t)[:, None]).max(axis=0)
+    assert np.all(cal.link.speed <= v + 1e-9) and np.all(cal.link.speed > 0.5 * v)  # the learned samples'
+    back = _load(tmp_path, json.loads(json.dumps(cal.to_dict())))
+    assert back.link is not None and back.link.speed is not None
+    np.testing.assert_array_equal(back.link.speed, cal.link.speed)
+
+    def speed_warnings(log: jtfdi.Log) -> list[str]:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            jtfdi.diagnose(robot, log, calibration=back)
+        return [str(w.message) for w in caught if "faster than the link calibration" in str(w.message)]
+
+    assert speed_warnings(slow) == []
+    (message,) = speed_warnings(fast)
+    assert all(name in message for name in robot.joint_names)

@@ -37,6 +37,8 @@ LINK_GAIN = 50.0
 #: assume when no calibration is given (`LinkObserver`'s bound) [-].
 LINK_MODEL_ERROR = 0.05
 #: The link side's velocity sources `diagnose` takes (`link_velocity`).
+#: A log may move a joint this much faster than the link calibration's data before `diagnose` warns.
+LINK_SPEED_MARGIN = 1.2
 LINK_VELOCITIES = ("auto", "measured", "difference", "rotor")
 
 
@@ -263,6 +265,8 @@ def _run_link(
             np.median(np.diff(np.asarray(log.t, dtype=float))) if period is None else period
         )
     res = obs.residual(log, velocity=velocity, max_gap=float(max_gap))
+    if isinstance(link, LinkCalibration):
+        _check_speed(robot, link, res, skip)
     missing = missing_channels(robot, log)
     skip = skip | missing[None, :]  # a joint's missing tau_J: its row of (L) has no data
     if skip.any():
@@ -278,6 +282,29 @@ def _run_link(
         velocity_window=window,
     )
     return res, setup, tuple(res.contacts())
+
+
+def _check_speed(robot: Robot, cal: LinkCalibration, res: LinkResidual, skip: np.ndarray) -> None:
+    """Warn when a log moves a joint faster than the link calibration's data did (`LinkCalibration.speed`).
+
+    The learned thresholds hold for motion like that learned from; beyond its speeds the
+    model error (which grows with the speed) is extrapolated, and alarms may be false.
+    """
+    if cal.speed is None:
+        return
+    v = np.where(skip | ~res.ready[:, None], 0.0, np.abs(np.asarray(res.velocity, dtype=float)))
+    peak = v.max(axis=0) if v.size else np.zeros(robot.n)
+    beyond = np.flatnonzero(peak > LINK_SPEED_MARGIN * cal.speed + 1e-9)
+    if beyond.size:
+        joints = ", ".join(
+            f"{robot.joint_names[i]} {peak[i]:.3g} rad/s (learned up to {cal.speed[i]:.3g})" for i in beyond
+        )
+        warnings.warn(
+            f"the log moves faster than the link calibration's data on {joints}: the link thresholds "
+            "are extrapolated there and may raise false contacts; calibrate on such motion",
+            ModelWarning,
+            stacklevel=5,
+        )
 
 
 def _link_only(

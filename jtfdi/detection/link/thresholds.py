@@ -54,6 +54,9 @@ class LinkCalibration:
         level: (n,) detection thresholds in units of sigma [-], or None.
         freeze_level: (n,) freeze thresholds in units of sigma [-], or None.
         dt: the sample period `threshold` is given at [s] (0: any).
+        speed: (n,) largest |velocity| per joint on the samples learned from [rad/s], or
+            None (not recorded): `jtfdi.diagnose` warns on a log that moves a joint faster,
+            where the thresholds are extrapolated.
     """
 
     threshold: np.ndarray
@@ -70,6 +73,7 @@ class LinkCalibration:
     bias: SlowBias | None = SlowBias()  # noqa: RUF009 (a frozen dataclass, as in bias.py)
     parameters: LinkParameters | None = None
     scale: np.ndarray | None = None
+    speed: np.ndarray | None = None
     level: np.ndarray | None = None
     freeze_level: np.ndarray | None = None
     dt: float = 0.0
