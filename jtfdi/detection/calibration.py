@@ -953,10 +953,7 @@ def calibrate(
             link_scale,
         )  # fmt: skip
     if rotor is None and link_part is None:
-        why = [note for note in notes if note.startswith("no link part")]  # the logs were too short
-        raise CalibrationError(
-            "nothing to learn from: " + ("; ".join(why) if why else "no log has tau_m or tau_J with data")
-        )
+        raise CalibrationError(f"nothing to learn from: {_nothing_learned(notes)}")
     return Calibration(
         robot=robot.name,
         joint_names=tuple(robot.joint_names),
@@ -1090,6 +1087,12 @@ def _read_logs(logs: Any, format: str | None) -> list[Any]:
         else:
             raise InputError(f"`logs` entries must be jtfdi.Log objects or paths, got {type(item).__name__}")
     return out
+
+
+def _nothing_learned(notes: list[str]) -> str:
+    """Why neither part was learned: the link part's note when its logs were too short."""
+    why = [note for note in notes if note.startswith("no link part")]
+    return "; ".join(why) if why else "no log has tau_m or tau_J with data"
 
 
 def _user_masks(exclude: Any, logs: list[Any], n: int) -> list[np.ndarray]:

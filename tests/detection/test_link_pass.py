@@ -201,3 +201,16 @@ def test_compiled_bound_matrices_and_norms_are_pinocchios(name: str) -> None:
         _, _, m, c, gn = obs.terms(q, v)
         m2, s2 = bound_norms(*chain, q, v, xP, xC, work)
         np.testing.assert_allclose([m2, s2], [m, c + gn], rtol=1e-10)
+
+
+def test_an_absurd_velocity_is_refused_naming_joint_and_time() -> None:
+    """A measured qd no arm reaches (here -1e300, found by the fuzz test) is a LogError naming the
+    sample, on both kernels, not an overflowed residual of inf and NaN."""
+    robot = jtfdi.load("wrist3")
+    log = jtfdi.simulate(robot, 0.05, 1e-3, seed=1)
+    qd = np.array(log.qd if log.qd is not None else log.v_true, dtype=float)
+    qd[10, 1] = -1e300
+    bad = replace(log, qd=qd)
+    for kernel in ("python", "auto"):
+        with pytest.raises(jtfdi.LogError, match=r"velocity -1e\+300 rad/s of joint2 at t = 0\.01"):
+            LinkObserver(robot, 50.0, kernel=kernel).residual(bad, velocity="measured")

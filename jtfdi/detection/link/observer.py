@@ -77,6 +77,9 @@ from .contacts import Contact, find_contacts
 from .parameters import LinkParameters, MotionScale
 from .thresholds import LinkCalibration, calibrate_residuals
 
+#: A joint speed no arm and no glitch of a difference velocity reaches [rad/s] (a 2 pi angle
+#: wrap in 1 ms is 6.3e3): a velocity beyond it is refused, not run (it overflows the momentum terms).
+ABSURD_SPEED = 1e6
 VelocitySource = Literal["measured", "true", "difference"]
 VELOCITY_SOURCES: tuple[str, ...] = ("measured", "true", "difference")
 Initial = Literal["zero", "rest"]
@@ -925,6 +928,12 @@ class LinkObserver:
         raw = np.asarray(log.tau_J, dtype=float)
         V = self._velocity(log, self.velocity if velocity is None else velocity, t)
         gap = None if max_gap is None else _gap_length(max_gap)
+        if not np.all(np.isfinite(V)) or float(np.max(np.abs(V), initial=0.0)) > ABSURD_SPEED:
+            k, j = np.unravel_index(int(np.argmax(np.where(np.isfinite(V), np.abs(V), np.inf))), V.shape)
+            raise LogError(
+                f"velocity {float(V[k, j])!r} rad/s of {robot.joint_names[j]} at t = {float(t[k])!r} s: "
+                f"no arm moves so (|qd| <= {ABSURD_SPEED:g} rad/s); the link residual would overflow"
+            )
         if self.kernel == "numba":
             return self._residual_compiled(t, Q, V, raw, gap)
         saved = self._max_gap
