@@ -293,7 +293,7 @@ def _check_speed(robot: Robot, cal: LinkCalibration, res: LinkResidual, skip: np
     if cal.speed is None:
         return
     v = np.where(skip | ~res.ready[:, None], 0.0, np.abs(np.asarray(res.velocity, dtype=float)))
-    peak = v.max(axis=0) if v.size else np.zeros(robot.n)
+    peak = v.max(axis=0)  # (a residual has at least two samples)
     beyond = np.flatnonzero(peak > LINK_SPEED_MARGIN * cal.speed + 1e-9)
     if beyond.size:
         joints = ", ".join(
