@@ -470,7 +470,7 @@ def _rotor_side(
     tau_m = np.asarray(log.tau_m, dtype=float)
     tau_J = np.asarray(log.tau_J, dtype=float)
     K, n = Q.shape
-    # Segments between gaps; each starts the observer afresh (v = 0 after a gap).
+    # Segments between gaps; each starts the observer afresh (v = qd or 0 after a gap).
     cuts = (np.flatnonzero(steps > det.max_gap) + 1).tolist()
     bounds = list(zip([0, *cuts], [*cuts, K], strict=True))
     q_tilde = np.empty((K, n))
@@ -479,6 +479,11 @@ def _rotor_side(
     guaranteed = np.empty((K, n))
     iterations = 0
     streamed = False
+    # Where the log measures the velocity, the observer restarts after a gap at v = qd, as
+    # `Detector.update` does when given `qd`: a gap while the arm moves faster than alpha
+    # then raises no false alarm. (The start is the paper's, v(0) = v0 or 0.)
+    measured = qd if qd is not None else getattr(log, "qd", None)
+    measured = None if measured is None else np.asarray(measured, dtype=float)
     for a, b in bounds:
         if a == 0:
             det.reset(t[0], Q[0], v0)
@@ -490,7 +495,10 @@ def _rotor_side(
                     detail=f"{steps[a - 1]:.6g} s without samples after t = {float(t[a - 1])!r}",
                 )
             )
-            det.reset(t[a], Q[a])
+            if measured is None or not np.all(np.isfinite(measured[a])):
+                det.reset(t[a], Q[a])
+            else:
+                det.reset(t[a], Q[a], measured[a], measured=True)
         seg = slice(a, b)
         result = None
         # As `Detector.update` computes it (times 1/J), so that batch and streaming see the same

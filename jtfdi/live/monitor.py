@@ -350,7 +350,9 @@ class Monitor:
             self._link_last = lstep
         rstep = None
         if self.detector is not None and sample.tau_m is not None:
-            rstep = self.detector.update(t, sample.q, sample.tau_m, sample.tau_J)
+            # The measured velocity, where the sample has one, starts the observer where it
+            # restarts (after a gap) at v = qd: no false alarm from a gap while the arm moves.
+            rstep = self.detector.update(t, sample.q, sample.tau_m, sample.tau_J, sample.qd)
             self._rotor_ran = True
             if rstep.r.any():
                 self._rotor_until = t + self._rotor_hold

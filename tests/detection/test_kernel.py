@@ -136,11 +136,14 @@ def test_compiled_step_with_a_calibration_equals_the_reference(robot, spike: boo
     assert [(e.joint, e.t) for e in d.events] == [(e.joint, e.t) for e in fast.events]
 
 
+@pytest.mark.parametrize("measured", [False, True])
 @pytest.mark.parametrize("kernel", ["numba", "python"])
-def test_the_in_place_restart_of_a_gap_equals_a_full_reset(robot, kernel: str) -> None:
+def test_the_in_place_restart_of_a_gap_equals_a_full_reset(robot, kernel: str, measured: bool) -> None:
     """After a gap, `update` restarts in place (`Detector._restart`); a detector reset by hand
     (`reset(t, q)`, then the same sample) must give the same residuals, thresholds and events,
-    sample for sample, with every joint latched when the gap comes."""
+    sample for sample, with every joint latched when the gap comes. With the measured
+    velocity given to `update`, the restart is `reset(t, q, qd, measured=True)`, and away
+    from the gap `qd` changes nothing."""
     r = robot("panda")
     log = states_log(r, "every joint latched")
     keep = np.ones(len(log.t), bool)
@@ -151,11 +154,15 @@ def test_the_in_place_restart_of_a_gap_equals_a_full_reset(robot, kernel: str) -
     gap = jtfdi.Detector(r, k=10.0, noise_bound=cn, kernel=kernel, dt=1e-3)
     hand = jtfdi.Detector(r, k=10.0, noise_bound=cn, kernel=kernel, dt=1e-3)
     a, b = [], []
+    qd = log.v_true if measured else None
     for j in rows:
         t = float(log.t[j])
         if j == cut:
-            hand.reset(t, log.q[j])
-        a.append(gap.update(t, log.q[j], log.tau_m[j], log.tau_J[j]))
+            if qd is None:
+                hand.reset(t, log.q[j])
+            else:
+                hand.reset(t, log.q[j], qd[j], measured=True)
+        a.append(gap.update(t, log.q[j], log.tau_m[j], log.tau_J[j], None if qd is None else qd[j]))
         b.append(hand.update(t, log.q[j], log.tau_m[j], log.tau_J[j]))
     assert [rs.reason for rs in gap.restarts] == ["gap"] and hand.restarts == []
     assert a[int(np.searchsorted(rows, cut))].restarted

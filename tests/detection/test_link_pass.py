@@ -82,8 +82,13 @@ def test_compiled_pass_is_the_reference_batch_and_streaming(name: str, label: st
     reference = ref.residual(log)
     assert_same(batch, reference, 1e-9)
     assert batch.restarts == (float(log.t[gap]),)
-    if settings.get("threshold") is not None:  # the touch is seen, nothing right after the gap
-        assert batch.alarm().any() and not batch.alarm()[gap : gap + 50].any()
+    if settings.get("threshold") is not None:  # the touch is seen; the gap raises nothing new
+        assert batch.alarm().any()
+        corrected = np.abs(batch.r - batch.bias) > settings["threshold"]
+        # The gap (60 ms, within the start-up window) holds the residual over it: the joints
+        # above the threshold right after it are those right before it.
+        before, after = corrected[gap - 5 : gap].any(axis=0), corrected[gap : gap + 50].any(axis=0)
+        np.testing.assert_array_equal(after, before)
         assert batch.frozen.any() or not isinstance(settings["bias"], SlowBias)
     v = batch.velocity
     assert v is not None
@@ -120,19 +125,25 @@ def test_the_window_of_a_long_freeze_grows_alike() -> None:
 
 
 # ------------------------------------------------------------------------------ gaps
-def test_after_a_gap_the_residual_is_that_of_a_fresh_observer() -> None:
-    """Second formulation: after the gap, the residual is a new observer's on the rest of the log.
+def gapped(robot: jtfdi.Robot, start: float, end: float) -> tuple[jtfdi.Log, int]:
+    """A simulated 1.2 s log without the samples in [start, end); returns it and the index after the gap."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        full = jtfdi.simulate(robot, 1.2, 1e-3, seed=6)
+    keep = (full.t < start) | (full.t >= end)
+    fields = {f: getattr(full, f)[keep] for f in ("t", "q", "tau_m", "tau_J", "v_true")}
+    log = jtfdi.Log(robot=full.robot, joint_names=full.joint_names, dt=full.dt, **fields)
+    return log, int(np.flatnonzero(log.t >= end)[0])
+
+
+def test_after_a_long_gap_the_residual_is_that_of_a_fresh_observer() -> None:
+    """Second formulation: after a gap longer than the start-up window (5/K = 0.1 s), the
+    residual is a new observer's on the rest of the log.
 
     And without the restart (`max_gap=inf`) the integral across the gap makes a phantom contact.
     """
     robot = arm("panda")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", jtfdi.ModelWarning)
-        full = jtfdi.simulate(robot, 1.2, 1e-3, seed=6)
-    keep = (full.t < 0.6) | (full.t >= 0.69)
-    fields = {f: getattr(full, f)[keep] for f in ("t", "q", "tau_m", "tau_J", "v_true")}
-    log = jtfdi.Log(robot=full.robot, joint_names=full.joint_names, dt=full.dt, **fields)
-    gap = int(np.flatnonzero(log.t >= 0.69)[0])
+    log, gap = gapped(robot, 0.6, 0.75)
     for kernel in ("numba", "python"):
         settings = dict(velocity="true", sampling="held", threshold=0.02, kernel=kernel)
         res = LinkObserver(robot, K, **settings).residual(log)
@@ -152,6 +163,83 @@ def test_after_a_gap_the_residual_is_that_of_a_fresh_observer() -> None:
     obs.update(0.002, log.q[1], log.v_true[1], log.tau_J[1])
     assert obs.max_gap == pytest.approx(jtfdi.detection.masks.GAP_PERIODS * 0.002)
     assert LinkObserver(robot, K, dt=0.01).max_gap == pytest.approx(0.03)
+
+
+@pytest.mark.parametrize("velocity", ["true", "difference"])
+def test_over_a_short_gap_the_residual_holds_and_goes_on(velocity: str) -> None:
+    """A gap within the start-up window (90 ms < 5/K): the residual goes on from its value before it.
+
+    Second formulation, by linearity of the recursion in r: after the gap, r is a fresh
+    observer's on the rest of the log plus the held value decaying as exp(-K (t - t_a)), t_a
+    the sample the momentum is re-anchored at: the one after the gap, or with a differenced
+    velocity (which spans the gap there) the next one. The residual is tested at once (no
+    new start-up window) and the gap raises no contact; without the restart it does.
+    """
+    robot = arm("panda")
+    log, gap = gapped(robot, 0.6, 0.69)
+    a = gap + (1 if velocity == "difference" else 0)
+    for kernel in ("numba", "python"):
+        settings = dict(velocity=velocity, sampling="held", threshold=0.02, kernel=kernel)
+        res = LinkObserver(robot, K, **settings).residual(log)
+        assert res.restarts == (float(log.t[gap]),)
+        tail = {f: getattr(log, f)[a:] for f in ("t", "q", "tau_m", "tau_J", "v_true")}
+        tail_log = jtfdi.Log(robot=log.robot, joint_names=log.joint_names, dt=log.dt, **tail)
+        # The fresh observer's velocity is the one the whole log's residual used.
+        fresh = LinkObserver(robot, K, **settings).residual(tail_log, velocity=res.velocity[a:])
+        held = res.r[gap - 1]
+        np.testing.assert_array_equal(res.r[gap : a + 1], np.tile(held, (a + 1 - gap, 1)))
+        decay = np.exp(-K * (log.t[a:] - log.t[a]))[:, None] * held
+        np.testing.assert_allclose(res.r[a:], fresh.r + decay, rtol=0, atol=1e-9)
+        assert res.ready[gap:].all() and res.contacts() == []
+        unbroken = LinkObserver(robot, K, max_gap=math.inf, **settings).residual(log)
+        assert unbroken.restarts == () and unbroken.alarm()[gap:].any()
+
+
+def midpoint_recursion(obs: LinkObserver, log: jtfdi.Log, midpoint: bool) -> np.ndarray:
+    """Second formulation of the residual with a backward-differenced velocity, in numpy.
+
+    `r_k = a r_{k-1} + (1 - a) ((p_k - p_{k-1}) / d_k - (tau_k + tau_{k-1}) / 2 - (beta_k + beta_{k-1}) / 2)`,
+    a = exp(-K h_k), with d_k = (h_k + h_{k-1}) / 2 (`midpoint`) or h_k.
+    """
+    t, q = log.t, log.q
+    v = jtfdi.detection.masks.difference_velocity(t, q, log.tau_J)
+    terms = [obs.terms(q[k], v[k]) for k in range(t.size)]
+    r = np.zeros((t.size, q.shape[1]))
+    for k in range(1, t.size):
+        h = t[k] - t[k - 1]
+        d = 0.5 * (h + t[k - 1] - t[k - 2]) if midpoint and k >= 2 else h
+        a = np.exp(-K * h)
+        (p, beta), (p0, beta0) = terms[k][:2], terms[k - 1][:2]
+        u = (p - p0) / d - 0.5 * (log.tau_J[k] + log.tau_J[k - 1]) - 0.5 * (beta + beta0)
+        r[k] = a * r[k - 1] + (1 - a) * u
+    return r
+
+
+def test_dropped_samples_keep_a_differenced_velocity_s_timing() -> None:
+    """A third of the samples dropped at random on a fast Panda motion (steps of 1-3 ms, no gap).
+
+    A backward difference over a step is the velocity of the step's middle, so the momenta
+    of two samples are (h + h_prev) / 2 apart, not h: dividing by h errs by about
+    M qdd (h - h_prev) / (2 h) at each irregular step. Both kernels equal the numpy
+    recursion with the midpoint spacing, whose error is well below that of dividing by h.
+    """
+    robot = arm("panda")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        full = jtfdi.simulate(robot, 1.0, 1e-3, seed=6, alpha=1.0)
+    keep = np.random.default_rng(0).random(full.t.size) > 0.35
+    keep[:2] = True
+    fields = {f: getattr(full, f)[keep] for f in ("t", "q", "tau_m", "tau_J", "v_true")}
+    log = jtfdi.Log(robot=full.robot, joint_names=full.joint_names, dt=full.dt, **fields)
+    options = dict(velocity="difference", dt=1e-3, max_gap=math.inf)
+    ref = LinkObserver(robot, K, kernel="python", **options)
+    want = midpoint_recursion(ref, log, midpoint=True)
+    for kernel in ("numba", "python"):
+        res = LinkObserver(robot, K, kernel=kernel, **options).residual(log)
+        np.testing.assert_allclose(res.r, want, rtol=0, atol=1e-9)
+    late = log.t > 0.2
+    naive = midpoint_recursion(ref, log, midpoint=False)
+    assert np.abs(want[late]).max() < 0.5 * np.abs(naive[late]).max()
 
 
 def test_diagnose_restarts_both_sides_at_the_same_gaps() -> None:

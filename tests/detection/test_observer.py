@@ -125,9 +125,14 @@ BAD = [
     ("tau_J shape", lambda d: d.update(0.0, np.zeros(3), np.zeros(3), np.zeros((3, 1))), "`tau_J` must have"),
     ("t NaN", lambda d: d.update(float("nan"), np.zeros(3), np.zeros(3), np.zeros(3)), "`t` must be finite"),
     (
-        "qd without measured",
-        lambda d: d.update(0.0, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)),
-        "`qd` given",
+        "qd NaN",
+        lambda d: d.update(0.0, np.zeros(3), np.zeros(3), np.zeros(3), np.full(3, np.nan)),
+        "`qd`",
+    ),
+    (
+        "qd shape",
+        lambda d: d.update(0.0, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(2)),
+        "`qd`",
     ),
 ]
 

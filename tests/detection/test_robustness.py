@@ -157,3 +157,34 @@ def test_threads_sharing_one_robot_equal_serial_bit_for_bit(robot) -> None:
         threaded = list(pool.map(one, logs))
     for a, b in zip(serial, threaded, strict=True):
         assert a.tobytes() == b.tobytes()
+
+
+@pytest.mark.parametrize("cut", [0.8, 1.6])
+def test_a_gap_while_the_arm_moves_fast_restarts_from_the_measured_velocity(
+    wrist: jtfdi.Robot, cut: float
+) -> None:
+    """A 50 ms gap while the wrist moves at 0.3-0.5 rad/s, five times alpha (0.1 rad/s).
+
+    Restarted at v = 0 the observer's initial error exceeds what its thresholds assume
+    (|qd| <= alpha), and a fault-free log raises events right after the gap. Given the
+    measured velocity, `update` restarts at v = qd (an error within alpha): no event; and
+    `diagnose` does the same from the log's `qd`, with the same restart.
+    """
+    log = jtfdi.simulate(wrist, 2.5, 1e-3, noise=jtfdi.Noise(torque_bound=1e-4), seed=3, alpha=1.0)
+    k = round(cut * 1000)
+    rows = np.r_[np.arange(0, k), np.arange(k + 50, len(log.t))]
+    assert np.abs(log.v_true[k + 50]).max() > 3 * 0.1
+    blind = jtfdi.Detector(wrist, k=10.0, noise_bound=1e-4, dt=1e-3)
+    told = jtfdi.Detector(wrist, k=10.0, noise_bound=1e-4, dt=1e-3)
+    for j in rows:
+        t = float(log.t[j])
+        blind.update(t, log.q[j], log.tau_m[j], log.tau_J[j])
+        told.update(t, log.q[j], log.tau_m[j], log.tau_J[j], log.v_true[j])
+    assert [r.reason for r in blind.restarts] == [r.reason for r in told.restarts] == ["gap"]
+    assert blind.events and min(e.t for e in blind.events) == pytest.approx(log.t[k + 50], abs=0.01)
+    assert not told.events
+    fields = {f: getattr(log, f)[rows] for f in ("t", "q", "tau_m", "tau_J")}
+    gapped = jtfdi.Log(robot=log.robot, joint_names=log.joint_names, dt=log.dt, qd=log.v_true[rows], **fields)
+    with pytest.warns(jtfdi.ModelWarning, match="faster than the default alpha"):
+        d = jtfdi.diagnose(wrist, gapped, k=10.0, noise_bound=1e-4)
+    assert [r.t for r in d.gaps] == [r.t for r in told.restarts] and not d.events

@@ -33,7 +33,8 @@ S_HAS_PREV, S_T_PREV, S_M_PREV, S_S_PREV, S_T0, S_T_START, S_SETTLE, S_H = range
 S_T_LAST, S_PERIOD, S_REST = 8, 9, 10
 S_B_T0, S_B_TPREV, S_B_COUNT, S_B_LAST_ALARM, S_B_FROZEN_SINCE = 11, 12, 13, 14, 15
 S_B_FROZEN, S_B_READY, S_B_RELEASES, S_W_HEAD, S_W_TAIL, S_STARTED = 16, 17, 18, 19, 20, 21
-STATE_SIZE = 22
+S_H_PREV = 22  # the step before the latest [s] (NaN right after a start)
+STATE_SIZE = 23
 # per-joint state rows
 J_R, J_FM, J_FS, J_START, J_PPREV, J_TPREV, J_BPREV, J_A, J_LASTBOUND, J_BIAS = range(10)
 J_XP, J_XC = 10, 11  # start vectors of the power iterations of ||P||, ||C|| (`_norms.norm2`)
@@ -41,7 +42,8 @@ JS_ROWS = 12
 # scalar constants
 G_HELD, G_SETTLE, G_SETTLE_GAP, G_MAX_GAP, G_GAP_PERIODS, G_MODEL_ERROR, G_NOISE = range(7)
 G_DETECT, G_FREEZE, G_BIAS, G_TB, G_HOLD, G_INIT, G_STEADY, G_BAND = range(7, 15)
-CFG_SIZE = 15
+G_DIFFERENCE = 15  # 1: the velocity is a backward difference of q (`LinkObserver` velocity "difference")
+CFG_SIZE = 16
 # per-joint constant rows
 C_K, C_DETECT, C_FREEZE, C_BIAS, C_OFFSET, C_ABSURD = range(6)
 JC_ROWS = 6
@@ -125,7 +127,9 @@ def link_pass(
         for i in range(n):
             if abs(TJ[k, i]) > jc[C_ABSURD, i]:
                 absurd = True
-        if not absurd:
+        if st[S_REST] == 3.0 and st[S_HAS_PREV] == 0.0:
+            st[S_REST] = 2.0  # the sample after a short gap, velocity differenced over it: r holds
+        elif not absurd:
             for i in range(n):
                 tau[i] = TJ[k, i] - jc[C_OFFSET, i]
             m = 0.0
@@ -198,13 +202,21 @@ def _gap_rule(tk: float, cfg: np.ndarray, st: np.ndarray) -> bool:
                 st[S_PERIOD] = dt  # the first step is the nominal period, as on the rotor side
             max_gap = cfg[G_GAP_PERIODS] * st[S_PERIOD]
         if dt > max_gap:
-            # Restart: the residual from zero (nothing says the arm is at rest here), the
-            # start-up window again; the bias (a property of the sensors) is kept.
+            # Restart; the bias (a property of the sensors) is kept. A gap within the
+            # start-up window (`LinkObserver`, `max_gap`) holds the residual over it
+            # (S_REST = 2: the momentum re-anchored at this sample), tested at once; a
+            # longer one starts it from zero (nothing says the arm is at rest here) with
+            # the start-up window again.
             restarted = True
             st[S_HAS_PREV] = 0.0
-            st[S_REST] = 0.0
-            st[S_T_START] = tk
-            st[S_SETTLE] = cfg[G_SETTLE_GAP]
+            if dt <= cfg[G_SETTLE_GAP]:
+                # A differenced velocity at this sample spans the gap (the mean over it, not the
+                # velocity here): the momentum is re-anchored at the next sample (S_REST = 3).
+                st[S_REST] = 3.0 if cfg[G_DIFFERENCE] != 0.0 else 2.0
+            else:
+                st[S_REST] = 0.0
+                st[S_T_START] = tk
+                st[S_SETTLE] = cfg[G_SETTLE_GAP]
     st[S_T_LAST] = tk
     return restarted
 
@@ -228,12 +240,15 @@ def _observe(
     n = tau.shape[0]
     r = js[J_R]
     if st[S_HAS_PREV] == 0.0:
-        rest = st[S_REST] != 0.0
+        st[S_H_PREV] = math.nan
+        rest = st[S_REST] == 1.0
+        held = st[S_REST] == 2.0  # after a short gap: r and the bound's filters held over it
         st[S_T0] = tk
         for i in range(n):
-            r[i] = -(tau[i] + B[k, i]) if rest else 0.0
-            js[J_FM, i] = 0.0
-            js[J_FS, i] = 0.0
+            if not held:
+                r[i] = -(tau[i] + B[k, i]) if rest else 0.0
+                js[J_FM, i] = 0.0
+                js[J_FS, i] = 0.0
             js[J_START, i] = K[i] * m + (s if rest else 0.0)
     else:
         h = tk - st[S_T_PREV]
@@ -243,12 +258,18 @@ def _observe(
                 js[J_A, i] = math.exp(-K[i] * h)
         mm = max(m, st[S_M_PREV])
         ss = max(s, st[S_S_PREV])
+        # A backward-differenced velocity is that of the middle of its step: the momenta of
+        # two samples are (h + h_prev) / 2 apart (h on a regular stream; `LinkObserver`).
+        hp = h
+        if cfg[G_DIFFERENCE] != 0.0 and not math.isnan(st[S_H_PREV]):
+            hp = 0.5 * (h + st[S_H_PREV])
+        st[S_H_PREV] = h
         for i in range(n):
             a = js[J_A, i]
             tp = js[J_TPREV, i]
             torque = tp if held else 0.5 * (tau[i] + tp)
             r[i] = a * r[i] + (1.0 - a) * (
-                (P[k, i] - js[J_PPREV, i]) / h - torque - 0.5 * (B[k, i] + js[J_BPREV, i])
+                (P[k, i] - js[J_PPREV, i]) / hp - torque - 0.5 * (B[k, i] + js[J_BPREV, i])
             )
             if bounded:
                 js[J_FM, i] = a * js[J_FM, i] + (1.0 - a) * mm

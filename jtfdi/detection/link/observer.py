@@ -467,10 +467,14 @@ class LinkObserver:
             constant thresholds.
         dt: nominal sample period [s] (the gap rule); default: the first step seen.
         max_gap: a step longer than this is a gap in the data [s]: the residual restarts at
-            the sample after it, from zero, with a new start-up window (`settle_time` with
-            `initial="zero"`, else `5 / min(K)`), the bias kept (`LinkStep.restarted`,
-            `LinkResidual.restarts`). Default: the rotor side's rule (`jtfdi.Detector`),
-            `GAP_PERIODS` sample periods; `inf` turns the rule off.
+            the sample after it, the bias kept (`LinkStep.restarted`, `LinkResidual.restarts`).
+            A gap no longer than the start-up window (`settle_time` with `initial="zero"`,
+            else `5 / min(K)`) holds the residual over it: the momentum is re-anchored at
+            the sample after the gap (`p_hat = p - r / K`), the residual goes on from its
+            value before the gap and is tested at once (a contact that begins or ends in the
+            gap then shows as one that begins or ends at that sample). A longer gap starts
+            the residual from zero, with a new start-up window. Default: the rotor side's
+            rule (`jtfdi.Detector`), `GAP_PERIODS` sample periods; `inf` turns the rule off.
 
     Raises:
         InputError: bad gains, velocity source, bias, thresholds or model.
@@ -512,6 +516,8 @@ class LinkObserver:
             if v.ndim != 2 or v.shape[1] != n or not np.all(np.isfinite(v)):
                 raise InputError(f"`velocity` as an array must be finite with shape (T, {n}), got {v.shape}")
             self.velocity = v
+        #: The velocity is a backward difference of q (the gap rule re-anchors one sample later).
+        self._differenced = isinstance(self.velocity, str) and self.velocity == "difference"
         if bias is not None and not isinstance(bias, SlowBias):
             bias = _joint_vector(bias, n, "bias", low=-math.inf)
         self.bias = bias
@@ -649,6 +655,7 @@ class LinkObserver:
         self._start = np.zeros(n)
         self._last_bound: np.ndarray | None = None if self.model_error is None else np.zeros(n)
         self._h, self._a = math.nan, np.ones(n)
+        self._h_prev = math.nan  # the step before the latest (a differenced velocity's timing)
         self._tracker = BiasTracker(n, self.bias) if isinstance(self.bias, SlowBias) else None
         cal = self.threshold
         scale = cal.scale if isinstance(cal, LinkCalibration) else None
@@ -657,7 +664,7 @@ class LinkObserver:
         self._t_last: float | None = None  # the latest sample (absurd or not)
         self._t_start = 0.0  # the first sample, or the one the observer restarted at
         self._settle = self.settle_time
-        self._rest = self.initial == "rest"
+        self._rest: bool | str = self.initial == "rest"
         self._period: float | None = None  # inferred from the first step without `dt`
         if self.kernel == "numba":
             # One workspace array for the compiled step (`_link_pass.link_step`), and views of it.
@@ -683,8 +690,13 @@ class LinkObserver:
             self._period = dt  # the first step is the nominal period, as on the rotor side
         if not dt > self.max_gap:
             return False
-        self._prev, self._rest = None, False
-        self._t_start, self._settle = t, self.restart_settle
+        self._prev = None
+        if dt <= self.restart_settle:  # held over a short gap, tested at once (`max_gap`)
+            # A differenced velocity here spans the gap: re-anchor at the next sample ("wait").
+            self._rest = "wait" if self._differenced else "held"
+        else:
+            self._rest = False
+            self._t_start, self._settle = t, self.restart_settle
         return True
 
     def _advance(
@@ -697,11 +709,14 @@ class LinkObserver:
         K = self.K
         if self._prev is None:
             self._t0 = t
-            self._r = -(tau_J + beta) if self._rest else np.zeros(self.robot.n)
-            self._Fm = np.zeros(self.robot.n)
-            self._Fs = np.zeros(self.robot.n)
+            self._h_prev = math.nan
+            rest = self._rest is True
+            if self._rest != "held":  # after a short gap r and the filters hold (`_gap`)
+                self._r = -(tau_J + beta) if rest else np.zeros(self.robot.n)
+                self._Fm = np.zeros(self.robot.n)
+                self._Fs = np.zeros(self.robot.n)
             # Initial terms of the bound: K m(0), plus ||g(0)|| when started at rest (s(0) = ||g(0)||).
-            self._start = K * m + (s if self._rest else 0.0)
+            self._start = K * m + (s if rest else 0.0)
         else:
             t_prev, p_prev, tau_prev, beta_prev, m_prev, s_prev = self._prev
             h = t - t_prev
@@ -709,7 +724,11 @@ class LinkObserver:
                 self._h, self._a = h, np.exp(-K * h)
             a = self._a
             torque = tau_prev if self.sampling == "held" else 0.5 * (tau_J + tau_prev)
-            self._r = a * self._r + (1.0 - a) * ((p - p_prev) / h - torque - 0.5 * (beta + beta_prev))
+            # A backward-differenced velocity is that of the middle of its step: the momenta of
+            # two samples are (h + h_prev) / 2 apart (h on a regular stream).
+            hp = 0.5 * (h + self._h_prev) if self._differenced and not math.isnan(self._h_prev) else h
+            self._h_prev = h
+            self._r = a * self._r + (1.0 - a) * ((p - p_prev) / hp - torque - 0.5 * (beta + beta_prev))
             if self.model_error is not None:
                 # The larger end of the interval: the filters bound F[m], F[s] from above.
                 self._Fm = a * self._Fm + (1.0 - a) * max(m, m_prev)
@@ -755,7 +774,10 @@ class LinkObserver:
             return self._update_compiled(t, q, qd, tau_J)
         restarted = self._gap(t)
         absurd = beyond(self.absurd_torque, tau_J)
-        if absurd:
+        if self._rest == "wait" and self._prev is None:
+            self._rest = "held"  # the sample after a short gap, velocity differenced over it: r holds
+            bound = self._last_bound
+        elif absurd:
             bound = self._last_bound  # its input is not used: the residual and the bound hold
         else:
             tau_J = tau_J - self._offsets
@@ -819,6 +841,7 @@ class LinkObserver:
         cfg[P.G_HELD] = 1.0 if self.sampling == "held" else 0.0
         cfg[P.G_SETTLE] = self.settle_time
         cfg[P.G_SETTLE_GAP] = self.restart_settle
+        cfg[P.G_DIFFERENCE] = 1.0 if isinstance(self.velocity, str) and self.velocity == "difference" else 0.0
         period = self.dt
         cfg[P.G_MAX_GAP] = (
             self._max_gap
@@ -934,21 +957,31 @@ class LinkObserver:
                 f"velocity {float(V[k, j])!r} rad/s of {robot.joint_names[j]} at t = {float(t[k])!r} s: "
                 f"no arm moves so (|qd| <= {ABSURD_SPEED:g} rad/s); the link residual would overflow"
             )
+        source = self.velocity if velocity is None else velocity
+        differenced = isinstance(source, str) and source == "difference"
         if self.kernel == "numba":
-            return self._residual_compiled(t, Q, V, raw, gap)
-        saved = self._max_gap
-        self._max_gap = gap if gap is not None else saved
+            return self._residual_compiled(t, Q, V, raw, gap, differenced)
+        saved = self._max_gap, self._differenced
+        self._max_gap = gap if gap is not None else saved[0]
+        self._differenced = differenced
         try:
             return self._residual_reference(t, Q, V, raw)
         finally:
-            self._max_gap = saved
+            self._max_gap, self._differenced = saved
 
     def _residual_compiled(
-        self, t: np.ndarray, Q: np.ndarray, V: np.ndarray, raw: np.ndarray, max_gap: float | None
+        self,
+        t: np.ndarray,
+        Q: np.ndarray,
+        V: np.ndarray,
+        raw: np.ndarray,
+        max_gap: float | None,
+        differenced: bool,
     ) -> LinkResidual:
         """`residual` by one call of the compiled pass over the whole log (`_link_pass`)."""
         n = self.robot.n
         cfg = self._cfg.copy()
+        cfg[_link_pass.G_DIFFERENCE] = 1.0 if differenced else 0.0
         if max_gap is not None:
             cfg[_link_pass.G_MAX_GAP] = max_gap
         st, js = _link_pass.new_state(n, self.initial == "rest")
@@ -1005,7 +1038,7 @@ class LinkObserver:
         """`residual` by the reference path: Pinocchio per sample, then `_finish` (numpy, `track_bias`)."""
         n = self.robot.n
         TJ = raw - self._offsets  # absurd samples are judged on the raw reading, as per sample
-        names = ("_prev", "_t0", "_r", "_Fm", "_Fs", "_start", "_h", "_a", "_t_last", "_t_start")
+        names = ("_prev", "_t0", "_r", "_Fm", "_Fs", "_start", "_h", "_a", "_t_last", "_t_start", "_h_prev")
         saved = {name: getattr(self, name) for name in (*names, "_settle", "_rest", "_period")}
         self._prev, self._t_last, self._rest, self._period = None, None, self.initial == "rest", None
         self._r = np.zeros(n)
@@ -1020,7 +1053,9 @@ class LinkObserver:
                 tk = float(t[k])
                 if self._gap(tk):
                     restarts.append(tk)
-                if not absurd[k]:  # an absurd sample's input is not used: r and the bound hold
+                if self._rest == "wait" and self._prev is None:
+                    self._rest = "held"  # the sample after a short gap, velocity differenced over it
+                elif not absurd[k]:  # an absurd sample's input is not used: r and the bound hold
                     p, beta, m, c, g = self.terms(Q[k], V[k])
                     last = self._advance(tk, p, TJ[k], beta, m, c + g)
                 r[k] = self._r

@@ -197,11 +197,13 @@ def step(
     qf: np.ndarray,
     t: float,
     fresh: bool = False,
+    v0: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """One sample: (out, flags, code) with out (4n,) and flags (3n,).
 
-    `fresh`: the observer restarts at this sample first (`restart(ws, q, 0, k, t)`, after a
-    gap): one compiled call for the sample that restarts, the real-time worst case.
+    `fresh`: the observer restarts at this sample first (`restart(ws, q, v0, k, t)`, after a
+    gap; `v0` the measured velocity or zeros): one compiled call for the sample that
+    restarts, the real-time worst case.
 
     `out` holds q_tilde, v, the threshold in force and the guaranteed threshold;
     `flags` holds h, the signature r and h of the guaranteed threshold.
@@ -217,11 +219,12 @@ def step(
     k = kc[K_K]
     k2 = kc[K_K2]
     if fresh:
-        # `restart` with v0 = 0, inline (numba compiles `step` alone).
+        # `restart`, inline (numba compiles `step` alone).
         for i in range(n):
-            ws[i] = 0.0 - k * q[i]  # as `restart` computes v0 - k q
+            vi = 0.0 if v0 is None else v0[i]
+            ws[i] = vi - k * q[i]  # as `restart` computes v0 - k q
             ws[n + i] = q[i]
-            ws[2 * n + i] = 0.0
+            ws[2 * n + i] = vi
             ws[3 * n + i] = 0.0
             ws[4 * n + i] = q[i]
             ws[5 * n + i] = 0.0

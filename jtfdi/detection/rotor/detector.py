@@ -444,6 +444,7 @@ class Detector:
         self._in_force: Any = None
         self._use(first)
         #: The initial error bound of an in-place restart (v0 = 0), one array for every restart.
+        self._fresh_v = np.zeros(n)  # v at the next compiled restart (`_restart`)
         self._s0_fresh: float | np.ndarray = (
             np.full(n, self.alpha) if self.thresholds == "cascade" else 2.0 * self.alpha
         )
@@ -454,7 +455,19 @@ class Detector:
             # copies: neither the first sample nor the first gap pays for it in the loop.
             zeros = np.zeros(n)
             step, restart = _kernel.compiled_step(), _kernel.compiled_restart()
-            step(self._ws.copy(), self._kc, self._fm, self._table, zeros, zeros, zeros, zeros, 0.0, False)
+            step(
+                self._ws.copy(),
+                self._kc,
+                self._fm,
+                self._table,
+                zeros,
+                zeros,
+                zeros,
+                zeros,
+                0.0,
+                False,
+                zeros,
+            )
             restart(self._ws.copy(), zeros, zeros, self.k, 0.0)
             self._fill(np.zeros((n, 2, 6)), self.k, self.L, 1e-3)  # the closed-form FOH step too
 
@@ -644,7 +657,9 @@ class Detector:
         return S if self.velocity == "measured" else Q
 
     # -------------------------------------------------------------------- state
-    def reset(self, t0: float, q0: np.ndarray, v0: np.ndarray | None = None) -> None:
+    def reset(
+        self, t0: float, q0: np.ndarray, v0: np.ndarray | None = None, *, measured: bool = False
+    ) -> None:
         """Start the observer at time t0 with q_hat = q0 (so q_tilde(0) = 0) and v = v0.
 
         Events and restarts found so far are kept.
@@ -654,6 +669,9 @@ class Detector:
             q0: (n,) measured joint angles at t0 [rad].
             v0: (n,) initial velocity estimate [rad/s] (default 0). The thresholds
                 assume |qd_i(0)| <= alpha, so |s_i(0)| <= alpha + |v0_i|.
+            measured: `v0` is the measured joint velocity at t0, whose error is taken
+                within alpha: |s_i(0)| = |qd_i(0) - v0_i| <= alpha, the initial error of a
+                start at rest (what `update` does where it restarts after a gap with `qd`).
         """
         n = self.robot.n
         t0 = float(t0)
@@ -683,8 +701,10 @@ class Detector:
         self._u_prev: np.ndarray | None = None  # the previous input, for the calibrated torque rate
         if self._jump is not None:
             self._jump.reset()
-        if self.thresholds == "cascade":
-            s0: float | np.ndarray = self.alpha + np.abs(v0)
+        if measured:
+            s0: float | np.ndarray = self._s0_fresh
+        elif self.thresholds == "cascade":
+            s0 = self.alpha + np.abs(v0)
         else:
             s0 = max(2.0 * self.alpha, self.alpha + float(np.linalg.norm(v0)))
         self._s0 = s0
@@ -692,12 +712,16 @@ class Detector:
         restart(self._ws, q0, v0, self.k, t0)  # the workspace of the compiled step
         self._fresh = False
         self._constants_cached(self._period, s0)
-        if not v0.any():  # the constants an in-place restart (v0 = 0) puts in force
+        if measured or not v0.any():  # the constants an in-place restart puts in force
             self._fresh_in_force = (self._in_force, self._period)
         self.reset_pending = False
 
-    def _restart(self, t: float, q: np.ndarray) -> None:
-        """`reset(t, q)` in place, for a restart inside `update` (checked inputs, v0 = 0).
+    def _restart(self, t: float, q: np.ndarray, qd: np.ndarray | None) -> None:
+        """`reset(t, q, qd, measured=True)` in place, for a restart inside `update` (checked inputs).
+
+        With a measured velocity `qd` the observer starts at v = qd, else at v = 0; either
+        way the initial error is bounded by alpha (`_s0_fresh`): the arm's speed within
+        alpha (v = 0), or the velocity measurement's error within alpha (v = qd).
 
         The same state as `reset` (tested), without building the state vector and its
         views again: with the compiled step the workspace is restarted by the step of
@@ -707,18 +731,22 @@ class Detector:
         """
         self._t0 = t
         self._t = t
+        v0 = self._zeros if qd is None else qd
         if self._restart_ws is None:  # the reference path's state vector
             n = self._n
             self._x[...] = 0.0
             self._x_q1[...] = q
             np.multiply(q, -self.k, out=self._x_state[:n])
+            self._x_state[:n] += v0
             self._x_qh[...] = q
-            _kernel.restart(self._ws, q, self._zeros, self.k, t)
+            self._x_v[...] = v0
+            _kernel.restart(self._ws, q, v0, self.k, t)
             if self._jump is not None:
                 self._jump.reset()
         else:
             # The compiled path never steps `self._jump` (its state lives in the workspace).
             self._fresh = True
+            self._fresh_v[...] = v0
         self._has_a = False
         self._tau_prev = None
         self._u_prev = None
@@ -743,7 +771,7 @@ class Detector:
                 raise InputError(f"`qd` is required with {why}")
             qd = check_vector(qd, n, "qd")
         elif qd is not None:
-            raise InputError("`qd` given but the detector uses no measured velocity")
+            qd = check_vector(qd, n, "qd")  # used only where the observer restarts (`update`)
         return finite(t, "t"), q, tau_m, tau_J, qd
 
     def update(
@@ -796,8 +824,9 @@ class Detector:
         """Take one sample and return the residual, threshold and signature.
 
         The first sample after construction (without `reset`) starts the observer there
-        with v = 0. A refused sample (wrong shape, non-finite, time not after the previous
-        one) raises and leaves the detector as it was, so the next sample carries on.
+        with v = 0 (the paper's v(0)); a restart after a gap starts at v = qd when `qd` is
+        given. A refused sample (wrong shape, non-finite, time not after the previous one)
+        raises and leaves the detector as it was, so the next sample carries on.
 
         In the `Td(q, v) v` term the velocity estimate is clipped to the largest |v_i|
         that a fault-free run can have (`alpha` plus the peak of the bound of |s_i|): the
@@ -811,7 +840,12 @@ class Detector:
             q: (n,) measured joint angles [rad].
             tau_m: (n,) commanded motor torque at the joint side [N m].
             tau_J: (n,) measured joint torque [N m].
-            qd: (n,) measured joint velocity [rad/s], with velocity="measured" only.
+            qd: (n,) measured joint velocity [rad/s]: required with velocity="measured" or
+                friction_velocity="measured"; otherwise optional, and used only where the
+                observer restarts (after a gap), which then starts at v = qd rather than
+                v = 0: a restart while the arm moves faster than alpha starts within the
+                thresholds' initial error (that of the velocity measurement, taken within
+                alpha) instead of raising a false alarm.
 
         Returns:
             The step's results. Its arrays are fresh or read-only; a caller may keep it.
@@ -826,9 +860,9 @@ class Detector:
         shape = self._shape
         if (
             type(t) is float
-            and qd is None
             and self.velocity is None
             and not self._fric_measured
+            and (qd is None or (type(qd) is np.ndarray and qd.dtype == _F64 and qd.shape == shape))
             and type(q) is np.ndarray
             and type(tau_m) is np.ndarray
             and type(tau_J) is np.ndarray
@@ -839,6 +873,7 @@ class Detector:
             and tau_m.shape == shape
             and tau_J.shape == shape
             and math.isfinite(t + sum(q.tolist()) + sum(tau_m.tolist()) + sum(tau_J.tolist()))
+            and (qd is None or math.isfinite(sum(qd.tolist())))
         ):
             pass
         else:
@@ -851,7 +886,7 @@ class Detector:
                 self._before_gap = None
                 self._gap_run = 0
             else:
-                restarted = self._irregular(t, q)
+                restarted = self._irregular(t, q, qd)
         latest = tau_m
         if self._before:
             # The reading was taken under the previous command (the first one: its own); the
@@ -862,7 +897,7 @@ class Detector:
             return self._step_compiled(t, q, tau_m, tau_J, restarted, qd)
         return self._step_reference(t, q, tau_m, tau_J, qd, restarted, latest)
 
-    def _irregular(self, t: float, q: np.ndarray) -> bool:
+    def _irregular(self, t: float, q: np.ndarray, qd: np.ndarray | None) -> bool:
         """The time logic of a step that is not a regular one; True if the observer restarted here.
 
         The first step (it sets the period when none was given), a gap (a step beyond
@@ -885,7 +920,7 @@ class Detector:
                     f"stream, which went on at t = {t!r} (after {before!r}): its time stamp is wrong",
                 )
             )
-            self._restart(t, q)
+            self._restart(t, q, qd)
             self._gap_run = 0
             self._before_gap = None
             return True
@@ -896,7 +931,7 @@ class Detector:
         if dt > self.max_gap and self._is_gap(dt):
             before = self._t
             self._gaps.append((t, dt, before))  # a `Restart` when `restarts` is read
-            self._restart(t, q)
+            self._restart(t, q, qd)
             self._before_gap = before
             self._gap_run += 1
             return True
@@ -1085,7 +1120,7 @@ class Detector:
         if fresh:
             self._fresh = False
         out, flags, code = self._step(
-            self._ws, self._kc, self._fm, self._table, q, tau_m, tau_J, qf, t, fresh
+            self._ws, self._kc, self._fm, self._table, q, tau_m, tau_J, qf, t, fresh, self._fresh_v
         )
         n = self._n
         if code <= -2:
