@@ -195,11 +195,11 @@ def test_over_a_short_gap_the_residual_holds_and_goes_on(velocity: str) -> None:
         assert unbroken.restarts == () and unbroken.alarm()[gap:].any()
 
 
-def midpoint_recursion(obs: LinkObserver, log: jtfdi.Log, midpoint: bool) -> np.ndarray:
+def numpy_recursion(obs: LinkObserver, log: jtfdi.Log) -> np.ndarray:
     """Second formulation of the residual with a backward-differenced velocity, in numpy.
 
-    `r_k = a r_{k-1} + (1 - a) ((p_k - p_{k-1}) / d_k - (tau_k + tau_{k-1}) / 2 - (beta_k + beta_{k-1}) / 2)`,
-    a = exp(-K h_k), with d_k = (h_k + h_{k-1}) / 2 (`midpoint`) or h_k.
+    `r_k = a r_{k-1} + (1 - a) ((p_k - p_{k-1}) / h_k - (tau_k + tau_{k-1}) / 2 - (beta_k + beta_{k-1}) / 2)`,
+    a = exp(-K h_k): the momentum term telescopes (as K -> 0 it sums to K (p_k - p_0)) whatever the steps.
     """
     t, q = log.t, log.q
     v = jtfdi.detection.masks.difference_velocity(t, q, log.tau_J)
@@ -207,21 +207,21 @@ def midpoint_recursion(obs: LinkObserver, log: jtfdi.Log, midpoint: bool) -> np.
     r = np.zeros((t.size, q.shape[1]))
     for k in range(1, t.size):
         h = t[k] - t[k - 1]
-        d = 0.5 * (h + t[k - 1] - t[k - 2]) if midpoint and k >= 2 else h
         a = np.exp(-K * h)
         (p, beta), (p0, beta0) = terms[k][:2], terms[k - 1][:2]
-        u = (p - p0) / d - 0.5 * (log.tau_J[k] + log.tau_J[k - 1]) - 0.5 * (beta + beta0)
+        u = (p - p0) / h - 0.5 * (log.tau_J[k] + log.tau_J[k - 1]) - 0.5 * (beta + beta0)
         r[k] = a * r[k - 1] + (1 - a) * u
     return r
 
 
-def test_dropped_samples_keep_a_differenced_velocity_s_timing() -> None:
+def test_dropped_samples_keep_the_momentum_telescoping() -> None:
     """A third of the samples dropped at random on a fast Panda motion (steps of 1-3 ms, no gap).
 
-    A backward difference over a step is the velocity of the step's middle, so the momenta
-    of two samples are (h + h_prev) / 2 apart, not h: dividing by h errs by about
-    M qdd (h - h_prev) / (2 h) at each irregular step. Both kernels equal the numpy
-    recursion with the midpoint spacing, whose error is well below that of dividing by h.
+    Both kernels equal the numpy recursion, whose momentum term telescopes over any steps.
+    (Spacing the momenta of a differenced velocity by (h + h_prev) / 2, the time between
+    the middles of two steps, lowered the error here 2-3x but breaks the telescoping: on the
+    Franka touch logs, 200 Hz with jitter and repeated rows, it lost 4 of 183 touches and
+    5 ms of median onset, so it is not done.)
     """
     robot = arm("panda")
     with warnings.catch_warnings():
@@ -232,14 +232,10 @@ def test_dropped_samples_keep_a_differenced_velocity_s_timing() -> None:
     fields = {f: getattr(full, f)[keep] for f in ("t", "q", "tau_m", "tau_J", "v_true")}
     log = jtfdi.Log(robot=full.robot, joint_names=full.joint_names, dt=full.dt, **fields)
     options = dict(velocity="difference", dt=1e-3, max_gap=math.inf)
-    ref = LinkObserver(robot, K, kernel="python", **options)
-    want = midpoint_recursion(ref, log, midpoint=True)
+    want = numpy_recursion(LinkObserver(robot, K, kernel="python", **options), log)
     for kernel in ("numba", "python"):
         res = LinkObserver(robot, K, kernel=kernel, **options).residual(log)
         np.testing.assert_allclose(res.r, want, rtol=0, atol=1e-9)
-    late = log.t > 0.2
-    naive = midpoint_recursion(ref, log, midpoint=False)
-    assert np.abs(want[late]).max() < 0.5 * np.abs(naive[late]).max()
 
 
 def test_diagnose_restarts_both_sides_at_the_same_gaps() -> None:

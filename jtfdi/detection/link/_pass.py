@@ -33,8 +33,7 @@ S_HAS_PREV, S_T_PREV, S_M_PREV, S_S_PREV, S_T0, S_T_START, S_SETTLE, S_H = range
 S_T_LAST, S_PERIOD, S_REST = 8, 9, 10
 S_B_T0, S_B_TPREV, S_B_COUNT, S_B_LAST_ALARM, S_B_FROZEN_SINCE = 11, 12, 13, 14, 15
 S_B_FROZEN, S_B_READY, S_B_RELEASES, S_W_HEAD, S_W_TAIL, S_STARTED = 16, 17, 18, 19, 20, 21
-S_H_PREV = 22  # the step before the latest [s] (NaN right after a start)
-STATE_SIZE = 23
+STATE_SIZE = 22
 # per-joint state rows
 J_R, J_FM, J_FS, J_START, J_PPREV, J_TPREV, J_BPREV, J_A, J_LASTBOUND, J_BIAS = range(10)
 J_XP, J_XC = 10, 11  # start vectors of the power iterations of ||P||, ||C|| (`_norms.norm2`)
@@ -240,7 +239,6 @@ def _observe(
     n = tau.shape[0]
     r = js[J_R]
     if st[S_HAS_PREV] == 0.0:
-        st[S_H_PREV] = math.nan
         rest = st[S_REST] == 1.0
         held = st[S_REST] == 2.0  # after a short gap: r and the bound's filters held over it
         st[S_T0] = tk
@@ -258,18 +256,12 @@ def _observe(
                 js[J_A, i] = math.exp(-K[i] * h)
         mm = max(m, st[S_M_PREV])
         ss = max(s, st[S_S_PREV])
-        # A backward-differenced velocity is that of the middle of its step: the momenta of
-        # two samples are (h + h_prev) / 2 apart (h on a regular stream; `LinkObserver`).
-        hp = h
-        if cfg[G_DIFFERENCE] != 0.0 and not math.isnan(st[S_H_PREV]):
-            hp = 0.5 * (h + st[S_H_PREV])
-        st[S_H_PREV] = h
         for i in range(n):
             a = js[J_A, i]
             tp = js[J_TPREV, i]
             torque = tp if held else 0.5 * (tau[i] + tp)
             r[i] = a * r[i] + (1.0 - a) * (
-                (P[k, i] - js[J_PPREV, i]) / hp - torque - 0.5 * (B[k, i] + js[J_BPREV, i])
+                (P[k, i] - js[J_PPREV, i]) / h - torque - 0.5 * (B[k, i] + js[J_BPREV, i])
             )
             if bounded:
                 js[J_FM, i] = a * js[J_FM, i] + (1.0 - a) * mm

@@ -655,7 +655,6 @@ class LinkObserver:
         self._start = np.zeros(n)
         self._last_bound: np.ndarray | None = None if self.model_error is None else np.zeros(n)
         self._h, self._a = math.nan, np.ones(n)
-        self._h_prev = math.nan  # the step before the latest (a differenced velocity's timing)
         self._tracker = BiasTracker(n, self.bias) if isinstance(self.bias, SlowBias) else None
         cal = self.threshold
         scale = cal.scale if isinstance(cal, LinkCalibration) else None
@@ -709,7 +708,6 @@ class LinkObserver:
         K = self.K
         if self._prev is None:
             self._t0 = t
-            self._h_prev = math.nan
             rest = self._rest is True
             if self._rest != "held":  # after a short gap r and the filters hold (`_gap`)
                 self._r = -(tau_J + beta) if rest else np.zeros(self.robot.n)
@@ -724,11 +722,7 @@ class LinkObserver:
                 self._h, self._a = h, np.exp(-K * h)
             a = self._a
             torque = tau_prev if self.sampling == "held" else 0.5 * (tau_J + tau_prev)
-            # A backward-differenced velocity is that of the middle of its step: the momenta of
-            # two samples are (h + h_prev) / 2 apart (h on a regular stream).
-            hp = 0.5 * (h + self._h_prev) if self._differenced and not math.isnan(self._h_prev) else h
-            self._h_prev = h
-            self._r = a * self._r + (1.0 - a) * ((p - p_prev) / hp - torque - 0.5 * (beta + beta_prev))
+            self._r = a * self._r + (1.0 - a) * ((p - p_prev) / h - torque - 0.5 * (beta + beta_prev))
             if self.model_error is not None:
                 # The larger end of the interval: the filters bound F[m], F[s] from above.
                 self._Fm = a * self._Fm + (1.0 - a) * max(m, m_prev)
@@ -1038,7 +1032,7 @@ class LinkObserver:
         """`residual` by the reference path: Pinocchio per sample, then `_finish` (numpy, `track_bias`)."""
         n = self.robot.n
         TJ = raw - self._offsets  # absurd samples are judged on the raw reading, as per sample
-        names = ("_prev", "_t0", "_r", "_Fm", "_Fs", "_start", "_h", "_a", "_t_last", "_t_start", "_h_prev")
+        names = ("_prev", "_t0", "_r", "_Fm", "_Fs", "_start", "_h", "_a", "_t_last", "_t_start")
         saved = {name: getattr(self, name) for name in (*names, "_settle", "_rest", "_period")}
         self._prev, self._t_last, self._rest, self._period = None, None, self.initial == "rest", None
         self._r = np.zeros(n)
