@@ -240,7 +240,12 @@ def test_push_is_a_contact_on_the_right_joints_within_20_ms(
     offline = jtfdi.diagnose(robot, rec, link=cal)
     assert offline.link is not None and offline.contacts
     got, want = offline.contacts[0], report.contacts[0]
-    assert (got.start, got.joint, got.significant) == (want.start, want.joint, want.significant)
+    # The same contact: joint and joints; its onset to a sample (offline the observer starts
+    # at the recording's first sample, mid-motion, and learns its bias from the recording
+    # alone, so its residual differs from the live one's by a little more than the noise;
+    # franky may also drop states on a loaded machine, which both see as the same gaps).
+    assert (got.joint, got.significant) == (want.joint, want.significant)
+    assert abs(got.start - want.start) <= 1.5e-3, (got, want)
     # The right joints, from MuJoCo's Jacobian of the hand (J^T F at the push's first tick): the
     # residual is J^T F through K / (s + K), K = 50 1/s, to within the calibrated thresholds ...
     window = (rec.t >= T_EVENT) & (rec.t <= T_EVENT + LINK_DELAY)
