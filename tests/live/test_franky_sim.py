@@ -222,13 +222,45 @@ def run(
     return monitor, source, alarms
 
 
+#: Runs of the test bed tried for one without dropped states up to the push (see `monitored`).
+ATTEMPTS = 3
+
+
+def monitored(
+    robot: jtfdi.Robot, cal: LinkCalibration, tmp_path: Path, *, stop: bool, **bed: object
+) -> tuple[Monitor, FrankaSource, list[Alarm], np.ndarray]:
+    """`run` on a fresh test bed until franky delivered every state up to the push's window.
+
+    On a loaded machine franky's callback relay thread can fall behind and drop states
+    ("callback input queue overflowed"; jtfdi drops none: `run` checks it). A dropped state
+    takes its share of the torque integral with it: franky-sim's torque chatters by 1-2 N m
+    from sample to sample, so single drops leave link-side errors of the size of the
+    thresholds, which no observer can undo. (Gaps themselves are tested in
+    tests/detection/test_link_pass.py and test_robustness.py.) Such a run is the test bed
+    falling behind real time, not a result: it is run again, and after `ATTEMPTS` such
+    runs the test is skipped, naming the drops.
+    """
+    seen = []
+    for k in range(ATTEMPTS):
+        folder = tmp_path / f"run{k}"
+        folder.mkdir()
+        with Bed(**bed) as b:  # type: ignore[arg-type]
+            monitor, source, alarms = run(robot, cal, b, folder, stop=stop)
+            tau_ext = b.tau_ext.copy()
+        dropped = [g for g in monitor.gaps if g[0] < T_EVENT + LINK_DELAY]
+        if not dropped:
+            return monitor, source, alarms, tau_ext
+        seen.append(len(dropped))
+    pytest.skip(
+        f"franky dropped states before the push in each of {ATTEMPTS} runs ({seen} gaps): machine overloaded"
+    )
+
+
 def test_push_is_a_contact_on_the_right_joints_within_20_ms(
     setup: tuple[jtfdi.Robot, LinkCalibration], tmp_path: Path
 ) -> None:
     robot, cal = setup
-    with Bed(push=PUSH) as bed:
-        monitor, _, alarms = run(robot, cal, bed, tmp_path, stop=False)
-        tau_ext = bed.tau_ext.copy()
+    monitor, _, alarms, tau_ext = monitored(robot, cal, tmp_path, stop=False, push=PUSH)
     report = monitor.report()
     assert alarms and all(a.t >= T_EVENT for a in alarms), alarms  # nothing before the push
     first = alarms[0]
@@ -263,8 +295,7 @@ def test_push_is_a_contact_on_the_right_joints_within_20_ms(
 
 def test_the_reaction_stops_the_motion(setup: tuple[jtfdi.Robot, LinkCalibration], tmp_path: Path) -> None:
     robot, cal = setup
-    with Bed(push=PUSH) as bed:
-        monitor, source, alarms = run(robot, cal, bed, tmp_path, stop=True)
+    monitor, source, alarms, _ = monitored(robot, cal, tmp_path, stop=True, push=PUSH)
     assert alarms[0].kind == "contact" and alarms[0].t - T_EVENT <= LINK_DELAY
     # libfranka ended the motion on our stop; the last state came within 20 ms of the alarm,
     # where the motion would have run to about 1.17 s.
@@ -281,8 +312,7 @@ def test_an_actuator_fault_is_told_from_a_push(
     side is blind to it (module docstring of `jtfdi.detection.link.observer`), the rotor side is not.
     """
     robot, cal = setup
-    with Bed(fault=(3, 8.0)) as bed:
-        monitor, _, alarms = run(robot, cal, bed, tmp_path, stop=True)
+    monitor, _, alarms, _ = monitored(robot, cal, tmp_path, stop=True, fault=(3, 8.0))
     assert alarms, "the fault was not seen"
     first = alarms[0]
     assert first.t >= T_EVENT and first.side == "rotor" and first.kind == "actuator" and first.joint == 3, (
