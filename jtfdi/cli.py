@@ -788,10 +788,12 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
 
     out = _output_folder(args.out) if args.out else None
     if args.source.startswith("franka://"):
-        import franky  # jtfdi.live.franka says how to install it when missing
-
         if not args.robot:
             raise JtfdiError("monitoring a Franka needs --robot (its URDF or name, e.g. panda)")
+        try:
+            import franky
+        except ImportError as err:
+            raise JtfdiError('monitoring a Franka needs franky: pip install "jtfdi[franka]"') from err
         robot = robot_from_args(args)
         if not args.target or len(args.target) != robot.n:
             raise JtfdiError(f"a Franka motion needs --target with {robot.n} joint angles [rad]")

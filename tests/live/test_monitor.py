@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import sys
 import warnings
 from pathlib import Path
 
@@ -190,6 +191,15 @@ def test_cli_monitor_prints_the_alarms_and_writes_the_recordings(tmp_path: Path,
     assert out.count("ALARM") == 1
     assert main(["monitor", "franka://127.0.0.1"]) == 2  # no --robot: a one-line error
     assert "needs --robot" in capsys.readouterr().err
+
+
+def test_cli_monitor_of_a_franka_without_franky_names_the_extra(monkeypatch, capsys) -> None:
+    """Without franky installed (`sys.modules` entry None: the import fails) a one-line error."""
+    from jtfdi.cli import main
+
+    monkeypatch.setitem(sys.modules, "franky", None)
+    assert main(["monitor", "franka://127.0.0.1", "--robot", "panda", "--target", ",".join(["0"] * 7)]) == 2
+    assert 'pip install "jtfdi[franka]"' in capsys.readouterr().err
 
 
 def test_cli_monitor_runs_the_sides_the_log_has_with_the_logs_alpha(capsys) -> None:
