@@ -13,7 +13,8 @@ An array with T rows is a mask, any other (m, 2) array a list of intervals.
 Any other value is an `InputError` that names it. The readers' own flags
 (`reader_flags`) are added by default: a sample a reader marked stale or
 repeated is not tested, and neither are the few samples after it in which the
-residual recovers. Missing torque channels are a per-joint matter and stay with
+residual recovers; a stream carries them per sample (`sample_flags`) and honours them
+by the same rule (`FlagHold`). Missing torque channels are a per-joint matter and stay with
 `jtfdi.io.log.missing_channels`.
 
 A call on several logs (`calibrate`, `identify`, `calibrate_residuals`) takes one such
@@ -222,6 +223,79 @@ def reader_flags(log: Any, n: int, *, hold: float = STALE_HOLD, repeated: bool =
             stop = int(np.searchsorted(t, t[k] + hold, side="right"))
             widened[k:stop, i] = True
     return widened
+
+
+def sample_flags(log: Any, n: int) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The reader's flags of a log per sample, as a stream carries them (`jtfdi.live.Sample`).
+
+    Returns:
+        `(stale_sample, repeated)`: (T, n) bool of `JOINT_FLAGS` (a (T,) flag on every
+        joint), (T,) bool of `ROW_FLAGS`, each None when the log has none; any nonzero
+        value flags, as `reader_flags` reads them.
+    """
+    T = len(np.asarray(log.t))
+    extra = getattr(log, "extra", None) or {}
+    joint: np.ndarray | None = None
+    row: np.ndarray | None = None
+    for key in JOINT_FLAGS:
+        if key in extra:
+            flag = np.asarray(extra[key]) != 0
+            flag = flag if flag.ndim == 2 else np.repeat(flag.reshape(T, 1), n, axis=1)
+            joint = flag if joint is None else joint | flag
+    for key in ROW_FLAGS:
+        if key in extra:
+            flag = np.asarray(extra[key]) != 0
+            flag = flag.reshape(T) if flag.ndim < 2 else flag.any(axis=1)
+            row = flag if row is None else row | flag
+    return joint, row
+
+
+class FlagHold:
+    """`reader_flags` for a stream: per sample, the joints not tested, from the reader's flags so far.
+
+    A joint flagged stale at sample k (or every joint, at a repeated row with
+    `repeated=True`) is not tested at k nor at the samples with `t <= t_k + hold`: the
+    batch rule (`reader_flags`), decided causally, so that a stream honours the flags as
+    `diagnose` does on the whole log.
+
+    Args:
+        n: number of joints.
+        hold: time after a flagged sample that is not tested either [s] (`STALE_HOLD`;
+            the link side takes 0).
+        repeated: whole-row repeats count (the rotor side; the link side leaves them out,
+            see `reader_flags`).
+    """
+
+    def __init__(self, n: int, *, hold: float = STALE_HOLD, repeated: bool = True) -> None:
+        self.n = int(n)
+        self.hold = float(hold)
+        self.repeated = bool(repeated)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the flags seen."""
+        self._until = np.full(self.n, -np.inf)  # per joint, the last time within a hold [s]
+        self._latest = -np.inf  # max(_until): a sample after it and without flags tests every joint
+
+    def update(self, t: float, stale_sample: np.ndarray | None, repeated: bool = False) -> np.ndarray | None:
+        """The (n,) bool mask of the joints not tested at sample time `t` [s], or None for none.
+
+        Args:
+            t: the sample's time [s] (increasing along the stream).
+            stale_sample: (n,) bool, the joints the reader flagged at this sample, or None.
+            repeated: the reader flagged the whole row.
+        """
+        flagged = stale_sample is not None and bool(stale_sample.any())
+        row = repeated and self.repeated
+        if not (flagged or row) and t > self._latest:
+            return None  # the typical sample: one comparison
+        out = t <= self._until  # within the hold of an earlier flag
+        if flagged or row:
+            new = np.ones(self.n, dtype=bool) if row else np.asarray(stale_sample, dtype=bool)
+            out |= new
+            self._until[new] = t + self.hold
+            self._latest = float(self._until.max())
+        return out if out.any() else None
 
 
 # ------------------------------------------------------------------ fresh samples

@@ -17,7 +17,7 @@ from ..detection.events import FaultEvent, settling_time
 from ..detection.link.contacts import Contact
 from ..detection.link.observer import LinkObserver, LinkStep
 from ..detection.link.setup import LINK_GAIN, LINK_MODEL_ERROR
-from ..detection.masks import is_fresh
+from ..detection.masks import STALE_HOLD, FlagHold, is_fresh
 from ..detection.rotor.detector import Detector, Step
 from ..exceptions import InputError
 from ..io.files import check_output_path
@@ -94,6 +94,12 @@ class Monitor:
     and the slow bias, else the guaranteed bound of `LINK_MODEL_ERROR` with
     `tau_J_noise = noise_bound`. Its contact episodes follow `find_contacts`
     (`ContactTracker`), so a replayed log gives the contacts `diagnose` gives.
+    The source's per-sample flags (`Sample.stale_sample`, `Sample.repeated`; a
+    `LogSource` carries the reader's) are honoured as `diagnose(honour_flags=True)`
+    honours them on the log (`masks.FlagHold`, `masks.reader_flags`): on the rotor side
+    a flagged joint (every joint at a repeated sample) is not tested at the sample nor
+    for `STALE_HOLD` after it (`Detector.update(..., exclude=)`), on the link side a
+    stale joint at its sample only; the observers run through.
     Alarms are classified online (`jtfdi.live.online`), passed to `on_alarm` in the
     loop's thread (keep it short: stop the motion, set a flag), and trigger the flight
     recorder, whose log (from `record` seconds before to `record_after` seconds after
@@ -117,6 +123,7 @@ class Monitor:
         view: anything with `publish(q, joints)` (`LiveView`), given each sample's `q` and
             the joints whose fault or contact is active; it must return at once.
         detector_options: further `jtfdi.Detector` options (without a rotor calibration).
+        honour_flags: honour the source's per-sample flags (above). Default True, as `diagnose`.
         clock: the wall clock used for costs and staleness [s].
 
     Raises:
@@ -140,6 +147,7 @@ class Monitor:
         hold: float = 0.1,
         view: Any = None,
         detector_options: Mapping[str, Any] | None = None,
+        honour_flags: bool = True,
         clock: Callable[[], float] = time.perf_counter,
     ) -> None:
         if not isinstance(robot, Robot):
@@ -221,6 +229,10 @@ class Monitor:
         )
         self.record = record
         self._contacts = ContactTracker(robot.joint_names, positive(hold, "hold", zero=True))
+        self.honour_flags = bool(honour_flags)
+        # The batch rule of each side (`diagnose`: `reader_flags` with and without hold and repeats).
+        self._rotor_flags = FlagHold(robot.n, hold=STALE_HOLD, repeated=True)
+        self._link_flags = FlagHold(robot.n, hold=0.0, repeated=False)
         self._savers: list[threading.Thread] = []
         self.reset()
 
@@ -260,6 +272,8 @@ class Monitor:
         if self.link is not None:
             self.link.reset()
         self._contacts.reset()
+        self._rotor_flags.reset()
+        self._link_flags.reset()
 
     # ---------------------------------------------------------------- per sample
     def _velocity(self, sample: Sample) -> np.ndarray:
@@ -275,6 +289,19 @@ class Monitor:
         self._v = (q - self._q_fresh) / (sample.t - self._t_fresh)
         self._q_fresh, self._tau_fresh, self._t_fresh = q.copy(), tau.copy(), sample.t
         return self._v
+
+    def _stale(self, sample: Sample) -> np.ndarray | None:
+        """The sample's `stale_sample` as (n,) bool, or None.
+
+        Raises:
+            InputError: not n flags.
+        """
+        if sample.stale_sample is None:
+            return None
+        stale = np.asarray(sample.stale_sample)
+        if stale.shape != (self.robot.n,):
+            raise InputError(f"sample `stale_sample` must have shape ({self.robot.n},), got {stale.shape}")
+        return stale if stale.dtype == bool else stale != 0
 
     def _raise(self, alarm: Alarm, out: list[Alarm]) -> None:
         self.alarms.append(alarm)
@@ -298,6 +325,13 @@ class Monitor:
             self.gaps.append((self._t, t))
         names = self.robot.joint_names
         raised: list[Alarm] = []
+        rotor_ex = link_ex = None  # the joints not tested at this sample, per side (None: none)
+        if self.honour_flags and (sample.stale_sample is not None or sample.repeated):
+            stale = self._stale(sample)
+            rotor_ex = self._rotor_flags.update(t, stale, sample.repeated)
+            link_ex = self._link_flags.update(t, stale, sample.repeated)
+        elif self.honour_flags:
+            rotor_ex = self._rotor_flags.update(t, None)  # within the hold of an earlier flag
         # Link side first: a rotor event at this sample is classified with the link side's latest state.
         lstep = None
         closed = None
@@ -318,7 +352,11 @@ class Monitor:
                         ratio = np.where(thr > 0, np.abs(corrected) / thr, over)
             else:
                 ratio = np.zeros(self.robot.n)
-            opened, closed = self._contacts.update(t, corrected, ratio, bool(lstep.alarm.any()))
+            alarm = lstep.alarm
+            if link_ex is not None:  # as `diagnose`: their thresholds inf at this sample
+                ratio[link_ex] = 0.0
+                alarm = alarm & ~link_ex
+            opened, closed = self._contacts.update(t, corrected, ratio, bool(alarm.any()))
             if closed is not None:
                 self.contacts.append(closed)
                 self._contact_alarm = None
@@ -352,7 +390,7 @@ class Monitor:
         if self.detector is not None and sample.tau_m is not None:
             # The measured velocity, where the sample has one, starts the observer where it
             # restarts (after a gap) at v = qd: no false alarm from a gap while the arm moves.
-            rstep = self.detector.update(t, sample.q, sample.tau_m, sample.tau_J, sample.qd)
+            rstep = self.detector.update(t, sample.q, sample.tau_m, sample.tau_J, sample.qd, exclude=rotor_ex)
             self._rotor_ran = True
             if rstep.r.any():
                 self._rotor_until = t + self._rotor_hold

@@ -19,7 +19,9 @@ class FlightRecorder:
 
     `push` copies a sample into the ring (a few array writes); `log()` returns the
     samples held, oldest first, as a `jtfdi.Log`. Channels that a sample lacks (`qd`,
-    `tau_m`) are left out of the log if any held sample lacks them.
+    `tau_m`) are left out of the log if any held sample lacks them. The source's flags
+    (`Sample.stale_sample`, `Sample.repeated`) go to the log's `extra` as the readers
+    name them, when a held sample has one: the log diagnoses as the monitor saw it.
 
     Args:
         robot_name: the robot's name (the log's `robot`).
@@ -56,6 +58,8 @@ class FlightRecorder:
         self._tau_m = np.empty((self.capacity, n))
         self._has_qd = np.zeros(self.capacity, bool)
         self._has_tau_m = np.zeros(self.capacity, bool)
+        self._stale = np.zeros((self.capacity, n), bool)
+        self._repeated = np.zeros(self.capacity, bool)
         self._n = n
         self.count = 0  # samples pushed since the start
         self._head = 0  # where the next sample goes
@@ -75,6 +79,11 @@ class FlightRecorder:
         if sample.tau_m is not None:
             self._tau_m[k] = sample.tau_m
         self._has_tau_m[k] = sample.tau_m is not None
+        if sample.stale_sample is None:
+            self._stale[k] = False
+        else:
+            self._stale[k] = sample.stale_sample
+        self._repeated[k] = sample.repeated
         self._head = k + 1 if k + 1 < self.capacity else 0
         self.count += 1
 
@@ -99,6 +108,11 @@ class FlightRecorder:
         if idx.size < 2:
             raise InputError(f"the flight recorder holds {idx.size} sample(s) from t = {since}: need 2")
         meta = {**self.metadata, **(metadata or {}), "recorder": "jtfdi.live.FlightRecorder"}
+        extra = {}
+        if self._stale[idx].any():
+            extra["stale_sample"] = self._stale[idx].astype(float)  # as the Kinova reader gives it
+        if self._repeated[idx].any():
+            extra["repeated"] = self._repeated[idx].astype(float)
         return Log(
             t=self._t[idx],
             q=self._q[idx],
@@ -109,4 +123,5 @@ class FlightRecorder:
             dt=self.dt,
             qd=self._qd[idx] if bool(self._has_qd[idx].all()) else None,
             metadata=meta,
+            extra=extra,
         )

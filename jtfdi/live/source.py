@@ -12,6 +12,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from .._checks import positive
+from ..detection.masks import sample_flags
 from ..exceptions import InputError
 from ..io.log import Log, load_log
 
@@ -27,6 +28,16 @@ class Sample:
         qd: (n,) measured joint velocities [rad/s], or None.
         tau_m: (n,) commanded motor torque at the joint side [N m], or None (the rotor side
             then does not run).
+        stale_sample: (n,) bool, the joints whose reading the source marks stale at this
+            sample (a position repeated or skipped while the other signals moved on: the
+            Kinova reader's `extra["stale_sample"]`), or None for none.
+        repeated: the source marks the whole sample a repeat of the previous one (the
+            Franka reader's `extra["repeated"]`).
+
+    The monitor honours the two flags as `jtfdi.diagnose` honours the reader's flags of a
+    log (`masks.reader_flags`, `masks.FlagHold`): the flagged joints are not tested at the
+    sample nor for `masks.STALE_HOLD` after it on the rotor side (every joint, at a
+    repeated sample), at the sample only on the link side (a repeat not at all).
     """
 
     t: float
@@ -34,6 +45,8 @@ class Sample:
     tau_J: np.ndarray
     qd: np.ndarray | None = None
     tau_m: np.ndarray | None = None
+    stale_sample: np.ndarray | None = None
+    repeated: bool = False
 
 
 @runtime_checkable
@@ -60,7 +73,9 @@ class LogSource:
     """A `Log` replayed sample by sample, at `speed` times real time (None: as fast as possible).
 
     Pacing sleeps until each sample's due time on the monotonic clock (no busy
-    poll), so a replay at `speed=1` delivers a 1 kHz log at 1 kHz.
+    poll), so a replay at `speed=1` delivers a 1 kHz log at 1 kHz. The reader's flags of
+    the log (`extra["stale_sample"]`, `extra["repeated"]`: `masks.sample_flags`) ride on
+    each sample (`Sample.stale_sample`, `Sample.repeated`).
 
     Args:
         log: the log to replay.
@@ -111,6 +126,9 @@ class LogSource:
         log = self.log
         t, q, tau_J = log.t, log.q, log.tau_J
         qd, tau_m = log.qd, log.tau_m
+        stale, repeated = sample_flags(log, q.shape[1])
+        # None on the rows without a flag: the monitor's typical sample tests nothing more.
+        stale_rows = None if stale is None else stale.any(axis=1)
         t0 = float(t[self.start])
         wall0 = self._clock()
         for k in range(self.start, t.size):
@@ -126,6 +144,8 @@ class LogSource:
                 tau_J=tau_J[k],
                 qd=None if qd is None else qd[k],
                 tau_m=None if tau_m is None else tau_m[k],
+                stale_sample=stale[k] if stale_rows is not None and stale_rows[k] else None,
+                repeated=bool(repeated[k]) if repeated is not None else False,
             )
 
 

@@ -14,7 +14,9 @@ not depend on how many events are open.
 Workspace layout (`ws`, float64): `w`, `q_hat`, `v`, `e_prev`, `q_prev`, `u_prev`
 (n each), the (9, n) event state of `EventTracker` and that of the episode that
 just ended, then the scalars `t_prev`, `t0`, `has_a` (0/1), the episode's
-`chain_end`, a new-episode flag and `has_u`. Constants (`kc`, float64): `k`,
+`chain_end`, a new-episode flag, `has_u` and an exclusion flag, then (n) the joints not
+tested at the next sample (`Detector.update(..., exclude=)`: read only when the flag is
+set, which the step clears; a restart leaves both alone). Constants (`kc`, float64): `k`,
 `k^2`, the threshold grid step, its last index, the episode hold, whether a
 calibration is in force, then per joint `1/N`, `1/J`, the velocity clip, the
 settled guaranteed threshold, the amplitude gain `J k L`, twice the amplitude
@@ -84,7 +86,9 @@ W_PREV = W_OBSERVER + EV_ROWS
 #: The state of the input-jump bound (thresholds.JumpBound): P, S and Q.
 W_JUMP = W_OBSERVER + 2 * EV_ROWS
 W_BLOCKS = W_JUMP + 3
-S_TPREV, S_T0, S_HASA, S_CHAIN, S_NEWCHAIN, S_HASU = range(6)
+S_TPREV, S_T0, S_HASA, S_CHAIN, S_NEWCHAIN, S_HASU, S_EXCLUDE = range(7)
+#: The scalars' count; the (n) exclusion mask follows them (1.0: the joint is not tested).
+S_COUNT = 7
 #: Offsets of the scalars at the head of `kc`.
 K_K, K_K2, K_H, K_LAST, K_HOLD, K_CAL, K_FRIC, K_JMP = range(8)
 K_HEAD = 8
@@ -120,7 +124,7 @@ K_BLOCKS = 24  # then the (n, n) coupling bound A of the jump bound, then the ax
 
 def workspace(n: int) -> np.ndarray:
     """A zeroed workspace for n joints."""
-    return np.zeros(W_BLOCKS * n + 6)
+    return np.zeros(W_BLOCKS * n + S_COUNT + n)
 
 
 def constants(
@@ -210,6 +214,11 @@ def step(
 
     Written for numba (`compiled_step`); as plain Python it computes the same, slowly.
 
+    With the exclusion flag set in `ws` (`S_EXCLUDE`, by `Detector.update(..., exclude=)`),
+    the joints of the exclusion mask are not tested at this sample: both thresholds are inf
+    there (as `diagnose` sets them on the samples it skips), so they flag nothing and open
+    no event; the observer runs through. The step clears the flag.
+
     `code` is the joint of an event opened at this sample, -1 if none, -2 if the new
     state is not finite, -3 if a torque of the sample is absurd (beyond `absurd`); the
     state is then left unchanged. `fm` is (n, 2, 6), the FOH
@@ -276,6 +285,9 @@ def step(
     sc = W_BLOCKS * n
     t_prev = ws[sc + S_TPREV]
     has_a = ws[sc + S_HASA]
+    excluding = ws[sc + S_EXCLUDE] != 0.0
+    if excluding:
+        ws[sc + S_EXCLUDE] = 0.0  # for this sample only, whatever it returns
     for i in range(n):
         if abs(tau_m[i]) > absurd[i] or abs(tau_J[i]) > absurd[i]:
             return np.zeros(4 * n), np.zeros(3 * n, dtype=np.bool_), -3
@@ -460,6 +472,12 @@ def step(
     for i in range(n):
         u_prev[i] = ui[i]
     ws[sc + S_HASU] = 1.0
+
+    if excluding:
+        for i in range(n):
+            if ws[sc + S_COUNT + i] != 0.0:
+                out[2 * n + i] = math.inf
+                out[g + i] = math.inf
 
     # h, signature r (eq. 27), events (the rule of events.py).
     code = -1

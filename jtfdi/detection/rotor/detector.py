@@ -781,6 +781,8 @@ class Detector:
         tau_m: np.ndarray,
         tau_J: np.ndarray,
         qd: np.ndarray | None = None,
+        *,
+        exclude: np.ndarray | bool | None = None,
     ) -> Step:
         """Take one sample and return the residual, threshold and signature (see `_update`).
 
@@ -799,7 +801,7 @@ class Detector:
                 "state; give each thread its own Detector (or serialise the calls)"
             )
         try:
-            return self._update(t, q, tau_m, tau_J, qd)
+            return self._update(t, q, tau_m, tau_J, qd, exclude)
         finally:
             self._busy.release()
 
@@ -820,6 +822,7 @@ class Detector:
         tau_m: np.ndarray,
         tau_J: np.ndarray,
         qd: np.ndarray | None = None,
+        exclude: np.ndarray | bool | None = None,
     ) -> Step:
         """Take one sample and return the residual, threshold and signature.
 
@@ -846,6 +849,11 @@ class Detector:
                 v = 0: a restart while the arm moves faster than alpha starts within the
                 thresholds' initial error (that of the velocity measurement, taken within
                 alpha) instead of raising a false alarm.
+            exclude: (n,) bool (or 0/1), the joints not tested at this sample, or one bool
+                for every joint; None: every joint is tested. Their thresholds are inf at
+                this sample, so they flag nothing and open no event, as `diagnose(...,
+                exclude=)` on a log; the observer runs through (the stream's form of the
+                readers' flags, `jtfdi.live.Monitor`).
 
         Returns:
             The step's results. Its arrays are fresh or read-only; a caller may keep it.
@@ -878,6 +886,8 @@ class Detector:
             pass
         else:
             t, q, tau_m, tau_J, qd = self._check(t, q, tau_m, tau_J, qd)
+        if exclude is not None:
+            exclude = self._excluded(exclude)
         if self.reset_pending:
             self.reset(t, q)
         restarted = False
@@ -894,8 +904,30 @@ class Detector:
             tau_m = tau_m if self._tau_prev is None else self._tau_prev
             self._tau_prev = latest.copy()
         if self.kernel == "numba":
-            return self._step_compiled(t, q, tau_m, tau_J, restarted, qd)
-        return self._step_reference(t, q, tau_m, tau_J, qd, restarted, latest)
+            if exclude is not None:  # read and cleared by this sample's compiled step
+                ws, sc, n = self._ws, self._sc, self._n
+                ws[sc + _kernel.S_COUNT : sc + _kernel.S_COUNT + n] = exclude
+                ws[sc + _kernel.S_EXCLUDE] = 1.0
+            return self._step_compiled(t, q, tau_m, tau_J, restarted, qd, exclude)
+        return self._step_reference(t, q, tau_m, tau_J, qd, restarted, latest, exclude)
+
+    def _excluded(self, exclude: object) -> np.ndarray | None:
+        """`update`'s `exclude` as an (n,) bool mask, None when it excludes no joint.
+
+        Raises:
+            InputError: not one bool or (n,) bools (or numbers 0/1).
+        """
+        n = self._n
+        arr = np.asarray(exclude)
+        if arr.dtype != bool:
+            if arr.dtype.kind not in "iuf" or not np.all((arr == 0) | (arr == 1)):
+                raise InputError(f"`exclude` must be one bool or {n} bools (or 0/1), got {exclude!r}")
+            arr = arr == 1
+        if arr.ndim == 0:
+            arr = np.full(n, bool(arr))
+        if arr.shape != (n,):
+            raise InputError(f"`exclude` must be one bool or {n} bools (or 0/1), got shape {arr.shape}")
+        return arr if arr.any() else None
 
     def _irregular(self, t: float, q: np.ndarray, qd: np.ndarray | None) -> bool:
         """The time logic of a step that is not a regular one; True if the observer restarted here.
@@ -954,6 +986,7 @@ class Detector:
         qd: np.ndarray | None,
         restarted: bool,
         latest: np.ndarray,
+        exclude: np.ndarray | None = None,
     ) -> Step:
         """`update` through the reference step (Pinocchio kinematics, numpy), after the time logic."""
         if self.is_absurd(tau_m, tau_J):
@@ -963,8 +996,8 @@ class Detector:
             if self._before:
                 self._tau_prev = latest.copy()
             if self.velocity != "measured":
-                return self._restart_step(t)
-            return self._result(t, q - self._x_qh, self._x_v.copy(), qd, True, None)
+                return self._restart_step(t, exclude)
+            return self._result(t, q - self._x_qh, self._x_v.copy(), qd, True, None, exclude=exclude)
         kin = self.kinematics
         u = (tau_m - tau_J) * self._Jinv
         v_td = np.minimum(self._x_v, self._vmax, out=self._vbuf)
@@ -979,7 +1012,7 @@ class Detector:
             self._x_a1[...] = kin.acceleration_input(q, u_obs, v_td)
             self._x_q1[...] = q
             self._has_a = True
-            return self._result(t, q - self._x_qh, self._x_v.copy(), qd, restarted, u)
+            return self._result(t, q - self._x_qh, self._x_v.copy(), qd, restarted, u, exclude=exclude)
         dt = t - self._t
         if dt != self._map_dt:  # a regular log comes here once per rounding of its step
             self._map = step_map(self.k, self._L_key, dt)
@@ -1008,12 +1041,12 @@ class Detector:
             if self._before:
                 self._tau_prev = latest.copy()
             if self.velocity != "measured":
-                return self._restart_step(t)
-            return self._result(t, q - self._x_qh, self._x_v.copy(), qd, True, None)
+                return self._restart_step(t, exclude)
+            return self._result(t, q - self._x_qh, self._x_v.copy(), qd, True, None, exclude=exclude)
         n = self._n
         self._x_state[...] = out[: 3 * n]
         self._t = t
-        return self._result(t, out[3 * n :], out[2 * n : 3 * n], qd, restarted, u, dt)
+        return self._result(t, out[3 * n :], out[2 * n : 3 * n], qd, restarted, u, dt, exclude)
 
     @property
     def restarts(self) -> list[Restart]:
@@ -1056,7 +1089,7 @@ class Detector:
             f"The data's step is about {dt:.6g} s"
         )
 
-    def _restart_step(self, t: float) -> Step:
+    def _restart_step(self, t: float, exclude: np.ndarray | None = None) -> Step:
         """The step of a sample the observer restarted at without its input (absurd or overflow).
 
         The residual is 0 (q_hat = q), the threshold the guaranteed one at the restart,
@@ -1065,6 +1098,8 @@ class Detector:
         """
         zeros = np.zeros(self._n)
         threshold = self._schedule.residual(0.0) + self._unmonitored
+        if exclude is not None:
+            threshold = np.where(exclude, math.inf, threshold)
         h = zeros > threshold
         return _new_step(t, zeros, threshold, h, h.copy(), np.zeros(self._n), None, (), True)
 
@@ -1094,6 +1129,7 @@ class Detector:
         tau_J: np.ndarray,
         restarted: bool,
         qd: np.ndarray | None,
+        exclude: np.ndarray | None = None,
     ) -> Step:
         """`update` through the compiled step (`_kernel.step`), after the checks and the gap logic."""
         if self._has_a or t != self._t:
@@ -1133,7 +1169,7 @@ class Detector:
             latest = self._tau_prev  # torque_timing="before": the command of this sample stays
             self.reset(t, q)
             self._tau_prev = latest
-            return self._restart_step(t)
+            return self._restart_step(t, exclude)
         self._t = t
         self._has_a = True
         new: tuple[FaultEvent, ...] = ()
@@ -1169,6 +1205,7 @@ class Detector:
         restarted: bool,
         u: np.ndarray | None = None,
         dt: float = 0.0,
+        exclude: np.ndarray | None = None,
     ) -> Step:
         tau = t - self._t0  # type: ignore[operator]
         s = None
@@ -1190,6 +1227,9 @@ class Detector:
             self._u_prev = u
             guaranteed = schedule.residual(tau) + j_Q
             threshold = cal.threshold(float(v @ v), rate2) + self._startup(tau) + self._unmonitored + j_Q
+            if exclude is not None:  # not tested at this sample (`update`'s `exclude`)
+                threshold = np.where(exclude, math.inf, threshold)
+                guaranteed = np.where(exclude, math.inf, guaranteed)
             level = np.abs(q_tilde)
             h = level > threshold
             h_g = level > guaranteed
@@ -1216,6 +1256,8 @@ class Detector:
         else:
             thr = threshold = schedule.residual(tau) + j_Q
             level = np.abs(q_tilde)
+        if exclude is not None:  # not tested at this sample (`update`'s `exclude`)
+            thr = threshold = np.where(exclude, math.inf, threshold)
         # Strict inequality: at the reset l(0) = 0 = |q_tilde(0)|, which eq. (28)'s ">=" would flag.
         h = level > thr
         events = self._events
