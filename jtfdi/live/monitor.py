@@ -290,6 +290,31 @@ class Monitor:
         self._q_fresh, self._tau_fresh, self._t_fresh = q.copy(), tau.copy(), sample.t
         return self._v
 
+    def _flags(self, sample: Sample) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """`(rotor, link)`: the (n,) joints each side does not test at this sample, None for none."""
+        if not self.honour_flags:
+            return None, None
+        if sample.stale_sample is None and not sample.repeated:
+            return self._rotor_flags.update(sample.t, None), None  # within the hold of an earlier flag
+        stale = self._stale(sample)
+        return (
+            self._rotor_flags.update(sample.t, stale, sample.repeated),
+            self._link_flags.update(sample.t, stale, sample.repeated),
+        )
+
+    def _ratio(self, lstep: LinkStep, corrected: np.ndarray) -> np.ndarray:
+        """(n,) `|r - b| / threshold` of a link step (0 where it is not tested), a fresh array."""
+        thr = lstep.threshold
+        if not (lstep.ready and thr is not None):
+            return np.zeros(self.robot.n)
+        if thr is not self._thr:  # calibrated thresholds are one array: test them once
+            self._thr, self._thr_positive = thr, bool(np.all(thr > 0))
+        if self._thr_positive:
+            return np.abs(corrected) / thr
+        with np.errstate(divide="ignore", invalid="ignore"):
+            over = np.where(corrected != 0, np.inf, 0.0)
+            return np.where(thr > 0, np.abs(corrected) / thr, over)
+
     def _stale(self, sample: Sample) -> np.ndarray | None:
         """The sample's `stale_sample` as (n,) bool, or None.
 
@@ -325,13 +350,7 @@ class Monitor:
             self.gaps.append((self._t, t))
         names = self.robot.joint_names
         raised: list[Alarm] = []
-        rotor_ex = link_ex = None  # the joints not tested at this sample, per side (None: none)
-        if self.honour_flags and (sample.stale_sample is not None or sample.repeated):
-            stale = self._stale(sample)
-            rotor_ex = self._rotor_flags.update(t, stale, sample.repeated)
-            link_ex = self._link_flags.update(t, stale, sample.repeated)
-        elif self.honour_flags:
-            rotor_ex = self._rotor_flags.update(t, None)  # within the hold of an earlier flag
+        rotor_ex, link_ex = self._flags(sample)
         # Link side first: a rotor event at this sample is classified with the link side's latest state.
         lstep = None
         closed = None
@@ -340,18 +359,7 @@ class Monitor:
         if self.link is not None:
             lstep = self.link.update(t, sample.q, self._velocity(sample), sample.tau_J)
             corrected = lstep.r - lstep.bias
-            thr = lstep.threshold
-            if lstep.ready and thr is not None:
-                if thr is not self._thr:  # calibrated thresholds are one array: test them once
-                    self._thr, self._thr_positive = thr, bool(np.all(thr > 0))
-                if self._thr_positive:
-                    ratio = np.abs(corrected) / thr
-                else:
-                    with np.errstate(divide="ignore", invalid="ignore"):
-                        over = np.where(corrected != 0, np.inf, 0.0)
-                        ratio = np.where(thr > 0, np.abs(corrected) / thr, over)
-            else:
-                ratio = np.zeros(self.robot.n)
+            ratio = self._ratio(lstep, corrected)
             alarm = lstep.alarm
             if link_ex is not None:  # as `diagnose`: their thresholds inf at this sample
                 ratio[link_ex] = 0.0
