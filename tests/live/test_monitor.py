@@ -38,8 +38,9 @@ def test_replayed_franka_touches_give_the_batch_contacts(robot, name: str, calib
     """The Franka touches replayed live: the contact episodes of `diagnose` (guaranteed or calibrated)."""
     r = robot("panda")
     log = franka(name)
-    # A live source cannot look ahead (start "auto" needs the first seconds) nor see the reader's
-    # whole-file flags: the batch reference starts from zero and tests every sample, as live.
+    # A live source cannot look ahead (start "auto" needs the first seconds): the batch reference
+    # starts from zero. The reader's repeats are no flag of the link side (`reader_flags`), so
+    # every sample is tested, live as in batch (tests/live/test_flags.py: with the flags honoured).
     cal = LinkCalibration(FRANKA_THRESHOLD, FRANKA_THRESHOLD, 1.2, 1, initial="zero") if calibrated else None
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jtfdi.ModelWarning)
