@@ -275,7 +275,8 @@ class FlagHold:
     def reset(self) -> None:
         """Forget the flags seen."""
         self._until = np.full(self.n, -np.inf)  # per joint, the last time within a hold [s]
-        self._latest = -np.inf  # max(_until): a sample after it and without flags tests every joint
+        #: The last time a hold covers [s]: a sample after it without flags tests every joint.
+        self.latest = -np.inf
 
     def update(self, t: float, stale_sample: np.ndarray | None, repeated: bool = False) -> np.ndarray | None:
         """The (n,) bool mask of the joints not tested at sample time `t` [s], or None for none.
@@ -287,14 +288,14 @@ class FlagHold:
         """
         flagged = stale_sample is not None and bool(stale_sample.any())
         row = repeated and self.repeated
-        if not (flagged or row) and t > self._latest:
+        if not (flagged or row) and t > self.latest:
             return None  # the typical sample: one comparison
         out = t <= self._until  # within the hold of an earlier flag
         if flagged or row:
             new = np.ones(self.n, dtype=bool) if row else np.asarray(stale_sample, dtype=bool)
             out |= new
             self._until[new] = t + self.hold
-            self._latest = float(self._until.max())
+            self.latest = float(self._until.max())
         return out if out.any() else None
 
 

@@ -295,6 +295,8 @@ class Monitor:
         if not self.honour_flags:
             return None, None
         if sample.stale_sample is None and not sample.repeated:
+            if sample.t > self._rotor_flags.latest:
+                return None, None  # the typical sample
             return self._rotor_flags.update(sample.t, None), None  # within the hold of an earlier flag
         stale = self._stale(sample)
         return (

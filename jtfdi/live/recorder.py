@@ -59,6 +59,7 @@ class FlightRecorder:
         self._has_qd = np.zeros(self.capacity, bool)
         self._has_tau_m = np.zeros(self.capacity, bool)
         self._stale = np.zeros((self.capacity, n), bool)
+        self._has_stale = np.zeros(self.capacity, bool)
         self._repeated = np.zeros(self.capacity, bool)
         self._n = n
         self.count = 0  # samples pushed since the start
@@ -79,10 +80,9 @@ class FlightRecorder:
         if sample.tau_m is not None:
             self._tau_m[k] = sample.tau_m
         self._has_tau_m[k] = sample.tau_m is not None
-        if sample.stale_sample is None:
-            self._stale[k] = False
-        else:
+        if sample.stale_sample is not None:
             self._stale[k] = sample.stale_sample
+        self._has_stale[k] = sample.stale_sample is not None
         self._repeated[k] = sample.repeated
         self._head = k + 1 if k + 1 < self.capacity else 0
         self.count += 1
@@ -109,8 +109,9 @@ class FlightRecorder:
             raise InputError(f"the flight recorder holds {idx.size} sample(s) from t = {since}: need 2")
         meta = {**self.metadata, **(metadata or {}), "recorder": "jtfdi.live.FlightRecorder"}
         extra = {}
-        if self._stale[idx].any():
-            extra["stale_sample"] = self._stale[idx].astype(float)  # as the Kinova reader gives it
+        stale = self._stale[idx] & self._has_stale[idx, None]
+        if stale.any():
+            extra["stale_sample"] = stale.astype(float)  # as the Kinova reader gives it
         if self._repeated[idx].any():
             extra["repeated"] = self._repeated[idx].astype(float)
         return Log(

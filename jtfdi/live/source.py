@@ -128,8 +128,11 @@ class LogSource:
         qd, tau_m = log.qd, log.tau_m
         stale, repeated = sample_flags(log, q.shape[1])
         # None on the rows without a flag: the monitor's typical sample tests nothing more.
-        stale_rows = np.zeros(t.size, dtype=bool) if stale is None else np.asarray(stale.any(axis=1))
-        row_flags = np.zeros(t.size, dtype=bool) if repeated is None else repeated
+        stales: list[np.ndarray | None] = [None] * t.size
+        if stale is not None:
+            for k in np.flatnonzero(stale.any(axis=1)).tolist():
+                stales[k] = stale[k]
+        repeats: list[bool] = [False] * t.size if repeated is None else repeated.tolist()
         t0 = float(t[self.start])
         wall0 = self._clock()
         for k in range(self.start, t.size):
@@ -145,8 +148,8 @@ class LogSource:
                 tau_J=tau_J[k],
                 qd=None if qd is None else qd[k],
                 tau_m=None if tau_m is None else tau_m[k],
-                stale_sample=stale[k] if stale is not None and stale_rows[k] else None,
-                repeated=bool(row_flags[k]),
+                stale_sample=stales[k],
+                repeated=repeats[k],
             )
 
 
