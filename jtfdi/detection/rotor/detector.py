@@ -54,6 +54,7 @@ from .thresholds import JumpBound, MonitoredSchedule, constants_for_period
 #: (a few in a row happen in real logs: a publisher that stalls and sends stray messages).
 GAP_RUN = 20
 _F64 = np.dtype(np.float64)
+_BOOL = np.dtype(bool)
 
 
 #: How many distinct sample steps keep their FOH map in a Detector (a regular log has a few).
@@ -917,6 +918,8 @@ class Detector:
         Raises:
             InputError: not one bool or (n,) bools (or numbers 0/1).
         """
+        if type(exclude) is np.ndarray and exclude.dtype == _BOOL and exclude.shape == self._shape:
+            return exclude if True in exclude.tolist() else None  # the stream's own mask: no copy
         n = self._n
         arr = np.asarray(exclude)
         if arr.dtype != bool:
