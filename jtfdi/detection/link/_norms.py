@@ -395,8 +395,11 @@ def norm2(A: np.ndarray, x: np.ndarray, G: np.ndarray, W: np.ndarray, L: np.ndar
         ny = math.sqrt(ny)
         for a in range(n):
             x[a] = y[a] / ny
-        if theta > 0.0:
-            sigma = theta * (1.0 + SLACK)
+        sigma = theta * (1.0 + SLACK)
+        # ||G x|| <= lambda_max for a unit x: a sigma below ny (by far more than the factorisation's
+        # rounding, ~n^2 eps (sigma + n big)) cannot be certified; skip the factorisation that
+        # would fail (the same steps and result, fewer Cholesky attempts).
+        if theta > 0.0 and not sigma + 1e-12 * (sigma + n * big) < ny:
             for a in range(n):
                 for b in range(n):
                     W[a, b] = -G[a, b]

@@ -13,7 +13,7 @@ this one to.
 State (`st`, float64 scalars, `S_*` indices; `js`, (JS_ROWS, n) per-joint rows, `J_*`),
 constants (`cfg`, `G_*`; `jc`, (JC_ROWS, n), `C_*`), the bias tracker's window
 (`wt` (W,), `wx` (W, n)), and the outputs (`out` (T, 4, n): r, bound, bias, alarm as
-0/1; `flags` (T, 5): frozen, ready, absurd, restarted, settled). "None" is NaN.
+0/1; `flags` (T, FLAGS): frozen, ready, absurd, restarted, settled, any alarm). "None" is NaN.
 """
 
 from __future__ import annotations
@@ -50,6 +50,8 @@ JC_ROWS = 6
 # modes: thresholds (G_DETECT, G_FREEZE) and bias (G_BIAS)
 NONE, FIXED, BOUND = 0.0, 1.0, 2.0
 SLOW = 1.0
+#: Flags per row: frozen, ready, absurd, restarted, settled, any alarm.
+FLAGS = 6
 
 
 def new_state(n: int, rest: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -164,7 +166,7 @@ def link_pass(
             ready = settled
             for i in range(n):
                 out[k, 2, i] = jc[C_BIAS, i]
-        _emit(out[k], js, jc, cfg, ready)
+        flags[k, 5] = 1.0 if _emit(out[k], js, jc, cfg, ready) else 0.0
         flags[k, 0] = 1.0 if frozen else 0.0
         flags[k, 1] = 1.0 if ready else 0.0
         flags[k, 2] = 1.0 if absurd else 0.0
@@ -173,9 +175,10 @@ def link_pass(
     return T
 
 
-def _emit(row: np.ndarray, js: np.ndarray, jc: np.ndarray, cfg: np.ndarray, ready: bool) -> None:
-    """The output row (4, n): r, the bound, (the bias, already there) and the alarm test."""
+def _emit(row: np.ndarray, js: np.ndarray, jc: np.ndarray, cfg: np.ndarray, ready: bool) -> bool:
+    """The output row (4, n): r, the bound, (the bias, already there) and the alarm test; whether any alarm."""
     n = row.shape[1]
+    some = False
     for i in range(n):
         row[0, i] = js[J_R, i]
         row[1, i] = js[J_LASTBOUND, i]
@@ -184,7 +187,9 @@ def _emit(row: np.ndarray, js: np.ndarray, jc: np.ndarray, cfg: np.ndarray, read
             limit = jc[C_DETECT, i] if cfg[G_DETECT] == FIXED else js[J_LASTBOUND, i]
             if abs(row[0, i] - row[2, i]) > limit:
                 alarm = 1.0
+                some = True
         row[3, i] = alarm
+    return some
 
 
 def _gap_rule(tk: float, cfg: np.ndarray, st: np.ndarray) -> bool:
@@ -300,7 +305,7 @@ HEADER = 1 + len(BLOCKS)  # n, then each block's offset
 def block_sizes(n: int) -> tuple[int, ...]:
     """Sizes of `BLOCKS` for n joints."""
     chain = (9 * n, 3 * n, 3 * n, n, 3 * n, 9 * n, n, 3, n, n)
-    rows = (1, n, n, n, 2, CFG_SIZE, JC_ROWS * n, STATE_SIZE, JS_ROWS * n, 4 * n, 5, work_size(n))
+    rows = (1, n, n, n, 2, CFG_SIZE, JC_ROWS * n, STATE_SIZE, JS_ROWS * n, 4 * n, FLAGS, work_size(n))
     return chain + rows
 
 
@@ -323,7 +328,7 @@ def new_workspace(n: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         "jc": (JC_ROWS, n),
         "js": (JS_ROWS, n),
         "out": (1, 4, n),
-        "flags": (1, 5),
+        "flags": (1, FLAGS),
     }
     views = {}
     at = HEADER
@@ -339,10 +344,16 @@ def link_step(
 ) -> int:
     """`link_pass` over one sample `(t, q, v, tau)`, the rest in the workspace `ws` (`new_workspace`).
 
-    Returns the rows done (0: grow the window and call again). One array for the rest (the
-    dispatch of a compiled call costs per argument), the sample copied into it here.
+    Returns the rows done (0: grow the window and call again; -1: a non-finite input, nothing
+    done, the state untouched). One array for the rest (the dispatch of a compiled call costs
+    per argument), the sample copied into it here.
     """
     n = int(ws[0])
+    if not (q.shape[0] == v.shape[0] == tau.shape[0] == n and math.isfinite(t)):
+        return -1
+    for i in range(n):
+        if not (math.isfinite(q[i]) and math.isfinite(v[i]) and math.isfinite(tau[i])):
+            return -1
     o0, o1, o2, o3, o4, o5, o6 = (
         int(ws[1]),
         int(ws[2]),
@@ -383,7 +394,7 @@ def link_step(
         wt,
         wx,
         ws[o19:o20].reshape((1, 4, n)),
-        ws[o20:o21].reshape((1, 5)),
+        ws[o20:o21].reshape((1, FLAGS)),
         ws[o21:],
     )
 
@@ -511,7 +522,15 @@ def compiled() -> Any:
             globals()[name] = njit(cache=True, nogil=True)(globals()[name])
         _COMPILED.append(njit(cache=True, nogil=True)(link_pass))
         globals()["link_pass"] = _COMPILED[0]  # resolved when link_step compiles
-        _COMPILED.append(njit(cache=True, nogil=True)(link_step))
+        # Explicit types: another dtype or rank is a TypeError at dispatch (`LinkObserver.update`
+        # then checks and converts), never a new compilation in the loop.
+        from numba import types
+
+        vec = types.Array(types.float64, 1, "A", readonly=True)  # any float64 vector, read-only or not
+        ws, wt = types.Array(types.float64, 1, "C"), types.Array(types.float64, 1, "C")
+        wx = types.Array(types.float64, 2, "C")
+        signature = types.int64(ws, wt, wx, vec, vec, vec, types.float64)
+        _COMPILED.append(njit(signature, cache=True, nogil=True)(link_step))
     return _COMPILED[0]
 
 

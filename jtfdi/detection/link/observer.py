@@ -77,6 +77,8 @@ from .contacts import Contact, find_contacts
 from .parameters import LinkParameters, MotionScale
 from .thresholds import LinkCalibration, calibrate_residuals
 
+_NEW, _SET = object.__new__, object.__setattr__  # a frozen `LinkStep` without per-field setattr
+
 #: A joint speed no arm and no glitch of a difference velocity reaches [rad/s] (a 2 pi angle
 #: wrap in 1 ms is 6.3e3): a velocity beyond it is refused, not run (it overflows the momentum terms).
 ABSURD_SPEED = 1e6
@@ -581,6 +583,9 @@ class LinkObserver:
         # the compiled pass holds constant ones.
         self.kernel = "numba" if kernel != "python" and _link_kernel.AVAILABLE and not scaled else "python"
         self._chain: tuple[np.ndarray, ...] = ()
+        self._fast = self.kernel == "numba"  # `update`'s fast path: the compiled step
+        self._shape = (n,)
+        self._detect: np.ndarray | None = None
         if self.kernel == "numba":
             self._chain = (*_link_kernel.chain_arrays(model), self._J, 1.0 / robot.gear_ratio)
             self._P1, self._B1 = np.empty((1, n)), np.empty((1, n))
@@ -591,6 +596,8 @@ class LinkObserver:
             zeros = np.zeros((1, n))
             self._terms(*self._chain, zeros, zeros, self._P1, self._B1)  # compile (or load) now
         self.reset()
+        if self.kernel == "numba":  # constant there (no thresholds that follow the motion)
+            self._detect = self._detect_threshold(None)
 
     def __repr__(self) -> str:
         v = self.velocity if isinstance(self.velocity, str) else "array"
@@ -754,6 +761,19 @@ class LinkObserver:
         Raises:
             InputError: bad shapes, non-finite values, or `t` not after the previous sample.
         """
+        if self._fast and type(t) is float and (self._t_last is None or t > self._t_last):
+            # The compiled step takes only float64 vectors (else TypeError) and checks their length
+            # and finiteness itself (-1: nothing done); otherwise the checks below decide.
+            try:
+                done = self._step_fn(self._ws, self._wt, self._wx, q, qd, tau_J, t)
+            except TypeError:
+                done = -1
+            if done > 0:
+                self._t_last = t
+                return self._compiled_step(t)
+            if done == 0:
+                self._t_last = t
+                return self._update_compiled(t, q, qd, tau_J)
         n = self.robot.n
         if not (
             type(t) is float
@@ -815,22 +835,35 @@ class LinkObserver:
     def _update_compiled(self, t: float, q: np.ndarray, qd: np.ndarray, tau_J: np.ndarray) -> LinkStep:
         """`update` by the compiled pass over one row (its state kept in the arrays of `reset`)."""
         self._t_last = t
-        while self._step_fn(self._ws, self._wt, self._wx, q, qd, tau_J, t) == 0:
+        while (done := self._step_fn(self._ws, self._wt, self._wx, q, qd, tau_J, t)) == 0:
             self._wt, self._wx = _grown(self._wt, self._wx)
-        o, f = self._w_out, self._w_flags
-        bound = None if self.model_error is None else o[1].copy()
-        return _new_link_step(
-            t,
-            o[0].copy(),
-            o[2].copy(),
-            bool(f[0]),
-            bool(f[1]),
-            o[3] != 0.0,
-            bound,
-            self._detect_threshold(bound),
-            bool(f[2]),
-            bool(f[3]),
+        if done < 0:  # cannot happen after `update`'s checks; kept so that nothing is skipped silently
+            raise InputError(f"non-finite sample at t={t!r}")
+        return self._compiled_step(t)
+
+    def _compiled_step(self, t: float) -> LinkStep:
+        """The `LinkStep` of the row the compiled step just wrote (one copy of the output block)."""
+        o = self._w_out.copy()  # (4, n): r, bound, bias, alarm; the step's arrays are rows of it
+        f = self._w_flags.tolist()
+        bound = None if self.model_error is None else o[1]
+        step = _NEW(LinkStep)
+        _SET(
+            step,
+            "__dict__",
+            {
+                "t": t,
+                "r": o[0],
+                "bias": o[2],
+                "frozen": f[0] != 0.0,
+                "ready": f[1] != 0.0,
+                "alarm": o[3] != 0.0 if f[5] != 0.0 else np.zeros(self._shape, bool),
+                "bound": bound,
+                "threshold": bound if self._detect is None else self._detect,
+                "absurd": f[2] != 0.0,
+                "restarted": f[3] != 0.0,
+            },
         )
+        return step
 
     def _pass_constants(self) -> tuple[np.ndarray, np.ndarray]:
         """`(cfg, jc)` of the compiled pass (`_link_pass`) for this observer's settings."""
@@ -986,7 +1019,7 @@ class LinkObserver:
             cfg[_link_pass.G_MAX_GAP] = max_gap
         st, js = _link_pass.new_state(n, self.initial == "rest")
         wt, wx = np.empty(256), np.empty((256, n))
-        out, flags = np.empty((t.size, 4, n)), np.empty((t.size, 5))
+        out, flags = np.empty((t.size, 4, n)), np.empty((t.size, _link_pass.FLAGS))
         Qc, Vc, TJc = (np.ascontiguousarray(x, dtype=float) for x in (Q, V, raw))
         norms = np.zeros((t.size, 2))
         work = np.empty(_link_pass.work_size(n))
