@@ -302,3 +302,117 @@ def test_an_absurd_velocity_is_refused_naming_joint_and_time() -> None:
     for kernel in ("python", "auto"):
         with pytest.raises(jtfdi.LogError, match=r"velocity -1e\+300 rad/s of joint2 at t = 0\.01"):
             LinkObserver(robot, 50.0, kernel=kernel).residual(bad, velocity="measured")
+
+
+@pytest.mark.parametrize("name", ["panda", "ur5", "random"])
+def test_bound_terms_from_the_bound_s_matrices_equal_their_own_pass(name: str) -> None:
+    """With a model error, p and beta come from the bound's P, C, g (`_norms.terms_from`): the
+    residual equals that of the separate pass (`_kernel.terms_into`, the path before) to 1e-12,
+    the bound and every flag exactly."""
+    from jtfdi.detection.link import _pass as _link_pass
+
+    robot = arm(name)
+    log, _ = hard_log(robot)
+    for settings in (dict(velocity="true", bias=BIAS, model_error=0.05), dict(velocity="difference", model_error=0.05)):
+        shared = LinkObserver(robot, K, kernel="numba", **settings)
+        own = LinkObserver(robot, K, kernel="numba", **settings)
+        assert shared._cfg[_link_pass.G_SHARED] == 1.0
+        own._cfg[_link_pass.G_SHARED] = 0.0
+        a, b = shared.residual(log), own.residual(log)
+        np.testing.assert_allclose(a.r, b.r, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(a.bias, b.bias, rtol=0, atol=1e-12)
+        assert a.bound is not None and b.bound is not None
+        np.testing.assert_array_equal(a.bound, b.bound)
+        for flag in ("frozen", "ready", "settled"):
+            np.testing.assert_array_equal(getattr(a, flag), getattr(b, flag))
+        np.testing.assert_array_equal(a.alarm(), b.alarm())
+
+
+def _norm2_every_check(A: np.ndarray, x: np.ndarray) -> float:
+    """`_norms.norm2` as it was: the certificate's factorisation tried at every power step."""
+    from jtfdi.detection.link import _norms as N
+
+    n = A.shape[0]
+    G = np.array([[sum(A[k, a] * A[k, b] for k in range(n)) for b in range(n)] for a in range(n)])
+    if np.max(np.abs(G)) == 0.0:
+        return 0.0
+    nx = math.sqrt(sum(x[a] * x[a] for a in range(n)))
+    if not nx > 0.0:
+        x[:], nx = 1.0, math.sqrt(float(n))
+    x /= nx
+    L = np.empty((n, n))
+    for _ in range(N.POWER_STEPS):
+        y = np.array([sum(G[a, b] * x[b] for b in range(n)) for a in range(n)])
+        theta = sum(x[a] * y[a] for a in range(n))
+        ny = math.sqrt(sum(s * s for s in y))
+        if not ny > 0.0:
+            break
+        x[:] = y / ny
+        if theta > 0.0:
+            W = -G
+            W[np.diag_indices(n)] += theta * (1.0 + N.SLACK)
+            if N._positive_definite.py_func(W, L):
+                return math.sqrt(theta)
+    return math.sqrt(max(N._jacobi_max.py_func(G, W), 0.0))
+
+
+def test_norm2_skips_only_factorisations_that_fail() -> None:
+    """The power iteration skips the certificate where ||G x|| > sigma proves it fails: the same
+    norm and the same next start vector, bit for bit, as trying it at every step."""
+    from jtfdi.detection.link import _norms as N
+
+    robot = arm("panda")
+    chain = LinkObserver(robot, kernel="numba")._chain
+    N.compiled()
+    n = robot.n
+    log = jtfdi.simulate(robot, 0.2, 1e-3, seed=5)
+    work = np.empty(N.work_size(n))
+    P, C, g = np.empty((n, n)), np.empty((n, n)), np.empty(n)
+    G, W, L, y = np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty(n)
+    starts = {"P": (np.zeros(n), np.zeros(n)), "C": (np.zeros(n), np.zeros(n))}
+    for k in range(0, log.t.size, 4):
+        N.matrices(*chain, log.q[k], log.v_true[k], P, C, g, work)
+        for label, A in (("P", P), ("C", C)):
+            fast, slow = starts[label]
+            assert N.norm2(A, fast, G, W, L, y) == _norm2_every_check(A.copy(), slow)
+            np.testing.assert_array_equal(fast, slow)
+
+
+def test_update_takes_other_inputs_as_before_and_refuses_bad_ones() -> None:
+    """`update`'s fast path: long-double vectors, lists and strided views give the float64 sample's step; a NaN, a
+    wrong length or a time that does not increase is an InputError and leaves the stream as it was."""
+    robot = arm("panda")
+    log = jtfdi.simulate(robot, 0.1, 1e-3, seed=6)
+    rows = list(zip((float(t) for t in log.t), log.q, log.v_true, log.tau_J, strict=True))
+    plain = LinkObserver(robot, K, kernel="numba", threshold=0.4, bias=BIAS)
+    other = LinkObserver(robot, K, kernel="numba", threshold=0.4, bias=BIAS)
+    for k, (t, q, v, tau) in enumerate(rows):
+        want = plain.update(t, q, v, tau)
+        if k == 20:
+            for bad in (
+                (t, q, np.full(robot.n, np.nan), tau),
+                (t, q[:-1], v, tau),
+                (math.nan, q, v, tau),
+                (math.inf, q, v, tau),
+            ):
+                with pytest.raises(jtfdi.InputError):
+                    other.update(*bad)
+        strided = np.repeat(v, 2)[::2]  # a float64 view that is not contiguous
+        if k % 3 == 0:
+            got = other.update(t, q.astype(np.longdouble), v.tolist(), tau)
+        elif k % 3 == 1:
+            got = other.update(np.float64(t), q, strided, tau.astype(np.longdouble))
+        else:
+            got = other.update(t, q.copy(), strided, list(tau))
+        for name in ("r", "bias", "alarm"):
+            np.testing.assert_array_equal(getattr(got, name), getattr(want, name))
+        assert (got.t, got.frozen, got.ready, got.absurd, got.restarted) == (
+            want.t,
+            want.frozen,
+            want.ready,
+            want.absurd,
+            want.restarted,
+        )
+        if k == 30:
+            with pytest.raises(jtfdi.InputError, match="must increase"):
+                other.update(t, q, v, tau)

@@ -452,6 +452,28 @@ def bound_norms(
     return m, c + math.sqrt(gg)
 
 
+def terms_from(v: np.ndarray, work: np.ndarray, p: np.ndarray, beta: np.ndarray) -> None:
+    """`p = P qd`, `beta = C^T qd - g` from the matrices the last `bound_norms` left in `work`.
+
+    The same quantities as `_link_kernel.terms_into` (equal to rounding, ~1e-15 relative;
+    tests/detection/test_link_pass.py), without a second pass over the chain.
+    """
+    n = v.shape[0]
+    at = 156 + 99 * n
+    nn = n * n
+    P = work[at : at + nn].reshape((n, n))
+    C = work[at + nn : at + 2 * nn].reshape((n, n))
+    g = work[at + 5 * nn : at + 5 * nn + n]
+    for i in range(n):
+        acc = 0.0
+        ctv = 0.0
+        for j in range(n):
+            acc += P[i, j] * v[j]
+            ctv += C[j, i] * v[j]
+        p[i] = acc
+        beta[i] = ctv - g[i]
+
+
 _COMPILED: list[Any] = []
 
 
@@ -474,4 +496,5 @@ def compiled() -> Any:
         for name in names:
             globals()[name] = njit(cache=True, nogil=True)(globals()[name])
         _COMPILED.append(njit(cache=True, nogil=True)(bound_norms))
+        globals()["terms_from"] = njit(cache=True, nogil=True)(terms_from)
     return _COMPILED[0]

@@ -43,7 +43,10 @@ JS_ROWS = 12
 G_HELD, G_SETTLE, G_SETTLE_GAP, G_MAX_GAP, G_GAP_PERIODS, G_MODEL_ERROR, G_NOISE = range(7)
 G_DETECT, G_FREEZE, G_BIAS, G_TB, G_HOLD, G_INIT, G_STEADY, G_BAND = range(7, 15)
 G_DIFFERENCE = 15  # 1: the velocity is a backward difference of q (`LinkObserver` velocity "difference")
-CFG_SIZE = 16
+# 1 (the default with a model error): p and beta from the bound's matrices (`_norms.terms_from`),
+# 0: from their own pass (`_kernel.terms_into`, as without a model error). Equal to rounding.
+G_SHARED = 16
+CFG_SIZE = 17
 # per-joint constant rows
 C_K, C_DETECT, C_FREEZE, C_BIAS, C_OFFSET, C_ABSURD = range(6)
 JC_ROWS = 6
@@ -114,6 +117,7 @@ def link_pass(
     chain = (R0, p0, axis, mass, com, inertia, armature, gravity, J, Ninv)
     held = cfg[G_HELD] != 0.0
     bounded = not math.isnan(cfg[G_MODEL_ERROR])
+    shared = bounded and cfg[G_SHARED] != 0.0
     slow = cfg[G_BIAS] == SLOW
     steady = cfg[G_STEADY]
     W = wt.shape[0]
@@ -140,7 +144,10 @@ def link_pass(
                 m, s = _norms(*chain, Q[k], V[k], js[J_XP], js[J_XC], nwork)
             norms[k, 0] = m
             norms[k, 1] = s
-            _terms(*chain, Q[k : k + 1], V[k : k + 1], P, B, twork)
+            if shared:
+                _terms_from(V[k], nwork, P[0], B[0])
+            else:
+                _terms(*chain, Q[k : k + 1], V[k : k + 1], P, B, twork)
             _observe(0, tk, P, B, tau, m, s, held, bounded, K, cfg, st, js)
         settled = tk - st[S_T_START] >= st[S_SETTLE]
         frozen = False
@@ -508,6 +515,10 @@ def _norms(*args: Any) -> tuple[float, float]:  # replaced by the compiled `boun
     return _link_norms.bound_norms(*args)
 
 
+def _terms_from(*args: Any) -> None:  # replaced by the compiled `terms_from` when compiled
+    _link_norms.terms_from(*args)
+
+
 _COMPILED: list[Any] = []
 
 
@@ -518,6 +529,7 @@ def compiled() -> Any:
 
         globals()["_terms"] = _link_kernel.compiled_into()
         globals()["_norms"] = _link_norms.compiled()
+        globals()["_terms_from"] = _link_norms.terms_from
         for name in ("_bias", "_gap_rule", "_observe", "_emit"):
             globals()[name] = njit(cache=True, nogil=True)(globals()[name])
         _COMPILED.append(njit(cache=True, nogil=True)(link_pass))

@@ -883,6 +883,7 @@ class LinkObserver:
         )
         cfg[P.G_GAP_PERIODS] = self.gap_periods
         cfg[P.G_MODEL_ERROR] = math.nan if self.model_error is None else self.model_error
+        cfg[P.G_SHARED] = 1.0
         cfg[P.G_NOISE] = self.tau_J_noise
         jc[P.C_K] = self.K
         jc[P.C_OFFSET] = self._offsets
