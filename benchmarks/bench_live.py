@@ -15,8 +15,10 @@ Numbers printed (run: `python benchmarks/bench_live.py`, about a minute; `--quic
 - a 1 kHz replay at real time (`speed=1`): samples whose cost exceeded 1 ms, and gaps;
 - batch, the link side alone: `LinkObserver.residual` on the long log, the compiled pass (one
   call over the log) against the reference path, calibrated and guaranteed, in M samples/s;
-- batch: `diagnose` on a 60 s log (10 s with `--quick`), rotor side alone, both sides with
-  calibrated link thresholds, both with the guaranteed bound, in M samples/s.
+- batch: `diagnose` on a 60 s log (10 s with `--quick`), rotor side alone, the link side alone
+  (a log without `tau_m`; calibrated, guaranteed, and the reference kernel as a baseline), both
+  sides with calibrated link thresholds and with the guaranteed bound (`link=True`), in M
+  samples/s (median of 3), beside the plainest momentum observer over the same log.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ from __future__ import annotations
 import sys
 import time
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pinocchio as pin
@@ -129,15 +132,43 @@ def main(quick: bool) -> None:
             f"LinkObserver.residual ({label}): compiled {rates['numba']:.3f} M samples/s, reference "
             f"{rates['python']:.3f} M samples/s ({rates['numba'] / rates['python']:.1f} x)"
         )
-    for label, link in (
-        ("rotor side alone", False),
-        ("both, link calibrated", cal),
-        ("both, link guaranteed", True),
-    ):
-        start = time.perf_counter()
-        quiet(jtfdi.diagnose, robot, long, noise_bound=0.05, link=link)
-        took = time.perf_counter() - start
-        print(f"diagnose, {label}: {len(long.t) / took / 1e6:.3f} M samples/s ({took:.2f} s)")
+    batch_rates(robot, long, cal)
+
+
+def batch_rates(robot: jtfdi.Robot, long: jtfdi.Log, cal: object) -> None:
+    """`diagnose` on the long log in M samples/s (median of 3), against baselines of the same run.
+
+    Baselines: the plainest momentum observer (`plain_momentum`) over the same log (every
+    sample in Python, Pinocchio per sample), and the reference link pass (`kernel="python"`,
+    a `LinkObserver` passed to `diagnose`) on the link side alone. Issue 22's target: both
+    sides at least 0.3 M samples/s.
+    """
+    start = time.perf_counter()
+    plain_momentum(robot, long)
+    plain = long.t.size / (time.perf_counter() - start) / 1e6
+    print(f"plainest momentum observer over the log (baseline): {plain:.4f} M samples/s")
+    link_only = replace(long, tau_m=None)  # no rotor side: `diagnose` runs the link side alone
+    reference = LinkObserver(robot, 50.0, kernel="python", model_error=0.05, tau_J_noise=0.05)
+    rows = (
+        ("rotor side alone", long, False),
+        ("link side alone, calibrated", link_only, cal),
+        ("link side alone, guaranteed", link_only, True),
+        ("link side alone, guaranteed, reference kernel (baseline)", link_only, reference),
+        ("both, link calibrated", long, cal),
+        ("both, link guaranteed (link=True)", long, True),
+    )
+    for label, log, link in rows:
+        took = []
+        for _ in range(1 if link is reference else 3):
+            start = time.perf_counter()
+            quiet(jtfdi.diagnose, robot, log, noise_bound=0.05, link=link)
+            took.append(time.perf_counter() - start)
+        t = float(np.median(took))
+        rate = len(long.t) / t / 1e6
+        print(
+            f"diagnose, {label}: {rate:.3f} M samples/s ({t:.2f} s, median of {len(took)}), "
+            f"{rate / plain:.0f} x the plainest"
+        )
 
 
 if __name__ == "__main__":

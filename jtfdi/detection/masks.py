@@ -275,6 +275,9 @@ def difference_velocity(t: np.ndarray, q: np.ndarray, tau_J: np.ndarray) -> np.n
     v = np.zeros_like(q)
     if idx.size < 2:
         return v
+    if idx.size == t.size:  # every sample fresh (the common case): the same quotients, no gather
+        np.divide(np.diff(q, axis=0), np.diff(t)[:, None], out=v[1:])
+        return v
     vf = np.diff(q[idx], axis=0) / np.diff(t[idx])[:, None]
     seg = np.searchsorted(idx, np.arange(t.size), side="right") - 1  # latest fresh sample at or before k
     out = np.where(seg[:, None] >= 1, vf[np.maximum(seg - 1, 0)], 0.0)

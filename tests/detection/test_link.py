@@ -505,6 +505,22 @@ def test_difference_velocity_skips_stale_samples() -> None:
     np.testing.assert_allclose(v[:, 0], [0.0, 0.0, 10.0, 10.0, 0.0, 60.0])
 
 
+def test_difference_velocity_of_fresh_samples_is_the_plain_quotient() -> None:
+    """Every sample fresh (the shortcut): exactly `diff(q) / diff(t)` after a zero, as the general
+    path computes it (the same log with one stale row agrees off that row)."""
+    rng = np.random.default_rng(4)
+    t = 0.3 + 1e-3 * np.arange(500) + rng.uniform(0, 1e-5, 500)
+    q, tau = np.cumsum(rng.normal(size=(500, 3)), axis=0), rng.normal(size=(500, 3))
+    v = difference_velocity(t, q, tau)
+    np.testing.assert_array_equal(v[0], 0.0)
+    np.testing.assert_array_equal(v[1:], np.diff(q, axis=0) / np.diff(t)[:, None])
+    q[200], tau[200] = q[199], tau[199]
+    w = difference_velocity(t, q, tau)  # the general path (one stale sample)
+    keep = np.r_[0:200, 202:500]
+    np.testing.assert_array_equal(w[keep], (np.r_[[np.zeros(3)], np.diff(q, axis=0) / np.diff(t)[:, None]])[keep])
+    np.testing.assert_array_equal(w[200], w[199])
+
+
 # ------------------------------------------------------------------------------ real data
 #: Per-joint thresholds [N m]: `jtfdi.calibrate` on all 12 franka-touch recordings, labels excluded (its
 #: defaults: K = 50, difference velocity, slow bias, labels +-0.2 s out, margin 1.2).
