@@ -517,7 +517,9 @@ def test_difference_velocity_of_fresh_samples_is_the_plain_quotient() -> None:
     q[200], tau[200] = q[199], tau[199]
     w = difference_velocity(t, q, tau)  # the general path (one stale sample)
     keep = np.r_[0:200, 202:500]
-    np.testing.assert_array_equal(w[keep], (np.r_[[np.zeros(3)], np.diff(q, axis=0) / np.diff(t)[:, None]])[keep])
+    np.testing.assert_array_equal(
+        w[keep], (np.r_[[np.zeros(3)], np.diff(q, axis=0) / np.diff(t)[:, None]])[keep]
+    )
     np.testing.assert_array_equal(w[200], w[199])
 
 

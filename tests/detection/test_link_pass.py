@@ -313,7 +313,10 @@ def test_bound_terms_from_the_bound_s_matrices_equal_their_own_pass(name: str) -
 
     robot = arm(name)
     log, _ = hard_log(robot)
-    for settings in (dict(velocity="true", bias=BIAS, model_error=0.05), dict(velocity="difference", model_error=0.05)):
+    for settings in (
+        dict(velocity="true", bias=BIAS, model_error=0.05),
+        dict(velocity="difference", model_error=0.05),
+    ):
         shared = LinkObserver(robot, K, kernel="numba", **settings)
         own = LinkObserver(robot, K, kernel="numba", **settings)
         assert shared._cfg[_link_pass.G_SHARED] == 1.0
@@ -330,7 +333,7 @@ def test_bound_terms_from_the_bound_s_matrices_equal_their_own_pass(name: str) -
 
 def _norm2_every_check(A: np.ndarray, x: np.ndarray) -> float:
     """`_norms.norm2` as it was: the certificate's factorisation tried at every power step."""
-    from jtfdi.detection.link import _norms as N
+    from jtfdi.detection.link import _norms
 
     n = A.shape[0]
     G = np.array([[sum(A[k, a] * A[k, b] for k in range(n)) for b in range(n)] for a in range(n)])
@@ -341,7 +344,7 @@ def _norm2_every_check(A: np.ndarray, x: np.ndarray) -> float:
         x[:], nx = 1.0, math.sqrt(float(n))
     x /= nx
     L = np.empty((n, n))
-    for _ in range(N.POWER_STEPS):
+    for _ in range(_norms.POWER_STEPS):
         y = np.array([sum(G[a, b] * x[b] for b in range(n)) for a in range(n)])
         theta = sum(x[a] * y[a] for a in range(n))
         ny = math.sqrt(sum(s * s for s in y))
@@ -350,37 +353,38 @@ def _norm2_every_check(A: np.ndarray, x: np.ndarray) -> float:
         x[:] = y / ny
         if theta > 0.0:
             W = -G
-            W[np.diag_indices(n)] += theta * (1.0 + N.SLACK)
-            if N._positive_definite.py_func(W, L):
+            W[np.diag_indices(n)] += theta * (1.0 + _norms.SLACK)
+            if _norms._positive_definite.py_func(W, L):
                 return math.sqrt(theta)
-    return math.sqrt(max(N._jacobi_max.py_func(G, W), 0.0))
+    return math.sqrt(max(_norms._jacobi_max.py_func(G, W), 0.0))
 
 
 def test_norm2_skips_only_factorisations_that_fail() -> None:
     """The power iteration skips the certificate where ||G x|| > sigma proves it fails: the same
     norm and the same next start vector, bit for bit, as trying it at every step."""
-    from jtfdi.detection.link import _norms as N
+    from jtfdi.detection.link import _norms
 
     robot = arm("panda")
     chain = LinkObserver(robot, kernel="numba")._chain
-    N.compiled()
+    _norms.compiled()
     n = robot.n
     log = jtfdi.simulate(robot, 0.2, 1e-3, seed=5)
-    work = np.empty(N.work_size(n))
+    work = np.empty(_norms.work_size(n))
     P, C, g = np.empty((n, n)), np.empty((n, n)), np.empty(n)
     G, W, L, y = np.empty((n, n)), np.empty((n, n)), np.empty((n, n)), np.empty(n)
     starts = {"P": (np.zeros(n), np.zeros(n)), "C": (np.zeros(n), np.zeros(n))}
     for k in range(0, log.t.size, 4):
-        N.matrices(*chain, log.q[k], log.v_true[k], P, C, g, work)
+        _norms.matrices(*chain, log.q[k], log.v_true[k], P, C, g, work)
         for label, A in (("P", P), ("C", C)):
             fast, slow = starts[label]
-            assert N.norm2(A, fast, G, W, L, y) == _norm2_every_check(A.copy(), slow)
+            assert _norms.norm2(A, fast, G, W, L, y) == _norm2_every_check(A.copy(), slow)
             np.testing.assert_array_equal(fast, slow)
 
 
 def test_update_takes_other_inputs_as_before_and_refuses_bad_ones() -> None:
-    """`update`'s fast path: long-double vectors, lists and strided views give the float64 sample's step; a NaN, a
-    wrong length or a time that does not increase is an InputError and leaves the stream as it was."""
+    """`update`'s fast path: long-double vectors, lists and strided views give the float64
+    sample's step; a NaN, a wrong length or a time that does not increase is an InputError and
+    leaves the stream as it was."""
     robot = arm("panda")
     log = jtfdi.simulate(robot, 0.1, 1e-3, seed=6)
     rows = list(zip((float(t) for t in log.t), log.q, log.v_true, log.tau_J, strict=True))

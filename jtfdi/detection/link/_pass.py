@@ -183,7 +183,7 @@ def link_pass(
 
 
 def _emit(row: np.ndarray, js: np.ndarray, jc: np.ndarray, cfg: np.ndarray, ready: bool) -> bool:
-    """The output row (4, n): r, the bound, (the bias, already there) and the alarm test; whether any alarm."""
+    """The output row (4, n): r, the bound, (the bias, already there), the alarm test; whether any alarm."""
     n = row.shape[1]
     some = False
     for i in range(n):
