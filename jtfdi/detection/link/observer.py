@@ -78,6 +78,7 @@ from .parameters import LinkParameters, MotionScale
 from .thresholds import LinkCalibration, calibrate_residuals
 
 _NEW, _SET = object.__new__, object.__setattr__  # a frozen `LinkStep` without per-field setattr
+_ND, _F64 = np.ndarray, np.dtype(np.float64)
 
 #: A joint speed no arm and no glitch of a difference velocity reaches [rad/s] (a 2 pi angle
 #: wrap in 1 ms is 6.3e3): a velocity beyond it is refused, not run (it overflows the momentum terms).
@@ -761,9 +762,19 @@ class LinkObserver:
         Raises:
             InputError: bad shapes, non-finite values, or `t` not after the previous sample.
         """
-        if self._fast and type(t) is float and (self._t_last is None or t > self._t_last):
-            # The compiled step takes only float64 vectors (else TypeError) and checks their length
-            # and finiteness itself (-1: nothing done); otherwise the checks below decide.
+        if (
+            self._fast
+            and type(t) is float
+            and type(q) is _ND
+            and type(qd) is _ND
+            and type(tau_J) is _ND
+            and q.dtype is _F64  # (identity: cheaper than ==; another float64 dtype object only
+            and qd.dtype is _F64  # takes the checks below)
+            and tau_J.dtype is _F64
+            and (self._t_last is None or t > self._t_last)
+        ):
+            # The compiled step takes only float64 vectors (else TypeError: e.g. 2-D) and checks
+            # their length and finiteness itself (-1: nothing done); otherwise the checks below decide.
             try:
                 done = self._step_fn(self._ws, self._wt, self._wx, q, qd, tau_J, t)
             except TypeError:
