@@ -13,7 +13,7 @@ this one to.
 State (`st`, float64 scalars, `S_*` indices; `js`, (JS_ROWS, n) per-joint rows, `J_*`),
 constants (`cfg`, `G_*`; `jc`, (JC_ROWS, n), `C_*`), the bias tracker's window
 (`wt` (W,), `wx` (W, n)), and the outputs (`out` (T, 4, n): r, bound, bias, alarm as
-0/1; `flags` (T, 5): frozen, ready, absurd, restarted, settled). "None" is NaN.
+0/1; `flags` (T, FLAGS): frozen, ready, absurd, restarted, settled, any alarm). "None" is NaN.
 """
 
 from __future__ import annotations
@@ -42,13 +42,18 @@ JS_ROWS = 12
 G_HELD, G_SETTLE, G_SETTLE_GAP, G_MAX_GAP, G_GAP_PERIODS, G_MODEL_ERROR, G_NOISE = range(7)
 G_DETECT, G_FREEZE, G_BIAS, G_TB, G_HOLD, G_INIT, G_STEADY, G_BAND = range(7, 15)
 G_DIFFERENCE = 15  # 1: the velocity is a backward difference of q (`LinkObserver` velocity "difference")
-CFG_SIZE = 16
+# 1 (the default with a model error): p and beta from the bound's matrices (`_norms.terms_from`),
+# 0: from their own pass (`_kernel.terms_into`, as without a model error). Equal to rounding.
+G_SHARED = 16
+CFG_SIZE = 17
 # per-joint constant rows
 C_K, C_DETECT, C_FREEZE, C_BIAS, C_OFFSET, C_ABSURD = range(6)
 JC_ROWS = 6
 # modes: thresholds (G_DETECT, G_FREEZE) and bias (G_BIAS)
 NONE, FIXED, BOUND = 0.0, 1.0, 2.0
 SLOW = 1.0
+#: Flags per row: frozen, ready, absurd, restarted, settled, any alarm.
+FLAGS = 6
 
 
 def new_state(n: int, rest: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -111,6 +116,7 @@ def link_pass(
     chain = (R0, p0, axis, mass, com, inertia, armature, gravity, J, Ninv)
     held = cfg[G_HELD] != 0.0
     bounded = not math.isnan(cfg[G_MODEL_ERROR])
+    shared = bounded and cfg[G_SHARED] != 0.0
     slow = cfg[G_BIAS] == SLOW
     steady = cfg[G_STEADY]
     W = wt.shape[0]
@@ -137,7 +143,10 @@ def link_pass(
                 m, s = _norms(*chain, Q[k], V[k], js[J_XP], js[J_XC], nwork)
             norms[k, 0] = m
             norms[k, 1] = s
-            _terms(*chain, Q[k : k + 1], V[k : k + 1], P, B, twork)
+            if shared:
+                _terms_from(V[k], nwork, P[0], B[0])
+            else:
+                _terms(*chain, Q[k : k + 1], V[k : k + 1], P, B, twork)
             _observe(0, tk, P, B, tau, m, s, held, bounded, K, cfg, st, js)
         settled = tk - st[S_T_START] >= st[S_SETTLE]
         frozen = False
@@ -163,7 +172,7 @@ def link_pass(
             ready = settled
             for i in range(n):
                 out[k, 2, i] = jc[C_BIAS, i]
-        _emit(out[k], js, jc, cfg, ready)
+        flags[k, 5] = 1.0 if _emit(out[k], js, jc, cfg, ready) else 0.0
         flags[k, 0] = 1.0 if frozen else 0.0
         flags[k, 1] = 1.0 if ready else 0.0
         flags[k, 2] = 1.0 if absurd else 0.0
@@ -172,9 +181,10 @@ def link_pass(
     return T
 
 
-def _emit(row: np.ndarray, js: np.ndarray, jc: np.ndarray, cfg: np.ndarray, ready: bool) -> None:
-    """The output row (4, n): r, the bound, (the bias, already there) and the alarm test."""
+def _emit(row: np.ndarray, js: np.ndarray, jc: np.ndarray, cfg: np.ndarray, ready: bool) -> bool:
+    """The output row (4, n): r, the bound, (the bias, already there), the alarm test; whether any alarm."""
     n = row.shape[1]
+    some = False
     for i in range(n):
         row[0, i] = js[J_R, i]
         row[1, i] = js[J_LASTBOUND, i]
@@ -183,7 +193,9 @@ def _emit(row: np.ndarray, js: np.ndarray, jc: np.ndarray, cfg: np.ndarray, read
             limit = jc[C_DETECT, i] if cfg[G_DETECT] == FIXED else js[J_LASTBOUND, i]
             if abs(row[0, i] - row[2, i]) > limit:
                 alarm = 1.0
+                some = True
         row[3, i] = alarm
+    return some
 
 
 def _gap_rule(tk: float, cfg: np.ndarray, st: np.ndarray) -> bool:
@@ -292,7 +304,7 @@ HEADER = 1 + len(BLOCKS)  # n, then each block's offset
 def block_sizes(n: int) -> tuple[int, ...]:
     """Sizes of `BLOCKS` for n joints."""
     chain = (9 * n, 3 * n, 3 * n, n, 3 * n, 9 * n, n, 3, n, n)
-    rows = (1, n, n, n, 2, CFG_SIZE, JC_ROWS * n, STATE_SIZE, JS_ROWS * n, 4 * n, 5, work_size(n))
+    rows = (1, n, n, n, 2, CFG_SIZE, JC_ROWS * n, STATE_SIZE, JS_ROWS * n, 4 * n, FLAGS, work_size(n))
     return chain + rows
 
 
@@ -315,7 +327,7 @@ def new_workspace(n: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         "jc": (JC_ROWS, n),
         "js": (JS_ROWS, n),
         "out": (1, 4, n),
-        "flags": (1, 5),
+        "flags": (1, FLAGS),
     }
     views = {}
     at = HEADER
@@ -331,10 +343,16 @@ def link_step(
 ) -> int:
     """`link_pass` over one sample `(t, q, v, tau)`, the rest in the workspace `ws` (`new_workspace`).
 
-    Returns the rows done (0: grow the window and call again). One array for the rest (the
-    dispatch of a compiled call costs per argument), the sample copied into it here.
+    Returns the rows done (0: grow the window and call again; -1: a non-finite input, nothing
+    done, the state untouched). One array for the rest (the dispatch of a compiled call costs
+    per argument), the sample copied into it here.
     """
     n = int(ws[0])
+    if not (q.shape[0] == v.shape[0] == tau.shape[0] == n and math.isfinite(t)):
+        return -1
+    for i in range(n):
+        if not (math.isfinite(q[i]) and math.isfinite(v[i]) and math.isfinite(tau[i])):
+            return -1
     o0, o1, o2, o3, o4, o5, o6 = (
         int(ws[1]),
         int(ws[2]),
@@ -375,7 +393,7 @@ def link_step(
         wt,
         wx,
         ws[o19:o20].reshape((1, 4, n)),
-        ws[o20:o21].reshape((1, 5)),
+        ws[o20:o21].reshape((1, FLAGS)),
         ws[o21:],
     )
 
@@ -489,6 +507,10 @@ def _norms(*args: Any) -> tuple[float, float]:  # replaced by the compiled `boun
     return _link_norms.bound_norms(*args)
 
 
+def _terms_from(*args: Any) -> None:  # replaced by the compiled `terms_from` when compiled
+    _link_norms.terms_from(*args)
+
+
 _COMPILED: list[Any] = []
 
 
@@ -499,11 +521,20 @@ def compiled() -> Any:
 
         globals()["_terms"] = _link_kernel.compiled_into()
         globals()["_norms"] = _link_norms.compiled()
+        globals()["_terms_from"] = _link_norms.terms_from
         for name in ("_bias", "_gap_rule", "_observe", "_emit"):
             globals()[name] = njit(cache=True, nogil=True)(globals()[name])
         _COMPILED.append(njit(cache=True, nogil=True)(link_pass))
         globals()["link_pass"] = _COMPILED[0]  # resolved when link_step compiles
-        _COMPILED.append(njit(cache=True, nogil=True)(link_step))
+        # Explicit types: another dtype or rank is a TypeError at dispatch (`LinkObserver.update`
+        # then checks and converts), never a new compilation in the loop.
+        from numba import types
+
+        vec = types.Array(types.float64, 1, "A", readonly=True)  # any float64 vector, read-only or not
+        ws, wt = types.Array(types.float64, 1, "C"), types.Array(types.float64, 1, "C")
+        wx = types.Array(types.float64, 2, "C")
+        signature = types.int64(ws, wt, wx, vec, vec, vec, types.float64)
+        _COMPILED.append(njit(signature, cache=True, nogil=True)(link_step))
     return _COMPILED[0]
 
 
