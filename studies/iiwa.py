@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import re
 import sys
 import time
 import warnings
@@ -161,13 +162,23 @@ def main() -> None:
 
     clean_rows = []
     for n in held:
-        d = jtfdi.diagnose(robot, logs[n], calibration=cal)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", jtfdi.ModelWarning)
+            d = jtfdi.diagnose(robot, logs[n], calibration=cal)
+        # The joints diagnose warned about: the log moves them faster than the calibration's data.
+        faster = set()
+        for w in caught:
+            text = str(w.message)
+            if "faster than the link calibration" in text:
+                faster |= set(re.findall(r"(\w+) [0-9.]+ rad/s \(learned up to", text))
         d_flat = jtfdi.diagnose(robot, logs[n], calibration=flat)
         assert d.link is not None
         peak = np.max(
             np.where(d.link.ready[:, None], np.broadcast_to(d.link.threshold, d.link.r.shape), 0), axis=0
         )
-        clean_rows.append((n, logs[n].t[-1] - logs[n].t[0], d.link_episodes, d_flat.link_episodes, peak))
+        clean_rows.append(
+            (n, logs[n].t[-1] - logs[n].t[0], d.link_episodes, d_flat.link_episodes, peak, faster)
+        )
         print(n, len(d.link_episodes), len(d_flat.link_episodes), flush=True)
     loaded_rows = []
     for n in loaded:
@@ -210,6 +221,7 @@ def write_page(
     tau_lag: float,
 ) -> None:
     names = [f"J{i + 1}" for i in range(7)]
+    robot_joint_names = next(iter(logs.values())).joint_names
     cal, flat = cals
     link, link_flat = cal.link, flat.link
     assert link is not None and link_flat is not None
@@ -273,15 +285,21 @@ def write_page(
         "",
         "## Held-out clean runs (should raise nothing)",
         "",
-        "| run | duration [s] | episodes | joints | episodes, constant thresholds | joints |",
-        "|---|---:|---:|---|---:|---|",
+        "| run | duration [s] | episodes | joints | episodes, constant thresholds | joints | "
+        "diagnose warned: faster than learned on |",
+        "|---|---:|---:|---|---:|---|---|",
     ]
-    for n, dur, found, found_flat, _ in clean_rows:
+    short = {name: names[i] for i, name in enumerate(robot_joint_names)}
+    warned_false = 0
+    for n, dur, found, found_flat, _, faster in clean_rows:
         joints = sorted({j for c in found for j in c.significant})
         joints_flat = sorted({j for c in found_flat for j in c.significant})
+        if faster:
+            warned_false += len(found)
         lines.append(
             f"| {n} | {dur:.0f} | {len(found)} | {', '.join(names[j] for j in joints) or '-'} | "
-            f"{len(found_flat)} | {', '.join(names[j] for j in joints_flat) or '-'} |"
+            f"{len(found_flat)} | {', '.join(names[j] for j in joints_flat) or '-'} | "
+            f"{', '.join(sorted(short.get(j, j) for j in faster)) or '-'} |"
         )
     false = sum(len(r[2]) for r in clean_rows)
     false_flat = sum(len(r[3]) for r in clean_rows)
@@ -289,7 +307,8 @@ def write_page(
     lines += [
         "",
         f"{false} episode(s) in {total:.0f} s of held-out clean data ({false_flat} with constant "
-        "thresholds).",
+        f"thresholds); {warned_false} of them in runs that `diagnose` warned move joints faster "
+        "than the calibration's data (its thresholds are extrapolated there: calibrate on such motion).",
         "",
         "## Runs with a payload the URDF lacks (should be flagged)",
         "",

@@ -103,6 +103,10 @@ ALPHA_MARGIN = 1.1
 DEFAULT_ALPHA = 0.1
 #: A block counts for a joint when at least this share of its samples is tested there.
 BLOCK_SHARE = 0.5
+#: Window of the floor of a motion-scaled link threshold at rest [s] (`_quiet_floor`).
+QUIET_WINDOW = 0.1
+#: The floor's quantile of the windows' mean squares [-]: the quietest stretches of the data.
+QUIET_QUANTILE = 0.05
 #: Velocity sources of the link part (`calibrate(link_velocity=)`).
 LINK_VELOCITY_SOURCES = ("difference", "measured")
 #: Largest level `Calibration.load` accepts, in units of sigma [-] (a 1/h level over 7 joints
@@ -1544,6 +1548,13 @@ def _motion_scaled(
             coef[0] = max(coef[0], floor)
             w = 1.0 / np.maximum(X @ coef, floor)
         scale[i] = coef
+    dt = min(float(np.median(np.diff(res.t))) for res in residuals)
+    # Floor at rest: fitted to data that seldom or never rest, the intercept can come out near
+    # zero and the threshold at rest below the sensors' own noise; it is raised to the quietest
+    # stretches' mean square of the residual (`_quiet_floor`).
+    quiet = _quiet_floor(base, keep, [res.t for res in residuals])
+    rest_var = scale[:, 0] + scale[:, 1] * (DT_REF / dt) ** 2
+    scale[:, 0] += np.maximum(quiet - rest_var, 0.0)
     sigmas = [motion_sigma(scale, f) for f in feats]
 
     def largest(corrected: list[np.ndarray]) -> np.ndarray:
@@ -1558,7 +1569,6 @@ def _motion_scaled(
     freeze_level = margin * largest(fixed)
     trial = dataclasses.replace(cal, scale=scale, level=freeze_level, freeze_level=freeze_level)
     level = margin * largest([res.with_thresholds(trial, bias).corrected for res in residuals])
-    dt = min(float(np.median(np.diff(res.t))) for res in residuals)
     rest = np.sqrt(scale[:, 0] + scale[:, 1] * (DT_REF / dt) ** 2)
     return dataclasses.replace(
         cal,
@@ -1569,6 +1579,36 @@ def _motion_scaled(
         freeze_level=freeze_level,
         dt=dt,
     )
+
+
+def _quiet_floor(corrected: list[np.ndarray], keep: list[np.ndarray], times: list[np.ndarray]) -> np.ndarray:
+    """(n,) the `QUIET_QUANTILE` of the mean squares of `corrected` over windows of `QUIET_WINDOW` [N^2 m^2].
+
+    Only windows whose samples are all kept count (per joint); a joint without one gets 0.
+    This is a floor that the data themselves show: the residual never was quieter than this
+    for a tenth of a second in more than a twentieth of such windows.
+    """
+    n = corrected[0].shape[1]
+    means: list[list[np.ndarray]] = [[] for _ in range(n)]
+    for c, k, t in zip(corrected, keep, times, strict=True):
+        if t.size < 2:
+            continue
+        W = max(1, round(QUIET_WINDOW / float(np.median(np.diff(t)))))
+        if c.shape[0] < W:
+            continue
+        for i in range(n):
+            ok = k[:, i] & np.isfinite(c[:, i])
+            x = np.where(ok, c[:, i], 0.0) ** 2
+            csum = np.concatenate([[0.0], np.cumsum(x)])
+            cnt = np.concatenate([[0], np.cumsum(ok)])
+            full = (cnt[W:] - cnt[:-W]) == W
+            means[i].append(((csum[W:] - csum[:-W]) / W)[full])
+    out = np.zeros(n)
+    for i in range(n):
+        m = np.concatenate(means[i]) if means[i] else np.zeros(0)
+        if m.size:
+            out[i] = float(np.quantile(m, QUIET_QUANTILE))
+    return out
 
 
 def _after_breaks(t: np.ndarray, hold: float) -> np.ndarray:

@@ -309,3 +309,42 @@ def test_link_thresholds_follow_the_motion_across_rates(arms: tuple) -> None:
         [obs.update(held.t[k], held.q[k], v[k], held.tau_J[k]).threshold for k in range(len(held))]
     )
     np.testing.assert_allclose(live, np.broadcast_to(res.threshold, live.shape), rtol=1e-9)
+
+
+def test_a_motion_scaled_threshold_at_rest_is_not_below_the_data_s_quietest_stretches(arms: tuple) -> None:
+    """Learned on motion alone (the simulated runs never rest), the fitted variance's intercept
+    says little about rest: the threshold at rest must still be at least the level times the
+    root of the 5 % quantile of the residual's mean square over 0.1 s windows (a second
+    computation of the floor, from `diagnose`'s corrected residual under the constant rule)."""
+    nominal, _, logs = arms
+
+    def link_only(log: jtfdi.Log) -> jtfdi.Log:
+        return jtfdi.Log(
+            robot=log.robot,
+            joint_names=log.joint_names,
+            dt=log.dt,
+            t=log.t,
+            q=log.q,
+            tau_J=log.tau_J,
+            tau_m=None,
+        )
+
+    train = [link_only(log) for log in logs]
+    assert min(float(np.abs(np.diff(log.q, axis=0)).sum(axis=1).min()) for log in train) > 0  # never at rest
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        cal = jtfdi.calibrate(nominal, train, link_scale=True)
+        flat = jtfdi.calibrate(nominal, train)
+        residuals = [jtfdi.diagnose(nominal, log, calibration=flat).link for log in train]
+    assert cal.link is not None and cal.link.level is not None
+    windows = []
+    for res in residuals:
+        assert res is not None
+        c2 = np.where(res.ready[:, None], res.corrected, np.nan) ** 2
+        W = 100  # 0.1 s at 1 kHz
+        for k in range(0, c2.shape[0] - W, 10):
+            block = c2[k : k + W]
+            if np.all(np.isfinite(block)):
+                windows.append(block.mean(axis=0))
+    quiet = np.quantile(np.array(windows), 0.05, axis=0)
+    assert np.all(cal.link.threshold >= 0.9 * cal.link.level * np.sqrt(quiet)), (cal.link.threshold, quiet)
