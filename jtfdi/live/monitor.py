@@ -17,7 +17,7 @@ from ..detection.events import FaultEvent, settling_time
 from ..detection.link.contacts import Contact
 from ..detection.link.observer import LinkObserver, LinkStep
 from ..detection.link.setup import LINK_GAIN, LINK_MODEL_ERROR
-from ..detection.masks import STALE_HOLD, FlagHold, is_fresh
+from ..detection.masks import STALE_HOLD, FlagHold
 from ..detection.rotor.detector import Detector, Step
 from ..exceptions import InputError
 from ..io.files import check_output_path
@@ -30,6 +30,7 @@ from .source import Sample, Source
 from .status import SideStatus, side_status
 
 Reaction = Callable[[Alarm], None]
+_NEW, _SET = object.__new__, object.__setattr__
 
 
 @dataclass(frozen=True, eq=False)
@@ -254,7 +255,7 @@ class Monitor:
         self._t = -math.inf
         self._wall = -math.inf
         self._q_fresh: np.ndarray | None = None
-        self._tau_fresh: np.ndarray | None = None
+        self._fresh_lists: tuple[list[float], list[float]] = ([], [])  # q, tau_J of the latest fresh sample
         self._t_fresh = math.nan
         self._v = np.zeros(n)
         self._rotor_until = -math.inf
@@ -263,8 +264,6 @@ class Monitor:
         self._rotor_ran = False
         self._link_last: LinkStep | None = None
         self._contact_alarm: int | None = None
-        self._thr: np.ndarray | None = None
-        self._thr_positive = False
         self._due: list[tuple[float, float, str]] = []  # (cut time, alarm time, kind) of pending recordings
         if self.detector is not None:
             self.detector.reset_pending = True
@@ -282,12 +281,16 @@ class Monitor:
             return sample.qd
         q, tau = sample.q, sample.tau_J
         if self._q_fresh is None:
-            self._q_fresh, self._tau_fresh, self._t_fresh = q.copy(), tau.copy(), sample.t
+            self._q_fresh, self._t_fresh = q.copy(), sample.t
+            self._fresh_lists = (q.tolist(), tau.tolist())
             return self._v
-        if not is_fresh(q, tau, self._q_fresh, np.asarray(self._tau_fresh)):
+        # `masks.is_fresh` on lists (a tenth of `np.array_equal`'s cost per sample): list equality
+        # compares the floats with `==` (new float objects, no identity shortcut), as numpy does.
+        lists = (q.tolist(), tau.tolist())
+        if lists == self._fresh_lists:
             return self._v  # a repeated sample (`masks.fresh`): hold the latest velocity
         self._v = (q - self._q_fresh) / (sample.t - self._t_fresh)
-        self._q_fresh, self._tau_fresh, self._t_fresh = q.copy(), tau.copy(), sample.t
+        self._q_fresh, self._t_fresh, self._fresh_lists = q.copy(), sample.t, lists
         return self._v
 
     def _flags(self, sample: Sample) -> tuple[np.ndarray | None, np.ndarray | None]:
@@ -303,19 +306,6 @@ class Monitor:
             self._rotor_flags.update(sample.t, stale, sample.repeated),
             self._link_flags.update(sample.t, stale, sample.repeated),
         )
-
-    def _ratio(self, lstep: LinkStep, corrected: np.ndarray) -> np.ndarray:
-        """(n,) `|r - b| / threshold` of a link step (0 where it is not tested), a fresh array."""
-        thr = lstep.threshold
-        if not (lstep.ready and thr is not None):
-            return np.zeros(self.robot.n)
-        if thr is not self._thr:  # calibrated thresholds are one array: test them once
-            self._thr, self._thr_positive = thr, bool(np.all(thr > 0))
-        if self._thr_positive:
-            return np.abs(corrected) / thr
-        with np.errstate(divide="ignore", invalid="ignore"):
-            over = np.where(corrected != 0, np.inf, 0.0)
-            return np.where(thr > 0, np.abs(corrected) / thr, over)
 
     def _stale(self, sample: Sample) -> np.ndarray | None:
         """The sample's `stale_sample` as (n,) bool, or None.
@@ -360,13 +350,14 @@ class Monitor:
         corrected = ratio = None
         if self.link is not None:
             lstep = self.link.update(t, sample.q, self._velocity(sample), sample.tau_J)
-            corrected = lstep.r - lstep.bias
-            ratio = self._ratio(lstep, corrected)
+            corrected, ratio = lstep.corrected, lstep.ratio  # computed with the step (compiled)
             alarm = lstep.alarm
             if link_ex is not None:  # as `diagnose`: their thresholds inf at this sample
+                ratio = ratio.copy()  # the step's own stays as it was
                 ratio[link_ex] = 0.0
                 alarm = alarm & ~link_ex
-            opened, closed = self._contacts.update(t, corrected, ratio, bool(alarm.any()))
+            # `True in` a bool array's list: `alarm.any()` for a fifth of its cost
+            opened, closed = self._contacts.update(t, corrected, ratio, True in alarm.tolist())
             if closed is not None:
                 self.contacts.append(closed)
                 self._contact_alarm = None
@@ -402,7 +393,7 @@ class Monitor:
             # restarts (after a gap) at v = qd: no false alarm from a gap while the arm moves.
             rstep = self.detector.update(t, sample.q, sample.tau_m, sample.tau_J, sample.qd, exclude=rotor_ex)
             self._rotor_ran = True
-            if rstep.r.any():
+            if any(rstep.r.tolist()):  # `rstep.r.any()`, cheaper on n values
                 self._rotor_until = t + self._rotor_hold
                 self._rotor_joints |= {int(i) for i in np.flatnonzero(rstep.r)}
             elif t > self._rotor_until:
@@ -451,7 +442,13 @@ class Monitor:
         self.samples += 1
         cost = self._wall - start
         self.costs.append(cost)
-        return MonitorStep(t=t, rotor=rstep, link=lstep, alarms=tuple(raised), contact=closed, cost=cost)
+        out = _NEW(MonitorStep)  # `MonitorStep(...)` without the frozen dataclass's per-field setattr
+        _SET(
+            out,
+            "__dict__",
+            {"t": t, "rotor": rstep, "link": lstep, "alarms": tuple(raised), "contact": closed, "cost": cost},
+        )
+        return out
 
     # ---------------------------------------------------------------- recorder
     def _cut(self, _end: float, at: float, kind: str) -> None:

@@ -12,6 +12,7 @@ import pytest
 
 import jtfdi
 from jtfdi.detection.link import LinkObserver, LinkResidual, SlowBias
+from jtfdi.detection.link.observer import LinkStep
 
 K = 50.0
 #: A bias that freezes on touches, re-anchors on a steady step within the log, starts quickly.
@@ -108,6 +109,52 @@ def test_compiled_pass_is_the_reference_batch_and_streaming(name: str, label: st
         alarm = np.array([s.alarm for s in steps])
         if want.threshold is not None or want.bound is not None:
             np.testing.assert_array_equal(alarm.any(axis=1), want.alarm())
+        assert_ratio_is_numpy_s(steps)
+
+
+def numpy_ratio(step: LinkStep) -> np.ndarray:
+    """`|r - b| / threshold` by numpy from the step's fields: 0 untested, inf over a threshold 0."""
+    x = step.r - step.bias
+    if not step.ready or step.threshold is None:
+        return np.zeros(x.shape)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(step.threshold > 0, np.abs(x) / step.threshold, np.where(x != 0, np.inf, 0.0))
+
+
+def assert_ratio_is_numpy_s(steps: list[LinkStep]) -> None:
+    """`corrected` and `ratio` (computed inside the compiled step) are numpy's on the step's fields, bit
+    for bit, and the ratio is above 1 exactly where `alarm` is (positive thresholds)."""
+    for s in steps:
+        np.testing.assert_array_equal(s.corrected, s.r - s.bias)
+        np.testing.assert_array_equal(s.ratio, numpy_ratio(s))
+        if s.threshold is not None and np.all(s.threshold > 0):
+            np.testing.assert_array_equal(s.ratio > 1, s.alarm)
+
+
+def test_step_ratio_with_zero_and_inf_thresholds_and_steps_independent_of_later_ones() -> None:
+    """A threshold 0 gives inf where r != b, inf gives 0; a step's arrays do not change with later
+    steps, and the shared no-alarm array is read-only."""
+    robot = arm("panda")
+    log, _ = hard_log(robot)
+    threshold = np.full(robot.n, 0.4)
+    threshold[0], threshold[3] = 0.0, np.inf
+    for kernel in ("numba", "python"):
+        obs = LinkObserver(robot, K, kernel=kernel, velocity="true", bias=BIAS, threshold=threshold)
+        rows = list(zip((float(t) for t in log.t), log.q, log.v_true, log.tau_J, strict=True))
+        steps, kept = [], []
+        for row in rows:  # each step's arrays copied as it comes, compared once the stream is done
+            s = obs.update(*row)
+            steps.append(s)
+            kept.append((s.r.copy(), s.bias.copy(), s.alarm.copy(), s.corrected.copy(), s.ratio.copy()))
+        assert_ratio_is_numpy_s(steps)
+        ratio = np.array([s.ratio for s in steps])
+        ready = np.array([s.ready for s in steps])
+        assert np.isinf(ratio[ready, 0]).any() and not ratio[:, 3].any()
+        for s, copies in zip(steps, kept, strict=True):
+            for got, want in zip((s.r, s.bias, s.alarm, s.corrected, s.ratio), copies, strict=True):
+                np.testing.assert_array_equal(got, want)
+        quiet = [s for s in steps if not s.alarm.any()]
+        assert quiet and all(s.alarm.flags.writeable is (kernel == "python") for s in quiet)
 
 
 def test_the_window_of_a_long_freeze_grows_alike() -> None:

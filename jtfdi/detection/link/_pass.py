@@ -297,14 +297,16 @@ def _observe(
 
 # The one-sample workspace (`link_step`): its blocks, in order, and their sizes for n joints.
 BLOCKS: tuple[str, ...] = ("R0", "p0", "axis", "mass", "com", "inertia", "armature", "gravity", "J", "Ninv")
-BLOCKS += ("t", "Q", "V", "TJ", "norms", "cfg", "jc", "st", "js", "out", "flags", "work")
+# "more" follows "out": `r - bias` and the alarm ratio of the sample (`link_step`), so that one copy of
+# the (6, n) rows gives every array of the step (`LinkObserver._compiled_step`).
+BLOCKS += ("t", "Q", "V", "TJ", "norms", "cfg", "jc", "st", "js", "out", "more", "flags", "work")
 HEADER = 1 + len(BLOCKS)  # n, then each block's offset
 
 
 def block_sizes(n: int) -> tuple[int, ...]:
     """Sizes of `BLOCKS` for n joints."""
     chain = (9 * n, 3 * n, 3 * n, n, 3 * n, 9 * n, n, 3, n, n)
-    rows = (1, n, n, n, 2, CFG_SIZE, JC_ROWS * n, STATE_SIZE, JS_ROWS * n, 4 * n, FLAGS, work_size(n))
+    rows = (1, n, n, n, 2, CFG_SIZE, JC_ROWS * n, STATE_SIZE, JS_ROWS * n, 4 * n, 2 * n, FLAGS, work_size(n))
     return chain + rows
 
 
@@ -327,6 +329,7 @@ def new_workspace(n: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         "jc": (JC_ROWS, n),
         "js": (JS_ROWS, n),
         "out": (1, 4, n),
+        "more": (2, n),
         "flags": (1, FLAGS),
     }
     views = {}
@@ -345,7 +348,8 @@ def link_step(
 
     Returns the rows done (0: grow the window and call again; -1: a non-finite input, nothing
     done, the state untouched). One array for the rest (the dispatch of a compiled call costs
-    per argument), the sample copied into it here.
+    per argument), the sample copied into it here. Besides `link_pass`'s row, the "more" block
+    gets `r - bias` and the alarm ratio (`_ratio`): the caller's numpy work per sample done here.
     """
     n = int(ws[0])
     if not (q.shape[0] == v.shape[0] == tau.shape[0] == n and math.isfinite(t)):
@@ -364,13 +368,13 @@ def link_step(
     )
     o7, o8, o9, o10, o11, o12 = int(ws[8]), int(ws[9]), int(ws[10]), int(ws[11]), int(ws[12]), int(ws[13])
     o13, o14, o15, o16, o17 = int(ws[14]), int(ws[15]), int(ws[16]), int(ws[17]), int(ws[18])
-    o18, o19, o20, o21 = int(ws[19]), int(ws[20]), int(ws[21]), int(ws[22])
+    o18, o19, o20, o21, o22 = int(ws[19]), int(ws[20]), int(ws[21]), int(ws[22]), int(ws[23])
     ws[o10] = t
     for i in range(n):
         ws[o11 + i] = q[i]
         ws[o12 + i] = v[i]
         ws[o13 + i] = tau[i]
-    return link_pass(
+    done = link_pass(
         ws[o0:o1].reshape((n, 3, 3)),
         ws[o1:o2].reshape((n, 3)),
         ws[o2:o3].reshape((n, 3)),
@@ -393,9 +397,34 @@ def link_step(
         wt,
         wx,
         ws[o19:o20].reshape((1, 4, n)),
-        ws[o20:o21].reshape((1, FLAGS)),
-        ws[o21:],
+        ws[o21:o22].reshape((1, FLAGS)),
+        ws[o22:],
     )
+    if done == 1:
+        rows, jc = ws[o19:o21].reshape((6, n)), ws[o16:o17].reshape((JC_ROWS, n))
+        _ratio(rows, ws[o21 + 1] != 0.0, ws[o15:o16], jc)
+    return done
+
+
+def _ratio(rows: np.ndarray, ready: bool, cfg: np.ndarray, jc: np.ndarray) -> None:
+    """Rows 4, 5 of a step's (6, n) rows: `r - bias` and `|r - bias| / threshold` (0 where not tested).
+
+    The threshold is the detection threshold of `_emit` (the fixed one, else the bound); where it
+    is 0 the ratio is inf if `r != bias`, else 0 (`LinkStep.ratio`).
+    """
+    n = rows.shape[1]
+    tested = ready and cfg[G_DETECT] != NONE
+    for i in range(n):
+        x = rows[0, i] - rows[2, i]
+        rows[4, i] = x
+        ratio = 0.0
+        if tested:
+            limit = jc[C_DETECT, i] if cfg[G_DETECT] == FIXED else rows[1, i]
+            if limit > 0:
+                ratio = abs(x) / limit
+            elif x != 0:
+                ratio = math.inf
+        rows[5, i] = ratio
 
 
 def _bias(
@@ -522,7 +551,7 @@ def compiled() -> Any:
         globals()["_terms"] = _link_kernel.compiled_into()
         globals()["_norms"] = _link_norms.compiled()
         globals()["_terms_from"] = _link_norms.terms_from
-        for name in ("_bias", "_gap_rule", "_observe", "_emit"):
+        for name in ("_bias", "_gap_rule", "_observe", "_emit", "_ratio"):
             globals()[name] = njit(cache=True, nogil=True)(globals()[name])
         _COMPILED.append(njit(cache=True, nogil=True)(link_pass))
         globals()["link_pass"] = _COMPILED[0]  # resolved when link_step compiles

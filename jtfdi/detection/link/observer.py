@@ -365,6 +365,31 @@ class LinkStep:
     absurd: bool = False
     restarted: bool = False
 
+    # The compiled step (`LinkObserver._compiled_step`) computes both below with the step and
+    # keeps them in its (6, n) rows (`__dict__["_rows"]`: r, bound, bias, alarm, r - bias, ratio).
+    @property
+    def corrected(self) -> np.ndarray:
+        """(n,) `r - bias` [N m]."""
+        rows = self.__dict__.get("_rows")
+        return self.r - self.bias if rows is None else rows[4]
+
+    @property
+    def ratio(self) -> np.ndarray:
+        """(n,) `|r - bias| / threshold` [-], 0 where not tested (not `ready`, or no thresholds).
+
+        Above 1 on the joints `alarm` flags (a threshold 0 exceeded gives inf). The statistic
+        the live monitor's contact episodes follow (`jtfdi.live.ContactTracker`).
+        """
+        rows = self.__dict__.get("_rows")
+        if rows is not None:
+            return rows[5]
+        thr = self.threshold
+        if not (self.ready and thr is not None):
+            return np.zeros(self.r.shape)
+        x = self.r - self.bias
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(thr > 0, np.abs(x) / thr, np.where(x != 0, np.inf, 0.0))
+
 
 def _new_link_step(
     t: float,
@@ -587,6 +612,9 @@ class LinkObserver:
         self._fast = self.kernel == "numba"  # `update`'s fast path: the compiled step
         self._shape = (n,)
         self._detect: np.ndarray | None = None
+        self._bounded = self.model_error is not None
+        self._no_alarm = np.zeros(n, bool)  # the compiled step's `alarm` when no joint alarms
+        self._no_alarm.flags.writeable = False
         if self.kernel == "numba":
             self._chain = (*_link_kernel.chain_arrays(model), self._J, 1.0 / robot.gear_ratio)
             self._P1, self._B1 = np.empty((1, n)), np.empty((1, n))
@@ -684,6 +712,8 @@ class LinkObserver:
             self._w_t, self._w_q, self._w_v = views["t"], views["Q"][0], views["V"][0]
             self._w_tau, self._w_norms = views["TJ"][0], views["norms"]
             self._w_out, self._w_flags, self._w_st = views["out"][0], views["flags"][0], views["st"]
+            at = int(self._ws[1 + _link_pass.BLOCKS.index("out")])
+            self._w_rows = self._ws[at : at + 6 * n].reshape(6, n)  # "out" and "more", contiguous
             self._wt, self._wx = np.empty(256), np.empty((256, n))
 
     def _gap(self, t: float) -> bool:
@@ -847,10 +877,14 @@ class LinkObserver:
         return self._compiled_step(t)
 
     def _compiled_step(self, t: float) -> LinkStep:
-        """The `LinkStep` of the row the compiled step just wrote (one copy of the output block)."""
-        o = self._w_out.copy()  # (4, n): r, bound, bias, alarm; the step's arrays are rows of it
+        """The `LinkStep` of the row the compiled step just wrote (one copy of its rows).
+
+        Its arrays are rows of that fresh copy, or read-only constants (`threshold` when fixed,
+        `alarm` when no joint alarms): none changes with later steps.
+        """
+        o = self._w_rows.copy()  # (6, n): r, bound, bias, alarm, r - bias, ratio (`LinkStep.ratio`)
         f = self._w_flags.tolist()
-        bound = None if self.model_error is None else o[1]
+        bound = o[1] if self._bounded else None
         step = _NEW(LinkStep)
         _SET(
             step,
@@ -861,11 +895,12 @@ class LinkObserver:
                 "bias": o[2],
                 "frozen": f[0] != 0.0,
                 "ready": f[1] != 0.0,
-                "alarm": o[3] != 0.0 if f[5] != 0.0 else np.zeros(self._shape, bool),
+                "alarm": o[3] != 0.0 if f[5] != 0.0 else self._no_alarm,
                 "bound": bound,
                 "threshold": bound if self._detect is None else self._detect,
                 "absurd": f[2] != 0.0,
                 "restarted": f[3] != 0.0,
+                "_rows": o,
             },
         )
         return step
