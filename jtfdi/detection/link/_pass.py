@@ -54,6 +54,8 @@ NONE, FIXED, BOUND = 0.0, 1.0, 2.0
 SLOW = 1.0
 #: Flags per row: frozen, ready, absurd, restarted, settled, any alarm.
 FLAGS = 6
+#: `link_step`'s return value, the row done: 1 plus these bits of its flags.
+STEP_FROZEN, STEP_READY, STEP_ABSURD, STEP_RESTARTED, STEP_ALARM = 2, 4, 8, 16, 32
 
 
 def new_state(n: int, rest: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -346,8 +348,9 @@ def link_step(
 ) -> int:
     """`link_pass` over one sample `(t, q, v, tau)`, the rest in the workspace `ws` (`new_workspace`).
 
-    Returns the rows done (0: grow the window and call again; -1: a non-finite input, nothing
-    done, the state untouched). One array for the rest (the dispatch of a compiled call costs
+    Returns 0 (grow the window and call again), -1 (a non-finite input, nothing done, the state
+    untouched), or, the row done, `1 + ` its flags as bits (`STEP_FROZEN`, ...: frozen 2, ready
+    4, absurd 8, restarted 16, any alarm 32). One array for the rest (the dispatch of a compiled call costs
     per argument), the sample copied into it here. Besides `link_pass`'s row, the "more" block
     gets `r - bias` and the alarm ratio (`_ratio`): the caller's numpy work per sample done here.
     """
@@ -400,10 +403,17 @@ def link_step(
         ws[o21:o22].reshape((1, FLAGS)),
         ws[o22:],
     )
-    if done == 1:
-        rows, jc = ws[o19:o21].reshape((6, n)), ws[o16:o17].reshape((JC_ROWS, n))
-        _ratio(rows, ws[o21 + 1] != 0.0, ws[o15:o16], jc)
-    return done
+    if done == 0:
+        return 0
+    rows, jc = ws[o19:o21].reshape((6, n)), ws[o16:o17].reshape((JC_ROWS, n))
+    _ratio(rows, ws[o21 + 1] != 0.0, ws[o15:o16], jc)
+    code = 1  # the row's flags as bits (`STEP_FROZEN`, ...): the caller reads one integer, not the block
+    for i in range(4):
+        if ws[o21 + i] != 0.0:
+            code += 2 << i
+    if ws[o21 + 5] != 0.0:
+        code += 32
+    return code
 
 
 def _ratio(rows: np.ndarray, ready: bool, cfg: np.ndarray, jc: np.ndarray) -> None:

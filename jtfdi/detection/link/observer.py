@@ -79,6 +79,8 @@ from .thresholds import LinkCalibration, calibrate_residuals
 
 _NEW, _SET = object.__new__, object.__setattr__  # a frozen `LinkStep` without per-field setattr
 _ND, _F64 = np.ndarray, np.dtype(np.float64)
+_FROZEN, _READY, _ABSURD = _link_pass.STEP_FROZEN, _link_pass.STEP_READY, _link_pass.STEP_ABSURD
+_RESTARTED, _ALARM = _link_pass.STEP_RESTARTED, _link_pass.STEP_ALARM
 
 #: A joint speed no arm and no glitch of a difference velocity reaches [rad/s] (a 2 pi angle
 #: wrap in 1 ms is 6.3e3): a velocity beyond it is refused, not run (it overflows the momentum terms).
@@ -805,7 +807,7 @@ class LinkObserver:
                 done = -1
             if done > 0:
                 self._t_last = t
-                return self._compiled_step(t)
+                return self._compiled_step(t, done)
             if done == 0:
                 self._t_last = t
                 return self._update_compiled(t, q, qd, tau_J)
@@ -874,16 +876,16 @@ class LinkObserver:
             self._wt, self._wx = _grown(self._wt, self._wx)
         if done < 0:  # cannot happen after `update`'s checks; kept so that nothing is skipped silently
             raise InputError(f"non-finite sample at t={t!r}")
-        return self._compiled_step(t)
+        return self._compiled_step(t, done)
 
-    def _compiled_step(self, t: float) -> LinkStep:
+    def _compiled_step(self, t: float, code: int) -> LinkStep:
         """The `LinkStep` of the row the compiled step just wrote (one copy of its rows).
 
-        Its arrays are rows of that fresh copy, or read-only constants (`threshold` when fixed,
-        `alarm` when no joint alarms): none changes with later steps.
+        `code`: the step's return value, its flags as bits (`_link_pass.STEP_FROZEN`, ...). The
+        arrays are rows of that fresh copy, or read-only constants (`threshold` when fixed, `alarm`
+        when no joint alarms): none changes with later steps.
         """
         o = self._w_rows.copy()  # (6, n): r, bound, bias, alarm, r - bias, ratio (`LinkStep.ratio`)
-        f = self._w_flags.tolist()
         bound = o[1] if self._bounded else None
         step = _NEW(LinkStep)
         _SET(
@@ -893,13 +895,13 @@ class LinkObserver:
                 "t": t,
                 "r": o[0],
                 "bias": o[2],
-                "frozen": f[0] != 0.0,
-                "ready": f[1] != 0.0,
-                "alarm": o[3] != 0.0 if f[5] != 0.0 else self._no_alarm,
+                "frozen": code & _FROZEN != 0,
+                "ready": code & _READY != 0,
+                "alarm": o[3] != 0.0 if code & _ALARM else self._no_alarm,
                 "bound": bound,
                 "threshold": bound if self._detect is None else self._detect,
-                "absurd": f[2] != 0.0,
-                "restarted": f[3] != 0.0,
+                "absurd": code & _ABSURD != 0,
+                "restarted": code & _RESTARTED != 0,
                 "_rows": o,
             },
         )
