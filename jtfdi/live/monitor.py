@@ -235,6 +235,7 @@ class Monitor:
         self._rotor_flags = FlagHold(robot.n, hold=STALE_HOLD, repeated=True)
         self._link_flags = FlagHold(robot.n, hold=0.0, repeated=False)
         self._savers: list[threading.Thread] = []
+        self._shape = (robot.n,)
         self.reset()
 
     def __repr__(self) -> str:
@@ -254,7 +255,6 @@ class Monitor:
         self.gaps: list[tuple[float, float]] = []
         self._t = -math.inf
         self._wall = -math.inf
-        self._q_fresh: np.ndarray | None = None
         self._fresh_lists: tuple[list[float], list[float]] = ([], [])  # q, tau_J of the latest fresh sample
         self._t_fresh = math.nan
         self._v = np.zeros(n)
@@ -279,18 +279,22 @@ class Monitor:
         """The sample's `qd`, else the difference of `q` since the previous fresh sample (held on repeats)."""
         if sample.qd is not None and self._link_velocity != "difference":
             return sample.qd
-        q, tau = sample.q, sample.tau_J
-        if self._q_fresh is None:
-            self._q_fresh, self._t_fresh = q.copy(), sample.t
-            self._fresh_lists = (q.tolist(), tau.tolist())
+        lists = (sample.q.tolist(), sample.tau_J.tolist())
+        if self._t_fresh != self._t_fresh:  # NaN: the first sample
+            self._fresh_lists, self._t_fresh = lists, sample.t
             return self._v
         # `masks.is_fresh` on lists (a tenth of `np.array_equal`'s cost per sample): list equality
         # compares the floats with `==` (new float objects, no identity shortcut), as numpy does.
-        lists = (q.tolist(), tau.tolist())
         if lists == self._fresh_lists:
             return self._v  # a repeated sample (`masks.fresh`): hold the latest velocity
-        self._v = (q - self._q_fresh) / (sample.t - self._t_fresh)
-        self._q_fresh, self._t_fresh, self._fresh_lists = q.copy(), sample.t, lists
+        h = sample.t - self._t_fresh
+        q_fresh = self._fresh_lists[0]
+        if type(sample.q) is np.ndarray and sample.q.shape == self._shape == (len(q_fresh),):
+            # `(q - q_fresh) / h` element by element: the same IEEE operations as numpy's, fewer calls.
+            self._v = np.array([(a - b) / h for a, b in zip(lists[0], q_fresh, strict=True)])
+        else:  # not this robot's shape: numpy's rule (`LinkObserver.update` then refuses the sample)
+            self._v = (np.asarray(sample.q) - np.asarray(q_fresh)) / h
+        self._fresh_lists, self._t_fresh = lists, sample.t
         return self._v
 
     def _flags(self, sample: Sample) -> tuple[np.ndarray | None, np.ndarray | None]:

@@ -77,6 +77,23 @@ def test_the_link_step_matches_the_batch_residual(robot) -> None:
     np.testing.assert_array_equal([s.ready for s in steps], res.ready)
 
 
+def test_the_live_difference_velocity_is_the_batch_one_bit_for_bit(robot) -> None:
+    """Without `qd` the monitor differences `q` between fresh samples: `masks.difference_velocity`,
+    the same bits, on a log with repeated samples (the whole row, and `q` alone)."""
+    r = robot("panda")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        log = jtfdi.simulate(r, 0.3, 1e-3, seed=7)
+    q, tau = log.q.copy(), log.tau_J.copy()
+    for k in (40, 41, 42, 120):  # the logger wrote the previous state again
+        q[k], tau[k] = q[k - 1], tau[k - 1]
+    q[200] = q[199]  # q alone repeated: tau_J moved on, a fresh sample
+    monitor = Monitor(r, dt=log.dt, rotor=False)
+    rows = zip(log.t, q, tau, strict=True)
+    live = np.array([monitor._velocity(Sample(t=float(t), q=a, tau_J=b)) for t, a, b in rows])
+    np.testing.assert_array_equal(live, jtfdi.detection.masks.difference_velocity(log.t, q, tau))
+
+
 def test_rotor_side_fault_on_a_simulated_log_is_an_actuator_alarm(robot) -> None:
     """A simulated actuator fault replayed: the rotor side raises `actuator`, the link side stays quiet."""
     r = robot("panda")
