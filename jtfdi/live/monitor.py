@@ -360,8 +360,8 @@ class Monitor:
                 ratio = ratio.copy()  # the step's own stays as it was
                 ratio[link_ex] = 0.0
                 alarm = alarm & ~link_ex
-            # `True in` a bool array's list: `alarm.any()` for a fifth of its cost
-            opened, closed = self._contacts.update(t, corrected, ratio, True in alarm.tolist())
+            alarmed = True in alarm.tolist()  # `alarm.any()` for a fifth of its cost
+            opened, closed = self._contacts.update(t, corrected, ratio, alarmed)
             if closed is not None:
                 self.contacts.append(closed)
                 self._contact_alarm = None
@@ -447,11 +447,9 @@ class Monitor:
         cost = self._wall - start
         self.costs.append(cost)
         out = _NEW(MonitorStep)  # `MonitorStep(...)` without the frozen dataclass's per-field setattr
-        _SET(
-            out,
-            "__dict__",
-            {"t": t, "rotor": rstep, "link": lstep, "alarms": tuple(raised), "contact": closed, "cost": cost},
-        )
+        fields = {"t": t, "rotor": rstep, "link": lstep, "alarms": tuple(raised), "contact": closed}
+        fields["cost"] = cost
+        _SET(out, "__dict__", fields)
         return out
 
     # ---------------------------------------------------------------- recorder
