@@ -1,6 +1,6 @@
 """Real data, Kinova Gen3: rotor-side friction identified on some recordings, faults scored on others.
 
-    python benchmarks/real_data_kinova.py [--folder FOLDER] [--only friction|detection] [OUT.md]
+    python benchmarks/real_data_kinova.py [--data DIR] [--only friction|detection] [OUT.md]
 
 prints two markdown sections (or writes them to OUT.md): `section()`, the friction model
 fitted on one recording and scored on the other, and `detection_section()`, fault
@@ -32,6 +32,7 @@ import argparse
 import dataclasses
 import itertools
 import math
+import os
 import warnings
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -43,7 +44,6 @@ import numpy as np
 import jtfdi
 from jtfdi.detection.friction import Identification, ResidualStats
 
-DEFAULT_FOLDER = Path("/work/shared/data/kinova-gen3")
 #: The recordings with a measured joint torque (TorqueSm), the only ones usable here.
 SENSOR_FILES = ("opti_traj_testing1", "RunTrajectory1")
 #: Samples slower than this are left out of fits and scores [rad/s] (static friction).
@@ -77,9 +77,7 @@ class Rotation:
     score_stale: ResidualStats
 
 
-def load_recordings(
-    folder: str | Path = DEFAULT_FOLDER, names: Sequence[str] = SENSOR_FILES
-) -> dict[str, jtfdi.Log]:
+def load_recordings(folder: str | Path, names: Sequence[str] = SENSOR_FILES) -> dict[str, jtfdi.Log]:
     """The recordings `names` of `folder` (`NAME.csv.gz`) as Kinova logs (missing-channel warnings off)."""
     folder = Path(folder)
     out = {}
@@ -104,7 +102,7 @@ def without_stale_mask(log: jtfdi.Log) -> jtfdi.Log:
     return dataclasses.replace(log, extra={k: v for k, v in log.extra.items() if k != "stale"})
 
 
-def rotations(folder: str | Path = DEFAULT_FOLDER, robot: jtfdi.Robot | None = None) -> list[Rotation]:
+def rotations(folder: str | Path, robot: jtfdi.Robot | None = None) -> list[Rotation]:
     """Both folds of the two sensor recordings, fitted with and without J."""
     robot = jtfdi.load("gen3") if robot is None else robot
     logs = load_recordings(folder)
@@ -440,7 +438,7 @@ def _fold(
 
 
 def detection_folds(
-    folder: str | Path = DEFAULT_FOLDER, robot: jtfdi.Robot | None = None, parts: int = PARTS
+    folder: str | Path, robot: jtfdi.Robot | None = None, parts: int = PARTS
 ) -> list[DetectionFold]:
     """The folds: each part of `opti_traj_testing1` scored, identified on the others and RunTrajectory1.
 
@@ -670,7 +668,7 @@ def _parameter_table(fit: Identification) -> list[str]:
     return rows
 
 
-def section(folder: str | Path = DEFAULT_FOLDER) -> str:
+def section(folder: str | Path) -> str:
     """The markdown section: both folds, then the parameters fitted on both recordings."""
     robot = jtfdi.load("gen3")
     folds = rotations(folder, robot)
@@ -789,7 +787,7 @@ def _delay_text(d: np.ndarray) -> str:
     return "–" if d.size == 0 else f"{1e3 * np.median(d):.0f} / {1e3 * np.max(d):.0f}"
 
 
-def detection_section(folder: str | Path = DEFAULT_FOLDER) -> str:
+def detection_section(folder: str | Path) -> str:
     """The markdown section on fault detection with the identified friction (issue 13).
 
     Every number is computed here from the recordings in `folder` (about 90 s on two
@@ -1093,16 +1091,26 @@ def detection_section(folder: str | Path = DEFAULT_FOLDER) -> str:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--folder", default=str(DEFAULT_FOLDER), help="folder of the Kinova Gen3 recordings")
+    parser.add_argument(
+        "--data",
+        "--folder",
+        dest="folder",
+        default=os.environ.get("JTFDI_DATA"),
+        help="folder of the Kinova Gen3 recordings, or its parent (default: $JTFDI_DATA)",
+    )
     parser.add_argument("--only", choices=("friction", "detection"), help="print one section (default: both)")
     parser.add_argument("out", nargs="?", help="write the sections to this file instead of printing them")
     args = parser.parse_args(argv)
+    if not args.folder:
+        parser.error("no data: pass --data DIR or set JTFDI_DATA (the kinova-gen3 folder or its parent)")
     folder = Path(args.folder)
+    if (folder / "kinova-gen3").is_dir():
+        folder = folder / "kinova-gen3"
     missing = [name for name in SENSOR_FILES if not (folder / f"{name}.csv.gz").is_file()]
     if missing:
         parser.error(
             f"the Kinova Gen3 recordings {', '.join(missing)} are not in {folder} (`NAME.csv.gz`); "
-            "pass --folder with the data set of github.com/wissem01chiha/dynamic-identification"
+            "pass --data with the data set of github.com/wissem01chiha/dynamic-identification"
         )
     parts = []
     if args.only in (None, "friction"):

@@ -25,14 +25,7 @@ PACKAGE = ROOT / "jtfdi"
 MACHINE_PATH = re.compile(r"(?<![\w.~-])/(?:wor[k]|hom[e]|roo[t]|tm[p])/|\b[A-Z]:\\[A-Za-z]")
 BINARY = {".png", ".gz", ".npz", ".stl", ".dae", ".obj", ".jpg", ".pdf"}
 #: Files that may still name a machine path, each with the reason.
-PATHS_ALLOWED = {
-    # issue 19a rewrites the real-data studies (data from --data / JTFDI_DATA) and
-    # regenerates their page; until then they default to the shared folder.
-    "benchmarks/REAL_DATA.md",
-    "benchmarks/real_data.py",
-    "benchmarks/real_data_franka.py",
-    "benchmarks/real_data_kinova.py",
-}
+PATHS_ALLOWED: set[str] = set()
 
 
 def tracked_files() -> list[str]:
