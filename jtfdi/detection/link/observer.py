@@ -738,6 +738,17 @@ class LinkObserver:
             self._t_start, self._settle = t, self.restart_settle
         return True
 
+    def _waits(self) -> bool:
+        """Whether this sample follows a short gap over which the velocity was differenced (reference path).
+
+        Its velocity spans the gap, so its input is not used (r and the bound hold) and the
+        momentum is re-anchored at the next sample (`_gap`, "wait" then "held").
+        """
+        if self._rest == "wait" and self._prev is None:
+            self._rest = "held"
+            return True
+        return False
+
     def _advance(
         self, t: float, p: np.ndarray, tau_J: np.ndarray, beta: np.ndarray, m: float, s: float
     ) -> np.ndarray | None:
@@ -831,8 +842,7 @@ class LinkObserver:
             return self._update_compiled(t, q, qd, tau_J)
         restarted = self._gap(t)
         absurd = beyond(self.absurd_torque, tau_J)
-        if self._rest == "wait" and self._prev is None:
-            self._rest = "held"  # the sample after a short gap, velocity differenced over it: r holds
+        if self._waits():
             bound = self._last_bound
         elif absurd:
             bound = self._last_bound  # its input is not used: the residual and the bound hold
@@ -1129,8 +1139,8 @@ class LinkObserver:
                 tk = float(t[k])
                 if self._gap(tk):
                     restarts.append(tk)
-                if self._rest == "wait" and self._prev is None:
-                    self._rest = "held"  # the sample after a short gap, velocity differenced over it
+                if self._waits():
+                    pass  # r and the bound hold; the momentum is re-anchored at the next sample
                 elif not absurd[k]:  # an absurd sample's input is not used: r and the bound hold
                     p, beta, m, c, g = self.terms(Q[k], V[k])
                     last = self._advance(tk, p, TJ[k], beta, m, c + g)

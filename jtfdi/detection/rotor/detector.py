@@ -766,13 +766,11 @@ class Detector:
         q = check_vector(q, n, "q")
         tau_m = check_vector(tau_m, n, "tau_m")
         tau_J = check_vector(tau_J, n, "tau_J")
-        if self.velocity == "measured" or self._fric_measured:
-            if qd is None:
-                why = "velocity='measured'" if self.velocity == "measured" else "friction_velocity='measured'"
-                raise InputError(f"`qd` is required with {why}")
+        if qd is None and (self.velocity == "measured" or self._fric_measured):
+            why = "velocity='measured'" if self.velocity == "measured" else "friction_velocity='measured'"
+            raise InputError(f"`qd` is required with {why}")
+        if qd is not None:  # otherwise used only where the observer restarts (`update`)
             qd = check_vector(qd, n, "qd")
-        elif qd is not None:
-            qd = check_vector(qd, n, "qd")  # used only where the observer restarts (`update`)
         return finite(t, "t"), q, tau_m, tau_J, qd
 
     def update(
