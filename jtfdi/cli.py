@@ -344,9 +344,12 @@ def _log_alpha(log: Any) -> float | None:
     return ALPHA_MARGIN * speed
 
 
-def _print_events(d: Any) -> None:
+def _print_events(d: Any, log: Any) -> None:
     if "rotor" not in d.sides:
-        print("rotor side not run: the log has no motor torque (tau_m)")
+        why = "the log has no motor torque (tau_m)"
+        if log.tau_m is not None:
+            why = "the first joint's torque channel is missing (every row of its observer needs it)"
+        print(f"rotor side not run: {why}")
     else:
         _print_rotor(d)
     if d.link is not None:
@@ -627,7 +630,7 @@ def _cmd_diagnose(args: argparse.Namespace) -> int:
         _output_file(str(out / "diagnosis.png"), "diagnosis figure", [args.log])
     log, robot = _saved_run(args)
     d = _diagnose_from_args(robot, log, args)
-    _print_events(d)
+    _print_events(d, log)
     if out is not None:
         close(d.plot(out / "diagnosis.png"))
         print(f"wrote {out / 'diagnosis.png'}")
@@ -654,7 +657,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
     if not args.html and not args.open:
         raise JtfdiError("view needs --html FILE (static page) or --open (live MeshCat server)")
     d = _diagnose_from_args(robot, log, args)
-    _print_events(d)
+    _print_events(d, log)
     replay = replay_of(log, d, title=f"{robot.name}: {', '.join(log.fault_labels) or 'no fault'}")
     if args.html:
         path = save_html(robot, replay, args.html, speed=args.speed)

@@ -298,7 +298,7 @@ def _contact_incident(c: Contact, t: np.ndarray, thr: np.ndarray, rotor: bool) -
     rotor_note = (
         "rotor side quiet or not consistent with a sensor bias"
         if rotor
-        else "rotor side did not run (no tau_m): a torque-sensor bias would look the same"
+        else "rotor side did not run: a torque-sensor bias would look the same"
     )
     j = c.joint
     evidence = Evidence(

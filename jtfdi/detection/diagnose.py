@@ -283,10 +283,11 @@ def diagnose(
             `link=False`, or lacks the velocity asked for.
         InputError: bad detector or link options, `qd` or `exclude` of the wrong shape or type.
     """
-    link, rotor_cal = _calibration_parts(robot, log, calibration, link)
+    blind = link is not False and getattr(log, "tau_m", None) is not None and _rotor_blind(robot, log)
+    link, rotor_cal = _calibration_parts(robot, log, calibration, link, rotor=not blind)
     if rotor_cal is not None:
         detector_options = {**detector_options, "calibration": rotor_cal}
-    sides = diagnosis_sides(log, link)
+    sides = ("link",) if blind else diagnosis_sides(log, link)
     qd_given = qd  # the link side may use it whatever the rotor side does with it
     n_t = len(np.asarray(log.t))
     skip = exclusion_mask(np.asarray(log.t, dtype=float), exclude, robot.n)
@@ -381,6 +382,31 @@ def _rotor_diagnosis(
         declared=declared,
         monitored=None if det.monitored.all() else det.monitored.copy(),
     )
+
+
+def _rotor_blind(robot: Robot, log: Any) -> bool:
+    """Whether the first joint's torque channel is missing: the rotor side cannot run, the link side can.
+
+    Every row of the rotor-side observer needs the first joint's channels, the link side's
+    row i only joint i's `tau_J`; so `diagnose` runs the link side alone on such a log (on
+    the joints whose sensor reads) and a `ModelWarning` says why (`link=False` refuses).
+    """
+    missing = missing_channels(robot, log)
+    if not missing[0]:
+        return False
+    sensors = missing_channels(robot, log, signals=("tau_J",))
+    if sensors.all():
+        return False  # nothing for the link side either: the rotor side's error says it
+    names = ", ".join(robot.joint_names[i] for i in np.flatnonzero(missing))
+    unread = ", ".join(robot.joint_names[i] for i in np.flatnonzero(sensors)) or "none"
+    warnings.warn(
+        f"the rotor side cannot run: the torque channels of {names} are missing, among them the "
+        f"first joint's ({robot.joint_names[0]}), and every row of its observer needs it; the link "
+        f"side runs alone (joints without a torque sensor reading, not monitored: {unread})",
+        ModelWarning,
+        stacklevel=3,
+    )
+    return True
 
 
 def _monitored_joints(robot: Robot, log: Any) -> int | None:
@@ -537,27 +563,34 @@ def _rotor_side(
 
 
 def _calibration_parts(
-    robot: Robot, log: Any, calibration: object, link: bool | LinkObserver | LinkCalibration | None
+    robot: Robot,
+    log: Any,
+    calibration: object,
+    link: bool | LinkObserver | LinkCalibration | None,
+    rotor: bool = True,
 ) -> tuple[bool | LinkObserver | LinkCalibration | None, RotorCalibration | None]:
-    """`(link, rotor part)` of `diagnose` for its `calibration` argument (see there)."""
+    """`(link, rotor part)` of `diagnose` for its `calibration` argument (see there).
+
+    `rotor=False`: the rotor side cannot run on this log (`_rotor_blind`), as without `tau_m`.
+    """
     if calibration is None:
         return link, None
     if isinstance(calibration, RotorCalibration):
-        return link, calibration
+        return link, calibration if rotor else None
     if not isinstance(calibration, Calibration):
         raise InputError(f"`calibration` must be a jtfdi.Calibration, got {type(calibration).__name__}")
     calibration.check(robot)
-    has_tau_m = getattr(log, "tau_m", None) is not None
+    has_tau_m = rotor and getattr(log, "tau_m", None) is not None
     if calibration.link is not None and (link is True or (link is None and not has_tau_m)):
         link = calibration.link  # the link side runs as without a calibration: on request, or alone
-    rotor = calibration.rotor
-    if rotor is None and has_tau_m:
+    part = calibration.rotor if has_tau_m else None
+    if part is None and has_tau_m:
         warnings.warn(
             "the calibration has no rotor part: the rotor side runs with guaranteed thresholds",
             ModelWarning,
             stacklevel=3,
         )
-    return link, rotor
+    return link, part
 
 
 def _checked_alpha(log: Any, options: dict[str, Any]) -> dict[str, Any]:

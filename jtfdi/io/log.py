@@ -699,14 +699,15 @@ def check_log(robot: Any, log: Any, *, tau_m: bool = True) -> None:
         )
 
 
-def missing_channels(robot: Any, log: Any) -> np.ndarray:
-    """(n,) True on the joints whose torque channels carry no data.
+def missing_channels(robot: Any, log: Any, signals: tuple[str, ...] = ("tau_J", "tau_m")) -> np.ndarray:
+    """(n,) True on the joints whose torque channels (of `signals`) carry no data.
 
     A joint's channel is missing when the log's `metadata["missing_channels"]` names
     it under "tau_J" or "tau_m" (readers such as the Kinova one record all-zero
     columns there), or when its `tau_J` reads exactly 0 on every sample while its
     `tau_m` does not (a loaded joint whose torque sensor gives nothing: a real sensor
-    always reads some noise).
+    always reads some noise). `signals=("tau_J",)` asks for the torque sensors alone (the
+    link side needs no `tau_m`).
 
     Raises:
         LogError: `missing_channels` that is not a mapping of lists of joint names, or
@@ -718,7 +719,7 @@ def missing_channels(robot: Any, log: Any) -> np.ndarray:
     channels = meta.get("missing_channels", {}) or {}
     if not isinstance(channels, Mapping):
         raise LogError(f"log metadata `missing_channels` must map channels to joint names, got {channels!r}")
-    for signal in ("tau_J", "tau_m"):
+    for signal in signals:
         names = channels.get(signal, []) or []
         if isinstance(names, str) or not isinstance(names, (list, tuple)):
             raise LogError(f"log metadata `missing_channels[{signal!r}]` must be a list of joint names")
@@ -731,7 +732,7 @@ def missing_channels(robot: Any, log: Any) -> np.ndarray:
             out[robot.joint_names.index(name)] = True
     tau_J = getattr(log, "tau_J", None)
     tau_m = getattr(log, "tau_m", None)
-    if tau_J is not None and tau_m is not None:
+    if "tau_J" in signals and tau_J is not None and tau_m is not None:
         tJ = np.asarray(tau_J, dtype=float)
         tm = np.asarray(tau_m, dtype=float)
         if tJ.ndim == 2 and tJ.shape == tm.shape and tJ.shape[1] == n:

@@ -72,10 +72,42 @@ def test_leading_joints_keep_their_residuals_and_isolate(panda_run) -> None:
     assert full.isolated_joint == 1
 
 
-def test_the_first_joint_missing_leaves_nothing_to_monitor(panda_run) -> None:
+def test_the_first_joint_missing_leaves_the_rotor_side_nothing_to_monitor(panda_run) -> None:
+    """Every rotor-side row needs joint 0's channels: `link=False` refuses, the default runs the
+    link side alone, on the joints whose sensor reads (a Kinova log without joint 1's tau_J)."""
     r, log = panda_run
     with pytest.raises(jtfdi.LogError, match=r"no joint can be monitored: .*panda_joint1"):
-        jtfdi.diagnose(r, _silence(log, 0))
+        jtfdi.diagnose(r, _silence(log, 0), link=False)
+    blind = r"rotor side cannot run: .*panda_joint1.* link side runs alone"
+    with pytest.warns(jtfdi.ModelWarning, match=blind):
+        d = jtfdi.diagnose(r, _silence(log, 0))
+    assert d.sides == ("link",) and d.monitored.tolist() == [False] + [True] * 6
+    assert np.all(np.isinf(d.link.threshold[:, 0]))
+    # Joints 1-6 keep the link residual of the intact log (its rows need only their own tau_J).
+    full = jtfdi.diagnose(r, log, link=True)
+    np.testing.assert_allclose(d.link.r[:, 1:], full.link.r[:, 1:], rtol=0, atol=1e-12)
+
+
+def test_a_push_is_found_on_a_log_without_the_first_joint_s_sensor() -> None:
+    r = jtfdi.load("panda")
+    push = jtfdi.ExternalForce("panda_link5", [0.0, 0.0, -40.0, 0.0, 0.0, 0.0], t0=1.0, t1=1.3)
+    log = _silence(jtfdi.simulate(r, 2.0, 1e-3, noise=NOISE, contacts=[push], seed=4), 0)
+    with pytest.warns(jtfdi.ModelWarning, match=r"rotor side cannot run"):
+        d = jtfdi.diagnose(r, log)
+    assert d.contacts and 1.0 <= d.contacts[0].start < 1.05
+    assert 0 not in d.contacts[0].significant
+    quiet = _silence(jtfdi.simulate(r, 2.0, 1e-3, noise=NOISE, seed=4), 0)
+    with pytest.warns(jtfdi.ModelWarning, match=r"rotor side cannot run"):
+        assert not jtfdi.diagnose(r, quiet).contacts
+
+
+def test_missing_sensor_channels_alone(panda_run) -> None:
+    """`signals=("tau_J",)`: the torque sensors alone (a missing tau_m leaves the link side whole)."""
+    r, log = panda_run
+    named = _with(log, metadata={**log.metadata, "missing_channels": {"tau_m": [r.joint_names[2]]}})
+    assert np.flatnonzero(missing_channels(r, named)).tolist() == [2]
+    assert not missing_channels(r, named, signals=("tau_J",)).any()
+    assert np.flatnonzero(missing_channels(r, _silence(log, 4), signals=("tau_J",))).tolist() == [4]
 
 
 @pytest.mark.parametrize("kernel", ["python", "numba"])

@@ -265,10 +265,10 @@ def _run_link(
             np.median(np.diff(np.asarray(log.t, dtype=float))) if period is None else period
         )
     res = obs.residual(log, velocity=velocity, max_gap=float(max_gap))
+    missing = missing_channels(robot, log, signals=("tau_J",))
+    skip = skip | missing[None, :]  # a joint's missing tau_J: its row of (L) has no data
     if isinstance(link, LinkCalibration):
         _check_speed(robot, link, res, skip)
-    missing = missing_channels(robot, log)
-    skip = skip | missing[None, :]  # a joint's missing tau_J: its row of (L) has no data
     if skip.any():
         base = _link_threshold(res)
         res = dataclasses.replace(res, threshold=np.where(skip, np.inf, base))
@@ -324,6 +324,7 @@ def _link_only(
     res, setup, found = _run_link(robot, log, True if link is None else link, choice, qd, None, options, skip)
     _, contacts, incidents = classify(robot.joint_names, (), (), res, found, rotor=False)
     t = np.asarray(log.t, dtype=float)
+    missing = missing_channels(robot, log, signals=("tau_J",))
     gaps = tuple(
         Restart(
             t=x, reason="gap", detail=f"{x - t[k - 1]:.6g} s without samples after t = {float(t[k - 1])!r}"
@@ -334,6 +335,7 @@ def _link_only(
         d,
         restarts=gaps,
         sides=("link",),
+        monitored=~missing if missing.any() else None,
         link=res,
         link_setup=setup,
         link_episodes=found,
