@@ -36,6 +36,7 @@ import numpy as np
 
 import jtfdi
 from jtfdi.detection import LinkCalibration, LinkParameters, identify_link
+from jtfdi.simulation import Payload, with_payload
 
 #: Runs that carry an extra distal payload (README of the data set), not in the URDF.
 LOADED = (
@@ -64,6 +65,10 @@ K = 25.0
 STEP = (2.0, 2.0, 2.0, 2.0, 1.0, 1.0, 1.0)
 #: Time allowed from a step's onset to the first alarm on its joint [s].
 WITHIN = 0.1
+#: Emulated payloads on the held-out runs [kg], a point mass 5 cm beyond the flange
+#: (`jtfdi.simulation.with_payload`); the README's loaded runs suggest 1-2 kg.
+PAYLOADS = (0.5, 1.0, 2.0)
+PAYLOAD_COM = (0.0, 0.0, 0.05)
 
 
 def rate_of(log: jtfdi.Log) -> int:
@@ -183,6 +188,17 @@ def main() -> None:
     loaded_rows = []
     for n in loaded:
         loaded_rows.append((n, jtfdi.diagnose(robot, logs[n], calibration=cal).link_episodes))
+    payload_rows = []
+    for n in held:
+        log = logs[n]
+        for mass in PAYLOADS:
+            heavy = with_payload(robot, log, Payload(mass, PAYLOAD_COM))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", jtfdi.ModelWarning)  # the clean table names the warnings
+                found = jtfdi.diagnose(robot, heavy, calibration=cal).link_episodes
+            added = np.abs(heavy.tau_J - log.tau_J).max(axis=0)
+            payload_rows.append((n, mass, found, float(log.t[-1] - log.t[0]), added))
+        print(n, "payloads", [len(r[2]) for r in payload_rows[-len(PAYLOADS) :]], flush=True)
     step_rows = []
     flat_rows = []
     for n in (n for n in STEPPED if n in logs):
@@ -198,7 +214,7 @@ def main() -> None:
         params,
         (cal, flat),
         clean_rows,
-        loaded_rows,
+        (loaded_rows, payload_rows),
         (step_rows, flat_rows),
         elapsed,
         args.tau_lag,
@@ -215,12 +231,13 @@ def write_page(
     params: LinkParameters,
     cals: tuple[jtfdi.Calibration, jtfdi.Calibration],
     clean_rows: list,
-    loaded_rows: list,
+    loaded: tuple[list, list],
     steps: tuple[list, list],
     elapsed: float,
     tau_lag: float,
 ) -> None:
     names = [f"J{i + 1}" for i in range(7)]
+    loaded_rows, payload_rows = loaded
     robot_joint_names = next(iter(logs.values())).joint_names
     cal, flat = cals
     link, link_flat = cal.link, flat.link
@@ -322,8 +339,41 @@ def write_page(
     if absent:
         lines += [
             f"Not in the data folder, so not tested: {', '.join(absent)} (the README lists them as the "
-            "runs with an extra distal load; the shared copy does not ship them)."
+            "runs with an extra distal load; the shared copy does not ship them).",
+            "",
         ]
+    lines += [
+        "### Emulated payloads on the held-out clean runs",
+        "",
+        "`jtfdi.simulation.with_payload(robot, log, Payload(m, (0, 0, 0.05)))`: a point mass `m` 5 cm "
+        "beyond the flange, its rigid-body torque (`rnea` with and without it, along the logged motion; "
+        "derivatives of `q` by Savitzky-Golay) added to `tau_J`; flagged = at least one link episode. "
+        "The clean run's own episodes (table above) count too.",
+        "",
+        "| run | payload [kg] | largest torque added [N m] (joint) | episodes | joints | share of the run "
+        "inside episodes | first onset [s] |",
+        "|---|---:|---|---:|---|---:|---:|",
+    ]
+    for n, mass, found, dur, added in payload_rows:
+        joints = sorted({j for c in found for j in c.significant})
+        inside = sum(c.end - c.start for c in found) / dur if found else 0.0
+        first = f"{found[0].start - logs[n].t[0]:.2f}" if found else "-"
+        j = int(np.argmax(added))
+        lines.append(
+            f"| {n} | {mass:g} | {added[j]:.2f} ({names[j]}) | {len(found)} | "
+            f"{', '.join(names[k] for k in joints) or '-'} | {100 * inside:.0f} % | {first} |"
+        )
+    lines.append("")
+    for mass in PAYLOADS:
+        rows = [r for r in payload_rows if r[1] == mass]
+        flagged = sum(1 for r in rows if r[2])
+        lines.append(f"- {mass:g} kg: flagged on {flagged} of {len(rows)} held-out runs.")
+    lines += [
+        "",
+        "A payload's torque that varies slowly with the pose is partly taken up by the link side's slow "
+        "bias (`SlowBias`), which exists to follow the sensors' drift: a load small enough to look like "
+        "drift is not flagged. Identify the link parameters again (`identify_link`) after mounting a tool.",
+    ]
     lines += [
         "",
         "## Steps of external torque added to `tau_J` (held-out runs)",

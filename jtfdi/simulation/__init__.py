@@ -4,6 +4,7 @@ from .contacts import ExternalForce
 from .control import ComputedTorque, SineReference
 from .faults import CustomFault, IntermittentFault, RampFault, SineFault, StepFault, fault_signals
 from .noise import Noise
+from .payload import Payload, with_payload
 from .plant import AugmentedModel, Plant
 from .simulate import simulate
 
@@ -14,6 +15,7 @@ __all__ = [
     "ExternalForce",
     "IntermittentFault",
     "Noise",
+    "Payload",
     "Plant",
     "RampFault",
     "SineFault",
@@ -21,4 +23,5 @@ __all__ = [
     "StepFault",
     "fault_signals",
     "simulate",
+    "with_payload",
 ]
