@@ -364,10 +364,15 @@ def write_page(
             f"{', '.join(names[k] for k in joints) or '-'} | {100 * inside:.0f} % | {first} |"
         )
     lines.append("")
+    quiet = {row[0] for row in clean_rows if not row[2]}  # runs without an episode of their own
     for mass in PAYLOADS:
-        rows = [r for r in payload_rows if r[1] == mass]
-        flagged = sum(1 for r in rows if r[2])
-        lines.append(f"- {mass:g} kg: flagged on {flagged} of {len(rows)} held-out runs.")
+        rows = [r for r in payload_rows if r[1] == mass and r[0] in quiet]
+        flagged = [r[0] for r in rows if r[2]]
+        missed = [r[0] for r in rows if not r[2]]
+        lines.append(
+            f"- {mass:g} kg: flagged on {len(flagged)} of the {len(rows)} held-out runs that raise nothing "
+            f"without it; not flagged: {', '.join(missed) or 'none'}."
+        )
     lines += [
         "",
         "A payload's torque that varies slowly with the pose is partly taken up by the link side's slow "
