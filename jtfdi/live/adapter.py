@@ -13,10 +13,11 @@ from ..exceptions import InputError
 def split_calibration(calibration: Any) -> tuple[Calibration | None, LinkCalibration | None]:
     """`(rotor, link)` calibrations from what a user passes as `calibration=`.
 
-    Accepted: None; a `jtfdi.Calibration` (rotor side, `jtfdi.calibrate`); a
-    `LinkCalibration` (link side, `calibrate_link`); a pair or list of those; or one
-    object carrying both as attributes `rotor` and `link` (either may be None), the
-    shape of a unified calibration. This is the only place the monitor reads them.
+    Accepted: None; a `jtfdi.Calibration` (`jtfdi.calibrate`: its rotor part, as the
+    `Calibration` that `Detector` takes, when it has one, and its link part); a
+    `LinkCalibration` (link side alone); a pair or list of a rotor-side `Calibration`
+    and a `LinkCalibration`; or one object carrying both as attributes `rotor` and `link`
+    (either may be None). This is the only place the monitor reads them.
 
     Raises:
         InputError: anything else, or two calibrations of one side.
@@ -24,7 +25,7 @@ def split_calibration(calibration: Any) -> tuple[Calibration | None, LinkCalibra
     if calibration is None:
         return None, None
     if isinstance(calibration, Calibration):
-        return calibration, None
+        return (calibration if calibration.rotor is not None else None), calibration.link
     if isinstance(calibration, LinkCalibration):
         return None, calibration
     if hasattr(calibration, "rotor") or hasattr(calibration, "link"):

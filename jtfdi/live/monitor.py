@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from .._checks import positive
+from ..detection.calibration import Calibration
 from ..detection.events import FaultEvent, settling_time
 from ..detection.link.contacts import Contact
 from ..detection.link.observer import LinkObserver, LinkStep
@@ -91,7 +92,7 @@ class Monitor:
     designed gains for `dt` and `noise_bound`; it runs on samples that carry `tau_m`.
     Link side: as `jtfdi.diagnose(..., link=...)` sets it up on a real log: gain
     `LINK_GAIN`, the sample's `qd` (else differences of `q` between fresh samples,
-    held on repeated ones), with a link calibration (`calibrate_link`) its thresholds
+    held on repeated ones), with a link calibration (`jtfdi.calibrate`'s link part) its thresholds
     and the slow bias, else the guaranteed bound of `LINK_MODEL_ERROR` with
     `tau_J_noise = noise_bound`. Its contact episodes follow `find_contacts`
     (`ContactTracker`), so a replayed log gives the contacts `diagnose` gives.
@@ -108,9 +109,9 @@ class Monitor:
 
     Args:
         robot: the robot.
-        dt: nominal sample period [s] (default: the rotor calibration's).
-        calibration: `jtfdi.Calibration`, `LinkCalibration`, both (a pair, or an object
-            with `rotor` and `link`), or None (`split_calibration`).
+        dt: nominal sample period [s] (default: the calibration's).
+        calibration: a `jtfdi.Calibration` (`jtfdi.calibrate`: both its parts), a
+            `LinkCalibration`, a pair, or None (`split_calibration`).
         noise_bound: bound of the unmodelled rotor-side torques [N m] (rotor side without
             calibration; the link side's guaranteed bound takes it as `tau_J_noise`).
         rotor: run the rotor side (on samples with `tau_m`).
@@ -125,6 +126,13 @@ class Monitor:
             the joints whose fault or contact is active; it must return at once.
         detector_options: further `jtfdi.Detector` options (without a rotor calibration).
         honour_flags: honour the source's per-sample flags (above). Default True, as `diagnose`.
+        missing: torque channels that carry no data, as a log's `metadata["missing_channels"]`
+            (`{"tau_J": [joint names], "tau_m": [...]}`), or None. As `diagnose` treats a log
+            with them: the link side never tests a joint without `tau_J`; the rotor side
+            monitors the joints before the first joint with a missing channel
+            (`Detector(monitored=)`) and does not run when that is the first joint (its
+            status says so). A source that declares `missing_channels` (a `LogSource`, from
+            its log) has them honoured at `run` when this is None.
         clock: the wall clock used for costs and staleness [s].
 
     Raises:
@@ -149,6 +157,7 @@ class Monitor:
         view: Any = None,
         detector_options: Mapping[str, Any] | None = None,
         honour_flags: bool = True,
+        missing: Mapping[str, Any] | None = None,
         clock: Callable[[], float] = time.perf_counter,
     ) -> None:
         if not isinstance(robot, Robot):
@@ -156,6 +165,8 @@ class Monitor:
         if not (rotor or link):
             raise InputError("`rotor` and `link` are both False: nothing to monitor")
         rotor_cal, link_cal = split_calibration(calibration)
+        if dt is None and isinstance(calibration, Calibration):
+            dt = calibration.dt  # the rotor part's period, else the link logs' shortest
         if dt is None:
             if rotor_cal is None:
                 raise InputError(
@@ -179,13 +190,19 @@ class Monitor:
             raise InputError(f"`save_dir` {str(self.save_dir)!r} is not a folder")
         self._clock = clock
         options = dict(detector_options or {})
+        if rotor_cal is None:
+            options.setdefault("dt", self.dt)
+            options["noise_bound"] = noise_bound
+        else:
+            options["calibration"] = rotor_cal
+        self._detector_options = options
+        self._rotor_wanted = bool(rotor)
+        self._rotor_blind: str | None = None  # why the rotor side cannot run (missing channels)
+        self._link_missing: np.ndarray | None = None
+        self.missing: dict[str, tuple[str, ...]] = {"tau_J": (), "tau_m": ()}
         self.detector: Detector | None = None
         if rotor:
-            if rotor_cal is not None:
-                self.detector = Detector(robot, calibration=rotor_cal, **options)
-            else:
-                options.setdefault("dt", self.dt)
-                self.detector = Detector(robot, noise_bound=noise_bound, **options)
+            self.detector = Detector(robot, **options)
             self._rotor_hold = max(settling_time(self.detector.k, float(Li)) for Li in self.detector.L)
         self.link: LinkObserver | None = None
         self._link_velocity = "measured"  # the sample's qd when it has one, else differences
@@ -236,7 +253,48 @@ class Monitor:
         self._link_flags = FlagHold(robot.n, hold=0.0, repeated=False)
         self._savers: list[threading.Thread] = []
         self._shape = (robot.n,)
+        self._missing_given = missing is not None
+        if missing is not None:
+            self._declare_missing(missing)
         self.reset()
+
+    def _declare_missing(self, missing: Mapping[str, Any]) -> None:
+        """Take the torque channels that carry no data into both sides (`missing`, in the class docstring).
+
+        Raises:
+            InputError: not a mapping of "tau_J" / "tau_m" to lists of this robot's joint names.
+        """
+        names = self.robot.joint_names
+        if not isinstance(missing, Mapping) or not set(missing) <= {"tau_J", "tau_m"}:
+            raise InputError(
+                f'`missing` must map "tau_J" and/or "tau_m" to lists of joint names, got {missing!r}'
+            )
+        masks = {}
+        for signal in ("tau_J", "tau_m"):
+            given = missing.get(signal) or ()
+            if isinstance(given, str) or not all(isinstance(x, str) for x in given):
+                raise InputError(f"`missing[{signal!r}]` must be a list of joint names, got {given!r}")
+            unknown = [x for x in given if x not in names]
+            if unknown:
+                raise InputError(
+                    f"`missing[{signal!r}]` names {', '.join(map(repr, unknown))}, which robot "
+                    f"'{self.robot.name}' does not have ({', '.join(names)})"
+                )
+            masks[signal] = np.isin(np.array(names), list(given))
+            self.missing[signal] = tuple(x for x in names if x in given)
+        self._link_missing = masks["tau_J"] if masks["tau_J"].any() else None
+        either = masks["tau_J"] | masks["tau_m"]
+        if not (self._rotor_wanted and either.any()):
+            return
+        first = int(np.argmax(either))
+        if first == 0:
+            self.detector = None
+            self._rotor_blind = (
+                f"the torque channels of {', '.join(x for x, on in zip(names, either, strict=True) if on)} "
+                f"are missing, among them the first joint's ({names[0]}): the rotor side cannot run"
+            )
+        else:
+            self.detector = Detector(self.robot, **{**self._detector_options, "monitored": first})
 
     def __repr__(self) -> str:
         sides = ", ".join(s for s, on in (("rotor", self.detector), ("link", self.link)) if on is not None)
@@ -347,6 +405,8 @@ class Monitor:
         names = self.robot.joint_names
         raised: list[Alarm] = []
         rotor_ex, link_ex = self._flags(sample)
+        if self._link_missing is not None:  # never tested: no torque sensor reading
+            link_ex = self._link_missing if link_ex is None else link_ex | self._link_missing
         # Link side first: a rotor event at this sample is classified with the link side's latest state.
         lstep = None
         closed = None
@@ -492,6 +552,10 @@ class Monitor:
                 f"source joints {', '.join(names)} differ from robot '{self.robot.name}' joints "
                 f"{', '.join(self.robot.joint_names)}"
             )
+        declared = getattr(source, "missing_channels", None)
+        if declared and not self._missing_given and not self.samples:
+            self._declare_missing(declared)
+            self.reset()
         for sample in source.samples():
             self.step(sample)
             if limit is not None and self.samples >= limit:
@@ -520,6 +584,9 @@ class Monitor:
         age = self._clock() - self._wall if self.samples else math.inf
         t = self._t if self.samples else math.nan
         out = []
+        if self._rotor_blind is not None:
+            blind, after = self._rotor_blind, self.stale_after
+            out.append(side_status("rotor", active=None, warming=blind, t=t, age=age, stale_after=after))
         if self.detector is not None:
             rstep = self._rotor_last
             if rstep is not None and t <= self._rotor_until:

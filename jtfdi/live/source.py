@@ -7,6 +7,7 @@ import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -14,7 +15,7 @@ import numpy as np
 from .._checks import positive
 from ..detection.masks import sample_flags
 from ..exceptions import InputError
-from ..io.log import Log, load_log
+from ..io.log import Log, load_log, missing_channels
 
 
 @dataclass(frozen=True, eq=False)
@@ -56,6 +57,8 @@ class Source(Protocol):
     `samples()` is iterated in the thread that runs the monitor; it blocks until the
     next sample arrives (it never busy-polls) and ends when the source is done or
     stopped. `stop()` may be called from any thread, e.g. from an alarm's reaction.
+    A source may also declare `missing_channels` (`{"tau_J": [joint names], "tau_m": [...]}`:
+    channels that carry no data), which `Monitor.run` honours.
     """
 
     joint_names: tuple[str, ...]
@@ -75,7 +78,10 @@ class LogSource:
     Pacing sleeps until each sample's due time on the monotonic clock (no busy
     poll), so a replay at `speed=1` delivers a 1 kHz log at 1 kHz. The reader's flags of
     the log (`extra["stale_sample"]`, `extra["repeated"]`: `masks.sample_flags`) ride on
-    each sample (`Sample.stale_sample`, `Sample.repeated`).
+    each sample (`Sample.stale_sample`, `Sample.repeated`), and its torque channels that
+    carry no data are declared in `missing_channels` (`{"tau_J": [names], ...}`, as the
+    readers' `metadata["missing_channels"]` plus the all-zero `tau_J` rule of
+    `io.log.missing_channels`), which `Monitor.run` honours.
 
     Args:
         log: the log to replay.
@@ -105,6 +111,7 @@ class LogSource:
             raise InputError(f"`start` must be a sample index in 0..{len(log.t) - 1}, got {start!r}")
         self.start = start
         self.joint_names = log.joint_names
+        self.missing_channels = _missing_of(log)
         self._sleep = sleep
         self._clock = clock
         self._stop = threading.Event()
@@ -151,6 +158,17 @@ class LogSource:
                 stale_sample=stales[k],
                 repeated=repeats[k],
             )
+
+
+def _missing_of(log: Log) -> dict[str, list[str]]:
+    """The log's torque channels that carry no data, by signal (`io.log.missing_channels`)."""
+    joints = SimpleNamespace(n=len(log.joint_names), joint_names=tuple(log.joint_names), name="the log's")
+    out = {}
+    for signal in ("tau_J", "tau_m"):
+        mask = missing_channels(joints, log, signals=(signal,))
+        if mask.any():
+            out[signal] = [name for name, on in zip(log.joint_names, mask, strict=True) if on]
+    return out
 
 
 def replay(

@@ -1,0 +1,108 @@
+"""The monitor takes `jtfdi.calibrate`'s `Calibration` (both parts) and a log's missing channels."""
+
+from __future__ import annotations
+
+import dataclasses
+import warnings
+
+import numpy as np
+import pytest
+
+import jtfdi
+from jtfdi.live import Level, LogSource, Monitor, split_calibration
+
+NOISE = jtfdi.Noise(torque_bound=0.02)
+
+
+@pytest.fixture(scope="module")
+def panda_setup():
+    """A Panda, a calibration learned from two fault-free logs, and one of them with a pulse."""
+    r = jtfdi.load("panda")
+    train = [jtfdi.simulate(r, 3.0, 1e-3, noise=NOISE, seed=s) for s in (11, 12)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)  # engineering thresholds on 6 s of data
+        cal = jtfdi.calibrate(r, train)
+    # One of them with a pulse of external torque on joint 3, held against by the motor on the same
+    # motion (tau_J and tau_m both change: a contact). The monitor's equivalence with the batch is
+    # tested here, not the calibration's reach to other motion.
+    on = (train[0].t >= 1.5) & (train[0].t < 1.8)
+    tau_J, tau_m = np.array(train[0].tau_J), np.array(train[0].tau_m)
+    tau_J[on, 3] += 0.5
+    tau_m[on, 3] += 0.5
+    return r, cal, dataclasses.replace(train[0], tau_J=tau_J, tau_m=tau_m)
+
+
+def _live(r: jtfdi.Robot, log: jtfdi.Log, **options: object) -> tuple[Monitor, list]:
+    monitor = Monitor(r, record=0, **options)
+    source = LogSource(log)
+    declared = source.missing_channels
+    if declared and "missing" not in options:
+        monitor = Monitor(r, record=0, missing=declared, **options)
+    steps = [monitor.step(s) for s in source.samples()]
+    monitor.finish()
+    return monitor, steps
+
+
+def test_a_calibration_gives_the_monitor_both_its_parts(panda_setup) -> None:
+    r, cal, _ = panda_setup
+    assert cal.rotor is not None and cal.link is not None
+    assert split_calibration(cal) == (cal, cal.link)
+    link_only = dataclasses.replace(cal, rotor=None)
+    assert split_calibration(link_only) == (None, cal.link)
+    # dt from the calibration; the rotor side runs with guaranteed thresholds, as `diagnose` (warned).
+    with pytest.warns(jtfdi.ModelWarning, match="no noise bound declared"):
+        monitor = Monitor(r, calibration=link_only, record=0)
+    assert monitor.dt == cal.dt and monitor.link_calibration is cal.link and monitor.rotor_calibration is None
+
+
+def test_the_live_link_side_runs_with_the_calibration_s_thresholds(panda_setup) -> None:
+    """Before, a `Calibration` gave the monitor its rotor part only: the live link side ran with the
+    guaranteed bound (on a real Gen3, a false contact 0.1 s into a fault-free recording)."""
+    r, cal, held = panda_setup
+    monitor, steps = _live(r, held, calibration=cal)
+    live_thr = np.array([s.link.threshold for s in steps])
+    np.testing.assert_array_equal(live_thr, np.broadcast_to(cal.link.threshold, live_thr.shape))
+    batch = jtfdi.diagnose(r, held, calibration=cal, link=True)
+    assert batch.link_setup.thresholds == "calibrated"
+    assert len(monitor.contacts) == len(batch.contacts) == 1
+    assert abs(monitor.contacts[0].start - batch.contacts[0].start) <= 5e-3
+    assert not monitor.events and not batch.events
+
+
+def test_a_log_without_the_first_joint_s_sensor_is_monitored_on_the_link_side(panda_setup) -> None:
+    r, cal, held = panda_setup
+    tau_J = np.array(held.tau_J)
+    tau_J[:, 0] = 0.0
+    silent = dataclasses.replace(held, tau_J=tau_J)
+    assert LogSource(silent).missing_channels == {"tau_J": ["panda_joint1"]}
+    monitor, steps = _live(r, silent, calibration=cal)
+    assert monitor.detector is None and all(s.rotor is None for s in steps)
+    rotor_status = [s for s in monitor.status() if s.side == "rotor"]
+    assert rotor_status and rotor_status[0].level == Level.WARN and "cannot run" in rotor_status[0].message
+    assert len(monitor.contacts) == 1 and 0 not in monitor.contacts[0].significant
+    assert all(0 not in a.joints for a in monitor.alarms)
+    # As the batch does on the same log (`diagnose` runs its link side alone).
+    with pytest.warns(jtfdi.ModelWarning, match="rotor side cannot run"):
+        batch = jtfdi.diagnose(r, silent, calibration=cal)
+    assert len(batch.contacts) == 1 and abs(batch.contacts[0].start - monitor.contacts[0].start) <= 5e-3
+    # `Monitor.run` takes the source's declaration by itself.
+    ran = Monitor(r, calibration=cal, record=0)
+    report = ran.run(LogSource(silent))
+    assert ran.detector is None and len(report.contacts) == 1
+
+
+def test_a_later_missing_channel_leaves_the_leading_joints_on_the_rotor_side(panda_setup) -> None:
+    r, cal, _ = panda_setup
+    monitor = Monitor(r, calibration=cal, record=0, missing={"tau_m": ["panda_joint5"]})
+    assert monitor.detector is not None and monitor.detector.monitored.tolist() == [True] * 4 + [False] * 3
+    assert monitor.missing == {"tau_J": (), "tau_m": ("panda_joint5",)}
+
+
+def test_bad_missing_declarations_are_named(panda_setup) -> None:
+    r, cal, _ = panda_setup
+    with pytest.raises(jtfdi.InputError, match=r"names 'elbow', which robot 'panda' does not have"):
+        Monitor(r, calibration=cal, missing={"tau_J": ["elbow"]})
+    with pytest.raises(jtfdi.InputError, match=r'must map "tau_J" and/or "tau_m"'):
+        Monitor(r, calibration=cal, missing={"q": ["panda_joint1"]})
+    with pytest.raises(jtfdi.InputError, match=r"must be a list of joint names"):
+        Monitor(r, calibration=cal, missing={"tau_J": "panda_joint1"})
