@@ -848,7 +848,19 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
         link=sides["link"],
         record=args.record,
         save_dir=out,
+        missing=getattr(source, "missing_channels", None) or None,
     )
+    gone = {k: v for k, v in monitor.missing.items() if v}
+    if gone:
+        print(
+            "missing torque channels, not tested (the rotor side needs the first joint's): "
+            + "; ".join(f"{k}: {', '.join(v)}" for k, v in gone.items())
+        )
+    if monitor.detector is None and monitor.link is None:
+        raise JtfdiError(
+            "nothing to monitor: the rotor side cannot run without the first joint's torque channel, "
+            "and the link side is off (the calibration has no link part)"
+        )
     report = monitor.run(source)
     costs = report.costs * 1e6
     print(

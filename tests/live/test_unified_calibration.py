@@ -106,3 +106,31 @@ def test_bad_missing_declarations_are_named(panda_setup) -> None:
         Monitor(r, calibration=cal, missing={"q": ["panda_joint1"]})
     with pytest.raises(jtfdi.InputError, match=r"must be a list of joint names"):
         Monitor(r, calibration=cal, missing={"tau_J": "panda_joint1"})
+
+
+def test_cli_on_a_kinova_log_without_joint_1_s_sensor(tmp_path, capsys) -> None:
+    """`jtfdi diagnose` / `jtfdi monitor` on the Gen3 excerpt whose joint_1 reads no tau_J."""
+    from pathlib import Path
+
+    from jtfdi.cli import main
+
+    kinova = Path(__file__).parents[1] / "data" / "kinova"
+    run = [str(kinova / "RunTrajectory1.csv.gz"), "--robot", "gen3", "--format", "kinova"]
+    cal = tmp_path / "cal.json"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        logs = [str(kinova / "opti_traj_testing1.csv.gz"), str(kinova / "RunTrajectory1.csv.gz")]
+        assert main(["calibrate", *logs, "--robot", "gen3", "--format", "kinova", "--out", str(cal)]) == 0
+        capsys.readouterr()
+        assert main(["diagnose", *run, "--calibration", str(cal)]) == 0
+        out = capsys.readouterr().out
+        assert "rotor side not run: the first joint's torque channel is missing" in out
+        assert main(["monitor", *run, "--noise-bound", "5", "--speed", "0", "--stop-on", "none"]) == 0
+        out = capsys.readouterr().out
+        assert "missing torque channels, not tested (the rotor side needs the first joint's): " in out
+        assert "tau_J: joint_1" in out
+        assert not [line for line in out.splitlines() if line.startswith("ALARM") and "joints 0 " in line]
+        # The excerpts are too short for a link part: with the calibration nothing is left to run.
+        assert jtfdi.Calibration.load(cal).link is None
+        assert main(["monitor", *run, "--calibration", str(cal), "--speed", "0"]) == 2
+        assert "nothing to monitor" in capsys.readouterr().err
