@@ -11,6 +11,7 @@ and below `cli`.
 from __future__ import annotations
 
 from .adapter import split_calibration
+from .aligned import AlignedSource
 from .franka import FrankaSource
 from .monitor import Monitor, MonitorReport, MonitorStep
 from .online import Alarm, ContactTracker
@@ -21,6 +22,7 @@ from .view import LiveView
 
 __all__ = [
     "Alarm",
+    "AlignedSource",
     "ContactTracker",
     "FlightRecorder",
     "FrankaSource",

@@ -356,18 +356,22 @@ class Monitor:
         return self._v
 
     def _flags(self, sample: Sample) -> tuple[np.ndarray | None, np.ndarray | None]:
-        """`(rotor, link)`: the (n,) joints each side does not test at this sample, None for none."""
+        """`(rotor, link)`: the (n,) joints each side does not test at this sample, None for none.
+
+        The link side never tests a joint without a torque sensor reading (`missing`).
+        """
+        missing = self._link_missing
         if not self.honour_flags:
-            return None, None
+            return None, missing
         if sample.stale_sample is None and not sample.repeated:
             if sample.t > self._rotor_flags.latest:
-                return None, None  # the typical sample
-            return self._rotor_flags.update(sample.t, None), None  # within the hold of an earlier flag
+                return None, missing  # the typical sample
+            return self._rotor_flags.update(sample.t, None), missing  # within the hold of an earlier flag
         stale = self._stale(sample)
-        return (
-            self._rotor_flags.update(sample.t, stale, sample.repeated),
-            self._link_flags.update(sample.t, stale, sample.repeated),
-        )
+        link = self._link_flags.update(sample.t, stale, sample.repeated)
+        if missing is not None:
+            link = missing if link is None else link | missing
+        return self._rotor_flags.update(sample.t, stale, sample.repeated), link
 
     def _stale(self, sample: Sample) -> np.ndarray | None:
         """The sample's `stale_sample` as (n,) bool, or None.
@@ -405,8 +409,6 @@ class Monitor:
         names = self.robot.joint_names
         raised: list[Alarm] = []
         rotor_ex, link_ex = self._flags(sample)
-        if self._link_missing is not None:  # never tested: no torque sensor reading
-            link_ex = self._link_missing if link_ex is None else link_ex | self._link_missing
         # Link side first: a rotor event at this sample is classified with the link side's latest state.
         lstep = None
         closed = None
