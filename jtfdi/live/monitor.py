@@ -18,7 +18,7 @@ from ..detection.events import FaultEvent, settling_time
 from ..detection.link.contacts import Contact
 from ..detection.link.observer import LinkObserver, LinkStep
 from ..detection.link.setup import LINK_GAIN, LINK_MODEL_ERROR
-from ..detection.masks import STALE_HOLD, FlagHold
+from ..detection.masks import GAP_PERIODS, STALE_HOLD, FlagHold
 from ..detection.rotor.detector import Detector, Step
 from ..exceptions import InputError
 from ..io.files import check_output_path
@@ -253,6 +253,8 @@ class Monitor:
         self._link_flags = FlagHold(robot.n, hold=0.0, repeated=False)
         self._savers: list[threading.Thread] = []
         self._shape = (robot.n,)
+        # The detector's gap rule (its period is `dt`): a wrong stamp is recognised as it recognises one.
+        self._max_gap = float(max_gap) if max_gap is not None else GAP_PERIODS * self.dt
         self._missing_given = missing is not None
         if missing is not None:
             self._declare_missing(missing)
@@ -312,6 +314,7 @@ class Monitor:
         self.samples = 0
         self.gaps: list[tuple[float, float]] = []
         self._t = -math.inf
+        self._before_gap: float | None = None  # the sample before the latest gap, while it is the latest step
         self._wall = -math.inf
         self._fresh_lists: tuple[list[float], list[float]] = ([], [])  # q, tau_J of the latest fresh sample
         self._t_fresh = math.nan
@@ -386,6 +389,29 @@ class Monitor:
             raise InputError(f"sample `stale_sample` must have shape ({self.robot.n},), got {stale.shape}")
         return stale if stale.dtype == bool else stale != 0
 
+    def _check_time(self, t: float) -> None:
+        """Refuse a time that does not increase, unless the stream goes on before a wrong stamp.
+
+        A sample stamped far in the future opens a gap; when the next one goes on after the
+        sample before that gap, the stamp was wrong. As `Detector` does (its "time"
+        restart), both sides restart there rather than refuse every later sample: the rotor
+        side by the detector's own rule, the link side from zero (`LinkObserver.reset`, with
+        its start-up window and its bias learnt again); `gaps` records it.
+
+        Raises:
+            InputError: a time that does not increase, not after a gap.
+        """
+        if t > self._t:
+            self._before_gap = self._t if self.samples and t - self._t > self._max_gap else None
+            return
+        if self._before_gap is None or not t > self._before_gap:
+            raise InputError(f"sample `t` must increase: got {t!r} after {self._t!r}")
+        self.gaps.append((self._t, t))
+        if self.link is not None:
+            self.link.reset()
+        self._t_fresh = math.nan  # the differenced velocity starts again
+        self._before_gap = None
+
     def _raise(self, alarm: Alarm, out: list[Alarm]) -> None:
         self.alarms.append(alarm)
         out.append(alarm)
@@ -402,8 +428,8 @@ class Monitor:
         """
         start = self._clock()
         t = sample.t
-        if not t > self._t:
-            raise InputError(f"sample `t` must increase: got {t!r} after {self._t!r}")
+        if not self._t < t <= self._t + self._max_gap or self._before_gap is not None:
+            self._check_time(t)
         if self.samples and t - self._t > 1.5 * self.dt:
             self.gaps.append((self._t, t))
         names = self.robot.joint_names

@@ -134,3 +134,22 @@ def test_cli_on_a_kinova_log_without_joint_1_s_sensor(tmp_path, capsys) -> None:
         assert jtfdi.Calibration.load(cal).link is None
         assert main(["monitor", *run, "--calibration", str(cal), "--speed", "0"]) == 2
         assert "nothing to monitor" in capsys.readouterr().err
+
+
+def test_a_sample_stamped_far_ahead_restarts_both_sides_instead_of_ending_the_run() -> None:
+    """One sample 10 s ahead of the stream (a wrong stamp): as `Detector` does, both sides restart
+    at the next one; before, the monitor refused every later sample."""
+    r = jtfdi.load("panda")
+    log = jtfdi.simulate(r, 1.0, 1e-3, noise=NOISE, seed=21)
+    samples = list(LogSource(log).samples())
+    samples[400] = dataclasses.replace(samples[400], t=samples[400].t + 10.0)
+    monitor = Monitor(r, dt=1e-3, noise_bound=0.05, record=0)
+    steps = [monitor.step(s) for s in samples]
+    assert len(steps) == len(samples)
+    assert (float(samples[400].t), float(samples[401].t)) in monitor.gaps
+    assert any(x.reason == "time" for x in monitor.detector.restarts)
+    assert not steps[401].link.ready and steps[-1].link.ready  # the link side's start-up again
+    assert not monitor.alarms
+    # A time that goes back otherwise is still refused.
+    with pytest.raises(jtfdi.InputError, match="sample `t` must increase"):
+        monitor.step(samples[10])
