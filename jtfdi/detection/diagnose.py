@@ -61,7 +61,7 @@ class Diagnosis:
             that revised the isolation of its episode names the joints it `supersedes`.
         constants: the threshold constants (`CascadeConstants` or the paper's `ThresholdConstants`).
         iterations: fixed-point iterations of the batch solve, the most any block took
-            (0: sample by sample).
+            (1: the compiled sweep, one pass; 0: sample by sample).
         episodes: events grouped in time, each isolated to the lowest joint that fired in it.
         restarts: where the observer restarted (after gaps in the data or an overflow).
         design: the gain design when the gains were designed, else None.

@@ -1,16 +1,19 @@
 """The rotor-side observer over a whole log at once: the batch solve `diagnose` uses.
 
-For a regularly sampled log the observer's recursion is linear per joint
-except for the small `Td(q, v) v` term. The batch form takes the log in
-blocks of `BLOCK` samples: the joint axes of every sample by vectorised
-forward kinematics, then the recursion as a fixed point: filter
+For a regularly sampled log the observer's recursion is explicit and the same
+at every step h. With numba installed (and the detector's `kernel` not
+"python") one compiled loop runs it sample by sample (`_sweep.sweep`: the joint
+axes by forward kinematics, `Td v` and the solve with `T` in O(n), ERRATA
+section 1's closed form, the exact FOH step), some 1 us per sample of a 7-joint
+arm. The reference, and the path without numba, is the numpy form (`_blocks`):
+the log in blocks of `BLOCK` samples, the joint axes of every sample by
+vectorised forward kinematics, then the recursion as a fixed point: filter
 (scipy.signal.lfilter, exact FOH coefficients), recompute the `Td` term from
 the new velocity estimates, repeat until they stop changing (to 1e-13 of
-their scale); the block's last state starts the next. `Td v` and the solve
-with `T` are O(n) per sample (ERRATA section 1's closed form), and memory
-beyond the (T, n) results is per block. The result is the streaming
-detector's, sample for sample, to rounding (`_streaming` is that loop, for an
-irregularly sampled stretch or one the fixed point does not settle).
+their scale); the block's last state starts the next. The two agree to
+rounding (tests/detection/test_batch_sweep.py), and either is the streaming
+detector's result, sample for sample, to rounding (`_streaming` is that loop,
+for an irregularly sampled stretch or one the batch cannot finish).
 """
 
 from __future__ import annotations
@@ -19,6 +22,7 @@ import numpy as np
 from scipy.signal import lfilter
 
 from ...model.kinematics import AxisChain, Tdot_times, solve_T
+from . import _sweep
 from .detector import Detector, foh_matrices
 
 
@@ -61,6 +65,52 @@ def _groups(coefficients: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def _batch(
+    det: Detector,
+    t: np.ndarray,
+    Q: np.ndarray,
+    U: np.ndarray,
+    max_iterations: int,
+    TJ: np.ndarray,
+    compiled: bool | None = None,
+) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """The observer over a regularly sampled log: `(q_tilde, v, iterations)`, or None (stream it).
+
+    `compiled` (None: when numba is installed and the detector's `kernel` is not
+    "python"): the compiled sweep (`_sweep.sweep`, one loop over the samples, reported
+    as 1 iteration), else the numpy fixed point block by block (`_blocks`, the reference).
+    Both are the same recursion; they agree to rounding.
+    """
+    if compiled is None:
+        compiled = _sweep.AVAILABLE and det.settings.kernel != "python"
+    if not compiled:
+        return _blocks(det, t, Q, U, max_iterations, TJ)
+    robot = det.robot
+    K, n = Q.shape
+    h = float((t[-1] - t[0]) / (K - 1))
+    fric = det.friction if det.friction is not None and det.friction_velocity == "estimated" else None
+    state = np.array([det.state["w"], det.state["q_hat"], det.state["v"]])
+    QT = np.empty((K, n))
+    V = np.empty((K, n))
+    finite = _sweep.compiled()(
+        AxisChain(robot.model).matrices(),
+        1.0 / robot.gear_ratio,
+        np.asarray(det.velocity_clip, dtype=float),
+        foh_matrices(det.k, det.L, h),
+        float(det.k),
+        np.ascontiguousarray(Q, dtype=float),
+        np.ascontiguousarray(U, dtype=float),
+        np.ascontiguousarray(TJ, dtype=float),
+        _sweep.friction_rows(fric, n),
+        1.0 / robot.J,
+        fric is not None,
+        state,
+        QT,
+        V,
+    )
+    return (QT, V, 1) if finite else None
+
+
+def _blocks(
     det: Detector, t: np.ndarray, Q: np.ndarray, U: np.ndarray, max_iterations: int, TJ: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, int] | None:
     """The observer over a regularly sampled log, block by block, each block a fixed point.
