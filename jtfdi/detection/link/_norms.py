@@ -84,6 +84,83 @@ def _variation(Xs: np.ndarray, Y: np.ndarray, B: np.ndarray) -> None:
             B[b, a] = sym
 
 
+def _variation_of(Xs: np.ndarray, Y: np.ndarray, B: np.ndarray) -> None:
+    """`_variation` on the structural zeros of `Xs` (the force cross product of a motion): the same bits.
+
+    `Xs = [[w x, 0], [v x, w x]]`: row a < 3 has its nonzeros in columns `{0, 1, 2} - {a}`,
+    row a >= 3 in `{0, 1, 2} - {a - 3}` and `{3, 4, 5} - {a}`. The terms are added in the
+    order of `_variation`'s loop, which only adds exact zeros besides, so every entry is
+    the same double (up to the sign of a zero).
+    """
+    for a in range(6):
+        r = a if a < 3 else a - 3
+        k1 = 1 if r == 0 else 0
+        k2 = 1 if r == 2 else 2
+        x1 = Xs[a, k1]
+        x2 = Xs[a, k2]
+        if a < 3:
+            for b in range(6):
+                acc = 0.0
+                acc += x1 * Y[k1, b]
+                acc += x2 * Y[k2, b]
+                B[a, b] = acc
+        else:
+            x3 = Xs[a, k1 + 3]
+            x4 = Xs[a, k2 + 3]
+            for b in range(6):
+                acc = 0.0
+                acc += x1 * Y[k1, b]
+                acc += x2 * Y[k2, b]
+                acc += x3 * Y[k1 + 3, b]
+                acc += x4 * Y[k2 + 3, b]
+                B[a, b] = acc
+    for a in range(6):
+        B[a, a] *= 2.0
+        for b in range(a + 1, 6):
+            sym = B[a, b] + B[b, a]
+            B[a, b] = sym
+            B[b, a] = sym
+
+
+def _inertia_times(Yi: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
+    """`out = Yi x` on the structural zeros of a spatial inertia (`[[m I, -m cx], [m cx, I_o]]`).
+
+    Row a < 3 skips the off-diagonal zeros of `m I` and the zero diagonal of `-m cx`, row
+    a >= 3 that of `m cx`; the remaining terms in the order of the dense loop: the same bits.
+    """
+    for a in range(6):
+        r = a if a < 3 else a - 3
+        k1 = 1 if r == 0 else 0
+        k2 = 1 if r == 2 else 2
+        acc = 0.0
+        if a < 3:
+            acc += Yi[a, a] * x[a]
+            acc += Yi[a, k1 + 3] * x[k1 + 3]
+            acc += Yi[a, k2 + 3] * x[k2 + 3]
+        else:
+            acc += Yi[a, k1] * x[k1]
+            acc += Yi[a, k2] * x[k2]
+            acc += Yi[a, 3] * x[3]
+            acc += Yi[a, 4] * x[4]
+            acc += Yi[a, 5] * x[5]
+        out[a] = acc
+
+
+def _motion_times(X: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
+    """`out = X x` on the structural zeros of a motion cross product `X = [[w x, v x], [0, w x]]`: the same bits."""
+    for a in range(6):
+        r = a if a < 3 else a - 3
+        k1 = 1 if r == 0 else 0
+        k2 = 1 if r == 2 else 2
+        acc = 0.0
+        if a < 3:
+            acc += X[a, k1] * x[k1]
+            acc += X[a, k2] * x[k2]
+        acc += X[a, k1 + 3] * x[k1 + 3]
+        acc += X[a, k2 + 3] * x[k2 + 3]
+        out[a] = acc
+
+
 def _forward(
     R0: np.ndarray,
     p0: np.ndarray,
@@ -172,23 +249,17 @@ def _forward(
                 # -m cx cx = m (|c|^2 I - c c^T)
                 Yi[3 + a, 3 + b] = Ic[a, b] + m * ((cc if a == b else 0.0) - cm[a] * cm[b])
         # dS_i = ov x S_i; B_i = X*(ov/2) Y - Y X(ov/2) + forcecross(Y ov / 2).
+        # (The products skip the structural zeros of X, Xs and Y: the same bits as dense loops.)
         _motion_cross(ov, X)
+        _motion_times(X, S[i], dS[i])
         for a in range(6):
-            acc = 0.0
-            for b in range(6):
-                acc += X[a, b] * S[i, b]
-            dS[i, a] = acc
             half[a] = 0.5 * ov[a]
         _motion_cross(half, X)
         for a in range(6):
             for b in range(6):
                 Xs[a, b] = -X[b, a]
-        for a in range(6):
-            acc = 0.0
-            for b in range(6):
-                acc += Yi[a, b] * half[b]
-            h[a] = acc
-        _variation(Xs, Yi, Bb[i])
+        _inertia_times(Yi, half, h)
+        _variation_of(Xs, Yi, Bb[i])
         Bi = Bb[i]
         _skew_add(Bi, 0, 3, -h[0], -h[1], -h[2])
         _skew_add(Bi, 3, 0, -h[0], -h[1], -h[2])
@@ -252,13 +323,12 @@ def matrices(
             for a in range(6):
                 acc += S[i, a] * F[j, a]
             C[i, j] = acc
+        # Y_i, a composite of spatial inertias, keeps their structural zeros.
+        _inertia_times(Yi, S[i], Ag)
         for a in range(6):
-            acc = 0.0
             sb = 0.0
             for b in range(6):
-                acc += Yi[a, b] * S[i, b]
                 sb += S[i, b] * Bi[b, a]
-            Ag[a] = acc
             SB[a] = sb
         for j in range(i):
             acc = 0.0
@@ -396,10 +466,11 @@ def norm2(A: np.ndarray, x: np.ndarray, G: np.ndarray, W: np.ndarray, L: np.ndar
         for a in range(n):
             x[a] = y[a] / ny
         sigma = theta * (1.0 + SLACK)
-        # ||G x|| <= lambda_max for a unit x: a sigma below ny (by far more than the factorisation's
-        # rounding, ~n^2 eps (sigma + n big)) cannot be certified; skip the factorisation that
-        # would fail (the same steps and result, fewer Cholesky attempts).
-        if theta > 0.0 and not sigma + 1e-12 * (sigma + n * big) < ny:
+        # For a unit x, theta <= ||G x|| <= ||G x||^2 / theta <= lambda_max (the last a mean of
+        # the eigenvalues weighted by c_i^2 lambda_i): a sigma below ny^2 / theta (by far more than
+        # the factorisation's rounding, ~n^2 eps (sigma + n big)) cannot be certified; skip the
+        # factorisation that would fail (the same steps and result, fewer Cholesky attempts).
+        if theta > 0.0 and not sigma + 1e-12 * (sigma + n * big) < ny * (ny / theta):
             for a in range(n):
                 for b in range(n):
                     W[a, b] = -G[a, b]
@@ -487,6 +558,9 @@ def compiled() -> Any:
             "_motion_cross",
             "_rotation",
             "_variation",
+            "_variation_of",
+            "_inertia_times",
+            "_motion_times",
             "_forward",
             "matrices",
             "_positive_definite",
