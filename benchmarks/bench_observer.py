@@ -948,3 +948,87 @@ def run(quick: bool) -> list[dict]:
     per_call = percall_speed(quick)
     rows, goals = update_speed(quick)
     return per_call + rows + goals + diagnose_speed(quick)
+
+
+# ------------------------------------------------------------------------------- diagnose, both sides
+def diagnose_sides(quick: bool) -> list[dict]:
+    """`diagnose` on a Panda log (60 s at 1 kHz, 10 s with `quick`) by side, per sample (issue 22).
+
+    Rows: the rotor side alone (`link=False`), the link side alone (the log without `tau_m`;
+    calibrated thresholds of `calibrate_link`, and the guaranteed bound), both sides (calibrated
+    link thresholds, and `link=True`, the guaranteed bound). Each the median of 3 calls, the
+    calls of all rows and of the baseline interleaved (`measure`). Baseline: the plainest
+    momentum observer over the same log (`bench_live.plain_momentum`: Pinocchio's CRBA,
+    Coriolis and gravity per sample in Python). Issue 22's target: both sides at least
+    0.3 M samples/s. Before timing: the sides of a two-sided diagnosis are those of the
+    one-sided ones, bit for bit.
+    """
+    from dataclasses import replace
+
+    from bench_live import plain_momentum
+
+    from jtfdi.detection.link import LinkObserver, SlowBias, calibrate_link
+
+    robot = _quiet_load("panda")
+    seconds, free_s = (10.0, 3.0) if quick else (60.0, 10.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", jtfdi.ModelWarning)
+        log = jtfdi.simulate(robot, seconds, 1e-3, seed=0)
+        free = jtfdi.simulate(robot, free_s, 1e-3, seed=2)
+    cal = calibrate_link(robot, [free], observer=LinkObserver(robot, velocity="true", bias=SlowBias()))
+    link_only = replace(log, tau_m=None)
+
+    def run_one(lg: jtfdi.Log, link: object) -> jtfdi.Diagnosis:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", jtfdi.ModelWarning)
+            return jtfdi.diagnose(robot, lg, noise_bound=0.05, link=link)
+
+    cases = {
+        "rotor side alone": (log, False),
+        "link side alone, calibrated": (link_only, cal),
+        "link side alone, guaranteed": (link_only, True),
+        "both, link calibrated": (log, cal),
+        "both, link guaranteed (link=True)": (log, True),
+    }
+    out = {label: run_one(lg, link) for label, (lg, link) in cases.items()}  # warm-up and check
+    for side, both in (
+        ("calibrated", "both, link calibrated"),
+        ("guaranteed", "both, link guaranteed (link=True)"),
+    ):
+        one, two = out[f"link side alone, {side}"].link, out[both].link
+        if not (one is not None and two is not None and np.array_equal(one.r, two.r)):
+            raise AssertionError(f"the link side ({side}) differs with and without the rotor side")
+    if not np.array_equal(out["rotor side alone"].q_tilde, out["both, link calibrated"].q_tilde):
+        raise AssertionError("the rotor side differs with and without the link side")
+    fns: dict[str, Callable[[], object]] = {
+        label: partial(run_one, lg, link) for label, (lg, link) in cases.items()
+    }
+    fns["plain"] = partial(plain_momentum, robot, log)
+    t = measure(fns, repeats=3, target_s=1e-3, max_number=1)
+    K = len(log.t)
+    plain = t["plain"].median_us / K
+    rows = []
+    for label in cases:
+        us = t[label].median_us / K
+        rows.append(
+            {
+                "benchmark": "diagnose by side (issue 22)",
+                "case": f"panda {seconds:g} s log, {label}",
+                "median_us": us,
+                "iqr_us": t[label].iqr_us / K,
+                "baseline": "plainest momentum observer over the log",
+                "baseline_median_us": plain,
+                "baseline_iqr_us": t["plain"].iqr_us / K,
+                "unit": "sample",
+                "note": f"{1.0 / us:.3f} M samples/s, median of 3 (baseline {1.0 / plain:.4f} M samples/s)"
+                + ("; goal >= 0.3 M samples/s" if label.startswith("both") else ""),
+            }
+        )
+    return rows
+
+
+if __name__ == "__main__":
+    import sys
+
+    for row in diagnose_sides("--quick" in sys.argv):
+        print(f"diagnose, {row['case']}: {row['note']}")

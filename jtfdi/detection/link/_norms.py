@@ -147,7 +147,7 @@ def _inertia_times(Yi: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
 
 
 def _motion_times(X: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
-    """`out = X x` on the structural zeros of a motion cross product `X = [[w x, v x], [0, w x]]`: the same bits."""
+    """`out = X x` on the structural zeros of a motion cross product (`[[w x, v x], [0, w x]]`)."""
     for a in range(6):
         r = a if a < 3 else a - 3
         k1 = 1 if r == 0 else 0
