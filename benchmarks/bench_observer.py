@@ -947,12 +947,12 @@ def run(quick: bool) -> list[dict]:
     """Rows of the harness protocol (benchmarks/README.md)."""
     per_call = percall_speed(quick)
     rows, goals = update_speed(quick)
-    return per_call + rows + goals + diagnose_speed(quick)
+    return per_call + rows + goals + diagnose_speed(quick) + diagnose_sides(quick)
 
 
 # ------------------------------------------------------------------------------- diagnose, both sides
 def diagnose_sides(quick: bool) -> list[dict]:
-    """`diagnose` on a Panda log (60 s at 1 kHz, 10 s with `quick`) by side, per sample (issue 22).
+    """`diagnose` on a Panda log (60 s at 1 kHz, 5 s with `quick`) by side, per sample (issue 22).
 
     Rows: the rotor side alone (`link=False`), the link side alone (the log without `tau_m`;
     calibrated thresholds of `calibrate_link`, and the guaranteed bound), both sides (calibrated
@@ -970,7 +970,7 @@ def diagnose_sides(quick: bool) -> list[dict]:
     from jtfdi.detection.link import LinkObserver, SlowBias, calibrate_link
 
     robot = _quiet_load("panda")
-    seconds, free_s = (10.0, 3.0) if quick else (60.0, 10.0)
+    seconds, free_s = (5.0, 10.0) if quick else (60.0, 10.0)  # (from 3 s the link side alarms often)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", jtfdi.ModelWarning)
         log = jtfdi.simulate(robot, seconds, 1e-3, seed=0)

@@ -130,7 +130,8 @@ LAYERS: tuple[frozenset[str], ...] = tuple(
     frozenset(layer)
     for layer in (
         {"masks", "hysteresis", "metadata"},  # which samples are tested; episodes; what a log declares
-        {"rotor.thresholds", "rotor.design", "rotor._foh", "rotor._kernel"},  # rotor-side arithmetic
+        # rotor-side arithmetic
+        {"rotor.thresholds", "rotor.design", "rotor._foh", "rotor._kernel", "rotor._sweep"},
         {"settings"},  # the Detector's one validated settings object (defaults from rotor.design)
         {"events"},  # the rotor side's event and episode rule
         {"friction"},
