@@ -389,6 +389,34 @@ class Monitor:
             raise InputError(f"sample `stale_sample` must have shape ({self.robot.n},), got {stale.shape}")
         return stale if stale.dtype == bool else stale != 0
 
+    def _check_rotor(self, sample: Sample) -> None:
+        """Refuse a `tau_m` or `qd` the detector would refuse, before the link side has taken the sample.
+
+        Raises:
+            InputError: not (n,) finite numbers.
+        """
+        for name, x in (("tau_m", sample.tau_m), ("qd", sample.qd)):
+            if x is None:
+                continue
+            typical = type(x) is np.ndarray and x.shape == self._shape and x.dtype.kind == "f"
+            if typical and all(map(math.isfinite, x.tolist())):
+                continue
+            arr = np.asarray(x)
+            if arr.shape != self._shape:
+                raise InputError(f"sample `{name}` must have shape ({self.robot.n},), got {arr.shape}")
+            if arr.dtype.kind not in "fiu" or not np.all(np.isfinite(arr)):
+                raise InputError(f"sample `{name}` must be finite numbers, got {arr.tolist()!r}")
+
+    def _link_update(self, sample: Sample) -> LinkStep:
+        """The link side's step; a sample it refuses leaves the monitor's velocity state as it was."""
+        assert self.link is not None
+        saved = self._fresh_lists, self._t_fresh, self._v
+        try:
+            return self.link.update(sample.t, sample.q, self._velocity(sample), sample.tau_J)
+        except Exception:
+            self._fresh_lists, self._t_fresh, self._v = saved
+            raise
+
     def _check_time(self, t: float) -> None:
         """Refuse a time that does not increase, unless the stream goes on before a wrong stamp.
 
@@ -430,18 +458,17 @@ class Monitor:
         t = sample.t
         if not self._t < t <= self._t + self._max_gap or self._before_gap is not None:
             self._check_time(t)
-        if self.samples and t - self._t > 1.5 * self.dt:
-            self.gaps.append((self._t, t))
+        if self.detector is not None and sample.tau_m is not None:
+            self._check_rotor(sample)  # refused before either side (or the flags' hold) takes the sample
         names = self.robot.joint_names
         raised: list[Alarm] = []
         rotor_ex, link_ex = self._flags(sample)
         # Link side first: a rotor event at this sample is classified with the link side's latest state.
-        lstep = None
-        closed = None
+        lstep = closed = None
         link_open = False
         corrected = ratio = None
         if self.link is not None:
-            lstep = self.link.update(t, sample.q, self._velocity(sample), sample.tau_J)
+            lstep = self._link_update(sample)
             corrected, ratio = lstep.corrected, lstep.ratio  # computed with the step (compiled)
             alarm = lstep.alarm
             if link_ex is not None:  # as `diagnose`: their thresholds inf at this sample
@@ -529,6 +556,8 @@ class Monitor:
                 if over.size:
                     active.add(int(over[-1]))
             self.view.publish(sample.q, active)
+        if self.samples and t - self._t > 1.5 * self.dt:  # after both sides took it: none for a refused one
+            self.gaps.append((self._t, t))
         self._t = t
         self._wall = self._clock()
         self.samples += 1

@@ -153,3 +153,29 @@ def test_a_sample_stamped_far_ahead_restarts_both_sides_instead_of_ending_the_ru
     # A time that goes back otherwise is still refused.
     with pytest.raises(jtfdi.InputError, match="sample `t` must increase"):
         monitor.step(samples[10])
+
+
+@pytest.mark.parametrize("bad", ["q", "tau_J", "tau_m", "shape"])
+def test_a_refused_sample_leaves_the_monitor_as_it_was(bad: str) -> None:
+    """Both sides or neither: the corrected resend at the same time gives what a clean stream gives."""
+    r = jtfdi.load("panda")
+    log = jtfdi.simulate(r, 0.3, 1e-3, noise=NOISE, seed=22)
+    samples = list(LogSource(log).samples())
+    clean = Monitor(r, dt=1e-3, noise_bound=0.05, record=0)
+    ref = [clean.step(s) for s in samples]
+    monitor = Monitor(r, dt=1e-3, noise_bound=0.05, record=0)
+    changes = {
+        "q": {"q": np.full(7, np.nan)},
+        "tau_J": {"tau_J": np.full(7, np.nan)},
+        "tau_m": {"tau_m": np.full(7, np.nan)},
+        "shape": {"tau_J": np.zeros(3)},
+    }[bad]
+    out = []
+    for k, s in enumerate(samples):
+        if k == 100:
+            with pytest.raises(jtfdi.InputError):
+                monitor.step(dataclasses.replace(s, **changes))
+        out.append(monitor.step(s))
+    np.testing.assert_array_equal([o.link.r for o in out], [o.link.r for o in ref])
+    np.testing.assert_array_equal([o.rotor.q_tilde for o in out], [o.rotor.q_tilde for o in ref])
+    assert monitor.samples == clean.samples and monitor.gaps == clean.gaps == []
