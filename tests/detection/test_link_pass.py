@@ -463,3 +463,53 @@ def test_update_takes_other_inputs_as_before_and_refuses_bad_ones() -> None:
         if k == 30:
             with pytest.raises(jtfdi.InputError, match="must increase"):
                 other.update(t, q, v, tau)
+
+
+def step_arrays(s: LinkStep) -> tuple[object, ...]:
+    """Everything a step holds, arrays as bytes (compared bit for bit)."""
+    arrays = (s.r, s.bias, s.alarm, s.corrected, s.ratio, s.bound, s.threshold)
+    data = tuple(None if a is None else (a.dtype.str, a.tobytes()) for a in arrays)
+    return (s.t, s.frozen, s.ready, s.absurd, s.restarted, *data)
+
+
+@pytest.mark.parametrize("bound", [False, True])
+def test_a_copied_pickled_or_reset_observer_streams_on_as_the_original(bound: bool) -> None:
+    """The compiled step's workspace (its bias window grown during a long freeze) survives
+    `copy.deepcopy`, pickle and `reset`: the copies' steps are the original's bit for bit, its
+    steps are the batch residual's exactly, each alarm is `|r - b| > threshold` on its joints
+    (shared read-only arrays, one per pattern), and a reset observer streams as a new one."""
+    import copy
+    import pickle
+
+    from jtfdi.detection.link import _pass
+
+    robot = arm("panda")
+    log, _ = hard_log(robot, seed=2)
+    tau = log.tau_J.copy()
+    touch = (log.t > 0.2) & (log.t < 0.9)
+    tau[touch, 3] += 2.0 * np.sin(40 * log.t[touch])
+    log = replace(log, tau_J=tau)
+    bias = SlowBias(hold=0.05, init_time=0.05, steady_time=0.5)
+    settings = dict(model_error=0.005) if bound else dict(threshold=0.4)
+    obs = LinkObserver(robot, K, velocity="true", bias=bias, kernel="numba", **settings)  # type: ignore[arg-type]
+    batch = obs.residual(log)
+    rows = list(zip((float(t) for t in log.t), log.q, log.v_true, log.tau_J, strict=True))
+    first = [obs.update(*row) for row in rows[:700]]
+    assert bound or int(obs._ws[1]) > _pass.WINDOW  # the window grew while frozen
+    copies = [copy.deepcopy(obs), pickle.loads(pickle.dumps(obs))]
+    steps = first + [obs.update(*row) for row in rows[700:]]
+    for other in copies:
+        assert [step_arrays(s) for s in (other.update(*row) for row in rows[700:])] == [
+            step_arrays(s) for s in steps[700:]
+        ]
+    np.testing.assert_array_equal([s.r for s in steps], batch.r)
+    np.testing.assert_array_equal([s.bias for s in steps], batch.bias)
+    np.testing.assert_array_equal([s.frozen for s in steps], batch.frozen)
+    assert sum(s.alarm.any() for s in steps) > (0 if bound else 50)
+    for s in steps:
+        assert s.threshold is not None
+        np.testing.assert_array_equal(s.alarm, (np.abs(s.r - s.bias) > s.threshold) & s.ready)
+        assert not s.alarm.flags.writeable
+    obs.reset()
+    again = [obs.update(*row) for row in rows]
+    assert [step_arrays(s) for s in again] == [step_arrays(s) for s in steps]

@@ -56,6 +56,8 @@ SLOW = 1.0
 FLAGS = 6
 #: `link_step`'s return value, the row done: 1 plus these bits of its flags.
 STEP_FROZEN, STEP_READY, STEP_ABSURD, STEP_RESTARTED, STEP_ALARM = 2, 4, 8, 16, 32
+#: With any alarm and at most `MASK_JOINTS` joints, bit `STEP_MASK + i` of it: joint i alarms.
+STEP_MASK, MASK_JOINTS = 6, 56
 
 
 def new_state(n: int, rest: bool) -> tuple[np.ndarray, np.ndarray]:
@@ -297,123 +299,182 @@ def _observe(
             )
 
 
-# The one-sample workspace (`link_step`): its blocks, in order, and their sizes for n joints.
+# The one-sample workspace (`link_step`): a header (n, the bias window's length W, the scratch's
+# length), then its blocks, in order (`step_layout`), the bias window last so that it grows at the end.
 BLOCKS: tuple[str, ...] = ("R0", "p0", "axis", "mass", "com", "inertia", "armature", "gravity", "J", "Ninv")
 # "more" follows "out": `r - bias` and the alarm ratio of the sample (`link_step`), so that one copy of
 # the (6, n) rows gives every array of the step (`LinkObserver._compiled_step`).
-BLOCKS += ("t", "Q", "V", "TJ", "norms", "cfg", "jc", "st", "js", "out", "more", "flags", "work")
-HEADER = 1 + len(BLOCKS)  # n, then each block's offset
+BLOCKS += ("t", "Q", "V", "TJ", "norms", "cfg", "jc", "st", "js", "out", "more", "flags", "work", "wt", "wx")
+HEADER = 3  # n, W, the scratch's length
+WINDOW = 256  # the bias window's first length (`_bias`; doubled when full, `grown_workspace`)
 
 
-def block_sizes(n: int) -> tuple[int, ...]:
-    """Sizes of `BLOCKS` for n joints."""
-    chain = (9 * n, 3 * n, 3 * n, n, 3 * n, 9 * n, n, 3, n, n)
-    rows = (1, n, n, n, 2, CFG_SIZE, JC_ROWS * n, STATE_SIZE, JS_ROWS * n, 4 * n, 2 * n, FLAGS, work_size(n))
-    return chain + rows
+def step_layout(n: int, nw: int, W: int) -> tuple[int, ...]:
+    """Offsets of `BLOCKS` in a workspace of n joints, scratch `nw`, window W; then its length.
+
+    Plain integer arithmetic, compiled with `link_step`: the one source of the layout for
+    `new_workspace` and the compiled step, which checks the length against the array's.
+    """
+    o0 = HEADER
+    o1 = o0 + 9 * n  # R0 (n, 3, 3)
+    o2 = o1 + 3 * n  # p0 (n, 3)
+    o3 = o2 + 3 * n  # axis (n, 3)
+    o4 = o3 + n  # mass
+    o5 = o4 + 3 * n  # com (n, 3)
+    o6 = o5 + 9 * n  # inertia (n, 3, 3)
+    o7 = o6 + n  # armature
+    o8 = o7 + 3  # gravity
+    o9 = o8 + n  # J
+    o10 = o9 + n  # Ninv
+    o11 = o10 + 1  # t (1,)
+    o12 = o11 + n  # Q (1, n)
+    o13 = o12 + n  # V (1, n)
+    o14 = o13 + n  # TJ (1, n)
+    o15 = o14 + 2  # norms (1, 2)
+    o16 = o15 + CFG_SIZE  # cfg
+    o17 = o16 + JC_ROWS * n  # jc
+    o18 = o17 + STATE_SIZE  # st
+    o19 = o18 + JS_ROWS * n  # js
+    o20 = o19 + 4 * n  # out (1, 4, n)
+    o21 = o20 + 2 * n  # more (2, n)
+    o22 = o21 + FLAGS  # flags (1, FLAGS)
+    o23 = o22 + nw  # work
+    o24 = o23 + W  # wt (W,)
+    end = o24 + W * n  # wx (W, n)
+    chain = (o0, o1, o2, o3, o4, o5, o6, o7, o8, o9)
+    return (*chain, o10, o11, o12, o13, o14, o15, o16, o17, o18, o19, o20, o21, o22, o23, o24, end)
 
 
-def new_workspace(n: int) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-    """A zeroed workspace of `link_step` and the views of its blocks (shaped as `link_pass` takes them)."""
-    sizes = block_sizes(n)
-    ws = np.zeros(HEADER + sum(sizes))
-    ws[0] = n
-    shapes = {
-        "R0": (n, 3, 3),
-        "p0": (n, 3),
-        "axis": (n, 3),
-        "com": (n, 3),
-        "inertia": (n, 3, 3),
-        "t": (1,),
-        "Q": (1, n),
-        "V": (1, n),
-        "TJ": (1, n),
-        "norms": (1, 2),
-        "jc": (JC_ROWS, n),
-        "js": (JS_ROWS, n),
-        "out": (1, 4, n),
-        "more": (2, n),
-        "flags": (1, FLAGS),
-    }
+_SHAPES = {
+    "R0": (-1, 3, 3),
+    "p0": (-1, 3),
+    "axis": (-1, 3),
+    "com": (-1, 3),
+    "inertia": (-1, 3, 3),
+    "Q": (1, -1),
+    "V": (1, -1),
+    "TJ": (1, -1),
+    "norms": (1, 2),
+    "jc": (JC_ROWS, -1),
+    "js": (JS_ROWS, -1),
+    "out": (1, 4, -1),
+    "more": (2, -1),
+    "flags": (1, FLAGS),
+}
+
+
+def new_workspace(n: int, W: int = WINDOW) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """A zeroed workspace of `link_step` and the views of its blocks (`workspace_views`)."""
+    nw = work_size(n)
+    ws = np.zeros(step_layout(n, nw, W)[-1])
+    ws[0], ws[1], ws[2] = n, W, nw
+    return ws, workspace_views(ws)
+
+
+def workspace_views(ws: np.ndarray) -> dict[str, np.ndarray]:
+    """Views of the blocks of a workspace (shaped as `link_pass` takes them), by name.
+
+    Besides the blocks, `"rows"`: "out" and "more" as one (6, n) block (`_ratio`).
+    """
+    n, W = int(ws[0]), int(ws[1])
+    at = step_layout(n, int(ws[2]), W)
     views = {}
-    at = HEADER
-    for i, (name, size) in enumerate(zip(BLOCKS, sizes, strict=True)):
-        ws[1 + i] = at
-        views[name] = ws[at : at + size].reshape(shapes.get(name, (size,)))
-        at += size
-    return ws, views
+    for i, name in enumerate(BLOCKS):
+        shape = (W, n) if name == "wx" else _SHAPES.get(name, (-1,))
+        views[name] = ws[at[i] : at[i + 1]].reshape(shape)
+    views["rows"] = ws[at[19] : at[21]].reshape(6, n)
+    return views
 
 
-def link_step(
-    ws: np.ndarray, wt: np.ndarray, wx: np.ndarray, q: np.ndarray, v: np.ndarray, tau: np.ndarray, t: float
-) -> int:
+def grown_workspace(ws: np.ndarray) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """The workspace with the bias window twice as long, everything else as it was (`_grown`)."""
+    n, W = int(ws[0]), int(ws[1])
+    at = step_layout(n, int(ws[2]), W)
+    new, views = new_workspace(n, 2 * W)
+    new[HEADER : at[23]] = ws[HEADER : at[23]]
+    views["wt"][:W] = ws[at[23] : at[24]]
+    views["wx"][:W] = ws[at[24] :].reshape(W, n)
+    return new, views
+
+
+def link_step(ws: np.ndarray, q: np.ndarray, v: np.ndarray, tau: np.ndarray, t: float) -> int:
     """`link_pass` over one sample `(t, q, v, tau)`, the rest in the workspace `ws` (`new_workspace`).
 
-    Returns 0 (grow the window and call again), -1 (a non-finite input, nothing done, the state
-    untouched), or, the row done, `1 + ` its flags as bits (`STEP_FROZEN`, ...: frozen 2, ready
-    4, absurd 8, restarted 16, any alarm 32). One array for the rest (the dispatch of a compiled call costs
-    per argument), the sample copied into it here. Besides `link_pass`'s row, the "more" block
-    gets `r - bias` and the alarm ratio (`_ratio`): the caller's numpy work per sample done here.
+    Returns 0 (the bias window is full: grow it, `grown_workspace`, and call again), -1 (refused,
+    nothing done, the state untouched: a length other than n, a non-finite input, `t` not after
+    the previous sample, or a workspace whose length is not its header's), or, the row done,
+    `1 + ` its flags as bits (`STEP_FROZEN`, ...: frozen 2, ready 4, absurd 8, restarted 16, any
+    alarm 32), with an alarm on at most `MASK_JOINTS` joints also the joints that alarm (bit
+    `STEP_MASK + i` for joint i; `LinkObserver` shares one read-only array per pattern). One
+    array for the rest (the dispatch of a compiled call costs per argument), the sample copied
+    into it here. The blocks are passed to `link_pass` as arrays over the
+    workspace's memory (`_block`: no slicing, reshaping or reference counting per call; the
+    layout is checked against the array's length first). Besides `link_pass`'s row, the "more"
+    block gets `r - bias` and the alarm ratio (`_ratio`): the caller's numpy work per sample done here.
     """
-    n = int(ws[0])
-    if not (q.shape[0] == v.shape[0] == tau.shape[0] == n and math.isfinite(t)):
+    n, W, nw = int(ws[0]), int(ws[1]), int(ws[2])
+    o = step_layout(n, nw, W)
+    if not (o[25] == ws.shape[0] and q.shape[0] == v.shape[0] == tau.shape[0] == n and math.isfinite(t)):
         return -1
     for i in range(n):
         if not (math.isfinite(q[i]) and math.isfinite(v[i]) and math.isfinite(tau[i])):
             return -1
-    o0, o1, o2, o3, o4, o5, o6 = (
-        int(ws[1]),
-        int(ws[2]),
-        int(ws[3]),
-        int(ws[4]),
-        int(ws[5]),
-        int(ws[6]),
-        int(ws[7]),
-    )
-    o7, o8, o9, o10, o11, o12 = int(ws[8]), int(ws[9]), int(ws[10]), int(ws[11]), int(ws[12]), int(ws[13])
-    o13, o14, o15, o16, o17 = int(ws[14]), int(ws[15]), int(ws[16]), int(ws[17]), int(ws[18])
-    o18, o19, o20, o21, o22 = int(ws[19]), int(ws[20]), int(ws[21]), int(ws[22]), int(ws[23])
-    ws[o10] = t
+    if ws[o[17] + S_STARTED] != 0.0 and not t > ws[o[17] + S_T_LAST]:
+        return -1
+    ws[o[10]] = t
     for i in range(n):
-        ws[o11 + i] = q[i]
-        ws[o12 + i] = v[i]
-        ws[o13 + i] = tau[i]
+        ws[o[11] + i] = q[i]
+        ws[o[12] + i] = v[i]
+        ws[o[13] + i] = tau[i]
     done = link_pass(
-        ws[o0:o1].reshape((n, 3, 3)),
-        ws[o1:o2].reshape((n, 3)),
-        ws[o2:o3].reshape((n, 3)),
-        ws[o3:o4],
-        ws[o4:o5].reshape((n, 3)),
-        ws[o5:o6].reshape((n, 3, 3)),
-        ws[o6:o7],
-        ws[o7:o8],
-        ws[o8:o9],
-        ws[o9:o10],
-        ws[o10:o11],
-        ws[o11:o12].reshape((1, n)),
-        ws[o12:o13].reshape((1, n)),
-        ws[o13:o14].reshape((1, n)),
-        ws[o14:o15].reshape((1, 2)),
-        ws[o15:o16],
-        ws[o16:o17].reshape((JC_ROWS, n)),
-        ws[o17:o18],
-        ws[o18:o19].reshape((JS_ROWS, n)),
-        wt,
-        wx,
-        ws[o19:o20].reshape((1, 4, n)),
-        ws[o21:o22].reshape((1, FLAGS)),
-        ws[o22:],
+        _block(ws, o[0], (n, 3, 3)),
+        _block(ws, o[1], (n, 3)),
+        _block(ws, o[2], (n, 3)),
+        _block(ws, o[3], (n,)),
+        _block(ws, o[4], (n, 3)),
+        _block(ws, o[5], (n, 3, 3)),
+        _block(ws, o[6], (n,)),
+        _block(ws, o[7], (3,)),
+        _block(ws, o[8], (n,)),
+        _block(ws, o[9], (n,)),
+        _block(ws, o[10], (1,)),
+        _block(ws, o[11], (1, n)),
+        _block(ws, o[12], (1, n)),
+        _block(ws, o[13], (1, n)),
+        _block(ws, o[14], (1, 2)),
+        _block(ws, o[15], (CFG_SIZE,)),
+        _block(ws, o[16], (JC_ROWS, n)),
+        _block(ws, o[17], (STATE_SIZE,)),
+        _block(ws, o[18], (JS_ROWS, n)),
+        _block(ws, o[23], (W,)),
+        _block(ws, o[24], (W, n)),
+        _block(ws, o[19], (1, 4, n)),
+        _block(ws, o[21], (1, FLAGS)),
+        _block(ws, o[22], (nw,)),
     )
     if done == 0:
         return 0
-    rows, jc = ws[o19:o21].reshape((6, n)), ws[o16:o17].reshape((JC_ROWS, n))
-    _ratio(rows, ws[o21 + 1] != 0.0, ws[o15:o16], jc)
+    cfg, jc = _block(ws, o[15], (CFG_SIZE,)), _block(ws, o[16], (JC_ROWS, n))
+    _ratio(_block(ws, o[19], (6, n)), ws[o[21] + 1] != 0.0, cfg, jc)
     code = 1  # the row's flags as bits (`STEP_FROZEN`, ...): the caller reads one integer, not the block
     for i in range(4):
-        if ws[o21 + i] != 0.0:
+        if ws[o[21] + i] != 0.0:
             code += 2 << i
-    if ws[o21 + 5] != 0.0:
-        code += 32
+    if ws[o[21] + 5] != 0.0:
+        code += STEP_ALARM
+        if n <= MASK_JOINTS:
+            for i in range(n):  # the joints that alarm, bit i of `code >> STEP_MASK`
+                if ws[o[19] + 3 * n + i] != 0.0:
+                    code += 1 << (STEP_MASK + i)
     return code
+
+
+def _block(ws: np.ndarray, at: int, shape: tuple[int, ...]) -> np.ndarray:
+    """`ws[at:at + prod(shape)]` as a C array of that shape (compiled: `carray` over its memory)."""
+    size = 1
+    for d in shape:
+        size *= d
+    return ws[at : at + size].reshape(shape)
 
 
 def _ratio(rows: np.ndarray, ready: bool, cfg: np.ndarray, jc: np.ndarray) -> None:
@@ -551,6 +612,8 @@ def _terms_from(*args: Any) -> None:  # replaced by the compiled `terms_from` wh
 
 
 _COMPILED: list[Any] = []
+_carray: Any = None  # numba's `carray` and the `address` intrinsic, set by `_set_block`
+_address: Any = None
 
 
 def compiled() -> Any:
@@ -563,6 +626,8 @@ def compiled() -> Any:
         globals()["_terms_from"] = _link_norms.terms_from
         for name in ("_bias", "_gap_rule", "_observe", "_emit", "_ratio"):
             globals()[name] = njit(cache=True, nogil=True)(globals()[name])
+        globals()["step_layout"] = njit(cache=True, nogil=True, inline="always")(step_layout)
+        _set_block()
         _COMPILED.append(njit(cache=True, nogil=True)(link_pass))
         globals()["link_pass"] = _COMPILED[0]  # resolved when link_step compiles
         # Explicit types: another dtype or rank is a TypeError at dispatch (`LinkObserver.update`
@@ -570,11 +635,31 @@ def compiled() -> Any:
         from numba import types
 
         vec = types.Array(types.float64, 1, "A", readonly=True)  # any float64 vector, read-only or not
-        ws, wt = types.Array(types.float64, 1, "C"), types.Array(types.float64, 1, "C")
-        wx = types.Array(types.float64, 2, "C")
-        signature = types.int64(ws, wt, wx, vec, vec, vec, types.float64)
+        ws = types.Array(types.float64, 1, "C")
+        signature = types.int64(ws, vec, vec, vec, types.float64)
         _COMPILED.append(njit(signature, cache=True, nogil=True)(link_step))
     return _COMPILED[0]
+
+
+def _carray_block(ws: np.ndarray, at: int, shape: tuple[int, ...]) -> np.ndarray:
+    """The compiled `_block`: `numba.carray` at the address of `ws[at]` (no reference count, no copy)."""
+    return _carray(_address(ws, at), shape)
+
+
+def _set_block() -> None:
+    """Compile `_block` (`_carray_block`); `link_step` checks the layout against the array's length first."""
+    from numba import carray, njit, types
+    from numba.extending import intrinsic
+
+    def address(typingctx: Any, ws: Any, at: Any) -> Any:  # a pointer to ws[at]
+        def codegen(context: Any, builder: Any, sig: Any, args: Any) -> Any:
+            array = context.make_array(sig.args[0])(context, builder, args[0])
+            return builder.gep(array.data, [args[1]])
+
+        return types.CPointer(types.float64)(ws, at), codegen
+
+    globals()["_carray"], globals()["_address"] = carray, intrinsic(address)
+    globals()["_block"] = njit(cache=True, nogil=True, inline="always")(_carray_block)
 
 
 def compiled_step() -> Any:

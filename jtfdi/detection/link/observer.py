@@ -77,10 +77,12 @@ from .contacts import Contact, find_contacts
 from .parameters import LinkParameters, MotionScale
 from .thresholds import LinkCalibration, calibrate_residuals
 
-_NEW, _SET = object.__new__, object.__setattr__  # a frozen `LinkStep` without per-field setattr
+_NEW = object.__new__  # a frozen `LinkStep` without per-field setattr
 _ND, _F64 = np.ndarray, np.dtype(np.float64)
 _FROZEN, _READY, _ABSURD = _link_pass.STEP_FROZEN, _link_pass.STEP_READY, _link_pass.STEP_ABSURD
-_RESTARTED, _ALARM = _link_pass.STEP_RESTARTED, _link_pass.STEP_ALARM
+_RESTARTED, _ALARM, _MASK = _link_pass.STEP_RESTARTED, _link_pass.STEP_ALARM, _link_pass.STEP_MASK
+_FLAG_BITS = (1 << _MASK) - 1  # the flags of a step's code, below the joints' alarm bits
+_PATTERNS = 4096  # at most so many alarm patterns shared per observer (`LinkObserver._alarm_of`)
 
 #: A joint speed no arm and no glitch of a difference velocity reaches [rad/s] (a 2 pi angle
 #: wrap in 1 ms is 6.3e3): a velocity beyond it is refused, not run (it overflows the momentum terms).
@@ -629,6 +631,22 @@ class LinkObserver:
         self.reset()
         if self.kernel == "numba":  # constant there (no thresholds that follow the motion)
             self._detect = self._detect_threshold(None)
+            self._step_fields = self._fields_of_codes()
+            self._alarms: dict[int, np.ndarray] = {}  # read-only alarm arrays by pattern (`_alarm_of`)
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """A copy or an unpickled observer: the compiled step's views made again on its own workspace.
+
+        (`copy.deepcopy` and pickle copy a view as an array of its own: the copy's steps would read
+        the original's rows.) The shared read-only arrays of the steps are made again, read-only.
+        """
+        self.__dict__.update(state)
+        if self.kernel == "numba":
+            self._workspace_views(_link_pass.workspace_views(self._ws))
+            self._no_alarm = np.zeros(self.robot.n, bool)
+            self._no_alarm.flags.writeable = False
+            self._step_fields = self._fields_of_codes()
+            self._alarms = {}
 
     def __repr__(self) -> str:
         v = self.velocity if isinstance(self.velocity, str) else "array"
@@ -698,7 +716,7 @@ class LinkObserver:
         scale = cal.scale if isinstance(cal, LinkCalibration) else None
         self._motion = None if scale is None else MotionScale(scale, float(np.min(self.K)))
         self._sigma = np.ones(n)
-        self._t_last: float | None = None  # the latest sample (absurd or not)
+        self._t_last: float | None = None  # the latest sample (absurd or not; reference path, `_latest`)
         self._t_start = 0.0  # the first sample, or the one the observer restarted at
         self._settle = self.settle_time
         self._rest: bool | str = self.initial == "rest"
@@ -711,12 +729,19 @@ class LinkObserver:
             st, js = _link_pass.new_state(n, self.initial == "rest")
             views["cfg"][...], views["jc"][...] = self._cfg, self._jc
             views["st"][...], views["js"][...] = st, js
-            self._w_t, self._w_q, self._w_v = views["t"], views["Q"][0], views["V"][0]
-            self._w_tau, self._w_norms = views["TJ"][0], views["norms"]
-            self._w_out, self._w_flags, self._w_st = views["out"][0], views["flags"][0], views["st"]
-            at = int(self._ws[1 + _link_pass.BLOCKS.index("out")])
-            self._w_rows = self._ws[at : at + 6 * n].reshape(6, n)  # "out" and "more", contiguous
-            self._wt, self._wx = np.empty(256), np.empty((256, n))
+            self._workspace_views(views)
+
+    def _workspace_views(self, views: dict[str, np.ndarray]) -> None:
+        """Keep the views of the compiled step's workspace that the Python side reads."""
+        self._w_st = views["st"]
+        self._w_rows = views["rows"]  # (6, n): "out" then "more" (`_compiled_step`)
+
+    def _latest(self) -> float | None:
+        """The time of the latest sample taken (absurd or not), or None."""
+        if self.kernel != "numba":
+            return self._t_last
+        seen = float(self._w_st[_link_pass.S_T_LAST])  # the compiled stream's (NaN: none yet)
+        return None if math.isnan(seen) else seen
 
     def _gap(self, t: float) -> bool:
         """The gap rule at sample `t` (reference path): whether the residual restarts here."""
@@ -808,19 +833,17 @@ class LinkObserver:
             and q.dtype is _F64  # (identity: cheaper than ==; another float64 dtype object only
             and qd.dtype is _F64  # takes the checks below)
             and tau_J.dtype is _F64
-            and (self._t_last is None or t > self._t_last)
         ):
             # The compiled step takes only float64 vectors (else TypeError: e.g. 2-D) and checks
-            # their length and finiteness itself (-1: nothing done); otherwise the checks below decide.
+            # their length, finiteness and that `t` increases itself (-1: nothing done); otherwise
+            # the checks below decide.
             try:
-                done = self._step_fn(self._ws, self._wt, self._wx, q, qd, tau_J, t)
+                code = self._step_fn(self._ws, q, qd, tau_J, t)
             except TypeError:
-                done = -1
-            if done > 0:
-                self._t_last = t
-                return self._compiled_step(t, done)
-            if done == 0:
-                self._t_last = t
+                code = -1
+            if code > 0:
+                return self._compiled_step(t, code)
+            if code == 0:
                 return self._update_compiled(t, q, qd, tau_J)
         n = self.robot.n
         if not (
@@ -836,8 +859,9 @@ class LinkObserver:
             q = check_vector(q, n, "q")
             qd = check_vector(qd, n, "qd")
             tau_J = check_vector(tau_J, n, "tau_J")
-        if self._t_last is not None and not t > self._t_last:
-            raise InputError(f"`t` must increase: got {t!r} after {self._t_last!r}")
+        last = self._latest()
+        if last is not None and not t > last:
+            raise InputError(f"`t` must increase: got {t!r} after {last!r}")
         if self.kernel == "numba":
             return self._update_compiled(t, q, qd, tau_J)
         restarted = self._gap(t)
@@ -881,9 +905,9 @@ class LinkObserver:
 
     def _update_compiled(self, t: float, q: np.ndarray, qd: np.ndarray, tau_J: np.ndarray) -> LinkStep:
         """`update` by the compiled pass over one row (its state kept in the arrays of `reset`)."""
-        self._t_last = t
-        while (done := self._step_fn(self._ws, self._wt, self._wx, q, qd, tau_J, t)) == 0:
-            self._wt, self._wx = _grown(self._wt, self._wx)
+        while (done := self._step_fn(self._ws, q, qd, tau_J, t)) == 0:
+            self._ws, views = _link_pass.grown_workspace(self._ws)  # the bias window, twice as long
+            self._workspace_views(views)
         if done < 0:  # cannot happen after `update`'s checks; kept so that nothing is skipped silently
             raise InputError(f"non-finite sample at t={t!r}")
         return self._compiled_step(t, done)
@@ -893,29 +917,59 @@ class LinkObserver:
 
         `code`: the step's return value, its flags as bits (`_link_pass.STEP_FROZEN`, ...). The
         arrays are rows of that fresh copy, or read-only constants (`threshold` when fixed, `alarm`
-        when no joint alarms): none changes with later steps.
+        when no joint alarms): none changes with later steps. The fields that follow from `code`
+        alone come from `_step_fields` (one dict update instead of a dict built per sample).
         """
         o = self._w_rows.copy()  # (6, n): r, bound, bias, alarm, r - bias, ratio (`LinkStep.ratio`)
-        bound = o[1] if self._bounded else None
         step = _NEW(LinkStep)
-        _SET(
-            step,
-            "__dict__",
+        fields = step.__dict__
+        fields.update(self._step_fields[code & _FLAG_BITS])
+        fields["t"] = t
+        fields["r"] = o[0]
+        fields["bias"] = o[2]
+        fields["_rows"] = o
+        if self._bounded:
+            fields["bound"] = o[1]
+            if self._detect is None:
+                fields["threshold"] = o[1]
+        if code & _ALARM:
+            fields["alarm"] = self._alarm_of(code >> _MASK, o)
+        return step
+
+    def _alarm_of(self, mask: int, o: np.ndarray) -> np.ndarray:
+        """The compiled step's `alarm`: one read-only array per pattern of alarming joints, else a fresh one.
+
+        `mask`: bit i for joint i (0: not given, more joints than `_link_pass.MASK_JOINTS`).
+        """
+        alarm = self._alarms.get(mask)
+        if alarm is None:
+            alarm = o[3] != 0.0
+            if mask and len(self._alarms) < _PATTERNS:
+                alarm.flags.writeable = False
+                self._alarms[mask] = alarm
+        return alarm
+
+    def _fields_of_codes(self) -> tuple[dict[str, Any], ...]:
+        """Per flags of the compiled step (its code below `_link_pass.STEP_MASK`), the fields they fix.
+
+        In the dataclass's field order, the others as placeholders (`_compiled_step` sets them).
+        """
+        return tuple(
             {
-                "t": t,
-                "r": o[0],
-                "bias": o[2],
+                "t": 0.0,
+                "r": None,
+                "bias": None,
                 "frozen": code & _FROZEN != 0,
                 "ready": code & _READY != 0,
-                "alarm": o[3] != 0.0 if code & _ALARM else self._no_alarm,
-                "bound": bound,
-                "threshold": bound if self._detect is None else self._detect,
+                "alarm": self._no_alarm,
+                "bound": None,
+                "threshold": self._detect,
                 "absurd": code & _ABSURD != 0,
                 "restarted": code & _RESTARTED != 0,
-                "_rows": o,
-            },
+                "_rows": None,
+            }
+            for code in range(2 * _ALARM)
         )
-        return step
 
     def _pass_constants(self) -> tuple[np.ndarray, np.ndarray]:
         """`(cfg, jc)` of the compiled pass (`_link_pass`) for this observer's settings."""
