@@ -513,3 +513,181 @@ def test_a_copied_pickled_or_reset_observer_streams_on_as_the_original(bound: bo
     obs.reset()
     again = [obs.update(*row) for row in rows]
     assert [step_arrays(s) for s in again] == [step_arrays(s) for s in steps]
+
+
+# The link terms before their scalar rewrite (the old loop, kept to pin the new one's bits).
+def _cross_into(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+def _terms_by_arrays(
+    R0: np.ndarray,
+    p0: np.ndarray,
+    axis: np.ndarray,
+    mass: np.ndarray,
+    com: np.ndarray,
+    inertia: np.ndarray,
+    armature: np.ndarray,
+    gravity: np.ndarray,
+    J: np.ndarray,
+    Ninv: np.ndarray,
+    Q: np.ndarray,
+    V: np.ndarray,
+    P: np.ndarray,
+    B: np.ndarray,
+    work: np.ndarray,
+) -> None:
+    """`_kernel.terms_into` as it was before its 3-vectors and 3x3 matrices became scalars."""
+    T, n = Q.shape
+    R = work[0:9].reshape((3, 3))
+    Bm = work[9:18].reshape((3, 3))
+    Rn = work[18:27].reshape((3, 3))
+    Rot = work[27:36].reshape((3, 3))
+    tmp = work[36:45].reshape((3, 3))
+    at = 45
+    step = 3 * n
+    o = work[at : at + step].reshape((n, 3))
+    z = work[at + step : at + 2 * step].reshape((n, 3))
+    w = work[at + 2 * step : at + 3 * step].reshape((n, 3))
+    vo = work[at + 3 * step : at + 4 * step].reshape((n, 3))  # velocity of the point of body i at the origin
+    hw = work[at + 4 * step : at + 5 * step].reshape((n, 3))  # angular momentum of body i about the origin
+    hl = work[at + 5 * step : at + 6 * step].reshape((n, 3))  # linear momentum of body i
+    mx = work[at + 6 * step : at + 7 * step].reshape((n, 3))  # m_i x_i
+    at += 7 * step
+    po = work[at : at + 3]
+    wp = work[at + 3 : at + 6]
+    vp = work[at + 6 : at + 9]
+    d = work[at + 9 : at + 12]
+    xc = work[at + 12 : at + 15]
+    r = work[at + 15 : at + 18]
+    c3 = work[at + 18 : at + 21]
+    vc = work[at + 21 : at + 24]
+    Iw = work[at + 24 : at + 27]
+    Hw = work[at + 27 : at + 30]
+    Hl = work[at + 30 : at + 33]
+    MX = work[at + 33 : at + 36]
+    sv = work[at + 36 : at + 39]
+    ang = work[at + 39 : at + 42]
+    lin = work[at + 42 : at + 45]
+    e = work[at + 45 : at + 48]
+    for k in range(T):
+        for a in range(3):
+            po[a] = 0.0
+            wp[a] = 0.0
+            vp[a] = 0.0
+            for b in range(3):
+                R[a, b] = 1.0 if a == b else 0.0
+        for i in range(n):
+            x, y, zz = axis[i, 0], axis[i, 1], axis[i, 2]
+            c, s = np.cos(Q[k, i]), np.sin(Q[k, i])
+            t = 1.0 - c
+            Rot[0, 0] = c + x * x * t
+            Rot[0, 1] = x * y * t - zz * s
+            Rot[0, 2] = x * zz * t + y * s
+            Rot[1, 0] = y * x * t + zz * s
+            Rot[1, 1] = c + y * y * t
+            Rot[1, 2] = y * zz * t - x * s
+            Rot[2, 0] = zz * x * t - y * s
+            Rot[2, 1] = zz * y * t + x * s
+            Rot[2, 2] = c + zz * zz * t
+            qd = V[k, i]
+            for a in range(3):
+                # o_i = o_{i-1} + R_{i-1} p0_i; B = R_{i-1} R0_i
+                o[i, a] = po[a] + R[a, 0] * p0[i, 0] + R[a, 1] * p0[i, 1] + R[a, 2] * p0[i, 2]
+                for b in range(3):
+                    Bm[a, b] = R[a, 0] * R0[i, 0, b] + R[a, 1] * R0[i, 1, b] + R[a, 2] * R0[i, 2, b]
+            for a in range(3):
+                z[i, a] = Bm[a, 0] * x + Bm[a, 1] * y + Bm[a, 2] * zz
+                for b in range(3):
+                    Rn[a, b] = Bm[a, 0] * Rot[0, b] + Bm[a, 1] * Rot[1, b] + Bm[a, 2] * Rot[2, b]
+                d[a] = o[i, a] - po[a]
+                w[i, a] = wp[a] + z[i, a] * qd
+            # Velocity of o_i: that of o_{i-1} plus w_{i-1} x (o_i - o_{i-1}) (joint i does not move it).
+            _cross_into(wp, d, c3)
+            for a in range(3):
+                vp[a] = vp[a] + c3[a]  # now the velocity of o_i
+                r[a] = Rn[a, 0] * com[i, 0] + Rn[a, 1] * com[i, 1] + Rn[a, 2] * com[i, 2]
+                xc[a] = o[i, a] + r[a]
+            _cross_into(w[i], r, c3)
+            for a in range(3):
+                vc[a] = vp[a] + c3[a]
+                hl[i, a] = mass[i] * vc[a]
+                mx[i, a] = mass[i] * xc[a]
+            # Angular momentum about the centre: Rn I Rn^T w.
+            for a in range(3):
+                for b in range(3):
+                    tmp[a, b] = (
+                        Rn[a, 0] * inertia[i, 0, b]
+                        + Rn[a, 1] * inertia[i, 1, b]
+                        + Rn[a, 2] * inertia[i, 2, b]
+                    )
+            for a in range(3):
+                e[a] = Rn[0, a] * w[i, 0] + Rn[1, a] * w[i, 1] + Rn[2, a] * w[i, 2]
+            for a in range(3):
+                Iw[a] = tmp[a, 0] * e[0] + tmp[a, 1] * e[1] + tmp[a, 2] * e[2]
+            _cross_into(xc, hl[i], c3)
+            for a in range(3):
+                hw[i, a] = Iw[a] + c3[a]
+            _cross_into(w[i], o[i], c3)
+            for a in range(3):
+                vo[i, a] = vp[a] - c3[a]
+                po[a] = o[i, a]
+                wp[a] = w[i, a]
+                for b in range(3):
+                    R[a, b] = Rn[a, b]
+        for a in range(3):
+            Hw[a] = 0.0
+            Hl[a] = 0.0
+            MX[a] = 0.0
+        Mt = 0.0
+        for i in range(n - 1, -1, -1):
+            for a in range(3):
+                Hw[a] += hw[i, a]
+                Hl[a] += hl[i, a]
+                MX[a] += mx[i, a]
+            Mt += mass[i]
+            _cross_into(o[i], z[i], sv)  # linear part of S_i
+            momentum = armature[i] * V[k, i]
+            coupling = 0.0  # z_i . w_{i-1}: (T v)_i = v_i + coupling / N_i
+            for a in range(3):
+                momentum += z[i, a] * Hw[a] + sv[a] * Hl[a]
+                if i > 0:
+                    coupling += z[i, a] * w[i - 1, a]
+            P[k, i] = momentum - J[i] * (V[k, i] + coupling * Ninv[i])
+            # S_i x V_i = (z x w, z x vo + sv x w); (C^T v)_i = -(S_i x V_i) . H_i.
+            _cross_into(z[i], w[i], ang)
+            _cross_into(z[i], vo[i], lin)
+            _cross_into(sv, w[i], c3)
+            ctv = 0.0
+            for a in range(3):
+                ctv -= ang[a] * Hw[a] + (lin[a] + c3[a]) * Hl[a]
+                d[a] = MX[a] - Mt * o[i, a]
+            _cross_into(d, gravity, c3)
+            g = -(z[i, 0] * c3[0] + z[i, 1] * c3[1] + z[i, 2] * c3[2])
+            B[k, i] = ctv - g
+
+
+def test_link_terms_are_those_of_the_loop_over_arrays_bit_for_bit() -> None:
+    """`terms_into` (3-vectors and 3x3 matrices as scalars) gives the bits of the loop it replaced
+    (`_terms_by_arrays`, the same operations through scratch arrays), compiled alike, on three arms."""
+    from numba import njit
+
+    from jtfdi.detection.link import _kernel
+
+    old = njit(_terms_by_arrays)
+    globals()["_cross_into"] = njit(_cross_into)  # resolved when `old` compiles (at its first call)
+    new = _kernel.compiled_into()
+    for name in ("panda", "ur5", "random"):
+        robot = arm(name)
+        log, _ = hard_log(robot)
+        obs = LinkObserver(robot, K, kernel="numba")
+        Q, V = log.q[:400], 100.0 * log.v_true[:400]  # fast too: every term matters
+        got = np.empty(Q.shape), np.empty(Q.shape)
+        want = np.empty(Q.shape), np.empty(Q.shape)
+        work = np.full(_kernel.work_size(robot.n), np.nan)
+        new(*obs._chain, Q, V, *got, work)
+        old(*obs._chain, Q, V, *want, work)
+        for a, b in zip(got, want, strict=True):
+            assert a.tobytes() == b.tobytes()
