@@ -349,7 +349,8 @@ class LinkStep:
         frozen: whether the bias is frozen.
         ready: whether the sample may be tested.
         alarm: (n,) joints with `|r - b|` above their thresholds (all False if not ready
-            or without thresholds).
+            or without thresholds); from the compiled step one shared read-only array per
+            pattern of joints (copy it to write into it).
         bound: (n,) guaranteed bound of the class docstring [N m], or None.
         threshold: (n,) the detection thresholds `alarm` compares with [N m] (the given or
             calibrated ones, else the bound), or None without any.
@@ -617,8 +618,6 @@ class LinkObserver:
         self._shape = (n,)
         self._detect: np.ndarray | None = None
         self._bounded = self.model_error is not None
-        self._no_alarm = np.zeros(n, bool)  # the compiled step's `alarm` when no joint alarms
-        self._no_alarm.flags.writeable = False
         if self.kernel == "numba":
             self._chain = (*_link_kernel.chain_arrays(model), self._J, 1.0 / robot.gear_ratio)
             self._P1, self._B1 = np.empty((1, n)), np.empty((1, n))
@@ -630,9 +629,7 @@ class LinkObserver:
             self._terms(*self._chain, zeros, zeros, self._P1, self._B1)  # compile (or load) now
         self.reset()
         if self.kernel == "numba":  # constant there (no thresholds that follow the motion)
-            self._detect = self._detect_threshold(None)
-            self._step_fields = self._fields_of_codes()
-            self._alarms: dict[int, np.ndarray] = {}  # read-only alarm arrays by pattern (`_alarm_of`)
+            self._shared_step_values()
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         """A copy or an unpickled observer: the compiled step's views made again on its own workspace.
@@ -643,10 +640,15 @@ class LinkObserver:
         self.__dict__.update(state)
         if self.kernel == "numba":
             self._workspace_views(_link_pass.workspace_views(self._ws))
-            self._no_alarm = np.zeros(self.robot.n, bool)
-            self._no_alarm.flags.writeable = False
-            self._step_fields = self._fields_of_codes()
-            self._alarms = {}
+            self._shared_step_values()
+
+    def _shared_step_values(self) -> None:
+        """What the compiled steps share: the detection threshold, read-only alarms, the flags' fields."""
+        self._detect = self._detect_threshold(None)
+        self._no_alarm = np.zeros(self.robot.n, bool)  # `alarm` when no joint alarms
+        self._no_alarm.flags.writeable = False
+        self._alarms: dict[int, np.ndarray] = {}  # read-only alarm arrays by pattern (`_alarm_of`)
+        self._step_fields = self._fields_of_codes()
 
     def __repr__(self) -> str:
         v = self.velocity if isinstance(self.velocity, str) else "array"
