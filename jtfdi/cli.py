@@ -809,6 +809,8 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
     else:
         args.log = args.source
         log, robot = _saved_run(args)
+        if len(log.t) < 2:
+            raise JtfdiError(f"log `t` must be (T,) with T >= 2 to replay, got {len(log.t)} sample(s)")
         source = LogSource(log, speed=None if args.speed == 0 else args.speed)
         dt = float(np.median(np.diff(log.t)))
         # A side runs on what the log has: no rotor side (and no warning about its noise
@@ -839,7 +841,7 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
 
     monitor = Monitor(
         robot,
-        dt=dt if calibration is None else None,
+        dt=dt,  # checked against a calibration's period
         calibration=calibration,
         noise_bound=args.noise_bound,
         on_alarm=react,
@@ -856,10 +858,10 @@ def _cmd_monitor(args: argparse.Namespace) -> int:
             "missing torque channels, not tested (the rotor side needs the first joint's): "
             + "; ".join(f"{k}: {', '.join(v)}" for k, v in gone.items())
         )
-    if monitor.detector is None and monitor.link is None:
+    if monitor.detector is None and (monitor.link is None or len(monitor.missing["tau_J"]) == robot.n):
         raise JtfdiError(
             "nothing to monitor: the rotor side cannot run without the first joint's torque channel, "
-            "and the link side is off (the calibration has no link part)"
+            "and the link side is off (no torque sensor reads, or the calibration has no link part)"
         )
     report = monitor.run(source)
     costs = report.costs * 1e6

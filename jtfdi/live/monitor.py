@@ -109,7 +109,8 @@ class Monitor:
 
     Args:
         robot: the robot.
-        dt: nominal sample period [s] (default: the calibration's).
+        dt: nominal sample period [s] (default: the calibration's; a rotor calibration
+            learned at another period is refused, `CalibrationError`).
         calibration: a `jtfdi.Calibration` (`jtfdi.calibrate`: both its parts), a
             `LinkCalibration`, a pair, or None (`split_calibration`).
         noise_bound: bound of the unmodelled rotor-side torques [N m] (rotor side without
@@ -136,7 +137,8 @@ class Monitor:
         clock: the wall clock used for costs and staleness [s].
 
     Raises:
-        InputError: bad options; no `dt` and no rotor calibration.
+        InputError: bad options; no `dt` and no calibration.
+        CalibrationError: a calibration of another robot, or a rotor part of another period.
     """
 
     def __init__(
@@ -167,6 +169,8 @@ class Monitor:
         rotor_cal, link_cal = split_calibration(calibration)
         if dt is None and isinstance(calibration, Calibration):
             dt = calibration.dt  # the rotor part's period, else the link logs' shortest
+        elif dt is not None and rotor_cal is not None:
+            rotor_cal.check(robot, positive(dt, "dt"))  # as `diagnose`: thresholds hold at their rate only
         if dt is None:
             if rotor_cal is None:
                 raise InputError(

@@ -179,3 +179,41 @@ def test_a_refused_sample_leaves_the_monitor_as_it_was(bad: str) -> None:
     np.testing.assert_array_equal([o.link.r for o in out], [o.link.r for o in ref])
     np.testing.assert_array_equal([o.rotor.q_tilde for o in out], [o.rotor.q_tilde for o in ref])
     assert monitor.samples == clean.samples and monitor.gaps == clean.gaps == []
+
+
+def test_a_calibration_at_another_period_is_refused_as_diagnose_refuses_it(
+    panda_setup, tmp_path, capsys
+) -> None:
+    r, cal, held = panda_setup
+    with pytest.raises(jtfdi.CalibrationError, match=r"sample period of 0\.001 s, the data have 0\.002 s"):
+        Monitor(r, dt=2e-3, calibration=cal)
+    from jtfdi.cli import main
+
+    path = tmp_path / "cal.json"
+    cal.save(path)
+    keep = np.arange(0, len(held), 2)
+    slow = jtfdi.Log(
+        t=held.t[keep],
+        q=held.q[keep],
+        tau_m=held.tau_m[keep],
+        tau_J=held.tau_J[keep],
+        robot=held.robot,
+        joint_names=held.joint_names,
+        dt=2e-3,
+    )
+    slow.save(tmp_path / "slow.npz")
+    args = [str(tmp_path / "slow.npz"), "--robot", "panda", "--speed", "0", "--calibration", str(path)]
+    assert main(["monitor", *args]) == 2
+    assert "calibrate at this rate" in capsys.readouterr().err
+    one = jtfdi.Log(
+        t=held.t[:1],
+        q=held.q[:1],
+        tau_m=held.tau_m[:1],
+        tau_J=held.tau_J[:1],
+        robot=held.robot,
+        joint_names=held.joint_names,
+        dt=1e-3,
+    )
+    one.save(tmp_path / "one.npz")
+    assert main(["monitor", str(tmp_path / "one.npz"), "--robot", "panda", "--speed", "0"]) == 2
+    assert "T >= 2 to replay, got 1 sample" in capsys.readouterr().err
