@@ -85,6 +85,26 @@ class MonitorReport:
     gaps: tuple[tuple[float, float], ...]
 
 
+def _period(robot: Robot, dt: float | None, calibration: Any, rotor_cal: Any) -> float:
+    """The monitor's nominal period [s]: `dt`, checked against a rotor calibration's, else the calibration's.
+
+    Raises:
+        InputError: no `dt` and no calibration, or a bad `dt`.
+        CalibrationError: a rotor calibration of another period (as `diagnose`: its thresholds
+            hold at their rate only).
+    """
+    if dt is None:
+        if isinstance(calibration, Calibration):
+            return calibration.dt  # the rotor part's period, else the link logs' shortest
+        if rotor_cal is None:
+            raise InputError("`dt` (the nominal sample period [s]) is required without a calibration")
+        return float(rotor_cal.dt)
+    period = positive(dt, "dt")
+    if rotor_cal is not None:
+        rotor_cal.check(robot, period)
+    return period
+
+
 class Monitor:
     """Runs the rotor side (`jtfdi.Detector`) and the link side (`LinkObserver`) on each sample as it arrives.
 
@@ -167,18 +187,8 @@ class Monitor:
         if not (rotor or link):
             raise InputError("`rotor` and `link` are both False: nothing to monitor")
         rotor_cal, link_cal = split_calibration(calibration)
-        if dt is None and isinstance(calibration, Calibration):
-            dt = calibration.dt  # the rotor part's period, else the link logs' shortest
-        elif dt is not None and rotor_cal is not None:
-            rotor_cal.check(robot, positive(dt, "dt"))  # as `diagnose`: thresholds hold at their rate only
-        if dt is None:
-            if rotor_cal is None:
-                raise InputError(
-                    "`dt` (the nominal sample period [s]) is required without a rotor calibration"
-                )
-            dt = rotor_cal.dt
         self.robot = robot
-        self.dt = positive(dt, "dt")
+        self.dt = _period(robot, dt, calibration, rotor_cal)
         self.rotor_calibration = rotor_cal
         self.link_calibration = link_cal
         if on_alarm is not None and not callable(on_alarm):
