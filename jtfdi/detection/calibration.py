@@ -1014,6 +1014,16 @@ def _prepared(
         notes.append(
             f"{flagged} samples flagged stale or repeated by the reader (and {STALE_NOTE}) not learned from"
         )
+    for log, user in zip(logs, users, strict=True):
+        labels = tuple(getattr(log, "fault_labels", ()) or ())
+        if labels and not user.any():
+            warnings.warn(
+                f"{_log_name(log)} declares faults ({'; '.join(labels)}) and nothing of it is excluded: "
+                "calibrate learns what fault-free motion looks like, so the thresholds will cover these "
+                "faults; leave the log out or exclude the faults' time (`exclude=`)",
+                ModelWarning,
+                stacklevel=4,
+            )
     for log, miss in zip(logs, missing, strict=True):
         if miss.any():
             names = ", ".join(robot.joint_names[i] for i in np.flatnonzero(miss))

@@ -256,6 +256,15 @@ def _run_link(
     if noise is not None and np.ndim(noise):
         noise = float(np.max(noise))  # the link bound takes one tau_J error for every joint
     obs, thresholds = link_observer(robot, log, link, None if noise is None else float(noise))
+    if thresholds == "guaranteed" and obs.sampling == "continuous" and not isinstance(link, LinkObserver):
+        warnings.warn(
+            "the link side's guaranteed thresholds assume the URDF's dynamics right to "
+            f"{100 * float(obs.model_error or 0.0):g} % and tau_J right to {obs.tau_J_noise:g} N m; on a "
+            "real arm the model is seldom that good and they raise false contacts: learn the link side from "
+            "fault-free logs (jtfdi.calibrate, and identify_link for the links' parameters)",
+            ModelWarning,
+            stacklevel=4,
+        )
     source, velocity, window = _link_velocity(log, obs, choice, qd, rotor_v)
     # The rotor side's gap rule (its `max_gap`, GAP_PERIODS median steps): both sides restart there.
     max_gap = options.get("max_gap")
