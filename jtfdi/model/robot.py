@@ -21,7 +21,7 @@ from .bounds import Bounds, workspace_bounds
 from .coupling import CouplingBounds, coupling_bounds
 from .kinematics import AxisChain, Kinematics
 from .plausibility import check_chain_axes, check_inertials
-from .urdf import UrdfTree, read_urdf
+from .urdf import UrdfJoint, UrdfTree, read_urdf
 
 SUPPORTED = ("revolute", "continuous")
 
@@ -448,6 +448,92 @@ def _pinocchio_xml(path: Path, tree: UrdfTree) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
+#: Joint types with more than one coordinate: neither on the chain nor lockable at a scalar.
+MULTI = ("floating", "planar")
+
+
+def _way_out(chain: Sequence[UrdfJoint], k: int) -> str:
+    """How to leave joint `chain[k]` out of the chain: start after it, or end before it."""
+    j = chain[k]
+    ways = []
+    if any(c.type not in MULTI for c in chain[k + 1 :]):
+        ways.append(f"start the chain after it (`base='{j.child}'`)")
+    if k > 0:
+        ways.append(f"end it before it (`tip='{j.parent}'`)")
+    return " or ".join(ways) or "jtfdi models chains of revolute and continuous joints only"
+
+
+def _check_chain_types(chain: Sequence[UrdfJoint], file: str) -> None:
+    """Refuse a chain joint jtfdi cannot model (not revolute or continuous, or a `<mimic>` one).
+
+    Raises:
+        RobotModelError: naming the joint and the way out that works for it.
+    """
+    for k, j in enumerate(chain):
+        if j.type in MULTI:
+            raise RobotModelError(
+                f"joint '{j.name}' on the chain is {j.type}, which jtfdi can neither model nor lock "
+                f"at a scalar: {_way_out(chain, k)}"
+            )
+        if j.type not in SUPPORTED:
+            raise RobotModelError(
+                f"joint '{j.name}' on the chain is {j.type}; jtfdi supports revolute and "
+                f"continuous joints: lock it (`lock={{'{j.name}': value}}`) or choose another `tip`"
+            )
+        if j.mimic is not None:
+            before = f" or end the chain before it (`tip='{j.parent}'`)" if k > 0 else ""
+            raise RobotModelError(
+                f"joint '{j.name}' on the chain mimics joint '{j.mimic}' (<mimic> in {file}), so it has "
+                f"no rotor of its own: lock it (`lock={{'{j.name}': value}}`){before}"
+            )
+
+
+def _check_lock(tree: UrdfTree, lock: Mapping[str, object], path_joints: Sequence[UrdfJoint]) -> None:
+    """Refuse `lock` values that are not finite numbers, and joints that cannot be locked at one.
+
+    Raises:
+        RobotModelError: `lock` names a floating or planar joint (the message says how to
+            leave it off the chain instead).
+        InputError: a value that is not a real number, or not finite.
+    """
+    on_path = {j.name for j in path_joints}
+    for name, value in lock.items():
+        joint = tree.joints[name]
+        if joint.type in MULTI:
+            if name in on_path:
+                chain = [j for j in path_joints if j.name == name or j.name not in lock]
+                hint = _way_out(chain, [j.name for j in chain].index(name))
+            else:
+                hint = "off the chain it stays at its neutral pose: drop it from `lock`"
+            raise RobotModelError(
+                f"`lock` names joint '{name}', which is {joint.type}: it cannot be locked at a scalar; {hint}"
+            )
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise InputError(
+                f"`lock['{name}']` must be a number [rad or m], got {type(value).__name__} {value!r}"
+            )
+        if not math.isfinite(float(value)):
+            raise InputError(f"`lock['{name}']` must be finite [rad or m], got {value!r}")
+
+
+def _check_lock_limits(full: pin.Model, jid: int, value: float) -> None:
+    """Warn when a joint is locked outside its URDF position limits (a revolute or prismatic one).
+
+    Warns:
+        ModelWarning: naming the joint, the value and the limits.
+    """
+    jm = full.joints[jid]
+    lo, hi = float(full.lowerPositionLimit[jm.idx_q]), float(full.upperPositionLimit[jm.idx_q])
+    if lo < hi and not lo <= value <= hi:
+        unit = "m" if jm.shortname().startswith("JointModelP") else "rad"  # PX, PY, PZ, PrismaticUnaligned
+        warnings.warn(
+            f"`lock` puts joint '{full.names[jid]}' at {value:g} {unit}, outside its limits "
+            f"[{lo:g}, {hi:g}] {unit}",
+            ModelWarning,
+            stacklevel=4,
+        )
+
+
 def _reduced_model(
     path: Path, xml: str, names: Sequence[str], lock: Mapping[str, float]
 ) -> tuple[pin.Model, pin.Model, list[int], np.ndarray]:
@@ -475,6 +561,8 @@ def _reduced_model(
         jm = full.joints[jid]
         value = float(lock.get(jname, 0.0))
         if jm.nq == 1:
+            if jname in lock:
+                _check_lock_limits(full, jid, value)
             q_ref[jm.idx_q] = value
         elif jm.nq == 2 and jm.nv == 1:
             q_ref[jm.idx_q : jm.idx_q + 2] = (math.cos(value), math.sin(value))
@@ -515,7 +603,9 @@ def from_urdf(
         package_dirs: folders that resolve `package://` mesh paths (default: the
             URDF's folder and its parents).
         lock: `{joint: value}` for joints off the chain [rad or m]; the others lock at 0.
-            Naming a chain joint here removes it from the chain.
+            Naming a chain joint here removes it from the chain. Only joints of one
+            coordinate (revolute, continuous, prismatic) lock at a value; a floating or
+            planar base is left off the chain with `base` instead.
         name: robot name (default: the URDF's `<robot name>`).
 
     Returns:
@@ -524,11 +614,17 @@ def from_urdf(
     Raises:
         RobotFileError: the URDF or SRDF does not exist.
         RobotModelError: malformed XML, not one tree (loops, two parents, duplicated
-            names), tree without `tip`, unknown link or joint, prismatic or floating joint
-            on the chain, a zero axis on the chain, a moving link's mass or inertia no
-            body has (negative, above `plausibility.MAX_LINK_MASS`, not positive
-            semi-definite; see `jtfdi.model.plausibility`).
+            names), tree without `tip`, unknown link or joint, a prismatic, floating,
+            planar or `<mimic>` joint on the chain (the message names the way out:
+            `lock`, `base` or `tip`), a floating or planar joint in `lock`, a zero axis
+            on the chain, a moving link's mass or inertia no body has (negative, above
+            `plausibility.MAX_LINK_MASS`, not positive semi-definite; see
+            `jtfdi.model.plausibility`).
         RotorDataError: rotor data missing, of wrong length, or not physical.
+        InputError: a `lock` value that is not a finite number.
+
+    Warns:
+        ModelWarning: a joint locked outside its URDF position limits.
     """
     path = Path(path)
     tree = read_urdf(path)
@@ -546,13 +642,10 @@ def from_urdf(
             )
     base = base or tree.root
     tip = tip or tree.default_tip(base)
-    chain = [j for j in tree.movable_path(base, tip) if j.name not in lock]
-    for j in chain:
-        if j.type not in SUPPORTED:
-            raise RobotModelError(
-                f"joint '{j.name}' on the chain is {j.type}; jtfdi supports revolute and "
-                f"continuous joints: lock it (`lock={{'{j.name}': value}}`) or choose another `tip`"
-            )
+    path_joints = tree.movable_path(base, tip)
+    _check_lock(tree, lock, path_joints)
+    chain = [j for j in path_joints if j.name not in lock]
+    _check_chain_types(chain, path.name)
     if not chain:
         raise RobotModelError(f"no revolute joint between '{base}' and '{tip}' in {path.name}")
     names = [j.name for j in chain]

@@ -201,6 +201,8 @@ class UrdfTree:
 
 
 def _parse_xml(path: Path, what: str) -> ET.Element:
+    if path.is_dir():
+        raise RobotFileError(f"{path} is a folder, not a {what} file")
     if not path.is_file():
         raise RobotFileError(f"{what} file not found: {path}")
     try:
@@ -346,11 +348,11 @@ def read_urdf(path: str | Path) -> UrdfTree:
         The tree.
 
     Raises:
-        RobotFileError: if the file does not exist or cannot be read.
-        RobotModelError: if the XML is malformed, a number is not a finite number, a link
-            or joint name is used twice, or the joints do not form one tree (a joint naming
-            an unknown link, a link with two parents, a loop, several roots); the message
-            names the culprit.
+        RobotFileError: if the file does not exist, is a folder or cannot be read.
+        RobotModelError: if the XML is malformed, the file has no `<link>`, a number is not
+            a finite number, a link or joint name is used twice, or the joints do not form
+            one tree (a joint naming an unknown link, a link with two parents, a loop,
+            several roots); the message names the culprit.
     """
     path = Path(path)
     root_el = _parse_xml(path, "URDF")
@@ -360,6 +362,8 @@ def read_urdf(path: str | Path) -> UrdfTree:
     if any("name" not in el.attrib for el in link_els):
         raise RobotModelError(f"a <link> element without a name in {path.name}")
     links = tuple(el.attrib["name"] for el in link_els)
+    if not links:
+        raise RobotModelError(f"no links in {path}: its <robot> is empty, not a robot description")
     _unique(list(links), "link", path)
     joint_list = [_joint(el, path) for el in root_el.findall("joint")]
     _unique([j.name for j in joint_list], "joint", path)
