@@ -610,6 +610,10 @@ def _cmd_convert(args: argparse.Namespace) -> int:
     _output_file(args.to, "log file", [args.log])
     robot = robot_from_args(args) if args.robot else None
     log = read_log(args, robot)
+    if robot is not None:  # --robot is a claim about the log: a log of another robot is refused
+        from .io.log import check_joints
+
+        check_joints(robot, log.joint_names, f"{args.log}")
     path = log.save(out)
     signals = ", ".join(["q", "tau_J", *(s for s in ("tau_m", "qd") if getattr(log, s) is not None)])
     print(

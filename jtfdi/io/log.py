@@ -23,6 +23,7 @@ import numpy as np
 
 from ..exceptions import LogError
 from .files import atomic_write, atomic_writer
+from .plausible import warn_time_step
 
 FORMAT_NAME = "jtfdi-log"
 FORMAT_VERSION = 2
@@ -585,12 +586,16 @@ def log_formats() -> dict[str, str]:
 
 
 def _load_jtfdi(path: Path) -> Log:
+    """Read jtfdi's own NPZ or CSV log; a median step no robot runs at warns (`io/plausible.py`)."""
     suffix = path.suffix.lower()
     if suffix == ".npz":
-        return _load_npz(path)
-    if suffix == ".csv":
-        return _load_csv(path)
-    raise LogError(f"log file must end in .npz or .csv, got {path.name!r}")
+        log = _load_npz(path)
+    elif suffix == ".csv":
+        log = _load_csv(path)
+    else:
+        raise LogError(f"log file must end in .npz or .csv, got {path.name!r}")
+    warn_time_step(log.t, f"{path}: `t`", stacklevel=4)  # the caller of load_log
+    return log
 
 
 def load_log(path: str | Path, format: str | None = None, **options: Any) -> Log:
@@ -647,6 +652,40 @@ def logs_equal(a: Log, b: Log) -> bool:
     )
 
 
+def joints_mismatch(robot: Any, names: tuple[str, ...], what: str = "log") -> str | None:
+    """What differs between `names` (a log's joints) and the robot's joints, or None if they agree.
+
+    The same joints in another order are said to be so, with the fix (reorder the columns),
+    rather than as a mismatch of names.
+    """
+    names = tuple(names)
+    if names == tuple(robot.joint_names):
+        return None
+    robot_joints = ", ".join(robot.joint_names)
+    if len(names) != robot.n:
+        return (
+            f"{what} has {len(names)} joints ({', '.join(names)}), robot '{robot.name}' has {robot.n} "
+            f"({robot_joints})"
+        )
+    if sorted(names) == sorted(robot.joint_names):
+        return (
+            f"{what} has the same joints as robot '{robot.name}' in another order ({', '.join(names)}): "
+            f"reorder its columns to the robot's order {robot_joints}"
+        )
+    return f"{what} joints {', '.join(names)} differ from robot '{robot.name}' joints {robot_joints}"
+
+
+def check_joints(robot: Any, names: tuple[str, ...], what: str = "log") -> None:
+    """Refuse a log whose joints are not the robot's, in the robot's order (see `joints_mismatch`).
+
+    Raises:
+        LogError: another count, other names, or the same names in another order.
+    """
+    problem = joints_mismatch(robot, names, what)
+    if problem is not None:
+        raise LogError(problem)
+
+
 def check_log(robot: Any, log: Any, *, tau_m: bool = True) -> None:
     """Check that a log belongs to a robot and is well formed.
 
@@ -658,17 +697,7 @@ def check_log(robot: Any, log: Any, *, tau_m: bool = True) -> None:
     Raises:
         LogError: joint count or names differ, shapes disagree, time not increasing, non-finite data.
     """
-    names = tuple(getattr(log, "joint_names", ()))
-    if len(names) != robot.n:
-        raise LogError(
-            f"log has {len(names)} joints ({', '.join(names)}), robot '{robot.name}' has {robot.n} "
-            f"({', '.join(robot.joint_names)})"
-        )
-    if names != robot.joint_names:
-        raise LogError(
-            f"log joints {', '.join(names)} differ from robot '{robot.name}' joints "
-            f"{', '.join(robot.joint_names)}"
-        )
+    check_joints(robot, tuple(getattr(log, "joint_names", ())))
     t = np.asarray(log.t, dtype=float)
     if t.ndim != 1 or t.size < 2:
         raise LogError(f"log `t` must be (T,) with T >= 2, got shape {t.shape}")

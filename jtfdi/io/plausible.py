@@ -25,6 +25,31 @@ LIMIT_MARGIN = 0.5
 _UNITS = (("milliseconds", 1e-3), ("microseconds", 1e-6), ("nanoseconds", 1e-9))
 
 
+def time_step_problem(t: np.ndarray, what: str, nominal: float = 1e-3) -> str | None:
+    """What is wrong with time stamps [s] whose median step lies outside `STEP_RANGE`, or None.
+
+    Args:
+        t: (T,) time stamps, strictly increasing, as the reader turned them into seconds.
+        what: the column and file, for the message (e.g. "x.csv: `time`").
+        nominal: the controller's usual period [s], to name the unit the stamps are likely in.
+
+    Returns:
+        One line naming the median step and the likely unit, or None for a plausible step.
+    """
+    if t.size < 2:
+        return None
+    step = float(np.median(np.diff(t)))
+    lo, hi = STEP_RANGE
+    if lo <= step <= hi:
+        return None
+    guess = min(_UNITS, key=lambda u: abs(math.log(step * u[1] / nominal)))
+    hint = f"; in {guess[0]}?" if abs(math.log(step * guess[1] / nominal)) < math.log(10) else ""
+    return (
+        f"{what} steps by {step:.6g} s (median), not a sample period of a torque-controlled arm "
+        f"({lo:g} to {hi:g} s){hint}{' The' if hint else '; the'} reader expects seconds"
+    )
+
+
 def check_time_step(t: np.ndarray, what: str, nominal: float = 1e-3) -> None:
     """Refuse time stamps [s] whose median step lies outside `STEP_RANGE`, naming the likely unit.
 
@@ -36,18 +61,24 @@ def check_time_step(t: np.ndarray, what: str, nominal: float = 1e-3) -> None:
     Raises:
         LogError: the median step is not a plausible sample period.
     """
-    if t.size < 2:
-        return
-    step = float(np.median(np.diff(t)))
-    lo, hi = STEP_RANGE
-    if lo <= step <= hi:
-        return
-    guess = min(_UNITS, key=lambda u: abs(math.log(step * u[1] / nominal)))
-    hint = f"; in {guess[0]}?" if abs(math.log(step * guess[1] / nominal)) < math.log(10) else ""
-    raise LogError(
-        f"{what} steps by {step:.6g} s (median), not a sample period of a torque-controlled arm "
-        f"({lo:g} to {hi:g} s){hint} The reader expects seconds"
-    )
+    problem = time_step_problem(t, what, nominal)
+    if problem is not None:
+        raise LogError(problem)
+
+
+def warn_time_step(t: np.ndarray, what: str, nominal: float = 1e-3, stacklevel: int = 3) -> None:
+    """Warn about time stamps [s] whose median step lies outside `STEP_RANGE` (see `check_time_step`).
+
+    For jtfdi's own logs, which may hold a simulation at any step: a warning, not a refusal.
+
+    Warns:
+        ModelWarning: the median step is not a plausible sample period; the likely unit is named.
+    """
+    problem = time_step_problem(t, what, nominal)
+    if problem is not None:
+        if "; in " not in problem and float(np.median(np.diff(t))) > STEP_RANGE[1]:  # name the usual units
+            problem = problem.replace("; the reader", "; is it in ms or us? The reader")
+        warnings.warn(problem, ModelWarning, stacklevel=stacklevel)
 
 
 def check_angles(
