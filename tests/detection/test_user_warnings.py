@@ -1,4 +1,4 @@
-"""Warnings where a default cannot hold: faults in calibration logs, guaranteed link thresholds on real logs."""
+"""Warnings where a default cannot hold: faults in calibration logs, guaranteed link bounds on real logs."""
 
 from __future__ import annotations
 
