@@ -22,7 +22,7 @@ from ..detection.masks import GAP_PERIODS, STALE_HOLD, FlagHold
 from ..detection.rotor.detector import Detector, Step
 from ..exceptions import InputError
 from ..io.files import check_output_path
-from ..io.log import Log
+from ..io.log import Log, joints_mismatch
 from ..model.robot import Robot
 from .adapter import split_calibration
 from .online import Alarm, ContactTracker, rotor_alarm_kind
@@ -618,6 +618,8 @@ class Monitor:
         if not callable(getattr(source, "samples", None)):
             raise InputError(f"`source` must be a jtfdi.live.Source, got {type(source).__name__}")
         names = tuple(getattr(source, "joint_names", self.robot.joint_names))
+        if names != self.robot.joint_names and sorted(names) == sorted(self.robot.joint_names):
+            raise InputError(joints_mismatch(self.robot, names, "source"))  # the same joints, reordered
         if names != self.robot.joint_names:
             raise InputError(
                 f"source joints {', '.join(names)} differ from robot '{self.robot.name}' joints "

@@ -26,7 +26,7 @@ import pinocchio as pin
 from scipy.signal import savgol_filter
 
 from ..exceptions import InputError
-from ..io.log import Log
+from ..io.log import Log, joints_mismatch
 from ..model.robot import Robot
 
 #: Default window of the Savitzky-Golay derivatives of `q` in `with_payload` [s].
@@ -192,6 +192,8 @@ def with_payload(robot: Robot, log: Log, payload: Payload, *, window: float = DE
     if not isinstance(payload, Payload):
         raise InputError(f"`payload` must be a jtfdi.simulation.Payload, got {type(payload).__name__}")
     if tuple(log.joint_names) != tuple(robot.joint_names):
+        if sorted(log.joint_names) == sorted(robot.joint_names):
+            raise InputError(joints_mismatch(robot, tuple(log.joint_names)))  # the same joints, reordered
         raise InputError(
             f"log joints {list(log.joint_names)} differ from robot '{robot.name}' joints "
             f"{list(robot.joint_names)}"

@@ -217,3 +217,13 @@ def test_a_calibration_at_another_period_is_refused_as_diagnose_refuses_it(
     one.save(tmp_path / "one.npz")
     assert main(["monitor", str(tmp_path / "one.npz"), "--robot", "panda", "--speed", "0"]) == 2
     assert "T >= 2 to replay, got 1 sample" in capsys.readouterr().err
+
+
+def test_a_source_with_the_joints_reordered_is_told_so() -> None:
+    r = jtfdi.load("panda")
+    log = jtfdi.simulate(r, 0.05, 1e-3, seed=1)
+    rev = dataclasses.replace(log, joint_names=tuple(reversed(log.joint_names)))
+    with pytest.raises(jtfdi.InputError, match=r"same joints as robot 'panda' in another order"):
+        Monitor(r, dt=1e-3, noise_bound=0.05).run(LogSource(rev))
+    with pytest.raises(jtfdi.InputError, match=r"in another order"):
+        jtfdi.simulation.with_payload(r, rev, jtfdi.simulation.Payload(1.0))

@@ -67,6 +67,7 @@ import pinocchio as pin
 
 from ..._checks import check_vector, finite, positive
 from ...exceptions import InputError, LogError
+from ...io.log import joints_mismatch
 from ...model.dynamics import rotor_model
 from ...model.robot import Robot
 from ..masks import absurd_limit, beyond, difference_velocity
@@ -1081,6 +1082,8 @@ class LinkObserver:
         """
         robot = self.robot
         names = tuple(getattr(log, "joint_names", ()))
+        if names != robot.joint_names and sorted(names) == sorted(robot.joint_names):
+            raise LogError(joints_mismatch(robot, names))  # the same joints, reordered
         if names != robot.joint_names:
             raise LogError(
                 f"log joints {', '.join(names)} differ from robot '{robot.name}' joints "
