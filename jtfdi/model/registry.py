@@ -50,7 +50,10 @@ def _entry(name: str) -> tuple[str, dict]:
     for key, entry in table.items():
         if name == key or name in entry.get("aliases", []):
             return key, entry
-    raise RobotModelError(f"unknown robot '{name}'; known robots are {', '.join(sorted(known_robots()))}")
+    raise RobotModelError(
+        f"unknown robot '{name}'; known robots are {', '.join(sorted(known_robots()))} (a robot named with "
+        "`jtfdi robot add` loads with jtfdi.io.user_config.load_user(name))"
+    )
 
 
 def robot_file(ref: str) -> Path:
