@@ -365,7 +365,10 @@ def _print_link(d: Any) -> None:
     else:
         why = f"{s.thresholds} thresholds"
     print(f"link side: K = {gains} 1/s, velocity {s.velocity}, {s.sampling} sampling, {why}")
-    if not d.contacts:
+    if not np.any(d.link.ready):
+        span = float(d.t[-1] - d.t[0]) if len(d.t) else 0.0
+        print(f"link side tested no sample: the log ({span:.3g} s) ends within its start-up (5/K)")
+    elif not d.contacts:
         print("no contact detected")
     for c in d.contacts:
         where = f"joint {c.joint} ({c.joint_name})" if c.joint is not None else "no joint at its peak"

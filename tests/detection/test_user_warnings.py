@@ -45,3 +45,14 @@ def test_the_rotor_side_alone_says_nothing_about_the_link_side(link: bool) -> No
     simulated = jtfdi.simulate(panda, 0.3, 1e-3, seed=1)
     said = _messages(lambda: jtfdi.diagnose(panda, simulated, link=link, noise_bound=0.05))
     assert not any("link side" in m for m in said)
+
+
+def test_the_cli_says_when_the_link_side_tested_nothing(tmp_path: Path, capsys) -> None:
+    """A log shorter than the link side's start-up: not 'no contact detected'."""
+    from jtfdi.cli import main
+
+    jtfdi.simulate(jtfdi.load("panda"), 0.05, 1e-3, seed=1).save(tmp_path / "short.npz")
+    assert main(["diagnose", str(tmp_path / "short.npz"), "--link", "--noise-bound", "0.05"]) == 0
+    out = capsys.readouterr().out
+    assert "link side tested no sample: the log (0.049 s) ends within its start-up" in out
+    assert "no contact detected" not in out
