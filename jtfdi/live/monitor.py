@@ -135,7 +135,9 @@ class Monitor:
             `LinkCalibration`, a pair, or None (`split_calibration`).
         noise_bound: bound of the unmodelled rotor-side torques [N m] (rotor side without
             calibration; the link side's guaranteed bound takes it as `tau_J_noise`).
-        rotor: run the rotor side (on samples with `tau_m`).
+        rotor: run the rotor side (on samples with `tau_m`); None (default): unless the
+            calibration was learned from logs without `tau_m` (a `Calibration` without a
+            rotor part: a Franka, an iiwa), as `jtfdi monitor` does.
         link: run the link side.
         on_alarm: the reaction, called with each `Alarm` as it is raised.
         record: seconds the flight recorder keeps [s] (0: no recorder).
@@ -168,7 +170,7 @@ class Monitor:
         dt: float | None = None,
         calibration: Any = None,
         noise_bound: float | None = None,
-        rotor: bool = True,
+        rotor: bool | None = None,
         link: bool = True,
         on_alarm: Reaction | None = None,
         record: float = 5.0,
@@ -184,6 +186,8 @@ class Monitor:
     ) -> None:
         if not isinstance(robot, Robot):
             raise InputError(f"`robot` must be a jtfdi.Robot, got {type(robot).__name__}")
+        if rotor is None:
+            rotor = not (isinstance(calibration, Calibration) and calibration.rotor is None)
         if not (rotor or link):
             raise InputError("`rotor` and `link` are both False: nothing to monitor")
         rotor_cal, link_cal = split_calibration(calibration)

@@ -49,10 +49,15 @@ def test_a_calibration_gives_the_monitor_both_its_parts(panda_setup) -> None:
     assert split_calibration(cal) == (cal, cal.link)
     link_only = dataclasses.replace(cal, rotor=None)
     assert split_calibration(link_only) == (None, cal.link)
-    # dt from the calibration; the rotor side runs with guaranteed thresholds, as `diagnose` (warned).
-    with pytest.warns(jtfdi.ModelWarning, match="no noise bound declared"):
+    # dt from the calibration; no rotor side by default (learned without tau_m), as `jtfdi monitor`.
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", jtfdi.ModelWarning)
         monitor = Monitor(r, calibration=link_only, record=0)
     assert monitor.dt == cal.dt and monitor.link_calibration is cal.link and monitor.rotor_calibration is None
+    assert monitor.detector is None
+    # Asked for, it runs with guaranteed thresholds (warned: no noise bound), as `diagnose` would.
+    with pytest.warns(jtfdi.ModelWarning, match="no noise bound declared"):
+        assert Monitor(r, calibration=link_only, record=0, rotor=True).detector is not None
 
 
 def test_the_live_link_side_runs_with_the_calibration_s_thresholds(panda_setup) -> None:
