@@ -31,6 +31,8 @@ from .source import Sample, Source
 from .status import SideStatus, side_status
 
 Reaction = Callable[[Alarm], None]
+_F64 = np.dtype(np.float64)
+_isfinite = math.isfinite
 _NEW, _SET = object.__new__, object.__setattr__
 
 
@@ -413,11 +415,26 @@ class Monitor:
         Raises:
             InputError: not (n,) finite numbers.
         """
-        for name, x in (("tau_m", sample.tau_m), ("qd", sample.qd)):
+        tm, qd = sample.tau_m, sample.qd
+        # The typical sample: float64 (n,) arrays whose sum is finite (about 1.5 us here).
+        shape = self._shape
+        if (
+            isinstance(tm, np.ndarray)
+            and tm.dtype is _F64
+            and tm.shape == shape
+            and _isfinite(sum(tm.tolist()))
+        ):
+            if qd is None:
+                return
+            if (
+                isinstance(qd, np.ndarray)
+                and qd.dtype is _F64
+                and qd.shape == shape
+                and _isfinite(sum(qd.tolist()))
+            ):
+                return
+        for name, x in (("tau_m", tm), ("qd", qd)):
             if x is None:
-                continue
-            typical = type(x) is np.ndarray and x.shape == self._shape and x.dtype.kind == "f"
-            if typical and all(map(math.isfinite, x.tolist())):
                 continue
             arr = np.asarray(x)
             if arr.shape != self._shape:
