@@ -675,6 +675,35 @@ def joints_mismatch(robot: Any, names: tuple[str, ...], what: str = "log") -> st
     return f"{what} joints {', '.join(names)} differ from robot '{robot.name}' joints {robot_joints}"
 
 
+def stretches(log: Any, skip: np.ndarray | None = None, gap_periods: float = 3.0) -> list[tuple[int, int]]:
+    """`[start, end)` ranges of samples not skipped, cut at gaps, plan resets and skipped samples.
+
+    A gap is a step longer than `gap_periods` median steps; a plan reset or a reader's gap
+    is a nonzero `extra["restart"]` / `extra["gap"]` at the sample that starts anew.
+
+    Args:
+        log: the log (`t`, and `extra` if it has one).
+        skip: (T,) bool, samples left out (None: none).
+        gap_periods: the gap rule [median steps].
+    """
+    t = np.asarray(log.t, dtype=float)
+    steps = np.diff(t)
+    dt = float(np.median(steps)) if steps.size else 0.0
+    cut = np.zeros(t.size, bool)
+    cut[1:] = steps > gap_periods * dt
+    extra = getattr(log, "extra", {}) or {}
+    for key in ("gap", "restart"):
+        flag = extra.get(key)
+        if flag is not None and np.shape(flag) == t.shape:
+            cut |= np.asarray(flag) != 0
+    valid = np.ones(t.size, bool) if skip is None else ~np.asarray(skip, dtype=bool)
+    change = cut.copy()
+    change[1:] |= valid[1:] != valid[:-1]
+    starts = np.flatnonzero(change | (np.arange(t.size) == 0))
+    ends = np.append(starts[1:], t.size)
+    return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True) if valid[a]]
+
+
 def check_joints(robot: Any, names: tuple[str, ...], what: str = "log") -> None:
     """Refuse a log whose joints are not the robot's, in the robot's order (see `joints_mismatch`).
 

@@ -26,13 +26,11 @@ import pinocchio as pin
 from scipy.signal import savgol_filter
 
 from ..exceptions import InputError
-from ..io.log import Log, joints_mismatch
+from ..io.log import Log, joints_mismatch, stretches
 from ..model.robot import Robot
 
 #: Default window of the Savitzky-Golay derivatives of `q` in `with_payload` [s].
 DERIVATIVE_WINDOW = 0.051
-#: A step longer than this many median steps cuts the log into stretches (as the readers' gaps).
-_GAP_STEPS = 3.0
 
 
 def _vector3(value: object, name: str) -> np.ndarray:
@@ -137,22 +135,6 @@ class Payload:
         return out.reshape(Q.shape)
 
 
-def _stretches(log: Log) -> list[tuple[int, int]]:
-    """`[start, end)` sample ranges between gaps (steps over `_GAP_STEPS` median steps) and plan resets."""
-    t = log.t
-    steps = np.diff(t)
-    cut = np.zeros(t.size, dtype=bool)
-    if steps.size:
-        cut[1:] = steps > _GAP_STEPS * float(np.median(steps))
-    for key in ("gap", "restart"):
-        flag = (log.extra or {}).get(key)
-        if flag is not None and np.shape(flag) == t.shape:
-            cut |= np.asarray(flag) != 0
-    starts = np.flatnonzero(cut | (np.arange(t.size) == 0))
-    ends = np.append(starts[1:], t.size)
-    return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
-
-
 def _derivatives(t: np.ndarray, q: np.ndarray, window: float) -> tuple[np.ndarray, np.ndarray]:
     """(qd, qdd) of one stretch: Savitzky-Golay (cubic, `window` long), else finite differences."""
     if q.shape[0] < 3:
@@ -202,7 +184,7 @@ def with_payload(robot: Robot, log: Log, payload: Payload, *, window: float = DE
         raise InputError(f"`window` must be > 0 [s], got {window!r}")
     t, q = log.t, log.q
     qd, qdd = np.zeros_like(q), np.zeros_like(q)
-    for a, b in _stretches(log):
+    for a, b in stretches(log):
         qd[a:b], qdd[a:b] = _derivatives(t[a:b], q[a:b], float(window))
     extra_torque = payload.torque(robot, q, qd, qdd)
     meta = dict(log.metadata or {})

@@ -61,6 +61,7 @@ from scipy.signal import lfilter, savgol_filter
 
 from ..._checks import integer, positive
 from ...exceptions import InputError, LinkIdentificationError, ModelWarning
+from ...io.log import stretches
 from ...model.dynamics import rotor_model
 from ...model.robot import Robot
 
@@ -322,26 +323,6 @@ class _Rows:
     held: list[np.ndarray]
 
 
-def _stretches(log: Any, skip: np.ndarray) -> list[tuple[int, int]]:
-    """`[start, end)` ranges of samples not skipped, cut at gaps, plan resets and skipped samples."""
-    t = np.asarray(log.t, dtype=float)
-    steps = np.diff(t)
-    dt = float(np.median(steps)) if steps.size else 0.0
-    cut = np.zeros(t.size, bool)
-    cut[1:] = steps > GAP_PERIODS * dt
-    extra = getattr(log, "extra", {}) or {}
-    for key in ("gap", "restart"):
-        flag = extra.get(key)
-        if flag is not None and np.shape(flag) == t.shape:
-            cut |= np.asarray(flag) != 0
-    valid = ~skip
-    change = cut.copy()
-    change[1:] |= valid[1:] != valid[:-1]
-    starts = np.flatnonzero(change | (np.arange(t.size) == 0))
-    ends = np.append(starts[1:], t.size)
-    return [(int(a), int(b)) for a, b in zip(starts, ends, strict=True) if valid[a]]
-
-
 def _log_rows(
     robot: Robot,
     folded: pin.Model,
@@ -362,7 +343,7 @@ def _log_rows(
     Ys: list[np.ndarray] = []
     ys: list[np.ndarray] = []
     held: list[bool] = []
-    for a, b in _stretches(log, skip):
+    for a, b in stretches(log, skip, GAP_PERIODS):
         h = float(np.median(np.diff(t[a:b]))) if b - a > 1 else 0.0
         if h <= 0:
             continue
